@@ -1,0 +1,1 @@
+"""pedsafe application layer: CLI, trial server, storage, views and recordings."""

@@ -1,0 +1,1 @@
+"""Robot and sensors behind one interface (see ``robot_link.base.RobotLink``)."""

@@ -1,0 +1,65 @@
+"""The one interface the control loop uses for every world: simulated or real."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from nav_core.state import RobotState
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the robot knows at one instant, in the world (odom) frame.
+
+    ``t`` monotonic time [s] of the observation; ``robot`` pose/velocity;
+    ``ped_pos`` / ``ped_vel`` (N, 2) tracked pedestrians [m], [m/s] with ``ped_ids`` (N,);
+    ``walls`` (K, 2, 2) wall segments [m]; ``stamp_*`` the monotonic time each source
+    was last sampled (its age is ``t - stamp``); ``goal`` (2,) where the robot heads.
+    """
+
+    t: float
+    robot: RobotState
+    ped_pos: np.ndarray
+    ped_vel: np.ndarray
+    ped_ids: np.ndarray
+    walls: np.ndarray
+    goal: np.ndarray
+    stamp_odom: float
+    stamp_peds: float
+    stamp_walls: float
+    # Ground truth the simulator knows (for metrics/recording); None on a real robot.
+    truth_ped_pos: np.ndarray | None = None
+    truth_ped_vel: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Health:
+    """Link health: ``ok`` only if every source is fresh, the link is up and no E-STOP."""
+
+    ok: bool
+    link_up: bool
+    estop: bool
+    odom_age: float
+    perception_age: float
+    reasons: tuple[str, ...] = field(default_factory=tuple)
+    battery_voltage: float | None = None
+
+
+@runtime_checkable
+class RobotLink(Protocol):
+    """A robot plus its sensors. Implementations: ``SimLink`` and ``ZenohLink``."""
+
+    def observe(self) -> Observation: ...
+
+    def command(self, v: float, omega: float) -> None:
+        """Send a velocity command (already clamped by the caller; clamp again anyway)."""
+
+    def stop(self) -> None:
+        """Zero command now."""
+
+    def health(self) -> Health: ...
+
+    def close(self) -> None: ...
