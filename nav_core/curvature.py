@@ -1,0 +1,144 @@
+"""Path curvature from Taubin circle fits over moving arc-length windows.
+
+The paper's ρ_max (§V-B, Fig. objboxes(e)) is "the smallest arc fitted to the robot's trajectory
+using a moving window of length 20 cm". Here: the path is walked in arc length, each sample with
+a full 20 cm window centred on it gets a least-squares circle, and the window's curvature is
+1/R [1/m]. The fit is Taubin's algebraic fit (G. Taubin, IEEE TPAMI 13(11), 1991), in the
+SVD form of N. Chernov, "Circular and Linear Regression" (CRC 2010), ``TaubinSVD``. Kåsa's fit
+is not used: it is biased towards small circles on short, noisy arcs, which is exactly the regime
+of a 20 cm window.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Consecutive samples closer than this [m] are one point: standing still adds no arc length.
+STILL_EPS = 1e-6
+
+# Windows are processed in chunks of at most this many padded points (bounded memory).
+_CHUNK_POINTS = 1 << 18
+
+
+def taubin_fit(points, mask=None) -> tuple[np.ndarray, np.ndarray]:
+    """Taubin circle fit, batched over leading axes.
+
+    points: (..., M, 2) [m]; mask: (..., M) bool, True for real points (default: all), so
+    windows of different lengths can share one padded array. Each fit needs >= 3 real points,
+    not all coincident (ValueError otherwise).
+
+    Returns ``(centre, kappa)``: centre (..., 2) [m] (non-finite for collinear points) and
+    curvature kappa = 1/R (...,) [1/m], exactly 0 for collinear points.
+
+    Fits A·z + B·x + C·y + D = 0 (z = x² + y², centred data) minimising the algebraic distance
+    under Taubin's constraint 4A²·mean(z) + B² + C² = 1; with the scaling below the solution is
+    the right singular vector of [z0, x, y] for the smallest singular value.
+    """
+    p = np.asarray(points, dtype=float)
+    if p.ndim < 2 or p.shape[-1] != 2:
+        raise ValueError(f"points: expected shape (..., M, 2), got {p.shape}")
+    w = np.ones(p.shape[:-1], dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+    if w.shape != p.shape[:-1]:
+        raise ValueError(f"mask: expected shape {p.shape[:-1]}, got {w.shape}")
+    wf = w.astype(float)
+    n = wf.sum(axis=-1)
+    if np.any(n < 3):
+        raise ValueError("points: a circle fit needs at least 3 points")
+    p = np.where(w[..., None], p, 0.0)  # padding may hold NaN; keep it out of the sums
+    centroid = (p * wf[..., None]).sum(axis=-2) / n[..., None]
+    xy = (p - centroid[..., None, :]) * wf[..., None]  # padded rows are exactly 0
+    z = np.sum(xy * xy, axis=-1)
+    zmean = z.sum(axis=-1) / n
+    if np.any(zmean <= 0.0):
+        raise ValueError("points: all points of a fit coincide")
+    scale = 2.0 * np.sqrt(zmean)
+    z0 = (z - zmean[..., None]) / scale[..., None] * wf  # zero rows do not change the SVD
+    _, _, vh = np.linalg.svd(np.stack([z0, xy[..., 0], xy[..., 1]], axis=-1), full_matrices=False)
+    a0, b, c = np.moveaxis(vh[..., -1, :], -1, 0)
+    a = a0 / scale
+    # D = -A·mean(z), so B² + C² - 4AD = b² + c² + a0² = 1 (unit singular vector) and
+    # R = sqrt(B² + C² - 4AD) / (2|A|) gives κ = 2|A|: no division, exactly 0 on a line.
+    kappa = 2.0 * np.abs(a)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        centre = centroid - np.stack([b, c], axis=-1) / (2.0 * a[..., None])
+    return centre, kappa
+
+
+def _distinct_path(xy: np.ndarray) -> np.ndarray:
+    """Drop samples within STILL_EPS of their predecessor; returns (K, 2)."""
+    if xy.shape[0] == 0:
+        return xy
+    step = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    keep = np.concatenate([[True], step > STILL_EPS])
+    return xy[keep]
+
+
+def window_curvatures(xy, window: float = 0.2, *, max_points: int = 128
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Curvature of moving arc-length windows along a sampled path.
+
+    xy: (T, 2) robot positions [m] in time order; window: window length in arc length [m]
+    (paper: 0.2 m). Samples closer than STILL_EPS to their predecessor are dropped first.
+
+    Each remaining sample i defines a centred window: the samples whose arc length lies within
+    window/2 of s_i (always including i-1 and i+1, so coarse sampling still gives 3 points).
+    Only windows that fit inside the path [0, s_end] are used; if none does (a path shorter
+    than one window, or very coarse sampling), the whole path is one window. A window with more
+    than ``max_points`` samples (slow motion) is thinned to ``max_points`` samples evenly spaced
+    in index, which keeps the cost bounded and leaves a circle fit unbiased.
+
+    Returns ``(s_centre (W,), kappa (W,))``: arc length of each window's centre sample [m] and
+    its curvature [1/m]. Empty arrays when fewer than 3 distinct samples exist.
+    """
+    xy = np.asarray(xy, dtype=float)
+    if xy.ndim != 2 or xy.shape[1] != 2:
+        raise ValueError(f"xy: expected shape (T, 2), got {xy.shape}")
+    if not np.all(np.isfinite(xy)):
+        raise ValueError("xy: contains non-finite values")
+    if not (np.isfinite(window) and window > 0):
+        raise ValueError(f"window: must be a positive length [m], got {window}")
+    if int(max_points) < 3:
+        raise ValueError(f"max_points: must be >= 3, got {max_points}")
+    max_points = int(max_points)
+    p = _distinct_path(xy)
+    k = p.shape[0]
+    if k < 3:
+        return np.zeros(0), np.zeros(0)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    half = 0.5 * window
+    tol = 1e-9 * max(1.0, window)  # arc lengths of "nice" samples land on window edges
+    centres = np.arange(1, k - 1)
+    full = (s[centres] - half >= -tol) & (s[centres] + half <= s[-1] + tol)
+    centres = centres[full]
+    if centres.size == 0:
+        lo = np.array([0])
+        hi = np.array([k])
+        centres = np.array([int(np.searchsorted(s, 0.5 * s[-1]).clip(1, k - 2))])
+    else:
+        lo = np.minimum(np.searchsorted(s, s[centres] - half - tol, side="left"), centres - 1)
+        hi = np.maximum(np.searchsorted(s, s[centres] + half + tol, side="right"), centres + 2)
+    count = hi - lo
+    m = np.minimum(count, max_points)
+    width = int(m.max())
+    stride = np.where(count > max_points, (count - 1) / (max_points - 1), 1.0)
+    q = np.arange(width)
+    kappa = np.empty(centres.size)
+    chunk = max(1, _CHUNK_POINTS // width)
+    for j0 in range(0, centres.size, chunk):
+        sl = slice(j0, j0 + chunk)
+        idx = lo[sl, None] + np.rint(q[None, :] * stride[sl, None]).astype(np.int64)
+        idx = np.minimum(idx, hi[sl, None] - 1)
+        _, kappa[sl] = taubin_fit(p[idx], q[None, :] < m[sl, None])
+    return s[centres], kappa
+
+
+def max_curvature(xy, window: float = 0.2) -> float:
+    """ρ_max [1/m] of a path (paper §V-B): the largest window curvature.
+
+    0.0 for a single straight segment (two distinct samples); NaN if the robot never moved.
+    """
+    xy = np.asarray(xy, dtype=float)
+    _, kappa = window_curvatures(xy, window)
+    if kappa.size:
+        return float(kappa.max())
+    return 0.0 if _distinct_path(xy).shape[0] == 2 else float("nan")
