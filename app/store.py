@@ -1,0 +1,504 @@
+"""Durable study storage: SQLAlchemy 2 models and the repository functions.
+
+Default: SQLite in ``<data>/pedsafe.db`` with WAL and ``synchronous=FULL``, so a
+commit is on disk before the HTTP response that confirms it; ``DATABASE_URL``
+may point at PostgreSQL instead. Each trial's 50 Hz time series is a file beside
+the database (see app/series.py); the row keeps its path.
+
+Every function returns plain dicts (never ORM objects), so nothing outside this
+module holds a session. Write transactions are serialised by one lock: SQLite
+allows a single writer, and a deferred transaction that reads then writes could
+otherwise fail with SQLITE_BUSY instead of waiting.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import secrets
+import threading
+import time
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Iterator
+
+from sqlalchemy import (JSON, Boolean, Float, ForeignKey, Integer, String, Text, UniqueConstraint,
+                        create_engine, event, func, select)
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
+
+from app.protocol import (ACTIVE_STATES, REPLACED_STATES, ProtocolError, assign_codes, counter,
+                          schedule_for, transition)
+from nav_core.params import Params, Variant, params_for
+
+DEFAULT_VARIANTS = ("SFM", "TSFM", "PSFM", "PTSFM")
+RATING_ITEMS = ("comfort", "smoothness", "distance", "speed")
+
+
+class NotFound(Exception):
+    """Unknown id (HTTP 404)."""
+
+
+class Base(DeclarativeBase):
+    type_annotation_map = {dict[str, Any]: JSON, list[Any]: JSON}
+
+
+class Study(Base):
+    __tablename__ = "study"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    created_at: Mapped[float] = mapped_column(Float)
+    settings: Mapped[dict[str, Any]] = mapped_column(JSON)
+    codes: Mapped[dict[str, Any]] = mapped_column(JSON)
+    simulated: Mapped[bool] = mapped_column(Boolean, default=False)
+
+
+class Participant(Base):
+    __tablename__ = "participant"
+    __table_args__ = (UniqueConstraint("study_id", "code"),)
+    id: Mapped[int] = mapped_column(primary_key=True)
+    study_id: Mapped[int] = mapped_column(ForeignKey("study.id"))
+    index: Mapped[int] = mapped_column(Integer)
+    code: Mapped[str] = mapped_column(String(64))
+    age: Mapped[int] = mapped_column(Integer)
+    gender: Mapped[str] = mapped_column(String(32))
+    experience: Mapped[str] = mapped_column(String(32))
+    trust: Mapped[int] = mapped_column(Integer)
+    consent: Mapped[bool] = mapped_column(Boolean)
+    survey_token: Mapped[str] = mapped_column(String(64), unique=True)
+    seed: Mapped[int] = mapped_column(Integer)
+    simulated: Mapped[bool] = mapped_column(Boolean, default=False)
+    created_at: Mapped[float] = mapped_column(Float)
+
+
+class Trial(Base):
+    __tablename__ = "trial"
+    __table_args__ = (UniqueConstraint("participant_id", "index"),)
+    id: Mapped[int] = mapped_column(primary_key=True)
+    participant_id: Mapped[int] = mapped_column(ForeignKey("participant.id"), index=True)
+    index: Mapped[int] = mapped_column(Integer)
+    round: Mapped[int] = mapped_column(Integer)
+    variant: Mapped[str] = mapped_column(String(16))
+    state: Mapped[str] = mapped_column(String(16), index=True)
+    seed: Mapped[int] = mapped_column(Integer)
+    reason: Mapped[str | None] = mapped_column(Text, nullable=True)
+    end_reason: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    requeued_from: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    replaced_by: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    params: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    metrics: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    metrics_error: Mapped[str | None] = mapped_column(Text, nullable=True)
+    series_path: Mapped[str | None] = mapped_column(Text, nullable=True)
+    created_at: Mapped[float] = mapped_column(Float)
+    armed_at: Mapped[float | None] = mapped_column(Float, nullable=True)
+    started_at: Mapped[float | None] = mapped_column(Float, nullable=True)
+    ended_at: Mapped[float | None] = mapped_column(Float, nullable=True)
+    simulated: Mapped[bool] = mapped_column(Boolean, default=False)
+
+
+class Rating(Base):
+    __tablename__ = "rating"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    trial_id: Mapped[int] = mapped_column(ForeignKey("trial.id"), unique=True)
+    comfort: Mapped[int] = mapped_column(Integer)
+    smoothness: Mapped[int] = mapped_column(Integer)
+    distance: Mapped[int] = mapped_column(Integer)
+    speed: Mapped[int] = mapped_column(Integer)
+    submitted_at: Mapped[float] = mapped_column(Float)
+    simulated: Mapped[bool] = mapped_column(Boolean, default=False)
+
+
+class Event(Base):
+    """Append-only audit log: who did what to which trial, when."""
+
+    __tablename__ = "event"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    at: Mapped[float] = mapped_column(Float)
+    kind: Mapped[str] = mapped_column(String(32))
+    trial_id: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    detail: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+
+
+class AuthToken(Base):
+    __tablename__ = "auth_token"
+    token_hash: Mapped[str] = mapped_column(String(64), primary_key=True)
+    created_at: Mapped[float] = mapped_column(Float)
+    expires_at: Mapped[float] = mapped_column(Float)
+
+
+class Meta(Base):
+    __tablename__ = "meta"
+    key: Mapped[str] = mapped_column(String(64), primary_key=True)
+    value: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+
+
+# ----------------------------------------------------------------------------- settings
+
+def encode_numbers(d: dict[str, Any] | None) -> dict[str, Any] | None:
+    """Non-finite floats as strings ("inf", "-inf", "nan"): strict JSON (PostgreSQL) has none."""
+    if d is None:
+        return None
+    return {k: (repr(float(v)) if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in d.items()}
+
+
+def decode_numbers(d: dict[str, Any] | None) -> dict[str, Any] | None:
+    if d is None:
+        return None
+    return {k: (float(v) if v in ("inf", "-inf", "nan") else v) for k, v in d.items()}
+
+
+def params_json(p: Params) -> dict[str, Any]:
+    """Params as JSON-safe dict (an infinite force_cap becomes None = off)."""
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in p.as_dict().items()}
+
+
+def default_settings(variants=DEFAULT_VARIANTS) -> dict[str, Any]:
+    return {
+        "variants": list(variants),
+        "repeats": 5,
+        "params": {v: params_json(params_for(Variant(v))) for v in variants},
+        "blinded": True,
+        "scenario": "facing",
+        "timeout_s": 30.0,
+        "goal_radius": 0.5,
+    }
+
+
+def validate_settings(settings: dict[str, Any]) -> dict[str, Any]:
+    """Check and normalise study settings; ValueError names the offending field."""
+    out = dict(settings)
+    variants = out.get("variants")
+    if not isinstance(variants, list) or not variants:
+        raise ValueError("variants: expected a non-empty list")
+    for i, v in enumerate(variants):
+        try:
+            Variant(v)
+        except ValueError:
+            raise ValueError(f"variants.{i}: unknown variant {v!r} "
+                             f"(one of {', '.join(x.value for x in Variant)})") from None
+    if len(set(variants)) != len(variants):
+        raise ValueError("variants: duplicates are not allowed")
+    params = dict(out.get("params") or {})
+    normalised = {}
+    for v in variants:
+        given = params.get(v)
+        try:
+            p = params_for(Variant(v)) if given is None else Params.from_mapping(given)
+        except (ValueError, TypeError) as exc:
+            msg = str(exc)
+            sep = ": " if msg.startswith("unknown") else "."
+            raise ValueError(f"params.{v}{sep}{msg}") from None
+        normalised[v] = params_json(p)
+    extra = sorted(set(params) - set(variants))
+    if extra:
+        raise ValueError(f"params.{extra[0]}: not one of the study's variants")
+    out["params"] = normalised
+    return out
+
+
+# ----------------------------------------------------------------------------- the store
+
+def _sqlite_pragmas(dbapi_conn, _record) -> None:
+    cur = dbapi_conn.cursor()
+    cur.execute("PRAGMA journal_mode=WAL")
+    cur.execute("PRAGMA synchronous=FULL")  # a confirmed commit survives power loss
+    cur.execute("PRAGMA foreign_keys=ON")
+    cur.execute("PRAGMA busy_timeout=10000")
+    cur.close()
+
+
+class Store:
+    """The study database. ``Store.open(data_dir)`` creates it on first use."""
+
+    def __init__(self, url: str, data_dir: Path) -> None:
+        self.url = url
+        self.data_dir = Path(data_dir)
+        self.series_dir = self.data_dir / "trials"
+        self.series_dir.mkdir(parents=True, exist_ok=True)
+        self.engine = create_engine(url)
+        if self.engine.dialect.name == "sqlite":
+            event.listen(self.engine, "connect", _sqlite_pragmas)
+        Base.metadata.create_all(self.engine)
+        self._sessions = sessionmaker(self.engine, expire_on_commit=False)
+        self._write_lock = threading.RLock()
+        with self.write() as s:
+            if s.scalar(select(func.count()).select_from(Study)) == 0:
+                st = default_settings()
+                s.add(Study(id=1, created_at=time.time(), settings=st, codes=assign_codes(st["variants"])))
+
+    @classmethod
+    def open(cls, data_dir: str | os.PathLike, url: str | None = None) -> "Store":
+        data_dir = Path(data_dir)
+        data_dir.mkdir(parents=True, exist_ok=True)
+        url = url or os.environ.get("DATABASE_URL") or f"sqlite:///{data_dir / 'pedsafe.db'}"
+        return cls(url, data_dir)
+
+    def close(self) -> None:
+        self.engine.dispose()
+
+    @contextmanager
+    def read(self) -> Iterator[Session]:
+        with self._sessions() as s:
+            yield s
+
+    @contextmanager
+    def write(self) -> Iterator[Session]:
+        """One transaction, committed (durably) on exit, rolled back on error."""
+        with self._write_lock, self._sessions() as s, s.begin():
+            yield s
+
+    # ------------------------------------------------------------------ study
+    def study(self) -> dict[str, Any]:
+        with self.read() as s:
+            st = s.get(Study, 1)
+            return {"settings": dict(st.settings), "codes": dict(st.codes),
+                    "simulated": st.simulated, "frozen": self._frozen(s),
+                    "created_at": st.created_at}
+
+    @staticmethod
+    def _frozen(s: Session) -> bool:
+        return s.scalar(select(func.count()).select_from(Trial)
+                        .where(Trial.state != "scheduled")) > 0
+
+    def update_study(self, changes: dict[str, Any]) -> dict[str, Any]:
+        """Apply setting changes. Once a trial has left ``scheduled``, only ``blinded`` may change."""
+        with self.write() as s:
+            st = s.get(Study, 1)
+            current = dict(st.settings)
+            new = {**current, **{k: v for k, v in changes.items() if v is not None}}
+            if "params" in changes and changes["params"] is not None:
+                new["params"] = {**current["params"], **changes["params"]}
+            if "variants" in changes and changes["variants"] is not None and "params" not in changes:
+                new["params"] = {v: current["params"][v] for v in new["variants"] if v in current["params"]}
+            new = validate_settings(new)
+            frozen_keys = [k for k in new if k != "blinded" and new[k] != current.get(k)]
+            if frozen_keys and self._frozen(s):
+                raise ProtocolError(f"study settings are frozen after the first trial "
+                                    f"(tried to change {', '.join(sorted(frozen_keys))}); "
+                                    "only blinding may change")
+            if new["variants"] != current["variants"]:
+                st.codes = assign_codes(new["variants"])
+            st.settings = new
+            if new["variants"] != current["variants"] or new["repeats"] != current["repeats"]:
+                self._rebuild_schedules(s, new)
+            s.add(Event(at=time.time(), kind="study", detail={"changed": sorted(
+                k for k in new if new[k] != current.get(k))}))
+        return self.study()
+
+    def _rebuild_schedules(self, s: Session, settings: dict[str, Any]) -> None:
+        # Only reachable while no trial has run: every trial is still scheduled.
+        for p in s.scalars(select(Participant)):
+            for t in s.scalars(select(Trial).where(Trial.participant_id == p.id)):
+                s.delete(t)
+            s.flush()
+            self._add_schedule(s, p, settings)
+
+    def set_simulated(self, simulated: bool) -> None:
+        with self.write() as s:
+            s.get(Study, 1).simulated = simulated
+
+    # ------------------------------------------------------------------ participants
+    def add_participant(self, fields: dict[str, Any], simulated: bool = False) -> dict[str, Any]:
+        if fields.get("consent") is not True:
+            raise ValueError("consent: the participant's consent must be confirmed")
+        with self.write() as s:
+            if s.scalar(select(Participant.id).where(Participant.code == fields["code"])):
+                raise ProtocolError(f"participant code {fields['code']!r} already exists")
+            index = s.scalar(select(func.count()).select_from(Participant))
+            p = Participant(study_id=1, index=index, survey_token=secrets.token_urlsafe(24),
+                            seed=secrets.randbelow(2**31), simulated=simulated,
+                            created_at=time.time(), **fields)
+            s.add(p)
+            s.flush()
+            self._add_schedule(s, p, s.get(Study, 1).settings)
+            s.add(Event(at=time.time(), kind="participant", detail={"id": p.id, "code": p.code}))
+            pid = p.id
+        return self.participant(pid)
+
+    def _add_schedule(self, s: Session, p: Participant, settings: dict[str, Any]) -> None:
+        for planned in schedule_for(p.index, settings["variants"], settings["repeats"]):
+            s.add(Trial(participant_id=p.id, index=planned.index, round=planned.round,
+                        variant=planned.variant, state="scheduled", seed=secrets.randbelow(2**31),
+                        created_at=time.time(), simulated=p.simulated))
+
+    @staticmethod
+    def _participant_dict(p: Participant) -> dict[str, Any]:
+        return {c: getattr(p, c) for c in ("id", "index", "code", "age", "gender", "experience",
+                                            "trust", "consent", "survey_token", "seed",
+                                            "simulated", "created_at")}
+
+    def participant(self, pid: int) -> dict[str, Any]:
+        with self.read() as s:
+            p = s.get(Participant, pid)
+            if p is None:
+                raise NotFound(f"participant {pid} not found")
+            return self._participant_dict(p)
+
+    def participants(self) -> list[dict[str, Any]]:
+        with self.read() as s:
+            return [self._participant_dict(p) for p in s.scalars(select(Participant).order_by(Participant.id))]
+
+    def participant_by_token(self, token: str) -> dict[str, Any] | None:
+        with self.read() as s:
+            p = s.scalar(select(Participant).where(Participant.survey_token == token))
+            return None if p is None else self._participant_dict(p)
+
+    # ------------------------------------------------------------------ trials
+    _TRIAL_COLUMNS = ("id", "participant_id", "index", "round", "variant", "state", "seed", "reason",
+                      "end_reason", "requeued_from", "replaced_by", "params", "metrics_error",
+                      "series_path", "created_at", "armed_at", "started_at", "ended_at", "simulated")
+
+    def _trial_dicts(self, s: Session, trials: list[Trial]) -> list[dict[str, Any]]:
+        if not trials:
+            return []
+        codes = s.get(Study, 1).codes
+        pids = sorted({t.participant_id for t in trials})
+        pcode = dict(s.execute(select(Participant.id, Participant.code).where(Participant.id.in_(pids))).all())
+        siblings: dict[int, list[tuple[int, str]]] = {}
+        for pid, i, st in s.execute(select(Trial.participant_id, Trial.index, Trial.state)
+                                    .where(Trial.participant_id.in_(pids))).all():
+            siblings.setdefault(pid, []).append((i, st))
+        ratings = {r.trial_id: r for r in s.scalars(select(Rating).where(
+            Rating.trial_id.in_([t.id for t in trials])))}
+        out = []
+        for t in trials:
+            d = {c: getattr(t, c) for c in self._TRIAL_COLUMNS}
+            k, n = counter(siblings[t.participant_id], t.index)
+            r = ratings.get(t.id)
+            d.update(participant_code=pcode[t.participant_id], variant_code=codes.get(t.variant, "?"),
+                     counter={"k": k, "n": n}, metrics=decode_numbers(t.metrics),
+                     ratings=None if r is None else {i: getattr(r, i) for i in RATING_ITEMS})
+            out.append(d)
+        return out
+
+    def _trial_dict(self, s: Session, t: Trial) -> dict[str, Any]:
+        return self._trial_dicts(s, [t])[0]
+
+    def trial(self, tid: int) -> dict[str, Any]:
+        with self.read() as s:
+            t = s.get(Trial, tid)
+            if t is None:
+                raise NotFound(f"trial {tid} not found")
+            return self._trial_dict(s, t)
+
+    def trials(self, participant_id: int | None = None,
+               states: tuple[str, ...] | None = None) -> list[dict[str, Any]]:
+        with self.read() as s:
+            q = select(Trial).order_by(Trial.participant_id, Trial.index)
+            if participant_id is not None:
+                q = q.where(Trial.participant_id == participant_id)
+            if states is not None:
+                q = q.where(Trial.state.in_(states))
+            return self._trial_dicts(s, list(s.scalars(q)))
+
+    def next_trial(self, participant_id: int) -> dict[str, Any] | None:
+        """The participant's earliest scheduled trial (the only one that may be armed)."""
+        with self.read() as s:
+            t = s.scalar(select(Trial).where(Trial.participant_id == participant_id,
+                                             Trial.state == "scheduled").order_by(Trial.index))
+            return None if t is None else self._trial_dict(s, t)
+
+    def transition(self, tid: int, action: str, *, requeue: bool = False,
+                   detail: dict[str, Any] | None = None, **fields: Any) -> dict[str, Any]:
+        """Move trial ``tid`` by ``action`` (see app.protocol), set ``fields``, log it.
+
+        ``requeue`` (forced for abort/interrupt) appends a replacement trial with the
+        same variant at the end of the participant's schedule.
+        """
+        with self.write() as s:
+            t = s.get(Trial, tid)
+            if t is None:
+                raise NotFound(f"trial {tid} not found")
+            t.state = transition(t.state, action, tid)
+            for k, v in fields.items():
+                setattr(t, k, encode_numbers(v) if k == "metrics" else v)
+            if requeue or t.state in REPLACED_STATES:
+                self._requeue(s, t)
+            s.add(Event(at=time.time(), kind=action, trial_id=tid, detail=detail))
+        return self.trial(tid)
+
+    def _requeue(self, s: Session, t: Trial) -> None:
+        last = s.scalar(select(func.max(Trial.index)).where(Trial.participant_id == t.participant_id))
+        new = Trial(participant_id=t.participant_id, index=last + 1, round=t.round, variant=t.variant,
+                    state="scheduled", seed=secrets.randbelow(2**31), requeued_from=t.id,
+                    created_at=time.time(), simulated=t.simulated)
+        s.add(new)
+        s.flush()
+        t.replaced_by = new.id
+
+    def rate(self, tid: int, ratings: dict[str, int], simulated: bool = False) -> dict[str, Any]:
+        """Store the participant's four ratings; the trial must be finished and unrated."""
+        with self.write() as s:
+            t = s.get(Trial, tid)
+            if t is None:
+                raise NotFound(f"trial {tid} not found")
+            if t.state == "rated":
+                raise ProtocolError(f"trial {tid} is already rated (one submission per trial)")
+            t.state = transition(t.state, "rate", tid)
+            s.add(Rating(trial_id=tid, submitted_at=time.time(), simulated=simulated,
+                         **{i: int(ratings[i]) for i in RATING_ITEMS}))
+            s.add(Event(at=time.time(), kind="rate", trial_id=tid))
+            try:
+                s.flush()
+            except IntegrityError:
+                raise ProtocolError(f"trial {tid} is already rated (one submission per trial)") from None
+        return self.trial(tid)
+
+    def recover(self) -> list[int]:
+        """After a restart: running trials become ``interrupted`` (re-queued), armed ones scheduled."""
+        with self.write() as s:
+            hit = []
+            for t in s.scalars(select(Trial).where(Trial.state.in_(ACTIVE_STATES))):
+                if t.state == "running":
+                    t.state = "interrupted"
+                    t.reason = "server stopped during the trial"
+                    t.ended_at = time.time()
+                    self._requeue(s, t)
+                    hit.append(t.id)
+                else:
+                    t.state, t.armed_at = "scheduled", None
+                s.add(Event(at=time.time(), kind="recover", trial_id=t.id, detail={"state": t.state}))
+        return hit
+
+    def log(self, kind: str, trial_id: int | None = None, detail: dict[str, Any] | None = None) -> None:
+        with self.write() as s:
+            s.add(Event(at=time.time(), kind=kind, trial_id=trial_id, detail=detail))
+
+    def events(self, trial_id: int | None = None) -> list[dict[str, Any]]:
+        with self.read() as s:
+            q = select(Event).order_by(Event.id)
+            if trial_id is not None:
+                q = q.where(Event.trial_id == trial_id)
+            return [{"id": e.id, "at": e.at, "kind": e.kind, "trial_id": e.trial_id, "detail": e.detail}
+                    for e in s.scalars(q)]
+
+    # ------------------------------------------------------------------ auth tokens, meta
+    def add_token(self, token_hash: str, ttl_s: float) -> None:
+        now = time.time()
+        with self.write() as s:
+            s.add(AuthToken(token_hash=token_hash, created_at=now, expires_at=now + ttl_s))
+
+    def token_valid(self, token_hash: str) -> bool:
+        with self.read() as s:
+            tok = s.get(AuthToken, token_hash)
+            return tok is not None and tok.expires_at > time.time()
+
+    def drop_token(self, token_hash: str) -> None:
+        with self.write() as s:
+            tok = s.get(AuthToken, token_hash)
+            if tok is not None:
+                s.delete(tok)
+
+    def get_meta(self, key: str, default: Any = None) -> Any:
+        with self.read() as s:
+            m = s.get(Meta, key)
+            return default if m is None else (m.value or {}).get("v", default)
+
+    def set_meta(self, key: str, value: Any) -> None:
+        with self.write() as s:
+            m = s.get(Meta, key)
+            if m is None:
+                s.add(Meta(key=key, value={"v": value}))
+            else:
+                m.value = {"v": value}
