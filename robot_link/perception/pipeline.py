@@ -1,0 +1,171 @@
+"""Perception: camera and LiDAR frames in, tracked pedestrians and walls in the world out.
+
+Every frame comes with the robot pose (x, y, θ) in the odom frame at the frame's sample
+time (the link interpolates odometry to it); detections go to the world frame at once, so
+the tracker's velocities are over ground whatever the robot does meanwhile.
+
+Cameras are not synchronized: by default (``camera_sync = 0``) each camera frame updates
+the tracker as it arrives. A person in the overlap then updates one track twice - the
+sequential Kalman update is the variance-weighted fusion of the two duplicates - and the
+association, which includes tentative tracks, keeps a person first seen by both cameras
+from being born twice. With ``camera_sync > 0`` frames of different cameras whose stamps
+lie within that window are fused first by ``merge_duplicates`` (confidence-weighted mean),
+at the price of up to that much latency; use it for synchronized cameras.
+
+The LiDAR gives walls (RANSAC) and, where no camera looks, person clusters that feed the
+same tracker.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .cameras import (DEFAULT_CAMERAS, CameraExtrinsics, CameraParams, _pose, covered,
+                      detections_in_robot, merge_duplicates, robot_to_world, rotation_2d)
+from .lidar import Clusters, LidarParams, WallFit, detect_clusters, fit_walls
+from .tracking import Tracker, TrackerParams
+
+NEVER = -math.inf  # stamp of a source that has not reported yet: its age is infinite
+
+
+@dataclass(frozen=True)
+class PerceptionParams:
+    """Constants of the whole pipeline; ``lidar_std`` [m] position std of a LiDAR cluster;
+    ``coverage_margin`` [rad] a camera covers only the inside of its FOV narrowed by this on
+    each side (people at the image border are often missed), LiDAR clusters elsewhere feed
+    the tracker; ``camera_sync`` [s] see the module docstring."""
+
+    camera: CameraParams = CameraParams()
+    tracker: TrackerParams = TrackerParams()
+    lidar: LidarParams = LidarParams()
+    lidar_std: float = 0.12
+    coverage_margin: float = math.radians(5.0)
+    camera_sync: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("lidar_std", "coverage_margin", "camera_sync"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value) or value < 0:
+                raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
+        if self.lidar_std <= 0:
+            raise ValueError("lidar_std: must be > 0")
+
+
+class Perception:
+    """Stateful perception pipeline (implements ``robot_link.perception_api``)."""
+
+    def __init__(self, cameras: tuple[CameraExtrinsics, ...] = DEFAULT_CAMERAS,
+                 params: PerceptionParams = PerceptionParams(), seed: int = 0) -> None:
+        names = [c.name for c in cameras]
+        if len(set(names)) != len(names) or not names:
+            raise ValueError(f"cameras: expected distinct camera names, got {names}")
+        self.cameras = tuple(cameras)
+        self.params = params
+        self._cam = {c.name: i for i, c in enumerate(self.cameras)}
+        margin = params.coverage_margin
+        self._coverage = tuple(
+            dataclasses.replace(c, fov=max(c.fov - 2 * margin, 1e-3)) for c in self.cameras)
+        self.tracker = Tracker(params.tracker)
+        self._rng = np.random.default_rng(seed)
+        self._walls = np.zeros((0, 2, 2))
+        self._walls_stamp = NEVER
+        self._pending: dict[str, tuple[float, np.ndarray, np.ndarray, np.ndarray]] = {}
+        self.last_wall_fit: WallFit | None = None  # robot frame, for views and debugging
+        self.last_clusters: Clusters | None = None  # robot frame, all person-like clusters
+        self.last_blind_clusters = np.zeros((0, 2))  # world frame, the ones fed to the tracker
+
+    # -- inputs ---------------------------------------------------------------------
+
+    def update_cameras(self, cam_name: str, positions, velocities, confidence, tracking_ok,
+                       label_person, stamp: float, robot_pose) -> None:
+        """One ZED frame: objects (M, 3) [m] / (M, 3) [m/s] in ``cam_name``'s frame,
+        ``confidence`` (M,) [0-100], ``tracking_ok`` / ``label_person`` (M,) bool, sampled at
+        ``stamp`` [s] while the robot was at ``robot_pose`` = (x, y, θ) in odom."""
+        if cam_name not in self._cam:
+            raise ValueError(f"cam_name: unknown camera {cam_name!r}; known: {sorted(self._cam)}")
+        stamp = _stamp(stamp)
+        pose = _pose(robot_pose)
+        ext = self.cameras[self._cam[cam_name]]
+        det = detections_in_robot(ext, positions, velocities, confidence, tracking_ok,
+                                  label_person, self.params.camera)
+        xy, _ = robot_to_world(pose, det.pos[:, :2])
+        if self.params.camera_sync <= 0:
+            self.tracker.update(xy, stamp, det.std)
+            return
+        self._flush_due(stamp)
+        if cam_name in self._pending:  # that camera's next frame: its previous cycle is over
+            self._flush()
+        self._pending[cam_name] = (stamp, xy, det.std, np.maximum(det.confidence, 1e-3))
+        if len(self._pending) == len(self.cameras):
+            self._flush()
+
+    def update_lidar(self, points, stamp: float, robot_pose) -> None:
+        """One scan (M, 3) [m] in the lidar frame (at the centre of rotation), sampled at
+        ``stamp`` [s] with the robot at ``robot_pose`` = (x, y, θ): updates the walls, and
+        feeds person clusters no camera covers to the tracker."""
+        stamp = _stamp(stamp)
+        pose = _pose(robot_pose)
+        self._flush_due(stamp)
+        fit = fit_walls(points, self.params.lidar, self._rng)
+        clusters = detect_clusters(points, fit.segments, self.params.lidar)
+        self.last_wall_fit, self.last_clusters = fit, clusters
+        r = rotation_2d(pose[2])
+        self._walls = fit.segments @ r.T + np.array(pose[:2])
+        self._walls_stamp = stamp
+        blind = clusters.centres[~covered(self._coverage, clusters.centres)]
+        xy, _ = robot_to_world(pose, blind)
+        self.last_blind_clusters = xy
+        self.tracker.update(xy, stamp, self.params.lidar_std)
+
+    # -- outputs --------------------------------------------------------------------
+
+    def pedestrians(self, now: float):
+        """Tracked people at ``now`` [s]: ``(ids (N,) int, pos (N, 2) [m], vel (N, 2) [m/s],
+        stamp)``, world frame, predicted to ``now``; ``stamp`` [s] is the sample time of the
+        newest frame ingested (-inf before the first)."""
+        now = _stamp(now, "now")
+        self._flush_due(now)
+        ids, pos, vel = self.tracker.tracks(now)
+        return ids, pos, vel, (NEVER if self.tracker.stamp is None else self.tracker.stamp)
+
+    def walls(self, now: float):
+        """Walls from the newest scan: ``((K, 2, 2) world [m], stamp [s])`` (-inf before the
+        first scan). Walls do not move, so they are returned as seen; the caller judges the
+        age ``now - stamp``."""
+        _stamp(now, "now")
+        return self._walls.copy(), self._walls_stamp
+
+    # -- camera synchronization -------------------------------------------------------
+
+    def _flush_due(self, t: float) -> None:
+        if self._pending and t - min(v[0] for v in self._pending.values()) > \
+                self.params.camera_sync:
+            self._flush()
+
+    def _flush(self) -> None:
+        if not self._pending:
+            return
+        frames = list(self._pending.values())
+        self._pending = {}
+        stamps = np.array([f[0] for f in frames])
+        xy = np.concatenate([f[1] for f in frames])
+        std = np.concatenate([f[2] for f in frames])
+        conf = np.concatenate([f[3] for f in frames])
+        src = np.concatenate([np.full(len(f[1]), k) for k, f in enumerate(frames)])
+        merged = merge_duplicates(xy, conf, src, self.params.camera.merge_gate)
+        # Std of a weighted mean of independent errors: sqrt(Σ w² σ²) / Σ w.
+        var = np.bincount(merged.index, weights=(conf * std) ** 2, minlength=len(merged.pos))
+        std_m = np.sqrt(var) / np.maximum(merged.weight, 1e-12) if len(merged.pos) else std[:0]
+        self.tracker.update(merged.pos, float(stamps.mean()), std_m)
+
+
+def _stamp(value, name: str = "stamp") -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) \
+            or not math.isfinite(float(value)):
+        raise ValueError(f"{name}: expected a finite time [s], got {value!r}")
+    return float(value)
