@@ -1,0 +1,9 @@
+uint8 swa
+uint8 swb
+uint8 swc
+uint8 swd
+int8 stick_right_v
+int8 stick_right_h
+int8 stick_left_v
+int8 stick_left_h
+int8 var_a

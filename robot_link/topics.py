@@ -1,0 +1,252 @@
+"""Robot link configuration (robot.toml) and the zenoh key expression of each topic.
+
+Two key formats:
+
+- ``bridge`` (zenoh-bridge-ros2dds): the ROS topic without its leading ``/``, under an
+  optional namespace prefix: ``/cmd_vel`` -> ``cmd_vel`` or ``ns/cmd_vel``.
+- ``rmw_zenoh`` (rmw_zenoh_cpp): ``<domain>/<topic>/<dds type>/<type hash>``, e.g.
+  ``0/cmd_vel/geometry_msgs::msg::dds_::Twist_/TypeHashNotSupported`` on Humble
+  (``RIHS01_<sha256>`` on Jazzy and later). Subscriptions use ``*`` for the hash so
+  either distro matches.
+
+No zenoh import here: this module is plain data, shared by the link, the emulator
+and the console.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, Mapping
+
+from robot_link.safety import Limits, SafetyConfig
+
+DEFAULT_CONFIG = Path(__file__).with_name("robot.toml")
+KEY_FORMATS = ("bridge", "rmw_zenoh")
+ZENOH_MODES = ("client", "peer", "router")
+_TOPIC_RE = re.compile(r"^/?[A-Za-z_~][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")
+_NS_RE = re.compile(r"^/?([A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*)?/?$")
+
+
+@dataclass(frozen=True)
+class ZenohSettings:
+    mode: str = "client"
+    connect: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+    listen: tuple[str, ...] = ()
+    multicast_scouting: bool = False
+    config_file: str = ""
+
+    def __post_init__(self) -> None:
+        if self.mode not in ZENOH_MODES:
+            raise ValueError(f"zenoh.mode: expected one of {ZENOH_MODES}, got {self.mode!r}")
+        for name in ("connect", "listen"):
+            for ep in getattr(self, name):
+                if not isinstance(ep, str) or "/" not in ep:
+                    raise ValueError(f"zenoh.{name}: endpoint {ep!r} is not '<proto>/<address>'")
+        if self.mode == "client" and not self.connect and not self.multicast_scouting:
+            raise ValueError("zenoh.connect: client mode needs an endpoint (or multicast_scouting)")
+
+
+@dataclass(frozen=True)
+class RosSettings:
+    key_format: str = "bridge"
+    namespace: str = ""
+    domain_id: int = 0
+    rmw_distro: str = "humble"
+
+    def __post_init__(self) -> None:
+        if self.key_format not in KEY_FORMATS:
+            raise ValueError(f"ros.key_format: expected one of {KEY_FORMATS}, got {self.key_format!r}")
+        if not _NS_RE.match(self.namespace):
+            raise ValueError(f"ros.namespace: {self.namespace!r} is not a ROS namespace")
+        if not (isinstance(self.domain_id, int) and 0 <= self.domain_id <= 232):
+            raise ValueError(f"ros.domain_id: expected an integer in [0, 232], got {self.domain_id!r}")
+
+
+@dataclass(frozen=True)
+class TopicSettings:
+    cmd_vel: str = "/cmd_vel"
+    odom: str = "/odom"
+    scout_status: str = "/scout_status"
+    lidar: str = "/livox/lidar"
+    camera_suffix: str = "/zed_node/body_trk/skeletons"
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            probe = "/cam" + value if f.name == "camera_suffix" else value
+            if not isinstance(value, str) or not _TOPIC_RE.match(probe):
+                raise ValueError(f"topics.{f.name}: {value!r} is not a valid ROS topic name")
+
+
+@dataclass(frozen=True)
+class CameraExtrinsics:
+    """A camera in base_link: origin ``x, y, z`` [m], ``yaw`` [rad] (CCW), horizontal ``fov`` [rad]."""
+
+    name: str
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+    yaw: float = 0.0
+    fov: float = math.radians(114.0)
+
+    def __post_init__(self) -> None:
+        if not re.match(r"^[A-Za-z_][A-Za-z0-9_]*$", self.name):
+            raise ValueError(f"cameras.name: {self.name!r} is not a valid ROS name")
+        for n in ("x", "y", "z", "yaw", "fov"):
+            if not math.isfinite(getattr(self, n)):
+                raise ValueError(f"cameras[{self.name}].{n}: not finite")
+        if not 0.0 < self.fov < 2 * math.pi:
+            raise ValueError(f"cameras[{self.name}].fov: expected (0, 360) degrees")
+
+
+@dataclass(frozen=True)
+class LidarExtrinsics:
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.45
+    yaw: float = 0.0
+
+
+def _default_cameras() -> tuple[CameraExtrinsics, ...]:
+    return (
+        CameraExtrinsics("zed_left", 0.20, 0.06, 0.80, math.radians(33.0)),
+        CameraExtrinsics("zed_right", 0.20, -0.06, 0.80, math.radians(-33.0)),
+    )
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    """Everything robot.toml holds."""
+
+    zenoh: ZenohSettings = field(default_factory=ZenohSettings)
+    ros: RosSettings = field(default_factory=RosSettings)
+    topics: TopicSettings = field(default_factory=TopicSettings)
+    cameras: tuple[CameraExtrinsics, ...] = field(default_factory=_default_cameras)
+    lidar: LidarExtrinsics = field(default_factory=LidarExtrinsics)
+    limits: Limits = field(default_factory=Limits)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+
+    def __post_init__(self) -> None:
+        names = [c.name for c in self.cameras]
+        if len(set(names)) != len(names):
+            raise ValueError(f"cameras.name: duplicate camera names {names}")
+
+    def camera_topic(self, camera: str | CameraExtrinsics) -> str:
+        name = camera if isinstance(camera, str) else camera.name
+        return f"/{name}{self.topics.camera_suffix}"
+
+    def with_zenoh(self, **changes: Any) -> "LinkConfig":
+        """Copy with some zenoh settings replaced (e.g. ``mode="peer", listen=(...)``)."""
+        return replace(self, zenoh=replace(self.zenoh, **changes))
+
+    def with_ros(self, **changes: Any) -> "LinkConfig":
+        return replace(self, ros=replace(self.ros, **changes))
+
+
+# ---------------------------------------------------------------- loading
+
+def _section(data: Mapping[str, Any], name: str, cls, rename: Mapping[str, str] | None = None, **kw):
+    raw = dict(data.get(name, {}))
+    if not isinstance(raw, dict):
+        raise ValueError(f"{name}: expected a table")
+    known = {f.name for f in fields(cls)} | set(rename or {})
+    unknown = sorted(set(raw) - known)
+    if unknown:
+        raise ValueError(f"{name}.{unknown[0]}: unknown key (known: {', '.join(sorted(known))})")
+    args: dict[str, Any] = {}
+    for key, value in raw.items():
+        target = (rename or {}).get(key, key)
+        if key in (rename or {}):
+            value = math.radians(_number(value, f"{name}.{key}"))
+        elif isinstance(value, list):
+            value = tuple(value)
+        args[target] = value
+    args.update(kw)
+    try:
+        return cls(**args)
+    except TypeError as exc:
+        raise ValueError(f"{name}: {exc}") from exc
+
+
+def _number(value: Any, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{where}: expected a number, got {value!r}")
+    return float(value)
+
+
+def config_from_dict(data: Mapping[str, Any]) -> LinkConfig:
+    """LinkConfig from parsed TOML; ValueError naming the offending key."""
+    top = {"zenoh", "ros", "topics", "cameras", "lidar", "limits", "safety"}
+    unknown = sorted(set(data) - top)
+    if unknown:
+        raise ValueError(f"{unknown[0]}: unknown section (known: {', '.join(sorted(top))})")
+    cameras = _default_cameras()
+    if "cameras" in data:
+        raw = data["cameras"]
+        if not isinstance(raw, list) or not raw:
+            raise ValueError("cameras: expected a non-empty array of tables [[cameras]]")
+        cameras = tuple(
+            _section({"cameras": c}, "cameras", CameraExtrinsics, {"yaw_deg": "yaw", "fov_deg": "fov"})
+            for c in raw
+        )
+    for name in ("limits", "safety", "lidar"):
+        for key, value in dict(data.get(name, {})).items():
+            if key != "yaw_deg":
+                _number(value, f"{name}.{key}")
+    return LinkConfig(
+        zenoh=_section(data, "zenoh", ZenohSettings),
+        ros=_section(data, "ros", RosSettings),
+        topics=_section(data, "topics", TopicSettings),
+        cameras=cameras,
+        lidar=_section(data, "lidar", LidarExtrinsics, {"yaw_deg": "yaw"}),
+        limits=_section(data, "limits", Limits),
+        safety=_section(data, "safety", SafetyConfig),
+    )
+
+
+def load_config(path: str | Path | None = None) -> LinkConfig:
+    """Read robot.toml (the packaged default when ``path`` is None)."""
+    p = Path(path) if path is not None else DEFAULT_CONFIG
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ValueError(f"robot config {p}: cannot read ({exc.strerror})") from exc
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"robot config {p}: {exc}") from exc
+    return config_from_dict(data)
+
+
+# ---------------------------------------------------------------- key expressions
+
+def ros_name(topic: str, namespace: str = "") -> str:
+    """``/ns`` + ``/topic`` -> ``ns/topic`` (no leading/trailing slash)."""
+    parts = [namespace.strip("/"), topic.strip("/")]
+    return "/".join(p for p in parts if p)
+
+
+def type_hash(msgtype: str, distro: str) -> str:
+    """rmw_zenoh's type-hash chunk: Humble has none; later distros use RIHS01."""
+    if distro.lower() == "humble":
+        return "TypeHashNotSupported"
+    from robot_link.msgs import typestore  # heavy import only when needed
+
+    return typestore().hash_rihs01(msgtype)
+
+
+def key_expr(topic: str, msgtype: str, ros: RosSettings, *, subscribe: bool = False) -> str:
+    """The zenoh key expression carrying ``topic`` of type ``msgtype``."""
+    if not _TOPIC_RE.match(topic):
+        raise ValueError(f"topic: {topic!r} is not a valid ROS topic name")
+    name = ros_name(topic, ros.namespace)
+    if ros.key_format == "bridge":
+        return name
+    from robot_link.msgs import dds_type_name
+
+    hash_chunk = "*" if subscribe else type_hash(msgtype, ros.rmw_distro)
+    return f"{ros.domain_id}/{name}/{dds_type_name(msgtype)}/{hash_chunk}"

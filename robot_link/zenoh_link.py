@@ -1,0 +1,359 @@
+"""ZenohLink: the real robot (Scout Mini, two ZED 2i, Livox Mid-360) over eclipse-zenoh.
+
+Speaks ROS 2 Humble messages as CDR (robot_link.msgs) on the keys robot_link.topics
+computes, so it works against a zenoh-bridge-ros2dds router or rmw_zenoh nodes with no
+ROS install here.  Threads:
+
+- zenoh callbacks (zenoh's threads): odometry and scout_status are decoded on the spot
+  (tiny, latency-critical); camera and lidar payloads are only copied into a bounded
+  queue.  Nothing in a callback blocks or calls user code.
+- the perception worker: decodes camera/lidar payloads and feeds ``perception``.
+- the heartbeat (``safety.heartbeat_hz``, 50 Hz): re-sends the last command while it
+  is younger than ``safety.command_timeout`` and every watchdog is happy, else zero.
+  A watchdog trip therefore reaches cmd_vel within one heartbeat period.
+
+A malformed payload on any input is counted (``stats()``) and dropped; it never
+raises into zenoh or the control loop.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import math
+import threading
+import time
+import uuid
+from typing import Callable
+
+import numpy as np
+import zenoh
+from zenoh import ext as zext
+
+from nav_core.state import RobotState
+from robot_link import msgs
+from robot_link.base import Health, Observation
+from robot_link.perception_api import Perception
+from robot_link.safety import Watchdog, clamp_command
+from robot_link.topics import LinkConfig, key_expr, load_config
+
+LIDAR = "lidar"
+
+
+def zenoh_config(cfg: LinkConfig) -> zenoh.Config:
+    """A zenoh.Config from the [zenoh] settings (explicit keys override config_file)."""
+    z = cfg.zenoh
+    conf = zenoh.Config.from_file(z.config_file) if z.config_file else zenoh.Config()
+    conf.insert_json5("mode", json.dumps(z.mode))
+    conf.insert_json5("connect/endpoints", json.dumps(list(z.connect)))
+    # Always explicit: a peer with no listen list would listen on every interface.
+    conf.insert_json5("listen/endpoints", json.dumps(list(z.listen)))
+    conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(z.multicast_scouting)))
+    return conf
+
+
+def open_session(cfg: LinkConfig) -> zenoh.Session:
+    try:
+        return zenoh.open(zenoh_config(cfg))
+    except zenoh.ZError as exc:
+        z = cfg.zenoh
+        raise ConnectionError(f"zenoh: cannot open a {z.mode} session (connect {list(z.connect)}, "
+                              f"listen {list(z.listen)}): {exc}") from exc
+
+
+def rmw_attachment(sequence_number: int, source_timestamp_ns: int, gid: bytes) -> bytes:
+    """rmw_zenoh's per-sample attachment: int64 seq, int64 timestamp [ns], 16-byte GID.
+
+    Serialized with zenoh-ext like rmw_zenoh_cpp (std::array -> LEB128 length + bytes):
+    8 + 8 + 1 + 16 = 33 bytes.
+    """
+    if len(gid) != 16:
+        raise ValueError(f"gid: expected 16 bytes, got {len(gid)}")
+    return zext.z_serialize((zext.Int64(sequence_number), zext.Int64(source_timestamp_ns), bytes(gid))).to_bytes()
+
+
+class ZenohLink:
+    """RobotLink over zenoh. ``perception`` turns camera/lidar messages into pedestrians and walls."""
+
+    def __init__(self, config: LinkConfig | None = None, *, perception: Perception,
+                 goal=(0.0, 0.0), clock: Callable[[], float] = time.monotonic) -> None:
+        self.config = cfg = config if config is not None else load_config()
+        self.perception = perception
+        self._clock = clock
+        self._goal = np.asarray(goal, dtype=float).reshape(2)
+        self._lock = threading.Lock()
+        self._pub_lock = threading.Lock()
+        self._wake = threading.Condition(self._lock)
+        self._stop = threading.Event()
+        self._closed = False
+        cams = tuple(c.name for c in cfg.cameras)
+        self._watchdog = Watchdog(cfg.safety, perception_sources=cams + (LIDAR,))
+        self._odom: tuple[msgs.OdomSample, float] | None = None
+        self._battery: float | None = None
+        self._cmd = (0.0, 0.0, -math.inf)  # v, omega, monotonic time of command()
+        self._last_pub = (math.nan, math.nan, -math.inf)
+        self._queue: collections.deque = collections.deque(maxlen=4 * (len(cams) + 1))
+        topics = ["odom", "scout_status", LIDAR, *cams]
+        self._received = dict.fromkeys(topics, 0)
+        self._rejected = dict.fromkeys(topics, 0)
+        self._last_error: dict[str, str] = {}
+        self._dropped = 0
+        self._published = 0
+        self._seq = 0
+        self._gid = uuid.uuid4().bytes
+        self._transports: set[str] = set()
+
+        self._session = open_session(cfg)
+        ros, t = cfg.ros, cfg.topics
+        try:
+            self._events = self._session.info.declare_transport_events_listener(self._on_transport, history=True)
+            self._cmd_key = key_expr(t.cmd_vel, msgs.TWIST, ros)
+            self._pub = self._session.declare_publisher(self._cmd_key, express=True, priority=zenoh.Priority.REAL_TIME)
+
+            def sub(topic, msgtype, callback):
+                return self._session.declare_subscriber(key_expr(topic, msgtype, ros, subscribe=True), callback)
+
+            self._subs = [
+                sub(t.odom, msgs.ODOMETRY, self._on_odom),
+                sub(t.scout_status, msgs.SCOUT_STATUS, self._on_status),
+                sub(t.lidar, msgs.POINTCLOUD2, self._enqueue(LIDAR)),
+                *(sub(cfg.camera_topic(c), msgs.OBJECTS_STAMPED, self._enqueue(c)) for c in cams),
+            ]
+        except Exception:
+            self._session.close()
+            raise
+        self._threads = [threading.Thread(target=self._heartbeat, name="zenoh-link-heartbeat", daemon=True),
+                         threading.Thread(target=self._worker, name="zenoh-link-perception", daemon=True)]
+        for th in self._threads:
+            th.start()
+
+    # ------------------------------------------------------------------ zenoh callbacks
+    def _on_transport(self, event) -> None:
+        zid = str(event.transport.zid)
+        with self._lock:
+            if event.kind == zenoh.SampleKind.PUT:
+                self._transports.add(zid)
+            else:
+                self._transports.discard(zid)
+
+    def _reject(self, topic: str, exc: Exception) -> None:
+        with self._lock:
+            self._rejected[topic] += 1
+            self._last_error[topic] = str(exc)[:300]
+
+    def _on_odom(self, sample) -> None:
+        now = self._clock()
+        try:
+            odom = msgs.decode_odometry(sample.payload.to_bytes())
+        except msgs.MessageError as exc:
+            self._reject("odom", exc)
+            return
+        with self._lock:
+            self._received["odom"] += 1
+            self._odom = (odom, now)
+            self._watchdog.odom_received(now)
+
+    def _on_status(self, sample) -> None:
+        try:
+            status = msgs.decode_scout_status(sample.payload.to_bytes())
+        except msgs.MessageError as exc:
+            self._reject("scout_status", exc)
+            return
+        with self._lock:
+            self._received["scout_status"] += 1
+            self._battery = status.battery_voltage
+            self._watchdog.base_status(status.vehicle_state)
+            tripped = not self._watchdog.state(self._clock()).ok
+        if tripped:
+            self._publish_gated()
+
+    def _enqueue(self, source: str):
+        def callback(sample) -> None:
+            item = (source, sample.payload.to_bytes(), self._clock())
+            with self._lock:
+                if len(self._queue) == self._queue.maxlen:
+                    self._dropped += 1
+                self._queue.append(item)
+                self._wake.notify()
+        return callback
+
+    # ------------------------------------------------------------------ worker
+    def _worker(self) -> None:
+        while not self._stop.is_set():
+            with self._lock:
+                while not self._queue and not self._stop.is_set():
+                    self._wake.wait(0.1)
+                if self._stop.is_set():
+                    return
+                source, payload, arrived = self._queue.popleft()
+                odom = self._odom
+            try:
+                data = msgs.decode_pointcloud(payload) if source == LIDAR else msgs.decode_objects(payload)
+            except msgs.MessageError as exc:
+                self._reject(source, exc)
+                continue
+            if odom is None:
+                continue  # no pose to place the detections with yet (odom watchdog already stops us)
+            pose = np.array([odom[0].x, odom[0].y, odom[0].theta])
+            try:
+                if hasattr(self.perception, "update_odometry"):
+                    self.perception.update_odometry(pose, odom[1])
+                if source == LIDAR:
+                    self.perception.update_lidar(data.points, arrived)
+                else:
+                    self.perception.update_cameras(source, data, arrived, pose)
+            except Exception as exc:  # a perception bug must stop the robot, not the link
+                with self._lock:
+                    self._watchdog.set_fault("perception", f"perception error ({type(exc).__name__}: {exc})"[:200])
+                continue
+            with self._lock:
+                self._received[source] += 1
+                self._watchdog.set_fault("perception", None)
+                self._watchdog.perception_received(source, arrived)
+
+    # ------------------------------------------------------------------ command path
+    def _link_up_locked(self) -> bool:
+        return not self._closed and not self._session.is_closed() and bool(self._transports)
+
+    def _target_locked(self, now: float) -> tuple[float, float]:
+        self._watchdog.set_link_up(self._link_up_locked())
+        v, omega, t_cmd = self._cmd
+        if now - t_cmd > self.config.safety.command_timeout:
+            return 0.0, 0.0
+        return self._watchdog.gate(v, omega, self.config.limits, now)
+
+    def _publish(self, v: float, omega: float, now: float) -> None:
+        payload = msgs.encode_twist(v, omega)
+        with self._pub_lock:
+            if self._session.is_closed():
+                return
+            kwargs = {}
+            if self.config.ros.key_format == "rmw_zenoh":
+                self._seq += 1
+                kwargs["attachment"] = rmw_attachment(self._seq, time.time_ns(), self._gid)
+            try:
+                self._pub.put(payload, **kwargs)
+            except zenoh.ZError:
+                return  # session went away under us; link_up already says so
+        with self._lock:
+            self._published += 1
+            self._last_pub = (v, omega, now)
+
+    def _publish_gated(self) -> None:
+        now = self._clock()
+        with self._lock:
+            v, omega = self._target_locked(now)
+        self._publish(v, omega, now)
+
+    def _heartbeat(self) -> None:
+        period = 1.0 / self.config.safety.heartbeat_hz
+        next_t = self._clock()
+        while not self._stop.is_set():
+            now = self._clock()
+            with self._lock:
+                target = self._target_locked(now)
+                last_v, last_w, last_t = self._last_pub
+                due = now - last_t >= 0.9 * period or (target == (0.0, 0.0) and (last_v, last_w) != target)
+            if due:
+                self._publish(*target, now)
+            next_t += period
+            self._stop.wait(max(0.0, next_t - self._clock()))
+            if self._clock() - next_t > period:
+                next_t = self._clock()  # fell behind (suspended?): do not burst
+
+    # ------------------------------------------------------------------ RobotLink
+    def command(self, v: float, omega: float) -> None:
+        """Clamp, remember for the heartbeat, and publish now (zero while a watchdog is tripped)."""
+        now = self._clock()
+        v, omega = clamp_command(v, omega, self.config.limits)
+        with self._lock:
+            self._cmd = (v, omega, now)
+            target = self._target_locked(now)
+        self._publish(*target, now)
+
+    def stop(self) -> None:
+        now = self._clock()
+        with self._lock:
+            self._cmd = (0.0, 0.0, now)
+        self._publish(0.0, 0.0, now)
+
+    def estop(self, reason: str = "console") -> None:
+        """Latch an E-STOP and send zero now."""
+        with self._lock:
+            self._watchdog.estop(reason)
+            self._cmd = (0.0, 0.0, self._clock())
+        self._publish(0.0, 0.0, self._clock())
+
+    def clear_estop(self) -> bool:
+        """Release the E-STOP latch; False while the base still reports its own E-STOP."""
+        with self._lock:
+            return self._watchdog.clear_estop()
+
+    def set_goal(self, goal) -> None:
+        with self._lock:
+            self._goal = np.asarray(goal, dtype=float).reshape(2)
+
+    def observe(self) -> Observation:
+        now = self._clock()
+        with self._lock:
+            odom, goal = self._odom, self._goal.copy()
+        if odom is None:
+            robot, t_odom = RobotState(), -math.inf
+        else:
+            o = odom[0]
+            robot, t_odom = RobotState(x=o.x, y=o.y, theta=o.theta, v=o.v, omega=o.omega), odom[1]
+        try:
+            ids, pos, vel, t_peds = self.perception.pedestrians(now)
+            walls, t_walls = self.perception.walls(now)
+            fault = None
+        except Exception as exc:
+            ids, pos, vel, t_peds = np.zeros(0, dtype=np.int64), np.zeros((0, 2)), np.zeros((0, 2)), -math.inf
+            walls, t_walls = np.zeros((0, 2, 2)), -math.inf
+            fault = f"perception error ({type(exc).__name__}: {exc})"[:200]
+        if fault is not None:
+            with self._lock:
+                self._watchdog.set_fault("perception", fault)
+        return Observation(
+            t=now, robot=robot, ped_pos=np.asarray(pos, dtype=float).reshape(-1, 2),
+            ped_vel=np.asarray(vel, dtype=float).reshape(-1, 2), ped_ids=np.asarray(ids).reshape(-1),
+            walls=np.asarray(walls, dtype=float).reshape(-1, 2, 2), goal=goal,
+            stamp_odom=t_odom, stamp_peds=float(t_peds), stamp_walls=float(t_walls),
+        )
+
+    def health(self) -> Health:
+        now = self._clock()
+        with self._lock:
+            self._watchdog.set_link_up(self._link_up_locked())
+            s = self._watchdog.state(now)
+            battery = self._battery
+        return Health(ok=s.ok, link_up=s.link_up, estop=s.estop, odom_age=s.odom_age,
+                      perception_age=s.perception_age, reasons=s.reasons, battery_voltage=battery)
+
+    def stats(self) -> dict:
+        """Counters: received/rejected per input, dropped queue items, published commands."""
+        with self._lock:
+            return {"received": dict(self._received), "rejected": dict(self._rejected),
+                    "last_error": dict(self._last_error), "dropped": self._dropped,
+                    "published": self._published, "last_command": self._last_pub[:2],
+                    "last_publish_t": self._last_pub[2], "cmd_key": self._cmd_key}
+
+    def close(self) -> None:
+        """Send zero, stop the threads and close the session (idempotent)."""
+        if self._closed:
+            return
+        self._stop.set()
+        with self._lock:
+            self._wake.notify_all()
+        for th in self._threads:
+            th.join(timeout=2.0)
+        for _ in range(3):
+            self._publish(0.0, 0.0, self._clock())
+        with self._lock:
+            self._closed = True
+        self._session.close()
+
+    def __enter__(self) -> "ZenohLink":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

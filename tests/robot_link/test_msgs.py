@@ -1,0 +1,367 @@
+"""CDR encodings of every message the link speaks, checked against hand-built bytes.
+
+The expected bytes are written here with struct and a 10-line CDR writer (XCDR1 little
+endian: each primitive aligned to its size, counted from the end of the 4-byte
+encapsulation header), independent of rosbags.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from robot_link import msgs
+from robot_link.msgs import MessageError
+
+HDR = b"\x00\x01\x00\x00"
+
+
+class Cdr:
+    """Minimal little-endian CDR writer for expected byte strings."""
+
+    def __init__(self) -> None:
+        self.buf = bytearray()
+
+    def _align(self, n: int) -> None:
+        self.buf += b"\x00" * (-len(self.buf) % n)
+
+    def put(self, fmt: str, *values) -> "Cdr":
+        size = struct.calcsize("<" + fmt[0])
+        for v in values:
+            self._align(size)
+            self.buf += struct.pack("<" + fmt, v)
+        return self
+
+    def string(self, s: str) -> "Cdr":
+        raw = s.encode() + b"\x00"
+        self.put("I", len(raw))
+        self.buf += raw
+        return self
+
+    def done(self) -> bytes:
+        return HDR + bytes(self.buf)
+
+
+# ------------------------------------------------------------------ Twist
+
+def test_twist_bytes_are_header_plus_six_little_endian_doubles():
+    expected = HDR + struct.pack("<6d", 1.25, 0.0, 0.0, 0.0, 0.0, -0.5)
+    assert msgs.encode_twist(1.25, -0.5) == expected
+    assert len(expected) == 52
+
+
+def test_twist_decodes_hand_built_bytes_and_ignores_other_axes():
+    payload = HDR + struct.pack("<6d", 0.8, 0.1, 0.2, 0.3, 0.4, 1.1)
+    assert msgs.decode_twist(payload) == (0.8, 1.1)
+
+
+@given(st.floats(allow_nan=False, allow_infinity=False), st.floats(allow_nan=False, allow_infinity=False))
+def test_twist_round_trip_is_exact(v, omega):
+    assert msgs.decode_twist(msgs.encode_twist(v, omega)) == (v, omega)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_twist_with_non_finite_component_is_rejected(bad):
+    payload = HDR + struct.pack("<6d", bad, 0, 0, 0, 0, 0)
+    with pytest.raises(MessageError, match="linear.x"):
+        msgs.decode_twist(payload)
+
+
+# ------------------------------------------------------------------ Odometry
+
+def odom_bytes(sec, nsec, frame, child, x, y, qz, qw, v, w) -> bytes:
+    c = Cdr().put("i", sec).put("I", nsec).string(frame).string(child)
+    c.put("d", x, y, 0.0, 0.0, 0.0, qz, qw).put("d", *([0.0] * 36))
+    c.put("d", v, 0.0, 0.0, 0.0, 0.0, w).put("d", *([0.0] * 36))
+    return c.done()
+
+
+def test_odometry_layout_matches_hand_built_cdr():
+    theta = 0.75
+    sample = msgs.OdomSample(stamp=1700000000.25, x=1.5, y=-2.0, theta=theta, v=0.4, omega=-0.1)
+    expected = odom_bytes(1700000000, 250_000_000, "odom", "base_link", 1.5, -2.0,
+                          math.sin(theta / 2), math.cos(theta / 2), 0.4, -0.1)
+    got = msgs.encode_odometry(sample)
+    assert got == expected
+    # Header: sec at 4, nanosec at 8, frame_id length (incl. NUL) at 12, chars at 16.
+    assert struct.unpack_from("<iII", got, 4) == (1700000000, 250_000_000, 5)
+    assert got[16:21] == b"odom\x00"
+    # child_frame_id realigned to 4 (offset 24 after the header's 4 bytes), pose to 8.
+    assert struct.unpack_from("<I", got, 4 + 20)[0] == len("base_link") + 1
+    assert struct.unpack_from("<d", got, 4 + 40)[0] == 1.5
+
+
+def test_odometry_decode_of_hand_built_bytes():
+    # A 90° yaw, from a quaternion built by hand, in a frame named by the driver.
+    payload = odom_bytes(12, 500, "odom", "base_footprint", 3.0, 4.0, math.sqrt(0.5), math.sqrt(0.5), 1.0, 0.5)
+    o = msgs.decode_odometry(payload)
+    assert (o.x, o.y, o.v, o.omega) == (3.0, 4.0, 1.0, 0.5)
+    assert o.theta == pytest.approx(math.pi / 2, abs=1e-12)
+    assert o.stamp == pytest.approx(12 + 500e-9, abs=1e-12)
+    assert (o.frame_id, o.child_frame_id) == ("odom", "base_footprint")
+
+
+@given(st.floats(-math.pi, math.pi, exclude_min=True))
+def test_odometry_yaw_round_trip(theta):
+    o = msgs.decode_odometry(msgs.encode_odometry(msgs.OdomSample(0.0, 0.0, 0.0, theta, 0.0, 0.0)))
+    assert math.isclose(o.theta, theta, abs_tol=1e-9) or math.isclose(abs(o.theta), math.pi, abs_tol=1e-9)
+    assert -math.pi < o.theta <= math.pi
+
+
+def test_yaw_from_quaternion_against_rotation_matrix():
+    rng = np.random.default_rng(3)
+    for q in rng.normal(size=(200, 4)):
+        x, y, z, w = q / np.linalg.norm(q)
+        # First column of the rotation matrix; yaw = atan2(R10, R00).
+        r00 = 1 - 2 * (y * y + z * z)
+        r10 = 2 * (x * y + w * z)
+        assert msgs.yaw_from_quaternion(x, y, z, w) == pytest.approx(math.atan2(r10, r00), abs=1e-12)
+
+
+def test_odometry_rejects_non_unit_quaternion_and_nan():
+    with pytest.raises(MessageError, match="unit quaternion"):
+        msgs.decode_odometry(odom_bytes(0, 0, "odom", "base_link", 0, 0, 0.0, 0.0, 0, 0))
+    with pytest.raises(MessageError, match="pose.position.x"):
+        msgs.decode_odometry(odom_bytes(0, 0, "odom", "base_link", math.nan, 0, 0.0, 1.0, 0, 0))
+
+
+# ------------------------------------------------------------------ ScoutStatus
+
+def scout_status_bytes(sec, nsec, lin, ang, state, mode, err, batt) -> bytes:
+    c = Cdr().put("i", sec).put("I", nsec).string("base_link")
+    c.put("d", lin, ang).put("B", state, mode).put("H", err).put("d", batt)
+    for i in range(4):  # ScoutActuatorState
+        c.put("B", i).put("h", 0).put("d", 0.0).put("i", 0).put("f", 0.0, 0.0).put("b", 0).put("B", 0)
+    c.put("?", False).put("B", 0, 0).put("B", 0, 0)  # light_control_enabled, front/rear light state
+    return c.done()
+
+
+def test_scout_status_layout_matches_hand_built_cdr():
+    s = msgs.ScoutStatusSample(stamp=3.5, vehicle_state=1, control_mode=1, error_code=0x0102,
+                               battery_voltage=25.2, linear_velocity=0.3, angular_velocity=-0.2)
+    assert msgs.encode_scout_status(s) == scout_status_bytes(3, 500_000_000, 0.3, -0.2, 1, 1, 0x0102, 25.2)
+
+
+def test_scout_status_decode_and_estop_flag():
+    for state, estop in ((0, False), (1, True), (2, False)):
+        s = msgs.decode_scout_status(scout_status_bytes(1, 0, 0.0, 0.0, state, 1, 0, 24.0))
+        assert (s.vehicle_state, s.estop, s.battery_voltage) == (state, estop, 24.0)
+
+
+def test_scout_msgs_fields_match_agilex_scout_ros2():
+    # Field order and types of the generated C structs of agilex scout_ros2 (scout_msgs).
+    expected = {
+        "ScoutStatus": [("header", "std_msgs/msg/Header"), ("linear_velocity", "float64"),
+                        ("angular_velocity", "float64"), ("vehicle_state", "uint8"), ("control_mode", "uint8"),
+                        ("error_code", "uint16"), ("battery_voltage", "float64"),
+                        ("actuator_states", "scout_msgs/msg/ScoutActuatorState[4]"),
+                        ("light_control_enabled", "bool"), ("front_light_state", "scout_msgs/msg/ScoutLightState"),
+                        ("rear_light_state", "scout_msgs/msg/ScoutLightState")],
+        "ScoutActuatorState": [("motor_id", "uint8"), ("rpm", "int16"), ("current", "float64"),
+                               ("pulse_count", "int32"), ("driver_voltage", "float32"),
+                               ("driver_temperature", "float32"), ("motor_temperature", "int8"),
+                               ("driver_state", "uint8")],
+        "ScoutLightState": [("mode", "uint8"), ("custom_value", "uint8")],
+        "ScoutLightCmd": [("cmd_ctrl_allowed", "bool"), ("front_mode", "uint8"), ("front_custom_value", "uint8"),
+                          ("rear_mode", "uint8"), ("rear_custom_value", "uint8")],
+    }
+    store = msgs.typestore()
+    for name, fields in expected.items():
+        _, defs = store.fielddefs[f"scout_msgs/msg/{name}"]
+        assert [(n, _typename(d)) for n, d in defs] == fields, name
+    consts = store.fielddefs["scout_msgs/msg/ScoutLightCmd"][0]
+    assert [(n, v) for n, _, v in consts] == [("LIGHT_CONST_OFF", 0), ("LIGHT_CONST_ON", 1),
+                                              ("LIGHT_BREATH", 2), ("LIGHT_CUSTOM", 3)]
+
+
+def _typename(desc) -> str:
+    kind, spec = desc
+    if kind.name == "BASE":
+        return spec[0]
+    if kind.name == "NAME":
+        return spec
+    inner, n = spec
+    return f"{_typename(inner)}[{n}]"
+
+
+# ------------------------------------------------------------------ zed_msgs
+
+# RIHS01 type hashes in the ZED ROS 2 wrapper's generated code (zed_msgs, rosidl
+# *__description.c): the hash covers every field name/type, nested types included.
+ZED_RIHS01 = {
+    "ObjectsStamped": "0945160ef044aa44b86c8b0e5ae4ed5a8823259eafb37d67e9809efd589d3952",
+    "Object": "a15af0066dadda824844d9896ebb9d33c87a0726ca174acdbae4bcec57a1ab03",
+    "BoundingBox2Df": "56348cd41a63a681523319519a2d7a0241c396e1ef8fec8241fb17a4c21293d9",
+    "BoundingBox2Di": "14d9bb2ef42edfe45329d160bf82909d2db812f20e71e114b408a3647b2c9d70",
+    "BoundingBox3D": "e1d7aad1e5f11bc985b8e53d906ee42e831465cf093f5f1d3ed64419a4eb03ed",
+    "Keypoint2Df": "f3cde2acac575a10c3841e2d98ba51cd096048d09bf7240f71356a720ecfc037",
+    "Keypoint2Di": "9640ce7b2547a1382a21b8cc0cda8600e19b041fca43d8128cbc24e32cc80982",
+    "Keypoint3D": "838f35f5ca296ba0be86867a759b9d6449e55ed6ec3eaa7d2f7a261103c23fd1",
+    "Skeleton2D": "8231da5f0a74d2690c5095ed5b913e3a5779e32856d5737ed8e3d027c32cb36a",
+    "Skeleton3D": "e762798d067f7d681fdee259aa75e28f0fc6eb36dad13e4eddec89c7d8bd6b54",
+}
+
+
+@pytest.mark.parametrize("name", sorted(ZED_RIHS01))
+def test_zed_msgs_definitions_hash_like_the_zed_wrapper(name):
+    assert msgs.typestore().hash_rihs01(f"zed_msgs/msg/{name}") == "RIHS01_" + ZED_RIHS01[name]
+
+
+def test_standard_types_hash_like_ros():
+    # Published RIHS01 of geometry_msgs/msg/Twist (rosidl, Iron+).
+    assert msgs.typestore().hash_rihs01(msgs.TWIST) == \
+        "RIHS01_9c45bf16fe0983d80e3cfe750d6835843d265a9a6c46bd2e609fcddde6fb8d2a"
+
+
+def test_every_custom_msg_file_is_registered():
+    names = msgs.custom_types()
+    assert set(f"zed_msgs/msg/{n}" for n in ZED_RIHS01) <= set(names)
+    assert "scout_msgs/msg/ScoutStatus" in names
+    for n in names:
+        assert n in msgs.typestore().types
+
+
+def _objects(n=3):
+    rng = np.random.default_rng(7)
+    kps = rng.normal(size=(n, 70, 3))
+    kps[0, 5:] = np.nan  # the SDK leaves undetected joints NaN
+    return msgs.make_camera_objects(
+        12.5, "zed_left_left_camera_frame", rng.normal(size=(n, 3)) * 3, velocity=rng.normal(size=(n, 3)),
+        label_id=[4, 9, 17][:n], confidence=[90.0, 55.5, 99.0][:n], tracking_state=[1, 2, 1][:n],
+        dimensions=np.tile([0.6, 1.8, 0.4], (n, 1)), keypoints=kps)
+
+
+def test_objects_stamped_round_trip():
+    src = _objects()
+    got = msgs.decode_objects(msgs.encode_objects(src))
+    assert got.stamp == 12.5 and got.frame_id == src.frame_id and len(got) == 3
+    np.testing.assert_array_equal(got.label_id, [4, 9, 17])
+    np.testing.assert_array_equal(got.tracking_state, [1, 2, 1])
+    assert got.label == ("Person",) * 3
+    # float32 on the wire
+    np.testing.assert_array_equal(got.position, src.position.astype(np.float32))
+    np.testing.assert_array_equal(got.velocity, src.velocity.astype(np.float32))
+    np.testing.assert_array_equal(got.confidence, np.float32([90.0, 55.5, 99.0]))
+    np.testing.assert_array_equal(got.keypoints, src.keypoints.astype(np.float32))
+
+
+def test_objects_stamped_empty_and_layout_prefix():
+    payload = msgs.encode_objects(msgs.make_camera_objects(2.0, "cam", np.zeros((0, 3))))
+    # Header then an empty sequence: the whole message is the header plus a zero count.
+    assert payload == Cdr().put("i", 2).put("I", 0).string("cam").put("I", 0).done()
+    assert len(msgs.decode_objects(payload)) == 0
+
+
+def test_objects_stamped_first_object_layout():
+    payload = msgs.encode_objects(msgs.make_camera_objects(0.0, "c", [[1.0, 2.0, 3.0]], label_id=[42]))
+    # header(8) + "c\0" string(4+2) -> count at 16 (aligned), then Object: label string.
+    off = 4 + 16
+    assert struct.unpack_from("<I", payload, off)[0] == 1
+    assert struct.unpack_from("<I", payload, off + 4)[0] == len("Person") + 1
+    assert payload[off + 8: off + 15] == b"Person\x00"
+    assert struct.unpack_from("<h", payload, off + 16)[0] == 42  # int16 label_id, aligned to 2
+
+
+def test_objects_with_nan_position_rejected():
+    bad = msgs.make_camera_objects(0.0, "c", [[math.nan, 0.0, 0.0]])
+    with pytest.raises(MessageError, match="position"):
+        msgs.decode_objects(msgs.encode_objects(bad))
+
+
+# ------------------------------------------------------------------ PointCloud2
+
+def test_livox_pointcloud_layout():
+    pts = np.array([[1.0, 2.0, 3.0], [-4.5, 0.25, 0.0]])
+    payload = msgs.encode_pointcloud(1.0, "livox_frame", pts, intensity=[10, 20], tag=[0, 16], line=[1, 3],
+                                     timestamp=[1.5, 2.5])
+    msg = msgs.decode(payload, msgs.POINTCLOUD2)
+    assert [(f.name, f.offset, f.datatype, f.count) for f in msg.fields] == [
+        ("x", 0, 7, 1), ("y", 4, 7, 1), ("z", 8, 7, 1), ("intensity", 12, 7, 1),
+        ("tag", 16, 2, 1), ("line", 17, 2, 1), ("timestamp", 18, 8, 1)]
+    assert (msg.height, msg.width, msg.point_step, msg.row_step) == (1, 2, 26, 52)
+    expected = struct.pack("<4f2Bd", 1, 2, 3, 10, 0, 1, 1.5) + struct.pack("<4f2Bd", -4.5, 0.25, 0, 20, 16, 3, 2.5)
+    assert bytes(msg.data) == expected
+    np.testing.assert_array_equal(msgs.decode_pointcloud(payload).points, pts)
+
+
+def _cloud(points_bytes: bytes, height, width, step, row_step, fields, bigendian=False) -> bytes:
+    pf = msgs.T("sensor_msgs/msg/PointField")
+    return msgs.encode_any(
+        msgs.POINTCLOUD2, header=msgs.header(0.0, "f"), height=height, width=width,
+        fields=[pf(name=n, offset=o, datatype=d, count=1) for n, o, d in fields], is_bigendian=bigendian,
+        point_step=step, row_step=row_step, data=np.frombuffer(points_bytes, dtype=np.uint8), is_dense=False)
+
+
+def test_pointcloud_other_layouts_decode():
+    # 2 x 2 organised cloud, float64 xyz in a different order, 4 padding bytes per row, one NaN point.
+    rows = []
+    pts = [[1, 2, 3], [4, 5, 6], [7, 8, 9], [math.nan, 0, 0]]
+    for r in range(2):
+        row = b"".join(struct.pack("<ddd", p[2], p[0], p[1]) for p in pts[2 * r: 2 * r + 2])
+        rows.append(row + b"\xee" * 4)
+    payload = _cloud(b"".join(rows), 2, 2, 24, 52, [("z", 0, 8), ("x", 8, 8), ("y", 16, 8)])
+    np.testing.assert_array_equal(msgs.decode_pointcloud(payload).points, [[1, 2, 3], [4, 5, 6], [7, 8, 9]])
+    big = _cloud(struct.pack(">fff", 1.5, -2.0, 0.5), 1, 1, 12, 12, [("x", 0, 7), ("y", 4, 7), ("z", 8, 7)], True)
+    np.testing.assert_array_equal(msgs.decode_pointcloud(big).points, [[1.5, -2.0, 0.5]])
+
+
+def test_pointcloud_inconsistent_sizes_rejected():
+    xyz = [("x", 0, 7), ("y", 4, 7), ("z", 8, 7)]
+    with pytest.raises(MessageError, match="data"):
+        msgs.decode_pointcloud(_cloud(b"\x00" * 12, 1, 2, 12, 24, xyz))
+    with pytest.raises(MessageError, match="z"):
+        msgs.decode_pointcloud(_cloud(b"\x00" * 12, 1, 1, 12, 12, xyz[:2]))
+    with pytest.raises(MessageError, match="offset"):
+        msgs.decode_pointcloud(_cloud(b"\x00" * 12, 1, 1, 12, 12, [("x", 0, 7), ("y", 4, 7), ("z", 10, 7)]))
+
+
+# ------------------------------------------------------------------ malformed payloads
+
+DECODERS = {
+    "twist": (msgs.decode_twist, msgs.encode_twist(1.0, 0.5)),
+    "odom": (msgs.decode_odometry, msgs.encode_odometry(msgs.OdomSample(1.0, 1, 2, 0.5, 0.1, 0.2))),
+    "status": (msgs.decode_scout_status, msgs.encode_scout_status(
+        msgs.ScoutStatusSample(1.0, 0, 1, 0, 24.0, 0.0, 0.0))),
+    "objects": (msgs.decode_objects, msgs.encode_objects(_objects(2))),
+    "cloud": (msgs.decode_pointcloud, msgs.encode_pointcloud(1.0, "l", np.ones((5, 3)))),
+}
+
+
+@pytest.mark.parametrize("name", sorted(DECODERS))
+def test_malformed_variants_raise_message_error(name):
+    decode, good = DECODERS[name]
+    decode(good)  # the valid one passes
+    variants = [b"", b"\x00\x01", HDR, b"\x00\x00\x00\x00" + good[4:],  # big-endian header
+                good[: len(good) // 2], good[:-5], good + b"\x00" * 16, b"\xff" * len(good)]
+    for bad in variants:
+        with pytest.raises(MessageError):
+            decode(bad)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.sampled_from(sorted(DECODERS)), st.binary(max_size=600), st.integers(0, 700))
+def test_random_corruption_never_raises_anything_but_message_error(name, noise, cut):
+    decode, good = DECODERS[name]
+    corrupted = HDR + bytes(a ^ b for a, b in zip(good[4:], noise + bytes(len(good))))[:cut]
+    try:
+        decode(corrupted)
+    except MessageError:
+        pass
+
+
+def test_stamp_conversion_carries_nanoseconds():
+    s = msgs.sec_to_stamp(1.9999999999)
+    assert (s.sec, s.nanosec) == (2, 0)
+    s = msgs.sec_to_stamp(-0.25)
+    assert (s.sec, s.nanosec) == (-1, 750_000_000)
+    with pytest.raises(ValueError, match="stamp"):
+        msgs.sec_to_stamp(math.nan)
+
+
+def test_dds_type_name():
+    assert msgs.dds_type_name("geometry_msgs/msg/Twist") == "geometry_msgs::msg::dds_::Twist_"
