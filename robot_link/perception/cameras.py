@@ -89,7 +89,7 @@ class CameraParams:
     min_confidence: float = 40.0
     merge_gate: float = 0.5
     meas_std0: float = 0.05
-    meas_std_per_m: float = 0.02
+    meas_std_per_m: float = 0.015
 
     def __post_init__(self) -> None:
         for field in ("min_confidence", "merge_gate", "meas_std0", "meas_std_per_m"):

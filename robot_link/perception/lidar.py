@@ -32,8 +32,10 @@ class LidarParams:
     hypotheses per line, ``inlier_dist`` [m], at most ``max_lines`` lines of at least
     ``min_inliers`` thinned points; a line's inliers split into segments at gaps wider than
     ``max_gap`` [m], segments shorter than ``min_length`` [m] dropped. Clusters: body band
-    ``body_z_min``..``body_z_max``, points within ``wall_margin`` [m] of a wall or inside
-    ``robot_radius`` [m] (the robot's own body) ignored, occupancy grid of ``cell`` [m] with
+    ``body_z_min``..``body_z_max`` within ``cluster_max_range`` [m]; points within
+    ``wall_margin`` [m] of a wall (each segment extended by ``wall_extend`` [m] at both ends:
+    the band above heads sees a wall less far than body height does) or inside
+    ``robot_radius`` [m] (the robot's own body) ignored; occupancy grid of ``cell`` [m] with
     8-connectivity; a person has ``cluster_min_points`` points, a footprint extent in
     ``cluster_min_size``..``cluster_max_size`` [m] and its top above ``cluster_min_top``;
     ``body_radius`` [m] moves the centroid of the visible (near) surface back to the body
@@ -56,6 +58,8 @@ class LidarParams:
     body_z_min: float = 0.3
     body_z_max: float = 1.8
     wall_margin: float = 0.2
+    wall_extend: float = 1.0
+    cluster_max_range: float = 8.0
     robot_radius: float = 0.45
     cell: float = 0.1
     cluster_min_points: int = 6
@@ -265,11 +269,15 @@ def detect_clusters(points, walls=None, params: LidarParams = LidarParams()) -> 
     zf = p[:, 2] + params.lidar_height
     rng = np.hypot(p[:, 0], p[:, 1])
     keep = (zf >= params.body_z_min) & (zf <= params.body_z_max) \
-        & (rng >= params.robot_radius) & (rng <= params.max_range)
+        & (rng >= params.robot_radius) & (rng <= params.cluster_max_range)
     xy, zf = p[keep, :2], zf[keep]
     if walls is not None and len(xy):
         seg = np.asarray(walls, dtype=float).reshape(-1, 2, 2)
         if len(seg):
+            ab = seg[:, 1] - seg[:, 0]
+            ab = ab / np.maximum(np.linalg.norm(ab, axis=1, keepdims=True), 1e-12)
+            seg = np.stack([seg[:, 0] - params.wall_extend * ab,
+                            seg[:, 1] + params.wall_extend * ab], axis=1)
             free = (point_segment_distance(xy, seg) > params.wall_margin).all(axis=1)
             xy, zf = xy[free], zf[free]
     empty = Clusters(np.zeros((0, 2)), np.zeros(0, dtype=int), np.zeros(0), np.zeros(0))

@@ -28,24 +28,26 @@ class TrackerParams:
     """Kalman-filter and track-management constants (SI units).
 
     ``accel_psd`` q [m²/s³] white-acceleration spectral density of the CV model (walking
-    people change velocity by ~1 m/s within ~1 s); ``meas_std`` [m] default detection
+    people change velocity by ~0.5-1 m/s within ~1 s; larger q tracks turns with less lag
+    but noisier velocities); ``meas_std`` [m] default detection
     position std; ``init_speed_std`` [m/s] prior std of a new track's velocity;
     ``gate_chi2`` squared Mahalanobis gate (13.8 = 99.9 % of χ²(2)) and ``gate_distance``
     [m] a hard Euclidean cap on it; ``n_birth`` detections to confirm a track;
     ``t_death`` [s] / ``t_tentative`` [s] time without a detection after which a confirmed /
-    tentative track is dropped; ``birth_exclusion`` [m] no track is born this close to an
+    tentative track is dropped (0.25 s forgives one missed
+    10 Hz frame; longer lets random clutter confirm more often); ``birth_exclusion`` [m] no track is born this close to an
     existing one (a late duplicate of a person already tracked); ``max_lag`` [s] how far
     behind the tracker's time a detection may arrive and still be used.
     """
 
-    accel_psd: float = 1.0
+    accel_psd: float = 0.5
     meas_std: float = 0.10
-    init_speed_std: float = 1.5
+    init_speed_std: float = 1.0
     gate_chi2: float = 13.8
     gate_distance: float = 1.0
     n_birth: int = 3
     t_death: float = 1.0
-    t_tentative: float = 0.35
+    t_tentative: float = 0.25
     birth_exclusion: float = 0.35
     max_lag: float = 0.25
 

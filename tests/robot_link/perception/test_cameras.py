@@ -132,7 +132,7 @@ def test_detections_in_robot_filters_and_transforms():
     c, s = math.cos(-math.radians(33)), math.sin(-math.radians(33))
     want = np.array([0.2 + c * 2.0 - s * 0.5, -0.07 + s * 2.0 + c * 0.5, 0.55])
     np.testing.assert_allclose(det.pos[0], want, atol=1e-12)
-    assert det.std[0] == pytest.approx(0.05 + 0.02 * math.hypot(2.0, 0.5))
+    assert det.std[0] == pytest.approx(0.05 + 0.015 * math.hypot(2.0, 0.5))
     with pytest.raises(ValueError, match="positions"):
         detections_in_robot(ext, np.zeros((2, 2)), None, [1, 1], [1, 1], [1, 1])
     with pytest.raises(ValueError, match="confidence"):
