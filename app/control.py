@@ -1,0 +1,446 @@
+"""The 50 Hz control loop: observe -> navigate -> command, in its own thread.
+
+One tick: ``link.observe()`` and ``link.health()``, pick the mode, compute the
+command, send it, hand a ``TickRecord`` to every sink (app/ticks.py). Modes:
+
+* ``stopped``: E-STOP latched (ours, or the robot's own, which latches ours) or
+  the link is down: zero command. A trial in progress is aborted.
+* ``trial``: a trial is running: ``nav_core.navigate`` on the observation. A
+  link fault (stale odometry/perception, link down) stops the robot and aborts
+  the trial; the trial ends by itself when the robot has passed every pedestrian
+  and is in the goal zone (``finished``, end reason ``goal``) or at the timeout
+  (``finished``, ``timeout``).
+* ``teleop``: no trial armed, deadman held and re-sent within 300 ms, link up
+  with fresh odometry: the teleop command, clamped to the teleop limits.
+* ``idle``: zero command (also while a trial is armed and during the countdown).
+
+Time: the loop ticks every ``1 / (rate_hz * time_scale)`` wall seconds; each tick
+is ``1 / rate_hz`` seconds of world time (the navigator's ``dt``). Trial time is
+the link's clock (``obs.t``) since the trial went running; the countdown is
+counted in ticks, so both follow ``time_scale``. Watchdogs (teleop silence) use
+wall time because they guard a person's hand, not the simulated world.
+
+Everything the loop reports back (a trial went running, a trial ended) goes to
+``on_event(kind, trial_id, data)`` from the loop thread; the receiver must not
+block (app/service.py queues it to a worker thread).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from app.ticks import TickRecord, TickSink, TrialInfo
+from nav_core import navigate
+from nav_core.params import Params, Variant
+from robot_link.base import Health, Observation, RobotLink
+from robot_link.safety import Deadman, Limits, clamp_command
+
+log = logging.getLogger("pedsafe.control")
+
+COUNTDOWN_S = 3.0  # the audible 3-2-1 before the pedestrian and the robot start
+
+
+@dataclass(frozen=True)
+class TrialPlan:
+    """What the loop needs to run one trial. ``timeout_s`` and ``goal_radius`` [s], [m]."""
+
+    trial_id: int
+    info: TrialInfo
+    variant: Variant
+    params: Params
+    timeout_s: float = 30.0
+    goal_radius: float = 0.5
+
+
+@dataclass
+class _Active:
+    plan: TrialPlan
+    phase: str = "armed"  # armed | countdown | running
+    countdown_left: int = 0
+    t0: float = 0.0
+    start_xy: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    ahead_seen: bool = False
+    passed: bool = False
+    elapsed: float = 0.0
+
+
+class LoopStats:
+    """Rolling tick timing over the last ``window`` ticks (period, jitter, compute) [s]."""
+
+    def __init__(self, nominal_period: float, window: int = 500) -> None:
+        self.nominal = nominal_period
+        self._period = np.full(window, np.nan)
+        self._compute = np.full(window, np.nan)
+        self._i = 0
+        self.ticks = 0
+        self.overruns = 0
+
+    def add(self, period: float, compute: float) -> None:
+        j = self._i % self._period.size
+        self._period[j] = period
+        self._compute[j] = compute
+        self._i += 1
+        self.ticks += 1
+        if compute > self.nominal:
+            self.overruns += 1
+
+    def snapshot(self) -> dict[str, Any]:
+        """Percentiles in milliseconds (None before the first tick)."""
+        p = self._period.copy()
+        c = self._compute.copy()
+        p, c = p[np.isfinite(p)], c[np.isfinite(c)]
+
+        def pct(a: np.ndarray, q: float) -> float | None:
+            return round(float(np.percentile(a, q)) * 1e3, 3) if a.size else None
+
+        return {
+            "period_p50_ms": pct(p, 50), "period_p99_ms": pct(p, 99),
+            "compute_p50_ms": pct(c, 50), "compute_p99_ms": pct(c, 99),
+            "jitter_p99_ms": pct(np.abs(p - self.nominal), 99),
+            "nominal_period_ms": round(self.nominal * 1e3, 3),
+            "ticks": self.ticks, "overruns": self.overruns,
+        }
+
+
+class ControlLoop:
+    """Owns the robot command; everything else asks it (thread-safe methods)."""
+
+    def __init__(self, link: RobotLink, sinks: Sequence[TickSink] = (), *, rate_hz: float = 50.0,
+                 time_scale: float = 1.0, limits: Limits | None = None, teleop_timeout_s: float = 0.3,
+                 on_event: Callable[[str, int, dict[str, Any]], None] | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise ValueError(f"rate_hz: must be > 0, got {rate_hz!r}")
+        if not (math.isfinite(time_scale) and time_scale > 0):
+            raise ValueError(f"time_scale: must be > 0, got {time_scale!r}")
+        self.link = link
+        self.sinks: list[TickSink] = list(sinks)
+        self.dt = 1.0 / rate_hz
+        self.time_scale = time_scale
+        self.wall_period = self.dt / time_scale
+        self.limits = limits or Limits()
+        self.on_event = on_event or (lambda kind, tid, data: None)
+        self._clock = clock
+        self._lock = threading.RLock()
+        self._estop = False
+        self._estop_reason: str | None = None
+        self._deadman = Deadman(teleop_timeout_s)
+        self._teleop_cmd = (0.0, 0.0)
+        self._active: _Active | None = None
+        self._pending: list[tuple[Callable[[], Any], threading.Event, list]] = []
+        self._last: TickRecord | None = None
+        self._last_health: Health | None = None
+        self._prev_start: float | None = None
+        self._sink_errors: dict[int, int] = {}
+        self.stats = LoopStats(self.wall_period)
+        self._thread: threading.Thread | None = None
+        self._running = threading.Event()
+
+    # ------------------------------------------------------------------ thread
+    def start(self) -> None:
+        if self._thread is not None:
+            return
+        self._running.set()
+        self._thread = threading.Thread(target=self._run, name="pedsafe-control", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._running.clear()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        self._safe_stop()
+
+    @property
+    def alive(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def _run(self) -> None:
+        deadline = time.perf_counter()
+        while self._running.is_set():
+            self.tick()
+            deadline += self.wall_period
+            delay = deadline - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -self.wall_period:
+                deadline = time.perf_counter()  # fell behind: do not try to catch up in a burst
+
+    def call_in_loop(self, fn: Callable[[], Any], timeout: float = 5.0) -> Any:
+        """Run ``fn`` on the loop thread between ticks (e.g. a world reset) and return its result."""
+        if not self.alive:
+            return fn()
+        done, box = threading.Event(), []
+        with self._lock:
+            self._pending.append((fn, done, box))
+        if not done.wait(timeout):
+            raise TimeoutError("control loop did not run the request in time")
+        if box and isinstance(box[0], BaseException):
+            raise box[0]
+        return box[0] if box else None
+
+    # ------------------------------------------------------------------ requests
+    def estop(self, reason: str = "E-STOP") -> int | None:
+        """Latch the E-STOP and stop now; returns the id of a trial that this aborted."""
+        with self._lock:
+            self._estop, self._estop_reason = True, reason
+            self._deadman.release()
+            active, self._active = self._active, None
+        self._safe_stop()
+        if active is not None:
+            self._end_sinks(active, "aborted", reason)
+        return None if active is None else active.plan.trial_id
+
+    def clear_estop(self) -> None:
+        """Unlatch. Teleop needs a fresh deadman press afterwards."""
+        with self._lock:
+            self._estop, self._estop_reason = False, None
+            self._deadman.release()
+
+    @property
+    def estop_latched(self) -> bool:
+        return self._estop
+
+    def teleop(self, v: float, omega: float, deadman: bool) -> None:
+        """One teleop message: moves the robot only while ``deadman`` keeps arriving."""
+        with self._lock:
+            if deadman and math.isfinite(v) and math.isfinite(omega) and not self._estop:
+                self._teleop_cmd = (float(v), float(omega))
+                self._deadman.hold(self._clock())
+            else:
+                self._teleop_cmd = (0.0, 0.0)
+                self._deadman.release()
+
+    def teleop_release(self) -> None:
+        self.teleop(0.0, 0.0, False)
+
+    def arm(self, plan: TrialPlan) -> None:
+        with self._lock:
+            if self._active is not None:
+                raise RuntimeError(f"trial {self._active.plan.trial_id} is {self._active.phase}")
+            self._deadman.release()
+            self._active = _Active(plan=plan)
+
+    def begin_countdown(self, trial_id: int) -> float:
+        """Start the 3-2-1; returns its length in wall seconds (scaled by ``time_scale``)."""
+        with self._lock:
+            a = self._active
+            if a is None or a.plan.trial_id != trial_id or a.phase != "armed":
+                raise RuntimeError(f"trial {trial_id} is not armed in the control loop")
+            a.phase = "countdown"
+            a.countdown_left = max(1, round(COUNTDOWN_S / self.dt))
+        return COUNTDOWN_S / self.time_scale
+
+    def cancel(self, trial_id: int, reason: str) -> str | None:
+        """Drop the trial from the loop (abort/disarm); returns the phase it was in, None if not active."""
+        with self._lock:
+            a = self._active
+            if a is None or a.plan.trial_id != trial_id:
+                return None
+            self._active = None
+        self._command(0.0, 0.0)
+        if a.phase == "running":
+            self._end_sinks(a, "aborted", reason)
+        return a.phase
+
+    def status(self) -> dict[str, Any]:
+        with self._lock:
+            a = self._active
+            rec = self._last
+            return {
+                "mode": rec.mode if rec else "idle",
+                "estop": self._estop, "estop_reason": self._estop_reason,
+                "teleop": self._deadman.held(self._clock()),
+                "trial": None if a is None else {
+                    "id": a.plan.trial_id, "phase": a.phase, "elapsed": a.elapsed,
+                    "countdown_s": a.countdown_left * self.dt / self.time_scale
+                    if a.phase == "countdown" else None},
+            }
+
+    @property
+    def latest(self) -> TickRecord | None:
+        return self._last
+
+    @property
+    def last_health(self) -> Health | None:
+        return self._last_health
+
+    # ------------------------------------------------------------------ the tick
+    def tick(self) -> TickRecord | None:
+        t_start = time.perf_counter()
+        period = self.wall_period if self._prev_start is None else t_start - self._prev_start
+        self._prev_start = t_start
+        self._run_pending()
+        try:
+            rec, end = self._tick(t_start, period)
+        except Exception as exc:  # a fault anywhere stops the robot
+            log.exception("control tick failed")
+            self._safe_stop()
+            with self._lock:
+                a, self._active = self._active, None
+            if a is not None:
+                self._end(a, "aborted", f"control error: {exc}")
+            return None
+        self._last = rec
+        for sink in self.sinks:
+            try:
+                sink.on_tick(rec)
+            except Exception:
+                self._sink_failed(sink)
+        if end is not None:  # after on_tick, so the recorder has the trial's last sample
+            self._take_and_end(*end)
+        self.stats.add(period, time.perf_counter() - t_start)
+        return rec
+
+    def _run_pending(self) -> None:
+        with self._lock:
+            pending, self._pending = self._pending, []
+        for fn, done, box in pending:
+            try:
+                box.append(fn())
+            except BaseException as exc:  # handed back to the caller
+                box.append(exc)
+            done.set()
+
+    def _tick(self, t_start: float, period: float) -> tuple[TickRecord, tuple | None]:
+        obs = self.link.observe()
+        health = self.link.health()
+        self._last_health = health
+        nav = None
+        end = None
+        v = omega = 0.0
+        latched_now = False
+        with self._lock:
+            if health.estop and not self._estop:
+                self._estop, self._estop_reason = True, "robot E-STOP"
+                latched_now = True
+            a = self._active
+            estop = self._estop
+            teleop_on = self._deadman.held(self._clock())
+            teleop_cmd = self._teleop_cmd
+        if latched_now:
+            self.on_event("estop", a.plan.trial_id if a else 0, {"reason": "robot E-STOP"})
+        t = obs.t
+        if estop or not health.link_up:
+            mode = "stopped"
+            if a is not None:
+                end = (a, "aborted", "E-STOP" if estop else
+                       "link fault: " + ", ".join(health.reasons or ("link down",)))
+                a = None
+        elif a is not None and a.phase in ("countdown", "running") and not health.ok:
+            mode = "stopped"
+            end = (a, "aborted", "link fault: " + ", ".join(health.reasons))
+            a = None
+        elif a is not None and a.phase == "running":
+            mode = "trial"
+            a.elapsed = obs.t - a.t0
+            t = a.elapsed
+            p = a.plan
+            nav = navigate(obs.robot, obs.ped_pos, obs.ped_vel, obs.walls, obs.goal,
+                           p.params, p.variant, dt=self.dt)
+            v, omega = clamp_command(nav.v_cmd, nav.omega_cmd, self.limits)
+        elif a is not None:
+            mode = "idle"
+            if a.phase == "countdown":
+                a.countdown_left -= 1
+                if a.countdown_left <= 0:
+                    self._go(a, obs)
+        elif teleop_on and health.odom_age <= 0.2 + self.dt:
+            mode = "teleop"
+            v, omega = clamp_command(*teleop_cmd, self.limits, teleop=True)
+        else:
+            mode = "idle"
+        if mode == "stopped":
+            self._safe_stop()
+        else:
+            self._command(v, omega)
+        rec = TickRecord(t=t, obs=obs, nav=nav, v_cmd=v, omega_cmd=omega, mode=mode, health=health,
+                         compute_s=time.perf_counter() - t_start, period_s=period,
+                         trial_id=a.plan.trial_id if a is not None and mode == "trial" else None)
+        if a is not None and a.phase == "running" and nav is not None:
+            end = self._check_end(a, obs)
+        return rec, end
+
+    def _go(self, a: _Active, obs: Observation) -> None:
+        a.phase = "running"
+        a.t0 = obs.t
+        a.start_xy = obs.robot.position
+        activate = getattr(self.link, "set_pedestrians_active", None)
+        if activate is not None:
+            activate(True)
+        for sink in self.sinks:
+            try:
+                sink.on_trial_start(a.plan.info)
+            except Exception:
+                self._sink_failed(sink)
+        self.on_event("running", a.plan.trial_id, {"wall_time": time.time()})
+
+    def _check_end(self, a: _Active, obs: Observation) -> tuple | None:
+        p = a.plan
+        peds = obs.truth_ped_pos if obs.truth_ped_pos is not None else obs.ped_pos
+        peds = np.asarray(peds, dtype=float).reshape(-1, 2)
+        robot = obs.robot.position
+        axis = np.asarray(obs.goal, dtype=float) - a.start_xy
+        norm = float(np.hypot(*axis))
+        if peds.shape[0] and norm > 1e-9:
+            ahead = (peds - robot) @ (axis / norm) > 0.0
+            a.ahead_seen = a.ahead_seen or bool(ahead.any())
+            a.passed = a.ahead_seen and not bool(ahead.any())
+        elif a.ahead_seen:
+            a.passed = True  # the pedestrian left the field of view behind the robot
+        at_goal = float(np.hypot(*(robot - np.asarray(obs.goal, dtype=float)))) <= p.goal_radius
+        if at_goal and (a.passed or not a.ahead_seen):
+            return a, "finished", "goal"
+        if a.elapsed >= p.timeout_s:
+            return a, "finished", "timeout"
+        return None
+
+    def _take_and_end(self, a: _Active, state: str, reason: str) -> None:
+        with self._lock:
+            if self._active is a:
+                self._active = None
+            else:
+                return
+        self._end(a, state, reason)
+
+    def _end(self, a: _Active, state: str, reason: str) -> None:
+        was_running = a.phase == "running"
+        if was_running:
+            self._end_sinks(a, state, reason)
+        self.on_event("ended", a.plan.trial_id, {"state": state, "reason": reason,
+                                                 "phase": a.phase, "elapsed": a.elapsed,
+                                                 "wall_time": time.time()})
+
+    def _end_sinks(self, a: _Active, state: str, reason: str | None) -> None:
+        for sink in self.sinks:
+            try:
+                sink.on_trial_end(a.plan.info, state, reason)
+            except Exception:
+                self._sink_failed(sink)
+
+    # ------------------------------------------------------------------ helpers
+    def _command(self, v: float, omega: float) -> None:
+        try:
+            self.link.command(v, omega)
+        except Exception:
+            log.exception("link.command failed")
+            self._safe_stop()
+
+    def _safe_stop(self) -> None:
+        try:
+            self.link.stop()
+        except Exception:
+            log.exception("link.stop failed")
+
+    def _sink_failed(self, sink: TickSink) -> None:
+        n = self._sink_errors.get(id(sink), 0) + 1
+        self._sink_errors[id(sink)] = n
+        if n == 1 or n % 500 == 0:
+            log.exception("sink %r failed (%d times)", sink, n)
