@@ -1,0 +1,104 @@
+"""Force laws of the four navigators (paper §III) and projected time-to-collision.
+
+Every function broadcasts over leading axes: ``d`` of shape (N, 2) gives (N,)
+or (N, 2) results, (G, N, 2) gives (G, N) / (G, N, 2), so a whole grid of robot
+positions is one call.
+
+Sign conventions (DESIGN.md): ``d = p_robot − p_ped`` points from the pedestrian to
+the robot, ``v_rel = u_ped − v_robot``; ``d · v_rel > 0`` means approaching.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from nav_core.params import Params, Variant
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.einsum("...i,...i->...", a, b)
+
+
+def _unit(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(|d|, d/|d|); the unit vector is 0 where |d| = 0 (no defined direction)."""
+    r = np.sqrt(_dot(d, d))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        e = np.where(r[..., None] > 0, d / r[..., None], 0.0)
+    return r, e
+
+
+def pttc(d: np.ndarray, v_rel: np.ndarray) -> np.ndarray:
+    """Projected time-to-collision t_c = |d|² / (d · v_rel), eq. (5) [s].
+
+    ``d`` (N, 2) pedestrian→robot [m]; ``v_rel`` (N, 2) = u_ped − v_robot [m/s].
+    Returns (N,); +inf where the pair is not approaching (d · v_rel ≤ 0), since the
+    formula would otherwise give negative or exploding times for receding pairs.
+    """
+    d = np.asarray(d, dtype=float)
+    v_rel = np.asarray(v_rel, dtype=float)
+    rate = _dot(d, v_rel)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(rate > 0, _dot(d, d) / rate, np.inf)
+
+
+def sfm_magnitude(r: np.ndarray, params: Params) -> np.ndarray:
+    """|f_soc| of SFM, α exp(−r/β), eq. (10) [N], capped at ``params.force_cap``."""
+    return np.minimum(params.alpha * np.exp(-r / params.beta), params.force_cap)
+
+
+def tsfm_magnitude(tc: np.ndarray, params: Params) -> np.ndarray:
+    """|f_soc| of TSFM, exp(−(t_c − T_cr)/β_T), eq. (11) [N], capped at ``force_cap``.
+
+    0 for t_c = +inf (receding); peaks at exp(T_cr/β_T) ≈ 2.7·10⁵ N as t_c → 0.
+    """
+    return np.minimum(np.exp(-(tc - params.t_cr) / params.beta_t), params.force_cap)
+
+
+def sfm_force(d: np.ndarray, params: Params) -> np.ndarray:
+    """SFM social force α exp(−|d|/β) e_j, eq. (10) [N]; ``d`` (..., 2) [m]."""
+    r, e = _unit(np.asarray(d, dtype=float))
+    return sfm_magnitude(r, params)[..., None] * e
+
+
+def tsfm_force(d: np.ndarray, v_rel: np.ndarray, params: Params) -> np.ndarray:
+    """TSFM social force exp(−(t_c − T_cr)/β_T) e_j, eq. (11) [N]; zero if receding."""
+    d = np.asarray(d, dtype=float)
+    _, e = _unit(d)
+    return tsfm_magnitude(pttc(d, v_rel), params)[..., None] * e
+
+
+def instantaneous_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
+                        params: Params) -> np.ndarray:
+    """The non-predictive law of ``variant``'s family: eq. (10) or eq. (11)."""
+    if Variant(variant).uses_pttc:
+        return tsfm_force(d, v_rel, params)
+    return sfm_force(d, params)
+
+
+def boundary_forces(position: np.ndarray, walls: np.ndarray, params: Params) -> np.ndarray:
+    """Boundary force α_b exp(−|d_k|/β_b) e_k from each wall segment, eq. (9) [N].
+
+    ``position`` (2,) or (G, 2) robot centre [m]; ``walls`` (K, 2, 2) segments
+    [[x0, y0], [x1, y1]] [m]. ``d_k`` runs from the nearest point of segment k to the
+    robot centre (the perpendicular foot when it lies on the segment, else the
+    nearer end). Returns (K, 2) or (G, K, 2).
+    """
+    d = wall_vectors(position, walls)
+    r, e = _unit(d)
+    return params.alpha_b * np.exp(-r / params.beta_b)[..., None] * e
+
+
+def wall_vectors(position: np.ndarray, walls: np.ndarray) -> np.ndarray:
+    """Vectors d_k from the nearest point of each segment to ``position``.
+
+    ``position`` (..., 2), ``walls`` (K, 2, 2) → (..., K, 2) [m].
+    """
+    p = np.asarray(position, dtype=float)[..., None, :]
+    walls = np.asarray(walls, dtype=float).reshape(-1, 2, 2)
+    a, b = walls[:, 0], walls[:, 1]
+    ab = b - a
+    len2 = _dot(ab, ab)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.where(len2 > 0, _dot(p - a, ab) / len2, 0.0)
+    foot = a + np.clip(s, 0.0, 1.0)[..., None] * ab
+    return p - foot

@@ -1,0 +1,144 @@
+"""Social force of each variant, including the predictive average (paper eq. 12–14).
+
+PSFM and PTSFM replace f_soc,j by its average along the constant-velocity
+prediction d_j(τ) = d_j(0) − v_j τ (DESIGN.md: the physical sign; the relative
+velocity stays constant over the horizon):
+
+    uniform, eq. (13):  f_pred = (1/T_h) ∫₀^{T_h} f_soc(d_j(τ)) dτ
+    decay,   eq. (14):  f_pred = ∫₀^∞ e^{−τ} f_soc(d_j(τ)) dτ
+
+Quadrature. The TSFM integrand peaks sharply near closest approach (up to
+e^{T_cr/β_T} ≈ 2.7·10⁵ N), where plain Gauss–Legendre in τ does not converge. Write
+the prediction in the pair's own frame: along-track offset a = d·ê (ê = v_j/|v_j|,
+a > 0 approaching) and miss distance h ⊥ ê, so a(τ) = a₀ − |v_j| τ. Substituting
+a = h·sinh(u) spreads nodes logarithmically away from closest approach (a = 0,
+u = 0) at the scale of the miss distance. Splitting at u = 0 (closest approach,
+where SFM has a cusp and TSFM switches off), at the PTTC minimum (a = h) and at
+|a| = L, the law's own length scale (β for SFM, |v_j|·β_T for TSFM), leaves five
+smooth panels, each integrated with ``params.quad_nodes`` Gauss–Legendre nodes
+(32 give < 1e-6 relative error against ``scipy.integrate.quad``, see
+tests/nav_core/test_prediction.py). All pedestrians and nodes are evaluated in
+one broadcast call.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from nav_core.forces import instantaneous_force, sfm_magnitude, tsfm_magnitude
+from nav_core.params import Params, Variant
+
+# e^{-τ} weight of eq. (14) is truncated here [s]: e^{-40}·e^{12.5} ≈ 1e-12 N.
+DECAY_HORIZON = 40.0
+# Relative speeds below this [m/s] leave d(τ) constant over any horizon.
+_STILL = 1e-9
+# Node-placement floor on h as a fraction of the law's length scale L, so that an
+# exact collision course (h = 0) still has finite panels.
+_H_FLOOR = 1e-7
+
+
+@lru_cache(maxsize=8)
+def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss–Legendre nodes/weights on [−1, 1] (a pure memo of a constant table)."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    x.setflags(write=False)
+    w.setflags(write=False)
+    return x, w
+
+
+def social_forces(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
+                  params: Params) -> np.ndarray:
+    """Social force on the robot from each pedestrian [N], same shape as ``d``.
+
+    ``d`` (N, 2) pedestrian→robot [m], ``v_rel`` (N, 2) = u_ped − v_robot [m/s].
+    SFM eq. (10), TSFM eq. (11); PSFM/PTSFM the horizon average eq. (13), or the
+    decaying weight eq. (14) when ``params.weighting == "decay"``. Any leading
+    shape broadcasts, e.g. (G, N, 2) for a grid of robot positions.
+    """
+    variant = Variant(variant)
+    d = np.asarray(d, dtype=float)
+    v_rel = np.broadcast_to(np.asarray(v_rel, dtype=float), d.shape)
+    if not variant.predictive:
+        return instantaneous_force(variant, d, v_rel, params)
+    return predicted_force(variant, d, v_rel, params)
+
+
+def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
+                    params: Params) -> np.ndarray:
+    """Predicted social force, eq. (13) or (14), of ``variant``'s family [N].
+
+    With ``weighting == "uniform"`` and T_h = 0 this is the instantaneous law
+    (the limit of eq. (13) as T_h → 0).
+    """
+    d = np.asarray(d, dtype=float)
+    v_rel = np.broadcast_to(np.asarray(v_rel, dtype=float), d.shape)
+    decay = params.weighting == "decay"
+    if not decay and params.t_h <= 0.0:
+        return instantaneous_force(variant, d, v_rel, params)
+    horizon = DECAY_HORIZON if decay else params.t_h
+    uses_pttc = Variant(variant).uses_pttc
+
+    # The pair's frame: ê along v_j, n̂ normal to it; d(τ) = a(τ) ê + h n̂ with
+    # a(τ) = a₀ − w τ, so the integrand needs only the scalars a and h.
+    w = np.sqrt(np.einsum("...i,...i->...", v_rel, v_rel))
+    moving = w > _STILL
+    w = np.where(moving, w, 1.0)
+    e_v = np.where(moving[..., None], v_rel / w[..., None], 0.0)
+    a0 = np.einsum("...i,...i->...", d, e_v)
+    perp = d - a0[..., None] * e_v
+    h = np.sqrt(np.einsum("...i,...i->...", perp, perp))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n_hat = np.where(h[..., None] > 0, perp / h[..., None], 0.0)
+    scale = w * params.beta_t if uses_pttc else np.full_like(w, params.beta)
+    h_nodes = np.maximum(h, _H_FLOOR * scale)
+
+    # Panels in u between the horizon's end (u1) and start (u0), split at closest
+    # approach (u = 0), at the PTTC minimum (a = h) and at |a| = L.
+    u0 = np.arcsinh(a0 / h_nodes)
+    u1 = np.arcsinh((a0 - w * horizon) / h_nodes)
+    u_scale = np.arcsinh(scale / h_nodes)
+    # TSFM also ramps up steeply inside a < h, where t_c ≈ h²/(w a): cut where
+    # that ramp turns on (a = h²/L, if below a = h).
+    u_ramp = np.arcsinh(h * np.minimum(h / scale, 1.0) / h_nodes)
+    cuts = np.stack([-u_scale, np.zeros_like(u0), u_ramp, np.arcsinh(h / h_nodes), u_scale],
+                    axis=-1)
+    cuts = np.clip(cuts, u1[..., None], u0[..., None])
+    edges = np.sort(np.concatenate([u1[..., None], cuts, u0[..., None]], axis=-1), axis=-1)
+    lo, hi = edges[..., :-1], edges[..., 1:]  # (..., 6)
+
+    x, wq = _gauss_legendre(params.quad_nodes)
+    half = 0.5 * (hi - lo)
+    u = (0.5 * (hi + lo))[..., None] + half[..., None] * x  # (..., 6, n)
+    exp_u = np.exp(u)
+    hn = h_nodes[..., None, None]
+    a = hn * 0.5 * (exp_u - 1.0 / exp_u)  # h·sinh(u)
+    dtau_du = hn * 0.5 * (exp_u + 1.0 / exp_u) / w[..., None, None]
+    hh = h[..., None, None]
+    r = np.sqrt(a * a + hh * hh)  # |d(τ)|
+    if uses_pttc:
+        # t_c = |d|²/(d·v_j) = r²/(w a), approaching only while a > 0.
+        with np.errstate(divide="ignore"):
+            tc = np.where(a > 0, r * r / (w[..., None, None] * a), np.inf)
+        mag = tsfm_magnitude(tc, params)
+    else:
+        mag = sfm_magnitude(r, params)
+    if decay:
+        tau = (a0[..., None, None] - a) / w[..., None, None]
+        weight = np.exp(-tau)
+    else:
+        weight = 1.0 / horizon
+    with np.errstate(invalid="ignore", divide="ignore"):
+        g = np.where(r > 0, (half[..., None] * wq) * dtau_du * weight * mag / r, 0.0)
+    along = np.einsum("...pn,...pn->...", g, a)  # ∫ |f| a/r dτ (ê component)
+    across = np.einsum("...pn->...", g) * h  # ∫ |f| h/r dτ (n̂ component)
+    f_pred = along[..., None] * e_v + across[..., None] * n_hat
+
+    if not np.all(moving):
+        # d(τ) ≡ d(0): the weighted average of a constant is the constant times
+        # the weights' total (1 for eq. (13), 1 − e^{−horizon} for eq. (14)).
+        total = (1.0 - np.exp(-horizon)) if decay else 1.0
+        f_still = instantaneous_force(variant, d, v_rel, params) * total
+        f_pred = np.where(moving[..., None], f_pred, f_still)
+    return f_pred
