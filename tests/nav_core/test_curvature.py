@@ -73,6 +73,19 @@ def test_line_then_arc_localises_the_turn():
     assert max_curvature(np.concatenate([line, arc])) == pytest.approx(1 / radius, rel=1e-6)
 
 
+def test_windows_lie_inside_the_path():
+    # a straight run whose final sample hooks 3 mm sideways: a truncated end window would see
+    # a tight 3-point arc; full centred windows stay at least half a window from the ends
+    x = np.arange(0.0, 1.0, 0.02)
+    xy = np.c_[x, np.zeros_like(x)]
+    xy[-1, 1] = 0.003
+    s, kappa = window_curvatures(xy, 0.2)
+    length = np.sum(np.linalg.norm(np.diff(xy, axis=0), axis=1))
+    assert s.min() >= 0.1 - 1e-9 and s.max() <= length - 0.1 + 1e-9
+    assert s.size == np.sum((x >= 0.1 - 1e-9) & (x <= length - 0.1 + 1e-9))
+    assert kappa.max() < 0.2 * circumcurvature(*xy[-3:])
+
+
 def test_coarse_sampling_still_uses_three_points():
     ang = np.arange(0.0, 2.0, 0.15)  # 15 cm between samples on R = 1: one sample per window
     xy = np.c_[np.cos(ang), np.sin(ang)]
