@@ -68,11 +68,25 @@ class CameraExtrinsics:
         return np.array([self.x, self.y, self.z])
 
 
-#: The paper's rig: two ZED 2i yawed ±33° on the Scout Mini (offsets are typical, configurable).
+#: The paper's rig: two ZED 2i yawed ±33° on the Scout Mini (offsets as robot.toml's defaults).
 DEFAULT_CAMERAS = (
-    CameraExtrinsics("zed_left", math.radians(33.0), x=0.20, y=0.07, z=0.45),
-    CameraExtrinsics("zed_right", math.radians(-33.0), x=0.20, y=-0.07, z=0.45),
+    CameraExtrinsics("zed_left", math.radians(33.0), x=0.20, y=0.06, z=0.80),
+    CameraExtrinsics("zed_right", math.radians(-33.0), x=0.20, y=-0.06, z=0.80),
 )
+
+
+def as_extrinsics(camera) -> CameraExtrinsics:
+    """A ``CameraExtrinsics`` from any object with ``name, yaw, x, y, z`` (and optionally
+    ``fov``, ``min_range``, ``max_range``) attributes, e.g. ``robot_link.topics``' config."""
+    if isinstance(camera, CameraExtrinsics):
+        return camera
+    try:
+        extra = {k: getattr(camera, k) for k in ("fov", "min_range", "max_range")
+                 if hasattr(camera, k)}
+        return CameraExtrinsics(camera.name, camera.yaw, x=camera.x, y=camera.y, z=camera.z,
+                                **extra)
+    except AttributeError as exc:
+        raise ValueError(f"cameras: {camera!r} lacks {exc.name or 'an extrinsic'}") from None
 
 
 @dataclass(frozen=True)

@@ -24,8 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .cameras import (DEFAULT_CAMERAS, CameraExtrinsics, CameraParams, _pose, covered,
-                      detections_in_robot, merge_duplicates, robot_to_world, rotation_2d)
+from .cameras import (DEFAULT_CAMERAS, CameraExtrinsics, CameraParams, _pose, as_extrinsics,
+                      covered, detections_in_robot, merge_duplicates, robot_to_world,
+                      rotation_2d)
 from .lidar import Clusters, LidarParams, WallFit, detect_clusters, fit_walls
 from .tracking import Tracker, TrackerParams
 
@@ -57,15 +58,36 @@ class PerceptionParams:
 
 
 class Perception:
-    """Stateful perception pipeline (implements ``robot_link.perception_api``)."""
+    """Stateful perception pipeline (implements ``robot_link.perception_api.Perception``).
 
-    def __init__(self, cameras: tuple[CameraExtrinsics, ...] = DEFAULT_CAMERAS,
-                 params: PerceptionParams = PerceptionParams(), seed: int = 0) -> None:
-        names = [c.name for c in cameras]
+    ``cameras``: ``CameraExtrinsics`` or any objects with ``name, yaw, x, y, z[, fov]``
+    (robot.toml's ``[[cameras]]``). ``lidar_mount``: an object with ``x, y, z, yaw`` (robot.toml's
+    ``[lidar]``) or None for a lidar at the centre of rotation; its ``z`` is taken as the
+    sensor's height above the floor (base_link on the ground, as base_footprint) and
+    overrides ``params.lidar.lidar_height``. ``seed`` seeds RANSAC.
+    """
+
+    def __init__(self, cameras=DEFAULT_CAMERAS, params: PerceptionParams = PerceptionParams(),
+                 seed: int = 0, lidar_mount=None) -> None:
+        cams = tuple(as_extrinsics(c) for c in cameras)
+        names = [c.name for c in cams]
         if len(set(names)) != len(names) or not names:
             raise ValueError(f"cameras: expected distinct camera names, got {names}")
-        self.cameras = tuple(cameras)
+        if lidar_mount is not None:
+            try:
+                mount = tuple(float(getattr(lidar_mount, k)) for k in ("x", "y", "z", "yaw"))
+            except AttributeError as exc:
+                raise ValueError(f"lidar_mount: lacks {exc.name}") from None
+            if not all(math.isfinite(v) for v in mount) or mount[2] < 0:
+                raise ValueError(f"lidar_mount: expected finite x, y, z >= 0, yaw; got {mount}")
+            params = dataclasses.replace(
+                params, lidar=dataclasses.replace(params.lidar, lidar_height=mount[2]))
+        else:
+            mount = (0.0, 0.0, params.lidar.lidar_height, 0.0)
+        self.cameras = cams
         self.params = params
+        self._lidar_r = rotation_2d(mount[3])
+        self._lidar_t = np.array(mount[:2])
         self._cam = {c.name: i for i, c in enumerate(self.cameras)}
         margin = params.coverage_margin
         self._coverage = tuple(
@@ -75,8 +97,8 @@ class Perception:
         self._walls = np.zeros((0, 2, 2))
         self._walls_stamp = NEVER
         self._pending: dict[str, tuple[float, np.ndarray, np.ndarray, np.ndarray]] = {}
-        self.last_wall_fit: WallFit | None = None  # robot frame, for views and debugging
-        self.last_clusters: Clusters | None = None  # robot frame, all person-like clusters
+        self.last_wall_fit: WallFit | None = None  # lidar frame, for views and debugging
+        self.last_clusters: Clusters | None = None  # lidar frame, all person-like clusters
         self.last_blind_clusters = np.zeros((0, 2))  # world frame, the ones fed to the tracker
 
     # -- inputs ---------------------------------------------------------------------
@@ -114,11 +136,14 @@ class Perception:
         fit = fit_walls(points, self.params.lidar, self._rng)
         clusters = detect_clusters(points, fit.segments, self.params.lidar)
         self.last_wall_fit, self.last_clusters = fit, clusters
-        r = rotation_2d(pose[2])
-        self._walls = fit.segments @ r.T + np.array(pose[:2])
+        # lidar -> robot (mount) -> world (pose), in one rotation and offset.
+        r_w = rotation_2d(pose[2])
+        r = r_w @ self._lidar_r
+        t = r_w @ self._lidar_t + np.array(pose[:2])
+        self._walls = fit.segments @ r.T + t
         self._walls_stamp = stamp
-        blind = clusters.centres[~covered(self._coverage, clusters.centres)]
-        xy, _ = robot_to_world(pose, blind)
+        centres = clusters.centres @ self._lidar_r.T + self._lidar_t
+        xy = centres[~covered(self._coverage, centres)] @ r_w.T + np.array(pose[:2])
         self.last_blind_clusters = xy
         self.tracker.update(xy, stamp, self.params.lidar_std)
 
