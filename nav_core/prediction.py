@@ -119,7 +119,7 @@ def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
     r = np.sqrt(a * a + hh * hh)  # |d(τ)|
     if uses_pttc:
         # t_c = |d|²/(d·v_j) = r²/(w a), approaching only while a > 0.
-        with np.errstate(divide="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore"):
             tc = np.where(a > 0, r * r / (w[..., None, None] * a), np.inf)
         mag = tsfm_magnitude(tc, params)
     else:

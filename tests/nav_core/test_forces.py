@@ -1,0 +1,106 @@
+"""Force laws (eq. 5, 9, 10, 11) against hand computations and invariants."""
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from nav_core import Params, Variant, boundary_forces, pttc, social_forces
+
+P = Params()
+coord = st.floats(-20, 20, allow_nan=False)
+vel = st.floats(-3, 3, allow_nan=False)
+points = arrays(float, st.tuples(st.integers(1, 6), st.just(2)), elements=coord)
+
+
+def rot(phi):
+    c, s = math.cos(phi), math.sin(phi)
+    return np.array([[c, -s], [s, c]])
+
+
+def test_pttc_hand_values():
+    # Head-on at 4 m closing at 2 m/s: 2 s. Receding or tangential: inf.
+    d = np.array([[4.0, 0.0], [4.0, 0.0], [0.0, 3.0]])
+    v = np.array([[2.0, 0.0], [-1.0, 0.0], [1.0, 0.0]])
+    np.testing.assert_allclose(pttc(d, v), [2.0, np.inf, np.inf])
+    # Oblique: |d|² / (d·v) = 25 / (3·1 + 4·2) = 25/11.
+    np.testing.assert_allclose(pttc([[3.0, 4.0]], [[1.0, 2.0]]), [25 / 11])
+
+
+def test_sfm_hand_value():
+    f = social_forces(Variant.SFM, [[3.0, 4.0]], [[0.0, 0.0]], P)[0]
+    mag = 183.5 * math.exp(-5.0 / 1.9)
+    np.testing.assert_allclose(f, mag * np.array([0.6, 0.8]), rtol=1e-12)
+
+
+def test_tsfm_hand_value_and_receding_zero():
+    d, v = np.array([[0.0, 2.0]]), np.array([[0.0, 1.0]])  # t_c = 4/2 = 2 s
+    f = social_forces(Variant.TSFM, d, v, P)[0]
+    np.testing.assert_allclose(f, [0.0, math.exp(-(2.0 - 2.5) / 0.2)], rtol=1e-12)
+    assert np.all(social_forces(Variant.TSFM, d, -v, P) == 0.0)
+
+
+def test_force_cap_limits_magnitude():
+    capped = P.replace(force_cap=50.0)
+    f = social_forces(Variant.TSFM, [[0.0, 0.2]], [[0.0, 2.0]], capped)[0]
+    assert math.isclose(np.linalg.norm(f), 50.0)
+
+
+def test_boundary_hand_values():
+    walls = np.array([[[-10.0, 1.6], [10.0, 1.6]], [[-10.0, -1.6], [10.0, -1.6]],
+                      [[5.0, 0.0], [5.0, 0.0001]]])
+    f = boundary_forces(np.array([0.0, 0.6]), walls, P)
+    np.testing.assert_allclose(f[0], [0.0, -300 * math.exp(-1.0 / 0.5)], rtol=1e-12)
+    np.testing.assert_allclose(f[1], [0.0, 300 * math.exp(-2.2 / 0.5)], rtol=1e-12)
+    # Beyond a segment's end the nearest point is the end itself.
+    end = boundary_forces(np.array([12.0, 1.6 - 2.0]), walls[:1], P)[0]
+    e = np.array([2.0, -2.0]) / math.sqrt(8)
+    np.testing.assert_allclose(end, 300 * math.exp(-math.sqrt(8) / 0.5) * e, rtol=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(points, st.lists(vel, min_size=2, max_size=2), st.sampled_from(list(Variant)))
+def test_direction_along_e_j(d, u, variant):
+    v_rel = np.broadcast_to(np.array(u), d.shape)
+    f = social_forces(variant, d, v_rel, Params(t_h=0.0))  # instantaneous laws
+    cross = d[:, 0] * f[:, 1] - d[:, 1] * f[:, 0]
+    np.testing.assert_allclose(cross, 0.0, atol=1e-9 * (1 + np.abs(f).max()))
+    assert np.all(np.einsum("ij,ij->i", d, f) >= 0)  # repulsive: along +e_j
+
+
+@settings(max_examples=40, deadline=None)
+@given(points, arrays(float, (2,), elements=vel), st.floats(-math.pi, math.pi),
+       arrays(float, (2,), elements=coord), st.sampled_from(list(Variant)))
+def test_rotation_and_translation_invariance(ped, robot_v, phi, shift, variant):
+    robot = np.array([1.0, -2.0])
+    ped_v = np.tile([0.7, -0.3], (len(ped), 1))
+    d, v_rel = robot - ped, ped_v - robot_v
+    f = social_forces(variant, d, v_rel, P)
+    # Translating everything leaves d, v_rel and so the forces unchanged.
+    d_t = (robot + shift) - (ped + shift)
+    np.testing.assert_allclose(social_forces(variant, d_t, v_rel, P), f, atol=1e-7, rtol=1e-9)
+    R = rot(phi)
+    f_r = social_forces(variant, d @ R.T, v_rel @ R.T, P)
+    np.testing.assert_allclose(f_r, f @ R.T, rtol=1e-7, atol=1e-7 * (1 + np.abs(f).max()))
+
+
+@settings(max_examples=40, deadline=None)
+@given(points, st.randoms(use_true_random=False), st.sampled_from(list(Variant)))
+def test_permuting_pedestrians_permutes_forces(d, rnd, variant):
+    v_rel = np.column_stack([np.linspace(-1, 1, len(d)), np.linspace(1, -2, len(d))])
+    perm = list(range(len(d)))
+    rnd.shuffle(perm)
+    f = social_forces(variant, d, v_rel, P)
+    np.testing.assert_array_equal(social_forces(variant, d[perm], v_rel[perm], P), f[perm])
+
+
+@settings(max_examples=40, deadline=None)
+@given(points, arrays(float, (2,), elements=vel))
+def test_receding_pedestrians_give_zero_tsfm_force(d, u):
+    v_rel = np.broadcast_to(u, d.shape)
+    receding = np.einsum("ij,ij->i", d, v_rel) <= 0
+    f = social_forces(Variant.TSFM, d, v_rel, P)
+    assert np.all(f[receding] == 0.0)
+    assert np.all(np.isinf(pttc(d, v_rel)[receding]))

@@ -1,0 +1,67 @@
+"""navigate(): eq. (1), (6)–(8) assembled correctly, and input validation."""
+
+import math
+
+import numpy as np
+import pytest
+
+from nav_core import Params, RobotState, Variant, navigate, params_for
+from nav_core.dynamics import step_velocity
+
+WALLS = np.array([[[-50.0, -1.6], [50.0, -1.6]], [[-50.0, 1.6], [50.0, 1.6]]])
+
+
+def test_free_corridor_centre_line():
+    p = Params()
+    out = navigate(RobotState(0, 0, 0, 1.0, 0), np.zeros((0, 2)), np.zeros((0, 2)), WALLS,
+                   [30, 0], p, Variant.SFM)
+    wall_mag = 300 * math.exp(-1.6 / 0.5)
+    assert math.isclose(out.s, 2 * wall_mag)
+    v_des = 2.0 * math.exp(-out.s / 140.0)
+    np.testing.assert_allclose(out.v_des, [v_des, 0.0])
+    np.testing.assert_allclose(out.f_des, [20 * (v_des - 1.0) / 0.3, 0.0])
+    np.testing.assert_allclose(out.force, out.f_des, atol=1e-12)  # walls cancel
+    assert out.f_soc.shape == (0, 2) and out.pttc.shape == (0,)
+
+
+@pytest.mark.parametrize("variant", list(Variant))
+def test_assembly_with_one_pedestrian(variant):
+    p = params_for(variant)
+    state = RobotState(1.0, 0.4, 0.2, 1.5, -0.1)
+    ped, ped_v = np.array([[8.0, -0.2]]), np.array([[-1.3, 0.0]])
+    out = navigate(state, ped, ped_v, WALLS, [30, 0], p, variant)
+    heading = np.array([math.cos(0.2), math.sin(0.2)])
+    normal = np.array([-heading[1], heading[0]])
+    assert math.isclose(out.s, np.linalg.norm(out.f_soc[0]) + np.linalg.norm(out.f_bnd, axis=1).sum())
+    e_des = (np.array([30, 0]) - [1.0, 0.4]) / np.linalg.norm(np.array([30, 0]) - [1.0, 0.4])
+    np.testing.assert_allclose(out.v_des, 2.0 * math.exp(-out.s / 140) * e_des)
+    np.testing.assert_allclose(out.force, out.f_des + out.f_soc.sum(0) + out.f_bnd.sum(0))
+    assert math.isclose(out.f_m, out.force @ heading) and math.isclose(out.f_n, out.force @ normal)
+    d = np.array([1.0, 0.4]) - ped[0]
+    v_rel = ped_v[0] - 1.5 * heading
+    assert math.isclose(out.pttc[0], d @ d / (d @ v_rel))
+    assert (out.v_cmd, out.omega_cmd) == step_velocity(1.5, -0.1, out.f_m, out.f_n, p, 0.02)
+
+
+def test_pttc_variants_brake_earlier_than_distance_variants():
+    # A pedestrian 6 m ahead closing at 3 m/s (t_c = 2 s < T_cr): TSFM's force is
+    # large while SFM's is moderate, so TSFM's desired speed is lower.
+    state = RobotState(0, 0, 0, 2.0, 0)
+    ped, ped_v = np.array([[6.0, 0.3]]), np.array([[-1.0, 0.0]])
+    sfm = navigate(state, ped, ped_v, WALLS, [30, 0], params_for(Variant.SFM), Variant.SFM)
+    tsfm = navigate(state, ped, ped_v, WALLS, [30, 0], params_for(Variant.TSFM), Variant.TSFM)
+    assert np.linalg.norm(tsfm.v_des) < np.linalg.norm(sfm.v_des)
+
+
+@pytest.mark.parametrize("kwargs,field", [
+    (dict(ped_pos=np.zeros((2, 3))), "ped_pos"),
+    (dict(ped_vel=np.zeros((3, 2))), "ped_vel"),
+    (dict(walls=np.zeros((2, 3))), "walls"),
+    (dict(goal=[1, 2, 3]), "goal"),
+])
+def test_bad_shapes_name_the_argument(kwargs, field):
+    args = dict(ped_pos=np.zeros((2, 2)) + [5, 0], ped_vel=np.zeros((2, 2)), walls=WALLS, goal=[30, 0])
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=field):
+        navigate(RobotState(), args["ped_pos"], args["ped_vel"], args["walls"], args["goal"],
+                 Params(), Variant.SFM)

@@ -1,0 +1,122 @@
+"""The predictive average, eq. (13), and the decaying weight, eq. (14), vs scipy quad."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.integrate import quad
+
+from nav_core import Params, Variant, social_forces
+from nav_core.forces import sfm_force, tsfm_force
+
+
+def reference(variant: Variant, d, v, params: Params) -> np.ndarray:
+    """Adaptive quad of eq. (13)/(14) in τ, written from the paper's formulas.
+
+    The integrand is built from scratch here (not from nav_core), with the
+    physical prediction d(τ) = d − v τ; break points at closest approach and the
+    PTTC minimum help quad with the peak.
+    """
+    decay = params.weighting == "decay"
+    horizon = 40.0 if decay else params.t_h
+    d, v = np.asarray(d, float), np.asarray(v, float)
+
+    def f(tau, j):
+        dt = d - v * tau
+        r = math.hypot(*dt)
+        if variant.uses_pttc:
+            rate = dt @ v
+            mag = math.exp(-(r * r / rate - params.t_cr) / params.beta_t) if rate > 0 else 0.0
+        else:
+            mag = params.alpha * math.exp(-r / params.beta)
+        weight = math.exp(-tau) if decay else 1.0 / horizon
+        return weight * mag * dt[j] / r
+
+    w = math.hypot(*v)
+    e = v / w
+    a0, h = d @ e, abs(d[0] * e[1] - d[1] * e[0])
+    # Features sit at closest approach (τ = a0/w) on the miss-distance scale h/w.
+    marks = [a0 / w, (a0 - h) / w] + [a0 / w + s * 10.0**k * h / w
+                                       for k in range(5) for s in (-1, 1)]
+    points = sorted({t for t in marks if 0 < t < horizon}) or None
+    return np.array([quad(f, 0.0, horizon, args=(j,), points=points, limit=400,
+                          epsabs=1e-14, epsrel=1e-12)[0] for j in range(2)])
+
+
+def random_states(rng, n, near_collision):
+    out = []
+    for _ in range(n):
+        if near_collision:
+            # Heading almost straight at the robot: miss distance 1 µm … 1 m,
+            # still 5 cm … 6 m apart along track.
+            phi = rng.uniform(0, 2 * math.pi)
+            v = rng.uniform(0.3, 4.0) * np.array([math.cos(phi), math.sin(phi)])
+            e = v / np.linalg.norm(v)
+            n_ = np.array([-e[1], e[0]]) * rng.choice([-1, 1])
+            d = rng.uniform(0.05, 6.0) * e + 10 ** rng.uniform(-6, 0) * n_
+        else:
+            d, v = rng.uniform(-8, 8, 2), rng.uniform(-3, 3, 2)
+        out.append((d, v))
+    return out
+
+
+@pytest.mark.parametrize("weighting", ["uniform", "decay"])
+@pytest.mark.parametrize("variant", [Variant.PSFM, Variant.PTSFM])
+@pytest.mark.parametrize("near_collision", [False, True])
+def test_against_quad(variant, weighting, near_collision):
+    params = Params(weighting=weighting)
+    rng = np.random.default_rng(hash((variant.value, weighting, near_collision)) % 2**32)
+    states = random_states(rng, 60, near_collision)
+    d = np.array([s[0] for s in states])
+    v = np.array([s[1] for s in states])
+    got = social_forces(variant, d, v, params)  # one vectorized call
+    worst = 0.0
+    for k, (dk, vk) in enumerate(states):
+        ref = reference(variant, dk, vk, params)
+        norm = np.linalg.norm(ref)
+        if norm < 1e-9:  # nothing to be relative to: absolute check
+            assert np.linalg.norm(got[k] - ref) < 1e-9
+            continue
+        worst = max(worst, np.linalg.norm(got[k] - ref) / norm)
+    assert worst < 1e-6
+
+
+def test_peak_near_collision_is_large_and_accurate():
+    # 0.5 m ahead, 1 mm off the line, closing at 2 m/s: the TSFM peak e^{12.5} is hit.
+    params = Params()
+    d, v = np.array([[0.5, 0.001]]), np.array([[2.0, 0.0]])
+    got = social_forces(Variant.PTSFM, d, v, params)[0]
+    ref = reference(Variant.PTSFM, d[0], v[0], params)
+    assert np.linalg.norm(ref) > 1e3
+    np.testing.assert_allclose(got, ref, rtol=1e-6)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(0.5, 10), st.floats(-1, 1), st.floats(0.1, 3), st.sampled_from([Variant.PSFM, Variant.PTSFM]))
+def test_short_horizon_recovers_instantaneous_law(a, b, speed, variant):
+    d, v = np.array([[a, b]]), np.array([[speed, 0.3]])
+    inst = (tsfm_force(d, v, Params()) if variant.uses_pttc else sfm_force(d, Params()))[0]
+    assert np.array_equal(social_forces(variant, d, v, Params(t_h=0.0))[0], inst)
+    near = social_forces(variant, d, v, Params(t_h=1e-6))[0]
+    # Over 1 µs the prediction moves d by ~1e-6 m: the average moves O(1e-6) relative.
+    np.testing.assert_allclose(near, inst, rtol=0, atol=1e-5 * (1 + np.linalg.norm(inst)))
+
+
+def test_prediction_sign_is_physical():
+    # Pedestrian 4 m ahead walking toward the robot: the prediction brings it
+    # closer, so the averaged SFM force must exceed the instantaneous one (with
+    # the paper's printed + v τ it would shrink).
+    d, v = np.array([[4.0, 0.5]]), np.array([[1.5, 0.0]])  # v_rel = u_ped − v_robot
+    inst = np.linalg.norm(social_forces(Variant.SFM, d, v, Params()))
+    pred = np.linalg.norm(social_forces(Variant.PSFM, d, v, Params()))
+    assert pred > inst
+
+
+def test_constant_relative_position_gives_instantaneous_force():
+    d, v = np.array([[2.0, 1.0]]), np.zeros((1, 2))
+    inst = social_forces(Variant.SFM, d, v, Params())
+    np.testing.assert_allclose(social_forces(Variant.PSFM, d, v, Params()), inst)
+    decay = social_forces(Variant.PSFM, d, v, Params(weighting="decay"))
+    np.testing.assert_allclose(decay, inst * (1 - math.exp(-40.0)))
