@@ -160,7 +160,7 @@ def default_settings(variants=DEFAULT_VARIANTS) -> dict[str, Any]:
         "params": {v: params_json(params_for(Variant(v))) for v in variants},
         "blinded": True,
         "scenario": "facing",
-        "timeout_s": 30.0,
+        "timeout_s": 60.0,
         "goal_radius": 0.5,
     }
 

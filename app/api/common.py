@@ -1,0 +1,52 @@
+"""Shared helpers of the routers: the lab from the request, dict -> response model views."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import Request
+
+from app.schemas import ParticipantOut, ScheduleItem, TrialOut, finite
+from app.service import Lab
+
+
+def get_lab(request: Request) -> Lab:
+    return request.app.state.lab
+
+
+def blinded(lab: Lab) -> bool:
+    return bool(lab.store.study()["settings"]["blinded"])
+
+
+def trial_out(tr: dict[str, Any], is_blinded: bool) -> TrialOut:
+    return TrialOut(
+        id=tr["id"], participant_id=tr["participant_id"], participant_code=tr["participant_code"],
+        index=tr["index"], round=tr["round"], k=tr["counter"]["k"], n=tr["counter"]["n"],
+        variant_code=tr["variant_code"], variant=None if is_blinded else tr["variant"],
+        state=tr["state"], reason=tr["reason"], end_reason=tr["end_reason"],
+        requeued_from=tr["requeued_from"], replaced_by=tr["replaced_by"], armed_at=tr["armed_at"],
+        started_at=tr["started_at"], ended_at=tr["ended_at"], metrics=finite(tr["metrics"]),
+        metrics_error=tr["metrics_error"], ratings=tr["ratings"],
+        has_series=bool(tr["series_path"]), simulated=bool(tr["simulated"]), live=tr.get("live"))
+
+
+def schedule(trials: list[dict[str, Any]], is_blinded: bool) -> list[ScheduleItem]:
+    return [ScheduleItem(trial_id=t["id"], index=t["index"], round=t["round"], k=t["counter"]["k"],
+                         n=t["counter"]["n"], variant_code=t["variant_code"],
+                         variant=None if is_blinded else t["variant"], state=t["state"],
+                         requeued_from=t["requeued_from"]) for t in trials]
+
+
+def survey_url(request: Request, token: str) -> str:
+    return f"{str(request.base_url).rstrip('/')}/survey.html?token={token}"
+
+
+def participant_out(request: Request, p: dict[str, Any], trials: list[dict[str, Any]]) -> ParticipantOut:
+    nxt = next((t["id"] for t in trials if t["state"] == "scheduled"), None)
+    total = trials[0]["counter"]["n"] if trials else 0
+    done = sum(1 for t in trials if t["state"] in ("finished", "rated", "invalid"))
+    return ParticipantOut(**{k: p[k] for k in ("id", "index", "code", "age", "gender", "experience",
+                                               "trust", "consent", "simulated", "created_at",
+                                               "survey_token")},
+                          survey_url=survey_url(request, p["survey_token"]), done=done, total=total,
+                          next_trial_id=nxt)

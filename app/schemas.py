@@ -1,0 +1,214 @@
+"""Pydantic models of the HTTP API (the boundary only; inside, plain dicts and dataclasses).
+
+Times are seconds since the Unix epoch (floats); non-finite numbers are sent as
+null (JSON has no inf: a ``T_p`` of null with a finished trial means no
+pedestrian ever approached).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from nav_core.params import Variant
+
+Rating = Annotated[int, Field(ge=1, le=5, strict=True)]
+Gender = Literal["female", "male", "diverse", "undisclosed"]
+Experience = Literal["none", "some", "regular"]
+ParamValue = float | int | str | None
+
+
+def finite(d: dict[str, Any] | None) -> dict[str, Any] | None:
+    if d is None:
+        return None
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class LoginIn(Strict):
+    password: str = Field(min_length=1, max_length=256)
+
+
+class LoginOut(BaseModel):
+    token: str
+    expires_in: float
+
+
+class StudyIn(Strict):
+    """Partial update; omitted fields keep their value. Frozen after the first trial except ``blinded``."""
+
+    variants: list[Variant] | None = Field(None, min_length=1, max_length=4)
+    repeats: int | None = Field(None, ge=1, le=50)
+    params: dict[Variant, dict[str, ParamValue]] | None = None
+    blinded: bool | None = None
+    scenario: str | None = Field(None, min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")
+    timeout_s: float | None = Field(None, gt=0, le=600)
+    goal_radius: float | None = Field(None, gt=0, le=5)
+
+
+class StudyOut(BaseModel):
+    variants: list[str]
+    repeats: int
+    params: dict[str, dict[str, Any]]
+    blinded: bool
+    scenario: str
+    timeout_s: float
+    goal_radius: float
+    codes: dict[str, str] | None = Field(description="variant -> letter; null while blinded")
+    letters: list[str]
+    frozen: bool
+    simulated: bool
+    participants: int
+    trials_per_participant: int
+
+
+class ParticipantIn(Strict):
+    code: str = Field(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_\-]+$",
+                      description="pseudonymous code, e.g. P07 (no names)")
+    age: int = Field(ge=18, le=120, description="adults only (consent)")
+    gender: Gender
+    experience: Experience = Field(description="prior experience with robots")
+    trust: int = Field(ge=1, le=5, description="trust in robots, 1-5")
+    consent: bool
+
+    @field_validator("consent")
+    @classmethod
+    def _consent_given(cls, v: bool) -> bool:
+        if v is not True:
+            raise ValueError("the participant's consent must be confirmed")
+        return v
+
+
+class ParticipantOut(BaseModel):
+    id: int
+    index: int
+    code: str
+    age: int
+    gender: str
+    experience: str
+    trust: int
+    consent: bool
+    simulated: bool
+    created_at: float
+    survey_token: str
+    survey_url: str
+    done: int = Field(description="trials finished or rated")
+    total: int = Field(description="planned trials (n of 'Trial k of n')")
+    next_trial_id: int | None
+
+
+class ScheduleItem(BaseModel):
+    trial_id: int
+    index: int
+    round: int
+    k: int
+    n: int
+    variant_code: str
+    variant: str | None = Field(description="null while blinded")
+    state: str
+    requeued_from: int | None
+
+
+class ParticipantCreated(BaseModel):
+    participant: ParticipantOut
+    schedule: list[ScheduleItem]
+    survey_token: str
+    survey_url: str
+
+
+class ParticipantDetail(BaseModel):
+    participant: ParticipantOut
+    schedule: list[ScheduleItem]
+
+
+class TrialOut(BaseModel):
+    id: int
+    participant_id: int
+    participant_code: str
+    index: int
+    round: int
+    k: int
+    n: int
+    variant_code: str
+    variant: str | None = Field(description="null while blinded")
+    state: str
+    reason: str | None
+    end_reason: str | None = Field(description="goal | timeout | aborted")
+    requeued_from: int | None
+    replaced_by: int | None
+    armed_at: float | None
+    started_at: float | None
+    ended_at: float | None
+    metrics: dict[str, Any] | None
+    metrics_error: str | None
+    ratings: dict[str, int] | None
+    has_series: bool
+    simulated: bool
+    live: dict[str, Any] | None = Field(description="control-loop view while armed/running")
+
+
+class StartOut(BaseModel):
+    trial: TrialOut
+    countdown_s: float = Field(description="wall seconds until the trial runs (3-2-1 scaled by time_scale)")
+
+
+class AbortIn(Strict):
+    reason: str = Field("aborted by the experimenter", min_length=1, max_length=500)
+
+
+class InvalidIn(Strict):
+    reason: str = Field(min_length=1, max_length=500)
+    requeue: bool = False
+
+
+class SurveyIn(Strict):
+    comfort: Rating
+    smoothness: Rating
+    distance: Rating
+    speed: Rating
+
+
+class SurveyTrial(BaseModel):
+    id: int
+    k: int
+    n: int
+
+
+class SurveyCurrent(BaseModel):
+    """What the participant's page may know: the counter and the trial awaiting a rating."""
+
+    participant_code: str
+    status: Literal["rate", "wait", "done"]
+    trial: SurveyTrial | None
+    rated: int
+    total: int
+
+
+class SurveyDone(BaseModel):
+    ok: bool
+    trial_id: int
+    k: int
+    n: int
+
+
+class EstopOut(BaseModel):
+    estop: bool
+    aborted_trial: int | None = None
+
+
+class HealthOut(BaseModel):
+    ok: bool
+    mode: str
+    estop: bool
+    estop_reason: str | None
+    link: dict[str, Any]
+    loop: dict[str, Any]
+    loop_alive: bool
+    time_scale: float
+    simulated: bool
+    trial: dict[str, Any] | None

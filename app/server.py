@@ -1,0 +1,133 @@
+"""The trial server: ``create_app(config)`` builds the FastAPI app (no import-time globals).
+
+The lifespan owns the store (``<data>/pedsafe.db``), the robot link and the lab
+(control loop + worker); the routers in app/api/ reach them via ``app.state``.
+``static/`` is served at ``/`` (console.html, survey.html, results.html); OpenAPI
+at ``/docs``.
+
+Errors: 422 names the field (pydantic's ``detail`` list with ``loc``, or a
+string "field: message"); 404 unknown id; 409 a state conflict with the reason;
+401 no/unknown token; 403 a survey token where the experimenter's is needed.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from contextlib import asynccontextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from fastapi import FastAPI, Request
+from fastapi.responses import JSONResponse, RedirectResponse
+from fastapi.staticfiles import StaticFiles
+
+from app.api import auth as auth_api
+from app.api import estop, participants, results, study, survey, telemetry, teleop, trials
+from app.auth import Auth, resolve_password
+from app.protocol import ProtocolError
+from app.service import Lab
+from app.store import NotFound, Store
+from app.ticks import TickSink
+from robot_link.base import RobotLink
+
+log = logging.getLogger("pedsafe.server")
+
+STATIC_DIR = Path(__file__).resolve().parent.parent / "static"
+LINKS = ("sim", "zenoh")
+
+
+@dataclass
+class ServerConfig:
+    """``link_factory(config, scenario) -> RobotLink`` overrides ``link``; ``sinks(lab)``
+    returns extra tick sinks (viser view, rerun recorder) once the lab exists."""
+
+    data_dir: Path = Path("data")
+    host: str = "127.0.0.1"
+    port: int = 8000
+    link: str = "sim"
+    time_scale: float = 1.0
+    password: str | None = None
+    database_url: str | None = None
+    link_factory: Callable[["ServerConfig", str], RobotLink] | None = None
+    sinks: Callable[[Lab], Sequence[TickSink]] | None = None
+    run_loop: bool = True
+    static_dir: Path = STATIC_DIR
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def make_link(config: ServerConfig, scenario: str) -> RobotLink:
+    """The robot: the embedded simulator by default, or the real one over zenoh."""
+    if config.link == "sim":
+        from robot_link.sim_link import SimLink
+
+        return SimLink(scenario_name=scenario, seed=0, time_scale=config.time_scale)
+    if config.link == "zenoh":
+        import robot_link.zenoh_link as zl
+
+        factory = getattr(zl, "open_link", None) or getattr(zl, "create_link", None)
+        if factory is None:
+            raise ValueError("link: the zenoh link has no open_link() factory yet")
+        return factory()
+    raise ValueError(f"link: expected one of {', '.join(LINKS)}, got {config.link!r}")
+
+
+def create_app(config: ServerConfig | None = None) -> FastAPI:
+    config = config or ServerConfig()
+    data_dir = Path(config.data_dir)
+    password = config.password
+    if password is None:
+        password, _ = resolve_password(data_dir, config.host)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        store = Store.open(data_dir, config.database_url)
+        link = None
+        lab = None
+        try:
+            scenario = store.study()["settings"]["scenario"]
+            link = (config.link_factory or make_link)(config, scenario)
+            lab = Lab(store, link, time_scale=config.time_scale, simulated=config.link == "sim")
+            if config.sinks is not None:
+                lab.loop.sinks.extend(config.sinks(lab))
+            lab.open(run_loop=config.run_loop)
+            if lab.recovered:
+                log.warning("trials interrupted by the last shutdown: %s (re-queued)", lab.recovered)
+            app.state.lab = lab
+            app.state.auth = Auth(password, store)
+            app.state.config = config
+            yield
+        finally:
+            if lab is not None:
+                lab.close()
+            if link is not None:
+                link.close()
+            store.close()
+
+    app = FastAPI(title="pedsafe trial server", version="0.1.0", lifespan=lifespan,
+                  description="Human-robot passing trials: study, participants, trials, survey, "
+                              "E-STOP, teleop, telemetry, results.")
+
+    @app.exception_handler(ProtocolError)
+    async def _conflict(request: Request, exc: ProtocolError) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=409)
+
+    @app.exception_handler(NotFound)
+    async def _not_found(request: Request, exc: NotFound) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=404)
+
+    @app.exception_handler(ValueError)
+    async def _invalid(request: Request, exc: ValueError) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=422)
+
+    for module in (auth_api, study, participants, trials, survey, estop, teleop, telemetry, results):
+        app.include_router(module.router)
+
+    @app.get("/", include_in_schema=False)
+    def index() -> RedirectResponse:
+        return RedirectResponse("/console.html")
+
+    if Path(config.static_dir).is_dir():
+        app.mount("/", StaticFiles(directory=config.static_dir, html=True), name="static")
+    return app

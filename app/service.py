@@ -1,0 +1,323 @@
+"""The lab: the store, the robot link and the control loop behind one set of operations.
+
+The HTTP routers and ``pedsafe demo`` call these methods; each checks the
+protocol (app.protocol), raises ``ProtocolError`` (HTTP 409) with the reason or
+``NotFound`` (404), and returns only after the change is committed to the store.
+
+Threads: API requests run the operations under ``self.lock`` (one at a time).
+What the control loop reports (a trial went running, a trial ended, the robot's
+E-STOP) is queued to one worker thread that writes the time series, computes the
+metrics and commits, so the loop never waits for the disk. Operations that must
+see the loop's reports committed first (abort, E-STOP) ``drain`` that queue.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from app.control import ControlLoop, TrialPlan
+from app.protocol import ACTIVE_STATES, ProtocolError
+from app.series import SeriesRecorder, save_series
+from app.store import NotFound, Store
+from app.ticks import TickSink, TrialInfo
+from nav_core.params import Params, Variant
+from robot_link.base import RobotLink
+
+log = logging.getLogger("pedsafe.lab")
+
+
+def compute_metrics(series: dict[str, Any]) -> dict[str, Any]:
+    """Objective metrics (nav_core.metrics) of a recorded series."""
+    from nav_core.metrics import trial_metrics
+
+    walls = series["walls"] if np.size(series["walls"]) else None
+    m = trial_metrics(series["t"], series["robot_xy"], series["robot_theta"], series["robot_v"],
+                      series["ped_xy"], series["ped_vel"], start=series["start"], goal=series["goal"],
+                      walls=walls)
+    out = {}
+    for k, v in m.as_dict().items():
+        out[k] = bool(v) if isinstance(v, (bool, np.bool_)) else (None if v is None else float(v))
+    return out
+
+
+class Lab:
+    """One study on one robot. ``open()`` recovers from a crash and starts the loop."""
+
+    def __init__(self, store: Store, link: RobotLink, *, time_scale: float = 1.0,
+                 sinks: Sequence[TickSink] = (), simulated: bool = True, rate_hz: float = 50.0) -> None:
+        self.store = store
+        self.link = link
+        self.simulated = simulated
+        self.recorder = SeriesRecorder()
+        self.loop = ControlLoop(link, [self.recorder, *sinks], rate_hz=rate_hz, time_scale=time_scale,
+                                on_event=self._on_event)
+        self.lock = threading.RLock()
+        self._jobs: queue.Queue = queue.Queue()
+        self._worker: threading.Thread | None = None
+        self.recovered: list[int] = []
+
+    # ------------------------------------------------------------------ lifecycle
+    def open(self, run_loop: bool = True) -> None:
+        self.recovered = self.store.recover()
+        if self.store.get_meta("estop", False):
+            self.loop.estop("E-STOP (latched before restart)")
+        self._worker = threading.Thread(target=self._work, name="pedsafe-lab-worker", daemon=True)
+        self._worker.start()
+        if run_loop:
+            self.loop.start()
+
+    def close(self) -> None:
+        self.loop.stop()
+        if self._worker is not None:
+            self._jobs.put(None)
+            self._worker.join(timeout=30)
+            self._worker = None
+
+    # ------------------------------------------------------------------ worker
+    def _on_event(self, kind: str, trial_id: int, data: dict[str, Any]) -> None:
+        self._jobs.put((kind, trial_id, data))
+
+    def drain(self, timeout: float = 30.0) -> None:
+        """Wait until everything the loop reported so far is committed."""
+        if self._worker is None or threading.current_thread() is self._worker:
+            return
+        done = threading.Event()
+        self._jobs.put(done)
+        done.wait(timeout)
+
+    def _work(self) -> None:
+        while True:
+            job = self._jobs.get()
+            if job is None:
+                return
+            if isinstance(job, threading.Event):
+                job.set()
+                continue
+            try:
+                self._handle(*job)
+            except Exception:
+                log.exception("could not record loop event %r", job[:2])
+
+    def _handle(self, kind: str, tid: int, data: dict[str, Any]) -> None:
+        if kind == "running":
+            self.store.transition(tid, "start", started_at=data["wall_time"])
+        elif kind == "estop":
+            self.store.set_meta("estop", True)
+            self.store.log("estop", None, {"reason": data.get("reason")})
+        elif kind == "ended":
+            if data["state"] == "finished":
+                self._finish(tid, data)
+            else:
+                self._record_abort(tid, data["reason"], data["wall_time"])
+
+    def _save(self, tid: int) -> tuple[str | None, dict[str, Any] | None]:
+        series = self.recorder.take(tid)
+        if series is None:
+            return None, None
+        path = save_series(self.store.series_dir / f"{tid}.npz", series)
+        return str(path.relative_to(self.store.data_dir)), series
+
+    def _finish(self, tid: int, data: dict[str, Any]) -> None:
+        path, series = self._save(tid)
+        metrics, error = None, None
+        if series is None or series["t"].size < 2:
+            error = "too few samples recorded"
+        else:
+            try:
+                metrics = compute_metrics(series)
+            except Exception as exc:  # keep the trial; the reason is stored
+                error = f"{type(exc).__name__}: {exc}"
+        self.store.transition(tid, "finish", ended_at=data["wall_time"], end_reason=data["reason"],
+                              series_path=path, metrics=metrics, metrics_error=error,
+                              detail={"end_reason": data["reason"], "elapsed": data["elapsed"]})
+
+    def _record_abort(self, tid: int, reason: str, wall_time: float) -> None:
+        path, _ = self._save(tid)
+        tr = self.store.trial(tid)
+        if tr["state"] in ACTIVE_STATES:
+            self.store.transition(tid, "abort", reason=reason, ended_at=wall_time, series_path=path,
+                                  end_reason="aborted", detail={"reason": reason})
+
+    # ------------------------------------------------------------------ views
+    def trial(self, tid: int) -> dict[str, Any]:
+        tr = self.store.trial(tid)
+        st = self.loop.status()["trial"]
+        tr["live"] = st if st is not None and st["id"] == tid else None
+        return tr
+
+    def status(self) -> dict[str, Any]:
+        s = self.loop.status()
+        h = self.loop.last_health or self.link.health()
+        s["health"] = health_dict(h)
+        s["loop"] = self.loop.stats.snapshot()
+        s["time_scale"] = self.loop.time_scale
+        s["simulated"] = self.simulated
+        s["loop_alive"] = self.loop.alive
+        return s
+
+    # ------------------------------------------------------------------ trial operations
+    def _busy(self) -> str | None:
+        st = self.loop.status()["trial"]
+        if st is not None:
+            return f"trial {st['id']} is {st['phase']}"
+        for tr in self.store.trials(states=ACTIVE_STATES):
+            return f"trial {tr['id']} (participant {tr['participant_code']}) is {tr['state']}"
+        return None
+
+    def _check_link(self, what: str) -> None:
+        if self.loop.estop_latched:
+            raise ProtocolError(f"cannot {what}: E-STOP is latched (clear it first)")
+        h = self.link.health()
+        if not h.ok:
+            raise ProtocolError(f"cannot {what}: robot link not healthy ({', '.join(h.reasons) or 'not ok'})")
+
+    def arm(self, tid: int) -> dict[str, Any]:
+        with self.lock:
+            tr = self.store.trial(tid)
+            if tr["state"] != "scheduled":
+                raise ProtocolError(f"cannot arm trial {tid}: it is {tr['state']} (must be scheduled)")
+            busy = self._busy()
+            if busy:
+                raise ProtocolError(f"cannot arm trial {tid}: {busy}")
+            nxt = self.store.next_trial(tr["participant_id"])
+            if nxt["id"] != tid:
+                raise ProtocolError(f"cannot arm trial {tid}: trial {nxt['id']} (#{nxt['index']}) "
+                                    "comes first in this participant's schedule")
+            unrated = self.store.trials(tr["participant_id"], states=("finished",))
+            if unrated:
+                raise ProtocolError(f"cannot arm trial {tid}: trial {unrated[0]['id']} awaits the "
+                                    "participant's rating (or mark it invalid)")
+            if self.loop.estop_latched:
+                raise ProtocolError(f"cannot arm trial {tid}: E-STOP is latched (clear it first)")
+            participant = self.store.participant(tr["participant_id"])
+            study = self.store.study()
+            settings = study["settings"]
+            self.loop.teleop_release()
+            self.loop.call_in_loop(lambda: self._reset_world(settings["scenario"], tr["seed"],
+                                                             participant["seed"]))
+            self._check_link(f"arm trial {tid}")
+            params_json = settings["params"][tr["variant"]]
+            params = Params.from_mapping(params_json)
+            info = TrialInfo(trial_id=tid, participant_code=tr["participant_code"],
+                             variant_code=tr["variant_code"],
+                             variant=None if settings["blinded"] else tr["variant"],
+                             params=params_json, simulated=self.simulated or tr["simulated"])
+            out = self.store.transition(tid, "arm", armed_at=time.time(), params=params_json,
+                                        simulated=self.simulated or tr["simulated"])
+            self.loop.arm(TrialPlan(trial_id=tid, info=info, variant=Variant(tr["variant"]),
+                                    params=params, timeout_s=float(settings["timeout_s"]),
+                                    goal_radius=float(settings["goal_radius"])))
+            return out
+
+    def _reset_world(self, scenario: str, seed: int, participant_seed: int) -> None:
+        reset = getattr(self.link, "reset", None)
+        if reset is None:
+            return  # a real robot: the experimenter drives it back to the start by teleop
+        from nav_core.pedestrian import draw_traits
+
+        traits = draw_traits(np.random.default_rng(participant_seed))
+        reset(scenario, seed, traits)
+        activate = getattr(self.link, "set_pedestrians_active", None)
+        if activate is not None:
+            activate(False)
+
+    def disarm(self, tid: int) -> dict[str, Any]:
+        with self.lock:
+            st = self.loop.status()["trial"]
+            if st is not None and st["id"] == tid and st["phase"] != "armed":
+                raise ProtocolError(f"cannot disarm trial {tid}: it is {st['phase']} (abort it instead)")
+            tr = self.store.trial(tid)
+            if tr["state"] != "armed":
+                raise ProtocolError(f"cannot disarm trial {tid}: it is {tr['state']} (must be armed)")
+            self.loop.cancel(tid, "disarmed")
+            return self.store.transition(tid, "disarm", armed_at=None)
+
+    def start(self, tid: int) -> tuple[dict[str, Any], float]:
+        with self.lock:
+            tr = self.store.trial(tid)
+            st = self.loop.status()["trial"]
+            if tr["state"] != "armed" or st is None or st["id"] != tid:
+                raise ProtocolError(f"cannot start trial {tid}: it is {tr['state']} (must be armed)")
+            if st["phase"] != "armed":
+                raise ProtocolError(f"cannot start trial {tid}: it is already {st['phase']}")
+            self._check_link(f"start trial {tid}")
+            countdown = self.loop.begin_countdown(tid)
+            self.store.log("start", tid, {"countdown_s": countdown})
+            return self.trial(tid), countdown
+
+    def abort(self, tid: int, reason: str) -> dict[str, Any]:
+        with self.lock:
+            self.store.trial(tid)  # 404 first
+            self.loop.cancel(tid, reason)
+            self.drain()
+            tr = self.store.trial(tid)
+            if tr["state"] not in ACTIVE_STATES:
+                raise ProtocolError(f"cannot abort trial {tid}: it is {tr['state']} (must be armed or running)")
+            path, _ = self._save(tid)
+            return self.store.transition(tid, "abort", reason=reason, ended_at=time.time(),
+                                         end_reason="aborted", series_path=path,
+                                         detail={"reason": reason})
+
+    def invalid(self, tid: int, reason: str, requeue: bool = False) -> dict[str, Any]:
+        with self.lock:
+            return self.store.transition(tid, "invalid", reason=reason, requeue=requeue,
+                                         detail={"reason": reason, "requeue": requeue})
+
+    def rate(self, tid: int, ratings: dict[str, int], simulated: bool = False) -> dict[str, Any]:
+        with self.lock:
+            return self.store.rate(tid, ratings, simulated=simulated)
+
+    # ------------------------------------------------------------------ safety
+    def estop(self, source: str = "console") -> dict[str, Any]:
+        """Stop now (before any bookkeeping), latch, and abort the trial in progress."""
+        tid = self.loop.estop(f"E-STOP ({source})")
+        with self.lock:
+            self.store.set_meta("estop", True)
+            self.store.log("estop", tid, {"source": source})
+            self.drain()
+            aborted = None
+            if tid is not None:
+                tr = self.store.trial(tid)
+                if tr["state"] in ACTIVE_STATES:
+                    path, _ = self._save(tid)
+                    self.store.transition(tid, "abort", reason="E-STOP", ended_at=time.time(),
+                                          end_reason="aborted", series_path=path)
+                    aborted = tid
+            return {"estop": True, "aborted_trial": aborted}
+
+    def clear_estop(self) -> dict[str, Any]:
+        with self.lock:
+            h = self.link.health()
+            if h.estop:
+                raise ProtocolError("cannot clear: the robot's own E-STOP is still engaged")
+            self.loop.clear_estop()
+            self.store.set_meta("estop", False)
+            self.store.log("estop_clear")
+            return {"estop": False}
+
+    def teleop(self, v: float, omega: float, deadman: bool) -> str | None:
+        """Forward one teleop message; returns why it is refused (None when accepted)."""
+        if self.loop.estop_latched:
+            self.loop.teleop_release()
+            return "E-STOP is latched"
+        st = self.loop.status()["trial"]
+        if st is not None:
+            self.loop.teleop_release()
+            return f"trial {st['id']} is {st['phase']}: teleop is disabled"
+        self.loop.teleop(v, omega, deadman)
+        return None
+
+
+def health_dict(h) -> dict[str, Any]:
+    def fin(x):
+        return float(x) if x is not None and np.isfinite(x) else None
+
+    return {"ok": bool(h.ok), "link_up": bool(h.link_up), "estop": bool(h.estop),
+            "odom_age": fin(h.odom_age), "perception_age": fin(h.perception_age),
+            "reasons": list(h.reasons), "battery_voltage": fin(h.battery_voltage)}
