@@ -21,6 +21,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from nav_core.forces import pttc  # +inf for NaN rows too (NaN > 0 is False)
+
 from nav_core.curvature import max_curvature
 
 
@@ -46,16 +48,6 @@ class TrialMetrics:
 
 
 # ---------------------------------------------------------------- geometry helpers
-
-
-def _pttc(d: np.ndarray, v_rel: np.ndarray) -> np.ndarray:
-    """PTTC t_c = |d|² / (d·v_rel) (paper eq. tcj), +inf unless approaching (d·v_rel > 0).
-
-    d (..., 2) pedestrian -> robot [m]; v_rel (..., 2) = u_ped - v_robot [m/s]. NaN -> +inf.
-    """
-    dv = np.sum(d * v_rel, axis=-1)
-    approaching = dv > 0
-    return np.where(approaching, np.sum(d * d, axis=-1) / np.where(approaching, dv, 1.0), np.inf)
 
 
 def _segment_min_norm(r0: np.ndarray, r1: np.ndarray) -> np.ndarray:
@@ -251,7 +243,7 @@ def trial_metrics(t, robot_xy, robot_theta, robot_v, ped_xy, ped_vel, *, start, 
     # T_p: only where the pedestrian was actually observed (position and velocity).
     v_robot = speed[:, None] * np.stack([np.cos(theta), np.sin(theta)], axis=-1)  # (T, 2)
     d_obs = rxy[:, None, :] - pxy
-    tc = _pttc(d_obs, pvel - v_robot[:, None, :])  # NaN rows -> inf
+    tc = pttc(d_obs, pvel - v_robot[:, None, :])  # NaN rows -> inf
     T_p = float(tc.min()) if tc.size else math.inf
 
     # Distances on bridged tracks; relative position r = robot - ped, linear per interval.
