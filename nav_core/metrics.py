@@ -21,9 +21,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from nav_core.forces import pttc  # +inf for NaN rows too (NaN > 0 is False)
-
 from nav_core.curvature import max_curvature
+from nav_core.forces import pttc  # +inf for NaN rows too (NaN > 0 is False)
 
 
 @dataclass(frozen=True)
