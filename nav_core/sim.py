@@ -137,6 +137,7 @@ def centre_distances(world: World) -> np.ndarray:
 class TrialResult:
     """Time series of one trial (T samples at t = k·dt) and its outcome.
 
+    ``walls`` (K, 2, 2) and ``goal`` (2,) of the scenario as run [m].
     Robot: ``t``, ``robot_x``, ``robot_y``, ``robot_theta``, ``robot_v``, ``robot_omega``,
     ``v_cmd``, ``omega_cmd`` (T,).  Pedestrians: ``ped_pos``, ``ped_vel`` (T, N, 2).
     Navigator at each tick (world frame, [N]): ``f_des`` (T, 2) eq. (6); ``f_soc`` (T, 2)
@@ -151,6 +152,8 @@ class TrialResult:
     seed: int
     dt: float
     params: Params
+    walls: np.ndarray
+    goal: np.ndarray
     t: np.ndarray
     robot_x: np.ndarray
     robot_y: np.ndarray
@@ -266,7 +269,7 @@ def run_trial(scenario: Scenario | str, variant: Variant | str, params: Params |
     t = np.arange(T) * dt
     result = dict(
         scenario=scenario.name, variant=variant, seed=int(seed), dt=float(dt), params=params,
-        t=t, robot_x=rec[:, 0].copy(), robot_y=rec[:, 1].copy(), robot_theta=rec[:, 2].copy(),
+        walls=walls, goal=goal, t=t, robot_x=rec[:, 0].copy(), robot_y=rec[:, 1].copy(), robot_theta=rec[:, 2].copy(),
         robot_v=rec[:, 3].copy(), robot_omega=rec[:, 4].copy(), v_cmd=rec[:, 5].copy(),
         omega_cmd=rec[:, 6].copy(), s=rec[:, 7].copy(), f_des=vec[:, 0].copy(),
         f_soc=vec[:, 1].copy(), f_bnd=vec[:, 2].copy(), force=vec[:, 3].copy(),
