@@ -54,7 +54,8 @@ class CameraExtrinsics:
             raise ValueError(f"fov: must lie in (0, 2π), got {self.fov!r}")
         if not 0.0 <= self.min_range < self.max_range:
             raise ValueError(
-                f"max_range: must exceed min_range >= 0, got {self.min_range!r}..{self.max_range!r}")
+                f"max_range: must exceed min_range >= 0, "
+                f"got {self.min_range!r}..{self.max_range!r}")
 
     @property
     def rotation(self) -> np.ndarray:
@@ -135,6 +136,9 @@ def as_mask(a, name: str, m: int) -> np.ndarray:
     arr = np.asarray(a)
     if arr.shape != (m,):
         raise ValueError(f"{name}: expected shape ({m},), got {arr.shape}")
+    if arr.dtype != bool and not np.isin(arr, (0, 1)).all():
+        # e.g. raw ZED tracking_state (2 = SEARCHING) passed where a flag is expected
+        raise ValueError(f"{name}: expected booleans, got values {np.unique(arr)[:5]}")
     return arr.astype(bool)
 
 
@@ -245,7 +249,7 @@ def robot_to_world(pose, positions, velocities=None):
     Only x, y are transformed (z passes through). Velocities are rotated only: they are
     taken to be already relative to the ground, not to the moving robot.
     """
-    x, y, theta = _pose(pose)
+    x, y, theta = as_pose(pose)
     p = np.asarray(positions, dtype=float)
     if p.ndim != 2 or p.shape[1] not in (2, 3):
         raise ValueError(f"positions: expected shape (M, 2) or (M, 3), got {p.shape}")
@@ -262,8 +266,12 @@ def robot_to_world(pose, positions, velocities=None):
     return out, vout
 
 
-def _pose(pose) -> tuple[float, float, float]:
-    arr = np.asarray(pose, dtype=float)
+def as_pose(pose) -> tuple[float, float, float]:
+    """``(x, y, θ)`` as floats; ValueError naming ``robot_pose`` otherwise."""
+    try:
+        arr = np.asarray(pose, dtype=float)
+    except (TypeError, ValueError):
+        arr = np.zeros(0)
     if arr.shape != (3,) or not np.isfinite(arr).all():
         raise ValueError(f"robot_pose: expected finite (x, y, theta), got {pose!r}")
     return float(arr[0]), float(arr[1]), float(arr[2])

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .cameras import (DEFAULT_CAMERAS, CameraExtrinsics, CameraParams, _pose, as_extrinsics,
+from .cameras import (DEFAULT_CAMERAS, CameraParams, as_pose, as_extrinsics,
                       covered, detections_in_robot, merge_duplicates, robot_to_world,
                       rotation_2d)
 from .lidar import Clusters, LidarParams, WallFit, detect_clusters, fit_walls
@@ -111,7 +111,7 @@ class Perception:
         if cam_name not in self._cam:
             raise ValueError(f"cam_name: unknown camera {cam_name!r}; known: {sorted(self._cam)}")
         stamp = _stamp(stamp)
-        pose = _pose(robot_pose)
+        pose = as_pose(robot_pose)
         ext = self.cameras[self._cam[cam_name]]
         det = detections_in_robot(ext, positions, velocities, confidence, tracking_ok,
                                   label_person, self.params.camera)
@@ -131,7 +131,7 @@ class Perception:
         ``stamp`` [s] with the robot at ``robot_pose`` = (x, y, θ): updates the walls, and
         feeds person clusters no camera covers to the tracker."""
         stamp = _stamp(stamp)
-        pose = _pose(robot_pose)
+        pose = as_pose(robot_pose)
         self._flush_due(stamp)
         fit = fit_walls(points, self.params.lidar, self._rng)
         clusters = detect_clusters(points, fit.segments, self.params.lidar)

@@ -34,8 +34,8 @@ class TrackerParams:
     ``gate_chi2`` squared Mahalanobis gate (13.8 = 99.9 % of χ²(2)) and ``gate_distance``
     [m] a hard Euclidean cap on it; ``n_birth`` detections to confirm a track;
     ``t_death`` [s] / ``t_tentative`` [s] time without a detection after which a confirmed /
-    tentative track is dropped (0.25 s forgives one missed
-    10 Hz frame; longer lets random clutter confirm more often); ``birth_exclusion`` [m] no track is born this close to an
+    tentative track is dropped (0.25 s forgives one missed 10 Hz frame; longer lets random
+    clutter confirm more often); ``birth_exclusion`` [m] no track is born this close to an
     existing one (a late duplicate of a person already tracked); ``max_lag`` [s] how far
     behind the tracker's time a detection may arrive and still be used.
     """

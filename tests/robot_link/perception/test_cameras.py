@@ -1,4 +1,4 @@
-"""Camera stage: frames, FOV, person filtering, duplicate merging (robot_link.perception.cameras)."""
+"""Camera stage: frames, FOV, person filtering, duplicate merging (perception.cameras)."""
 
 from __future__ import annotations
 
@@ -88,6 +88,8 @@ def test_robot_to_world_rotates_velocities_only():
     np.testing.assert_allclose(v, [[0.0, 1.0]], atol=1e-12)
     with pytest.raises(ValueError, match="robot_pose"):
         robot_to_world((0.0, 0.0), np.zeros((1, 2)))
+    with pytest.raises(ValueError, match="robot_pose"):
+        robot_to_world(("a", 0.0, 1.0), np.zeros((1, 2)))
 
 
 def test_fov_and_range_limits():
@@ -116,6 +118,8 @@ def test_person_mask_rejects_untracked_non_person_low_confidence_nan():
     np.testing.assert_array_equal(person_mask(conf, ok, person, 40.0), [1, 0, 0, 0, 0, 1])
     with pytest.raises(ValueError, match="tracking_ok"):
         person_mask(conf, ok[:3], person, 40.0)
+    with pytest.raises(ValueError, match="tracking_ok: expected booleans"):
+        person_mask(conf, np.array([1, 2, 1, 1, 1, 1]), person, 40.0)  # raw tracking_state
 
 
 def test_detections_in_robot_filters_and_transforms():

@@ -1,4 +1,4 @@
-"""Tracker: CV Kalman filter maths, association, birth/death, ids (robot_link.perception.tracking)."""
+"""Tracker: CV Kalman filter maths, association, birth/death, ids (perception.tracking)."""
 
 from __future__ import annotations
 
