@@ -2,173 +2,71 @@
 
 Model
 -----
-Each pedestrian ``i`` is a point mass (per-unit-mass forces, i.e. accelerations
-[m/s²]) integrated with semi-implicit Euler::
+Each pedestrian ``i`` is a point mass; every term is an acceleration [m/s²] (forces
+per unit mass, as in Helbing & Molnár 1995), integrated with semi-implicit Euler::
 
     dv_i/dt = (v_des,i − v_i)/τ_i + Σ_j f_ij + Σ_k f_ik + f_ir + ξ_i
 
-* **Driving term** (Helbing & Molnár 1995, eq. 2): relaxation with time ``τ_i``
-  toward the desired velocity ``v_des,i``.  Without a robot threat
-  ``v_des = v0_i e_goal``; at the goal (``goal_tolerance``) ``v_des = 0``.
-* **Other pedestrians** (Helbing & Molnár 1995 with the circular specification of
-  Helbing et al. 2000): ``f_ij = A e^{(2r − d_ij)/B} w(φ_ij) n_ij``, ``A = 2.1 m/s²``,
-  ``B = 0.3 m``, ``n_ij`` unit vector from j to i, and the anisotropy
-  ``w(φ) = λ + (1 − λ)(1 + cos φ)/2`` (λ = 0.35; φ the angle between i's heading and
-  the direction to j) so people react more to what is in front of them.
-* **Walls** (segments): ``f_ik = A_w e^{(r − d_ik)/B_w} n_ik`` with the perpendicular
-  distance to the segment, ``A_w = 10 m/s²``, ``B_w = 0.2 m``.
-* **The robot, short range**: the same Helbing law as a pedestrian (``A = 2.1``,
-  ``B = 0.3``, body radii added).  A walker with only this term is the "plain
-  Helbing pedestrian" of DESIGN.md: it barely notices the robot beyond ~1.5 m and
-  passes it far closer than people do (``PedModel(anticipation=False)``).
-* **The robot, anticipatory** (the "bicycle" reaction; in the spirit of the
-  time-to-collision models of Karamouzas, Skinner & Guy 2014, *Phys. Rev. Lett.*
-  113, 238701, and of Helbing & Molnár's own look-ahead): with ``d = p_r − p_i`` and
-  ``w = v_r − v_i`` the pedestrian predicts the time to closest approach
-  ``t* = −d·w/|w|²`` and the miss vector ``m = d + w t*`` (robot relative to the
-  pedestrian at that moment).  If the robot is seen (field of view ±``fov_deg``, or
-  heard: closer than ``hearing_range``, e.g. overtaking from behind),
-  within ``reaction_range`` and ``0 < t* ≲ reaction_time`` (both soft-gated over
-  ``ramp_t``/``ramp_r``), and ``|m|`` is less than the pedestrian's comfortable
-  clearance ``c``, a lateral evasion velocity is added to ``v_des``::
+* **Driving term** (Helbing & Molnár 1995, eq. 2): relaxation with time ``τ_i`` toward
+  the desired velocity; with nothing to avoid ``v_des = v0_i e_goal``, and
+  ``v_des = 0`` within ``goal_tolerance`` of the goal.
+* **Other pedestrians** (Helbing & Molnár 1995; circular specification as in Helbing,
+  Farkas & Vicsek 2000): ``f_ij = A e^{(2r − d_ij)/B} w(φ_ij) n_ij`` with ``A = 2.1``,
+  ``B = 0.3 m``, ``n_ij`` the unit vector from j to i and the anisotropy
+  ``w(φ) = λ + (1 − λ)(1 + cos φ)/2`` (λ = 0.35, φ between i's heading and the direction
+  to j).  Pairs farther apart than ``ped_range`` are skipped (the term is < 1e-7 there).
+* **Walls** (segments): ``f_ik = A_w e^{(r − d_ik)/B_w} n_ik``, ``d_ik`` the distance to
+  the segment, ``A_w = 10``, ``B_w = 0.2 m``.
+* **The robot, short range**: the same Helbing law (``A = 2.1``, ``B = 0.3 m``, both
+  body radii added).  A walker with only this term is DESIGN.md's "plain Helbing
+  pedestrian", ``PedModel(anticipation=False)``: it barely notices the robot beyond
+  ~1.5 m and passes it far closer than people do.
+* **Anticipation** (the "bicycle" reaction; in the spirit of the time-to-collision
+  models of Karamouzas, Skinner & Guy 2014, Phys. Rev. Lett. 113, 238701): for another
+  agent at ``d`` (from i) moving at ``w`` relative to i, the pedestrian predicts the time
+  of closest approach ``t* = −d·w/|w|²`` and the miss vector ``m = d + w t*``.  If the
+  agent is seen (field of view ±``fov_deg``; the robot also when closer than
+  ``hearing_range``, e.g. overtaking from behind), within range, with
+  ``0 < t* ≲ reaction_time`` (soft gates ``ramp_t``, ``ramp_r``) and ``|m|`` below the
+  wanted clearance ``c``, an evasion velocity is added to ``v_des``::
 
-      u = min(u_max, k (c − |m|) / max(t* − t_margin, t_min))    along  ê = unit(−m + b s n_side)
+      u = share · min(u_max, k (c − |m|) / max(t* − t_margin, t_min)),
+      direction unit(−m + b s n_right)   (s = −1 keeps right, +1 keeps left)
 
-  i.e. they step aside fast enough (gain ``k`` > 1 covers the relaxation lag) to reach the clearance ``t_margin`` before
-  closest approach, away from the predicted miss, with a bias ``b`` toward their
-  preferred side ``s`` (``n_side`` the heading's right or left normal) that decides
-  head-on encounters.  The evasion's component toward a wall closer than
-  ``wall_comfort`` is removed, and the walking speed drops by up to ``slowdown``
-  while the threat lasts (people slow a little when they cannot yet see how to pass).
-* **Noise** ``ξ_i``: white Gaussian acceleration, σ = ``noise`` per axis, only when
-  an ``rng`` is given.  Speeds are capped at ``speed_cap · v0_i``.
+  i.e. step aside fast enough (gain ``k`` covers the relaxation lag) to have the
+  clearance ``t_margin`` before closest approach, away from the predicted miss, with a
+  bias ``b`` toward the preferred side that decides head-on encounters.  The bias fades
+  out as ``t*`` drops from ``t_commit + ramp_t`` to ``t_commit``: late in an encounter
+  people follow what it has become (two opposite preferences meeting head-on would
+  otherwise mirror each other into a collision).  For the robot
+  ``c``, the range and the horizon are the participant's traits and ``share`` = 1 (they
+  do not count on it to yield); for other pedestrians ``c = ped_clearance``, range
+  ``ped_range`` and ``share = ped_share`` (both sides avoid).  The summed evasion is
+  capped at ``u_max``, its component toward a wall closer than ``wall_comfort`` is
+  removed, and while the robot threatens the walking speed drops by up to ``slowdown``.
+* **Noise** ``ξ_i``: white Gaussian, σ = ``noise`` per axis, only when an ``rng`` is
+  given.  Speeds are capped at ``speed_cap · v0_i``.
 
-Per-participant traits (``PedestrianTraits``, drawn by ``draw_traits``; ranges in
-``TRAIT_RANGES``): desired speed v0 ~ N(1.30, 0.12) clipped to [1.1, 1.5] m/s;
-relaxation time τ ~ U(0.4, 0.6) s; reaction range ~ U(8, 14) m; reaction time
-(look-ahead horizon) ~ U(3, 5) s; comfortable clearance (centre to centre) ~
-U(0.9, 1.3) m; side preference right with probability 0.75, else left.
+Traits per participant: nav_core.ped_traits (re-exported here).
 
-Limits: no body contact forces (a collision is only flagged by the simulator);
-pedestrians anticipate only the robot, not each other (they use the Helbing term
-among themselves); the field of view is a soft cone, no occlusion.
+Limits: no body contact forces (the simulator only flags a collision); the field of
+view is a soft cone without occlusion; anticipation is pairwise (no planning through
+a crowd); white noise only.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, fields
+
 import numpy as np
 
-#: Documented ranges [lo, hi] of each drawn trait (``side`` is -1 right / +1 left).
-TRAIT_RANGES: dict[str, tuple[float, float]] = {
-    "desired_speed": (1.1, 1.5),
-    "relaxation_time": (0.4, 0.6),
-    "reaction_range": (8.0, 14.0),
-    "reaction_time": (3.0, 5.0),
-    "clearance": (0.9, 1.3),
-    "side": (-1.0, 1.0),
-}
-P_RIGHT = 0.75  # share of right-keeping participants
+from nav_core.ped_traits import (P_RIGHT, TRAIT_RANGES, PedestrianTraits, TraitArrays,
+                                 draw_traits, stack_traits)
 
-
-@dataclass(frozen=True)
-class PedestrianTraits:
-    """One participant: ``desired_speed`` v0 [m/s], ``relaxation_time`` τ [s],
-    ``reaction_range`` [m], ``reaction_time`` look-ahead horizon [s], ``clearance``
-    comfortable centre-to-centre passing distance [m], ``side`` -1 = keeps right,
-    +1 = keeps left."""
-
-    desired_speed: float = 1.3
-    relaxation_time: float = 0.5
-    reaction_range: float = 11.0
-    reaction_time: float = 4.0
-    clearance: float = 1.1
-    side: int = -1
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.name == "side":
-                if value not in (-1, 1) or isinstance(value, bool):
-                    raise ValueError(f"side: must be -1 (right) or +1 (left), got {value!r}")
-                object.__setattr__(self, "side", int(value))
-                continue
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) \
-                    or not math.isfinite(value) or value <= 0:
-                raise ValueError(f"{f.name}: must be a finite number > 0, got {value!r}")
-            object.__setattr__(self, f.name, float(value))
-
-    def replace(self, **changes) -> "PedestrianTraits":
-        return dataclasses.replace(self, **changes)
-
-
-@dataclass(frozen=True, eq=False)
-class TraitArrays:
-    """Struct of arrays: the fields of ``PedestrianTraits``, each of shape (N,)."""
-
-    desired_speed: np.ndarray
-    relaxation_time: np.ndarray
-    reaction_range: np.ndarray
-    reaction_time: np.ndarray
-    clearance: np.ndarray
-    side: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.desired_speed)
-
-    def replace(self, **changes) -> "TraitArrays":
-        return dataclasses.replace(self, **{k: np.asarray(v, float) for k, v in changes.items()})
-
-    def row(self, i: int) -> PedestrianTraits:
-        return PedestrianTraits(**{f.name: (int(getattr(self, f.name)[i]) if f.name == "side"
-                                            else float(getattr(self, f.name)[i]))
-                                   for f in fields(self)})
-
-
-_NAMES = tuple(f.name for f in fields(PedestrianTraits))
-
-
-def stack_traits(traits, n: int) -> TraitArrays:
-    """Broadcast ``traits`` to N pedestrians.
-
-    ``traits``: one ``PedestrianTraits`` (applies to all), a sequence of N of them, or
-    a ``TraitArrays`` of length N.  Raises ValueError on a length mismatch.
-    """
-    if isinstance(traits, TraitArrays):
-        if len(traits) != n:
-            raise ValueError(f"traits: expected {n} pedestrians, got {len(traits)}")
-        return traits
-    if isinstance(traits, PedestrianTraits):
-        traits = [traits] * n
-    traits = list(traits)
-    if len(traits) != n:
-        raise ValueError(f"traits: expected {n} pedestrians, got {len(traits)}")
-    if not all(isinstance(t, PedestrianTraits) for t in traits):
-        raise ValueError("traits: expected PedestrianTraits items")
-    return TraitArrays(**{k: np.array([getattr(t, k) for t in traits], float).reshape(n)
-                          for k in _NAMES})
-
-
-def draw_traits(rng: np.random.Generator, n: int | None = None):
-    """Draw one participant's traits (or a list of ``n``) from ``rng``; see ``TRAIT_RANGES``."""
-    if n is not None:
-        return [draw_traits(rng) for _ in range(int(n))]
-    lo, hi = TRAIT_RANGES["desired_speed"]
-    speed = float(np.clip(rng.normal(1.30, 0.12), lo, hi))
-
-    def uniform(name: str) -> float:
-        return float(rng.uniform(*TRAIT_RANGES[name]))
-
-    return PedestrianTraits(
-        desired_speed=speed,
-        relaxation_time=uniform("relaxation_time"),
-        reaction_range=uniform("reaction_range"),
-        reaction_time=uniform("reaction_time"),
-        clearance=uniform("clearance"),
-        side=-1 if rng.random() < P_RIGHT else 1,
-    )
+__all__ = ["DEFAULT_MODEL", "P_RIGHT", "PLAIN_HELBING", "PedModel", "PedestrianTraits",
+           "TRAIT_RANGES", "TraitArrays", "draw_traits", "pedestrian_accel", "pedestrian_step",
+           "stack_traits", "step_arrays", "wall_geometry"]
 
 
 @dataclass(frozen=True)
@@ -186,15 +84,19 @@ class PedModel:
     anisotropy: float = 0.35      # λ
     anticipation: bool = True     # False: plain Helbing walker
     evade_speed_max: float = 0.8  # u_max [m/s]
-    evade_gain: float = 2.0       # k: u = k·gap/t_avail, > 1 to outpace the relaxation lag
-    t_margin: float = 1.0         # reach the clearance this long before closest approach [s]
+    evade_gain: float = 2.0       # k
+    t_margin: float = 1.0         # [s]
     t_min: float = 0.5            # urgency floor [s]
     side_bias: float = 0.15       # b [m]
-    slowdown: float = 0.15        # max fractional speed reduction under threat
+    t_commit: float = 1.5         # the side preference fades out below this t* [s]
+    slowdown: float = 0.15        # max fractional speed reduction while the robot threatens
     fov_deg: float = 100.0        # half-angle of the field of view [deg]
-    hearing_range: float = 2.0    # a robot this close is noticed even from behind [m]
-    ramp_t: float = 1.0           # soft gate width beyond reaction_time [s]
-    ramp_r: float = 2.0           # soft gate width beyond reaction_range [m]
+    hearing_range: float = 2.0    # the robot is noticed this close even from behind [m]
+    ramp_t: float = 1.0           # soft gate width beyond the horizon [s]
+    ramp_r: float = 2.0           # soft gate width beyond the range [m]
+    ped_clearance: float = 0.75   # wanted centre distance to another pedestrian [m]
+    ped_range: float = 6.0        # pedestrians farther than this are ignored [m]
+    ped_share: float = 0.5        # each of two pedestrians takes half the evasion
     wall_comfort: float = 0.6     # centre distance below which evasion toward a wall is cut [m]
     noise: float = 0.05           # σ of the acceleration noise [m/s²]
     speed_cap: float = 1.3        # max speed / v0
@@ -213,13 +115,20 @@ class PedModel:
         for name in ("radius", "b_ped", "b_wall", "b_robot", "t_min", "ramp_t", "ramp_r",
                      "speed_cap"):
             if getattr(self, name) <= 0:
-                raise ValueError(f"{name}: must be > 0")
-        if self.anisotropy > 1:
-            raise ValueError(f"anisotropy: must lie in [0, 1], got {self.anisotropy!r}")
+                raise ValueError(f"{name}: must be > 0, got {getattr(self, name)!r}")
+        for name in ("anisotropy", "ped_share"):
+            if getattr(self, name) > 1:
+                raise ValueError(f"{name}: must lie in [0, 1], got {getattr(self, name)!r}")
 
 
 DEFAULT_MODEL = PedModel()
 PLAIN_HELBING = PedModel(anticipation=False)
+
+_rowsum = np.add.reduce  # ndarray.sum's Python wrapper costs more than the sum at N = 1
+
+
+def _gate(x):
+    return np.minimum(np.maximum(x, 0.0), 1.0)
 
 
 def wall_geometry(px: np.ndarray, py: np.ndarray, walls: np.ndarray):
@@ -232,7 +141,7 @@ def wall_geometry(px: np.ndarray, py: np.ndarray, walls: np.ndarray):
     len2 = np.maximum(abx * abx + aby * aby, 1e-12)
     apx = px[:, None] - ax
     apy = py[:, None] - ay
-    s = np.minimum(np.maximum((apx * abx + apy * aby) / len2, 0.0), 1.0)
+    s = _gate((apx * abx + apy * aby) / len2)
     dx = apx - s * abx
     dy = apy - s * aby
     dist = np.hypot(dx, dy)
@@ -240,26 +149,57 @@ def wall_geometry(px: np.ndarray, py: np.ndarray, walls: np.ndarray):
     return dist, dx * inv, dy * inv
 
 
+def _evasion(dx, dy, dist, cos_front, wx, wy, hx, hy, clearance, horizon, reach, side,
+             seen, m: PedModel):
+    """Anticipatory evasion velocity (x, y parts) and the threat level act·gap/c.
+
+    ``d`` other − self [m], ``w`` its velocity relative to self [m/s], ``h`` self's
+    heading, ``seen`` ∈ [0, 1] the perception gate; all arrays of one shape.
+    """
+    ww = wx * wx + wy * wy
+    # ww -> 0 makes t* 0 or huge; either way the gates below switch the reaction off.
+    t_star = -(dx * wx + dy * wy) / np.maximum(ww, 1e-9)
+    mx = dx + wx * t_star
+    my = dy + wy * t_star
+    miss = np.hypot(mx, my)
+    act = (_gate(1.0 + (horizon - t_star) / m.ramp_t) * _gate(1.0 + (reach - dist) / m.ramp_r)
+           * seen * (t_star > 0.0))
+    gap = np.maximum(clearance - miss, 0.0)
+    speed = np.minimum(m.evade_speed_max,
+                       m.evade_gain * gap / np.maximum(t_star - m.t_margin, m.t_min)) * act
+    # The preference only breaks early symmetry: nearer than t_commit people follow the
+    # encounter as it developed, which also resolves two opposite preferences meeting.
+    bias = m.side_bias * side * _gate((t_star - m.t_commit) / m.ramp_t)
+    # Away from the predicted miss, nudged toward the preferred side (right = (hy, -hx)).
+    bx = -mx - bias * hy
+    by = -my + bias * hx
+    scale = speed / np.maximum(np.hypot(bx, by), 1e-9)
+    return bx * scale, by * scale, act * np.minimum(gap / clearance, 1.0)
+
+
 def _accel(px, py, vx, vy, gx, gy, tr: TraitArrays, rx: float, ry: float, rvx: float,
            rvy: float, walls: np.ndarray, m: PedModel):
-    """Acceleration components (each (N,)); the arithmetic runs on x/y parts separately
+    """Acceleration components, each (N,).  The arithmetic runs on x/y parts separately
     because at N = 1 numpy's per-call overhead, not the flops, sets the cost."""
+    n = len(px)
     v0 = tr.desired_speed
     lam = m.anisotropy
     half = 0.5 * (1.0 - lam)
+    cos_fov = math.cos(math.radians(m.fov_deg))
     tgx = gx - px
     tgy = gy - py
     dist_goal = np.hypot(tgx, tgy)
     inv = 1.0 / np.maximum(dist_goal, 1e-9)
     ex = tgx * inv
     ey = tgy * inv
-    # Heading: walking direction, falling back on the goal direction when standing.
+    # Heading: the walking direction, falling back on the goal direction when standing.
     hx = vx + 0.2 * ex
     hy = vy + 0.2 * ey
     inv = 1.0 / np.maximum(np.hypot(hx, hy), 1e-9)
     hx = hx * inv
     hy = hy * inv
 
+    # The robot: short-range repulsion, then anticipation.
     dx = rx - px
     dy = ry - py
     dist_r = np.hypot(dx, dy)
@@ -269,90 +209,99 @@ def _accel(px, py, vx, vy, gx, gy, tr: TraitArrays, rx: float, ry: float, rvx: f
         * (lam + half * (1.0 + cos_r)) * inv
     ax = -f * dx
     ay = -f * dy
+    if m.anticipation:
+        seen = np.maximum(_gate((cos_r - cos_fov) / 0.3), _gate(m.hearing_range + 0.5 - dist_r))
+        evx, evy, threat = _evasion(dx, dy, dist_r, cos_r, rvx - vx, rvy - vy, hx, hy,
+                                    tr.clearance, tr.reaction_time, tr.reaction_range, tr.side,
+                                    seen, m)
+
+    if n > 1:
+        # Pair list (i, j) within ped_range: O(N²) only for the distance test.
+        dxij = px[None, :] - px[:, None]
+        dyij = py[None, :] - py[:, None]
+        d2 = dxij * dxij + dyij * dyij
+        np.fill_diagonal(d2, np.inf)
+        i, j = np.nonzero(d2 < m.ped_range * m.ped_range)
+        if len(i):
+            pdx = dxij[i, j]
+            pdy = dyij[i, j]
+            dist = np.sqrt(d2[i, j])
+            inv = 1.0 / dist
+            cos_p = (hx[i] * pdx + hy[i] * pdy) * inv
+            mag = m.a_ped * np.exp((2.0 * m.radius - dist) / m.b_ped) \
+                * (lam + half * (1.0 + cos_p)) * inv
+            ax -= np.bincount(i, mag * pdx, minlength=n)
+            ay -= np.bincount(i, mag * pdy, minlength=n)
+            if m.anticipation:
+                pex, pey, _ = _evasion(pdx, pdy, dist, cos_p, vx[j] - vx[i], vy[j] - vy[i],
+                                       hx[i], hy[i], m.ped_clearance, tr.reaction_time[i],
+                                       m.ped_range, tr.side[i], _gate((cos_p - cos_fov) / 0.3),
+                                       m)
+                evx = evx + m.ped_share * np.bincount(i, pex, minlength=n)
+                evy = evy + m.ped_share * np.bincount(i, pey, minlength=n)
 
     if len(walls):
         d_w, nwx, nwy = wall_geometry(px, py, walls)
     vdx = v0 * ex
     vdy = v0 * ey
     if m.anticipation:
-        wx = rvx - vx
-        wy = rvy - vy
-        ww = wx * wx + wy * wy
-        # ww -> 0 makes t* 0 or huge; either way the gates below switch the reaction off.
-        t_star = -(dx * wx + dy * wy) / np.maximum(ww, 1e-9)
-        mx = dx + wx * t_star
-        my = dy + wy * t_star
-        miss = np.hypot(mx, my)
-        cos_fov = math.cos(math.radians(m.fov_deg))
-        act = (np.minimum(np.maximum(1.0 + (tr.reaction_time - t_star) / m.ramp_t, 0.0), 1.0)
-               * np.minimum(np.maximum(1.0 + (tr.reaction_range - dist_r) / m.ramp_r, 0.0), 1.0)
-               * np.maximum(np.minimum(np.maximum((cos_r - cos_fov) / 0.3, 0.0), 1.0),
-                            np.minimum(np.maximum(m.hearing_range - dist_r + 0.5, 0.0), 1.0))
-               * (t_star > 0.0))
-        gap = np.maximum(tr.clearance - miss, 0.0)
-        speed = np.minimum(m.evade_speed_max,
-                           m.evade_gain * gap / np.maximum(t_star - m.t_margin, m.t_min)) * act
-        bias = m.side_bias * tr.side
-        # Away from the predicted miss, nudged toward the preferred side (right = (hy, -hx)).
-        bx = -mx - bias * hy
-        by = -my + bias * hx
-        inv = speed / np.maximum(np.hypot(bx, by), 1e-9)
-        evx = bx * inv
-        evy = by * inv
+        cap = np.minimum(1.0, m.evade_speed_max / np.maximum(np.hypot(evx, evy), 1e-12))
+        evx = evx * cap
+        evy = evy * cap
         if len(walls):
-            g = np.minimum(np.maximum((m.wall_comfort - d_w)
-                                      / max(m.wall_comfort - m.radius, 1e-6), 0.0), 1.0)
+            g = _gate((m.wall_comfort - d_w) / max(m.wall_comfort - m.radius, 1e-6))
             toward = np.minimum(evx[:, None] * nwx + evy[:, None] * nwy, 0.0) * g
-            evx = evx - (toward * nwx).sum(axis=1)
-            evy = evy - (toward * nwy).sum(axis=1)
-        slow = v0 * (1.0 - m.slowdown * act * np.minimum(gap / tr.clearance, 1.0))
+            evx = evx - _rowsum(toward * nwx, axis=1)
+            evy = evy - _rowsum(toward * nwy, axis=1)
+        slow = v0 * (1.0 - m.slowdown * threat)
         vdx = slow * ex + evx
         vdy = slow * ey + evy
         cap = np.minimum(1.0, m.speed_cap * v0 / np.maximum(np.hypot(vdx, vdy), 1e-12))
         vdx = vdx * cap
         vdy = vdy * cap
     walking = dist_goal >= m.goal_tolerance
-    inv_tau = walking / tr.relaxation_time
-    ax += (vdx - vx) * inv_tau + (walking - 1.0) * vx / tr.relaxation_time
-    ay += (vdy - vy) * inv_tau + (walking - 1.0) * vy / tr.relaxation_time
-
-    if len(px) > 1:
-        dxij = px[:, None] - px[None, :]
-        dyij = py[:, None] - py[None, :]
-        dist = np.hypot(dxij, dyij)
-        np.fill_diagonal(dist, np.inf)
-        inv = 1.0 / dist
-        cos_p = -(hx[:, None] * dxij + hy[:, None] * dyij) * inv
-        mag = m.a_ped * np.exp((2.0 * m.radius - dist) / m.b_ped) \
-            * (lam + half * (1.0 + cos_p)) * inv
-        ax += (mag * dxij).sum(axis=1)
-        ay += (mag * dyij).sum(axis=1)
+    ax += (walking * vdx - vx) / tr.relaxation_time
+    ay += (walking * vdy - vy) / tr.relaxation_time
     if len(walls):
         fw = m.a_wall * np.exp((m.radius - d_w) / m.b_wall)
-        ax += (fw * nwx).sum(axis=1)
-        ay += (fw * nwy).sum(axis=1)
+        ax += _rowsum(fw * nwx, axis=1)
+        ay += _rowsum(fw * nwy, axis=1)
     return ax, ay
-
-
-def pedestrian_accel(pos, vel, goals, traits, robot_pos, robot_vel, walls,
-                     model: PedModel = DEFAULT_MODEL) -> np.ndarray:
-    """Deterministic acceleration (N, 2) [m/s²] of every pedestrian (no noise)."""
-    pos, vel, goals, traits, walls = _checked(pos, vel, goals, traits, walls)
-    rp = np.asarray(robot_pos, float).reshape(2)
-    rv = np.asarray(robot_vel, float).reshape(2)
-    ax, ay = _accel(pos[:, 0], pos[:, 1], vel[:, 0], vel[:, 1], goals[:, 0], goals[:, 1],
-                    traits, rp[0], rp[1], rv[0], rv[1], walls, model)
-    return np.column_stack([ax, ay])
 
 
 def _checked(pos, vel, goals, traits, walls):
     pos = np.asarray(pos, float).reshape(-1, 2)
     vel = np.asarray(vel, float).reshape(-1, 2)
     goals = np.asarray(goals, float).reshape(-1, 2)
-    if vel.shape != pos.shape or goals.shape != pos.shape:
-        raise ValueError(f"vel/goals: expected shape {pos.shape}, got {vel.shape}/{goals.shape}")
+    if vel.shape != pos.shape:
+        raise ValueError(f"vel: expected shape {pos.shape}, got {vel.shape}")
+    if goals.shape != pos.shape:
+        raise ValueError(f"goals: expected shape {pos.shape}, got {goals.shape}")
     walls = np.asarray(walls, float).reshape(-1, 2, 2)
     return pos, vel, goals, stack_traits(traits, len(pos)), walls
+
+
+def _robot(robot_pos, robot_vel):
+    rp = np.asarray(robot_pos, float).reshape(-1)
+    rv = np.asarray(robot_vel, float).reshape(-1)
+    if rp.shape != (2,):
+        raise ValueError(f"robot_pos: expected shape (2,), got {rp.shape}")
+    if rv.shape != (2,):
+        raise ValueError(f"robot_vel: expected shape (2,), got {rv.shape}")
+    return (float(rp[0]), float(rp[1])), (float(rv[0]), float(rv[1]))
+
+
+def pedestrian_accel(pos, vel, goals, traits, robot_pos, robot_vel, walls,
+                     model: PedModel = DEFAULT_MODEL) -> np.ndarray:
+    """Deterministic acceleration (N, 2) [m/s²] of every pedestrian (no noise); arguments
+    as in ``pedestrian_step``."""
+    pos, vel, goals, traits, walls = _checked(pos, vel, goals, traits, walls)
+    (rx, ry), (rvx, rvy) = _robot(robot_pos, robot_vel)
+    if len(pos) == 0:
+        return np.zeros((0, 2))
+    ax, ay = _accel(pos[:, 0], pos[:, 1], vel[:, 0], vel[:, 1], goals[:, 0], goals[:, 1],
+                    traits, rx, ry, rvx, rvy, walls, model)
+    return np.column_stack([ax, ay])
 
 
 def step_arrays(pos: np.ndarray, vel: np.ndarray, goals: np.ndarray, traits: TraitArrays,
@@ -384,12 +333,13 @@ def pedestrian_step(pos, vel, goals, traits, robot_pos, robot_vel, walls, dt: fl
     """Advance all pedestrians by ``dt`` [s] (semi-implicit Euler).
 
     ``pos``, ``vel``, ``goals`` (N, 2) [m], [m/s], [m]; ``traits`` a ``TraitArrays`` of
-    length N, a ``PedestrianTraits`` (all alike) or a sequence of N; ``robot_pos``,
-    ``robot_vel`` (2,); ``walls`` (K, 2, 2) segments; ``rng`` adds the acceleration
-    noise (None: deterministic).  Returns new ``(pos, vel)``, both (N, 2).
+    length N, one ``PedestrianTraits`` (all alike) or a sequence of N; ``robot_pos``,
+    ``robot_vel`` (2,) [m], [m/s]; ``walls`` (K, 2, 2) segments [m]; ``rng`` adds the
+    acceleration noise (None: deterministic).  Returns the new ``(pos, vel)``, (N, 2) each.
     """
-    if not (isinstance(dt, (int, float)) and dt > 0):
-        raise ValueError(f"dt: must be > 0, got {dt!r}")
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not 0 < dt < math.inf:
+        raise ValueError(f"dt: must be a finite number > 0, got {dt!r}")
     pos, vel, goals, traits, walls = _checked(pos, vel, goals, traits, walls)
-    return step_arrays(pos, vel, goals, traits, np.asarray(robot_pos, float).reshape(2),
-                       np.asarray(robot_vel, float).reshape(2), walls, float(dt), rng, model)
+    robot_pos, robot_vel = _robot(robot_pos, robot_vel)
+    return step_arrays(pos, vel, goals, traits, robot_pos, robot_vel, walls, float(dt), rng,
+                       model)
