@@ -1,0 +1,1 @@
+"""Subcommands of ``pedsafe`` (see app/cli.py)."""

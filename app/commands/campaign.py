@@ -1,0 +1,85 @@
+"""``pedsafe campaign``: the paper's study design, simulated (default 10 × 4 × 5 trials)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+import time
+from pathlib import Path
+
+from tqdm import tqdm
+
+from app.campaign import METRICS, ordered_variants, plan_campaign, run_campaign, summarize
+from app.commands.common import add_params_option, load_params
+from nav_core.scenarios import SCENARIOS
+
+
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise ValueError(f"expected an integer >= 1, got {text}")
+    return value
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("campaign", help="simulate a whole counterbalanced study")
+    p.add_argument("--participants", type=_positive, default=10)
+    p.add_argument("--repeats", type=_positive, default=5, help="trials per variant and participant")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--scenario", default="facing", choices=SCENARIOS)
+    p.add_argument("--workers", type=_positive, default=None, help="processes (default: all cores)")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    add_params_option(p)
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    if args.out.exists() and not args.out.is_dir():
+        raise ValueError(f"--out: {args.out} exists and is not a directory")
+    params = load_params(args.params)
+    plan = plan_campaign(args.participants, args.repeats, args.seed)
+    args.out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    bar = lambda it: tqdm(it, total=len(plan), desc="trials", unit="trial", file=sys.stderr)
+    rows = run_campaign(plan, args.scenario, params, args.seed, args.workers, progress=bar)
+    elapsed = time.perf_counter() - started
+
+    write_csv(args.out / "trials.csv", rows)
+    summary = summarize(rows)
+    write_csv(args.out / "summary.csv", summary)
+    (args.out / "summary.json").write_text(json.dumps(
+        {"participants": args.participants, "repeats": args.repeats, "seed": args.seed,
+         "scenario": args.scenario, "trials": len(rows), "wall_time_s": round(elapsed, 2),
+         "collisions": sum(r["collided"] for r in rows), "summary": summary},
+        indent=2, allow_nan=False, default=str).replace("NaN", "null"))
+    write_figure(args.out, rows)
+
+    print(f"{len(rows)} trials in {elapsed:.1f} s, {sum(r['collided'] for r in rows)} collisions"
+          f" → {args.out}/trials.csv, summary.csv, fig4.png, fig4.svg")
+    print(f"{'metric':>8} " + " ".join(f"{v:>18}" for v in ordered_variants(rows)))
+    for key in METRICS:
+        cells = [s for s in summary if s["metric"] == key]
+        print(f"{key:>8} " + " ".join(f"{c['median']:>8.3f} (IQR {c['iqr']:.2f})" for c in cells))
+    return 0
+
+
+def write_csv(path: Path, rows: list[dict]) -> None:
+    with open(path, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def write_figure(out: Path, rows: list[dict]) -> None:
+    """Box/violin plots of the five metrics per variant, like the paper's Fig. 4."""
+    import numpy as np
+
+    from app.figures import figure_bytes, metric_boxplots
+
+    variants = ordered_variants(rows)
+    table = {v: {k: np.array([r[k] for r in rows if r["variant"] == v], float) for k in METRICS}
+             for v in variants}
+    fig = metric_boxplots(table, METRICS, title="Simulated campaign (pedsafe)", simulated=True)
+    (out / "fig4.png").write_bytes(figure_bytes(fig, "png"))
+    (out / "fig4.svg").write_bytes(figure_bytes(fig, "svg"))

@@ -1,0 +1,86 @@
+"""``pedsafe sim``: simulate one trial and print its metrics."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from nav_core.scenarios import SCENARIOS
+from nav_core.sim import TrialResult, run_trial
+
+from app.commands.common import add_params_option, load_params, variant_arg
+
+METRIC_KEYS = ("T_p", "v_vic", "D_min", "D_lat", "rho_max")
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("sim", help="simulate one trial and print its metrics")
+    p.add_argument("--scenario", default="facing", choices=SCENARIOS)
+    p.add_argument("--variant", type=variant_arg, default="PTSFM")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--plot", type=Path, metavar="PNG", help="write a top view + time series")
+    p.add_argument("--out", type=Path, metavar="CSV", help="write the 50 Hz time series")
+    add_params_option(p)
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    params = load_params(args.params, args.variant)
+    result = run_trial(args.scenario, args.variant, params, seed=args.seed)
+    summary = trial_summary(result)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"{result.scenario} · {result.variant.value} · seed {result.seed}: "
+              f"{len(result)} ticks, {'COLLISION' if result.collided else 'no collision'}, "
+              f"{'reached goal' if result.reached_goal else 'did not reach goal'}")
+        for key, value in summary.items():
+            if key in METRIC_KEYS or key in ("path_length", "duration", "min_wall_clearance",
+                                             "time_in_personal_zone"):
+                print(f"  {key:>22} = {value if value is not None else 'n/a'}")
+    if args.out:
+        write_series_csv(result, args.out)
+    if args.plot:
+        from app.trial_plot import trial_figure
+
+        trial_figure(result).savefig(args.plot, dpi=120)
+    return 0
+
+
+def _finite(value):
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+def trial_summary(result: TrialResult) -> dict:
+    """JSON-friendly metrics and outcome (non-finite numbers become null)."""
+    metrics = result.metrics.as_dict()
+    out = {k: (_finite(v) if not isinstance(v, bool) else v) for k, v in metrics.items()}
+    out.update(scenario=result.scenario, variant=result.variant.value, seed=result.seed,
+               collided=bool(result.collided), reached_goal=bool(result.reached_goal))
+    return out
+
+
+def write_series_csv(result: TrialResult, path: Path) -> None:
+    """One row per tick: robot state and command, each pedestrian, forces, PTTC."""
+    columns = {"t": result.t, "robot_x": result.robot_x, "robot_y": result.robot_y,
+               "robot_theta": result.robot_theta, "robot_v": result.robot_v,
+               "robot_omega": result.robot_omega, "v_cmd": result.v_cmd,
+               "omega_cmd": result.omega_cmd, "S": result.s}
+    for key in ("f_des", "f_soc", "f_bnd", "force"):
+        arr = getattr(result, key)
+        columns[f"{key}_x"], columns[f"{key}_y"] = arr[:, 0], arr[:, 1]
+    for j in range(result.ped_pos.shape[1]):
+        columns[f"ped{j}_x"], columns[f"ped{j}_y"] = result.ped_pos[:, j, 0], result.ped_pos[:, j, 1]
+        columns[f"ped{j}_vx"], columns[f"ped{j}_vy"] = result.ped_vel[:, j, 0], result.ped_vel[:, j, 1]
+        columns[f"ped{j}_pttc"] = result.pttc[:, j]
+    table = np.column_stack(list(columns.values()))
+    with open(path, "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(columns)
+        writer.writerows([f"{x:.6g}" for x in row] for row in table)
