@@ -271,8 +271,9 @@ def decode_scout_status(payload: bytes) -> ScoutStatusSample:
 class CameraObjects:
     """One ZED ObjectsStamped as arrays, in the camera frame ``frame_id`` (N objects).
 
-    ``stamp`` header time [s]; ``label_id`` (N,) int — the ZED wrapper puts the
-    tracking id here; ``label`` (N,) str; ``confidence`` (N,) in [0, 100];
+    The ZED wrapper's body tracker publishes in ``<cam>_left_camera_frame`` with
+    ``label`` "Body_<id>" and ``label_id`` = the SDK's tracking id.
+    ``stamp`` header time [s]; ``label_id`` (N,) int; ``label`` (N,) str; ``confidence`` (N,) in [0, 100];
     ``position`` / ``velocity`` (N, 3) [m], [m/s]; ``tracking_state`` (N,) int
     (0 OFF, 1 OK, 2 SEARCHING, 3 TERMINATE); ``dimensions`` (N, 3) [m];
     ``keypoints`` (N, 70, 3) skeleton_3d keypoints [m] (NaN where the SDK has none).
@@ -292,11 +293,22 @@ class CameraObjects:
     def __len__(self) -> int:
         return int(self.label_id.shape[0])
 
+    @property
+    def tracking_ok(self) -> np.ndarray:
+        """(N,) bool: the SDK tracks the object (``tracking_state == OK``)."""
+        return self.tracking_state == TRACKING_OK
+
+    @property
+    def is_person(self) -> np.ndarray:
+        """(N,) bool: body tracking labels persons "Body_<id>", object detection "Person"."""
+        return np.array([lb == "Person" or lb.startswith("Body_") for lb in self.label], dtype=bool)
+
 
 def make_camera_objects(stamp: float, frame_id: str, position, *, velocity=None, label_id=None,
                         confidence=None, tracking_state=None, dimensions=None, label=None,
                         keypoints=None) -> CameraObjects:
-    """Build CameraObjects from (N, 3) positions with sensible defaults (tracked persons)."""
+    """Build CameraObjects from (N, 3) positions with defaults of the ZED body tracker
+    (tracked persons labelled "Body_<id>", ids 0..N-1)."""
     pos = np.asarray(position, dtype=float).reshape(-1, 3)
     n = pos.shape[0]
 
@@ -307,10 +319,12 @@ def make_camera_objects(stamp: float, frame_id: str, position, *, velocity=None,
             raise ValueError(f"{name}: expected shape {shape}, got {out.shape}")
         return out
 
+    ids = arr(label_id, np.arange(n), (n,), np.int64, "label_id")
+    labels = tuple(label) if label is not None else tuple(f"Body_{i}" for i in ids)
+    if len(labels) != n:
+        raise ValueError(f"label: expected {n} labels, got {len(labels)}")
     return CameraObjects(
-        stamp=float(stamp), frame_id=frame_id,
-        label_id=arr(label_id, np.arange(n), (n,), np.int64, "label_id"),
-        label=tuple(label) if label is not None else ("Person",) * n,
+        stamp=float(stamp), frame_id=frame_id, label_id=ids, label=labels,
         confidence=arr(confidence, 90.0, (n,), float, "confidence"),
         position=pos.copy(),
         velocity=arr(velocity, 0.0, (n, 3), float, "velocity"),

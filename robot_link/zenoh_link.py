@@ -34,6 +34,7 @@ from nav_core.state import RobotState
 from robot_link import msgs
 from robot_link.base import Health, Observation
 from robot_link.perception_api import Perception
+from robot_link.pose_history import PoseHistory
 from robot_link.safety import Watchdog, clamp_command
 from robot_link.topics import LinkConfig, key_expr, load_config
 
@@ -89,6 +90,8 @@ class ZenohLink:
         cams = tuple(c.name for c in cfg.cameras)
         self._watchdog = Watchdog(cfg.safety, perception_sources=cams + (LIDAR,))
         self._odom: tuple[msgs.OdomSample, float] | None = None
+        self._history = PoseHistory()
+        self._perception_lock = threading.Lock()
         self._battery: float | None = None
         self._cmd = (0.0, 0.0, -math.inf)  # v, omega, monotonic time of command()
         self._last_pub = (math.nan, math.nan, -math.inf)
@@ -151,6 +154,7 @@ class ZenohLink:
         with self._lock:
             self._received["odom"] += 1
             self._odom = (odom, now)
+            self._history.add(odom.stamp, now, odom.x, odom.y, odom.theta)
             self._watchdog.odom_received(now)
 
     def _on_status(self, sample) -> None:
@@ -163,9 +167,8 @@ class ZenohLink:
             self._received["scout_status"] += 1
             self._battery = status.battery_voltage
             self._watchdog.base_status(status.vehicle_state)
-            tripped = not self._watchdog.state(self._clock()).ok
-        if tripped:
-            self._publish_gated()
+        if status.vehicle_state != msgs.VEHICLE_STATE_NORMAL:
+            self._publish_gated()  # zero now rather than at the next heartbeat
 
     def _enqueue(self, source: str):
         def callback(sample) -> None:
@@ -186,29 +189,31 @@ class ZenohLink:
                 if self._stop.is_set():
                     return
                 source, payload, arrived = self._queue.popleft()
-                odom = self._odom
             try:
                 data = msgs.decode_pointcloud(payload) if source == LIDAR else msgs.decode_objects(payload)
             except msgs.MessageError as exc:
                 self._reject(source, exc)
                 continue
-            if odom is None:
-                continue  # no pose to place the detections with yet (odom watchdog already stops us)
-            pose = np.array([odom[0].x, odom[0].y, odom[0].theta])
+            with self._lock:
+                placed = self._history.at(data.stamp, arrived)
+            if placed is None:
+                continue  # no pose to place the frame with yet (the odom watchdog already stops us)
+            pose, stamp = placed
             try:
-                if hasattr(self.perception, "update_odometry"):
-                    self.perception.update_odometry(pose, odom[1])
-                if source == LIDAR:
-                    self.perception.update_lidar(data.points, arrived)
-                else:
-                    self.perception.update_cameras(source, data, arrived, pose)
+                with self._perception_lock:
+                    if source == LIDAR:
+                        self.perception.update_lidar(data.points, stamp, pose)
+                    else:
+                        self.perception.update_cameras(source, data.position, data.velocity, data.confidence,
+                                                       data.tracking_ok, data.is_person, stamp, pose)
             except Exception as exc:  # a perception bug must stop the robot, not the link
-                with self._lock:
-                    self._watchdog.set_fault("perception", f"perception error ({type(exc).__name__}: {exc})"[:200])
+                with self._lock:  # per source: another source's success must not clear it
+                    self._watchdog.set_fault(f"perception:{source}",
+                                             f"perception error on {source} ({type(exc).__name__}: {exc})"[:200])
                 continue
             with self._lock:
                 self._received[source] += 1
-                self._watchdog.set_fault("perception", None)
+                self._watchdog.set_fault(f"perception:{source}", None)
                 self._watchdog.perception_received(source, arrived)
 
     # ------------------------------------------------------------------ command path
@@ -303,16 +308,16 @@ class ZenohLink:
             o = odom[0]
             robot, t_odom = RobotState(x=o.x, y=o.y, theta=o.theta, v=o.v, omega=o.omega), odom[1]
         try:
-            ids, pos, vel, t_peds = self.perception.pedestrians(now)
-            walls, t_walls = self.perception.walls(now)
+            with self._perception_lock:
+                ids, pos, vel, t_peds = self.perception.pedestrians(now)
+                walls, t_walls = self.perception.walls(now)
             fault = None
         except Exception as exc:
             ids, pos, vel, t_peds = np.zeros(0, dtype=np.int64), np.zeros((0, 2)), np.zeros((0, 2)), -math.inf
             walls, t_walls = np.zeros((0, 2, 2)), -math.inf
-            fault = f"perception error ({type(exc).__name__}: {exc})"[:200]
-        if fault is not None:
-            with self._lock:
-                self._watchdog.set_fault("perception", fault)
+            fault = f"perception error on query ({type(exc).__name__}: {exc})"[:200]
+        with self._lock:
+            self._watchdog.set_fault("perception:query", fault)
         return Observation(
             t=now, robot=robot, ped_pos=np.asarray(pos, dtype=float).reshape(-1, 2),
             ped_vel=np.asarray(vel, dtype=float).reshape(-1, 2), ped_ids=np.asarray(ids).reshape(-1),
@@ -335,7 +340,8 @@ class ZenohLink:
             return {"received": dict(self._received), "rejected": dict(self._rejected),
                     "last_error": dict(self._last_error), "dropped": self._dropped,
                     "published": self._published, "last_command": self._last_pub[:2],
-                    "last_publish_t": self._last_pub[2], "cmd_key": self._cmd_key}
+                    "last_publish_t": self._last_pub[2], "cmd_key": self._cmd_key,
+                    "last_odom_arrival": -math.inf if self._odom is None else self._odom[1]}
 
     def close(self) -> None:
         """Send zero, stop the threads and close the session (idempotent)."""

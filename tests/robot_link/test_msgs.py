@@ -242,7 +242,9 @@ def test_objects_stamped_round_trip():
     assert got.stamp == 12.5 and got.frame_id == src.frame_id and len(got) == 3
     np.testing.assert_array_equal(got.label_id, [4, 9, 17])
     np.testing.assert_array_equal(got.tracking_state, [1, 2, 1])
-    assert got.label == ("Person",) * 3
+    assert got.label == ("Body_4", "Body_9", "Body_17")
+    np.testing.assert_array_equal(got.tracking_ok, [True, False, True])
+    assert got.is_person.all()
     # float32 on the wire
     np.testing.assert_array_equal(got.position, src.position.astype(np.float32))
     np.testing.assert_array_equal(got.velocity, src.velocity.astype(np.float32))
@@ -262,9 +264,14 @@ def test_objects_stamped_first_object_layout():
     # header(8) + "c\0" string(4+2) -> count at 16 (aligned), then Object: label string.
     off = 4 + 16
     assert struct.unpack_from("<I", payload, off)[0] == 1
-    assert struct.unpack_from("<I", payload, off + 4)[0] == len("Person") + 1
-    assert payload[off + 8: off + 15] == b"Person\x00"
+    assert struct.unpack_from("<I", payload, off + 4)[0] == len("Body_42") + 1
+    assert payload[off + 8: off + 16] == b"Body_42\x00"
     assert struct.unpack_from("<h", payload, off + 16)[0] == 42  # int16 label_id, aligned to 2
+
+
+def test_person_labels_of_detection_and_body_tracking():
+    objs = msgs.make_camera_objects(0.0, "c", np.zeros((3, 3)), label=["Person", "Body_3", "Car"])
+    np.testing.assert_array_equal(objs.is_person, [True, True, False])
 
 
 def test_objects_with_nan_position_rejected():

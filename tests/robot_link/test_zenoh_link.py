@@ -1,0 +1,439 @@
+"""ZenohLink against a real zenoh peer on loopback playing the robot side.
+
+The test's "robot" session listens on tcp/127.0.0.1:<free port>; the link connects to
+it in peer mode, multicast scouting off.  Messages are real CDR bytes.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+import zenoh
+
+from robot_link import msgs
+from robot_link.base import RobotLink
+from robot_link.perception_api import Perception
+from robot_link.topics import LinkConfig, key_expr, load_config
+from robot_link.zenoh_link import ZenohLink, rmw_attachment
+
+DECLARE_WAIT = 0.3
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for(pred, timeout=3.0, step=0.005):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = pred()
+        if value:
+            return value
+        time.sleep(step)
+    return pred()
+
+
+class PassThrough:
+    """Trivial perception: camera objects -> world points with the robot pose; lidar ignored."""
+
+    def __init__(self) -> None:
+        self.frames: dict[str, tuple[np.ndarray, float, np.ndarray]] = {}
+        self.lidar: tuple[np.ndarray, float, np.ndarray] | None = None
+        self.fail = False
+
+    def update_cameras(self, cam_name, positions, velocities, confidence, tracking_ok, label_person,
+                       stamp, robot_pose):
+        if self.fail:
+            raise RuntimeError("perception exploded")
+        keep = tracking_ok & label_person
+        x, y, th = robot_pose
+        c, s = math.cos(th), math.sin(th)
+        p = positions[keep, :2]
+        world = np.stack([x + c * p[:, 0] - s * p[:, 1], y + s * p[:, 0] + c * p[:, 1]], axis=1)
+        self.frames[cam_name] = (world, stamp, np.asarray(robot_pose))
+
+    def update_lidar(self, points, stamp, robot_pose):
+        self.lidar = (points, stamp, np.asarray(robot_pose))
+
+    def pedestrians(self, now):
+        if not self.frames:
+            return np.zeros(0, int), np.zeros((0, 2)), np.zeros((0, 2)), -math.inf
+        pos = np.concatenate([f[0] for f in self.frames.values()])
+        return np.arange(len(pos)), pos, np.zeros_like(pos), max(f[1] for f in self.frames.values())
+
+    def walls(self, now):
+        if self.lidar is None:
+            return np.zeros((0, 2, 2)), -math.inf
+        return np.array([[[0.0, 1.0], [5.0, 1.0]]]), self.lidar[1]
+
+
+class Robot:
+    """The robot side: publishes sensor messages, records every cmd_vel it receives."""
+
+    def __init__(self, port: int, cfg: LinkConfig) -> None:
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"peer"')
+        conf.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+        conf.insert_json5("connect/endpoints", "[]")
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        self.session = zenoh.open(conf)
+        self.cfg = cfg
+        ros, t = cfg.ros, cfg.topics
+        self.cmds: list[tuple[float, float, float, bytes | None, str]] = []
+        self._lock = threading.Lock()
+
+        def on_cmd(sample):
+            att = sample.attachment.to_bytes() if sample.attachment is not None else None
+            v, w = msgs.decode_twist(sample.payload.to_bytes())
+            with self._lock:
+                self.cmds.append((time.monotonic(), v, w, att, str(sample.key_expr)))
+
+        self.cmd_key = key_expr(t.cmd_vel, msgs.TWIST, ros)
+        self._sub = self.session.declare_subscriber(self.cmd_key, on_cmd)
+        self.pubs = {
+            "odom": self.session.declare_publisher(key_expr(t.odom, msgs.ODOMETRY, ros)),
+            "scout_status": self.session.declare_publisher(key_expr(t.scout_status, msgs.SCOUT_STATUS, ros)),
+            "lidar": self.session.declare_publisher(key_expr(t.lidar, msgs.POINTCLOUD2, ros)),
+        }
+        for cam in cfg.cameras:
+            self.pubs[cam.name] = self.session.declare_publisher(
+                key_expr(cfg.camera_topic(cam), msgs.OBJECTS_STAMPED, ros))
+        self.pose = [0.0, 0.0, 0.0]
+        self.people = np.array([[2.0, 0.5, 0.0]])  # in each camera's frame
+        self.send_odom = True
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.last_odom_sent = -math.inf
+
+    def put(self, source: str, payload: bytes) -> None:
+        kwargs = {}
+        if self.cfg.ros.key_format == "rmw_zenoh":
+            kwargs["attachment"] = rmw_attachment(1, time.time_ns(), bytes(16))
+        self.pubs[source].put(payload, **kwargs)
+
+    def odom(self, x=None, y=None, theta=None, v=0.0, omega=0.0) -> None:
+        x, y, theta = (self.pose[0] if x is None else x, self.pose[1] if y is None else y,
+                       self.pose[2] if theta is None else theta)
+        self.put("odom", msgs.encode_odometry(msgs.OdomSample(time.time(), x, y, theta, v, omega)))
+        self.last_odom_sent = time.monotonic()
+
+    def status(self, vehicle_state: int, battery=24.6) -> None:
+        self.put("scout_status", msgs.encode_scout_status(
+            msgs.ScoutStatusSample(time.time(), vehicle_state, 1, 0, battery, 0.0, 0.0)))
+
+    def perception(self) -> None:
+        now = time.time()
+        for cam in self.cfg.cameras:
+            self.put(cam.name, msgs.encode_objects(
+                msgs.make_camera_objects(now, f"{cam.name}_left_camera_frame", self.people)))
+        self.put("lidar", msgs.encode_pointcloud(now, "livox_frame", np.ones((10, 3))))
+
+    def start_feeding(self, rate=50.0) -> None:
+        def run():
+            k = 0
+            while not self._stop.is_set():
+                if self.send_odom:
+                    self.odom()
+                if k % 5 == 0:
+                    self.perception()
+                k += 1
+                self._stop.wait(1.0 / rate)
+        self._thread = threading.Thread(target=run, daemon=True)
+        self._thread.start()
+
+    def commands(self):
+        with self._lock:
+            return list(self.cmds)
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(2.0)
+        if not self.session.is_closed():
+            self.session.close()
+
+
+def link_config(port: int, **ros) -> LinkConfig:
+    cfg = load_config().with_zenoh(mode="peer", connect=(f"tcp/127.0.0.1:{port}",), listen=(),
+                                   multicast_scouting=False)
+    return cfg.with_ros(**ros) if ros else cfg
+
+
+@pytest.fixture
+def rig(request):
+    """(robot, link, perception) wired over loopback; pass ros settings via indirect params."""
+    ros = getattr(request, "param", {}) or {}
+    port = free_port()
+    cfg = link_config(port, **ros)
+    robot = Robot(port, cfg)
+    perception = PassThrough()
+    link = ZenohLink(cfg, perception=perception, goal=(8.0, 0.0))
+    time.sleep(DECLARE_WAIT)
+    yield robot, link, perception
+    link.close()
+    robot.close()
+
+
+def healthy(link) -> bool:
+    return link.health().ok
+
+
+def zero_arrived(robot) -> float:
+    """Wait for a zero cmd_vel sent from now on; its arrival time (samples in flight before are skipped)."""
+    t = time.monotonic()
+    got = wait_for(lambda: [c for c in robot.commands() if c[0] > t and c[1:3] == (0.0, 0.0)])
+    assert got, "no zero command arrived"
+    return got[0][0]
+
+
+def only_zeros_after(robot, t0: float, link, duration=0.15) -> None:
+    """Keep asking to move for ``duration``; every cmd_vel after t0 must be zero."""
+    end = time.monotonic() + duration
+    while time.monotonic() < end:
+        link.command(0.5, 0.0)
+        time.sleep(0.02)
+    after = [c for c in robot.commands() if c[0] > t0]
+    assert after and all(c[1:3] == (0.0, 0.0) for c in after)
+
+
+def test_zenoh_link_is_a_robot_link_and_perception_protocol_fits():
+    assert issubclass(ZenohLink, RobotLink)
+    assert isinstance(PassThrough(), Perception)
+
+
+def test_command_arrives_decoded_on_cmd_vel(rig):
+    robot, link, _ = rig
+    robot.start_feeding()
+    assert wait_for(lambda: healthy(link)), link.health().reasons
+    link.command(0.7, -0.2)
+    got = wait_for(lambda: [c for c in robot.commands() if c[1:3] == (0.7, -0.2)])
+    assert got and got[0][4] == "cmd_vel"
+
+
+def test_commands_are_clamped_to_the_limits(rig):
+    robot, link, _ = rig
+    robot.start_feeding()
+    assert wait_for(lambda: healthy(link))
+    link.command(10.0, -10.0)
+    lim = link.config.limits
+    assert wait_for(lambda: [c for c in robot.commands() if c[1:3] == (lim.v_max, -lim.omega_max)])
+    assert all(abs(c[1]) <= lim.v_max and abs(c[2]) <= lim.omega_max for c in robot.commands())
+
+
+def test_odometry_and_perception_show_up_in_observe(rig):
+    robot, link, perception = rig
+    robot.odom(x=1.5, y=-2.0, theta=0.3, v=0.4, omega=0.1)
+    obs = wait_for(lambda: (o := link.observe()).stamp_odom > -math.inf and o)
+    assert (obs.robot.x, obs.robot.y, obs.robot.v, obs.robot.omega) == (1.5, -2.0, 0.4, 0.1)
+    assert obs.robot.theta == pytest.approx(0.3, abs=1e-12)
+    assert 0.0 <= obs.t - obs.stamp_odom < 1.0
+    np.testing.assert_array_equal(obs.goal, [8.0, 0.0])
+    robot.pose = [1.5, -2.0, 0.3]
+    robot.perception()
+    obs = wait_for(lambda: (o := link.observe()).ped_pos.shape[0] == 2 and o.walls.shape[0] == 1 and o)
+    # Both cameras see the person at (2, 0.5) in their frame; the pass-through applies the pose.
+    c, s = math.cos(0.3), math.sin(0.3)
+    expected = [1.5 + 2 * c - 0.5 * s, -2.0 + 2 * s + 0.5 * c]
+    np.testing.assert_allclose(obs.ped_pos, [expected, expected], atol=1e-6)
+    assert obs.walls.shape == (1, 2, 2) and obs.stamp_walls > -math.inf
+    np.testing.assert_allclose(perception.frames["zed_left"][2], [1.5, -2.0, 0.3], atol=1e-9)
+
+
+def test_no_odometry_yet_means_not_ok_and_zero(rig):
+    robot, link, _ = rig
+    h = link.health()
+    assert not h.ok and "no odometry" in h.reasons and math.isinf(h.odom_age)
+    link.command(1.0, 0.0)
+    assert wait_for(lambda: len(robot.commands()) >= 3)
+    assert all(c[1:3] == (0.0, 0.0) for c in robot.commands())
+
+
+def test_stale_odometry_sends_zero_within_200_ms(rig):
+    robot, link, _ = rig
+    robot.start_feeding()
+    assert wait_for(lambda: healthy(link))
+    stop = threading.Event()
+
+    def control_loop():  # a 50 Hz loop that keeps asking for 1 m/s
+        while not stop.is_set():
+            link.command(1.0, 0.0)
+            stop.wait(0.02)
+
+    loop = threading.Thread(target=control_loop, daemon=True)
+    loop.start()
+    try:
+        assert wait_for(lambda: any(c[1] == 1.0 for c in robot.commands()))
+        robot.send_odom = False
+        # Staleness counts from the link's last odometry *arrival* (a loaded machine may
+        # deliver the last samples late), read once odometry has surely stopped.
+        assert wait_for(lambda: link.health().odom_age > 0.3)
+        t_last = link.stats()["last_odom_arrival"]
+        zero = [c for c in robot.commands() if c[0] > t_last and c[1:3] == (0.0, 0.0)]
+        assert zero, "no zero command after odometry stopped"
+        delay = zero[0][0] - (t_last + link.config.safety.odom_timeout)
+        assert delay < 0.2, f"zero arrived {delay * 1e3:.0f} ms after odometry went stale"
+        h = link.health()
+        assert not h.ok and any(r.startswith("stale odometry") for r in h.reasons)
+        only_zeros_after(robot, zero_arrived(robot), link, duration=0.2)  # the loop's 1 m/s is gated
+        robot.send_odom = True  # fresh odometry again: not latched, the loop drives again
+        t_back = time.monotonic()
+        assert wait_for(lambda: [c for c in robot.commands() if c[0] > t_back and c[1] == 1.0])
+    finally:
+        stop.set()
+        loop.join()
+
+
+def test_base_estop_zeroes_and_stays_latched(rig):
+    robot, link, _ = rig
+    robot.start_feeding()
+    assert wait_for(lambda: healthy(link))
+    link.command(0.5, 0.0)
+    assert wait_for(lambda: any(c[1] == 0.5 for c in robot.commands()))
+    robot.status(msgs.VEHICLE_STATE_ESTOP)
+    assert wait_for(lambda: link.health().estop)
+    only_zeros_after(robot, zero_arrived(robot), link)
+    assert not link.clear_estop()  # the base still reports it
+    robot.status(msgs.VEHICLE_STATE_NORMAL)
+    assert wait_for(lambda: link.stats()["received"]["scout_status"] >= 2)
+    h = link.health()
+    assert h.estop and not h.ok and h.battery_voltage == 24.6  # latched
+    only_zeros_after(robot, zero_arrived(robot), link)
+    assert link.clear_estop()
+    assert wait_for(lambda: healthy(link))
+    t2 = time.monotonic()
+    link.command(0.5, 0.0)
+    assert wait_for(lambda: [c for c in robot.commands() if c[0] > t2 and c[1] == 0.5])
+
+
+def test_console_estop(rig):
+    robot, link, _ = rig
+    robot.start_feeding()
+    assert wait_for(lambda: healthy(link))
+    link.command(0.5, 0.0)
+    link.estop("console")
+    only_zeros_after(robot, zero_arrived(robot), link)
+    h = link.health()
+    assert h.estop and "e-stop (console)" in h.reasons
+
+
+def test_heartbeat_repeats_the_last_command_then_times_out(rig):
+    robot, link, _ = rig
+    robot.start_feeding()
+    assert wait_for(lambda: healthy(link))
+    t0 = time.monotonic()
+    link.command(0.3, 0.1)
+    time.sleep(0.6)
+    after = [c for c in robot.commands() if c[0] >= t0]
+    moving = [c for c in after if c[1:3] == (0.3, 0.1)]
+    assert len(moving) >= 5  # repeated by the heartbeat, not only the one command() put
+    first_zero = next(i for i, c in enumerate(after) if c[1:3] == (0.0, 0.0))
+    assert all(c[1:3] == (0.3, 0.1) for c in after[:first_zero])
+    assert all(c[1:3] == (0.0, 0.0) for c in after[first_zero:])  # command too old: zero
+
+
+@pytest.mark.parametrize("source", ["odom", "scout_status", "zed_left", "zed_right", "lidar"])
+def test_malformed_payloads_are_counted_and_the_link_keeps_running(rig, source):
+    robot, link, _ = rig
+    robot.start_feeding()
+    assert wait_for(lambda: healthy(link))
+    good = {"odom": msgs.encode_odometry(msgs.OdomSample(0.0, 0, 0, 0, 0, 0)),
+            "scout_status": msgs.encode_scout_status(msgs.ScoutStatusSample(0.0, 0, 1, 0, 24.0, 0, 0)),
+            "zed_left": msgs.encode_objects(msgs.make_camera_objects(0.0, "c", [[1, 0, 0]])),
+            "zed_right": msgs.encode_objects(msgs.make_camera_objects(0.0, "c", [[1, 0, 0]])),
+            "lidar": msgs.encode_pointcloud(0.0, "l", np.ones((3, 3)))}[source]
+    garbage = [b"", b"\x00\x01\x00\x00", b"\xde\xad\xbe\xef" * 9, good[:-7], good + b"\x01" * 12,
+               b"\x00\x00\x00\x00" + good[4:], bytes(np.random.default_rng(1).integers(0, 256, 300, np.uint8))]
+    for payload in garbage:
+        robot.put(source, payload)
+    assert wait_for(lambda: link.stats()["rejected"][source] == len(garbage)), link.stats()
+    assert link.stats()["last_error"][source]
+    # Everything still flows: fresh inputs, commands delivered, threads alive.
+    assert wait_for(lambda: healthy(link)), link.health().reasons
+    t0 = time.monotonic()
+    link.command(0.25, 0.0)
+    assert wait_for(lambda: [c for c in robot.commands() if c[0] > t0 and c[1] == 0.25])
+    assert all(th.is_alive() for th in link._threads)
+
+
+def test_perception_exception_stops_the_robot(rig):
+    robot, link, perception = rig
+    robot.start_feeding()
+    assert wait_for(lambda: healthy(link))
+    perception.fail = True
+    h = wait_for(lambda: (h := link.health()) and not h.ok and h)
+    assert any("perception exploded" in r for r in h.reasons)
+    only_zeros_after(robot, zero_arrived(robot), link)
+    perception.fail = False
+    assert wait_for(lambda: healthy(link))
+
+
+def test_lost_peer_means_link_down(rig):
+    robot, link, _ = rig
+    robot.start_feeding()
+    assert wait_for(lambda: healthy(link))
+    robot.close()  # the robot's zenoh session disappears
+    h = wait_for(lambda: (h := link.health()) and not h.link_up and h)
+    assert h and not h.ok and "link down" in h.reasons
+
+
+def test_close_sends_zero_and_reports_link_down(rig):
+    robot, link, _ = rig
+    robot.start_feeding()
+    assert wait_for(lambda: healthy(link))
+    link.command(0.4, 0.0)
+    t0 = time.monotonic()
+    link.close()
+    assert wait_for(lambda: [c for c in robot.commands() if c[0] >= t0 and c[1:3] == (0.0, 0.0)])
+    h = link.health()
+    assert not h.link_up and not h.ok
+    link.close()  # idempotent
+
+
+@pytest.mark.parametrize("rig", [{"key_format": "rmw_zenoh", "domain_id": 7}], indirect=True)
+def test_rmw_zenoh_keys_and_attachment(rig):
+    robot, link, _ = rig
+    assert robot.cmd_key == "7/cmd_vel/geometry_msgs::msg::dds_::Twist_/TypeHashNotSupported"
+    robot.start_feeding()
+    assert wait_for(lambda: healthy(link)), link.health().reasons  # odom etc. arrive on rmw keys
+    before_ns = time.time_ns()
+    link.command(0.6, 0.0)
+    got = wait_for(lambda: [c for c in robot.commands() if c[1] == 0.6])
+    att = [c[3] for c in robot.commands()]
+    assert all(a is not None and len(a) == 33 for a in att)
+    seqs = [int.from_bytes(a[:8], "little", signed=True) for a in att]
+    assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)  # one increasing sequence
+    ts = int.from_bytes(got[0][3][8:16], "little", signed=True)
+    assert before_ns <= ts <= time.time_ns()
+    assert got[0][3][16] == 16 and len({a[17:] for a in att}) == 1  # LEB128 length, one stable GID
+
+
+@pytest.mark.parametrize("rig", [{"namespace": "/robot1"}], indirect=True)
+def test_bridge_namespace_prefix(rig):
+    robot, link, _ = rig
+    assert robot.cmd_key == "robot1/cmd_vel" and link.stats()["cmd_key"] == "robot1/cmd_vel"
+    robot.start_feeding()
+    assert wait_for(lambda: healthy(link))
+    link.command(0.2, 0.0)
+    assert wait_for(lambda: any(c[1] == 0.2 for c in robot.commands()))
+
+
+def test_unreachable_router_is_a_clear_error():
+    cfg = load_config().with_zenoh(connect=(f"tcp/127.0.0.1:{free_port()}",))
+    with pytest.raises(ConnectionError, match="zenoh: cannot open a client session"):
+        ZenohLink(cfg, perception=PassThrough())
+
+
+def test_rmw_attachment_layout():
+    gid = bytes(range(16))
+    att = rmw_attachment(5, 1_700_000_000_123_456_789, gid)
+    assert att == (5).to_bytes(8, "little") + (1_700_000_000_123_456_789).to_bytes(8, "little") + b"\x10" + gid
+    with pytest.raises(ValueError, match="gid"):
+        rmw_attachment(1, 1, b"short")
