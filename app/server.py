@@ -57,6 +57,30 @@ class ServerConfig:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
+def _factory(spec: str):
+    import importlib
+
+    mod, _, attr = spec.partition(":")
+    try:
+        return getattr(importlib.import_module(mod), attr)
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f"link: cannot load {spec!r} ({exc})") from None
+
+
+def check_link(config: ServerConfig) -> None:
+    """Fail early (ValueError naming ``link``) if the link cannot even be imported."""
+    if config.link_factory is not None:
+        return
+    if config.link == "sim":
+        _factory("robot_link.sim_link:SimLink")
+    elif config.link == "zenoh":
+        _factory("robot_link.zenoh_link:ZenohLink")
+    elif ":" in config.link:
+        _factory(config.link)
+    else:
+        raise ValueError(f"link: expected one of {', '.join(LINKS)} or module:factory, got {config.link!r}")
+
+
 def make_link(config: ServerConfig, scenario: str) -> RobotLink:
     """The robot: the embedded simulator by default, or the real one over zenoh."""
     if config.link == "sim":
@@ -70,7 +94,9 @@ def make_link(config: ServerConfig, scenario: str) -> RobotLink:
         if factory is None:
             raise ValueError("link: the zenoh link has no open_link() factory yet")
         return factory()
-    raise ValueError(f"link: expected one of {', '.join(LINKS)}, got {config.link!r}")
+    if ":" in config.link:  # "package.module:factory", any RobotLink of your own
+        return _factory(config.link)()
+    raise ValueError(f"link: expected one of {', '.join(LINKS)} or module:factory, got {config.link!r}")
 
 
 def create_app(config: ServerConfig | None = None) -> FastAPI:
@@ -88,7 +114,8 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
         try:
             scenario = store.study()["settings"]["scenario"]
             link = (config.link_factory or make_link)(config, scenario)
-            lab = Lab(store, link, time_scale=config.time_scale, simulated=config.link == "sim")
+            lab = Lab(store, link, time_scale=config.time_scale,
+                      simulated=bool(getattr(link, "simulated", config.link != "zenoh")))
             if config.sinks is not None:
                 lab.loop.sinks.extend(config.sinks(lab))
             lab.open(run_loop=config.run_loop)

@@ -73,7 +73,22 @@ class Lab:
             self.loop.start()
 
     def close(self) -> None:
+        """Stop the loop; a trial in progress is kept as ``interrupted`` (re-queued), an armed one disarmed."""
         self.loop.stop()
+        st = self.loop.status()["trial"]
+        if st is not None:
+            self.loop.cancel(st["id"], "server shut down")
+        self.drain()
+        for tr in self.store.trials(states=ACTIVE_STATES):
+            try:
+                if tr["state"] == "running":
+                    path, _ = self._save(tr["id"])
+                    self.store.transition(tr["id"], "interrupt", reason="server shut down during the trial",
+                                          ended_at=time.time(), series_path=path)
+                else:
+                    self.store.transition(tr["id"], "disarm", armed_at=None)
+            except Exception:
+                log.exception("could not close trial %s", tr["id"])
         if self._worker is not None:
             self._jobs.put(None)
             self._worker.join(timeout=30)

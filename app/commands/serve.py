@@ -1,0 +1,109 @@
+"""``pedsafe serve``: the trial server (console, survey and results pages, HTTP API)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import os
+import socket
+import sys
+from pathlib import Path
+
+from app.auth import PASSWORD_FILE, AuthConfigError, is_loopback, resolve_password
+
+
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"expected an integer 0..65535, got {text!r}")
+    return value
+
+
+def _scale(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and 0 < value <= 1000):
+        raise argparse.ArgumentTypeError(f"expected a number in (0, 1000], got {text!r}")
+    return value
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("serve", help="run the trial server (experimenter console, survey, results)")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to listen on (beyond localhost PEDSAFE_PASSWORD is required)")
+    p.add_argument("--port", type=_port, default=8000)
+    p.add_argument("--data", type=Path, default=Path("data"), metavar="DIR",
+                   help="study database and trial series (default ./data; DATABASE_URL overrides the DB)")
+    p.add_argument("--link", default="sim",
+                   help="robot: sim (embedded simulator), zenoh (real robot), or module:factory")
+    p.add_argument("--time-scale", type=_scale, default=1.0,
+                   help="run the simulated world this many times faster than real time")
+    p.set_defaults(run=run)
+
+
+def urls(host: str, port: int) -> dict[str, str]:
+    shown = socket.gethostname() if host in ("0.0.0.0", "::") else host
+    if ":" in shown and not shown.startswith("["):
+        shown = f"[{shown}]"
+    base = f"http://{shown}:{port}"
+    return {"console": f"{base}/console.html", "survey": f"{base}/survey.html?token=<participant's token>",
+            "results": f"{base}/results.html", "docs": f"{base}/docs"}
+
+
+def run(args) -> int:
+    import uvicorn
+
+    from app.server import ServerConfig, check_link, create_app
+
+    if args.data.exists() and not args.data.is_dir():
+        raise ValueError(f"--data: {args.data} exists and is not a directory")
+    try:
+        password, generated = resolve_password(args.data, args.host)
+    except AuthConfigError as exc:
+        print(f"pedsafe serve: error: {exc}", file=sys.stderr)
+        return 2
+    config = ServerConfig(data_dir=args.data, host=args.host, port=args.port, link=args.link,
+                          time_scale=args.time_scale, password=password)
+    check_link(config)
+    app = create_app(config)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+
+    class Server(uvicorn.Server):
+        async def startup(self, sockets=None) -> None:
+            await super().startup(sockets)
+            if self.started:
+                port = args.port
+                for srv in getattr(self, "servers", []):
+                    for sock in getattr(srv, "sockets", []) or []:
+                        port = sock.getsockname()[1]
+                        break
+                u = urls(args.host, port)
+                lab = app.state.lab
+                world = "SIMULATED robot" if lab.simulated else "REAL robot"
+                print(f"pedsafe trial server: {world}, time scale {args.time_scale:g}, data {args.data}",
+                      flush=True)
+                print(f"  console: {u['console']}\n  survey:  {u['survey']} (each participant's link "
+                      f"is shown in the console)\n  results: {u['results']}\n  API:     {u['docs']}",
+                      flush=True)
+                if os.environ.get("PEDSAFE_PASSWORD"):
+                    print("  password: from PEDSAFE_PASSWORD", flush=True)
+                elif generated:
+                    print(f"  password: {password}  (generated now; kept in {args.data / PASSWORD_FILE})",
+                          flush=True)
+                else:
+                    print(f"  password: in {args.data / PASSWORD_FILE}", flush=True)
+                if lab.recovered:
+                    print(f"  interrupted by the last shutdown (kept, re-queued): trials {lab.recovered}",
+                          flush=True)
+                if not is_loopback(args.host):
+                    print(f"  listening on {args.host}: reachable from the network", flush=True)
+
+    server = Server(uvicorn.Config(app, host=args.host, port=args.port, log_level="warning"))
+    server.run()
+    return 0 if server.started else 1
