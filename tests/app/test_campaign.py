@@ -1,0 +1,37 @@
+"""The simulated campaign: plan balance, determinism across worker counts, summary."""
+
+import math
+from collections import Counter
+
+import numpy as np
+
+from app.campaign import plan_campaign, run_campaign, summarize
+
+
+def test_plan_is_counterbalanced_and_seeded():
+    plan = plan_campaign(participants=4, repeats=2, seed=0)
+    assert len(plan) == 4 * 4 * 2
+    # First rounds of 4 participants form a Latin square: each variant once per position.
+    for position in range(1, 5):
+        firsts = Counter(p.variant for p in plan if p.round == 1 and p.order == position)
+        assert sorted(firsts.values()) == [1, 1, 1, 1]
+    assert len({p.seed for p in plan}) == len(plan)
+    assert plan == plan_campaign(participants=4, repeats=2, seed=0)
+    assert [p.seed for p in plan] != [p.seed for p in plan_campaign(4, 2, seed=1)]
+
+
+def test_rows_do_not_depend_on_worker_count():
+    plan = plan_campaign(participants=1, repeats=1, seed=3)
+    serial = run_campaign(plan, workers=1)
+    parallel = run_campaign(plan, workers=2)
+    assert serial == parallel
+    assert [r["order"] for r in serial] == [1, 2, 3, 4]
+
+
+def test_summary_median_and_iqr():
+    rows = [{"variant": "SFM", "T_p": x} for x in (1.0, 2.0, 3.0, 4.0, math.inf)]
+    (row,) = summarize(rows, keys=("T_p",))
+    assert row["n"] == 4  # the infinite value is left out
+    assert row["median"] == 2.5
+    q1, q3 = np.percentile([1, 2, 3, 4], [25, 75])
+    assert row["iqr"] == q3 - q1

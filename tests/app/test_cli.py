@@ -1,0 +1,92 @@
+"""The pedsafe CLI, run as a real subprocess (console script entry point)."""
+
+import csv
+import json
+import subprocess
+import sys
+import tomllib
+
+import pytest
+
+from nav_core import Params, Variant, params_for
+
+
+def pedsafe(*args, check=True):
+    proc = subprocess.run([sys.executable, "-m", "app.cli", *args], capture_output=True,
+                          text=True, timeout=600)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"exit {proc.returncode}: {proc.stderr}")
+    return proc
+
+
+def test_params_prints_table_one_and_reads_back(tmp_path):
+    text = pedsafe("params", "--variant", "PSFM").stdout
+    assert Params.from_mapping(tomllib.loads(text)) == params_for(Variant.PSFM)
+    assert tomllib.loads(pedsafe("params", "--variant", "SFM").stdout)["t_h"] == 0.0
+    edited = tmp_path / "p.toml"
+    edited.write_text(text.replace("alpha = 183.5", "alpha = 99.0"))
+    again = tomllib.loads(pedsafe("params", "--params", str(edited)).stdout)
+    assert again["alpha"] == 99.0 and again["beta"] == 1.9
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["sim", "--variant", "XSFM"], "XSFM"),
+    (["sim", "--scenario", "moon"], "moon"),
+    (["sim", "--seed", "abc"], "--seed"),
+    (["campaign", "--participants", "0", "--out", "x"], "--participants"),
+    (["campaign"], "--out"),
+    (["params", "--params", "/nonexistent/p.toml"], "/nonexistent/p.toml"),
+    (["frobnicate"], "frobnicate"),
+])
+def test_bad_arguments_give_one_line_and_exit_2(args, needle):
+    proc = pedsafe(*args, check=False)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_unknown_or_invalid_parameter_in_file_is_named(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("alpha = 1.0\nwobble = 2\n")
+    proc = pedsafe("sim", "--params", str(bad), check=False)
+    assert proc.returncode == 2 and "wobble" in proc.stderr
+    bad.write_text("sigma = -3.0\n")
+    proc = pedsafe("sim", "--params", str(bad), check=False)
+    assert proc.returncode == 2 and "sigma" in proc.stderr
+
+
+def test_sim_json_csv_and_plot(tmp_path):
+    out, plot = tmp_path / "traj.csv", tmp_path / "trial.png"
+    proc = pedsafe("sim", "--scenario", "facing", "--variant", "PTSFM", "--seed", "3", "--json",
+                   "--out", str(out), "--plot", str(plot))
+    result = json.loads(proc.stdout)
+    for key in ("T_p", "v_vic", "D_min", "D_lat", "rho_max"):
+        assert isinstance(result[key], float), key
+    assert result["variant"] == "PTSFM" and result["collided"] is False
+    rows = list(csv.DictReader(out.open()))
+    assert {"t", "robot_x", "v_cmd", "ped0_x", "ped0_pttc", "f_soc_x"} <= set(rows[0])
+    assert float(rows[1]["t"]) == pytest.approx(0.02)
+    # The CSV's own positions reproduce D_min to the sampling resolution.
+    d = min(((float(r["robot_x"]) - float(r["ped0_x"])) ** 2
+             + (float(r["robot_y"]) - float(r["ped0_y"])) ** 2) ** 0.5 for r in rows)
+    assert result["D_min"] <= d + 1e-6 and d - result["D_min"] < 0.05
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # Deterministic per seed.
+    assert json.loads(pedsafe("sim", "--variant", "PTSFM", "--seed", "3", "--json").stdout) == result
+
+
+def test_campaign_writes_trials_summary_and_figure(tmp_path):
+    proc = pedsafe("campaign", "--participants", "2", "--repeats", "1", "--seed", "5",
+                   "--workers", "2", "--out", str(tmp_path))
+    assert "8 trials" in proc.stdout
+    rows = list(csv.DictReader((tmp_path / "trials.csv").open()))
+    assert len(rows) == 8
+    assert sorted(r["variant"] for r in rows) == sorted(["SFM", "TSFM", "PSFM", "PTSFM"] * 2)
+    summary = list(csv.DictReader((tmp_path / "summary.csv").open()))
+    medians = {(s["variant"], s["metric"]): float(s["median"]) for s in summary}
+    for v in ("SFM", "PTSFM"):
+        values = sorted(float(r["T_p"]) for r in rows if r["variant"] == v)
+        assert medians[(v, "T_p")] == pytest.approx(sum(values) / 2)  # median of two
+    assert (tmp_path / "fig4.png").read_bytes()[:4] == b"\x89PNG"
+    assert b"<svg" in (tmp_path / "fig4.svg").read_bytes()[:500]
