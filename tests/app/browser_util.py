@@ -1,0 +1,96 @@
+"""Live server + real chromium for the browser tests (imported explicitly; no conftest).
+
+``live_server`` runs the real app (``app.server.create_app``) under uvicorn in a
+thread (``Server.run``; ready once ``started``) on a free loopback port, with a
+temporary data dir. ``browser`` launches Debian's /usr/bin/chromium through
+playwright's sync API (no downloaded browser).
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Iterator
+
+import uvicorn
+
+from app.server import ServerConfig, create_app
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync", "--no-first-run"]
+ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts"
+
+
+def wait_until(pred, timeout: float = 60.0, what: str = "condition", interval: float = 0.05):
+    """Poll ``pred`` until it returns something truthy (a bound on waiting, not a speed check)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        v = pred()
+        if v:
+            return v
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+        time.sleep(interval)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class LiveServer:
+    def __init__(self, app: Any, server: uvicorn.Server, thread: threading.Thread, port: int):
+        self.app = app
+        self.server = server
+        self.thread = thread
+        self.port = port
+        self.url = f"http://127.0.0.1:{port}"
+
+    @property
+    def lab(self):
+        return self.app.state.lab
+
+
+@contextmanager
+def live_server(data_dir: Path, *, password: str, time_scale: float = 5.0,
+                **config: Any) -> Iterator[LiveServer]:
+    port = free_port()
+    cfg = ServerConfig(data_dir=Path(data_dir), host="127.0.0.1", port=port, password=password,
+                       time_scale=time_scale, **config)
+    app = create_app(cfg)
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning",
+                                           lifespan="on"))
+    thread = threading.Thread(target=server.run, name="pedsafe-test-uvicorn", daemon=True)
+    thread.start()
+    try:
+        wait_until(lambda: server.started or not thread.is_alive(), 60, "uvicorn to start")
+        if not server.started:
+            raise RuntimeError("uvicorn exited before starting (see the log above)")
+        yield LiveServer(app, server, thread, port)
+    finally:
+        server.should_exit = True
+        thread.join(timeout=30)
+
+
+@contextmanager
+def browser() -> Iterator[Any]:
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True)
+        try:
+            yield b
+        finally:
+            b.close()
+
+
+def shot(page: Any, name: str, full_page: bool = True) -> Path:
+    ARTIFACTS.mkdir(exist_ok=True)
+    path = ARTIFACTS / f"{name}.png"
+    page.screenshot(path=str(path), full_page=full_page)
+    return path
