@@ -18,7 +18,7 @@ import math
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 from rosbags.typesys import Stores, get_typestore, get_types_from_msg
@@ -470,12 +470,3 @@ def decode_pointcloud(payload: bytes) -> Cloud:
 def encode_any(msgtype: str, **fields: Any) -> bytes:
     """Encode a message built from keyword fields (tests and tools)."""
     return encode(T(msgtype)(**fields), msgtype)
-
-
-__all__: Sequence[str] = (
-    "MessageError", "typestore", "custom_types", "dds_type_name", "encode", "decode",
-    "encode_twist", "decode_twist", "OdomSample", "encode_odometry", "decode_odometry",
-    "ScoutStatusSample", "encode_scout_status", "decode_scout_status", "CameraObjects",
-    "make_camera_objects", "encode_objects", "decode_objects", "Cloud", "encode_pointcloud",
-    "decode_pointcloud", "yaw_from_quaternion", "stamp_to_sec", "sec_to_stamp",
-)

@@ -33,21 +33,43 @@ _NS_RE = re.compile(r"^/?([A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*)?/?$"
 
 @dataclass(frozen=True)
 class ZenohSettings:
-    mode: str = "client"
-    connect: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
-    listen: tuple[str, ...] = ()
-    multicast_scouting: bool = False
+    """Session settings. With ``config_file`` (a zenoh JSON5 config) the file is the base
+    and only the keys set here (not None) override it; without, None means the default
+    below. ``multicast_scouting`` stays off unless set (here or in the file)."""
+
+    mode: str | None = "client"
+    connect: tuple[str, ...] | None = ("tcp/127.0.0.1:7447",)
+    listen: tuple[str, ...] | None = ()
+    multicast_scouting: bool | None = False
     config_file: str = ""
 
     def __post_init__(self) -> None:
-        if self.mode not in ZENOH_MODES:
+        if self.mode is not None and self.mode not in ZENOH_MODES:
             raise ValueError(f"zenoh.mode: expected one of {ZENOH_MODES}, got {self.mode!r}")
         for name in ("connect", "listen"):
-            for ep in getattr(self, name):
+            for ep in getattr(self, name) or ():
                 if not isinstance(ep, str) or "/" not in ep:
                     raise ValueError(f"zenoh.{name}: endpoint {ep!r} is not '<proto>/<address>'")
-        if self.mode == "client" and not self.connect and not self.multicast_scouting:
+        if self.multicast_scouting is not None and not isinstance(self.multicast_scouting, bool):
+            raise ValueError(f"zenoh.multicast_scouting: expected true/false, got {self.multicast_scouting!r}")
+        if not self.config_file and (self.mode or "client") == "client" and not self.connect \
+                and not self.multicast_scouting:
             raise ValueError("zenoh.connect: client mode needs an endpoint (or multicast_scouting)")
+
+    def resolved(self) -> dict[str, Any]:
+        """The zenoh config keys to set (JSON values), file-less defaults filled in."""
+        out: dict[str, Any] = {}
+        defaults = {} if self.config_file else {"mode": "client", "connect/endpoints": ["tcp/127.0.0.1:7447"],
+                                                "listen/endpoints": [], "scouting/multicast/enabled": False}
+        values = {"mode": self.mode, "connect/endpoints": None if self.connect is None else list(self.connect),
+                  "listen/endpoints": None if self.listen is None else list(self.listen),
+                  "scouting/multicast/enabled": self.multicast_scouting}
+        for key, value in values.items():
+            if value is not None:
+                out[key] = value
+            elif key in defaults:
+                out[key] = defaults[key]
+        return out
 
 
 @dataclass(frozen=True)
@@ -142,6 +164,15 @@ class LinkConfig:
     def with_zenoh(self, **changes: Any) -> "LinkConfig":
         """Copy with some zenoh settings replaced (e.g. ``mode="peer", listen=(...)``)."""
         return replace(self, zenoh=replace(self.zenoh, **changes))
+
+    def with_zenoh_file(self, path: str | Path) -> "LinkConfig":
+        """Use a zenoh JSON5 config file as is (``--zenoh-config FILE``): its mode and
+        endpoints win over robot.toml's."""
+        p = Path(path)
+        if not p.is_file():
+            raise ValueError(f"zenoh.config_file: {p} is not a readable file")
+        return replace(self, zenoh=ZenohSettings(mode=None, connect=None, listen=None, multicast_scouting=None,
+                                                 config_file=str(p)))
 
     def with_ros(self, **changes: Any) -> "LinkConfig":
         return replace(self, ros=replace(self.ros, **changes))

@@ -42,14 +42,17 @@ LIDAR = "lidar"
 
 
 def zenoh_config(cfg: LinkConfig) -> zenoh.Config:
-    """A zenoh.Config from the [zenoh] settings (explicit keys override config_file)."""
+    """A zenoh.Config from the [zenoh] settings (see ``ZenohSettings``)."""
     z = cfg.zenoh
-    conf = zenoh.Config.from_file(z.config_file) if z.config_file else zenoh.Config()
-    conf.insert_json5("mode", json.dumps(z.mode))
-    conf.insert_json5("connect/endpoints", json.dumps(list(z.connect)))
-    # Always explicit: a peer with no listen list would listen on every interface.
-    conf.insert_json5("listen/endpoints", json.dumps(list(z.listen)))
-    conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(z.multicast_scouting)))
+    try:
+        conf = zenoh.Config.from_file(z.config_file) if z.config_file else zenoh.Config()
+    except zenoh.ZError as exc:
+        raise ValueError(f"zenoh.config_file: {z.config_file}: {exc}") from exc
+    # listen is always explicit without a file: a peer would otherwise listen on every interface.
+    for key, value in z.resolved().items():
+        conf.insert_json5(key, json.dumps(value))
+    if json.loads(conf.get_json("scouting/multicast/enabled")) is None:
+        conf.insert_json5("scouting/multicast/enabled", "false")  # off unless asked for
     return conf
 
 
@@ -58,8 +61,10 @@ def open_session(cfg: LinkConfig) -> zenoh.Session:
         return zenoh.open(zenoh_config(cfg))
     except zenoh.ZError as exc:
         z = cfg.zenoh
-        raise ConnectionError(f"zenoh: cannot open a {z.mode} session (connect {list(z.connect)}, "
-                              f"listen {list(z.listen)}): {exc}") from exc
+        r = z.resolved()
+        raise ConnectionError(f"zenoh: cannot open a {r.get('mode', 'configured')} session (connect "
+                              f"{r.get('connect/endpoints', 'from ' + z.config_file)}, listen "
+                              f"{r.get('listen/endpoints', 'from ' + z.config_file)}): {exc}") from exc
 
 
 def rmw_attachment(sequence_number: int, source_timestamp_ns: int, gid: bytes) -> bytes:

@@ -20,7 +20,7 @@ from robot_link import msgs
 from robot_link.base import RobotLink
 from robot_link.perception_api import Perception
 from robot_link.topics import LinkConfig, key_expr, load_config
-from robot_link.zenoh_link import ZenohLink, rmw_attachment
+from robot_link.zenoh_link import ZenohLink, rmw_attachment, zenoh_config
 
 DECLARE_WAIT = 0.3
 
@@ -437,3 +437,24 @@ def test_rmw_attachment_layout():
     assert att == (5).to_bytes(8, "little") + (1_700_000_000_123_456_789).to_bytes(8, "little") + b"\x10" + gid
     with pytest.raises(ValueError, match="gid"):
         rmw_attachment(1, 1, b"short")
+
+
+def test_zenoh_config_from_settings_and_file(tmp_path):
+    get = lambda conf, key: json.loads(conf.get_json(key))  # noqa: E731
+    conf = zenoh_config(load_config())
+    assert get(conf, "mode") == "client" and get(conf, "connect/endpoints") == ["tcp/127.0.0.1:7447"]
+    assert get(conf, "listen/endpoints") == [] and get(conf, "scouting/multicast/enabled") is False
+    f = tmp_path / "zenoh.json5"
+    f.write_text('{ mode: "peer", metadata: { name: "lab" }, connect: { endpoints: ["tcp/10.0.0.2:7447"] } }')
+    conf = zenoh_config(load_config().with_zenoh_file(f))  # the file rules
+    assert get(conf, "mode") == "peer" and get(conf, "connect/endpoints") == ["tcp/10.0.0.2:7447"]
+    assert get(conf, "metadata") == {"name": "lab"}
+    assert get(conf, "scouting/multicast/enabled") is False  # not asked for in the file
+    conf = zenoh_config(load_config().with_zenoh(config_file=str(f)))  # robot.toml keys override
+    assert get(conf, "mode") == "client" and get(conf, "connect/endpoints") == ["tcp/127.0.0.1:7447"]
+    with pytest.raises(ValueError, match="config_file"):
+        load_config().with_zenoh_file(tmp_path / "missing.json5")
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{ mode: ")
+    with pytest.raises(ValueError, match="config_file"):
+        zenoh_config(load_config().with_zenoh(config_file=str(bad)))
