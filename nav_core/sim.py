@@ -57,7 +57,8 @@ class World:
     ped_start_time: np.ndarray | None = None
 
 
-def _streams(seed) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:
+def trial_streams(seed) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:
+    """Independent generators (traits, pedestrian noise, scenario jitter) for ``seed``."""
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed: must be an integer >= 0, got {seed!r}")
     traits, noise, scenario = np.random.SeedSequence(int(seed)).spawn(3)
@@ -200,7 +201,7 @@ def run_trial(scenario: Scenario | str, variant: Variant | str, params: Params |
     params = params_for(variant, params)
     if not (isinstance(dt, (int, float)) and 0 < dt <= 0.5):
         raise ValueError(f"dt: must lie in (0, 0.5] s, got {dt!r}")
-    trait_rng, noise_rng, scen_rng = _streams(seed)
+    trait_rng, noise_rng, scen_rng = trial_streams(seed)
     if isinstance(scenario, str):
         scenario = make_scenario(scenario, scen_rng)
     world = make_world(scenario, traits, trait_rng, model)
