@@ -153,7 +153,7 @@ class ZenohLink:
         now = self._clock()
         try:
             odom = msgs.decode_odometry(sample.payload.to_bytes())
-        except msgs.MessageError as exc:
+        except Exception as exc:  # never raise into zenoh's thread
             self._reject("odom", exc)
             return
         with self._lock:
@@ -165,7 +165,7 @@ class ZenohLink:
     def _on_status(self, sample) -> None:
         try:
             status = msgs.decode_scout_status(sample.payload.to_bytes())
-        except msgs.MessageError as exc:
+        except Exception as exc:  # never raise into zenoh's thread
             self._reject("scout_status", exc)
             return
         with self._lock:
@@ -196,7 +196,7 @@ class ZenohLink:
                 source, payload, arrived = self._queue.popleft()
             try:
                 data = msgs.decode_pointcloud(payload) if source == LIDAR else msgs.decode_objects(payload)
-            except msgs.MessageError as exc:
+            except Exception as exc:  # MessageError, or a decoder bug: the worker must survive
                 self._reject(source, exc)
                 continue
             with self._lock:
@@ -316,19 +316,24 @@ class ZenohLink:
             with self._perception_lock:
                 ids, pos, vel, t_peds = self.perception.pedestrians(now)
                 walls, t_walls = self.perception.walls(now)
+            pos = np.asarray(pos, dtype=float).reshape(-1, 2)
+            vel = np.asarray(vel, dtype=float).reshape(pos.shape)
+            ids = np.asarray(ids).reshape(pos.shape[0])
+            walls = np.asarray(walls, dtype=float).reshape(-1, 2, 2)
+            t_peds, t_walls = float(t_peds), float(t_walls)
+            # A non-finite track would poison every force; it is dropped, not navigated.
+            keep = np.isfinite(pos).all(axis=1) & np.isfinite(vel).all(axis=1)
+            pos, vel, ids = pos[keep], vel[keep], ids[keep]
+            walls = walls[np.isfinite(walls).all(axis=(1, 2))]
             fault = None
-        except Exception as exc:
+        except Exception as exc:  # a perception bug stops the robot (health) instead of raising
             ids, pos, vel, t_peds = np.zeros(0, dtype=np.int64), np.zeros((0, 2)), np.zeros((0, 2)), -math.inf
             walls, t_walls = np.zeros((0, 2, 2)), -math.inf
             fault = f"perception error on query ({type(exc).__name__}: {exc})"[:200]
         with self._lock:
             self._watchdog.set_fault("perception:query", fault)
-        return Observation(
-            t=now, robot=robot, ped_pos=np.asarray(pos, dtype=float).reshape(-1, 2),
-            ped_vel=np.asarray(vel, dtype=float).reshape(-1, 2), ped_ids=np.asarray(ids).reshape(-1),
-            walls=np.asarray(walls, dtype=float).reshape(-1, 2, 2), goal=goal,
-            stamp_odom=t_odom, stamp_peds=float(t_peds), stamp_walls=float(t_walls),
-        )
+        return Observation(t=now, robot=robot, ped_pos=pos, ped_vel=vel, ped_ids=ids, walls=walls, goal=goal,
+                           stamp_odom=t_odom, stamp_peds=t_peds, stamp_walls=t_walls)
 
     def health(self) -> Health:
         now = self._clock()

@@ -48,6 +48,8 @@ class PassThrough:
         self.frames: dict[str, tuple[np.ndarray, float, np.ndarray]] = {}
         self.lidar: tuple[np.ndarray, float, np.ndarray] | None = None
         self.fail = False
+        self.query_fail = False
+        self.nan_track = False
 
     def update_cameras(self, cam_name, positions, velocities, confidence, tracking_ok, label_person,
                        stamp, robot_pose):
@@ -64,6 +66,10 @@ class PassThrough:
         self.lidar = (points, stamp, np.asarray(robot_pose))
 
     def pedestrians(self, now):
+        if self.query_fail:
+            raise ValueError("tracker state corrupt")
+        if self.nan_track:
+            return np.array([1, 2]), np.array([[1.0, 2.0], [math.nan, 0.0]]), np.zeros((2, 2)), now
         if not self.frames:
             return np.zeros(0, int), np.zeros((0, 2)), np.zeros((0, 2)), -math.inf
         pos = np.concatenate([f[0] for f in self.frames.values()])
@@ -372,6 +378,24 @@ def test_perception_exception_stops_the_robot(rig):
     assert any("perception exploded" in r for r in h.reasons)
     only_zeros_after(robot, zero_arrived(robot), link)
     perception.fail = False
+    assert wait_for(lambda: healthy(link))
+
+
+def test_observe_drops_non_finite_tracks_and_survives_a_failing_query(rig):
+    robot, link, perception = rig
+    robot.start_feeding()
+    assert wait_for(lambda: healthy(link))
+    perception.nan_track = True
+    obs = link.observe()
+    np.testing.assert_array_equal(obs.ped_ids, [1])
+    np.testing.assert_array_equal(obs.ped_pos, [[1.0, 2.0]])
+    perception.query_fail = True
+    obs = link.observe()
+    assert obs.ped_pos.shape == (0, 2) and math.isinf(obs.stamp_peds)
+    h = link.health()
+    assert not h.ok and any("tracker state corrupt" in r for r in h.reasons)
+    perception.query_fail = False
+    link.observe()
     assert wait_for(lambda: healthy(link))
 
 
