@@ -37,7 +37,7 @@ def pttc(d: np.ndarray, v_rel: np.ndarray) -> np.ndarray:
     d = np.asarray(d, dtype=float)
     v_rel = np.asarray(v_rel, dtype=float)
     rate = _dot(d, v_rel)
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         return np.where(rate > 0, _dot(d, d) / rate, np.inf)
 
 
@@ -51,7 +51,8 @@ def tsfm_magnitude(tc: np.ndarray, params: Params) -> np.ndarray:
 
     0 for t_c = +inf (receding); peaks at exp(T_cr/β_T) ≈ 2.7·10⁵ N as t_c → 0.
     """
-    return np.minimum(np.exp(-(tc - params.t_cr) / params.beta_t), params.force_cap)
+    with np.errstate(over="ignore"):  # t_c ≈ 1e308 for grazing pairs: the force is 0
+        return np.minimum(np.exp(-(tc - params.t_cr) / params.beta_t), params.force_cap)
 
 
 def sfm_force(d: np.ndarray, params: Params) -> np.ndarray:

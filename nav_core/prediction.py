@@ -79,66 +79,75 @@ def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
         return instantaneous_force(variant, d, v_rel, params)
     horizon = DECAY_HORIZON if decay else params.t_h
     uses_pttc = Variant(variant).uses_pttc
+    shape = d.shape
+    d, v_rel = d.reshape(-1, 2), v_rel.reshape(-1, 2)  # (M, 2): pairs, any leading shape
+    m = len(d)
 
     # The pair's frame: ê along v_j, n̂ normal to it; d(τ) = a(τ) ê + h n̂ with
     # a(τ) = a₀ − w τ, so the integrand needs only the scalars a and h.
-    w = np.sqrt(np.einsum("...i,...i->...", v_rel, v_rel))
+    vx, vy = v_rel[:, 0], v_rel[:, 1]
+    w = np.sqrt(vx * vx + vy * vy)
     moving = w > _STILL
     w = np.where(moving, w, 1.0)
-    e_v = np.where(moving[..., None], v_rel / w[..., None], 0.0)
-    a0 = np.einsum("...i,...i->...", d, e_v)
-    perp = d - a0[..., None] * e_v
-    h = np.sqrt(np.einsum("...i,...i->...", perp, perp))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        n_hat = np.where(h[..., None] > 0, perp / h[..., None], 0.0)
-    scale = w * params.beta_t if uses_pttc else np.full_like(w, params.beta)
+    ex, ey = np.where(moving, vx / w, 0.0), np.where(moving, vy / w, 0.0)
+    a0 = d[:, 0] * ex + d[:, 1] * ey
+    signed_h = ex * d[:, 1] - ey * d[:, 0]  # d = a₀ ê + signed_h n̂, n̂ = (−e_y, e_x)
+    h = np.abs(signed_h)
+    scale = w * params.beta_t if uses_pttc else np.full(m, params.beta)
     h_nodes = np.maximum(h, _H_FLOOR * scale)
 
     # Panels in u between the horizon's end (u1) and start (u0), split at closest
-    # approach (u = 0), at the PTTC minimum (a = h) and at |a| = L.
+    # approach (u = 0), at the PTTC minimum (a = h) and at |a| = L. TSFM also ramps
+    # up steeply inside a < h, where t_c ≈ h²/(w a): cut where that ramp turns on
+    # (a = h²/L, if below a = h).
     u0 = np.arcsinh(a0 / h_nodes)
     u1 = np.arcsinh((a0 - w * horizon) / h_nodes)
     u_scale = np.arcsinh(scale / h_nodes)
-    # TSFM also ramps up steeply inside a < h, where t_c ≈ h²/(w a): cut where
-    # that ramp turns on (a = h²/L, if below a = h).
     u_ramp = np.arcsinh(h * np.minimum(h / scale, 1.0) / h_nodes)
-    cuts = np.stack([-u_scale, np.zeros_like(u0), u_ramp, np.arcsinh(h / h_nodes), u_scale],
-                    axis=-1)
-    cuts = np.clip(cuts, u1[..., None], u0[..., None])
-    edges = np.sort(np.concatenate([u1[..., None], cuts, u0[..., None]], axis=-1), axis=-1)
-    lo, hi = edges[..., :-1], edges[..., 1:]  # (..., 6)
+    edges = np.column_stack([u1, -u_scale, np.zeros(m), u_ramp, np.arcsinh(h / h_nodes),
+                             u_scale, u0])
+    np.clip(edges, u1[:, None], u0[:, None], out=edges)
+    edges.sort(axis=1)
+    # Only panels of nonzero width cost nodes: most pairs never reach closest
+    # approach within the horizon, which empties four of the six panels.
+    lo, hi = edges[:, :-1], edges[:, 1:]
+    pair, panel = np.nonzero(hi > lo)
+    lo, hi = lo[pair, panel], hi[pair, panel]
 
     x, wq = _gauss_legendre(params.quad_nodes)
-    half = 0.5 * (hi - lo)
-    u = (0.5 * (hi + lo))[..., None] + half[..., None] * x  # (..., 6, n)
+    half = (0.5 * (hi - lo))[:, None]
+    u = (0.5 * (hi + lo))[:, None] + half * x  # (P, n) over active panels
     exp_u = np.exp(u)
-    hn = h_nodes[..., None, None]
-    a = hn * 0.5 * (exp_u - 1.0 / exp_u)  # h·sinh(u)
-    dtau_du = hn * 0.5 * (exp_u + 1.0 / exp_u) / w[..., None, None]
-    hh = h[..., None, None]
-    r = np.sqrt(a * a + hh * hh)  # |d(τ)|
+    inv_exp_u = 1.0 / exp_u
+    hn = h_nodes[pair, None]
+    wp = w[pair, None]
+    a = hn * 0.5 * (exp_u - inv_exp_u)  # h·sinh(u)
+    hh = h[pair, None]
+    r2 = a * a + hh * hh
+    r = np.sqrt(r2)  # |d(τ)|
     if uses_pttc:
         # t_c = |d|²/(d·v_j) = r²/(w a), approaching only while a > 0.
         with np.errstate(divide="ignore", invalid="ignore"):
-            tc = np.where(a > 0, r * r / (w[..., None, None] * a), np.inf)
+            tc = np.where(a > 0, r2 / (wp * a), np.inf)
         mag = tsfm_magnitude(tc, params)
     else:
         mag = sfm_magnitude(r, params)
+    # Quadrature weight × dτ/du = h cosh(u)/w × the time weight of eq. (13)/(14).
+    coeff = (half * wq) * (hn * 0.5 * (exp_u + inv_exp_u) / wp)
     if decay:
-        tau = (a0[..., None, None] - a) / w[..., None, None]
-        weight = np.exp(-tau)
+        coeff *= np.exp(-(a0[pair, None] - a) / wp)
     else:
-        weight = 1.0 / horizon
+        coeff *= 1.0 / horizon
     with np.errstate(invalid="ignore", divide="ignore"):
-        g = np.where(r > 0, (half[..., None] * wq) * dtau_du * weight * mag / r, 0.0)
-    along = np.einsum("...pn,...pn->...", g, a)  # ∫ |f| a/r dτ (ê component)
-    across = np.einsum("...pn->...", g) * h  # ∫ |f| h/r dτ (n̂ component)
-    f_pred = along[..., None] * e_v + across[..., None] * n_hat
+        g = np.where(r > 0, coeff * mag / r, 0.0)
+    along = np.bincount(pair, weights=(g * a).sum(axis=1), minlength=m)  # ê component
+    across = np.bincount(pair, weights=g.sum(axis=1), minlength=m) * signed_h  # n̂ component
+    f_pred = np.column_stack([along * ex - across * ey, along * ey + across * ex])
 
     if not np.all(moving):
         # d(τ) ≡ d(0): the weighted average of a constant is the constant times
         # the weights' total (1 for eq. (13), 1 − e^{−horizon} for eq. (14)).
         total = (1.0 - np.exp(-horizon)) if decay else 1.0
         f_still = instantaneous_force(variant, d, v_rel, params) * total
-        f_pred = np.where(moving[..., None], f_pred, f_still)
-    return f_pred
+        f_pred = np.where(moving[:, None], f_pred, f_still)
+    return f_pred.reshape(shape)
