@@ -36,7 +36,9 @@ class Perception(Protocol):
         """One ZED frame of camera ``cam_name``."""
 
     def update_lidar(self, points: np.ndarray, stamp: float, robot_pose: np.ndarray) -> None:
-        """One lidar sweep: ``points`` (M, 3) [m] in the lidar frame (finite points only)."""
+        """One lidar sweep: ``points`` (M, 3) [m], finite only: x, y in base_link (the
+        robot.toml ``[lidar]`` mount's x, y, yaw applied), z measured from the sensor
+        (whose height is ``[lidar] z``)."""
 
     def pedestrians(self, now: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         """``(ids (N,), pos (N, 2), vel (N, 2), stamp)`` in odom; ``stamp`` = newest frame used."""

@@ -207,7 +207,7 @@ class ZenohLink:
             try:
                 with self._perception_lock:
                     if source == LIDAR:
-                        self.perception.update_lidar(data.points, stamp, pose)
+                        self.perception.update_lidar(self._lidar_to_base(data.points), stamp, pose)
                     else:
                         self.perception.update_cameras(source, data.position, data.velocity, data.confidence,
                                                        data.tracking_ok, data.is_person, stamp, pose)
@@ -220,6 +220,17 @@ class ZenohLink:
                 self._received[source] += 1
                 self._watchdog.set_fault(f"perception:{source}", None)
                 self._watchdog.perception_received(source, arrived)
+
+    def _lidar_to_base(self, points: np.ndarray) -> np.ndarray:
+        """Apply the [lidar] mount's x, y, yaw; z stays measured from the sensor."""
+        m = self.config.lidar
+        if m.x == 0.0 and m.y == 0.0 and m.yaw == 0.0:
+            return points
+        c, s = math.cos(m.yaw), math.sin(m.yaw)
+        out = points.copy()
+        out[:, 0] = c * points[:, 0] - s * points[:, 1] + m.x
+        out[:, 1] = s * points[:, 0] + c * points[:, 1] + m.y
+        return out
 
     # ------------------------------------------------------------------ command path
     def _link_up_locked(self) -> bool:
@@ -373,3 +384,18 @@ class ZenohLink:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def open_link(config: LinkConfig | str | None = None, *, zenoh_config_file: str | None = None,
+              perception: Perception | None = None, goal=(0.0, 0.0)) -> ZenohLink:
+    """The console's factory: robot.toml (path, LinkConfig or the packaged default), an
+    optional zenoh config file (``--zenoh-config``), and ``robot_link.perception`` by default."""
+    cfg = config if isinstance(config, LinkConfig) else load_config(config)
+    if zenoh_config_file:
+        cfg = cfg.with_zenoh_file(zenoh_config_file)
+    if perception is None:
+        from robot_link.perception import Perception as Pipeline
+        from robot_link.perception.cameras import as_extrinsics
+
+        perception = Pipeline(cameras=tuple(as_extrinsics(c) for c in cfg.cameras))
+    return ZenohLink(cfg, perception=perception, goal=goal)

@@ -11,6 +11,7 @@ import math
 import socket
 import threading
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -19,8 +20,8 @@ import zenoh
 from robot_link import msgs
 from robot_link.base import RobotLink
 from robot_link.perception_api import Perception
-from robot_link.topics import LinkConfig, key_expr, load_config
-from robot_link.zenoh_link import ZenohLink, rmw_attachment, zenoh_config
+from robot_link.topics import LidarExtrinsics, LinkConfig, key_expr, load_config
+from robot_link.zenoh_link import ZenohLink, open_link, rmw_attachment, zenoh_config
 
 DECLARE_WAIT = 0.3
 
@@ -113,11 +114,11 @@ class Robot:
             self.pubs[cam.name] = self.session.declare_publisher(
                 key_expr(cfg.camera_topic(cam), msgs.OBJECTS_STAMPED, ros))
         self.pose = [0.0, 0.0, 0.0]
-        self.people = np.array([[2.0, 0.5, 0.0]])  # in each camera's frame
+        self.people = np.array([[2.0, 0.5, 0.0]])  # in each camera's frame (or a dict per camera)
+        self.cloud = np.ones((10, 3))
         self.send_odom = True
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self.last_odom_sent = -math.inf
 
     def put(self, source: str, payload: bytes) -> None:
         kwargs = {}
@@ -129,7 +130,6 @@ class Robot:
         x, y, theta = (self.pose[0] if x is None else x, self.pose[1] if y is None else y,
                        self.pose[2] if theta is None else theta)
         self.put("odom", msgs.encode_odometry(msgs.OdomSample(time.time(), x, y, theta, v, omega)))
-        self.last_odom_sent = time.monotonic()
 
     def status(self, vehicle_state: int, battery=24.6) -> None:
         self.put("scout_status", msgs.encode_scout_status(
@@ -138,9 +138,10 @@ class Robot:
     def perception(self) -> None:
         now = time.time()
         for cam in self.cfg.cameras:
+            people = self.people.get(cam.name, np.zeros((0, 3))) if isinstance(self.people, dict) else self.people
             self.put(cam.name, msgs.encode_objects(
-                msgs.make_camera_objects(now, f"{cam.name}_left_camera_frame", self.people)))
-        self.put("lidar", msgs.encode_pointcloud(now, "livox_frame", np.ones((10, 3))))
+                msgs.make_camera_objects(now, f"{cam.name}_left_camera_frame", people)))
+        self.put("lidar", msgs.encode_pointcloud(now, "livox_frame", self.cloud))
 
     def start_feeding(self, rate=50.0) -> None:
         def run():
@@ -482,3 +483,43 @@ def test_zenoh_config_from_settings_and_file(tmp_path):
     bad.write_text("{ mode: ")
     with pytest.raises(ValueError, match="config_file"):
         zenoh_config(load_config().with_zenoh(config_file=str(bad)))
+
+
+def test_lidar_mount_is_applied_in_the_plane():
+    port = free_port()
+    cfg = replace(link_config(port), lidar=LidarExtrinsics(x=0.1, y=-0.2, z=0.45, yaw=math.pi / 2))
+    robot, perception = Robot(port, cfg), PassThrough()
+    link = ZenohLink(cfg, perception=perception)
+    try:
+        time.sleep(DECLARE_WAIT)
+        robot.cloud = np.array([[1.0, 0.0, 0.3], [0.0, 2.0, -0.1]])
+        robot.odom()
+        assert wait_for(lambda: link.stats()["received"]["odom"] > 0)
+        robot.perception()
+        assert wait_for(lambda: perception.lidar is not None)
+        # yaw 90°: (x, y) -> (-y, x), then + (0.1, -0.2); z untouched (measured from the sensor)
+        np.testing.assert_allclose(perception.lidar[0], [[0.1, 0.8, 0.3], [-1.9, -0.2, -0.1]], atol=1e-6)
+    finally:
+        link.close()
+        robot.close()
+
+
+def test_open_link_with_the_perception_pipeline_tracks_a_person():
+    port = free_port()
+    cfg = link_config(port)
+    robot = Robot(port, cfg)
+    link = open_link(cfg)
+    try:
+        time.sleep(DECLARE_WAIT)
+        robot.people = {"zed_left": np.array([[3.0, 0.2, 0.0]])}
+        robot.start_feeding()
+        assert wait_for(lambda: healthy(link)), link.health().reasons
+        left = cfg.cameras[0]
+        c, s = math.cos(left.yaw), math.sin(left.yaw)
+        expected = np.array([left.x + c * 3.0 - s * 0.2, left.y + s * 3.0 + c * 0.2])  # robot at the origin
+        obs = wait_for(lambda: (o := link.observe()).ped_pos.shape[0] >= 1 and o, timeout=5.0)
+        assert obs, "no track from the pipeline"
+        assert np.min(np.linalg.norm(obs.ped_pos - expected, axis=1)) < 0.2
+    finally:
+        link.close()
+        robot.close()
