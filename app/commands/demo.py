@@ -1,0 +1,165 @@
+"""``pedsafe demo``: fill a study with a simulated campaign, so the results page has data at once.
+
+10 simulated participants (codes SIM-01 ...) × the study's variants × repeats, in
+the same counterbalanced schedules a live study uses. Each trial runs in the
+embedded simulator (``nav_core.sim.run_trial``, the world SimLink wraps) with the
+participant's pedestrian traits, is saved as a series file in the live format,
+gets its metrics from that file exactly as a live trial does, and goes through
+the live state machine (armed -> running -> finished -> rated).
+
+The ratings are SIMULATED by a toy model, not by people: for each trial a latent
+impression (participant leniency + trial mood) plus item-specific effects of the
+measured metrics (comfort and distance rise with D_min, smoothness falls with
+ρ_max, speed comfort falls with v_vic near the pedestrian), plus noise, rounded
+to 1..5. It exists to exercise the statistics, not to predict people. The study,
+participants, trials and ratings are all flagged simulated, and the results and
+figures say so.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def _positive(text: str) -> int:
+    import argparse
+
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("demo", help="fill a study with a simulated campaign (labelled simulated)")
+    p.add_argument("--data", type=Path, required=True, metavar="DIR",
+                   help="an empty or new data directory (then: pedsafe serve --data DIR)")
+    p.add_argument("--participants", type=_positive, default=10)
+    p.add_argument("--repeats", type=_positive, default=5, help="trials per variant and participant")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=_positive, default=None, help="processes (default: all cores)")
+    p.set_defaults(run=run)
+
+
+def simulate(job: tuple[str, str, dict[str, Any], Any, int]) -> dict[str, Any]:
+    """One trial in the simulator, as a series dict in the live format (app/series.py)."""
+    from nav_core.params import Params, Variant
+    from nav_core.sim import run_trial
+
+    scenario, variant, params, traits, seed = job
+    r = run_trial(scenario, Variant(variant), Params.from_mapping(params), traits=traits, seed=seed)
+    pttc = np.asarray(r.pttc, float).reshape(len(r.t), -1)
+    pttc_min = np.min(pttc, axis=1, initial=np.inf)
+    nan = np.full(len(r.t), np.nan)
+    return {
+        "t": np.asarray(r.t, float), "robot_xy": r.robot_xy, "robot_theta": r.robot_theta,
+        "robot_v": r.robot_v, "robot_omega": r.robot_omega, "v_cmd": r.v_cmd, "omega_cmd": r.omega_cmd,
+        "ped_xy": r.ped_pos, "ped_vel": r.ped_vel, "tracked_xy": r.ped_pos, "force": r.force,
+        "f_des": r.f_des, "s": r.s, "pttc_min": pttc_min, "compute_s": nan, "period_s": nan,
+        "walls": np.asarray(r.walls, float).reshape(-1, 2, 2), "goal": np.asarray(r.goal, float),
+        "start": np.array([r.robot_x[0], r.robot_y[0]]),
+        "_reached_goal": bool(r.reached_goal), "_collided": bool(r.collided),
+    }
+
+
+def simulated_ratings(metrics: dict[str, Any] | None, leniency: float, rng: np.random.Generator) -> dict[str, int]:
+    """The toy rating model of the module docstring (SIMULATED)."""
+    m = metrics or {}
+
+    def val(key: str, default: float) -> float:
+        x = m.get(key)
+        return default if x is None or not math.isfinite(float(x)) else float(x)
+
+    d_min, rho, v_vic = val("D_min", 1.0), val("rho_max", 1.0), val("v_vic", 1.0)
+    mood = rng.normal(0.0, 0.55)
+    effects = {
+        "comfort": 1.0 * math.tanh((d_min - 1.0) / 0.35),
+        "smoothness": -0.9 * math.tanh((rho - 1.5) / 1.5),
+        "distance": 1.2 * math.tanh((d_min - 1.0) / 0.3),
+        "speed": -0.8 * math.tanh((v_vic - 1.0) / 0.5),
+    }
+    return {k: int(np.clip(round(3.6 + leniency + mood + e + rng.normal(0.0, 0.45)), 1, 5))
+            for k, e in effects.items()}
+
+
+def run(args) -> int:
+    from tqdm import tqdm
+
+    from app.campaign import participant_traits
+    from app.series import save_series
+    from app.service import compute_metrics
+    from app.store import Store
+
+    if args.data.exists() and not args.data.is_dir():
+        raise ValueError(f"--data: {args.data} exists and is not a directory")
+    store = Store.open(args.data)
+    try:
+        if store.participants():
+            raise ValueError(f"--data: {args.data} already holds a study with "
+                             f"{len(store.participants())} participants; use a new directory")
+        store.set_simulated(True)
+        store.update_study({"repeats": args.repeats})
+        settings = store.study()["settings"]
+        rng = np.random.default_rng([args.seed, 0xD3E0])
+        jobs, leniency = [], {}
+        for i in range(args.participants):
+            person = dict(code=f"SIM-{i + 1:02d}", age=int(rng.integers(20, 60)),
+                          gender=str(rng.choice(["female", "male", "diverse", "undisclosed"],
+                                                p=[0.45, 0.45, 0.05, 0.05])),
+                          experience=str(rng.choice(["none", "some", "regular"], p=[0.3, 0.5, 0.2])),
+                          trust=int(np.clip(round(rng.normal(4.0, 0.5)), 1, 5)), consent=True)
+            p = store.add_participant(person, simulated=True)
+            leniency[p["id"]] = float(rng.normal(0.0, 0.45))
+            traits = participant_traits(args.seed, i)
+            for tr in store.trials(p["id"]):
+                jobs.append((tr, (settings["scenario"], tr["variant"], settings["params"][tr["variant"]],
+                                  traits, int(tr["seed"]))))
+        workers = args.workers or 2
+        started = time.perf_counter()
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            results = pool.map(simulate, [j for _, j in jobs], chunksize=4)
+            for (tr, _), series in tqdm(zip(jobs, results), total=len(jobs), desc="simulated trials",
+                                        unit="trial", file=sys.stderr):
+                _record(store, tr, series, leniency[tr["participant_id"]], rng, compute_metrics, save_series)
+        elapsed = time.perf_counter() - started
+    finally:
+        store.close()
+    print(f"pedsafe demo: {len(jobs)} SIMULATED trials ({args.participants} simulated participants, "
+          f"simulated ratings) in {elapsed:.0f} s -> {args.data}")
+    print(f"  next: pedsafe serve --data {args.data}  and open /results.html")
+    return 0
+
+
+def _record(store, tr, series, leniency, rng, compute_metrics, save_series) -> None:
+    tid = tr["id"]
+    reached = series.pop("_reached_goal")
+    series.pop("_collided")
+    params = store.study()["settings"]["params"][tr["variant"]]
+    import json
+
+    series["meta"] = json.dumps({"trial_id": tid, "participant_code": tr["participant_code"],
+                                 "variant_code": tr["variant_code"], "variant": tr["variant"],
+                                 "params": params, "simulated": True, "ground_truth_pedestrians": True,
+                                 "source": "pedsafe demo: nav_core.sim.run_trial"})
+    now = time.time()
+    store.transition(tid, "arm", armed_at=now, params=params, simulated=True)
+    store.transition(tid, "start", started_at=now)
+    path = save_series(store.series_dir / f"{tid}.npz", series)
+    try:
+        metrics, error = compute_metrics(series), None
+    except Exception as exc:  # kept, with the reason, like a live trial
+        metrics, error = None, f"{type(exc).__name__}: {exc}"
+    store.transition(tid, "finish", ended_at=now + float(series["t"][-1]),
+                     end_reason="goal" if reached else "timeout",
+                     series_path=str(path.relative_to(store.data_dir)), metrics=metrics, metrics_error=error)
+    store.rate(tid, simulated_ratings(metrics, leniency, rng), simulated=True)
