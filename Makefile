@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 run: $(STAMP)
-	$(VENV)/bin/pedsafe campaign --out runs/campaign
+	$(VENV)/bin/pedsafe serve
 
 test: $(STAMP)
 	$(PY) -m pytest
