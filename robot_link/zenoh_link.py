@@ -108,6 +108,7 @@ class ZenohLink:
         self._dropped = 0
         self._published = 0
         self._seq = 0
+        self._latency = math.nan
         self._gid = uuid.uuid4().bytes
         self._transports: set[str] = set()
 
@@ -290,7 +291,10 @@ class ZenohLink:
         with self._lock:
             self._cmd = (v, omega, now)
             target = self._target_locked(now)
+            t_odom = -math.inf if self._odom is None else self._odom[1]
         self._publish(*target, now)
+        with self._lock:  # odometry arrival -> this cmd_vel on the wire (the part this machine adds)
+            self._latency = self._clock() - t_odom
 
     def stop(self) -> None:
         now = self._clock()
@@ -356,13 +360,16 @@ class ZenohLink:
                       perception_age=s.perception_age, reasons=s.reasons, battery_voltage=battery)
 
     def stats(self) -> dict:
-        """Counters: received/rejected per input, dropped queue items, published commands."""
+        """Counters (received/rejected per input, dropped queue items, published commands),
+        the last command and its publish time, and ``latency`` [s]: from the arrival of the
+        newest odometry to the publication of the last ``command()``."""
         with self._lock:
             return {"received": dict(self._received), "rejected": dict(self._rejected),
                     "last_error": dict(self._last_error), "dropped": self._dropped,
                     "published": self._published, "last_command": self._last_pub[:2],
                     "last_publish_t": self._last_pub[2], "cmd_key": self._cmd_key,
-                    "last_odom_arrival": -math.inf if self._odom is None else self._odom[1]}
+                    "last_odom_arrival": -math.inf if self._odom is None else self._odom[1],
+                    "latency": self._latency}
 
     def close(self) -> None:
         """Send zero, stop the threads and close the session (idempotent)."""

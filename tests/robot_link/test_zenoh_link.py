@@ -223,6 +223,8 @@ def test_command_arrives_decoded_on_cmd_vel(rig):
     link.command(0.7, -0.2)
     got = wait_for(lambda: [c for c in robot.commands() if c[1:3] == (0.7, -0.2)])
     assert got and got[0][4] == "cmd_vel"
+    st = link.stats()
+    assert 0.0 < st["latency"] < 1.0 and st["published"] >= 1 and st["last_command"] == (0.7, -0.2)
 
 
 def test_commands_are_clamped_to_the_limits(rig):
