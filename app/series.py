@@ -74,6 +74,13 @@ class SeriesRecorder:
 
 
 def build_arrays(info: TrialInfo, ticks: list[TickRecord]) -> dict[str, Any]:
+    # A link that steps on its own thread (SimLink) may be observed twice at one instant:
+    # keep one sample per instant, so ``t`` is strictly increasing.
+    kept: list[TickRecord] = []
+    for r in ticks:
+        if not kept or r.obs.t > kept[-1].obs.t:
+            kept.append(r)
+    ticks = kept
     obs = [r.obs for r in ticks]
     truth = all(o.truth_ped_pos is not None for o in obs)
     ped_xy = [np.asarray(o.truth_ped_pos if truth else o.ped_pos, float).reshape(-1, 2) for o in obs]

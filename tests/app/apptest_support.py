@@ -11,7 +11,8 @@ warnings.filterwarnings("ignore", message=".*httpx.*")
 from fastapi.testclient import TestClient  # noqa: E402
 
 from app.server import ServerConfig, create_app  # noqa: E402
-from app_fake_robot import FakeLink  # noqa: E402
+from robot_link.base import Health  # noqa: E402
+from robot_link.sim_link import SimLink  # noqa: E402
 
 PASSWORD = "correct-horse-battery"
 PERSON = dict(code="P01", age=30, gender="female", experience="none", trust=4, consent=True)
@@ -26,6 +27,40 @@ def wait_for(pred, timeout=60.0, what="condition"):
             return v
         time.sleep(0.02)
     raise AssertionError(f"timed out waiting for {what}")
+
+
+class ProbedSimLink(SimLink):
+    """The real SimLink, plus what a test needs to see and break: the commands it got,
+    the resets, and a switch that makes perception stale (as a failing camera would)."""
+
+    def __init__(self, *a, **kw):
+        self.commands: list[tuple[float, float]] = []
+        self.resets: list[tuple] = []
+        self.stale_perception = False
+        super().__init__(*a, **kw)
+
+    def reset(self, scenario=None, seed=None, traits=None):
+        self.resets.append((scenario, seed, traits))
+        super().reset(scenario, seed, traits)
+
+    def command(self, v, omega):
+        self.commands.append((v, omega))
+        super().command(v, omega)
+
+    def stop(self):
+        self.commands.append((0.0, 0.0))
+        super().stop()
+
+    def health(self):
+        h = super().health()
+        if not self.stale_perception:
+            return h
+        return Health(ok=False, link_up=h.link_up, estop=h.estop, odom_age=h.odom_age, perception_age=5.0,
+                      reasons=h.reasons + ("perception stale (5.0 s)",))
+
+    @property
+    def robot(self):
+        return self.world.robot
 
 
 class Server:
@@ -72,8 +107,8 @@ class Server:
 
 
 @contextmanager
-def serve(tmp_path, time_scale=25.0, link=None, **kw):
-    link = link or FakeLink()
+def serve(tmp_path, time_scale=20.0, link=None, **kw):
+    link = link or ProbedSimLink("facing", seed=0, time_scale=time_scale)
     cfg = ServerConfig(data_dir=tmp_path / "data", password=PASSWORD, time_scale=time_scale,
                        link_factory=lambda c, s: link, **kw)
     with TestClient(create_app(cfg)) as client:

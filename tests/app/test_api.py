@@ -150,7 +150,7 @@ def test_full_trial_lifecycle_with_survey(s):
     assert scenario == "facing" and traits is not None  # world reset with this participant's pedestrian
     r = s.post(f"/api/trials/{tid}/start")
     assert r.status_code == 200
-    assert r.json()["countdown_s"] == pytest.approx(3.0 / 25.0)
+    assert r.json()["countdown_s"] == pytest.approx(3.0 / 20.0)
     assert r.json()["trial"]["live"]["phase"] in ("countdown", "running")
     t = wait_for(lambda: (x := s.trial(tid))["state"] == "finished" and x, what="finish")
     assert t["end_reason"] == "goal" and t["has_series"] and t["started_at"] < t["ended_at"]
@@ -312,16 +312,17 @@ def test_estop_stops_latches_and_blocks_until_cleared(s):
     wait_for(lambda: s.get("/api/status").json()["mode"] == "stopped", what="stopped mode")
     n = len(s.link.commands)
     wait_for(lambda: len(s.link.commands) > n + 20, what="more ticks")
-    assert all(c == (0.0, 0.0) for c in s.link.commands[n:]) and s.link.robot.v == 0.0
+    assert all(c == (0.0, 0.0) for c in s.link.commands[n:])
+    wait_for(lambda: s.link.robot.v == 0.0, what="the base braked to a halt")
     h = s.c.get("/api/health").json()
     assert h["estop"] is True and h["ok"] is False and h["mode"] == "stopped"
     r = s.post(f"/api/trials/{tids[1]}/arm")
     assert r.status_code == 409 and "E-STOP" in r.json()["detail"]
     assert s.c.post("/api/estop/clear").status_code == 401
-    s.link.estop_button = True
+    s.link.estop("button on the base")
     r = s.post("/api/estop/clear")
     assert r.status_code == 409 and "robot's own E-STOP" in r.json()["detail"]
-    s.link.estop_button = False
+    s.link.clear_estop()
     assert s.post("/api/estop/clear").json() == {"estop": False, "aborted_trial": None}
     assert s.c.get("/api/health").json()["estop"] is False
     assert s.post(f"/api/trials/{tids[1]}/arm").status_code == 200
@@ -386,7 +387,7 @@ def test_telemetry_websocket_messages(s):
         m = _strict_json(ws.receive_text())
         assert set(m) == keys and m["type"] == "tick" and m["trial"] is None and m["forces"] is None
         assert set(m["robot"]) == {"x", "y", "theta", "v", "omega"}
-        assert m["walls"] == [[[-1.0, -1.5], [13.0, -1.5]], [[-1.0, 1.5], [13.0, 1.5]]]
+        np.testing.assert_allclose(m["walls"], s.link.world.walls, atol=1e-4)
         assert set(m["loop"]) >= {"period_p50_ms", "period_p99_ms", "compute_p50_ms", "compute_p99_ms",
                                   "jitter_p99_ms"}
         assert set(m["health"]) >= {"ok", "link_up", "estop", "odom_age", "perception_age", "reasons"}
@@ -404,7 +405,7 @@ def test_telemetry_websocket_messages(s):
         m = seen_running
         assert m["trial"]["id"] == tid and m["trial"]["state"] == "running" and m["trial"]["elapsed"] >= 0
         f = m["forces"]
-        assert len(f["des"]) == 2 and len(f["soc"]) == 1 and len(f["bnd"]) == 2 and len(f["total"]) == 2
+        assert len(f["des"]) == 2 and len(f["soc"]) == 1 and len(f["bnd"]) == len(s.link.world.walls) and len(f["total"]) == 2
         assert len(m["peds"]) == 1 and len(m["peds"][0]) == 4 and len(m["pttc"]) == 1
         rx, ry = m["robot"]["x"], m["robot"]["y"]
         px, py = m["peds"][0][:2]
@@ -416,10 +417,10 @@ def test_telemetry_websocket_messages(s):
 def test_telemetry_sends_null_for_infinite_pttc():
     from app.api.telemetry import telemetry_message
     from app.ticks import TickRecord
-    from app_fake_robot import FakeLink
     from nav_core import Variant, navigate, params_for
+    from robot_link.sim_link import SimLink
 
-    link = FakeLink()
+    link = SimLink("facing", autostart=False)
     o = link.observe()  # pedestrian standing still, robot at rest: not approaching -> inf
     nav = navigate(o.robot, o.ped_pos, o.ped_vel, o.walls, o.goal, params_for(Variant.TSFM), Variant.TSFM)
     assert math.isinf(nav.pttc[0])
@@ -472,7 +473,7 @@ def test_results_figures_and_csv_export(s):
 
 def test_health_status_static_and_docs(s):
     h = s.c.get("/api/health")
-    assert h.status_code == 200 and h.json()["ok"] is True and h.json()["time_scale"] == 25.0
+    assert h.status_code == 200 and h.json()["ok"] is True and h.json()["time_scale"] == 20.0
     st = s.get("/api/status").json()
     assert st["mode"] == "idle" and st["loop_alive"] is True and st["loop"]["ticks"] > 0
     r = s.c.get("/", follow_redirects=False)

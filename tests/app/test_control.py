@@ -247,3 +247,30 @@ def test_series_file_round_trip(tmp_path):
     np.testing.assert_array_equal(back["robot_xy"], arrays["robot_xy"])
     assert back["walls"].shape == (2, 2, 2)
     assert not list((tmp_path / "trials").glob("*.tmp*"))
+
+
+@pytest.mark.parametrize("variant", list(Variant))
+def test_trial_on_the_real_simulator_reaches_the_goal_past_the_pedestrian(variant):
+    from robot_link.sim_link import SimLink
+
+    link = SimLink("facing", seed=3, autostart=False)
+    events = []
+    rec = SeriesRecorder()
+    loop = ControlLoop(link, [rec], on_event=lambda k, tid, d: events.append((k, tid, d)))
+    link.reset("facing", 3, None)
+    loop.arm(plan(variant=variant, timeout_s=60.0))
+    loop.begin_countdown(1)
+    for _ in range(60 * 50 + 200):
+        loop.tick()
+        link.step()  # one 20 ms world step per control tick: deterministic
+        if any(e[0] == "ended" for e in events):
+            break
+    end = events[-1][2]
+    assert (end["state"], end["reason"]) == ("finished", "goal")
+    w = link.world
+    assert np.hypot(*(w.robot.position - w.goal)) <= 0.5
+    arrays = rec.take(1)
+    along = (arrays["ped_xy"][:, 0] - arrays["robot_xy"]) @ np.array([1.0, 0.0])
+    assert along[0] > 0 > along[-1]  # ahead at the start, behind at the end
+    d = np.hypot(*(arrays["robot_xy"] - arrays["ped_xy"][:, 0]).T)
+    assert d.min() > 0.5  # a pass, not a collision (bodies ~0.3 m + 0.25 m)

@@ -3,7 +3,6 @@ on restart the running trial is ``interrupted`` (kept) and re-queued."""
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import queue
 import re
@@ -22,9 +21,7 @@ from apptest_support import PERSON, wait_for
 
 ROOT = Path(__file__).resolve().parents[2]
 PASSWORD = "restart-test-password"
-# The embedded simulator, as `pedsafe serve` runs by default.
-LINK = os.environ.get("PEDSAFE_TEST_LINK") or (
-    "sim" if importlib.util.find_spec("robot_link.sim_link") else "app_fake_robot:FakeLink")
+LINK = "sim"  # the embedded simulator, as `pedsafe serve` runs by default
 
 
 class ServerProcess:
