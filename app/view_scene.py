@@ -1,0 +1,440 @@
+"""What the live view and the recordings show, as plain arrays (no renderer here).
+
+``Frame`` is one instant of a trial — robot pose, pedestrians, walls, the force
+breakdown and the command — built from a ``TickRecord`` (live) or taken from a
+``ReplaySeries`` (a finished trial). ``app.view`` draws frames with viser;
+``app.recorder`` writes them to rerun and reads them back.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from app.ticks import TickRecord
+from nav_core.params import Params, Variant
+from nav_core.state import RobotState
+
+# One colour per force kind, shared by the viser view, its legend and the recordings.
+FORCE_COLORS: dict[str, tuple[int, int, int]] = {
+    "desired": (46, 160, 67),     # green: towards the goal, eq. (6)
+    "social": (214, 39, 40),      # red: from each pedestrian, eq. (10)/(11)/(13)
+    "boundary": (31, 119, 180),   # blue: from each wall, eq. (9)
+    "total": (20, 20, 20),        # black: F, the sum, eq. (1)
+}
+# Display horizon for pedestrian predictions when the variant's own T_h is 0 (SFM,
+# TSFM): Table I's T_h of the predictive variants, so every trial looks alike.
+DEFAULT_PREDICTION_S = 2.0
+
+
+def prediction_horizon(params: Mapping[str, Any] | Params | None) -> float:
+    """T_h [s] to draw pedestrian predictions over (the variant's, else 2 s)."""
+    if isinstance(params, Params):
+        t_h = params.t_h
+    else:
+        t_h = (params or {}).get("t_h", 0.0)
+    try:
+        t_h = float(t_h)
+    except (TypeError, ValueError):
+        t_h = 0.0
+    return t_h if math.isfinite(t_h) and t_h > 0 else DEFAULT_PREDICTION_S
+
+
+def params_from_mapping(values: Mapping[str, Any] | None) -> Params | None:
+    """``Params`` from a trial's parameter dict, or None if it is not a valid set."""
+    if not values:
+        return None
+    try:
+        return Params.from_mapping(dict(values))
+    except (ValueError, TypeError):
+        return None
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One instant. ``t`` trial time [s]; pose ``x``, ``y`` [m], ``theta`` [rad];
+    ``v`` [m/s], ``omega`` [rad/s]; ``ped_pos``/``ped_vel`` (N, 2); ``ped_ids`` (N,);
+    ``walls`` (K, 2, 2); ``goal`` (2,) or None. Forces [N] — ``f_des`` (2,), ``f_soc``
+    (N, 2), ``f_bnd`` (K, 2), ``force`` (2,) — and ``pttc`` (N,) [s], ``s`` [N] are
+    None when the navigator did not run. ``v_cmd`` [m/s], ``omega_cmd`` [rad/s]."""
+
+    t: float
+    x: float
+    y: float
+    theta: float
+    v: float
+    omega: float
+    ped_pos: np.ndarray
+    ped_vel: np.ndarray
+    ped_ids: np.ndarray
+    walls: np.ndarray
+    goal: np.ndarray | None
+    f_des: np.ndarray | None
+    f_soc: np.ndarray | None
+    f_bnd: np.ndarray | None
+    force: np.ndarray | None
+    pttc: np.ndarray | None
+    s: float
+    v_cmd: float
+    omega_cmd: float
+    mode: str = "trial"
+
+    @property
+    def robot(self) -> RobotState:
+        return RobotState(self.x, self.y, self.theta, self.v, self.omega)
+
+    def scalar(self, name: str) -> float:
+        """The recorded scalar ``name`` (see ``app.recorder.SCALARS``); NaN if undefined."""
+        if name == "pttc":
+            if self.pttc is None:
+                return math.nan
+            finite = self.pttc[np.isfinite(self.pttc) & (self.pttc > 0)]
+            return float(finite.min()) if finite.size else math.nan
+        if name == "distance":
+            if not len(self.ped_pos):
+                return math.nan
+            return float(np.min(np.hypot(self.ped_pos[:, 0] - self.x, self.ped_pos[:, 1] - self.y)))
+        if name == "speed":
+            return float(self.v)
+        if name == "force":
+            return math.nan if self.force is None else float(np.hypot(*self.force))
+        if name == "s":
+            return float(self.s)
+        return float(getattr(self, name))
+
+
+def _arr(a, shape_tail: tuple[int, ...]) -> np.ndarray:
+    out = np.asarray(a, dtype=float)
+    return out.reshape((-1,) + shape_tail) if out.size else np.zeros((0,) + shape_tail)
+
+
+def frame_from_tick(rec: TickRecord) -> Frame:
+    """Copy what the view/recorder need out of a control tick."""
+    obs, nav = rec.obs, rec.nav
+    ped_pos = _arr(obs.ped_pos, (2,))
+    ids = np.asarray(obs.ped_ids).reshape(-1)
+    if ids.shape[0] != ped_pos.shape[0]:
+        ids = np.arange(ped_pos.shape[0])
+    goal = None if obs.goal is None else np.asarray(obs.goal, dtype=float).reshape(2)
+    return Frame(
+        t=float(rec.t), x=float(obs.robot.x), y=float(obs.robot.y), theta=float(obs.robot.theta),
+        v=float(obs.robot.v), omega=float(obs.robot.omega),
+        ped_pos=ped_pos, ped_vel=_arr(obs.ped_vel, (2,)), ped_ids=ids,
+        walls=_arr(obs.walls, (2, 2)), goal=goal,
+        f_des=None if nav is None else np.asarray(nav.f_des, dtype=float).reshape(2),
+        f_soc=None if nav is None else _arr(nav.f_soc, (2,)),
+        f_bnd=None if nav is None else _arr(nav.f_bnd, (2,)),
+        force=None if nav is None else np.asarray(nav.force, dtype=float).reshape(2),
+        pttc=None if nav is None else np.asarray(nav.pttc, dtype=float).reshape(-1),
+        s=math.nan if nav is None else float(nav.s),
+        v_cmd=float(rec.v_cmd), omega_cmd=float(rec.omega_cmd), mode=rec.mode)
+
+
+@dataclass(frozen=True)
+class ReplaySeries:
+    """A finished trial's time series, for the replay scrubber.
+
+    ``frames`` in time order; ``variant``/``params`` the navigator in force (``variant``
+    None while the study is blinded: the view then draws no field); ``info`` free
+    metadata (participant code, variant code, outcome ...).
+    """
+
+    trial_id: int
+    frames: tuple[Frame, ...]
+    variant: Variant | None = None
+    params: Params | None = None
+    info: Mapping[str, Any] | None = None
+
+    def __post_init__(self) -> None:
+        if not self.frames:
+            raise ValueError("frames: a replay needs at least one frame")
+
+    @property
+    def times(self) -> np.ndarray:
+        return np.array([f.t for f in self.frames])
+
+    @property
+    def duration(self) -> float:
+        return self.frames[-1].t - self.frames[0].t
+
+    def at(self, t: float) -> Frame:
+        """The last frame at or before trial time ``t`` [s] (the first if earlier)."""
+        i = int(np.searchsorted(self.times, t, side="right")) - 1
+        return self.frames[max(i, 0)]
+
+
+def series_from_ticks(trial_id: int, ticks: Sequence[TickRecord], *,
+                      variant: Variant | str | None = None, params: Params | None = None,
+                      info: Mapping[str, Any] | None = None) -> ReplaySeries:
+    """A replay from the ticks of one trial (e.g. those the view kept in memory)."""
+    frames = tuple(frame_from_tick(r) for r in ticks)
+    return ReplaySeries(trial_id=int(trial_id), frames=frames,
+                        variant=None if variant is None else Variant(variant),
+                        params=params, info=info)
+
+
+# ---- drawing (viser) -------------------------------------------------------------------
+FIELD_LOW = (150, 150, 150)    # grey: weak field
+FIELD_HIGH = (255, 127, 14)    # orange: strong field (log scale, saturating at 10⁴ N)
+ROBOT_SIZE = (0.61, 0.58, 0.25)  # Agilex Scout Mini [m]
+PED_RADIUS, PED_HEIGHT = 0.25, 1.7  # [m]
+LAYERS = ("field", "forces", "peds", "predictions", "path", "walls")
+FORCE_ARROW_MAX = 1.5  # [m] arrow length of a force at saturation (10⁴ N)
+PATH_MAX = 2000
+WALL_HEIGHT = 0.8  # [m] drawn height of a wall segment
+GRID_HALF_EXTENT = 7.0  # [m] field grid around the robot
+GRID_RECENTRE = 1.5  # [m] robot travel before the grid window moves
+
+
+def yaw_wxyz(theta: float) -> tuple[float, float, float, float]:
+    return (math.cos(theta / 2), 0.0, 0.0, math.sin(theta / 2))
+
+
+def field_colors(forces: np.ndarray, saturation: float = 1e4) -> np.ndarray:
+    """(G, 3) uint8: grey → orange with log |f| (the same scale as the arrow length)."""
+    mag = np.linalg.norm(np.nan_to_num(forces, nan=0.0, posinf=0.0, neginf=0.0), axis=-1)
+    u = np.clip(np.log1p(mag) / math.log1p(saturation), 0.0, 1.0)[:, None]
+    lo, hi = np.array(FIELD_LOW, float), np.array(FIELD_HIGH, float)
+    return (lo + (hi - lo) * u).astype(np.uint8)
+
+
+class SceneDrawer:
+    """Owns the viser scene nodes and redraws them from a ``Frame`` (view thread only)."""
+
+    def __init__(self, server, *, grid_spacing: float = 0.3, field_scaling: str = "log") -> None:
+        from nav_core.field import SCALINGS
+
+        if field_scaling not in SCALINGS:
+            raise ValueError(f"field_scaling: must be one of {SCALINGS}, got {field_scaling!r}")
+        self.server = server
+        self.scene = server.scene
+        self.grid_spacing = grid_spacing
+        self.field_scaling = field_scaling
+        self.last_field_ms = 0.0
+        self.last_field_max = 0.0
+        self._walls: np.ndarray | None = None
+        self._grid: np.ndarray | None = None
+        self._field_handle = None
+        self._path: list[tuple[float, float]] = []
+        self._path_drawn = 0
+        self._grid_centre = np.zeros(2)
+        self._last: Frame | None = None
+        self._client_ref: dict[int, tuple[np.ndarray, float]] = {}
+        self.follow = True
+        self._wall_boxes: list = []
+        self._ped_bodies: list = []
+        s = self.scene
+        s.set_up_direction("+z")
+        # Set before any client connects: a client whose camera is moved while it
+        # connects (or without a z-up initial camera) renders washed out.
+        cam = server.initial_camera
+        cam.position, cam.look_at, cam.up = (2.0, -6.0, 7.0), (4.5, 0.0, 0.0), (0.0, 0.0, 1.0)
+        s.add_grid("/ground", width=40.0, height=40.0, plane="xy", cell_size=0.5,
+                   section_size=1.0, position=(0.0, 0.0, -0.001))
+        self.groups = {name: s.add_frame(f"/{name}", show_axes=False) for name in LAYERS}
+        self.robot = s.add_frame("/robot", show_axes=False)
+        s.add_box("/robot/body", color=(90, 90, 90), dimensions=ROBOT_SIZE,
+                  position=(0.0, 0.0, ROBOT_SIZE[2] / 2))
+        s.add_arrows("/robot/heading", points=np.array([[[0.0, 0, 0.3], [0.6, 0, 0.3]]]),
+                     colors=(250, 200, 0), shaft_radius=0.02, head_radius=0.05, head_length=0.12)
+        self.goal = s.add_icosphere("/goal", radius=0.12, color=FORCE_COLORS["desired"],
+                                    visible=False)
+        one = np.zeros((1, 2, 3))
+        self.forces = {
+            kind: s.add_arrows(f"/forces/{kind}", points=one, colors=color, shaft_radius=0.03,
+                               head_radius=0.07, head_length=0.15, visible=False)
+            for kind, color in FORCE_COLORS.items()}
+        self.ped_vel = s.add_arrows("/peds/velocity", points=one, colors=(120, 60, 160),
+                                    shaft_radius=0.025, head_radius=0.06, head_length=0.12,
+                                    visible=False)
+        self.pred_lines = s.add_line_segments("/predictions/lines", points=one,
+                                              colors=(120, 60, 160), thickness=0.02,
+                                              visible=False)
+        self.pred_ghosts = s.add_point_cloud("/predictions/ghosts", points=np.zeros((1, 3)),
+                                             colors=(170, 120, 210), point_size=0.12,
+                                             point_shape="circle", visible=False)
+        self.path = s.add_line_segments("/path/line", points=one, colors=(250, 200, 0),
+                                        thickness=0.03, visible=False)
+
+    # ---- public -----------------------------------------------------------------------
+    def set_layer(self, name: str, visible: bool) -> None:
+        self.groups[name].visible = bool(visible)
+
+    def clear_path(self) -> None:
+        self._path.clear()
+        self._path_drawn = 0
+        self.path.visible = False
+
+    def draw(self, frame: Frame, variant: Variant | None, params: Params | None, *,
+             field: bool = True) -> None:
+        with self.server.atomic():
+            self._draw_walls(frame.walls)
+            self._update_grid(frame)
+            self._follow(frame)
+            self._last = frame
+            self.robot.position = (frame.x, frame.y, 0.0)
+            self.robot.wxyz = yaw_wxyz(frame.theta)
+            if frame.goal is not None:
+                self.goal.position = (float(frame.goal[0]), float(frame.goal[1]), 0.12)
+                self.goal.visible = True
+            self._draw_peds(frame, prediction_horizon(params))
+            self._draw_forces(frame)
+            self._draw_path(frame)
+            if field:
+                self._draw_field(frame, variant, params)
+
+    # ---- parts ------------------------------------------------------------------------
+    def _draw_walls(self, walls: np.ndarray) -> None:
+        if self._walls is not None and np.array_equal(walls, self._walls):
+            return
+        self._walls = walls.copy()
+        self._grid = None  # the field grid depends on the walls
+        for i, (a, b) in enumerate(walls):
+            length = max(float(np.hypot(*(b - a))), 1e-3)
+            mid = (a + b) / 2
+            position = (float(mid[0]), float(mid[1]), WALL_HEIGHT / 2)
+            wxyz = yaw_wxyz(float(np.arctan2(*(b - a)[::-1])))
+            if i < len(self._wall_boxes):
+                box = self._wall_boxes[i]
+                box.dimensions = (length, 0.06, WALL_HEIGHT)
+                box.position, box.wxyz, box.visible = position, wxyz, True
+            else:
+                self._wall_boxes.append(self.scene.add_box(
+                    f"/walls/{i}", color=(150, 150, 160), dimensions=(length, 0.06, WALL_HEIGHT),
+                    opacity=0.5, position=position, wxyz=wxyz))
+        for box in self._wall_boxes[len(walls):]:
+            box.visible = False
+
+    def _update_grid(self, frame: Frame) -> None:
+        """Re-place the field grid when the walls changed or the robot left its window."""
+        from nav_core.field import field_grid
+
+        here = np.array([frame.x, frame.y])
+        if self._grid is not None and np.hypot(*(here - self._grid_centre)) < GRID_RECENTRE:
+            return
+        self._grid_centre = here
+        self._grid = field_grid(self._walls, here, spacing=self.grid_spacing, margin=0.15,
+                                half_extent=GRID_HALF_EXTENT)
+        if self._field_handle is not None:
+            self._field_handle.remove()
+            self._field_handle = None
+
+    # Camera: every client starts at the initial camera, placed for a robot at the
+    # origin heading +x. With "follow" on, each client's camera is shifted along with
+    # the robot (so the user's own orbit/zoom is kept). The initial camera itself is
+    # never changed after start-up, and a new client is first moved a second after it
+    # appears: moving either while a client connects renders the page washed out.
+    def _follow(self, frame: Frame) -> None:
+        here = np.array([frame.x, frame.y])
+        now = time.monotonic()
+        clients = self.server.get_clients()
+        for cid in list(self._client_ref):
+            if cid not in clients:
+                del self._client_ref[cid]
+        for cid, client in clients.items():
+            ref = self._client_ref.setdefault(cid, (np.zeros(2), now))
+            if not self.follow or now - ref[1] < 1.0:
+                continue
+            delta = here - ref[0]
+            if np.hypot(*delta) < 0.05:
+                continue
+            try:
+                # Assigning the position moves look_at along (orientation kept).
+                client.camera.position = client.camera.position + np.array([*delta, 0.0])
+            except (AssertionError, AttributeError, ValueError):
+                continue  # no camera state from this client yet
+            self._client_ref[cid] = (here, ref[1])
+
+    def _draw_peds(self, frame: Frame, t_h: float) -> None:
+        n = len(frame.ped_pos)
+        for i in range(n):
+            x, y = map(float, frame.ped_pos[i])
+            if i < len(self._ped_bodies):
+                body = self._ped_bodies[i]
+                body.position, body.visible = (x, y, PED_HEIGHT / 2), True
+            else:
+                self._ped_bodies.append(self.scene.add_cylinder(
+                    f"/peds/body/{i}", radius=PED_RADIUS, height=PED_HEIGHT, color=(150, 90, 200),
+                    position=(x, y, PED_HEIGHT / 2)))
+        for body in self._ped_bodies[n:]:
+            body.visible = False
+        for h in (self.ped_vel, self.pred_lines, self.pred_ghosts):
+            h.visible = n > 0
+        if not n:
+            return
+        z_v, z_p = 1.0, 0.02
+        p, v = frame.ped_pos, frame.ped_vel
+        self.ped_vel.points = np.stack([_z(p, z_v), _z(p + v, z_v)], axis=1)
+        self.pred_lines.points = np.stack([_z(p, z_p), _z(p + v * t_h, z_p)], axis=1)
+        taus = np.linspace(0.0, t_h, 5)[1:]
+        ghosts = p[None, :, :] + taus[:, None, None] * v[None, :, :]
+        self.pred_ghosts.points = _z(ghosts.reshape(-1, 2), z_p).astype(np.float32)
+
+    def _draw_forces(self, frame: Frame) -> None:
+        from nav_core.field import display_vectors
+
+        if frame.force is None:
+            for h in self.forces.values():
+                h.visible = False
+            return
+        rows = {"desired": frame.f_des[None], "social": frame.f_soc,
+                "boundary": frame.f_bnd, "total": frame.force[None]}
+        origin = np.array([frame.x, frame.y])
+        for kind, f in rows.items():
+            h = self.forces[kind]
+            if not len(f):
+                h.visible = False
+                continue
+            vec = display_vectors(f, max_len=FORCE_ARROW_MAX, mode="log")
+            z = 0.55 if kind == "total" else 0.45
+            start = np.repeat(origin[None], len(f), axis=0)
+            h.points = np.stack([_z(start, z), _z(start + vec, z)], axis=1)
+            h.visible = True
+
+    def _draw_path(self, frame: Frame) -> None:
+        if frame.mode != "trial":
+            return
+        p = (frame.x, frame.y)
+        if self._path and np.hypot(p[0] - self._path[-1][0], p[1] - self._path[-1][1]) < 0.02:
+            return
+        self._path.append(p)
+        if len(self._path) > PATH_MAX:
+            self._path = self._path[::2]
+        if len(self._path) >= 2:
+            xy = np.array(self._path)
+            self.path.points = np.stack([_z(xy[:-1], 0.03), _z(xy[1:], 0.03)], axis=1)
+            self.path.visible = True
+
+    def _draw_field(self, frame: Frame, variant: Variant | None, params: Params | None) -> None:
+        from nav_core.field import display_vectors, force_field
+
+        if variant is None or params is None or self._grid is None or not len(self._grid):
+            if self._field_handle is not None:
+                self._field_handle.visible = False
+            return
+        t0 = time.perf_counter()
+        f = force_field(self._grid, frame.robot.velocity, frame.ped_pos, frame.ped_vel,
+                        frame.walls, params, variant)
+        vec = display_vectors(f, max_len=0.95 * self.grid_spacing, mode=self.field_scaling)
+        pts = np.stack([_z(self._grid, 0.01), _z(self._grid + vec, 0.01)], axis=1)
+        colors = field_colors(f)
+        if self._field_handle is None:
+            self._field_handle = self.scene.add_arrows(
+                "/field/arrows", points=pts, colors=colors, shaft_radius=0.018,
+                head_radius=0.045, head_length=0.08)
+        else:
+            self._field_handle.points = pts
+            self._field_handle.colors = colors
+            self._field_handle.visible = True
+        mag = np.linalg.norm(np.nan_to_num(f), axis=-1)
+        self.last_field_max = float(mag.max()) if mag.size else 0.0
+        self.last_field_ms = 1e3 * (time.perf_counter() - t0)
+
+
+def _z(xy: np.ndarray, z: float) -> np.ndarray:
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    return np.column_stack([xy, np.full(len(xy), z)])
