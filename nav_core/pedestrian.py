@@ -66,7 +66,7 @@ from nav_core.ped_traits import (P_RIGHT, TRAIT_RANGES, PedestrianTraits, TraitA
 
 __all__ = ["DEFAULT_MODEL", "P_RIGHT", "PLAIN_HELBING", "PedModel", "PedestrianTraits",
            "TRAIT_RANGES", "TraitArrays", "draw_traits", "pedestrian_accel", "pedestrian_step",
-           "stack_traits", "step_arrays", "wall_geometry"]
+           "neighbour_pairs", "stack_traits", "step_arrays", "wall_geometry"]
 
 
 @dataclass(frozen=True)
@@ -149,6 +149,41 @@ def wall_geometry(px: np.ndarray, py: np.ndarray, walls: np.ndarray):
     return dist, dx * inv, dy * inv
 
 
+_DENSE_MAX = 64  # below this many pedestrians the all-pairs test is the cheaper search
+
+
+def neighbour_pairs(px: np.ndarray, py: np.ndarray, reach: float):
+    """Ordered pairs (i, j), i ≠ j, closer than ``reach`` [m], with ``d = p_j − p_i``
+    (x, y parts) and ``|d|²``; all five (P,) arrays.
+
+    Small crowds test all pairs; larger ones sweep along x (sort, then binary-search the
+    band |x_j − x_i| < reach), which costs O(N·k) for k neighbours in a band instead of
+    O(N²) — corridors are long and narrow.
+    """
+    n = len(px)
+    r2 = reach * reach
+    if n <= _DENSE_MAX:
+        dx = px[None, :] - px[:, None]
+        dy = py[None, :] - py[:, None]
+        d2 = dx * dx + dy * dy
+        np.fill_diagonal(d2, np.inf)
+        i, j = np.nonzero(d2 < r2)
+        return i, j, dx[i, j], dy[i, j], d2[i, j]
+    order = np.argsort(px, kind="stable")
+    xs = px[order]
+    lo = np.searchsorted(xs, xs - reach, "left")
+    hi = np.searchsorted(xs, xs + reach, "right")
+    counts = hi - lo
+    a = np.repeat(np.arange(n), counts)
+    b = lo[a] + (np.arange(len(a)) - np.repeat(np.cumsum(counts) - counts, counts))
+    i, j = order[a], order[b]
+    dx = px[j] - px[i]
+    dy = py[j] - py[i]
+    d2 = dx * dx + dy * dy
+    keep = (d2 < r2) & (i != j)
+    return i[keep], j[keep], dx[keep], dy[keep], d2[keep]
+
+
 def _evasion(dx, dy, dist, cos_front, wx, wy, hx, hy, clearance, horizon, reach, side,
              seen, m: PedModel):
     """Anticipatory evasion velocity (x, y parts) and the threat level act·gap/c.
@@ -216,16 +251,9 @@ def _accel(px, py, vx, vy, gx, gy, tr: TraitArrays, rx: float, ry: float, rvx: f
                                     seen, m)
 
     if n > 1:
-        # Pair list (i, j) within ped_range: O(N²) only for the distance test.
-        dxij = px[None, :] - px[:, None]
-        dyij = py[None, :] - py[:, None]
-        d2 = dxij * dxij + dyij * dyij
-        np.fill_diagonal(d2, np.inf)
-        i, j = np.nonzero(d2 < m.ped_range * m.ped_range)
+        i, j, pdx, pdy, d2 = neighbour_pairs(px, py, m.ped_range)
         if len(i):
-            pdx = dxij[i, j]
-            pdy = dyij[i, j]
-            dist = np.sqrt(d2[i, j])
+            dist = np.sqrt(d2)
             inv = 1.0 / dist
             cos_p = (hx[i] * pdx + hy[i] * pdy) * inv
             mag = m.a_ped * np.exp((2.0 * m.radius - dist) / m.b_ped) \

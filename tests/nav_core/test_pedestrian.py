@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from scipy import stats
 
 from nav_core.pedestrian import (DEFAULT_MODEL, P_RIGHT, PLAIN_HELBING, TRAIT_RANGES, PedModel,
-                                 PedestrianTraits, draw_traits, pedestrian_accel,
+                                 PedestrianTraits, draw_traits, neighbour_pairs, pedestrian_accel,
                                  pedestrian_step, stack_traits)
 
 HALL = np.array([[[-5.0, -1.6], [35.0, -1.6]], [[-5.0, 1.6], [35.0, 1.6]]])
@@ -348,3 +348,18 @@ def test_no_pedestrians_is_a_no_op():
     pos, vel = pedestrian_step(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)), [],
                                [0.0, 0.0], [1.0, 0.0], HALL, DT)
     assert pos.shape == (0, 2) and vel.shape == (0, 2)
+
+
+@pytest.mark.parametrize("n", [2, 30, 64, 65, 400])
+def test_neighbour_pairs_match_brute_force(n):
+    rng = np.random.default_rng(n)
+    px, py = rng.uniform(0, 60, n), rng.uniform(-5, 5, n)
+    px[: n // 4] = px[0]  # ties in x must not lose pairs
+    i, j, dx, dy, d2 = neighbour_pairs(px, py, 6.0)
+    found = set(zip(i.tolist(), j.tolist()))
+    expected = {(a, b) for a in range(n) for b in range(n)
+                if a != b and (px[b] - px[a]) ** 2 + (py[b] - py[a]) ** 2 < 36.0}
+    assert found == expected
+    np.testing.assert_allclose(dx, px[j] - px[i])
+    np.testing.assert_allclose(dy, py[j] - py[i])
+    np.testing.assert_allclose(d2, dx * dx + dy * dy)
