@@ -113,13 +113,13 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[10, 100, 1000])
     args = ap.parse_args(argv)
+    import logging
+
+    # PySocialForce turns on DEBUG logging at import (matplotlib and numba's JIT then
+    # trace everything); this script prints its own table only.
+    logging.disable(logging.INFO)
     try:
-        import logging
-
         import pysocialforce  # noqa: F401
-
-        # PySocialForce turns on DEBUG logging at import; numba would then trace its JIT.
-        logging.disable(logging.INFO)
         have_psf = True
     except ImportError:
         have_psf = False
