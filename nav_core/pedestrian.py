@@ -47,7 +47,9 @@ per unit mass, as in Helbing & Molnár 1995), integrated with semi-implicit Eule
 * **Noise** ``ξ_i``: white Gaussian, σ = ``noise`` per axis, only when an ``rng`` is
   given.  Speeds are capped at ``speed_cap · v0_i``.
 
-Traits per participant: nav_core.ped_traits (re-exported here).
+Traits per participant: nav_core.ped_traits (re-exported here).  A single pedestrian
+is stepped by nav_core.ped_one, a float transcription of the same equations (numpy's
+per-call overhead dominates at N = 1).
 
 Limits: no body contact forces (the simulator only flags a collision); the field of
 view is a soft cone without occlusion; anticipation is pairwise (no planning through
@@ -61,6 +63,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from nav_core.ped_one import accel_one
 from nav_core.ped_traits import (P_RIGHT, TRAIT_RANGES, PedestrianTraits, TraitArrays,
                                  draw_traits, stack_traits)
 
@@ -184,7 +187,7 @@ def neighbour_pairs(px: np.ndarray, py: np.ndarray, reach: float):
     return i[keep], j[keep], dx[keep], dy[keep], d2[keep]
 
 
-def _evasion(dx, dy, dist, cos_front, wx, wy, hx, hy, clearance, horizon, reach, side,
+def _evasion(dx, dy, dist, wx, wy, hx, hy, clearance, horizon, reach, side,
              seen, m: PedModel):
     """Anticipatory evasion velocity (x, y parts) and the threat level act·gap/c.
 
@@ -246,7 +249,7 @@ def _accel(px, py, vx, vy, gx, gy, tr: TraitArrays, rx: float, ry: float, rvx: f
     ay = -f * dy
     if m.anticipation:
         seen = np.maximum(_gate((cos_r - cos_fov) / 0.3), _gate(m.hearing_range + 0.5 - dist_r))
-        evx, evy, threat = _evasion(dx, dy, dist_r, cos_r, rvx - vx, rvy - vy, hx, hy,
+        evx, evy, threat = _evasion(dx, dy, dist_r, rvx - vx, rvy - vy, hx, hy,
                                     tr.clearance, tr.reaction_time, tr.reaction_range, tr.side,
                                     seen, m)
 
@@ -261,7 +264,7 @@ def _accel(px, py, vx, vy, gx, gy, tr: TraitArrays, rx: float, ry: float, rvx: f
             ax -= np.bincount(i, mag * pdx, minlength=n)
             ay -= np.bincount(i, mag * pdy, minlength=n)
             if m.anticipation:
-                pex, pey, _ = _evasion(pdx, pdy, dist, cos_p, vx[j] - vx[i], vy[j] - vy[i],
+                pex, pey, _ = _evasion(pdx, pdy, dist, vx[j] - vx[i], vy[j] - vy[i],
                                        hx[i], hy[i], m.ped_clearance, tr.reaction_time[i],
                                        m.ped_range, tr.side[i], _gate((cos_p - cos_fov) / 0.3),
                                        m)
@@ -327,6 +330,9 @@ def pedestrian_accel(pos, vel, goals, traits, robot_pos, robot_vel, walls,
     (rx, ry), (rvx, rvy) = _robot(robot_pos, robot_vel)
     if len(pos) == 0:
         return np.zeros((0, 2))
+    if len(pos) == 1:
+        return np.array([_accel_one_of(pos, vel, goals, traits, (rx, ry), (rvx, rvy), walls,
+                                       model)[0]])
     ax, ay = _accel(pos[:, 0], pos[:, 1], vel[:, 0], vel[:, 1], goals[:, 0], goals[:, 1],
                     traits, rx, ry, rvx, rvy, walls, model)
     return np.column_stack([ax, ay])
@@ -339,6 +345,8 @@ def step_arrays(pos: np.ndarray, vel: np.ndarray, goals: np.ndarray, traits: Tra
     n = len(pos)
     if n == 0:
         return pos, vel
+    if n == 1:
+        return _step_one(pos, vel, goals, traits, robot_pos, robot_vel, walls, dt, rng, model)
     ax, ay = _accel(pos[:, 0], pos[:, 1], vel[:, 0], vel[:, 1], goals[:, 0], goals[:, 1],
                     traits, robot_pos[0], robot_pos[1], robot_vel[0], robot_vel[1], walls, model)
     if rng is not None and model.noise > 0:
@@ -353,6 +361,32 @@ def step_arrays(pos: np.ndarray, vel: np.ndarray, goals: np.ndarray, traits: Tra
     new_vel[:, 0] = vx * cap
     new_vel[:, 1] = vy * cap
     return pos + new_vel * dt, new_vel
+
+
+def _accel_one_of(pos, vel, goals, tr: TraitArrays, robot_pos, robot_vel, walls, model):
+    (px, py), = pos.tolist()
+    (vx, vy), = vel.tolist()
+    (gx, gy), = goals.tolist()
+    return accel_one(px, py, vx, vy, gx, gy, tr.desired_speed.item(), tr.relaxation_time.item(),
+                     tr.reaction_range.item(), tr.reaction_time.item(), tr.clearance.item(),
+                     tr.side.item(), float(robot_pos[0]), float(robot_pos[1]),
+                     float(robot_vel[0]), float(robot_vel[1]), walls.tolist(), model), (vx, vy)
+
+
+def _step_one(pos, vel, goals, tr: TraitArrays, robot_pos, robot_vel, walls, dt, rng, model):
+    """``step_arrays`` for N = 1 on floats (nav_core.ped_one); same noise stream."""
+    (ax, ay), (vx, vy) = _accel_one_of(pos, vel, goals, tr, robot_pos, robot_vel, walls, model)
+    if rng is not None and model.noise > 0:
+        (xi_x,), (xi_y,) = rng.normal(0.0, model.noise, size=(2, 1)).tolist()
+        ax += xi_x
+        ay += xi_y
+    vx += ax * dt
+    vy += ay * dt
+    cap = min(1.0, model.speed_cap * tr.desired_speed.item() / max(math.hypot(vx, vy), 1e-12))
+    vx *= cap
+    vy *= cap
+    (px, py), = pos.tolist()
+    return np.array([[px + vx * dt, py + vy * dt]]), np.array([[vx, vy]])
 
 
 def pedestrian_step(pos, vel, goals, traits, robot_pos, robot_vel, walls, dt: float,

@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats
 
+from nav_core.pedestrian import _accel  # noqa: E402  (the vectorized core)
 from nav_core.pedestrian import (DEFAULT_MODEL, P_RIGHT, PLAIN_HELBING, TRAIT_RANGES, PedModel,
                                  PedestrianTraits, draw_traits, neighbour_pairs, pedestrian_accel,
                                  pedestrian_step, stack_traits)
@@ -363,3 +364,30 @@ def test_neighbour_pairs_match_brute_force(n):
     np.testing.assert_allclose(dx, px[j] - px[i])
     np.testing.assert_allclose(dy, py[j] - py[i])
     np.testing.assert_allclose(d2, dx * dx + dy * dy)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.booleans(), st.integers(0, 3))
+def test_single_pedestrian_float_path_matches_vectorized_model(seed, anticipation, n_walls):
+    # nav_core.ped_one transcribes the vectorized _accel for N = 1; they must agree.
+    rng = np.random.default_rng(seed)
+    model = dataclasses.replace(DEFAULT_MODEL, anticipation=anticipation)
+    scale = rng.choice([0.5, 3.0, 15.0])
+    pos = rng.uniform(-scale, scale, (1, 2))
+    vel = rng.uniform(-1.5, 1.5, (1, 2)) * rng.choice([0.0, 1.0])
+    goals = pos + rng.uniform(-10, 10, (1, 2)) * rng.choice([0.01, 1.0])
+    walls = rng.uniform(-scale, scale, (n_walls, 2, 2))
+    traits = stack_traits(draw_traits(rng), 1)
+    robot, robot_vel = rng.uniform(-scale, scale, 2), rng.uniform(-2, 2, 2)
+    ax, ay = _accel(pos[:, 0], pos[:, 1], vel[:, 0], vel[:, 1], goals[:, 0], goals[:, 1], traits,
+                    robot[0], robot[1], robot_vel[0], robot_vel[1], walls, model)
+    one = pedestrian_accel(pos, vel, goals, traits, robot, robot_vel, walls, model)
+    np.testing.assert_allclose(one[0], [ax[0], ay[0]], rtol=1e-10, atol=1e-10)
+    # The full step with noise, against the vectorized acceleration plus the same draws.
+    a = pedestrian_step(pos, vel, goals, traits, robot, robot_vel, walls, DT,
+                        np.random.default_rng(seed), model)
+    xi = np.random.default_rng(seed).normal(0.0, model.noise, size=(2, 1))[:, 0]
+    v_new = vel[0] + (np.array([ax[0], ay[0]]) + xi) * DT
+    v_new *= min(1.0, model.speed_cap * traits.desired_speed[0] / np.hypot(*v_new))
+    np.testing.assert_allclose(a[1][0], v_new, rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(a[0][0], pos[0] + v_new * DT, rtol=1e-9, atol=1e-10)
