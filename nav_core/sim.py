@@ -270,7 +270,8 @@ def run_trial(scenario: Scenario | str, variant: Variant | str, params: Params |
     t = np.arange(T) * dt
     result = dict(
         scenario=scenario.name, variant=variant, seed=int(seed), dt=float(dt), params=params,
-        walls=walls, goal=goal, t=t, robot_x=rec[:, 0].copy(), robot_y=rec[:, 1].copy(), robot_theta=rec[:, 2].copy(),
+        walls=walls, goal=goal, t=t, robot_x=rec[:, 0].copy(), robot_y=rec[:, 1].copy(),
+        robot_theta=rec[:, 2].copy(),
         robot_v=rec[:, 3].copy(), robot_omega=rec[:, 4].copy(), v_cmd=rec[:, 5].copy(),
         omega_cmd=rec[:, 6].copy(), s=rec[:, 7].copy(), f_des=vec[:, 0].copy(),
         f_soc=vec[:, 1].copy(), f_bnd=vec[:, 2].copy(), force=vec[:, 3].copy(),

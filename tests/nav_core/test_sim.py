@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from nav_core import Params, RobotState, Variant, navigate
+from nav_core import Params, Variant, navigate
 from nav_core.pedestrian import DEFAULT_MODEL, PedestrianTraits
 from nav_core.scenarios import make_scenario
 from nav_core.sim import (TrialResult, centre_distances, make_world, observe, run_trial,
@@ -63,12 +63,15 @@ def test_time_series_shapes_and_force_breakdown(facing_trials):
     r = facing_trials[Variant.PTSFM, 1]
     T, N = len(r), 1
     assert r.t.shape == (T,) and r.ped_pos.shape == (T, N, 2) and r.pttc.shape == (T, N)
+    np.testing.assert_array_equal(r.walls, make_scenario("facing", 1).walls)
+    np.testing.assert_array_equal(r.goal, make_scenario("facing", 1).robot_goal)
     np.testing.assert_allclose(np.diff(r.t), 0.02)
     np.testing.assert_allclose(r.f_soc, r.f_soc_ped.sum(axis=1), atol=1e-9)
     np.testing.assert_allclose(r.force, r.f_des + r.f_soc + r.f_bnd, rtol=1e-9, atol=1e-9)
     # PTTC recomputed from the recorded states, eq. (5): |d|²/(d·v_rel), +inf if receding.
     d = r.robot_xy[:, None, :] - r.ped_pos
-    v_robot = np.column_stack([r.robot_v * np.cos(r.robot_theta), r.robot_v * np.sin(r.robot_theta)])
+    v_robot = r.robot_v[:, None] * np.column_stack([np.cos(r.robot_theta),
+                                                     np.sin(r.robot_theta)])
     v_rel = r.ped_vel - v_robot[:, None, :]
     dv = (d * v_rel).sum(-1)
     expected = np.where(dv > 0, (d * d).sum(-1) / np.where(dv > 0, dv, 1), np.inf)
