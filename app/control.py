@@ -265,6 +265,11 @@ class ControlLoop:
             }
 
     @property
+    def active_plan(self) -> TrialPlan | None:
+        a = self._active
+        return None if a is None else a.plan
+
+    @property
     def latest(self) -> TickRecord | None:
         return self._last
 

@@ -53,6 +53,9 @@ class ServerConfig:
     link_factory: Callable[["ServerConfig", str], RobotLink] | None = None
     sinks: Callable[[Lab], Sequence[TickSink]] | None = None
     run_loop: bool = True
+    view: bool = False  # the viser 3D view (app/view.py) as a tick sink
+    view_port: int = 8080
+    rerun: bool = False  # one rerun recording per trial in <data>/rerun (app/recorder.py)
     static_dir: Path = STATIC_DIR
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -111,6 +114,8 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
         store = Store.open(data_dir, config.database_url)
         link = None
         lab = None
+        helpers: list[Any] = []
+        app.state.view = None
         try:
             scenario = store.study()["settings"]["scenario"]
             link = (config.link_factory or make_link)(config, scenario)
@@ -118,6 +123,20 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
                       simulated=bool(getattr(link, "simulated", config.link != "zenoh")))
             if config.sinks is not None:
                 lab.loop.sinks.extend(config.sinks(lab))
+            if config.view:
+                from app.view import ViserView
+
+                view = ViserView(host=config.host, port=config.view_port, simulated=lab.simulated,
+                                 nav_source=lab.nav_source, on_params_change=lab.params_change).start()
+                helpers.append(view)
+                lab.loop.sinks.append(view)
+                app.state.view = view
+            if config.rerun:
+                from app.recorder import TrialRecorder
+
+                recorder = TrialRecorder(data_dir / "rerun").start()
+                helpers.append(recorder)
+                lab.loop.sinks.append(recorder)
             lab.open(run_loop=config.run_loop)
             if lab.recovered:
                 log.warning("trials interrupted by the last shutdown: %s (re-queued)", lab.recovered)
@@ -128,6 +147,11 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
         finally:
             if lab is not None:
                 lab.close()
+            for helper in reversed(helpers):
+                try:
+                    helper.stop()
+                except Exception:
+                    log.exception("could not stop %r", helper)
             if link is not None:
                 link.close()
             store.close()
@@ -150,6 +174,14 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
 
     for module in (auth_api, study, participants, trials, survey, estop, teleop, telemetry, results):
         app.include_router(module.router)
+
+    @app.get("/api/view", tags=["safety"])
+    def view_url(request: Request) -> dict:
+        """Where the viser 3D view is served (``url`` null when the server runs without it)."""
+        view = getattr(request.app.state, "view", None)
+        if view is None:
+            return {"url": None}
+        return {"url": f"{request.url.scheme}://{request.url.hostname}:{view.port}/"}
 
     @app.get("/", include_in_schema=False)
     def index() -> RedirectResponse:

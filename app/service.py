@@ -24,7 +24,7 @@ import numpy as np
 from app.control import ControlLoop, TrialPlan
 from app.protocol import ACTIVE_STATES, ProtocolError
 from app.series import SeriesRecorder, save_series
-from app.store import NotFound, Store
+from app.store import NotFound, Store, params_json
 from app.ticks import TickSink, TrialInfo
 from nav_core.params import Params, Variant
 from robot_link.base import RobotLink
@@ -158,6 +158,23 @@ class Lab:
         if tr["state"] in ACTIVE_STATES:
             self.store.transition(tid, "abort", reason=reason, ended_at=wall_time, series_path=path,
                                   end_reason="aborted", detail={"reason": reason})
+
+    # ------------------------------------------------------------------ the viser view's hooks
+    def nav_source(self) -> tuple[Variant, Params] | None:
+        """The navigator the running/armed trial uses (None when idle)."""
+        plan = self.loop.active_plan
+        return None if plan is None else (plan.variant, plan.params)
+
+    def params_change(self, variant: Variant, params: Params) -> bool:
+        """A parameter edit from the view's GUI: accepted only while the study is not frozen."""
+        with self.lock:
+            if self.loop.active_plan is not None or self.store.study()["frozen"]:
+                return False
+            try:
+                self.store.update_study({"params": {Variant(variant).value: params_json(params)}})
+            except (ValueError, ProtocolError):
+                return False
+            return True
 
     # ------------------------------------------------------------------ views
     def trial(self, tid: int) -> dict[str, Any]:

@@ -184,7 +184,8 @@ def validate_settings(settings: dict[str, Any]) -> dict[str, Any]:
     for v in variants:
         given = params.get(v)
         try:
-            p = params_for(Variant(v)) if given is None else Params.from_mapping(given)
+            # params_for: T_h is 0 for the plain variants, as Table I prints it.
+            p = params_for(Variant(v), None if given is None else Params.from_mapping(given))
         except (ValueError, TypeError) as exc:
             msg = str(exc)
             sep = ": " if msg.startswith("unknown") else "."

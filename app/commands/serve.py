@@ -44,6 +44,9 @@ def add_parser(sub) -> None:
                    help="robot: sim (embedded simulator), zenoh (real robot), or module:factory")
     p.add_argument("--time-scale", type=_scale, default=1.0,
                    help="run the simulated world this many times faster than real time")
+    p.add_argument("--view", action="store_true", help="also serve the viser 3D view of the forces")
+    p.add_argument("--view-port", type=_port, default=8080, help="port of the 3D view (next free if busy)")
+    p.add_argument("--rerun", action="store_true", help="record every trial as <data>/rerun/<id>.rrd")
     p.set_defaults(run=run)
 
 
@@ -69,7 +72,8 @@ def run(args) -> int:
         print(f"pedsafe serve: error: {exc}", file=sys.stderr)
         return 2
     config = ServerConfig(data_dir=args.data, host=args.host, port=args.port, link=args.link,
-                          time_scale=args.time_scale, password=password)
+                          time_scale=args.time_scale, password=password, view=args.view,
+                          view_port=args.view_port, rerun=args.rerun)
     check_link(config)
     app = create_app(config)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
@@ -91,6 +95,8 @@ def run(args) -> int:
                 print(f"  console: {u['console']}\n  survey:  {u['survey']} (each participant's link "
                       f"is shown in the console)\n  results: {u['results']}\n  API:     {u['docs']}",
                       flush=True)
+                if app.state.view is not None:
+                    print(f"  3D view: {app.state.view.url}", flush=True)
                 if os.environ.get("PEDSAFE_PASSWORD"):
                     print("  password: from PEDSAFE_PASSWORD", flush=True)
                 elif generated:

@@ -265,7 +265,9 @@ def test_timeout_ends_trial(s):
     s.put("/api/study", {"timeout_s": 1.0})
     p = s.register()
     t = s.run(p["schedule"][0]["trial_id"])
-    assert t["end_reason"] == "timeout" and t["metrics"]["duration"] == pytest.approx(1.0, abs=0.05)
+    assert t["end_reason"] == "timeout"
+    z = np.load(io.BytesIO(s.get(f"/api/trials/{t['id']}/series.npz").content))
+    assert 1.0 <= z["t"][-1] < 1.2  # trial time is the link's clock, not the wall clock
 
 
 # ----------------------------------------------------------------------------- survey
@@ -487,3 +489,29 @@ def test_health_status_static_and_docs(s):
                  "/api/export/trials.csv", "/api/teleop/stop"):
         assert path in spec["paths"], path
     assert s.c.get("/docs").status_code == 200
+
+
+def test_viser_view_and_rerun_recorder_are_wired_as_sinks(tmp_path):
+    import httpx
+
+    with serve(tmp_path, view=True, view_port=18931, rerun=True) as s:
+        url = s.get("/api/view").json()["url"]
+        assert url is not None and url.startswith("http://testserver:")
+        port = int(url.rsplit(":", 1)[1].strip("/"))
+        assert httpx.get(f"http://127.0.0.1:{port}/", timeout=10).status_code == 200
+        view = s.c.app.state.view
+        assert view in s.lab.loop.sinks
+        p = s.register()
+        tid = p["schedule"][0]["trial_id"]
+        s.run(tid)
+        assert view.ticks_seen > 0
+        rrd = s.data_dir / "rerun" / f"{tid}.rrd"
+        wait_for(rrd.exists, timeout=30, what="rerun recording")
+        # The view's parameter controls edit the study only while it is not frozen.
+        from nav_core import Params, Variant
+        assert s.lab.params_change(Variant.SFM, Params(alpha=120.0)) is False  # a trial has run
+    with serve(tmp_path / "b") as s:
+        assert s.get("/api/view").json() == {"url": None}
+        from nav_core import Params, Variant
+        assert s.lab.params_change(Variant.TSFM, Params(alpha=120.0)) is True
+        assert s.get("/api/study").json()["params"]["TSFM"]["alpha"] == 120.0
