@@ -211,7 +211,8 @@ def run_trial(scenario: Scenario | str, variant: Variant | str, params: Params |
     n_max = int(math.ceil(scenario.duration / dt)) + 1
 
     rec = np.empty((n_max, 8))  # x, y, theta, v, omega, v_cmd, omega_cmd, s
-    vec = np.empty((n_max, 5, 2))  # f_des, f_soc, f_bnd, force, v_des
+    vec = np.empty((n_max, 3, 2))  # f_des, force, v_des
+    f_bnd_wall = np.empty((n_max, len(walls), 2))
     ped_pos = np.empty((n_max, n, 2))
     ped_vel = np.empty((n_max, n, 2))
     f_soc_ped = np.empty((n_max, n, 2))
@@ -221,40 +222,33 @@ def run_trial(scenario: Scenario | str, variant: Variant | str, params: Params |
     axis = goal - start
     axis_len = float(np.hypot(*axis))
     axis = axis / axis_len if axis_len > 0 else np.array([1.0, 0.0])
-    passed = np.zeros(n, bool)
-    collide_at = math.nan
-    contact = model.radius + model.robot_radius
-    min_dist = math.inf
     reached = False
+    passed = np.zeros(n, bool)
+    scanned = 0
 
     x, y, theta = (float(c) for c in scenario.robot_start)
     v = omega = 0.0
     pos, vel = world.ped_pos, world.ped_vel
+    gx, gy = float(goal[0]), float(goal[1])
     for k in range(n_max):
         out = navigate(RobotState(x, y, theta, v, omega), pos, vel, walls, goal, params,
                        variant, dt)
         rec[k] = (x, y, theta, v, omega, out.v_cmd, out.omega_cmd, out.s)
         vec[k, 0] = out.f_des
-        vec[k, 1] = out.f_soc.sum(axis=0)
-        vec[k, 2] = out.f_bnd.sum(axis=0)
-        vec[k, 3] = out.force
-        vec[k, 4] = out.v_des
+        vec[k, 1] = out.force
+        vec[k, 2] = out.v_des
+        f_bnd_wall[k] = out.f_bnd
         ped_pos[k] = pos
         ped_vel[k] = vel
         f_soc_ped[k] = out.f_soc
         pttc[k] = out.pttc
-
-        rel_x = pos[:, 0] - x
-        rel_y = pos[:, 1] - y
-        dist = float(np.sqrt(rel_x * rel_x + rel_y * rel_y).min())
-        min_dist = min(min_dist, dist)
-        if dist < contact and math.isnan(collide_at):
-            collide_at = k * dt
-        passed |= rel_x * axis[0] + rel_y * axis[1] <= 0.0
-        if math.hypot(x - goal[0], y - goal[1]) <= scenario.goal_radius:
-            beyond = (pos[:, 0] - start[0]) * axis[0] + (pos[:, 1] - start[1]) * axis[1] \
-                >= axis_len
-            if bool(np.all(passed | beyond)):
+        if math.hypot(x - gx, y - gy) <= scenario.goal_radius:
+            # Passing is only asked in the goal zone, from the history not yet scanned:
+            # level with or behind the robot along the axis at some sample.
+            along = (ped_pos[scanned:k + 1] - rec[scanned:k + 1, None, :2]) @ axis
+            passed |= (along <= 0.0).any(axis=0)
+            scanned = k + 1
+            if bool(np.all(passed | ((pos - start) @ axis >= axis_len))):
                 reached = True
                 break
         if k == n_max - 1:
@@ -268,17 +262,20 @@ def run_trial(scenario: Scenario | str, variant: Variant | str, params: Params |
     T = k + 1
     rec, vec = rec[:T], vec[:T]
     t = np.arange(T) * dt
+    ped_pos, f_soc_ped = ped_pos[:T].copy(), f_soc_ped[:T].copy()
+    dist = np.hypot(ped_pos[..., 0] - rec[:, :1], ped_pos[..., 1] - rec[:, 1:2])  # (T, N)
+    hit = np.flatnonzero(dist.min(axis=1) < model.radius + model.robot_radius)
+    collide_at = float(t[hit[0]]) if len(hit) else math.nan
     result = dict(
         scenario=scenario.name, variant=variant, seed=int(seed), dt=float(dt), params=params,
         walls=walls, goal=goal, t=t, robot_x=rec[:, 0].copy(), robot_y=rec[:, 1].copy(),
-        robot_theta=rec[:, 2].copy(),
-        robot_v=rec[:, 3].copy(), robot_omega=rec[:, 4].copy(), v_cmd=rec[:, 5].copy(),
-        omega_cmd=rec[:, 6].copy(), s=rec[:, 7].copy(), f_des=vec[:, 0].copy(),
-        f_soc=vec[:, 1].copy(), f_bnd=vec[:, 2].copy(), force=vec[:, 3].copy(),
-        v_des=vec[:, 4].copy(), ped_pos=ped_pos[:T].copy(), ped_vel=ped_vel[:T].copy(),
-        f_soc_ped=f_soc_ped[:T].copy(), pttc=pttc[:T].copy(),
+        robot_theta=rec[:, 2].copy(), robot_v=rec[:, 3].copy(), robot_omega=rec[:, 4].copy(),
+        v_cmd=rec[:, 5].copy(), omega_cmd=rec[:, 6].copy(), s=rec[:, 7].copy(),
+        f_des=vec[:, 0].copy(), f_soc=f_soc_ped.sum(axis=1), f_bnd=f_bnd_wall[:T].sum(axis=1),
+        force=vec[:, 1].copy(), v_des=vec[:, 2].copy(), ped_pos=ped_pos,
+        ped_vel=ped_vel[:T].copy(), f_soc_ped=f_soc_ped, pttc=pttc[:T].copy(),
         collided=not math.isnan(collide_at), collision_time=collide_at, reached_goal=reached,
-        min_distance=min_dist, metrics=None)
+        min_distance=float(dist.min()) if dist.size else math.inf, metrics=None)
     if metrics and T >= 2:
         from nav_core.metrics import trial_metrics
         result["metrics"] = trial_metrics(
