@@ -116,7 +116,9 @@ def build_arrays(info: TrialInfo, ticks: list[TickRecord]) -> dict[str, Any]:
         "start": np.array([obs[0].robot.x, obs[0].robot.y], float),
         "meta": json.dumps({"trial_id": info.trial_id, "participant_code": info.participant_code,
                             "variant_code": info.variant_code, "variant": info.variant,
-                            "params": info.params, "simulated": info.simulated,
+                            # While blinded the file must not tell the variant (T_h would).
+                            "params": info.params if info.variant is not None else None,
+                            "simulated": info.simulated,
                             "ground_truth_pedestrians": truth}, default=str),
     }
 

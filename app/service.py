@@ -280,7 +280,7 @@ class Lab:
                 raise ProtocolError(f"cannot start trial {tid}: it is already {st['phase']}")
             self._check_link(f"start trial {tid}")
             countdown = self.loop.begin_countdown(tid)
-            self.store.log("start", tid, {"countdown_s": countdown})
+            self.store.log("countdown", tid, {"countdown_s": countdown})
             return self.trial(tid), countdown
 
     def abort(self, tid: int, reason: str) -> dict[str, Any]:

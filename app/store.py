@@ -179,6 +179,10 @@ def validate_settings(settings: dict[str, Any]) -> dict[str, Any]:
                              f"(one of {', '.join(x.value for x in Variant)})") from None
     if len(set(variants)) != len(variants):
         raise ValueError("variants: duplicates are not allowed")
+    from nav_core.scenarios import SCENARIOS
+
+    if out.get("scenario") not in SCENARIOS:
+        raise ValueError(f"scenario: unknown scenario {out.get('scenario')!r} (one of {', '.join(SCENARIOS)})")
     params = dict(out.get("params") or {})
     normalised = {}
     for v in variants:
@@ -478,6 +482,8 @@ class Store:
     def add_token(self, token_hash: str, ttl_s: float) -> None:
         now = time.time()
         with self.write() as s:
+            for old in s.scalars(select(AuthToken).where(AuthToken.expires_at <= now)):
+                s.delete(old)
             s.add(AuthToken(token_hash=token_hash, created_at=now, expires_at=now + ttl_s))
 
     def token_valid(self, token_hash: str) -> bool:

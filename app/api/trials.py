@@ -36,6 +36,13 @@ def get_series(tid: int, lab: Lab = Depends(get_lab)) -> FileResponse:
                         filename=f"trial-{tid}.npz")
 
 
+@router.get("/trials/{tid}/events")
+def get_events(tid: int, lab: Lab = Depends(get_lab)) -> list[dict]:
+    """The trial's audit log: arm, start, running, finish/abort, rating, invalid ... with times."""
+    lab.store.trial(tid)
+    return lab.store.events(tid)
+
+
 @router.post("/trials/{tid}/arm", response_model=TrialOut)
 def arm(tid: int, lab: Lab = Depends(get_lab)) -> TrialOut:
     """Reset the (simulated) world to the start, check the link, and hold the robot ready."""

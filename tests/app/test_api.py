@@ -85,9 +85,12 @@ def test_study_defaults_update_validation_and_freeze(s):
     assert r.status_code == 200 and r.json()["trials_per_participant"] == 8
     assert len(s.get(f"/api/participants/{p['participant']['id']}").json()["schedule"]) == 8
     for body, field in [({"repeats": 0}, ("body", "repeats")), ({"variants": ["XSFM"]}, ("body", "variants", 0)),
-                        ({"colour": "red"}, ("body", "colour")), ({"timeout_s": -1}, ("body", "timeout_s"))]:
+                        ({"colour": "red"}, ("body", "colour")), ({"timeout_s": -1}, ("body", "timeout_s")),
+                        ({"scenario": "a b"}, ("body", "scenario"))]:
         r = s.put("/api/study", body)
         assert r.status_code == 422 and field in loc_fields(r), (body, r.json())
+    r = s.put("/api/study", {"scenario": "moon"})
+    assert r.status_code == 422 and r.json()["detail"].startswith("scenario: unknown scenario 'moon'")
     r = s.put("/api/study", {"params": {"SFM": {"beta": -2}}})
     assert r.status_code == 422 and r.json()["detail"].startswith("params.SFM.beta:")
     r = s.put("/api/study", {"params": {"TSFM": {"alpha": 150.0}}})
@@ -175,6 +178,11 @@ def test_full_trial_lifecycle_with_survey(s):
     assert t["state"] == "rated" and t["ratings"] == dict(comfort=4, smoothness=3, distance=5, speed=4)
     assert s.c.get("/api/survey/current", params={"token": tok}).json()["status"] == "wait"
     assert s.get(f"/api/participants/{p['participant']['id']}").json()["participant"]["done"] == 1
+    kinds = [e["kind"] for e in s.get(f"/api/trials/{tid}/events").json()]
+    assert kinds == ["arm", "countdown", "start", "finish", "rate"]
+    assert s.get("/api/trials/999/events").status_code == 404
+    meta = json.loads(str(z["meta"]))
+    assert meta["variant"] is None and meta["params"] is None  # blinded: the file does not tell
 
 
 def test_arm_and_start_conflicts(s):
