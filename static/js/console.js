@@ -88,6 +88,17 @@ async function enter() {
   setupTeleop();
   setupStudyForm();
   $("reg-form").addEventListener("submit", onRegister);
+  // Editing a field clears its error.
+  for (const kind of ["input", "change"]) {
+    $("reg-form").addEventListener(kind, (e) => {
+      const name = e.target.name;
+      if (!name) return;
+      const p = $("reg-form").querySelector(`[data-error-for="${name}"]`);
+      if (p) p.textContent = "";
+      if ($("reg-status").classList.contains("error")) showStatus($("reg-status"), "");
+      for (const i of $("reg-form").querySelectorAll(`[name="${name}"]`)) i.removeAttribute("aria-invalid");
+    });
+  }
   $("participant-select").addEventListener("change", () => selectParticipant(Number($("participant-select").value)));
   $("btn-arm").addEventListener("click", () => trialAction("arm"));
   $("btn-start").addEventListener("click", onStart);
@@ -330,8 +341,7 @@ function renderSchedule() {
       ? el("a", { href: `/api/trials/${t.id}/series.npz`, onclick: (e) => { e.preventDefault(); download(`/api/trials/${t.id}/series.npz`, `trial-${t.id}.npz`); } }, "series")
       : "—";
     const row = el("tr", { class: cur && cur.id === t.id ? "current" : null, "data-trial": t.id, "data-state": t.state },
-      el("td", {}, pick),
-      el("td", {}, t.round),
+      el("td", {}, pick, el("span", { class: "round" }, `round ${t.round}`)),
       el("td", { class: "mono" }, variantLabel(t)),
       el("td", {}, el("span", { class: `chip ${t.state}` }, t.state), t.reason ? el("div", { class: "reason" }, t.reason) : null),
       el("td", { class: "num" }, t.metrics ? fmt(t.metrics.D_min) : "—"),
@@ -578,6 +588,10 @@ function age(x) { return x === null || x === undefined ? "—" : `${(x * 1000).t
 function renderHealth(msg) {
   const h = msg.health || {};
   const l = msg.loop || {};
+  const r = msg.robot || {}, c = msg.cmd || {};
+  $("h-robot").textContent = `v ${fmt(r.v)} m/s · ω ${fmt(r.omega)} rad/s · command v ${fmt(c.v)} m/s, ω ${fmt(c.omega)} rad/s` +
+    (msg.dist === null || msg.dist === undefined ? "" : ` · distance ${fmt(msg.dist)} m`);
+  $("h-robot").dataset.v = r.v ?? "";
   $("h-mode").textContent = `${msg.mode}${msg.trial ? ` · trial ${msg.trial.id} ${msg.trial.state}` : ""}`;
   $("h-link").replaceChildren(el("span", { class: `chip ${h.ok ? "ok" : "bad"}` }, h.ok ? "healthy" : "not healthy"),
     ` ${h.link_up ? "link up" : "link down"}${h.battery_voltage ? ` · battery ${h.battery_voltage.toFixed(1)} V` : ""}`);
@@ -592,7 +606,8 @@ function renderHealth(msg) {
 function frame() {
   topview.draw(state.tick);
   for (const s of Object.values(strips)) s.draw();
-  const hz = state.wsTimes.length / 2;
+  const w = state.wsTimes;
+  const hz = w.length > 1 ? (w.length - 1) / ((w[w.length - 1] - w[0]) / 1000) : 0;
   if (state.tick) {
     $("tele-rate").textContent = `live ${hz.toFixed(0)} Hz · ${state.tick.mode}`;
     $("tele-rate").className = `chip ${hz >= 10 ? "ok" : "bad"}`;

@@ -23,11 +23,11 @@ export function forceVector(f) {
 }
 
 /**
- * Arrow length [m] for a force [N]: starts at the robot's edge and grows with
+ * Arrow length [m] for a force [N]: starts beyond the robot's body and grows with
  * log10(1 + |F| / 10 N), because forces span 1 N .. 10^4 N.
  */
 export function forceLength(mag) {
-  return mag <= 0 ? 0 : 0.35 + 0.6 * Math.log10(1 + mag / 10);
+  return mag <= 0 ? 0 : 0.5 + 0.6 * Math.log10(1 + mag / 10);
 }
 
 export class TopView {
@@ -38,18 +38,33 @@ export class TopView {
     this.trail = [];
   }
 
-  /** World box that contains the walls, robot and pedestrians, grown only (no jitter). */
+  /**
+   * World box around what matters — the robot, pedestrians within 15 m, the goal once
+   * within 5 m — not the whole corridor (tens of metres long), so forces stay legible. Re-fitted only when something leaves the box or the box is
+   * far too large, so the view does not jitter from tick to tick.
+   */
   _fit(tick) {
     const xs = [], ys = [];
-    for (const w of tick.walls || []) for (const p of w) { xs.push(p[0]); ys.push(p[1]); }
     if (tick.robot) { xs.push(tick.robot.x); ys.push(tick.robot.y); }
-    for (const p of tick.peds || []) { xs.push(p[0]); ys.push(p[1]); }
+    for (const p of tick.peds || []) {
+      if (!tick.robot || Math.hypot(p[0] - tick.robot.x, p[1] - tick.robot.y) < 15) { xs.push(p[0]); ys.push(p[1]); }
+    }
+    const g = tick.goal;
+    if (Array.isArray(g) && g.length === 2 && g[0] !== null && (!tick.robot || Math.hypot(g[0] - tick.robot.x, g[1] - tick.robot.y) < 5)) {
+      xs.push(g[0]); ys.push(g[1]);
+    }
+    if (!xs.length) for (const w of tick.walls || []) for (const p of w) { xs.push(p[0]); ys.push(p[1]); }
     if (!xs.length) { xs.push(-2, 2); ys.push(-2, 2); }
-    const m = 1.0;
-    const box = { x0: Math.min(...xs) - m, x1: Math.max(...xs) + m, y0: Math.min(...ys) - m, y1: Math.max(...ys) + m };
+    const m = 1.5, minSpan = 8;
+    let x0 = Math.min(...xs) - m, x1 = Math.max(...xs) + m, y0 = Math.min(...ys) - m, y1 = Math.max(...ys) + m;
+    if (x1 - x0 < minSpan) { const c = (x0 + x1) / 2; x0 = c - minSpan / 2; x1 = c + minSpan / 2; }
+    if (y1 - y0 < minSpan / 2) { const c = (y0 + y1) / 2; y0 = c - minSpan / 4; y1 = c + minSpan / 4; }
     const b = this.bounds;
-    if (!b || box.x0 < b.x0 || box.x1 > b.x1 || box.y0 < b.y0 || box.y1 > b.y1) {
-      this.bounds = b ? { x0: Math.min(b.x0, box.x0), x1: Math.max(b.x1, box.x1), y0: Math.min(b.y0, box.y0), y1: Math.max(b.y1, box.y1) } : box;
+    const outside = !b || x0 < b.x0 || x1 > b.x1 || y0 < b.y0 || y1 > b.y1;
+    const tooBig = b && (x1 - x0) * (y1 - y0) < 0.4 * (b.x1 - b.x0) * (b.y1 - b.y0);
+    if (outside || tooBig) {
+      const pad = 1.0; // slack so small motions do not re-fit
+      this.bounds = { x0: x0 - pad, x1: x1 + pad, y0: y0 - pad, y1: y1 + pad };
     }
   }
 
@@ -93,6 +108,29 @@ export class TopView {
     ctx.strokeStyle = "#2d333b"; ctx.lineWidth = 4; ctx.lineCap = "round";
     for (const wseg of tick.walls || []) {
       ctx.beginPath(); ctx.moveTo(X(wseg[0][0]), Y(wseg[0][1])); ctx.lineTo(X(wseg[1][0]), Y(wseg[1][1])); ctx.stroke();
+    }
+
+    // goal zone
+    if (Array.isArray(tick.goal) && tick.goal.length === 2 && tick.goal[0] !== null) {
+      ctx.save();
+      ctx.setLineDash([6, 4]);
+      ctx.strokeStyle = "#1a7f37"; ctx.lineWidth = 2;
+      ctx.beginPath(); ctx.arc(X(tick.goal[0]), Y(tick.goal[1]), Math.max(6, 0.5 * s), 0, 2 * Math.PI); ctx.stroke();
+      ctx.restore();
+      ctx.fillStyle = "#1a7f37"; ctx.font = "12px system-ui, sans-serif"; ctx.textAlign = "center";
+      ctx.fillText("goal", X(tick.goal[0]), Y(tick.goal[1]) - Math.max(8, 0.5 * s) - 4);
+    }
+
+    // goal outside the view: say where it is
+    if (tick.robot && Array.isArray(tick.goal) && tick.goal[0] !== null) {
+      const gx = tick.goal[0], gy = tick.goal[1];
+      if (gx < b.x0 || gx > b.x1 || gy < b.y0 || gy > b.y1) {
+        const d = Math.hypot(gx - tick.robot.x, gy - tick.robot.y);
+        ctx.fillStyle = "#1a7f37"; ctx.font = "600 12px system-ui, sans-serif";
+        const right = gx > b.x1;
+        ctx.textAlign = right ? "right" : "left";
+        ctx.fillText(right ? `goal ${d.toFixed(1)} m →` : `← goal ${d.toFixed(1)} m`, right ? w - 8 : 8, 16);
+      }
     }
 
     // robot trail
