@@ -14,7 +14,9 @@ per unit mass, as in Helbing & Molnár 1995), integrated with semi-implicit Eule
   Farkas & Vicsek 2000): ``f_ij = A e^{(2r − d_ij)/B} w(φ_ij) n_ij`` with ``A = 2.1``,
   ``B = 0.3 m``, ``n_ij`` the unit vector from j to i and the anisotropy
   ``w(φ) = λ + (1 − λ)(1 + cos φ)/2`` (λ = 0.35, φ between i's heading and the direction
-  to j).  Pairs farther apart than ``ped_range`` are skipped (the term is < 1e-7 there).
+  to j), plus the body force ``k (2r − d_ij) n_ij`` of Helbing, Farkas & Vicsek 2000
+  while bodies overlap (k = 1.2·10⁵ kg/s² over 80 kg: 1500 s⁻²), so dense crowds stay
+  physical.  Pairs farther apart than ``ped_range`` are skipped (the term is < 1e-7 there).
 * **Walls** (segments): ``f_ik = A_w e^{(r − d_ik)/B_w} n_ik``, ``d_ik`` the distance to
   the segment, ``A_w = 10``, ``B_w = 0.2 m``.
 * **The robot, short range**: the same Helbing law (``A = 2.1``, ``B = 0.3 m``, both
@@ -51,9 +53,10 @@ Traits per participant: nav_core.ped_traits (re-exported here).  A single pedest
 is stepped by nav_core.ped_one, a float transcription of the same equations (numpy's
 per-call overhead dominates at N = 1).
 
-Limits: no body contact forces (the simulator only flags a collision); the field of
-view is a soft cone without occlusion; anticipation is pairwise (no planning through
-a crowd); white noise only.
+Limits: no body force between a pedestrian and the robot (the simulator flags the
+collision instead); the field of view is a soft cone without occlusion; anticipation
+is pairwise (no planning through a crowd); white noise only; two pedestrians meeting
+exactly head-on with opposite side preferences and no noise mirror each other.
 """
 
 from __future__ import annotations
@@ -100,6 +103,7 @@ class PedModel:
     ped_clearance: float = 0.75   # wanted centre distance to another pedestrian [m]
     ped_range: float = 6.0        # pedestrians farther than this are ignored [m]
     ped_share: float = 0.5        # each of two pedestrians takes half the evasion
+    k_body: float = 1500.0        # body compression between pedestrians [1/s²]
     wall_comfort: float = 0.6     # centre distance below which evasion toward a wall is cut [m]
     noise: float = 0.05           # σ of the acceleration noise [m/s²]
     speed_cap: float = 1.3        # max speed / v0
@@ -259,8 +263,9 @@ def _accel(px, py, vx, vy, gx, gy, tr: TraitArrays, rx: float, ry: float, rvx: f
             dist = np.sqrt(d2)
             inv = 1.0 / dist
             cos_p = (hx[i] * pdx + hy[i] * pdy) * inv
-            mag = m.a_ped * np.exp((2.0 * m.radius - dist) / m.b_ped) \
-                * (lam + half * (1.0 + cos_p)) * inv
+            mag = (m.a_ped * np.exp((2.0 * m.radius - dist) / m.b_ped)
+                   * (lam + half * (1.0 + cos_p))
+                   + m.k_body * np.maximum(2.0 * m.radius - dist, 0.0)) * inv
             ax -= np.bincount(i, mag * pdx, minlength=n)
             ay -= np.bincount(i, mag * pdy, minlength=n)
             if m.anticipation:

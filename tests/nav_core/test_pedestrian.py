@@ -144,6 +144,30 @@ def test_pedestrian_repulsion_matches_hand_computation():
     np.testing.assert_allclose(acc, [[0.0, -f], [0.0, f]], atol=1e-12)
 
 
+def test_body_force_acts_only_while_bodies_overlap():
+    m = DEFAULT_MODEL
+    w = m.anisotropy + (1 - m.anisotropy) * 0.5
+    for d in (0.4, 0.5, 0.6):
+        pos = np.array([[0.0, 0.0], [0.0, d]])
+        acc = pedestrian_accel(pos, np.zeros((2, 2)), pos + [0.1, 0.0], PedestrianTraits(), FAR,
+                               [0.0, 0.0], NO_WALLS, m)
+        f = m.a_ped * math.exp((2 * m.radius - d) / m.b_ped) * w \
+            + m.k_body * max(2 * m.radius - d, 0.0)
+        assert acc[1, 1] == pytest.approx(f, rel=1e-12)
+
+
+def test_dense_counterflow_crowd_stays_physical():
+    from nav_core.scenarios import make_scenario
+    from nav_core.sim import run_trial
+
+    r = run_trial(make_scenario("crowd", 0, n_peds=30), "SFM", seed=0, metrics=False)
+    p = r.ped_pos
+    d = np.hypot(*(p[:, :, None, :] - p[:, None, :, :]).transpose(3, 0, 1, 2))
+    d[:, np.arange(30), np.arange(30)] = np.inf
+    assert d.min() > 2 * DEFAULT_MODEL.radius - 0.05  # at most 5 cm of compression
+    assert np.all(np.abs(p[..., 1]) < 2.5 - DEFAULT_MODEL.radius)  # inside the 5 m hall
+
+
 def test_anisotropy_weights_people_in_front_more():
     m = DEFAULT_MODEL
     goals = np.array([[-5.0, 0.0], [5.0, 0.0]])  # ped 0 faces away from ped 1
