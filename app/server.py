@@ -13,7 +13,6 @@ string "field: message"); 404 unknown id; 409 a state conflict with the reason;
 from __future__ import annotations
 
 import logging
-import os
 from contextlib import asynccontextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,6 +47,7 @@ class ServerConfig:
     port: int = 8000
     link: str = "sim"
     time_scale: float = 1.0
+    zenoh_config: Path | None = None  # --zenoh-config: a zenoh JSON5 file for --link zenoh
     password: str | None = None
     database_url: str | None = None
     link_factory: Callable[["ServerConfig", str], RobotLink] | None = None
@@ -93,10 +93,11 @@ def make_link(config: ServerConfig, scenario: str) -> RobotLink:
     if config.link == "zenoh":
         import robot_link.zenoh_link as zl
 
-        factory = getattr(zl, "open_link", None) or getattr(zl, "create_link", None)
-        if factory is None:
-            raise ValueError("link: the zenoh link has no open_link() factory yet")
-        return factory()
+        from nav_core.scenarios import make_scenario
+
+        # The study's scenario gives the goal in the odom frame (start at its origin, heading +x).
+        return zl.open_link(zenoh_config_file=str(config.zenoh_config) if config.zenoh_config else None,
+                            goal=make_scenario(scenario).robot_goal)
     if ":" in config.link:  # "package.module:factory", any RobotLink of your own
         return _factory(config.link)()
     raise ValueError(f"link: expected one of {', '.join(LINKS)} or module:factory, got {config.link!r}")

@@ -17,14 +17,15 @@ import logging
 import queue
 import threading
 import time
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
 from app.control import ControlLoop, TrialPlan
 from app.protocol import ACTIVE_STATES, ProtocolError
 from app.series import SeriesRecorder, save_series
-from app.store import NotFound, Store, params_json
+from app.store import Store
+from app.study_settings import params_json
 from app.ticks import TickSink, TrialInfo
 from nav_core.params import Params, Variant
 from robot_link.base import RobotLink

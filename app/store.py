@@ -13,7 +13,6 @@ otherwise fail with SQLITE_BUSY instead of waiting.
 
 from __future__ import annotations
 
-import math
 import os
 import secrets
 import threading
@@ -29,9 +28,8 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sess
 
 from app.protocol import (ACTIVE_STATES, REPLACED_STATES, ProtocolError, assign_codes, counter,
                           schedule_for, transition)
-from nav_core.params import Params, Variant, params_for
+from app.study_settings import decode_numbers, default_settings, encode_numbers, validate_settings
 
-DEFAULT_VARIANTS = ("SFM", "TSFM", "PSFM", "PTSFM")
 RATING_ITEMS = ("comfort", "smoothness", "distance", "speed")
 
 
@@ -129,77 +127,6 @@ class Meta(Base):
     __tablename__ = "meta"
     key: Mapped[str] = mapped_column(String(64), primary_key=True)
     value: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
-
-
-# ----------------------------------------------------------------------------- settings
-
-def encode_numbers(d: dict[str, Any] | None) -> dict[str, Any] | None:
-    """Non-finite floats as strings ("inf", "-inf", "nan"): strict JSON (PostgreSQL) has none."""
-    if d is None:
-        return None
-    return {k: (repr(float(v)) if isinstance(v, float) and not math.isfinite(v) else v)
-            for k, v in d.items()}
-
-
-def decode_numbers(d: dict[str, Any] | None) -> dict[str, Any] | None:
-    if d is None:
-        return None
-    return {k: (float(v) if v in ("inf", "-inf", "nan") else v) for k, v in d.items()}
-
-
-def params_json(p: Params) -> dict[str, Any]:
-    """Params as JSON-safe dict (an infinite force_cap becomes None = off)."""
-    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-            for k, v in p.as_dict().items()}
-
-
-def default_settings(variants=DEFAULT_VARIANTS) -> dict[str, Any]:
-    return {
-        "variants": list(variants),
-        "repeats": 5,
-        "params": {v: params_json(params_for(Variant(v))) for v in variants},
-        "blinded": True,
-        "scenario": "facing",
-        "timeout_s": 60.0,
-        "goal_radius": 0.5,
-    }
-
-
-def validate_settings(settings: dict[str, Any]) -> dict[str, Any]:
-    """Check and normalise study settings; ValueError names the offending field."""
-    out = dict(settings)
-    variants = out.get("variants")
-    if not isinstance(variants, list) or not variants:
-        raise ValueError("variants: expected a non-empty list")
-    for i, v in enumerate(variants):
-        try:
-            Variant(v)
-        except ValueError:
-            raise ValueError(f"variants.{i}: unknown variant {v!r} "
-                             f"(one of {', '.join(x.value for x in Variant)})") from None
-    if len(set(variants)) != len(variants):
-        raise ValueError("variants: duplicates are not allowed")
-    from nav_core.scenarios import SCENARIOS
-
-    if out.get("scenario") not in SCENARIOS:
-        raise ValueError(f"scenario: unknown scenario {out.get('scenario')!r} (one of {', '.join(SCENARIOS)})")
-    params = dict(out.get("params") or {})
-    normalised = {}
-    for v in variants:
-        given = params.get(v)
-        try:
-            # params_for: T_h is 0 for the plain variants, as Table I prints it.
-            p = params_for(Variant(v), None if given is None else Params.from_mapping(given))
-        except (ValueError, TypeError) as exc:
-            msg = str(exc)
-            sep = ": " if msg.startswith("unknown") else "."
-            raise ValueError(f"params.{v}{sep}{msg}") from None
-        normalised[v] = params_json(p)
-    extra = sorted(set(params) - set(variants))
-    if extra:
-        raise ValueError(f"params.{extra[0]}: not one of the study's variants")
-    out["params"] = normalised
-    return out
 
 
 # ----------------------------------------------------------------------------- the store

@@ -7,7 +7,6 @@ test that calls ``ControlLoop.tick`` by hand is deterministic.
 
 from __future__ import annotations
 
-import math
 import threading
 
 import numpy as np

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 
@@ -10,10 +9,10 @@ import numpy as np
 import pytest
 
 from app.control import COUNTDOWN_S, ControlLoop, LoopStats, TrialPlan
-from app.series import SeriesRecorder, build_arrays, load_series, save_series
+from app.series import SeriesRecorder, load_series, save_series
 from app.ticks import TrialInfo
 from app_fake_robot import FakeLink
-from nav_core.params import Params, Variant, params_for
+from nav_core.params import Variant, params_for
 
 
 def plan(tid=1, variant=Variant.SFM, **kw):

@@ -15,7 +15,6 @@ from pathlib import Path
 
 import httpx
 import numpy as np
-import pytest
 
 from apptest_support import PERSON, wait_for
 
