@@ -4,8 +4,11 @@ from __future__ import annotations
 
 from typing import Any
 
+import socket
+
 from fastapi import Request
 
+from app.auth import is_loopback
 from app.schemas import ParticipantOut, ScheduleItem, TrialOut, finite
 from app.service import Lab
 
@@ -38,7 +41,14 @@ def schedule(trials: list[dict[str, Any]], is_blinded: bool) -> list[ScheduleIte
 
 
 def survey_url(request: Request, token: str) -> str:
-    return f"{str(request.base_url).rstrip('/')}/survey.html?token={token}"
+    """The participant's page. A console opened on the server's own machine (127.0.0.1) while
+    the server listens on the network gets a link the tablet can reach."""
+    base = str(request.base_url).rstrip("/")
+    cfg = getattr(request.app.state, "config", None)
+    if cfg is not None and is_loopback(request.url.hostname or "") and not is_loopback(cfg.host):
+        host = socket.gethostname() if cfg.host in ("0.0.0.0", "::") else cfg.host
+        base = f"{request.url.scheme}://{host}:{request.url.port or cfg.port}"
+    return f"{base}/survey.html?token={token}"
 
 
 def participant_out(request: Request, p: dict[str, Any], trials: list[dict[str, Any]]) -> ParticipantOut:

@@ -19,6 +19,7 @@ figures say so.
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -124,7 +125,7 @@ def run(args) -> int:
             for tr in store.trials(p["id"]):
                 jobs.append((tr, (settings["scenario"], tr["variant"], settings["params"][tr["variant"]],
                                   traits, int(tr["seed"]))))
-        workers = args.workers or 2
+        workers = args.workers or os.cpu_count() or 1
         started = time.perf_counter()
         with ProcessPoolExecutor(max_workers=workers) as pool:
             results = pool.map(simulate, [j for _, j in jobs], chunksize=4)

@@ -523,3 +523,14 @@ def test_viser_view_and_rerun_recorder_are_wired_as_sinks(tmp_path):
         from nav_core import Params, Variant
         assert s.lab.params_change(Variant.TSFM, Params(alpha=120.0)) is True
         assert s.get("/api/study").json()["params"]["TSFM"]["alpha"] == 120.0
+
+
+def test_survey_url_reaches_the_tablet_when_serving_on_the_network(tmp_path):
+    import socket
+
+    from apptest_support import serve as serve_
+    with serve_(tmp_path, host="0.0.0.0") as s:
+        c = s.c
+        c.base_url = "http://127.0.0.1:8000"
+        out = s.register()
+        assert out["survey_url"] == f"http://{socket.gethostname()}:8000/survey.html?token={out['survey_token']}"
