@@ -101,6 +101,7 @@ async function enter() {
   }
   $("participant-select").addEventListener("change", () => selectParticipant(Number($("participant-select").value)));
   $("btn-arm").addEventListener("click", () => trialAction("arm"));
+  $("btn-disarm").addEventListener("click", () => trialAction("disarm"));
   $("btn-start").addEventListener("click", onStart);
   $("btn-abort").addEventListener("click", () => trialAction("abort"));
   $("invalid-form").addEventListener("submit", onInvalid);
@@ -387,6 +388,8 @@ function renderCurrent(t) {
   const live = state.tick && state.tick.trial && t && state.tick.trial.id === t.id ? state.tick.trial.state : null;
   $("btn-arm").disabled = state.busy || !t || st !== "scheduled" || est;
   $("btn-arm").textContent = st === "armed" ? "Armed" : "Arm";
+  $("btn-disarm").hidden = st !== "armed";
+  $("btn-disarm").disabled = state.busy || live === "countdown" || live === "running";
   $("btn-start").disabled = state.busy || !t || st !== "armed" || live === "countdown" || est;
   $("btn-abort").disabled = state.busy || !t || !(st === "armed" || st === "running");
   $("btn-invalid").disabled = state.busy || !t || !(st === "finished" || st === "rated");

@@ -161,6 +161,12 @@ def test_study_end_to_end(server, chromium):
         page.click("#btn-arm")
         page.wait_for_selector("#trial-state.armed")
         assert api.trial(tid)["state"] == "armed"
+        if i == 0:  # disarm returns the trial to the schedule; arm again
+            page.click("#btn-disarm")
+            page.wait_for_selector("#trial-state.scheduled")
+            assert api.trial(tid)["state"] == "scheduled"
+            page.click("#btn-arm")
+            page.wait_for_selector("#trial-state.armed")
         page.click("#btn-start")
         page.wait_for_selector("#countdown:not([hidden])")
         if i == 0:
