@@ -49,6 +49,12 @@ per unit mass, as in Helbing & Molnár 1995), integrated with semi-implicit Eule
 * **Noise** ``ξ_i``: white Gaussian, σ = ``noise`` per axis, only when an ``rng`` is
   given.  Speeds are capped at ``speed_cap · v0_i``.
 
+Measured (tests/nav_core/test_pedestrian.py; 100 drawn participants facing a robot
+that drives straight down the centre of the 3.2 m hall at 1 or 2 m/s): passing
+clearance min 0.81 m, median 0.96 m, max 1.04 m (the hall leaves ~1 m beside a robot on
+its centre line); the plain Helbing walker: median 0.13–0.17 m, max 0.27 m.  The
+anticipating walker starts stepping aside ~10 m out, the plain one at ~0.3 m.
+
 Traits per participant: nav_core.ped_traits (re-exported here).  A single pedestrian
 is stepped by nav_core.ped_one, a float transcription of the same equations (numpy's
 per-call overhead dominates at N = 1).
