@@ -11,7 +11,7 @@ import importlib
 import sys
 
 # Order = order in ``pedsafe --help``.
-COMMANDS = ("serve", "demo", "sim", "campaign", "params")
+COMMANDS = ("serve", "emulate", "demo", "sim", "campaign", "params")
 
 
 class UsageError(Exception):

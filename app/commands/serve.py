@@ -42,6 +42,8 @@ def add_parser(sub) -> None:
                    help="study database and trial series (default ./data; DATABASE_URL overrides the DB)")
     p.add_argument("--link", default="sim",
                    help="robot: sim (embedded simulator), zenoh (real robot), or module:factory")
+    p.add_argument("--zenoh-config", type=Path, metavar="FILE",
+                   help="with --link zenoh: a zenoh JSON5 config (mode, endpoints) instead of robot.toml's")
     p.add_argument("--time-scale", type=_scale, default=1.0,
                    help="run the simulated world this many times faster than real time")
     p.add_argument("--view", action="store_true", help="also serve the viser 3D view of the forces")
@@ -71,9 +73,11 @@ def run(args) -> int:
     except AuthConfigError as exc:
         print(f"pedsafe serve: error: {exc}", file=sys.stderr)
         return 2
+    if args.zenoh_config is not None and not args.zenoh_config.is_file():
+        raise ValueError(f"--zenoh-config: {args.zenoh_config} is not a readable file")
     config = ServerConfig(data_dir=args.data, host=args.host, port=args.port, link=args.link,
                           time_scale=args.time_scale, password=password, view=args.view,
-                          view_port=args.view_port, rerun=args.rerun)
+                          view_port=args.view_port, rerun=args.rerun, zenoh_config=args.zenoh_config)
     check_link(config)
     app = create_app(config)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")

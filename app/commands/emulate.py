@@ -1,0 +1,94 @@
+"""``pedsafe emulate``: the robot (Scout Mini, two ZED 2i, Livox Mid-360) emulated on zenoh.
+
+Listens where ``pedsafe serve --link zenoh`` connects (zenoh-bridge-ros2dds' place) and
+speaks the real topics and CDR messages; see robot_link/emulator.py. Runs until SIGTERM
+or SIGINT, then closes its session cleanly (exit 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from nav_core.scenarios import SCENARIOS
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return value
+
+
+def _rays(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if not 1 <= value <= 200_000:
+        raise argparse.ArgumentTypeError(f"expected an integer in 1..200000, got {text!r}")
+    return value
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("emulate", help="emulate the robot and its sensors on zenoh (for `serve --link zenoh`)")
+    p.add_argument("--scenario", choices=SCENARIOS, default="facing", help="world to emulate (default facing)")
+    p.add_argument("--seed", type=_seed, default=0, help="scenario jitter, traits and pedestrian noise (as SimLink)")
+    p.add_argument("--config", type=Path, metavar="FILE",
+                   help="robot.toml (topics, namespace, key format, sensor extrinsics); default: the packaged one")
+    p.add_argument("--listen", action="append", metavar="ENDPOINT",
+                   help="zenoh endpoint to listen on (repeatable; default tcp/127.0.0.1:7447)")
+    p.add_argument("--mode", choices=("router", "peer"), default="router",
+                   help="zenoh mode (default router, like zenoh-bridge-ros2dds)")
+    p.add_argument("--zenoh-config", type=Path, metavar="FILE",
+                   help="zenoh JSON5 config file instead of --mode/--listen")
+    p.add_argument("--start-on", choices=("motion", "query", "immediately"), default="motion",
+                   help="when the pedestrians start walking: at the first non-zero cmd_vel after a reset "
+                        "(default), on a pedsafe/emulator/start query, or at once")
+    p.add_argument("--lidar-rays", type=_rays, default=None, metavar="N", help="rays per lidar scan (default 4000)")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from robot_link.emulator import Emulator, EmulatorParams
+    from robot_link.topics import load_config
+
+    config = load_config(args.config)
+    params = EmulatorParams()
+    if args.lidar_rays is not None:
+        params = dataclasses.replace(params, lidar=dataclasses.replace(params.lidar, n_rays=args.lidar_rays))
+    if args.zenoh_config is not None and not args.zenoh_config.is_file():
+        raise ValueError(f"--zenoh-config: {args.zenoh_config} is not a readable file")
+    listen = tuple(args.listen or ("tcp/127.0.0.1:7447",))
+    try:
+        emu = Emulator(config, scenario=args.scenario, seed=args.seed, listen=listen, mode=args.mode,
+                       zenoh_config_file=str(args.zenoh_config) if args.zenoh_config else None,
+                       params=params, start_on=args.start_on)
+    except ConnectionError as exc:
+        print(f"pedsafe emulate: error: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        where = f"config {args.zenoh_config}" if args.zenoh_config else f"{args.mode} listening on {', '.join(listen)}"
+        cams = ", ".join(c.name for c in config.cameras)
+        print(f"pedsafe emulator: Scout Mini + ZED ({cams}) + Mid-360, scenario {args.scenario} seed {args.seed}, "
+              f"pedestrians start on {args.start_on}; zenoh {where}", flush=True)
+        while not stop.wait(0.2):
+            pass
+    finally:
+        emu.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    try:
+        print("pedsafe emulator: stopped", flush=True)
+    except OSError:  # whoever started us stopped reading
+        pass
+    return 0

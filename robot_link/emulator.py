@@ -1,0 +1,425 @@
+"""The robot this machine lacks: a Scout Mini with two ZED 2i and a Livox Mid-360 on zenoh.
+
+``pedsafe emulate`` runs an ``Emulator``: a zenoh router (by default) listening where
+``pedsafe serve --link zenoh`` looks for zenoh-bridge-ros2dds, speaking the same keys
+and CDR payloads (robot_link.topics, robot_link.msgs) as the real robot:
+
+- in: ``cmd_vel`` (geometry_msgs/Twist; linear.x, angular.z). The base clamps it to its
+  limits (nav_core.params: 3.0 m/s, 2.52 rad/s), ramps toward it at its acceleration
+  limits (2.0 m/s², 6.0 rad/s²) and falls back to zero 500 ms after the last command,
+  as the Scout Mini's controller does. A malformed Twist is counted and ignored.
+- out: ``odom`` (nav_msgs/Odometry, every 20 ms tick = 50 Hz), ``scout_status``
+  (10 Hz; E-STOP and battery), each camera's ObjectsStamped (10 Hz each, unsynchronized,
+  in the camera's own frame, published ``camera_latency`` after their sample time) and
+  the lidar's PointCloud2 (10 Hz, Livox xfer_format 0 layout); sensor models in
+  robot_link.emulator_sensors.
+
+The world is nav_core's: ``nav_core.sim.make_world`` / ``world_step`` with the same seed
+streams as SimLink (``trial_streams``), so the pedestrian behaves as in a SimLink trial of
+that seed; sensor noise has its own stream.
+
+When the trial starts (emulator only, a real robot has none of this): the pedestrians
+stand until the first non-zero cmd_vel after a reset (``start_on="motion"``). The console
+keeps the robot at zero through the arming and the 3-2-1 countdown, so its first
+navigation command is the trial's first tick - the instant SimLink's
+``set_pedestrians_active(True)`` fires - and ``pedsafe serve --link zenoh`` needs no
+emulator knowledge. Control keys, outside the ROS key space so a real robot never sees
+them (queries; JSON replies):
+
+- ``pedsafe/emulator/reset``: payload ``{"scenario": ..., "seed": ...}`` (both optional):
+  robot at rest at the start pose, pedestrians standing, trigger re-armed;
+- ``pedsafe/emulator/start``: pedestrians walk now (``start_on="query"`` waits for it);
+- ``pedsafe/emulator/estop``: payload ``{"on": bool}``: the base's E-STOP button;
+- ``pedsafe/emulator/state``: ground truth now, counters, cmd_vel-after-odom latencies;
+- ``pedsafe/emulator/truth``: the ground-truth trajectory since the pedestrians started.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import heapq
+import json
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import zenoh
+
+from nav_core.params import Params
+from nav_core.scenarios import make_scenario
+from nav_core.sim import make_world, trial_streams, world_step
+from robot_link import msgs
+from robot_link.emulator_sensors import LidarParams, ZedCamera, ZedParams, lidar_scan
+from robot_link.topics import LinkConfig, key_expr, load_config
+
+log = logging.getLogger("pedsafe.emulator")
+
+CONTROL_PREFIX = "pedsafe/emulator"
+START_MODES = ("motion", "query", "immediately")
+_P = Params()
+
+
+@dataclass(frozen=True)
+class BaseParams:
+    """The Scout Mini's controller: velocity limits [m/s], [rad/s], acceleration limits
+    [m/s²], [rad/s²] (nav_core.params), and the command timeout [s] after which it stops."""
+
+    v_max: float = _P.v_limit
+    v_min: float = -_P.v_limit
+    omega_max: float = _P.omega_limit
+    accel: float = _P.accel_limit
+    alpha: float = _P.alpha_limit
+    command_timeout: float = 0.5
+
+
+def base_step(v: float, omega: float, target_v: float, target_omega: float, dt: float,
+              base: BaseParams = BaseParams()) -> tuple[float, float]:
+    """One controller step: the target clamped to the limits, approached at most
+    ``accel·dt`` / ``alpha·dt`` from the current ``v``, ``omega``."""
+    tv = min(max(target_v, base.v_min), base.v_max)
+    tw = min(max(target_omega, -base.omega_max), base.omega_max)
+    dv, dw = base.accel * dt, base.alpha * dt
+    return v + min(max(tv - v, -dv), dv), omega + min(max(tw - omega, -dw), dw)
+
+
+@dataclass(frozen=True)
+class EmulatorParams:
+    """Rates and latencies. ``dt`` [s] the tick (odometry period); sensors fire every
+    ``camera_every`` / ``lidar_every`` / ``status_every`` ticks at the given tick
+    ``*_phase``s (cameras unsynchronized); ``camera_latency`` / ``lidar_latency`` [s] from
+    a frame's sample time to its publication; ``battery`` [V] at reset, draining
+    ``battery_drain`` [V/s]."""
+
+    dt: float = 0.02
+    camera_every: int = 5
+    camera_phases: tuple[int, ...] = (0, 2)
+    lidar_every: int = 5
+    lidar_phase: int = 4
+    status_every: int = 5
+    camera_latency: float = 0.06
+    lidar_latency: float = 0.02
+    battery: float = 26.4
+    battery_drain: float = 2e-4
+    base: BaseParams = field(default_factory=BaseParams)
+    zed: ZedParams = field(default_factory=ZedParams)
+    lidar: LidarParams = field(default_factory=LidarParams)
+
+
+class EmulatorCore:
+    """The emulated robot without I/O: ``command(payload, now)`` feeds a cmd_vel,
+    ``tick(now)`` advances one ``dt`` and returns ``[(key, payload)]`` to publish now.
+    ``now`` is the robot's monotonic clock [s]; header stamps are ``now + epoch_offset``."""
+
+    def __init__(self, config: LinkConfig | None = None, scenario: str = "facing", seed: int = 0,
+                 params: EmulatorParams = EmulatorParams(), start_on: str = "motion",
+                 epoch_offset: float = 0.0) -> None:
+        if start_on not in START_MODES:
+            raise ValueError(f"start_on: expected one of {START_MODES}, got {start_on!r}")
+        self.config = cfg = config if config is not None else load_config()
+        msgs.typestore()  # built once here (~1 s), not in the first tick
+        self.params = params
+        self.start_on = start_on
+        self.epoch_offset = float(epoch_offset)
+        ros, t = cfg.ros, cfg.topics
+        self.keys = {"odom": key_expr(t.odom, msgs.ODOMETRY, ros),
+                     "scout_status": key_expr(t.scout_status, msgs.SCOUT_STATUS, ros),
+                     "lidar": key_expr(t.lidar, msgs.POINTCLOUD2, ros),
+                     **{c.name: key_expr(cfg.camera_topic(c), msgs.OBJECTS_STAMPED, ros) for c in cfg.cameras}}
+        self.cmd_key = key_expr(t.cmd_vel, msgs.TWIST, ros, subscribe=True)
+        self.counters = {"cmd_vel": 0, "cmd_vel_rejected": 0, "ticks": 0, "resets": 0}
+        self.last_error = ""
+        self._cameras: list[ZedCamera] = []
+        self._cmd_latency: list[float] = []
+        self._last_odom_pub = -math.inf
+        self.estop = False
+        self.reset(scenario, seed)
+
+    # ------------------------------------------------------------------ trials
+    def reset(self, scenario: str | None = None, seed: int | None = None) -> dict:
+        """Robot at rest at the start of ``scenario`` (jitter, traits and pedestrian noise
+        from ``seed`` as SimLink), pedestrians standing until the trial starts."""
+        scenario = getattr(self, "scenario_name", "facing") if scenario is None else scenario
+        seed = getattr(self, "seed", 0) if seed is None else seed
+        trait_rng, noise_rng, scen_rng = trial_streams(seed)
+        scen = make_scenario(scenario, scen_rng)
+        self.scenario_name, self.seed, self.scenario = scenario, int(seed), scen
+        self.world = make_world(scen, None, trait_rng, peds_active=self.start_on == "immediately")
+        self._ped_rng = noise_rng
+        self._sensor_rng = np.random.default_rng([int(seed), 0x5E5])
+        if self._cameras:
+            for cam in self._cameras:
+                cam.reset(scen.n_peds)
+        else:
+            self._cameras = [ZedCamera(c, scen.n_peds, self.params.zed) for c in self.config.cameras]
+        self._cmd = (0.0, 0.0)
+        self._cmd_t = -math.inf
+        self._start_requested = False
+        self._truth: list[tuple] = []
+        self._pending: list[tuple[float, int, str, bytes]] = []
+        self._seq = 0
+        self.counters["resets"] += 1
+        return self.summary()
+
+    def start_pedestrians(self) -> None:
+        """The trial starts: pedestrians walk from the next tick, their clock from 0."""
+        self._start_requested = True
+
+    def set_estop(self, on: bool) -> None:
+        self.estop = bool(on)
+
+    # ------------------------------------------------------------------ inputs
+    def command(self, payload: bytes, now: float) -> bool:
+        """A cmd_vel payload arriving at ``now``; False (counted) if malformed."""
+        try:
+            v, omega = msgs.decode_twist(payload)
+        except msgs.MessageError as exc:
+            self.counters["cmd_vel_rejected"] += 1
+            self.last_error = str(exc)[:300]
+            return False
+        self.counters["cmd_vel"] += 1
+        self._cmd, self._cmd_t = (v, omega), now
+        if math.isfinite(self._last_odom_pub):
+            self._cmd_latency.append(now - self._last_odom_pub)
+            del self._cmd_latency[:-5000]
+        if self.start_on == "motion" and not self.world.peds_active and (v != 0.0 or omega != 0.0):
+            self._start_requested = True
+        return True
+
+    # ------------------------------------------------------------------ the tick
+    def tick(self, now: float) -> list[tuple[str, bytes]]:
+        """Advance the world by ``dt`` to ``now``; the messages due now, in order."""
+        p = self.params
+        w = self.world
+        if self._start_requested and not w.peds_active:
+            w = dataclasses.replace(w, peds_active=True, t=0.0)
+        self._start_requested = False
+        fresh = now - self._cmd_t <= p.base.command_timeout
+        tv, tw = self._cmd if fresh and not self.estop else (0.0, 0.0)
+        v, omega = base_step(w.robot.v, w.robot.omega, tv, tw, p.dt, p.base)
+        self.world = w = world_step(w, v, omega, p.dt, self._ped_rng)
+        k = self.counters["ticks"]
+        self.counters["ticks"] += 1
+        r = w.robot
+        if w.peds_active:
+            self._truth.append((w.t, now, r.x, r.y, r.theta, r.v, r.omega,
+                                w.ped_pos.ravel().tolist(), w.ped_vel.ravel().tolist()))
+        stamp = now + self.epoch_offset
+        out = [(self.keys["odom"], msgs.encode_odometry(msgs.OdomSample(stamp, r.x, r.y, r.theta, r.v, r.omega)))]
+        if k % p.status_every == 0:
+            out.append((self.keys["scout_status"], msgs.encode_scout_status(msgs.ScoutStatusSample(
+                stamp, msgs.VEHICLE_STATE_ESTOP if self.estop else msgs.VEHICLE_STATE_NORMAL, 1, 0,
+                p.battery - p.battery_drain * k * p.dt, r.v, r.omega))))
+        pose = (r.x, r.y, r.theta)
+        for cam, phase in zip(self._cameras, p.camera_phases * len(self._cameras)):
+            if k % p.camera_every == phase % p.camera_every:
+                objs = cam.frame(stamp, w.ped_pos, w.ped_vel, pose, self._sensor_rng)
+                self._defer(now + p.camera_latency, self.keys[cam.ext.name], msgs.encode_objects(objs))
+        if k % p.lidar_every == p.lidar_phase % p.lidar_every:
+            scan = lidar_scan(self._sensor_rng, pose, self.config.lidar, w.walls, w.ped_pos, p.lidar)
+            stamp_ns = stamp * 1e9
+            self._defer(now + p.lidar_latency, self.keys["lidar"], msgs.encode_pointcloud(
+                stamp, "livox_frame", scan.points, intensity=scan.intensity, line=scan.line,
+                timestamp=stamp_ns + scan.offset * 1e9))
+        while self._pending and self._pending[0][0] <= now + 1e-9:
+            _, _, key, payload = heapq.heappop(self._pending)
+            out.append((key, payload))
+        return out
+
+    def odom_published(self, t: float) -> None:
+        """The node's clock when the last odometry went on the wire (for latencies)."""
+        self._last_odom_pub = t
+
+    def _defer(self, due: float, key: str, payload: bytes) -> None:
+        self._seq += 1
+        heapq.heappush(self._pending, (due, self._seq, key, payload))
+
+    # ------------------------------------------------------------------ views
+    def summary(self) -> dict:
+        w = self.world
+        r = w.robot
+        return {"scenario": self.scenario_name, "seed": self.seed, "t": w.t, "peds_active": w.peds_active,
+                "robot": [r.x, r.y, r.theta, r.v, r.omega], "ped_pos": w.ped_pos.tolist(),
+                "ped_vel": w.ped_vel.tolist(), "goal": w.goal.tolist(), "walls": w.walls.tolist(),
+                "estop": self.estop, "cmd": list(self._cmd), "counters": dict(self.counters),
+                "last_error": self.last_error, "start_on": self.start_on}
+
+    def latencies(self) -> list[float]:
+        """cmd_vel arrival minus the latest odometry publication [s], per command."""
+        return list(self._cmd_latency)
+
+    def truth(self) -> dict:
+        """Trajectory since the pedestrians started: ``t`` pedestrian clock, ``clock`` the
+        robot's, robot x, y, θ, v, ω (T,), ``ped_pos`` / ``ped_vel`` (T, N, 2)."""
+        rows = self._truth
+        n = self.scenario.n_peds
+        cols = list(zip(*rows)) if rows else [()] * 9
+        return {"t": list(cols[0]), "clock": list(cols[1]), "x": list(cols[2]), "y": list(cols[3]),
+                "theta": list(cols[4]), "v": list(cols[5]), "omega": list(cols[6]),
+                "ped_pos": [np.reshape(r, (n, 2)).tolist() for r in cols[7]],
+                "ped_vel": [np.reshape(r, (n, 2)).tolist() for r in cols[8]],
+                "start": self.scenario.robot_start[:2].tolist(), "goal": self.scenario.robot_goal.tolist(),
+                "walls": self.scenario.walls.tolist()}
+
+
+# ---------------------------------------------------------------- the zenoh node
+
+def emulator_config(config: LinkConfig | None = None, listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",),
+                    mode: str = "router", zenoh_config_file: str | None = None) -> LinkConfig:
+    """robot.toml with the emulator's side of the session: ``mode`` listening on ``listen``
+    (a zenoh JSON5 file instead, if given), connecting nowhere, multicast scouting off."""
+    cfg = config if config is not None else load_config()
+    if zenoh_config_file:
+        return cfg.with_zenoh_file(zenoh_config_file)
+    return cfg.with_zenoh(mode=mode, listen=tuple(listen), connect=(), multicast_scouting=False, config_file="")
+
+
+class Emulator:
+    """``EmulatorCore`` on a zenoh session, ticking in real time on its own thread.
+
+    ``config`` is robot.toml as the link uses it (topics, namespace, key format, camera
+    and lidar extrinsics); the session comes from ``emulator_config``. ``close()`` (or
+    the context manager) stops the thread and closes the session.
+    """
+
+    def __init__(self, config: LinkConfig | None = None, *, scenario: str = "facing", seed: int = 0,
+                 listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",), mode: str = "router",
+                 zenoh_config_file: str | None = None, params: EmulatorParams = EmulatorParams(),
+                 start_on: str = "motion", autostart: bool = True) -> None:
+        from robot_link.zenoh_link import open_session  # one place builds zenoh configs
+
+        base_cfg = config if config is not None else load_config()
+        self._clock = time.monotonic
+        self.core = EmulatorCore(base_cfg, scenario, seed, params, start_on,
+                                 epoch_offset=time.time() - time.monotonic())
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._timing: collections.deque = collections.deque(maxlen=3000)  # (tick start, thread CPU time)
+        self.session = open_session(emulator_config(base_cfg, tuple(listen), mode, zenoh_config_file))
+        try:
+            fast = {"express": True, "priority": zenoh.Priority.REAL_TIME}
+            self._pubs = {key: self.session.declare_publisher(key, **(fast if name in ("odom", "scout_status") else {}))
+                          for name, key in self.core.keys.items()}
+            self._sub = self.session.declare_subscriber(self.core.cmd_key, self._on_cmd)
+            self._queryables = [self.session.declare_queryable(f"{CONTROL_PREFIX}/{name}", self._control(fn))
+                                for name, fn in (("reset", self._q_reset), ("start", self._q_start),
+                                                 ("estop", self._q_estop), ("state", self._q_state),
+                                                 ("truth", self._q_truth))]
+        except Exception:
+            self.session.close()
+            raise
+        self._thread = threading.Thread(target=self._run, name="pedsafe-emulator", daemon=True)
+        if autostart:
+            self._thread.start()
+
+    # ------------------------------------------------------------------ zenoh callbacks
+    def _on_cmd(self, sample) -> None:
+        payload, now = sample.payload.to_bytes(), self._clock()
+        with self._lock:
+            self.core.command(payload, now)
+
+    def _control(self, fn):
+        def handler(query) -> None:
+            try:
+                raw = query.payload.to_bytes() if query.payload is not None else b""
+                args = json.loads(raw) if raw.strip() else {}
+                if not isinstance(args, dict):
+                    raise ValueError("payload: expected a JSON object")
+                with self._lock:
+                    out = fn(**args)
+                query.reply(query.key_expr, json.dumps(out))
+            except Exception as exc:  # a bad request must not kill the robot
+                query.reply_err(json.dumps({"error": f"{type(exc).__name__}: {exc}"}))
+        return handler
+
+    def _q_reset(self, scenario: str | None = None, seed: int | None = None) -> dict:
+        return self.core.reset(scenario, seed)
+
+    def _q_start(self) -> dict:
+        self.core.start_pedestrians()
+        return {"ok": True}
+
+    def _q_estop(self, on: bool = True) -> dict:
+        if not isinstance(on, bool):
+            raise ValueError(f"on: expected true/false, got {on!r}")
+        self.core.set_estop(on)
+        return {"estop": self.core.estop}
+
+    def _q_state(self) -> dict:
+        return {**self.core.summary(), "cmd_latency": self.core.latencies()[-1000:], "loop": self.loop_stats()}
+
+    def loop_stats(self) -> dict:
+        """The tick loop over its last 3000 ticks: period p50/p99/max and the CPU time per
+        tick p50/p99 [ms] (the thread's, so time spent descheduled does not count)."""
+        a = np.array(self._timing, dtype=float).reshape(-1, 2)
+        if len(a) < 3:
+            return {}
+        period, cpu = np.diff(a[:, 0]) * 1e3, np.diff(a[:, 1]) * 1e3
+        return {"period_p50_ms": float(np.percentile(period, 50)), "period_p99_ms": float(np.percentile(period, 99)),
+                "period_max_ms": float(period.max()), "cpu_p50_ms": float(np.percentile(cpu, 50)),
+                "cpu_p99_ms": float(np.percentile(cpu, 99)), "ticks": len(a)}
+
+    def _q_truth(self) -> dict:
+        return self.core.truth()
+
+    # ------------------------------------------------------------------ the loop
+    def _run(self) -> None:
+        period = self.core.params.dt
+        deadline = self._clock()
+        while not self._stop.is_set():
+            now = self._clock()
+            self._timing.append((now, time.thread_time()))
+            try:
+                with self._lock:
+                    out = self.core.tick(now)
+                for key, payload in out:
+                    self._pubs[key].put(payload)
+                    if key == self.core.keys["odom"]:
+                        with self._lock:
+                            self.core.odom_published(self._clock())
+            except zenoh.ZError:
+                if self.session.is_closed():
+                    return
+                log.exception("emulator publish failed")
+            deadline += period
+            delay = deadline - self._clock()
+            if delay > 0:
+                self._stop.wait(delay)
+            elif delay < -0.1:
+                deadline = self._clock()  # overloaded: run slower rather than burst
+
+    def step(self, now: float | None = None) -> None:
+        """One tick now (manual stepping with ``autostart=False``)."""
+        now = self._clock() if now is None else now
+        with self._lock:
+            out = self.core.tick(now)
+        for key, payload in out:
+            self._pubs[key].put(payload)
+
+    def close(self) -> None:
+        """Stop ticking and close the session (idempotent)."""
+        self._stop.set()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout=2.0)
+        if not self.session.is_closed():
+            self.session.close()
+
+    def __enter__(self) -> "Emulator":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def control(session: zenoh.Session, name: str, timeout: float = 5.0, **args) -> dict:
+    """Query the emulator's control key ``name`` (reset, start, estop, state, truth) with
+    keyword ``args`` as its JSON payload; the JSON reply, RuntimeError on its error."""
+    payload = json.dumps(args) if args else None
+    for reply in session.get(f"{CONTROL_PREFIX}/{name}", payload=payload, timeout=timeout):
+        if reply.ok is not None:
+            return json.loads(reply.ok.payload.to_bytes())
+        raise RuntimeError(f"emulator {name}: {reply.err.payload.to_string()}")
+    raise TimeoutError(f"emulator {name}: no reply within {timeout} s (is `pedsafe emulate` running?)")
