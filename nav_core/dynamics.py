@@ -13,12 +13,9 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from nav_core.params import Params
-
-
-def _clip(x: float, lo: float, hi: float) -> float:
-    return lo if x < lo else hi if x > hi else x
-
 
 def accelerations(v: float, omega: float, f_m: float, f_n: float,
                   params: Params) -> tuple[float, float]:
@@ -35,15 +32,18 @@ def step_velocity(v: float, omega: float, f_m: float, f_n: float,
 
     ``v`` [m/s], ``omega`` [rad/s] the current velocity; ``f_m``, ``f_n`` [N] the
     force along and normal to the heading; ``dt`` [s]. Returns the saturated
-    ``(v, omega)`` command.
+    ``(v, omega)`` command. Floats give floats; equal-shaped arrays (a batch of
+    robots) give arrays.
     """
     if not dt > 0:
         raise ValueError(f"dt: must be > 0, got {dt!r}")
     v_dot, omega_dot = accelerations(v, omega, f_m, f_n, params)
-    v_dot = _clip(v_dot, -params.accel_limit, params.accel_limit)
-    omega_dot = _clip(omega_dot, -params.alpha_limit, params.alpha_limit)
-    v_new = _clip(v + v_dot * dt, params.v_min, params.v_limit)
-    omega_new = _clip(omega + omega_dot * dt, -params.omega_limit, params.omega_limit)
+    v_dot = np.clip(v_dot, -params.accel_limit, params.accel_limit)
+    omega_dot = np.clip(omega_dot, -params.alpha_limit, params.alpha_limit)
+    v_new = np.clip(v + v_dot * dt, params.v_min, params.v_limit)
+    omega_new = np.clip(omega + omega_dot * dt, -params.omega_limit, params.omega_limit)
+    if np.ndim(v_new) == 0:
+        return float(v_new), float(omega_new)
     return v_new, omega_new
 
 

@@ -80,7 +80,7 @@ def boundary_forces(position: np.ndarray, walls: np.ndarray, params: Params) -> 
     """Boundary force α_b exp(−|d_k|/β_b) e_k from each wall segment, eq. (9) [N].
 
     ``position`` (2,) or (G, 2) robot centre [m]; ``walls`` (K, 2, 2) segments
-    [[x0, y0], [x1, y1]] [m]. ``d_k`` runs from the nearest point of segment k to the
+    [[x0, y0], [x1, y1]] [m], or (G, K, 2, 2) walls per position. ``d_k`` runs from the nearest point of segment k to the
     robot centre (the perpendicular foot when it lies on the segment, else the
     nearer end). Returns (K, 2) or (G, K, 2).
     """
@@ -92,11 +92,11 @@ def boundary_forces(position: np.ndarray, walls: np.ndarray, params: Params) -> 
 def wall_vectors(position: np.ndarray, walls: np.ndarray) -> np.ndarray:
     """Vectors d_k from the nearest point of each segment to ``position``.
 
-    ``position`` (..., 2), ``walls`` (K, 2, 2) → (..., K, 2) [m].
+    ``position`` (..., 2), ``walls`` (K, 2, 2) or (..., K, 2, 2) → (..., K, 2) [m].
     """
     p = np.asarray(position, dtype=float)[..., None, :]
-    walls = np.asarray(walls, dtype=float).reshape(-1, 2, 2)
-    a, b = walls[:, 0], walls[:, 1]
+    walls = np.asarray(walls, dtype=float)
+    a, b = walls[..., 0, :], walls[..., 1, :]
     ab = b - a
     len2 = _dot(ab, ab)
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -1,7 +1,9 @@
 """One navigator tick: forces (eq. 1, 6–13), the speed law (eq. 7–8) and the command.
 
-``navigate`` is the whole control law of the paper for one instant; callers own
-all state (the robot's pose and velocity come in, the saturated command goes out).
+``navigate`` is the whole control law of the paper for one robot at one instant;
+``navigate_batch`` is the same law for B independent robots at once (a simulated
+campaign steps many trials in lockstep). Callers own all state: pose and velocity
+come in, the saturated command goes out.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ class NavOutput:
     ``v_des`` (2,) eq. (7) [m/s]; ``pttc`` (N,) eq. (5) [s] (+inf if receding);
     ``f_m``, ``f_n`` F along/normal to the heading [N]; ``v_cmd`` [m/s] and
     ``omega_cmd`` [rad/s] the saturated command from eq. (4).
+    From ``navigate_batch`` every field has a leading batch axis (B, ...).
     """
 
     force: np.ndarray
@@ -59,26 +62,44 @@ def navigate(state: RobotState, ped_pos, ped_vel, walls, goal, params: Params,
     goal = np.asarray(goal, dtype=float)
     if goal.shape != (2,):
         raise ValueError(f"goal: expected shape (2,), got {goal.shape}")
+    one = lambda value: np.array([value], dtype=float)
+    out = navigate_batch(one(state.x), one(state.y), one(state.theta), one(state.v),
+                         one(state.omega), ped_pos[None], ped_vel[None], walls, goal[None],
+                         params, variant, dt)
+    return NavOutput(force=out.force[0], f_des=out.f_des[0], f_soc=out.f_soc[0],
+                     f_bnd=out.f_bnd[0], s=float(out.s[0]), v_des=out.v_des[0],
+                     pttc=out.pttc[0], f_m=float(out.f_m[0]), f_n=float(out.f_n[0]),
+                     v_cmd=float(out.v_cmd[0]), omega_cmd=float(out.omega_cmd[0]))
 
-    position = state.position
-    heading = state.heading
-    normal = np.array([-heading[1], heading[0]])
-    d = position - ped_pos
-    v_rel = ped_vel - state.velocity
 
-    f_soc = social_forces(variant, d, v_rel, params)
-    f_bnd = boundary_forces(position, walls, params)
-    s = float(np.sqrt((f_soc ** 2).sum(axis=1)).sum() + np.sqrt((f_bnd ** 2).sum(axis=1)).sum())
+def navigate_batch(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, params: Params,
+                   variant: Variant, dt: float = 0.02) -> NavOutput:
+    """``navigate`` for B robots sharing ``params`` and ``variant``; no input checks.
+
+    ``x, y, theta, v, omega`` (B,); ``ped_pos``/``ped_vel`` (B, N, 2) each robot's
+    pedestrians; ``walls`` (K, 2, 2) shared or (B, K, 2, 2); ``goal`` (B, 2).
+    """
+    cos, sin = np.cos(theta), np.sin(theta)
+    heading = np.stack([cos, sin], axis=-1)  # e_θ (B, 2)
+    position = np.stack([x, y], axis=-1)
+    d = position[:, None, :] - ped_pos
+    v_rel = ped_vel - (v[:, None] * heading)[:, None, :]
+
+    f_soc = social_forces(variant, d, v_rel, params)  # (B, N, 2)
+    f_bnd = boundary_forces(position, walls, params)  # (B, K, 2)
+    s = np.sqrt((f_soc * f_soc).sum(axis=-1)).sum(axis=-1) \
+        + np.sqrt((f_bnd * f_bnd).sum(axis=-1)).sum(axis=-1)
 
     to_goal = goal - position
-    dist = float(np.hypot(*to_goal))
-    e_des = to_goal / dist if dist > 1e-9 else np.zeros(2)
-    v_des = params.v_max * np.exp(-s / params.sigma) * e_des
-    f_des = params.mass * (v_des - state.v * heading) / params.tau_d
+    dist = np.sqrt((to_goal * to_goal).sum(axis=-1))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        e_des = np.where(dist[:, None] > 1e-9, to_goal / dist[:, None], 0.0)
+    v_des = (params.v_max * np.exp(-s / params.sigma))[:, None] * e_des
+    f_des = params.mass * (v_des - v[:, None] * heading) / params.tau_d
 
-    force = f_des + f_soc.sum(axis=0) + f_bnd.sum(axis=0)
-    f_m = float(force @ heading)
-    f_n = float(force @ normal)
-    v_cmd, omega_cmd = step_velocity(state.v, state.omega, f_m, f_n, params, dt)
+    force = f_des + f_soc.sum(axis=1) + f_bnd.sum(axis=1)
+    f_m = force[:, 0] * cos + force[:, 1] * sin
+    f_n = force[:, 1] * cos - force[:, 0] * sin  # F · n_θ, n_θ = (−sin θ, cos θ)
+    v_cmd, omega_cmd = step_velocity(v, omega, f_m, f_n, params, dt)
     return NavOutput(force=force, f_des=f_des, f_soc=f_soc, f_bnd=f_bnd, s=s, v_des=v_des,
                      pttc=pttc(d, v_rel), f_m=f_m, f_n=f_n, v_cmd=v_cmd, omega_cmd=omega_cmd)
