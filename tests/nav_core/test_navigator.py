@@ -65,3 +65,24 @@ def test_bad_shapes_name_the_argument(kwargs, field):
     with pytest.raises(ValueError, match=field):
         navigate(RobotState(), args["ped_pos"], args["ped_vel"], args["walls"], args["goal"],
                  Params(), Variant.SFM)
+
+
+@pytest.mark.parametrize("variant", list(Variant))
+def test_batch_equals_one_robot_at_a_time(variant):
+    from nav_core.navigator import navigate_batch
+
+    rng = np.random.default_rng(7)
+    b, n = 6, 3
+    x, y = rng.uniform(0, 10, b), rng.uniform(-1, 1, b)
+    theta, v, omega = rng.uniform(-0.5, 0.5, b), rng.uniform(0, 2, b), rng.uniform(-1, 1, b)
+    ped_pos = np.stack([rng.uniform(5, 20, (b, n)), rng.uniform(-1.5, 1.5, (b, n))], axis=-1)
+    ped_vel = np.stack([rng.uniform(-1.5, 0, (b, n)), rng.uniform(-0.2, 0.2, (b, n))], axis=-1)
+    goal = np.tile([30.0, 0.0], (b, 1))
+    p = params_for(variant)
+    batch = navigate_batch(x, y, theta, v, omega, ped_pos, ped_vel, WALLS, goal, p, variant)
+    for i in range(b):
+        one = navigate(RobotState(x[i], y[i], theta[i], v[i], omega[i]), ped_pos[i], ped_vel[i],
+                       WALLS, goal[i], p, variant)
+        for field in ("force", "f_soc", "f_bnd", "v_des", "pttc", "s", "f_m", "v_cmd", "omega_cmd"):
+            np.testing.assert_allclose(getattr(batch, field)[i], getattr(one, field),
+                                       rtol=1e-12, atol=1e-12, err_msg=field)
