@@ -8,6 +8,7 @@ breakdown and the command — built from a ``TickRecord`` (live) or taken from a
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -153,17 +154,29 @@ class ReplaySeries:
         if not self.frames:
             raise ValueError("frames: a replay needs at least one frame")
 
-    @property
+    @functools.cached_property
     def times(self) -> np.ndarray:
         return np.array([f.t for f in self.frames])
+
+    @functools.cached_property
+    def xy(self) -> np.ndarray:
+        """(T, 2) robot positions [m]."""
+        return np.array([[f.x, f.y] for f in self.frames])
+
+    def path_until(self, t: float) -> np.ndarray:
+        """(M, 2) robot path from the start to trial time ``t`` [s]."""
+        i = int(np.searchsorted(self.times, t + 1e-6, side="right"))
+        return self.xy[:max(i, 1)]
 
     @property
     def duration(self) -> float:
         return self.frames[-1].t - self.frames[0].t
 
     def at(self, t: float) -> Frame:
-        """The last frame at or before trial time ``t`` [s] (the first if earlier)."""
-        i = int(np.searchsorted(self.times, t, side="right")) - 1
+        """The last frame at or before trial time ``t`` [s] (the first if earlier).
+
+        Times within 1 µs count as equal: sums of 0.02 s steps are not exact."""
+        i = int(np.searchsorted(self.times, t + 1e-6, side="right")) - 1
         return self.frames[max(i, 0)]
 
 
@@ -188,6 +201,8 @@ PATH_MAX = 2000
 WALL_HEIGHT = 0.8  # [m] drawn height of a wall segment
 GRID_HALF_EXTENT = 7.0  # [m] field grid around the robot
 GRID_RECENTRE = 1.5  # [m] robot travel before the grid window moves
+FOLLOW_SLACK = 2.0  # [m] robot travel before the cameras follow
+FOLLOW_PAUSE = 1.0  # [s] between camera moves of one client (and after it connects)
 
 
 def yaw_wxyz(theta: float) -> tuple[float, float, float, float]:
@@ -220,7 +235,6 @@ class SceneDrawer:
         self._grid: np.ndarray | None = None
         self._field_handle = None
         self._path: list[tuple[float, float]] = []
-        self._path_drawn = 0
         self._grid_centre = np.zeros(2)
         self._last: Frame | None = None
         self._client_ref: dict[int, tuple[np.ndarray, float]] = {}
@@ -232,7 +246,7 @@ class SceneDrawer:
         # Set before any client connects: a client whose camera is moved while it
         # connects (or without a z-up initial camera) renders washed out.
         cam = server.initial_camera
-        cam.position, cam.look_at, cam.up = (2.0, -6.0, 7.0), (4.5, 0.0, 0.0), (0.0, 0.0, 1.0)
+        cam.position, cam.look_at, cam.up = (1.0, -6.5, 6.5), (2.5, 0.0, 0.0), (0.0, 0.0, 1.0)
         s.add_grid("/ground", width=40.0, height=40.0, plane="xy", cell_size=0.5,
                    section_size=1.0, position=(0.0, 0.0, -0.001))
         self.groups = {name: s.add_frame(f"/{name}", show_axes=False) for name in LAYERS}
@@ -266,11 +280,12 @@ class SceneDrawer:
 
     def clear_path(self) -> None:
         self._path.clear()
-        self._path_drawn = 0
         self.path.visible = False
 
     def draw(self, frame: Frame, variant: Variant | None, params: Params | None, *,
-             field: bool = True) -> None:
+             field: bool = True, path_xy: np.ndarray | None = None) -> None:
+        """Redraw everything from ``frame``; the field only if ``field``. ``path_xy``
+        (M, 2) replaces the robot path (replay); else live trial frames extend it."""
         with self.server.atomic():
             self._draw_walls(frame.walls)
             self._update_grid(frame)
@@ -283,7 +298,10 @@ class SceneDrawer:
                 self.goal.visible = True
             self._draw_peds(frame, prediction_horizon(params))
             self._draw_forces(frame)
-            self._draw_path(frame)
+            if path_xy is not None:
+                self._set_path(path_xy)
+            else:
+                self._draw_path(frame)
             if field:
                 self._draw_field(frame, variant, params)
 
@@ -336,18 +354,21 @@ class SceneDrawer:
             if cid not in clients:
                 del self._client_ref[cid]
         for cid, client in clients.items():
-            ref = self._client_ref.setdefault(cid, (np.zeros(2), now))
-            if not self.follow or now - ref[1] < 1.0:
-                continue
-            delta = here - ref[0]
-            if np.hypot(*delta) < 0.05:
+            ref, since = self._client_ref.setdefault(cid, (np.zeros(2), now))
+            delta = here - ref
+            # Shift in steps, not every frame: the server's copy of a client's camera
+            # lags the client, and many small relative moves on a lagging copy drift.
+            if not self.follow or now - since < FOLLOW_PAUSE or np.hypot(*delta) < FOLLOW_SLACK:
                 continue
             try:
-                # Assigning the position moves look_at along (orientation kept).
-                client.camera.position = client.camera.position + np.array([*delta, 0.0])
+                cam = client.camera
+                position, look_at = np.array(cam.position), np.array(cam.look_at)
+                shift = np.array([delta[0], delta[1], 0.0])
+                cam.position = position + shift  # moves look_at along
+                cam.look_at = look_at + shift
             except (AssertionError, AttributeError, ValueError):
                 continue  # no camera state from this client yet
-            self._client_ref[cid] = (here, ref[1])
+            self._client_ref[cid] = (here, now)
 
     def _draw_peds(self, frame: Frame, t_h: float) -> None:
         n = len(frame.ped_pos)
@@ -404,10 +425,16 @@ class SceneDrawer:
         self._path.append(p)
         if len(self._path) > PATH_MAX:
             self._path = self._path[::2]
-        if len(self._path) >= 2:
-            xy = np.array(self._path)
-            self.path.points = np.stack([_z(xy[:-1], 0.03), _z(xy[1:], 0.03)], axis=1)
-            self.path.visible = True
+        self._set_path(np.array(self._path))
+
+    def _set_path(self, xy: np.ndarray) -> None:
+        if len(xy) > PATH_MAX:
+            xy = xy[:: int(np.ceil(len(xy) / PATH_MAX))]
+        if len(xy) < 2:
+            self.path.visible = False
+            return
+        self.path.points = np.stack([_z(xy[:-1], 0.03), _z(xy[1:], 0.03)], axis=1)
+        self.path.visible = True
 
     def _draw_field(self, frame: Frame, variant: Variant | None, params: Params | None) -> None:
         from nav_core.field import display_vectors, force_field
