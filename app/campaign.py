@@ -13,13 +13,13 @@ import math
 import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from typing import Callable, Iterable, Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
 from nav_core import Params, Variant, params_for
 from nav_core.pedestrian import draw_traits
-from nav_core.sim import run_trial
+from nav_core.sim import TrialSpec, run_trials
 
 from app.protocol import schedule_for
 
@@ -59,35 +59,59 @@ def participant_traits(seed: int, participant: int):
     return draw_traits(np.random.default_rng([seed, participant, 0xBEEF]))
 
 
-def simulate_one(job: tuple[SimTrialPlan, str, Params, int]) -> dict:
-    """Run one planned trial; a flat, CSV-ready row."""
-    plan, scenario, base, campaign_seed = job
-    variant = Variant(plan.variant)
-    traits = participant_traits(campaign_seed, plan.participant)
-    result = run_trial(scenario, variant, params_for(variant, base), traits=traits, seed=plan.seed)
-    row = {"participant": f"S{plan.participant + 1:02d}", "order": plan.order,
-           "round": plan.round, "variant": variant.value, "seed": plan.seed,
-           "scenario": scenario, "collided": bool(result.collided),
-           "reached_goal": bool(result.reached_goal)}
-    metrics = result.metrics.as_dict()
-    for key in METRICS + EXTRA:
-        row[key] = float(metrics[key])
-    return row
+def simulate_batch(job: tuple[list[SimTrialPlan], str, Params, int]) -> list[dict]:
+    """Run planned trials of ONE variant in lockstep; flat, CSV-ready rows."""
+    plans, scenario, base, campaign_seed = job
+    variant = Variant(plans[0].variant)
+    specs = [TrialSpec(scenario, participant_traits(campaign_seed, p.participant), p.seed)
+             for p in plans]
+    rows = []
+    for plan, result in zip(plans, run_trials(specs, variant, params_for(variant, base))):
+        row = {"participant": f"S{plan.participant + 1:02d}", "order": plan.order,
+               "round": plan.round, "variant": variant.value, "seed": plan.seed,
+               "scenario": scenario, "collided": bool(result.collided),
+               "reached_goal": bool(result.reached_goal)}
+        metrics = result.metrics.as_dict()
+        for key in METRICS + EXTRA:
+            row[key] = float(metrics[key])
+        rows.append(row)
+    return rows
 
 
 def run_campaign(plan: Sequence[SimTrialPlan], scenario: str = "facing",
                  params: Params | None = None, campaign_seed: int = 0,
-                 workers: int | None = None,
-                 progress: Callable[[Iterable], Iterable] | None = None) -> list[dict]:
-    """Simulate ``plan``; rows in plan order. ``workers`` defaults to all cores."""
-    jobs = [(p, scenario, params or Params(), campaign_seed) for p in plan]
-    workers = workers or os.cpu_count() or 1
-    wrap = progress or (lambda it: it)
+                 workers: int | None = None, progress: Callable[[int], object] | None = None,
+                 batch: int = 25) -> list[dict]:
+    """Simulate ``plan``; rows in plan order. ``workers`` defaults to all cores.
+
+    Trials of one variant run ``batch`` at a time in lockstep (one navigator call per
+    tick for the whole batch, nav_core.sim.run_trials); batches spread over the
+    process pool. ``progress(n)`` is called as each batch of n trials completes.
+    """
+    by_variant: dict[str, list[int]] = {}
+    for index, p in enumerate(plan):
+        by_variant.setdefault(p.variant, []).append(index)
+    chunks = [indices[i:i + batch] for indices in by_variant.values()
+              for i in range(0, len(indices), batch)]
+    jobs = [([plan[i] for i in chunk], scenario, params or Params(), campaign_seed)
+            for chunk in chunks]
+    workers = min(workers or os.cpu_count() or 1, len(jobs))
+    rows: list[dict] = [{}] * len(plan)
+
+    def collect(chunk: list[int], chunk_rows: list[dict]) -> None:
+        for i, row in zip(chunk, chunk_rows):
+            rows[i] = row
+        if progress is not None:
+            progress(len(chunk))
+
     if workers == 1:
-        return [row for row in wrap(map(simulate_one, jobs))]
-    chunk = max(1, len(jobs) // (workers * 8))
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        return list(wrap(pool.map(simulate_one, jobs, chunksize=chunk)))
+        for chunk, job in zip(chunks, jobs):
+            collect(chunk, simulate_batch(job))
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for chunk, chunk_rows in zip(chunks, pool.map(simulate_batch, jobs)):
+                collect(chunk, chunk_rows)
+    return rows
 
 
 def ordered_variants(rows: Sequence[dict]) -> list[str]:

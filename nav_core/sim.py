@@ -23,13 +23,14 @@ its jitter — so a trial is a pure function of its arguments.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from nav_core.dynamics import step_pose
-from nav_core.navigator import navigate
+from nav_core.navigator import navigate_batch
 from nav_core.params import Params, Variant, params_for
 from nav_core.pedestrian import (DEFAULT_MODEL, PedModel, TraitArrays, draw_traits, stack_traits,
                                  step_arrays)
@@ -188,6 +189,16 @@ class TrialResult:
         return len(self.t)
 
 
+@dataclass(frozen=True)
+class TrialSpec:
+    """One trial of a lockstep batch: its ``scenario`` (a Scenario, or a name built from
+    ``seed``), its pedestrians' ``traits`` (None: drawn from ``seed``) and ``seed``."""
+
+    scenario: Scenario | str
+    traits: object = None
+    seed: int = 0
+
+
 def run_trial(scenario: Scenario | str, variant: Variant | str, params: Params | None = None,
               traits=None, seed: int = 0, dt: float = 0.02,
               model: PedModel = DEFAULT_MODEL, metrics: bool = True) -> TrialResult:
@@ -195,91 +206,152 @@ def run_trial(scenario: Scenario | str, variant: Variant | str, params: Params |
     navigator ``variant``.  ``params`` default to Table I (``params_for`` zeroes T_h for the
     plain variants); ``traits`` as in ``scenario_traits`` (None: drawn from ``seed``);
     ``dt`` [s] the control period.  ``metrics=False`` skips nav_core.metrics."""
+    (result,) = run_trials([TrialSpec(scenario, traits, seed)], variant, params, dt, model,
+                           metrics)
+    return result
+
+
+def run_trials(specs, variant: Variant | str, params: Params | None = None, dt: float = 0.02,
+               model: PedModel = DEFAULT_MODEL, metrics: bool = True) -> list[TrialResult]:
+    """Simulate several trials of one navigator in lockstep; each result equals what
+    ``run_trial`` gives for its spec alone.
+
+    ``specs``: TrialSpec (or (scenario, traits, seed) tuples) whose scenarios have the
+    same number of pedestrians and walls. The navigator runs once per tick for the
+    whole batch (``navigate_batch``); a finished trial stops stepping its pedestrians
+    and consuming its noise stream, so batching changes no trial's random draws.
+    """
     variant = Variant(variant)
     if params is not None and not isinstance(params, Params):
         raise ValueError(f"params: expected a Params, got {type(params).__name__}")
     params = params_for(variant, params)
     if not (isinstance(dt, (int, float)) and 0 < dt <= 0.5):
         raise ValueError(f"dt: must lie in (0, 0.5] s, got {dt!r}")
-    trait_rng, noise_rng, scen_rng = trial_streams(seed)
-    if isinstance(scenario, str):
-        scenario = make_scenario(scenario, scen_rng)
-    world = make_world(scenario, traits, trait_rng, model)
-    walls, goal, ped_goal, tr = world.walls, world.goal, world.ped_goal, world.traits
-    start_time = world.ped_start_time
-    n = scenario.n_peds
-    n_max = int(math.ceil(scenario.duration / dt)) + 1
+    specs = [s if isinstance(s, TrialSpec) else TrialSpec(*s) for s in specs]
+    if not specs:
+        raise ValueError("specs: at least one trial is required")
+    trials = [_TrialState(spec, dt, model) for spec in specs]
+    shapes = {(t.n, len(t.walls)) for t in trials}
+    if len(shapes) > 1:
+        raise ValueError(f"specs: scenarios differ in pedestrian/wall counts {sorted(shapes)}")
+    walls = np.stack([t.walls for t in trials])
+    goal = np.stack([t.goal for t in trials])
+    live = list(range(len(trials)))
+    k = 0
+    while live:
+        state = np.array([trials[i].robot for i in live])  # (B, 5): x, y, θ, v, ω
+        out = navigate_batch(*state.T, np.stack([trials[i].pos for i in live]),
+                             np.stack([trials[i].vel for i in live]), walls[live], goal[live],
+                             params, variant, dt)
+        still = []
+        for b, i in enumerate(live):
+            if trials[i].record_and_step(k, b, out, dt, model):
+                still.append(i)
+        live = still
+        k += 1
+    results = [t.result(params, variant, dt, model) for t in trials]
+    if metrics:
+        results = [_with_metrics(r, t) for r, t in zip(results, trials)]
+    return results
 
-    rec = np.empty((n_max, 8))  # x, y, theta, v, omega, v_cmd, omega_cmd, s
-    vec = np.empty((n_max, 3, 2))  # f_des, force, v_des
-    f_bnd_wall = np.empty((n_max, len(walls), 2))
-    ped_pos = np.empty((n_max, n, 2))
-    ped_vel = np.empty((n_max, n, 2))
-    f_soc_ped = np.empty((n_max, n, 2))
-    pttc = np.empty((n_max, n))
 
-    start = scenario.robot_start[:2]
-    axis = goal - start
-    axis_len = float(np.hypot(*axis))
-    axis = axis / axis_len if axis_len > 0 else np.array([1.0, 0.0])
-    reached = False
-    passed = np.zeros(n, bool)
-    scanned = 0
+class _TrialState:
+    """One trial's running state and preallocated records inside ``run_trials``."""
 
-    x, y, theta = (float(c) for c in scenario.robot_start)
-    v = omega = 0.0
-    pos, vel = world.ped_pos, world.ped_vel
-    gx, gy = float(goal[0]), float(goal[1])
-    for k in range(n_max):
-        out = navigate(RobotState(x, y, theta, v, omega), pos, vel, walls, goal, params,
-                       variant, dt)
-        rec[k] = (x, y, theta, v, omega, out.v_cmd, out.omega_cmd, out.s)
-        vec[k, 0] = out.f_des
-        vec[k, 1] = out.force
-        vec[k, 2] = out.v_des
-        f_bnd_wall[k] = out.f_bnd
-        ped_pos[k] = pos
-        ped_vel[k] = vel
-        f_soc_ped[k] = out.f_soc
-        pttc[k] = out.pttc
-        if math.hypot(x - gx, y - gy) <= scenario.goal_radius:
+    def __init__(self, spec: TrialSpec, dt: float, model: PedModel) -> None:
+        trait_rng, self.noise_rng, scen_rng = trial_streams(spec.seed)
+        scenario = spec.scenario
+        if isinstance(scenario, str):
+            scenario = make_scenario(scenario, scen_rng)
+        world = make_world(scenario, spec.traits, trait_rng, model)
+        self.scenario, self.seed = scenario, int(spec.seed)
+        self.walls, self.goal, self.ped_goal, self.traits = (world.walls, world.goal,
+                                                             world.ped_goal, world.traits)
+        self.start_time = world.ped_start_time
+        self.n = n = scenario.n_peds
+        self.n_max = n_max = int(math.ceil(scenario.duration / dt)) + 1
+        self.rec = np.empty((n_max, 8))  # x, y, theta, v, omega, v_cmd, omega_cmd, s
+        self.vec = np.empty((n_max, 3, 2))  # f_des, force, v_des
+        self.f_bnd_wall = np.empty((n_max, len(self.walls), 2))
+        self.ped_pos = np.empty((n_max, n, 2))
+        self.ped_vel = np.empty((n_max, n, 2))
+        self.f_soc_ped = np.empty((n_max, n, 2))
+        self.pttc = np.empty((n_max, n))
+        self.start = scenario.robot_start[:2]
+        axis = self.goal - self.start
+        self.axis_len = float(np.hypot(*axis))
+        self.axis = axis / self.axis_len if self.axis_len > 0 else np.array([1.0, 0.0])
+        self.reached = False
+        self.passed = np.zeros(n, bool)
+        self.scanned = 0
+        self.robot = [float(c) for c in scenario.robot_start] + [0.0, 0.0]
+        self.pos, self.vel = world.ped_pos, world.ped_vel
+        self.length = 0
+
+    def record_and_step(self, k: int, b: int, out, dt: float, model: PedModel) -> bool:
+        """Record tick ``k`` (row ``b`` of the batch output); advance; False once done."""
+        x, y, theta, v, omega = self.robot
+        v_cmd, omega_cmd = float(out.v_cmd[b]), float(out.omega_cmd[b])
+        self.rec[k] = (x, y, theta, v, omega, v_cmd, omega_cmd, out.s[b])
+        self.vec[k, 0] = out.f_des[b]
+        self.vec[k, 1] = out.force[b]
+        self.vec[k, 2] = out.v_des[b]
+        self.f_bnd_wall[k] = out.f_bnd[b]
+        self.ped_pos[k] = self.pos
+        self.ped_vel[k] = self.vel
+        self.f_soc_ped[k] = out.f_soc[b]
+        self.pttc[k] = out.pttc[b]
+        self.length = k + 1
+        gx, gy = self.goal
+        if math.hypot(x - gx, y - gy) <= self.scenario.goal_radius:
             # Passing is only asked in the goal zone, from the history not yet scanned:
             # level with or behind the robot along the axis at some sample.
-            along = (ped_pos[scanned:k + 1] - rec[scanned:k + 1, None, :2]) @ axis
-            passed |= (along <= 0.0).any(axis=0)
-            scanned = k + 1
-            if bool(np.all(passed | ((pos - start) @ axis >= axis_len))):
-                reached = True
-                break
-        if k == n_max - 1:
-            break
-        waiting = None if start_time is None else k * dt < start_time
-        pos, vel = _walk(pos, vel, ped_goal, tr, (x, y), (v * math.cos(theta), v * math.sin(theta)),
-                         walls, dt, noise_rng, model, waiting)
-        v, omega = out.v_cmd, out.omega_cmd
-        x, y, theta = step_pose(x, y, theta, v, omega, dt)
+            along = (self.ped_pos[self.scanned:k + 1] - self.rec[self.scanned:k + 1, None, :2]) \
+                @ self.axis
+            self.passed |= (along <= 0.0).any(axis=0)
+            self.scanned = k + 1
+            if bool(np.all(self.passed | ((self.pos - self.start) @ self.axis >= self.axis_len))):
+                self.reached = True
+                return False
+        if k == self.n_max - 1:
+            return False
+        waiting = None if self.start_time is None else k * dt < self.start_time
+        self.pos, self.vel = _walk(self.pos, self.vel, self.ped_goal, self.traits, (x, y),
+                                   (v * math.cos(theta), v * math.sin(theta)), self.walls, dt,
+                                   self.noise_rng, model, waiting)
+        x, y, theta = step_pose(x, y, theta, v_cmd, omega_cmd, dt)
+        self.robot = [x, y, theta, v_cmd, omega_cmd]
+        return True
 
-    T = k + 1
-    rec, vec = rec[:T], vec[:T]
-    t = np.arange(T) * dt
-    ped_pos, f_soc_ped = ped_pos[:T].copy(), f_soc_ped[:T].copy()
-    dist = np.hypot(ped_pos[..., 0] - rec[:, :1], ped_pos[..., 1] - rec[:, 1:2])  # (T, N)
-    hit = np.flatnonzero(dist.min(axis=1) < model.radius + model.robot_radius)
-    collide_at = float(t[hit[0]]) if len(hit) else math.nan
-    result = dict(
-        scenario=scenario.name, variant=variant, seed=int(seed), dt=float(dt), params=params,
-        walls=walls, goal=goal, t=t, robot_x=rec[:, 0].copy(), robot_y=rec[:, 1].copy(),
-        robot_theta=rec[:, 2].copy(), robot_v=rec[:, 3].copy(), robot_omega=rec[:, 4].copy(),
-        v_cmd=rec[:, 5].copy(), omega_cmd=rec[:, 6].copy(), s=rec[:, 7].copy(),
-        f_des=vec[:, 0].copy(), f_soc=f_soc_ped.sum(axis=1), f_bnd=f_bnd_wall[:T].sum(axis=1),
-        force=vec[:, 1].copy(), v_des=vec[:, 2].copy(), ped_pos=ped_pos,
-        ped_vel=ped_vel[:T].copy(), f_soc_ped=f_soc_ped, pttc=pttc[:T].copy(),
-        collided=not math.isnan(collide_at), collision_time=collide_at, reached_goal=reached,
-        min_distance=float(dist.min()) if dist.size else math.inf, metrics=None)
-    if metrics and T >= 2:
-        from nav_core.metrics import trial_metrics
-        result["metrics"] = trial_metrics(
-            t, np.column_stack([result["robot_x"], result["robot_y"]]), result["robot_theta"],
-            result["robot_v"], result["ped_pos"], result["ped_vel"], start=start, goal=goal,
-            walls=walls if len(walls) else None)
-    return TrialResult(**result)
+    def result(self, params: Params, variant: Variant, dt: float,
+               model: PedModel) -> TrialResult:
+        T = self.length
+        rec, vec = self.rec[:T], self.vec[:T]
+        t = np.arange(T) * dt
+        ped_pos, f_soc_ped = self.ped_pos[:T].copy(), self.f_soc_ped[:T].copy()
+        dist = np.hypot(ped_pos[..., 0] - rec[:, :1], ped_pos[..., 1] - rec[:, 1:2])  # (T, N)
+        hit = np.flatnonzero(dist.min(axis=1) < model.radius + model.robot_radius)
+        collide_at = float(t[hit[0]]) if len(hit) else math.nan
+        return TrialResult(
+            scenario=self.scenario.name, variant=variant, seed=self.seed, dt=float(dt),
+            params=params, walls=self.walls, goal=self.goal, t=t, robot_x=rec[:, 0].copy(),
+            robot_y=rec[:, 1].copy(), robot_theta=rec[:, 2].copy(), robot_v=rec[:, 3].copy(),
+            robot_omega=rec[:, 4].copy(), v_cmd=rec[:, 5].copy(), omega_cmd=rec[:, 6].copy(),
+            s=rec[:, 7].copy(), f_des=vec[:, 0].copy(), f_soc=f_soc_ped.sum(axis=1),
+            f_bnd=self.f_bnd_wall[:T].sum(axis=1), force=vec[:, 1].copy(),
+            v_des=vec[:, 2].copy(), ped_pos=ped_pos, ped_vel=self.ped_vel[:T].copy(),
+            f_soc_ped=f_soc_ped, pttc=self.pttc[:T].copy(),
+            collided=not math.isnan(collide_at), collision_time=collide_at,
+            reached_goal=self.reached,
+            min_distance=float(dist.min()) if dist.size else math.inf, metrics=None)
+
+
+def _with_metrics(result: TrialResult, trial: _TrialState) -> TrialResult:
+    if len(result) < 2:
+        return result
+    from nav_core.metrics import trial_metrics
+
+    metrics = trial_metrics(result.t, result.robot_xy, result.robot_theta, result.robot_v,
+                            result.ped_pos, result.ped_vel, start=trial.start, goal=trial.goal,
+                            walls=trial.walls if len(trial.walls) else None)
+    return dataclasses.replace(result, metrics=metrics)

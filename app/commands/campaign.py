@@ -41,8 +41,9 @@ def run(args) -> int:
     plan = plan_campaign(args.participants, args.repeats, args.seed)
     args.out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    bar = lambda it: tqdm(it, total=len(plan), desc="trials", unit="trial", file=sys.stderr)
-    rows = run_campaign(plan, args.scenario, params, args.seed, args.workers, progress=bar)
+    with tqdm(total=len(plan), desc="trials", unit="trial", file=sys.stderr) as bar:
+        rows = run_campaign(plan, args.scenario, params, args.seed, args.workers,
+                            progress=bar.update)
     elapsed = time.perf_counter() - started
 
     write_csv(args.out / "trials.csv", rows)

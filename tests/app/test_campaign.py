@@ -20,12 +20,13 @@ def test_plan_is_counterbalanced_and_seeded():
     assert [p.seed for p in plan] != [p.seed for p in plan_campaign(4, 2, seed=1)]
 
 
-def test_rows_do_not_depend_on_worker_count():
-    plan = plan_campaign(participants=1, repeats=1, seed=3)
-    serial = run_campaign(plan, workers=1)
-    parallel = run_campaign(plan, workers=2)
+def test_rows_do_not_depend_on_worker_count_or_batching():
+    plan = plan_campaign(participants=2, repeats=1, seed=3)
+    serial = run_campaign(plan, workers=1, batch=1)
+    parallel = run_campaign(plan, workers=2, batch=25)
     assert serial == parallel
-    assert [r["order"] for r in serial] == [1, 2, 3, 4]
+    assert [(r["participant"], r["order"]) for r in serial] == [
+        (f"S0{p}", k) for p in (1, 2) for k in (1, 2, 3, 4)]
 
 
 def test_summary_median_and_iqr():

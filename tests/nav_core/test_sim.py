@@ -214,3 +214,18 @@ def test_bad_arguments_raise_naming_them():
         make_world("facing")
     with pytest.raises(ValueError, match="dt"):
         world_step(make_world(sc), 0.0, 0.0, -0.02)
+
+
+def test_lockstep_batch_equals_single_trials():
+    from nav_core.sim import TrialSpec, run_trials
+
+    specs = [TrialSpec("facing", None, seed) for seed in (1, 2, 3)]
+    batch = run_trials(specs, "PTSFM")
+    for spec, result in zip(specs, batch):
+        alone = run_trial("facing", "PTSFM", seed=spec.seed)
+        assert len(result) == len(alone)
+        np.testing.assert_array_equal(result.robot_x, alone.robot_x)
+        np.testing.assert_array_equal(result.ped_pos, alone.ped_pos)
+        assert result.metrics.as_dict() == alone.metrics.as_dict()
+    with pytest.raises(ValueError, match="specs"):
+        run_trials([TrialSpec("facing"), TrialSpec("crowd")], "SFM")
