@@ -52,13 +52,21 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
-def simulate(job: tuple[str, str, dict[str, Any], Any, int]) -> dict[str, Any]:
-    """One trial in the simulator, as a series dict in the live format (app/series.py)."""
-    from nav_core.params import Params, Variant
-    from nav_core.sim import run_trial
+BATCH = 25
 
-    scenario, variant, params, traits, seed = job
-    r = run_trial(scenario, Variant(variant), Params.from_mapping(params), traits=traits, seed=seed)
+
+def simulate(jobs: list[tuple[str, str, dict[str, Any], Any, int]]) -> list[dict[str, Any]]:
+    """Trials of one variant and parameter set, run in lockstep in the simulator, as
+    series dicts in the live format (app/series.py)."""
+    from nav_core.params import Params, Variant
+    from nav_core.sim import TrialSpec, run_trials
+
+    scenario, variant, params, _, _ = jobs[0]
+    specs = [TrialSpec(scenario, traits, seed) for _, _, _, traits, seed in jobs]
+    return [_series(r) for r in run_trials(specs, Variant(variant), Params.from_mapping(params))]
+
+
+def _series(r) -> dict[str, Any]:
     pttc = np.asarray(r.pttc, float).reshape(len(r.t), -1)
     pttc_min = np.min(pttc, axis=1, initial=np.inf)
     nan = np.full(len(r.t), np.nan)
@@ -125,13 +133,22 @@ def run(args) -> int:
             for tr in store.trials(p["id"]):
                 jobs.append((tr, (settings["scenario"], tr["variant"], settings["params"][tr["variant"]],
                                   traits, int(tr["seed"]))))
+        # One lockstep batch per variant (and at most BATCH trials), spread over the pool.
+        groups: dict[str, list[int]] = {}
+        for index, (tr, _) in enumerate(jobs):
+            groups.setdefault(tr["variant"], []).append(index)
+        chunks = [ix[i:i + BATCH] for ix in groups.values() for i in range(0, len(ix), BATCH)]
         workers = args.workers or os.cpu_count() or 1
         started = time.perf_counter()
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            results = pool.map(simulate, [j for _, j in jobs], chunksize=4)
-            for (tr, _), series in tqdm(zip(jobs, results), total=len(jobs), desc="simulated trials",
-                                        unit="trial", file=sys.stderr):
-                _record(store, tr, series, leniency[tr["participant_id"]], rng, compute_metrics, save_series)
+        with ProcessPoolExecutor(max_workers=workers) as pool, \
+                tqdm(total=len(jobs), desc="simulated trials", unit="trial", file=sys.stderr) as bar:
+            results = pool.map(simulate, [[jobs[i][1] for i in chunk] for chunk in chunks])
+            for chunk, batch in zip(chunks, results):
+                for i, series in zip(chunk, batch):
+                    tr = jobs[i][0]
+                    _record(store, tr, series, leniency[tr["participant_id"]], rng,
+                            compute_metrics, save_series)
+                bar.update(len(chunk))
         elapsed = time.perf_counter() - started
     finally:
         store.close()
@@ -151,7 +168,7 @@ def _record(store, tr, series, leniency, rng, compute_metrics, save_series) -> N
     series["meta"] = json.dumps({"trial_id": tid, "participant_code": tr["participant_code"],
                                  "variant_code": tr["variant_code"], "variant": tr["variant"],
                                  "params": params, "simulated": True, "ground_truth_pedestrians": True,
-                                 "source": "pedsafe demo: nav_core.sim.run_trial"})
+                                 "source": "pedsafe demo: nav_core.sim.run_trials"})
     now = time.time()
     store.transition(tid, "arm", armed_at=now, params=params, simulated=True)
     store.transition(tid, "start", started_at=now)
