@@ -36,3 +36,23 @@ def test_summary_median_and_iqr():
     assert row["median"] == 2.5
     q1, q3 = np.percentile([1, 2, 3, 4], [25, 75])
     assert row["iqr"] == q3 - q1
+
+
+def test_full_campaign_reproduces_the_papers_direction():
+    """The paper's 200-trial design in simulation (docs/model.md, "Simulated campaign").
+
+    Reproduced: no collisions; PTTC-based navigators slow down more near the
+    pedestrian (lower v_vic for TSFM vs SFM and PTSFM vs PSFM) and TSFM keeps a
+    higher T_p than SFM. Not reproduced: PTSFM's T_p stays below PSFM's, because the
+    horizon average of the TSFM force vanishes once closest approach lies inside the
+    horizon (tests/nav_core/test_prediction.py::test_ptsfm_force_fades_before_closest_approach).
+    """
+    rows = run_campaign(plan_campaign(participants=10, repeats=5, seed=0))
+    assert len(rows) == 200 and not any(r["collided"] for r in rows)
+    assert all(r["reached_goal"] for r in rows)
+    med = {(row["variant"], row["metric"]): row["median"] for row in summarize(rows)}
+    assert med["TSFM", "v_vic"] < med["SFM", "v_vic"]
+    assert med["PTSFM", "v_vic"] < med["PSFM", "v_vic"]
+    assert med["TSFM", "T_p"] > med["SFM", "T_p"]
+    pooled = lambda names, key: np.median([r[key] for r in rows if r["variant"] in names])
+    assert pooled(("TSFM", "PTSFM"), "v_vic") < pooled(("SFM", "PSFM"), "v_vic")

@@ -120,3 +120,17 @@ def test_constant_relative_position_gives_instantaneous_force():
     np.testing.assert_allclose(social_forces(Variant.PSFM, d, v, Params()), inst)
     decay = social_forces(Variant.PSFM, d, v, Params(weighting="decay"))
     np.testing.assert_allclose(decay, inst * (1 - math.exp(-40.0)))
+
+
+def test_ptsfm_force_fades_before_closest_approach():
+    # Pedestrian 1 m to the side, 0.6 m ahead along the relative motion, closing at
+    # 1.5 m/s: closest approach in 0.4 s, after which the TSFM law is 0. The uniform
+    # average over T_h = 2 s is then at most the 0.4 s share of the peak, so PTSFM
+    # pushes less than TSFM while passing (why its T_p trails PSFM's in simulation).
+    d, v = np.array([[0.6, 1.0]]), np.array([[1.5, 0.0]])
+    tsfm = np.linalg.norm(social_forces(Variant.TSFM, d, v, Params()))
+    ptsfm = np.linalg.norm(social_forces(Variant.PTSFM, d, v, Params()))
+    t_ca = 0.6 / 1.5
+    peak = math.exp(-(2 * 1.0 / 1.5 - 2.5) / 0.2)  # PTTC minimum 2h/w at a = h
+    assert ptsfm <= t_ca / 2.0 * peak
+    assert ptsfm < 0.5 * tsfm
