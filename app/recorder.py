@@ -69,6 +69,7 @@ class _Open:
     t_h: float
     frames: list[Frame]
     path_xy: list[tuple[float, float]]
+    params_sent: bool = False
     walls: np.ndarray | None = None
     goal: np.ndarray | None = None
     ticks: int = 0
@@ -193,7 +194,9 @@ class TrialRecorder:
         if info.variant is not None:
             trial_props["variant"] = str(info.variant)
         stream.send_property("trial", rr.AnyValues(**trial_props))
-        params = {k: v for k, v in info.params.items() if isinstance(v, (int, float, str, bool))}
+        # Like the trial's series file: while blinded, the parameters would tell the
+        # variant (T_h is 0 only for SFM/TSFM), so they wait until it is disclosed.
+        params = _plain(info.params) if info.variant is not None else {}
         if params:
             stream.send_property("params", rr.AnyValues(**params))
         lines = [f"# Trial {info.trial_id}", "",
@@ -202,8 +205,9 @@ class TrialRecorder:
         if info.variant is not None:
             lines.append(f"- variant: `{info.variant}`")
         lines.append(f"- simulated: {info.simulated}")
-        lines += ["", "| parameter | value |", "|---|---|"]
-        lines += [f"| {k} | {v} |" for k, v in params.items()]
+        if params:
+            lines += ["", "| parameter | value |", "|---|---|"]
+            lines += [f"| {k} | {v} |" for k, v in params.items()]
         stream.log("trial/info", rr.TextDocument("\n".join(lines), media_type="text/markdown"),
                    static=True)
         half = np.array(ROBOT_SIZE) / 2
@@ -213,7 +217,8 @@ class TrialRecorder:
                                                       vectors=[[0.6, 0, 0]],
                                                       colors=[(250, 200, 0)]), static=True)
         log.info("recording trial %s to %s", info.trial_id, path)
-        return _Open(info=info, stream=stream, path=path, t_h=prediction_horizon(info.params),
+        t_h = prediction_horizon(info.params if info.variant is not None else None)
+        return _Open(info=info, stream=stream, path=path, t_h=t_h, params_sent=bool(params),
                      frames=[], path_xy=[], last_flush=time.monotonic())
 
     def _finalize(self, cur: _Open, state: str, reason: str | None,
@@ -227,6 +232,8 @@ class TrialRecorder:
             variant = end_info.variant if end_info is not None else None
             if variant is not None:
                 outcome["variant"] = str(variant)
+                if not cur.params_sent and end_info.params:
+                    cur.stream.send_property("params", rr.AnyValues(**_plain(end_info.params)))
             cur.stream.send_property("outcome", rr.AnyValues(**outcome))
             text = "\n".join(f"- {k}: {v}" for k, v in outcome.items())
             cur.stream.log("trial/outcome", rr.TextDocument(f"# Outcome\n\n{text}",
@@ -327,6 +334,10 @@ class TrialRecorder:
         values = {name: np.array([f.scalar(name) for f in frames]) for name in SCALARS}
         for name, column in values.items():
             cur.stream.send_columns(f"scalars/{name}", idx, rr.Scalars.columns(scalars=column))
+
+
+def _plain(values: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in values.items() if isinstance(v, (int, float, str, bool))}
 
 
 def _xyz(xy: np.ndarray, z: float = 0.0) -> np.ndarray:

@@ -190,6 +190,50 @@ def series_from_ticks(trial_id: int, ticks: Sequence[TickRecord], *,
                         params=params, info=info)
 
 
+def series_from_arrays(arrays: Mapping[str, Any]) -> ReplaySeries:
+    """A replay from a trial's saved time series (``app.series`` .npz arrays).
+
+    That format keeps the total and desired forces but not each social/boundary
+    force, so the replay draws those two (the field is recomputed from the state);
+    pedestrians padded with NaN are dropped per frame. Walls and goal are the ones
+    at trial start. ``variant``/``params`` come from ``meta`` (absent while blinded).
+    """
+    meta = arrays.get("meta") or {}
+    if isinstance(meta, str):
+        import json
+
+        meta = json.loads(meta)
+    t = np.asarray(arrays["t"], dtype=float)
+    xy = np.asarray(arrays["robot_xy"], dtype=float)
+    theta, v = np.asarray(arrays["robot_theta"], float), np.asarray(arrays["robot_v"], float)
+    omega = np.asarray(arrays.get("robot_omega", np.zeros_like(t)), float)
+    ped_xy = np.asarray(arrays["ped_xy"], float).reshape(len(t), -1, 2)
+    ped_vel = np.asarray(arrays["ped_vel"], float).reshape(len(t), -1, 2)
+    force = np.asarray(arrays["force"], float).reshape(len(t), 2)
+    f_des = np.asarray(arrays["f_des"], float).reshape(len(t), 2)
+    s = np.asarray(arrays.get("s", np.full(len(t), np.nan)), float).reshape(len(t))
+    v_cmd = np.asarray(arrays.get("v_cmd", np.zeros_like(t)), float)
+    w_cmd = np.asarray(arrays.get("omega_cmd", np.zeros_like(t)), float)
+    walls = np.asarray(arrays.get("walls", np.zeros((0, 2, 2))), float).reshape(-1, 2, 2)
+    goal = arrays.get("goal")
+    goal = None if goal is None else np.asarray(goal, float).reshape(2)
+    frames = []
+    for i in range(len(t)):
+        present = np.isfinite(ped_xy[i]).all(axis=1)
+        has_nav = bool(np.isfinite(force[i]).all())
+        frames.append(Frame(
+            t=float(t[i]), x=float(xy[i, 0]), y=float(xy[i, 1]), theta=float(theta[i]),
+            v=float(v[i]), omega=float(omega[i]), ped_pos=ped_xy[i][present],
+            ped_vel=np.nan_to_num(ped_vel[i][present]), ped_ids=np.flatnonzero(present),
+            walls=walls, goal=goal, f_des=f_des[i] if has_nav else None, f_soc=None, f_bnd=None,
+            force=force[i] if has_nav else None, pttc=None, s=float(s[i]),
+            v_cmd=float(v_cmd[i]), omega_cmd=float(w_cmd[i])))
+    variant = meta.get("variant")
+    return ReplaySeries(trial_id=int(meta.get("trial_id", 0)), frames=tuple(frames),
+                        variant=None if variant is None else Variant(variant),
+                        params=params_from_mapping(meta.get("params")), info=meta)
+
+
 # ---- drawing (viser) -------------------------------------------------------------------
 FIELD_LOW = (150, 150, 150)    # grey: weak field
 FIELD_HIGH = (255, 127, 14)    # orange: strong field (log scale, saturating at 10⁴ N)
@@ -402,8 +446,11 @@ class SceneDrawer:
             for h in self.forces.values():
                 h.visible = False
             return
-        rows = {"desired": frame.f_des[None], "social": frame.f_soc,
-                "boundary": frame.f_bnd, "total": frame.force[None]}
+        none = np.zeros((0, 2))
+        rows = {"desired": none if frame.f_des is None else frame.f_des[None],
+                "social": none if frame.f_soc is None else frame.f_soc,
+                "boundary": none if frame.f_bnd is None else frame.f_bnd,
+                "total": frame.force[None]}
         origin = np.array([frame.x, frame.y])
         for kind, f in rows.items():
             h = self.forces[kind]

@@ -176,6 +176,21 @@ def test_blinded_trial_does_not_record_the_variant(tmp_path):
     assert any("P07" in s for s in strings)  # metadata is there ...
     assert not any(name in s for s in strings for name in ("PTSFM", "PSFM", "TSFM", "SFM"))
     assert "variant" not in cols["/__properties/trial"]
+    # The parameters would tell it too (T_h = 0 only for SFM/TSFM): withheld as well, and
+    # the predictions are drawn over the default 2 s rather than the variant's T_h.
+    assert "/__properties/params" not in cols
+    assert read_recording(tmp_path / "4.rrd").variant is None
+
+
+def test_variant_disclosed_at_the_end_is_recorded_then(tmp_path):
+    ticks, params = trial_ticks(14, n=40, n_stopped=0)
+    rec = TrialRecorder(tmp_path, batch_s=0.05).start()
+    rec.on_trial_start(info(14, params, None))
+    feed(rec, ticks)
+    rec.on_trial_end(info(14, params, "PTSFM"), "finished", None)
+    rec.stop()
+    series = read_recording(tmp_path / "14.rrd")
+    assert series.variant == Variant.PTSFM and series.params == params
 
 
 def _flatten(v):
@@ -263,3 +278,33 @@ def test_read_recording_gives_back_the_frames(tmp_path):
 def test_bad_arguments():
     with pytest.raises(ValueError, match="batch_s"):
         TrialRecorder("/tmp/x", batch_s=0)
+
+
+# ---- pedsafe replay --------------------------------------------------------------------
+def test_replay_command_finds_the_recording_and_the_viewer(tmp_path, capsys):
+    from pathlib import Path
+    import sys
+
+    from app.cli import main
+
+    record_one(tmp_path / "rerun", trial_id=15, n=20)
+    assert main(["replay", "15", "--data", str(tmp_path), "--print"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == str(tmp_path / "rerun" / "15.rrd")
+    viewer = Path(sys.executable).parent / "rerun"
+    assert viewer.is_file()  # the viewer rerun-sdk ships
+    assert out[1] == f"{viewer} {tmp_path / 'rerun' / '15.rrd'}"
+    # A path works too.
+    assert main(["replay", str(tmp_path / "rerun" / "15.rrd"), "--print"]) == 0
+
+
+@pytest.mark.parametrize("trial, needle", [("16", "no recording of trial 16"),
+                                           ("abc", "TRIAL: expected a trial id"),
+                                           ("-3", "TRIAL: trial ids are >= 0"),
+                                           ("missing.rrd", "TRIAL: no recording at")])
+def test_replay_command_bad_trial_is_one_line_and_exit_2(tmp_path, capsys, trial, needle):
+    from app.cli import main
+
+    assert main(["replay", trial, "--data", str(tmp_path), "--print"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1

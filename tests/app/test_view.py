@@ -235,3 +235,31 @@ def test_bad_rates():
     with pytest.raises(ValueError, match="rate_hz"):
         ViserView(rate_hz=0)
     assert isinstance(Params(), Params)
+
+
+def test_replay_from_a_saved_series_file(tmp_path, view):
+    """The trial console's .npz series (app.series) as a replay source."""
+    from app.series import build_arrays, load_series, save_series
+    from app.view_scene import series_from_arrays
+
+    world = DemoWorld(Variant.TSFM)
+    world.trial_id = 21
+    ticks = [world.tick(trial_id=21) for _ in range(60)]
+    path = save_series(tmp_path / "21.npz", build_arrays(world.info(), ticks))
+    series = series_from_arrays(load_series(path))
+    assert series.trial_id == 21 and series.variant == Variant.TSFM
+    assert series.params == world.params and len(series.frames) == 60
+    f, t = series.frames[30], ticks[30]
+    assert (f.x, f.y, f.theta) == pytest.approx((t.obs.robot.x, t.obs.robot.y, t.obs.robot.theta))
+    np.testing.assert_allclose(f.force, t.nav.force)
+    np.testing.assert_allclose(f.ped_pos, t.obs.ped_pos)
+    view.set_replay_loader(lambda tid: series_from_arrays(load_series(tmp_path / f"{tid}.npz")))
+    assert view.load_replay(21)
+    view.gui["scrub"].value = 0.6
+    wait_for(lambda: view.drawer._last is not None and view.drawer._last.t == pytest.approx(0.6),
+             what="series frame drawn")
+    assert view.drawer.forces["total"].visible and not view.drawer.forces["social"].visible
+    # Blinded: the series has no variant, so the replay draws no field.
+    blinded = series_from_arrays(load_series(save_series(
+        tmp_path / "22.npz", build_arrays(world.info(blinded=True), ticks))))
+    assert blinded.variant is None and blinded.params is None
