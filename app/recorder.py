@@ -251,7 +251,7 @@ class TrialRecorder:
         frames, cur.frames = cur.frames, []
         if not frames:
             return
-        send = cur.stream.send_columns
+        send = _yielding(cur.stream.send_columns)
         t = np.array([f.t for f in frames])
         idx = [rr.TimeColumn(TIMELINE, duration=t)]
         cur.ticks += len(frames)
@@ -282,13 +282,13 @@ class TrialRecorder:
             if cur.walls is None or not np.array_equal(cur.walls, f.walls):
                 cur.walls = f.walls
                 strips = np.concatenate([f.walls, np.zeros(f.walls.shape[:2] + (1,))], axis=2)
-                cur.stream.send_columns(
+                _yielding(cur.stream.send_columns)(
                     "world/walls", [rr.TimeColumn(TIMELINE, duration=[f.t])],
                     rr.LineStrips3D.columns(strips=strips, colors=np.tile((40, 40, 40), (len(strips), 1)))
                     .partition([len(strips)]))
             if f.goal is not None and (cur.goal is None or not np.array_equal(cur.goal, f.goal)):
                 cur.goal = f.goal
-                cur.stream.send_columns(
+                _yielding(cur.stream.send_columns)(
                     "world/goal", [rr.TimeColumn(TIMELINE, duration=[f.t])],
                     rr.Points3D.columns(positions=[[f.goal[0], f.goal[1], 0.0]], radii=[0.15],
                                         colors=[(46, 160, 67)]))
@@ -298,7 +298,7 @@ class TrialRecorder:
         pos = _xyz(np.concatenate([f.ped_pos for f in frames]).reshape(-1, 2))
         vel = _xyz(np.concatenate([f.ped_vel for f in frames]).reshape(-1, 2))
         ids = np.concatenate([f.ped_ids for f in frames]).astype(np.int64).reshape(-1)
-        send = cur.stream.send_columns
+        send = _yielding(cur.stream.send_columns)
         send("world/peds", idx, [
             *rr.Points3D.columns(positions=pos, radii=np.full(len(pos), PED_RADIUS),
                                  labels=[f"ped {i}" for i in ids]).partition(counts),
@@ -325,7 +325,7 @@ class TrialRecorder:
             raw = np.concatenate(rows).reshape(-1, 2)
             origins = np.repeat(np.array([[f.x, f.y, 0.3] for f in nav]), counts, axis=0)
             vectors = _xyz(display_vectors(raw, **ARROW_SCALE))
-            cur.stream.send_columns(f"world/forces/{kind}", idx, [
+            _yielding(cur.stream.send_columns)(f"world/forces/{kind}", idx, [
                 *rr.Arrows3D.columns(origins=origins, vectors=vectors,
                                      colors=np.tile(FORCE_COLORS[kind], (len(raw), 1))).partition(counts),
                 *rr.AnyValues.columns(fx=raw[:, 0], fy=raw[:, 1]).partition(counts)])
@@ -333,7 +333,18 @@ class TrialRecorder:
     def _send_scalars(self, cur: _Open, frames: list[Frame], idx) -> None:
         values = {name: np.array([f.scalar(name) for f in frames]) for name in SCALARS}
         for name, column in values.items():
-            cur.stream.send_columns(f"scalars/{name}", idx, rr.Scalars.columns(scalars=column))
+            _yielding(cur.stream.send_columns)(f"scalars/{name}", idx,
+                                               rr.Scalars.columns(scalars=column))
+
+
+def _yielding(send):
+    """``send`` followed by a GIL hand-over: a batch is ~20 calls of ~0.4 ms each, and a
+    thread waiting for the GIL (the control loop, waking for its tick) would otherwise
+    wait up to the 5 ms switch interval."""
+    def call(*args, **kwargs):
+        send(*args, **kwargs)
+        time.sleep(0)
+    return call
 
 
 def _plain(values: dict[str, Any]) -> dict[str, Any]:

@@ -238,7 +238,8 @@ class ViserView:
                 frame, variant, params = self._current(now, period)
                 if frame is None:
                     continue
-                field_due = field_of is not frame and now - last_field >= field_period
+                # Half a period of slack keeps the field at field_hz on a rate_hz grid.
+                field_due = field_of is not frame and now - last_field >= field_period - period / 2
                 if frame is drawn and not field_due:
                     continue  # nothing new: frames faster than rate_hz were dropped
                 if field_due:
@@ -334,7 +335,7 @@ class ViserView:
                 box.on_update(lambda ev, name=name: self.drawer.set_layer(name, ev.target.value))
                 g[f"layer_{name}"] = box
             g["follow"] = gui.add_checkbox("Follow robot", initial_value=True,
-                                           hint="shift the camera along with the robot")
+                                           hint="keep the robot at the centre of the view")
             g["follow"].on_update(lambda ev: setattr(self.drawer, "follow", ev.target.value))
             g["scaling"] = gui.add_dropdown("Field scale", SCALINGS, initial_value="log",
                                             hint="log: length ~ log(1+|f|/1 N), saturating at "

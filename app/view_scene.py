@@ -245,8 +245,6 @@ PATH_MAX = 2000
 WALL_HEIGHT = 0.8  # [m] drawn height of a wall segment
 GRID_HALF_EXTENT = 7.0  # [m] field grid around the robot
 GRID_RECENTRE = 1.5  # [m] robot travel before the grid window moves
-FOLLOW_SLACK = 2.0  # [m] robot travel before the cameras follow
-FOLLOW_PAUSE = 1.0  # [s] between camera moves of one client (and after it connects)
 
 
 def yaw_wxyz(theta: float) -> tuple[float, float, float, float]:
@@ -281,42 +279,47 @@ class SceneDrawer:
         self._path: list[tuple[float, float]] = []
         self._grid_centre = np.zeros(2)
         self._last: Frame | None = None
-        self._client_ref: dict[int, tuple[np.ndarray, float]] = {}
+        self._ground_cell = np.zeros(2)
         self.follow = True
         self._wall_boxes: list = []
         self._ped_bodies: list = []
         s = self.scene
         s.set_up_direction("+z")
-        # Set before any client connects: a client whose camera is moved while it
-        # connects (or without a z-up initial camera) renders washed out.
+        # The camera looks ahead of the robot (at the view's origin, see _follow). Set
+        # once, before any client connects: changing it later, or moving a client's
+        # camera while it connects, left the page rendered washed out.
         cam = server.initial_camera
         cam.position, cam.look_at, cam.up = (1.0, -6.5, 6.5), (2.5, 0.0, 0.0), (0.0, 0.0, 1.0)
-        s.add_grid("/ground", width=40.0, height=40.0, plane="xy", cell_size=0.5,
+        # Everything hangs under /world, which "follow" shifts so the robot stays put on
+        # screen. Moving the world, not the cameras: a client's camera is only known to
+        # the server through its (lagging) reports, and relative moves on that copy drift.
+        self.root = s.add_frame("/world", show_axes=False)
+        self.ground = s.add_grid("/world/ground", width=40.0, height=40.0, plane="xy", cell_size=0.5,
                    section_size=1.0, position=(0.0, 0.0, -0.001))
-        self.groups = {name: s.add_frame(f"/{name}", show_axes=False) for name in LAYERS}
-        self.robot = s.add_frame("/robot", show_axes=False)
-        s.add_box("/robot/body", color=(90, 90, 90), dimensions=ROBOT_SIZE,
+        self.groups = {name: s.add_frame(f"/world/{name}", show_axes=False) for name in LAYERS}
+        self.robot = s.add_frame("/world/robot", show_axes=False)
+        s.add_box("/world/robot/body", color=(90, 90, 90), dimensions=ROBOT_SIZE,
                   position=(0.0, 0.0, ROBOT_SIZE[2] / 2))
-        s.add_arrows("/robot/heading", points=np.array([[[0.0, 0, 0.3], [0.6, 0, 0.3]]]),
+        s.add_arrows("/world/robot/heading", points=np.array([[[0.0, 0, 0.3], [0.6, 0, 0.3]]]),
                      colors=(250, 200, 0), shaft_radius=0.02, head_radius=0.05, head_length=0.12)
-        self.goal = s.add_icosphere("/goal", radius=0.12, color=FORCE_COLORS["desired"],
+        self.goal = s.add_icosphere("/world/goal", radius=0.12, color=FORCE_COLORS["desired"],
                                     visible=False)
         one = np.zeros((1, 2, 3))
         self.forces = {
-            kind: s.add_arrows(f"/forces/{kind}", points=one, colors=color, shaft_radius=0.03,
+            kind: s.add_arrows(f"/world/forces/{kind}", points=one, colors=color, shaft_radius=0.03,
                                head_radius=0.07, head_length=0.15, visible=False)
             for kind, color in FORCE_COLORS.items()}
-        self.ped_vel = s.add_arrows("/peds/velocity", points=one, colors=(120, 60, 160),
+        self.ped_vel = s.add_arrows("/world/peds/velocity", points=one, colors=(120, 60, 160),
                                     shaft_radius=0.025, head_radius=0.06, head_length=0.12,
                                     visible=False)
-        self.pred_lines = s.add_line_segments("/predictions/lines", points=one,
+        self.pred_lines = s.add_line_segments("/world/predictions/lines", points=one,
                                               colors=(120, 60, 160), thickness=0.02,
                                               visible=False)
-        self.pred_ghosts = s.add_point_cloud("/predictions/ghosts", points=np.zeros((1, 3)),
+        self.pred_ghosts = s.add_point_cloud("/world/predictions/ghosts", points=np.zeros((1, 3)),
                                              colors=(170, 120, 210), point_size=0.12,
                                              point_shape="circle", visible=False)
-        self.path = s.add_line_segments("/path/line", points=one, colors=(250, 200, 0),
-                                        thickness=0.03, visible=False)
+        self.path = s.add_line_segments("/world/path/line", points=one, colors=(235, 180, 0),
+                                        thickness=0.05, visible=False)
 
     # ---- public -----------------------------------------------------------------------
     def set_layer(self, name: str, visible: bool) -> None:
@@ -330,24 +333,30 @@ class SceneDrawer:
              field: bool = True, path_xy: np.ndarray | None = None) -> None:
         """Redraw everything from ``frame``; the field only if ``field``. ``path_xy``
         (M, 2) replaces the robot path (replay); else live trial frames extend it."""
+        # time.sleep(0) between the parts hands the GIL over: the control loop, waking
+        # for its tick, would otherwise wait for the 5 ms switch interval.
         with self.server.atomic():
             self._draw_walls(frame.walls)
             self._update_grid(frame)
             self._follow(frame)
-            self._last = frame
             self.robot.position = (frame.x, frame.y, 0.0)
             self.robot.wxyz = yaw_wxyz(frame.theta)
             if frame.goal is not None:
                 self.goal.position = (float(frame.goal[0]), float(frame.goal[1]), 0.12)
                 self.goal.visible = True
+            time.sleep(0)
             self._draw_peds(frame, prediction_horizon(params))
+            time.sleep(0)
             self._draw_forces(frame)
+            time.sleep(0)
             if path_xy is not None:
                 self._set_path(path_xy)
             else:
                 self._draw_path(frame)
+            time.sleep(0)
             if field:
                 self._draw_field(frame, variant, params)
+        self._last = frame
 
     # ---- parts ------------------------------------------------------------------------
     def _draw_walls(self, walls: np.ndarray) -> None:
@@ -366,7 +375,7 @@ class SceneDrawer:
                 box.position, box.wxyz, box.visible = position, wxyz, True
             else:
                 self._wall_boxes.append(self.scene.add_box(
-                    f"/walls/{i}", color=(150, 150, 160), dimensions=(length, 0.06, WALL_HEIGHT),
+                    f"/world/walls/{i}", color=(150, 150, 160), dimensions=(length, 0.06, WALL_HEIGHT),
                     opacity=0.5, position=position, wxyz=wxyz))
         for box in self._wall_boxes[len(walls):]:
             box.visible = False
@@ -385,34 +394,15 @@ class SceneDrawer:
             self._field_handle.remove()
             self._field_handle = None
 
-    # Camera: every client starts at the initial camera, placed for a robot at the
-    # origin heading +x. With "follow" on, each client's camera is shifted along with
-    # the robot (so the user's own orbit/zoom is kept). The initial camera itself is
-    # never changed after start-up, and a new client is first moved a second after it
-    # appears: moving either while a client connects renders the page washed out.
     def _follow(self, frame: Frame) -> None:
-        here = np.array([frame.x, frame.y])
-        now = time.monotonic()
-        clients = self.server.get_clients()
-        for cid in list(self._client_ref):
-            if cid not in clients:
-                del self._client_ref[cid]
-        for cid, client in clients.items():
-            ref, since = self._client_ref.setdefault(cid, (np.zeros(2), now))
-            delta = here - ref
-            # Shift in steps, not every frame: the server's copy of a client's camera
-            # lags the client, and many small relative moves on a lagging copy drift.
-            if not self.follow or now - since < FOLLOW_PAUSE or np.hypot(*delta) < FOLLOW_SLACK:
-                continue
-            try:
-                cam = client.camera
-                position, look_at = np.array(cam.position), np.array(cam.look_at)
-                shift = np.array([delta[0], delta[1], 0.0])
-                cam.position = position + shift  # moves look_at along
-                cam.look_at = look_at + shift
-            except (AssertionError, AttributeError, ValueError):
-                continue  # no camera state from this client yet
-            self._client_ref[cid] = (here, now)
+        """Keep the robot at the origin of the view (and the ground grid under it)."""
+        if not self.follow:
+            return
+        self.root.position = (-frame.x, -frame.y, 0.0)
+        cell = np.round(np.array([frame.x, frame.y]))
+        if not np.array_equal(cell, self._ground_cell):
+            self._ground_cell = cell
+            self.ground.position = (float(cell[0]), float(cell[1]), -0.001)
 
     def _draw_peds(self, frame: Frame, t_h: float) -> None:
         n = len(frame.ped_pos)
@@ -423,7 +413,7 @@ class SceneDrawer:
                 body.position, body.visible = (x, y, PED_HEIGHT / 2), True
             else:
                 self._ped_bodies.append(self.scene.add_cylinder(
-                    f"/peds/body/{i}", radius=PED_RADIUS, height=PED_HEIGHT, color=(150, 90, 200),
+                    f"/world/peds/body/{i}", radius=PED_RADIUS, height=PED_HEIGHT, color=(150, 90, 200),
                     position=(x, y, PED_HEIGHT / 2)))
         for body in self._ped_bodies[n:]:
             body.visible = False
@@ -498,7 +488,7 @@ class SceneDrawer:
         colors = field_colors(f)
         if self._field_handle is None:
             self._field_handle = self.scene.add_arrows(
-                "/field/arrows", points=pts, colors=colors, shaft_radius=0.018,
+                "/world/field/arrows", points=pts, colors=colors, shaft_radius=0.018,
                 head_radius=0.045, head_length=0.08)
         else:
             self._field_handle.points = pts

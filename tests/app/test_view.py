@@ -184,6 +184,14 @@ def test_replay_of_the_last_trial_with_the_scrubber(view):
     wait_for(lambda: view.drawer._last is not None and view.drawer._last.t == pytest.approx(1.0),
              what="scrubbed frame drawn")
     assert tuple(view.drawer.robot.position[:2]) == pytest.approx((target.x, target.y))
+    # The replay's path runs from the start to the scrubbed instant.
+    path = np.asarray(view.drawer.path.points)
+    assert path.shape[0] == 50  # 51 poses up to t = 1.0 s → 50 segments
+    np.testing.assert_allclose(path[-1, 1, :2], (target.x, target.y), atol=1e-5)
+    np.testing.assert_allclose(path[0, 0, :2], (ticks[0].obs.robot.x, ticks[0].obs.robot.y),
+                               atol=1e-5)
+    # "Follow robot" keeps the robot at the view's origin.
+    assert tuple(view.drawer.root.position[:2]) == pytest.approx((-target.x, -target.y))
     assert "Replaying trial 5" in g["replay_status"].content
     view.leave_replay()
     assert view._replay is None

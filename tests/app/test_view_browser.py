@@ -185,7 +185,9 @@ def test_view_in_chromium_during_a_simulated_run(browser):
                  what="replay frame")
         page.get_by_text("Replaying trial 1").first.wait_for(timeout=60_000)
         replay = settled_screenshot(page, ARTIFACTS / "view_replay.png")
-        assert colour_pixels(replay[:, :1050], (150, 90, 200)) > 300
+        assert colour_pixels(replay[:, :1050], (90, 90, 90), tol=25) > 150, "robot not drawn"
+        assert colour_pixels(replay[:, :1050], (255, 127, 14), tol=60) > 100, "no field in replay"
+        assert colour_pixels(replay[:, :1050], (150, 90, 200)) > 300, "no pedestrian in replay"
     finally:
         sim.done.set()
         sim.running.set()
