@@ -8,7 +8,12 @@ the database (see app/series.py); the row keeps its path.
 Every function returns plain dicts (never ORM objects), so nothing outside this
 module holds a session. Write transactions are serialised by one lock: SQLite
 allows a single writer, and a deferred transaction that reads then writes could
-otherwise fail with SQLITE_BUSY instead of waiting.
+otherwise fail with SQLITE_BUSY instead of waiting. On PostgreSQL, which other
+processes may share (a second server, ``pedsafe demo``), each write transaction
+and the schema set-up also take one transaction-scoped advisory lock, so writers
+queue across processes as they do on the SQLite file: each then reads what the
+previous one committed (no lost transitions, no duplicate participant index, and a
+duplicate code is the same ProtocolError rather than a unique-index violation).
 """
 
 from __future__ import annotations
@@ -131,6 +136,10 @@ class Meta(Base):
 
 # ----------------------------------------------------------------------------- the store
 
+# pg_advisory_xact_lock key (bigint) of the study's writers; advisory locks are per database.
+_PG_WRITER_LOCK = 0x7065647361666501  # "pedsafe" + 1
+
+
 def _sqlite_pragmas(dbapi_conn, _record) -> None:
     cur = dbapi_conn.cursor()
     cur.execute("PRAGMA journal_mode=WAL")
@@ -149,9 +158,15 @@ class Store:
         self.series_dir = self.data_dir / "trials"
         self.series_dir.mkdir(parents=True, exist_ok=True)
         self.engine = create_engine(url)
+        self._pg = self.engine.dialect.name == "postgresql"
         if self.engine.dialect.name == "sqlite":
             event.listen(self.engine, "connect", _sqlite_pragmas)
-        Base.metadata.create_all(self.engine)
+        if self._pg:  # transactional DDL: a second server starting at once waits, then finds the tables
+            with self.engine.begin() as conn:
+                conn.execute(select(func.pg_advisory_xact_lock(_PG_WRITER_LOCK)))
+                Base.metadata.create_all(conn)
+        else:
+            Base.metadata.create_all(self.engine)
         self._sessions = sessionmaker(self.engine, expire_on_commit=False)
         self._write_lock = threading.RLock()
         with self.write() as s:
@@ -178,6 +193,8 @@ class Store:
     def write(self) -> Iterator[Session]:
         """One transaction, committed (durably) on exit, rolled back on error."""
         with self._write_lock, self._sessions() as s, s.begin():
+            if self._pg:  # released by the commit/rollback; see the module docstring
+                s.execute(select(func.pg_advisory_xact_lock(_PG_WRITER_LOCK)))
             yield s
 
     # ------------------------------------------------------------------ study
