@@ -29,6 +29,15 @@ def finite(d: dict[str, Any] | None) -> dict[str, Any] | None:
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
+    @field_validator("*", mode="after")
+    @classmethod
+    def _no_nul(cls, v: Any) -> Any:
+        # PostgreSQL text cannot hold NUL; refuse it up front on every database so a
+        # 422 names the field instead of a failed write after the robot has stopped.
+        if isinstance(v, str) and "\x00" in v:
+            raise ValueError("must not contain NUL characters")
+        return v
+
 
 class LoginIn(Strict):
     password: str = Field(min_length=1, max_length=256)

@@ -231,6 +231,10 @@ def test_abort_requeues_and_keeps_counter(s):
     s.post(f"/api/trials/{tids[0]}/arm")
     s.post(f"/api/trials/{tids[0]}/start")
     wait_for(lambda: s.trial(tids[0])["state"] == "running", what="running")
+    # A NUL in free text is refused up front (PostgreSQL could not store it).
+    r = s.post(f"/api/trials/{tids[0]}/abort", {"reason": "bad\u0000reason"})
+    assert r.status_code == 422 and ("body", "reason") in loc_fields(r)
+    assert s.trial(tids[0])["state"] == "running"
     r = s.post(f"/api/trials/{tids[0]}/abort", {"reason": "participant hesitated"})
     assert r.status_code == 200
     t = r.json()
