@@ -192,6 +192,7 @@ class Lab:
         s["time_scale"] = self.loop.time_scale
         s["simulated"] = self.simulated
         s["loop_alive"] = self.loop.alive
+        s["link_stats"] = link_stats(self.link)
         return s
 
     # ------------------------------------------------------------------ trial operations
@@ -344,6 +345,29 @@ class Lab:
             self.loop.teleop_release()
             return f"trial {st['id']} is {st['phase']}: teleop is disabled"
         self.loop.teleop(v, omega, deadman)
+        return None
+
+
+def link_stats(link) -> dict[str, Any] | None:
+    """The link's own counters (ZenohLink.stats(): received/rejected per input, latency), JSON-safe;
+    None for a link without them."""
+    def safe(x):
+        if isinstance(x, dict):
+            return {str(k): safe(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [safe(v) for v in x]
+        if isinstance(x, (bool, int, str)) or x is None:
+            return x
+        x = float(x)
+        return x if np.isfinite(x) else None
+
+    stats = getattr(link, "stats", None)
+    if not callable(stats):
+        return None
+    try:
+        return safe(stats())
+    except Exception:  # diagnostics must not break the status page
+        log.exception("link stats failed")
         return None
 
 

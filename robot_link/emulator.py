@@ -155,6 +155,7 @@ class EmulatorCore:
                 cam.reset(scen.n_peds)
         else:
             self._cameras = [ZedCamera(c, scen.n_peds, self.params.zed) for c in self.config.cameras]
+        self._sampled = self.world
         self._cmd = (0.0, 0.0)
         self._cmd_t = -math.inf
         self._start_requested = False
@@ -191,24 +192,39 @@ class EmulatorCore:
 
     # ------------------------------------------------------------------ the tick
     def tick(self, now: float) -> list[tuple[str, bytes]]:
-        """Advance the world by ``dt`` to ``now``; the messages due now, in order."""
+        """``step`` then ``sense``: every message due at ``now``, odometry first."""
+        return self.step(now) + self.sense(now)
+
+    def step(self, now: float) -> list[tuple[str, bytes]]:
+        """The odometry of the state at ``now`` (integrated by the previous step, so nothing
+        is computed between its sample time and its publication), then the world integrated
+        over (now, now + dt] with the command in force at ``now``."""
         p = self.params
-        w = self.world
+        w = self._sampled = self.world
+        r = w.robot
+        if w.peds_active:
+            self._truth.append((w.t, now, r.x, r.y, r.theta, r.v, r.omega,
+                                w.ped_pos.ravel().tolist(), w.ped_vel.ravel().tolist()))
+        out = [(self.keys["odom"], msgs.encode_odometry(
+            msgs.OdomSample(now + self.epoch_offset, r.x, r.y, r.theta, r.v, r.omega)))]
         if self._start_requested and not w.peds_active:
             w = dataclasses.replace(w, peds_active=True, t=0.0)
         self._start_requested = False
         fresh = now - self._cmd_t <= p.base.command_timeout
         tv, tw = self._cmd if fresh and not self.estop else (0.0, 0.0)
-        v, omega = base_step(w.robot.v, w.robot.omega, tv, tw, p.dt, p.base)
-        self.world = w = world_step(w, v, omega, p.dt, self._ped_rng)
-        k = self.counters["ticks"]
+        v, omega = base_step(r.v, r.omega, tv, tw, p.dt, p.base)
+        self.world = world_step(w, v, omega, p.dt, self._ped_rng)
         self.counters["ticks"] += 1
+        return out
+
+    def sense(self, now: float) -> list[tuple[str, bytes]]:
+        """scout_status and the camera and lidar frames of the state at ``now`` (the last
+        ``step``'s; frames queued for their latency), and the frames due by ``now``."""
+        p, w = self.params, self._sampled
+        k = self.counters["ticks"] - 1
         r = w.robot
-        if w.peds_active:
-            self._truth.append((w.t, now, r.x, r.y, r.theta, r.v, r.omega,
-                                w.ped_pos.ravel().tolist(), w.ped_vel.ravel().tolist()))
         stamp = now + self.epoch_offset
-        out = [(self.keys["odom"], msgs.encode_odometry(msgs.OdomSample(stamp, r.x, r.y, r.theta, r.v, r.omega)))]
+        out: list[tuple[str, bytes]] = []
         if k % p.status_every == 0:
             out.append((self.keys["scout_status"], msgs.encode_scout_status(msgs.ScoutStatusSample(
                 stamp, msgs.VEHICLE_STATE_ESTOP if self.estop else msgs.VEHICLE_STATE_NORMAL, 1, 0,
@@ -288,7 +304,7 @@ class Emulator:
     def __init__(self, config: LinkConfig | None = None, *, scenario: str = "facing", seed: int = 0,
                  listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",), mode: str = "router",
                  zenoh_config_file: str | None = None, params: EmulatorParams = EmulatorParams(),
-                 start_on: str = "motion", autostart: bool = True) -> None:
+                 start_on: str = "motion") -> None:
         from robot_link.zenoh_link import open_session  # one place builds zenoh configs
 
         base_cfg = config if config is not None else load_config()
@@ -312,8 +328,7 @@ class Emulator:
             self.session.close()
             raise
         self._thread = threading.Thread(target=self._run, name="pedsafe-emulator", daemon=True)
-        if autostart:
-            self._thread.start()
+        self._thread.start()
 
     # ------------------------------------------------------------------ zenoh callbacks
     def _on_cmd(self, sample) -> None:
@@ -374,12 +389,11 @@ class Emulator:
             self._timing.append((now, time.thread_time()))
             try:
                 with self._lock:
-                    out = self.core.tick(now)
-                for key, payload in out:
-                    self._pubs[key].put(payload)
-                    if key == self.core.keys["odom"]:
-                        with self._lock:
-                            self.core.odom_published(self._clock())
+                    out = self.core.step(now)
+                self._put(out)
+                with self._lock:
+                    out = self.core.sense(now)
+                self._put(out)
             except zenoh.ZError:
                 if self.session.is_closed():
                     return
@@ -391,13 +405,12 @@ class Emulator:
             elif delay < -0.1:
                 deadline = self._clock()  # overloaded: run slower rather than burst
 
-    def step(self, now: float | None = None) -> None:
-        """One tick now (manual stepping with ``autostart=False``)."""
-        now = self._clock() if now is None else now
-        with self._lock:
-            out = self.core.tick(now)
+    def _put(self, out: list[tuple[str, bytes]]) -> None:
         for key, payload in out:
             self._pubs[key].put(payload)
+            if key == self.core.keys["odom"]:
+                with self._lock:
+                    self.core.odom_published(self._clock())
 
     def close(self) -> None:
         """Stop ticking and close the session (idempotent)."""

@@ -22,10 +22,8 @@ import numpy as np
 import pytest
 import zenoh
 
-from nav_core.sim import World
 from robot_link import msgs
-from robot_link.emulator import (CONTROL_PREFIX, BaseParams, Emulator, EmulatorCore, EmulatorParams,
-                                 base_step, control)
+from robot_link.emulator import CONTROL_PREFIX, BaseParams, Emulator, EmulatorCore, base_step, control
 from robot_link.emulator_sensors import (SURFACE_CEILING, SURFACE_FLOOR, SURFACE_PERSON, SURFACE_WALL,
                                          LidarParams, ZedCamera, ZedParams, lidar_scan)
 from robot_link.sim_link import SimLink
@@ -48,18 +46,19 @@ def free_port() -> int:
 
 
 def run_core(core: EmulatorCore, commands, t0: float = 100.0):
-    """Tick ``core`` once per entry of ``commands`` ((v, ω) to send first, or None);
-    returns [(now, {key: [payload, ...]})]."""
+    """Tick ``core`` every ``DT`` from ``t0``, once per entry of ``commands`` ((v, ω) sent
+    just before the tick, or None); returns [(now, {key: [payload, ...]})]. The odometry of
+    a tick is the state at ``now``, so a command shows in the next tick's odometry."""
     out = []
     now = t0
     for cmd in commands:
         if cmd is not None:
             core.command(msgs.encode_twist(*cmd), now)
-        now = round(now + DT, 9)
         msgs_now: dict[str, list[bytes]] = {}
         for key, payload in core.tick(now):
             msgs_now.setdefault(key, []).append(payload)
         out.append((now, msgs_now))
+        now = round(now + DT, 9)
     return out
 
 
@@ -85,7 +84,7 @@ def test_cmd_vel_stream_integrates_with_limits_and_exact_pose():
     start = core.world.robot
     frames = run_core(core, [(5.0, 4.0)] * 150)  # beyond both limits
     od = odoms(frames)
-    t = np.arange(1, 151) * DT
+    t = np.arange(150) * DT  # the k-th odometry integrates the commands of ticks 0..k-1
     v = np.array([o.v for o in od])
     w = np.array([o.omega for o in od])
     np.testing.assert_allclose(v, np.minimum(2.0 * t, 3.0), atol=1e-9)
@@ -113,7 +112,7 @@ def test_commands_time_out_after_500_ms_then_the_base_brakes():
     w = np.array([o.omega for o in odoms(frames)])
     last_cmd = 100.0 + (sent - 1) * DT  # arrival time of the last command
     t = np.array([f[0] for f in frames])
-    held = t <= last_cmd + 0.5 + 1e-9
+    held = (t - DT) - last_cmd <= 0.5 + 1e-9  # the state at t was integrated at t - DT
     assert np.allclose(v[(t > 100.6) & held], 1.0) and np.allclose(w[(t > 100.6) & held], 0.5)
     # After the timeout the target is zero: ramps down at 2 m/s² and 6 rad/s².
     k = np.flatnonzero(~held)
@@ -297,7 +296,7 @@ def test_camera_noise_confidence_and_lifecycle():
 
 def test_core_camera_payloads_track_the_pedestrian_in_their_own_frames():
     core = EmulatorCore(seed=4)
-    frames = run_core(core, [(1.0, 0.0)] * 400)
+    frames = run_core(core, [(2.0, 0.0)] * 400)  # meets the pedestrian within the cameras' range
     keys = {c.name: core.keys[c.name] for c in core.config.cameras}
     errors, per_cam = [], {n: 0 for n in keys}
     truth = {round(f[0], 6): (odoms([f])[0]) for f in frames}
@@ -319,7 +318,7 @@ def test_core_camera_payloads_track_the_pedestrian_in_their_own_frames():
                 r = np.hypot(*(ped[sample] - history[sample]))
                 errors.append(np.linalg.norm(world - ped[sample], axis=1).min() / (0.05 + 0.02 * r))
     assert all(n >= 75 for n in per_cam.values())  # 10 Hz each over 8 s
-    assert len(errors) > 20 and np.percentile(errors, 99) < 3.0
+    assert len(errors) > 40 and np.percentile(errors, 99) < 3.0
 
 
 # ---------------------------------------------------------------- lidar
