@@ -26,6 +26,7 @@ scenario through ``nav_core.navigate``.
 from __future__ import annotations
 
 import collections
+import functools
 import logging
 import threading
 import time
@@ -96,7 +97,10 @@ class ViserView:
         self._latest_frame: Frame | None = None
         self._trial: TrialInfo | None = None
         self._trial_ticks: collections.deque = collections.deque(maxlen=MAX_TICKS_KEPT)
-        self._finished: collections.OrderedDict[int, ReplaySeries] = collections.OrderedDict()
+        # Finished trials kept for replay: their ticks, turned into a ReplaySeries only
+        # when asked (building thousands of frames at trial end would hog the GIL).
+        self._finished: collections.OrderedDict[int, Callable[[], ReplaySeries]] = \
+            collections.OrderedDict()
         self._events: collections.deque = collections.deque()
         self._replay: ReplaySeries | None = None
         self._stop = threading.Event()
@@ -177,7 +181,8 @@ class ViserView:
     # ---- replay ------------------------------------------------------------------------
     def load_replay(self, trial_id: int) -> bool:
         """Show finished trial ``trial_id`` with the time scrubber; False if unknown."""
-        series = self._finished.get(int(trial_id))
+        build = self._finished.get(int(trial_id))
+        series = build() if build is not None else None
         if series is None and self._load_series is not None:
             try:
                 series = self._load_series(int(trial_id))
@@ -310,12 +315,11 @@ class ViserView:
             info, state, reason, ticks = ev[1], ev[2], ev[3], ev[4]
             self._lock_controls(False)
             if ticks:
-                series = series_from_ticks(
-                    info.trial_id, list(ticks),
-                    variant=info.variant, params=params_from_mapping(info.params),
-                    info={"participant_code": info.participant_code,
-                          "variant_code": info.variant_code, "state": state, "reason": reason})
-                self._finished[info.trial_id] = series
+                meta = {"participant_code": info.participant_code,
+                        "variant_code": info.variant_code, "state": state, "reason": reason}
+                self._finished[info.trial_id] = functools.partial(
+                    series_from_ticks, info.trial_id, list(ticks), variant=info.variant,
+                    params=params_from_mapping(info.params), info=meta)
                 while len(self._finished) > TRIALS_KEPT:
                     self._finished.popitem(last=False)
             self.gui["trial_id"].value = int(info.trial_id)

@@ -9,12 +9,14 @@ writing a real .rrd; with ``--client`` (default) a websocket client in another
 process receives everything viser sends, as a browser would (without rendering).
 Jitter = |period − 20 ms|. Target: p99 < 2 ms either way.
 
-    python bench/bench_view_jitter.py [--seconds 20] [--variant PTSFM] [--no-client]
+    python bench/bench_view_jitter.py [--seconds 60] [--blocks 10] [--variant PTSFM]
+                                      [--no-client] [--switch-ms 1]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import socket
 import subprocess
 import sys
@@ -107,14 +109,17 @@ def free_port() -> int:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=30.0, help="per condition")
-    ap.add_argument("--blocks", type=int, default=6,
+    ap.add_argument("--seconds", type=float, default=60.0, help="per condition")
+    ap.add_argument("--blocks", type=int, default=10,
                     help="conditions alternate in this many blocks (spreads machine noise)")
     ap.add_argument("--variant", default="PTSFM", choices=[v.value for v in Variant])
     ap.add_argument("--no-client", dest="client", action="store_false")
     ap.add_argument("--switch-ms", type=float, default=None,
                     help="sys.setswitchinterval for the whole run [ms] (default: leave it, "
                          f"{sys.getswitchinterval() * 1e3:g} ms)")
+    ap.add_argument("--rt", action="store_true",
+                    help="run the loop thread SCHED_FIFO (needs the privilege): removes other "
+                         "processes' scheduling noise, leaving this process's own threads")
     args = ap.parse_args(argv)
     if args.switch_ms is not None:
         sys.setswitchinterval(args.switch_ms / 1e3)
@@ -131,13 +136,20 @@ def main(argv: list[str] | None = None) -> int:
     block = args.seconds / args.blocks
     results: dict[str, dict[str, list]] = {}
     attached_wall, fields, frames = 0.0, 0, 0
+    cpu: dict[str, float] = {}
+    wall: dict[str, float] = {}
     with tempfile.TemporaryDirectory() as tmp:
         recorder = TrialRecorder(tmp).start()
+        if args.rt:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
         conditions = {"detached": [], "attached": [view, recorder]}
         for _ in range(args.blocks):
             for name, sinks in conditions.items():
                 t0, f0, d0 = time.monotonic(), view.fields_computed, view.frames_drawn
+                cpu0 = time.process_time()
                 r = run_loop(block, variant, sinks)
+                cpu[name] = cpu.get(name, 0.0) + time.process_time() - cpu0
+                wall[name] = wall.get(name, 0.0) + time.monotonic() - t0
                 if sinks:
                     attached_wall += time.monotonic() - t0
                     fields += view.fields_computed - f0
@@ -159,18 +171,22 @@ def main(argv: list[str] | None = None) -> int:
     nominal = 1.0 / RATE_HZ
     print(f"50 Hz loop, navigate({variant.value}) on the facing scenario, {args.seconds:g} s "
           f"per condition in {args.blocks} alternating blocks, switch interval "
-          f"{sys.getswitchinterval() * 1e3:g} ms")
+          f"{sys.getswitchinterval() * 1e3:g} ms{', loop thread SCHED_FIFO' if args.rt else ''}")
     print(f"{'condition':<10} {'period p50':>11} {'p99':>8} {'jitter p50':>11} {'p99':>8} "
-          f"{'max':>8} {'compute p50':>12} {'p99':>8}   [ms]")
+          f"{'max':>8} {'block p99 range':>16} {'compute p50':>12} {'p99':>8}   [ms]   CPU")
     worst = 0.0
     for name, r in results.items():
         period, compute = np.concatenate(r["period"]), np.concatenate(r["compute"])
         p, c = period * 1e3, compute * 1e3
         j = np.abs(period - nominal) * 1e3
         worst = max(worst, float(np.percentile(j, 99)))
+        # Spread of the per-block p99: how much of the difference is this machine's noise.
+        blocks = [np.percentile(np.abs(b - nominal), 99) * 1e3 for b in r["period"]]
+        spread = f"{min(blocks):.2f}–{max(blocks):.2f}"
         print(f"{name:<10} {np.percentile(p, 50):>11.3f} {np.percentile(p, 99):>8.3f} "
               f"{np.percentile(j, 50):>11.3f} {np.percentile(j, 99):>8.3f} {j.max():>8.3f} "
-              f"{np.percentile(c, 50):>12.3f} {np.percentile(c, 99):>8.3f}")
+              f"{spread:>16} {np.percentile(c, 50):>12.3f} {np.percentile(c, 99):>8.3f}"
+              f"   {100 * cpu[name] / wall[name]:4.0f} %")
     print(f"attached: field {fields / attached_wall:.1f} Hz, scene {frames / attached_wall:.1f} Hz, "
           f"last recording {rrd_mb:.2f} MB"
           + (f", websocket client received {received / 1e6:.1f} MB" if received else ""))
