@@ -157,6 +157,7 @@ class TrialOut(BaseModel):
     metrics_error: str | None
     ratings: dict[str, int] | None
     has_series: bool
+    has_recording: bool = False
     simulated: bool
     live: dict[str, Any] | None = Field(description="control-loop view while armed/running")
 

@@ -55,7 +55,7 @@ class ServerConfig:
     run_loop: bool = True
     view: bool = False  # the viser 3D view (app/view.py) as a tick sink
     view_port: int = 8080
-    rerun: bool = False  # one rerun recording per trial in <data>/rerun (app/recorder.py)
+    rerun: bool = False  # one rerun recording per trial in <data>/recordings (app/recorder.py)
     static_dir: Path = STATIC_DIR
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -135,9 +135,10 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
             if config.rerun:
                 from app.recorder import TrialRecorder
 
-                recorder = TrialRecorder(data_dir / "rerun").start()
+                recorder = TrialRecorder(data_dir / "recordings").start()
                 helpers.append(recorder)
                 lab.loop.sinks.append(recorder)
+                lab.recordings_dir = recorder.out_dir
             lab.open(run_loop=config.run_loop)
             if lab.recovered:
                 log.warning("trials interrupted by the last shutdown: %s (re-queued)", lab.recovered)

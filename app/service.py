@@ -17,6 +17,7 @@ import logging
 import queue
 import threading
 import time
+from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
@@ -56,6 +57,8 @@ class Lab:
         self.link = link
         self.simulated = simulated
         self.recorder = SeriesRecorder()
+        # Folder of per-trial rerun recordings; set by the server when it records them.
+        self.recordings_dir: Path | None = None
         self.loop = ControlLoop(link, [self.recorder, *sinks], rate_hz=rate_hz, time_scale=time_scale,
                                 on_event=self._on_event)
         self.lock = threading.RLock()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import socket
@@ -21,7 +22,8 @@ def blinded(lab: Lab) -> bool:
     return bool(lab.store.study()["settings"]["blinded"])
 
 
-def trial_out(tr: dict[str, Any], is_blinded: bool) -> TrialOut:
+def trial_out(tr: dict[str, Any], is_blinded: bool, recordings: Path | None = None) -> TrialOut:
+    """``recordings``: the folder of per-trial rerun files, if the server records them."""
     return TrialOut(
         id=tr["id"], participant_id=tr["participant_id"], participant_code=tr["participant_code"],
         index=tr["index"], round=tr["round"], k=tr["counter"]["k"], n=tr["counter"]["n"],
@@ -30,7 +32,9 @@ def trial_out(tr: dict[str, Any], is_blinded: bool) -> TrialOut:
         requeued_from=tr["requeued_from"], replaced_by=tr["replaced_by"], armed_at=tr["armed_at"],
         started_at=tr["started_at"], ended_at=tr["ended_at"], metrics=finite(tr["metrics"]),
         metrics_error=tr["metrics_error"], ratings=tr["ratings"],
-        has_series=bool(tr["series_path"]), simulated=bool(tr["simulated"]), live=tr.get("live"))
+        has_series=bool(tr["series_path"]),
+        has_recording=recordings is not None and (recordings / f"{tr['id']}.rrd").is_file(),
+        simulated=bool(tr["simulated"]), live=tr.get("live"))
 
 
 def schedule(trials: list[dict[str, Any]], is_blinded: bool) -> list[ScheduleItem]:

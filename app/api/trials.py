@@ -19,12 +19,12 @@ def list_trials(participant_id: int | None = None, lab: Lab = Depends(get_lab)) 
     if participant_id is not None:
         lab.store.participant(participant_id)  # 404 for an unknown participant
     b = blinded(lab)
-    return [trial_out(t, b) for t in lab.store.trials(participant_id)]
+    return [trial_out(t, b, lab.recordings_dir) for t in lab.store.trials(participant_id)]
 
 
 @router.get("/trials/{tid}", response_model=TrialOut)
 def get_trial(tid: int, lab: Lab = Depends(get_lab)) -> TrialOut:
-    return trial_out(lab.trial(tid), blinded(lab))
+    return trial_out(lab.trial(tid), blinded(lab), lab.recordings_dir)
 
 
 @router.get("/trials/{tid}/series.npz", response_class=FileResponse)
@@ -34,6 +34,17 @@ def get_series(tid: int, lab: Lab = Depends(get_lab)) -> FileResponse:
         raise HTTPException(404, f"trial {tid} has no recorded time series")
     return FileResponse(lab.store.data_dir / tr["series_path"], media_type="application/octet-stream",
                         filename=f"trial-{tid}.npz")
+
+
+@router.get("/trials/{tid}/recording.rrd", response_class=FileResponse)
+def get_recording(tid: int, lab: Lab = Depends(get_lab)) -> FileResponse:
+    """The trial's rerun recording (open with ``rerun FILE`` or ``pedsafe replay``)."""
+    lab.store.trial(tid)  # 404 for an unknown trial
+    path = lab.recordings_dir / f"{tid}.rrd" if lab.recordings_dir is not None else None
+    if path is None or not path.is_file():
+        raise HTTPException(404, f"trial {tid} has no rerun recording (the server records "
+                                 "them unless started with --no-rerun)")
+    return FileResponse(path, media_type="application/octet-stream", filename=f"trial-{tid}.rrd")
 
 
 @router.get("/trials/{tid}/events")
@@ -47,31 +58,31 @@ def get_events(tid: int, lab: Lab = Depends(get_lab)) -> list[dict]:
 def arm(tid: int, lab: Lab = Depends(get_lab)) -> TrialOut:
     """Reset the (simulated) world to the start, check the link, and hold the robot ready."""
     lab.arm(tid)
-    return trial_out(lab.trial(tid), blinded(lab))
+    return trial_out(lab.trial(tid), blinded(lab), lab.recordings_dir)
 
 
 @router.post("/trials/{tid}/disarm", response_model=TrialOut)
 def disarm(tid: int, lab: Lab = Depends(get_lab)) -> TrialOut:
     lab.disarm(tid)
-    return trial_out(lab.trial(tid), blinded(lab))
+    return trial_out(lab.trial(tid), blinded(lab), lab.recordings_dir)
 
 
 @router.post("/trials/{tid}/start", response_model=StartOut)
 def start(tid: int, lab: Lab = Depends(get_lab)) -> StartOut:
     """Accept the start; the trial runs after the returned countdown (pedestrian released then)."""
     tr, countdown = lab.start(tid)
-    return StartOut(trial=trial_out(tr, blinded(lab)), countdown_s=countdown)
+    return StartOut(trial=trial_out(tr, blinded(lab), lab.recordings_dir), countdown_s=countdown)
 
 
 @router.post("/trials/{tid}/abort", response_model=TrialOut)
 def abort(tid: int, body: AbortIn | None = Body(None), lab: Lab = Depends(get_lab)) -> TrialOut:
     """Stop the trial now; it is kept as ``aborted`` and a replacement is appended."""
     lab.abort(tid, (body or AbortIn()).reason)
-    return trial_out(lab.trial(tid), blinded(lab))
+    return trial_out(lab.trial(tid), blinded(lab), lab.recordings_dir)
 
 
 @router.post("/trials/{tid}/invalid", response_model=TrialOut)
 def invalid(tid: int, body: InvalidIn, lab: Lab = Depends(get_lab)) -> TrialOut:
     """Keep a finished/rated trial out of the statistics, with the reason (optionally re-queued)."""
     lab.invalid(tid, body.reason, body.requeue)
-    return trial_out(lab.trial(tid), blinded(lab))
+    return trial_out(lab.trial(tid), blinded(lab), lab.recordings_dir)

@@ -1,7 +1,7 @@
 """``pedsafe replay TRIAL``: open a trial's rerun recording in the viewer rerun-sdk ships.
 
-The recording is ``<data>/rerun/<TRIAL>.rrd`` (where ``pedsafe serve --rerun`` writes
-it; ``<data>/recordings/`` is accepted too), or TRIAL may be a path to an .rrd file.
+The recording is ``<data>/recordings/<TRIAL>.rrd`` (where ``pedsafe serve`` writes
+it), or TRIAL may be a path to an .rrd file.
 The viewer is the ``rerun`` executable installed next to this Python; it is started
 detached, so the command returns at once.
 """
@@ -14,7 +14,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-RECORDING_DIRS = ("rerun", "recordings")
+RECORDING_DIRS = ("recordings",)
 
 
 def add_parser(sub) -> None:

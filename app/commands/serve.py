@@ -46,9 +46,11 @@ def add_parser(sub) -> None:
                    help="with --link zenoh: a zenoh JSON5 config (mode, endpoints) instead of robot.toml's")
     p.add_argument("--time-scale", type=_scale, default=1.0,
                    help="run the simulated world this many times faster than real time")
-    p.add_argument("--view", action="store_true", help="also serve the viser 3D view of the forces")
+    p.add_argument("--view", action=argparse.BooleanOptionalAction, default=True,
+                   help="serve the viser 3D view of the forces (default on)")
     p.add_argument("--view-port", type=_port, default=8080, help="port of the 3D view (next free if busy)")
-    p.add_argument("--rerun", action="store_true", help="record every trial as <data>/rerun/<id>.rrd")
+    p.add_argument("--rerun", action=argparse.BooleanOptionalAction, default=True,
+                   help="record every trial as <data>/recordings/<id>.rrd (default on)")
     p.set_defaults(run=run)
 
 

@@ -338,9 +338,12 @@ function renderSchedule() {
     const replaced = t.state === "aborted" || t.state === "interrupted";
     const pick = el("button", { type: "button", class: "pick", "aria-label": `Select trial ${t.k} of ${t.n} (${t.state})`,
       onclick: () => { state.pinned = t.id; renderSchedule(); } }, replaced ? `(${t.k} of ${t.n})` : `${t.k} of ${t.n}`);
-    const data = t.has_series
-      ? el("a", { href: `/api/trials/${t.id}/series.npz`, onclick: (e) => { e.preventDefault(); download(`/api/trials/${t.id}/series.npz`, `trial-${t.id}.npz`); } }, "series")
-      : "—";
+    const fileLink = (path, name, label) => el("a", { href: path, onclick: (e) => { e.preventDefault(); download(path, name); } }, label);
+    const files = [
+      t.has_series ? fileLink(`/api/trials/${t.id}/series.npz`, `trial-${t.id}.npz`, "series") : null,
+      t.has_recording ? fileLink(`/api/trials/${t.id}/recording.rrd`, `trial-${t.id}.rrd`, "rerun") : null,
+    ].filter(Boolean);
+    const data = files.length ? el("span", { class: "files" }, ...files.flatMap((a, i) => (i ? [" · ", a] : [a]))) : "—";
     const row = el("tr", { class: cur && cur.id === t.id ? "current" : null, "data-trial": t.id, "data-state": t.state },
       el("td", {}, pick, el("span", { class: "round" }, `round ${t.round}`)),
       el("td", { class: "mono" }, variantLabel(t)),

@@ -517,8 +517,12 @@ def test_viser_view_and_rerun_recorder_are_wired_as_sinks(tmp_path):
         tid = p["schedule"][0]["trial_id"]
         s.run(tid)
         assert view.ticks_seen > 0
-        rrd = s.data_dir / "rerun" / f"{tid}.rrd"
+        rrd = s.data_dir / "recordings" / f"{tid}.rrd"
         wait_for(rrd.exists, timeout=30, what="rerun recording")
+        wait_for(lambda: s.trial(tid)["has_recording"], timeout=30, what="has_recording")
+        got = s.get(f"/api/trials/{tid}/recording.rrd")
+        assert got.status_code == 200 and got.content == rrd.read_bytes()
+        assert s.get(f"/api/trials/{p['schedule'][1]['trial_id']}/recording.rrd").status_code == 404
         # The view's parameter controls edit the study only while it is not frozen.
         from nav_core import Params, Variant
         assert s.lab.params_change(Variant.SFM, Params(alpha=120.0)) is False  # a trial has run

@@ -49,7 +49,7 @@ class Api:
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     with live_server(tmp_path_factory.mktemp("browser") / "data", password=PASSWORD,
-                     time_scale=TIME_SCALE) as srv:
+                     time_scale=TIME_SCALE, rerun=True) as srv:
         yield srv
 
 
@@ -216,6 +216,10 @@ def test_study_end_to_end(server, chromium):
     # After the confirmation the tablet goes back to waiting for the next finished trial.
     tablet.wait_for_function("document.getElementById('trial-title').textContent === '2 of 20 trials rated'")
     assert "next trial" in tablet.inner_text("#message")
+    # The console lists each trial's files: the 50 Hz series and the rerun recording.
+    link = page.wait_for_selector(f'tr[data-trial="{tid}"] a[href="/api/trials/{tid}/recording.rrd"]')
+    assert link.inner_text() == "rerun"
+    assert api.c.get(f"/api/trials/{tid}/recording.rrd", headers=api.h).content[:4] == b"RRF2"
 
     # ---------------------------------------------------------------- teleop with the deadman
     page.wait_for_function("document.getElementById('trial-counter').textContent === 'Trial 3 of 20'")

@@ -287,15 +287,15 @@ def test_replay_command_finds_the_recording_and_the_viewer(tmp_path, capsys):
 
     from app.cli import main
 
-    record_one(tmp_path / "rerun", trial_id=15, n=20)
+    record_one(tmp_path / "recordings", trial_id=15, n=20)
     assert main(["replay", "15", "--data", str(tmp_path), "--print"]) == 0
     out = capsys.readouterr().out.splitlines()
-    assert out[0] == str(tmp_path / "rerun" / "15.rrd")
+    assert out[0] == str(tmp_path / "recordings" / "15.rrd")
     viewer = Path(sys.executable).parent / "rerun"
     assert viewer.is_file()  # the viewer rerun-sdk ships
-    assert out[1] == f"{viewer} {tmp_path / 'rerun' / '15.rrd'}"
+    assert out[1] == f"{viewer} {tmp_path / 'recordings' / '15.rrd'}"
     # A path works too.
-    assert main(["replay", str(tmp_path / "rerun" / "15.rrd"), "--print"]) == 0
+    assert main(["replay", str(tmp_path / "recordings" / "15.rrd"), "--print"]) == 0
 
 
 @pytest.mark.parametrize("trial, needle", [("16", "no recording of trial 16"),
