@@ -128,7 +128,8 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
                 from app.view import ViserView
 
                 view = ViserView(host=config.host, port=config.view_port, simulated=lab.simulated,
-                                 nav_source=lab.nav_source, on_params_change=lab.params_change).start()
+                                 nav_source=lab.nav_source, on_params_change=lab.params_change,
+                                 load_series=lambda tid: _replay_series(lab.store, tid)).start()
                 helpers.append(view)
                 lab.loop.sinks.append(view)
                 app.state.view = view
@@ -192,3 +193,14 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
     if Path(config.static_dir).is_dir():
         app.mount("/", StaticFiles(directory=config.static_dir, html=True), name="static")
     return app
+
+
+def _replay_series(store: Store, trial_id: int):
+    """A finished trial's saved 50 Hz series as the 3D view's replay (None if it has none)."""
+    from app.series import load_series
+    from app.view_scene import series_from_arrays
+
+    tr = store.trial(trial_id)
+    if not tr["series_path"]:
+        return None
+    return series_from_arrays(load_series(store.data_dir / tr["series_path"]))

@@ -523,6 +523,13 @@ def test_viser_view_and_rerun_recorder_are_wired_as_sinks(tmp_path):
         got = s.get(f"/api/trials/{tid}/recording.rrd")
         assert got.status_code == 200 and got.content == rrd.read_bytes()
         assert s.get(f"/api/trials/{p['schedule'][1]['trial_id']}/recording.rrd").status_code == 404
+        # The view replays any finished trial from its saved series.
+        from app.server import _replay_series
+        from app.series import load_series
+        replay = _replay_series(s.lab.store, tid)
+        saved = load_series(s.data_dir / s.lab.store.trial(tid)["series_path"])
+        assert replay.trial_id == tid and len(replay.frames) == len(saved["t"])
+        assert _replay_series(s.lab.store, p["schedule"][1]["trial_id"]) is None
         # The view's parameter controls edit the study only while it is not frozen.
         from nav_core import Params, Variant
         assert s.lab.params_change(Variant.SFM, Params(alpha=120.0)) is False  # a trial has run
