@@ -196,30 +196,33 @@ class EmulatorCore:
         return self.step(now) + self.sense(now)
 
     def step(self, now: float) -> list[tuple[str, bytes]]:
-        """The odometry of the state at ``now`` (integrated by the previous step, so nothing
-        is computed between its sample time and its publication), then the world integrated
-        over (now, now + dt] with the command in force at ``now``."""
+        """Advance the world by ``dt`` to ``now`` with the command in force, and the odometry
+        of the new state, before anything else of the tick is rendered.
+
+        The command that arrived during the last tick drives it whole, as the base's own
+        controller (running far faster than 50 Hz) applies it on arrival; so one command
+        acts on the robot exactly as SimLink's does: over the 20 ms after it was computed.
+        """
         p = self.params
-        w = self._sampled = self.world
-        r = w.robot
-        if w.peds_active:
-            self._truth.append((w.t, now, r.x, r.y, r.theta, r.v, r.omega,
-                                w.ped_pos.ravel().tolist(), w.ped_vel.ravel().tolist()))
-        out = [(self.keys["odom"], msgs.encode_odometry(
-            msgs.OdomSample(now + self.epoch_offset, r.x, r.y, r.theta, r.v, r.omega)))]
+        w = self.world
         if self._start_requested and not w.peds_active:
             w = dataclasses.replace(w, peds_active=True, t=0.0)
         self._start_requested = False
         fresh = now - self._cmd_t <= p.base.command_timeout
         tv, tw = self._cmd if fresh and not self.estop else (0.0, 0.0)
-        v, omega = base_step(r.v, r.omega, tv, tw, p.dt, p.base)
-        self.world = world_step(w, v, omega, p.dt, self._ped_rng)
+        v, omega = base_step(w.robot.v, w.robot.omega, tv, tw, p.dt, p.base)
+        self.world = self._sampled = w = world_step(w, v, omega, p.dt, self._ped_rng)
         self.counters["ticks"] += 1
-        return out
+        r = w.robot
+        if w.peds_active:
+            self._truth.append((w.t, now, r.x, r.y, r.theta, r.v, r.omega,
+                                w.ped_pos.ravel().tolist(), w.ped_vel.ravel().tolist()))
+        return [(self.keys["odom"], msgs.encode_odometry(
+            msgs.OdomSample(now + self.epoch_offset, r.x, r.y, r.theta, r.v, r.omega)))]
 
     def sense(self, now: float) -> list[tuple[str, bytes]]:
-        """scout_status and the camera and lidar frames of the state at ``now`` (the last
-        ``step``'s; frames queued for their latency), and the frames due by ``now``."""
+        """scout_status and the camera and lidar frames of the state the last ``step`` reached
+        at ``now`` (frames queued for their latency), and the frames due by ``now``."""
         p, w = self.params, self._sampled
         k = self.counters["ticks"] - 1
         r = w.robot

@@ -46,19 +46,18 @@ def free_port() -> int:
 
 
 def run_core(core: EmulatorCore, commands, t0: float = 100.0):
-    """Tick ``core`` every ``DT`` from ``t0``, once per entry of ``commands`` ((v, ω) sent
-    just before the tick, or None); returns [(now, {key: [payload, ...]})]. The odometry of
-    a tick is the state at ``now``, so a command shows in the next tick's odometry."""
+    """Per entry of ``commands`` ((v, ω) to send, or None): send it at ``now``, then tick
+    at ``now + DT``; returns [(tick time, {key: [payload, ...]})]."""
     out = []
     now = t0
     for cmd in commands:
         if cmd is not None:
             core.command(msgs.encode_twist(*cmd), now)
+        now = round(now + DT, 9)
         msgs_now: dict[str, list[bytes]] = {}
         for key, payload in core.tick(now):
             msgs_now.setdefault(key, []).append(payload)
         out.append((now, msgs_now))
-        now = round(now + DT, 9)
     return out
 
 
@@ -84,7 +83,7 @@ def test_cmd_vel_stream_integrates_with_limits_and_exact_pose():
     start = core.world.robot
     frames = run_core(core, [(5.0, 4.0)] * 150)  # beyond both limits
     od = odoms(frames)
-    t = np.arange(150) * DT  # the k-th odometry integrates the commands of ticks 0..k-1
+    t = np.arange(1, 151) * DT
     v = np.array([o.v for o in od])
     w = np.array([o.omega for o in od])
     np.testing.assert_allclose(v, np.minimum(2.0 * t, 3.0), atol=1e-9)
@@ -112,7 +111,7 @@ def test_commands_time_out_after_500_ms_then_the_base_brakes():
     w = np.array([o.omega for o in odoms(frames)])
     last_cmd = 100.0 + (sent - 1) * DT  # arrival time of the last command
     t = np.array([f[0] for f in frames])
-    held = (t - DT) - last_cmd <= 0.5 + 1e-9  # the state at t was integrated at t - DT
+    held = t - last_cmd <= 0.5 + 1e-9
     assert np.allclose(v[(t > 100.6) & held], 1.0) and np.allclose(w[(t > 100.6) & held], 0.5)
     # After the timeout the target is zero: ramps down at 2 m/s² and 6 rad/s².
     k = np.flatnonzero(~held)
