@@ -183,7 +183,9 @@ def main() -> int:
     print(f"{'periodic 50 Hz: compute per tick':52s} {snap['compute_p50_ms']:8.3f} {snap['compute_p99_ms']:8.3f}"
           f" {'':8s}  overruns {snap['overruns']} of {snap['ticks']}")
     if emu_loop:
-        print(f"{'emulator tick period':52s} {emu_loop['period_p50_ms']:8.3f} {emu_loop['period_p99_ms']:8.3f}"
+        print(f"{'emulator: odom sample -> on the wire (world step)':52s} {emu_loop['odom_out_p50_ms']:8.3f}"
+              f" {emu_loop['odom_out_p99_ms']:8.3f}")
+        print(f"{'emulator: tick period':52s} {emu_loop['period_p50_ms']:8.3f} {emu_loop['period_p99_ms']:8.3f}"
               f" {emu_loop['period_max_ms']:8.3f}  (CPU per tick p50 {emu_loop['cpu_p50_ms']:.2f} ms)")
     ok = pct(event_lat, 99) < 5.0
     print(f"\nsensor-to-command p99 {'meets' if ok else 'MISSES'} the 5 ms target on this machine "

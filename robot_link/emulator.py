@@ -316,7 +316,7 @@ class Emulator:
                                  epoch_offset=time.time() - time.monotonic())
         self._lock = threading.Lock()
         self._stop = threading.Event()
-        self._timing: collections.deque = collections.deque(maxlen=3000)  # (tick start, thread CPU time)
+        self._timing: collections.deque = collections.deque(maxlen=3000)  # (tick start, thread CPU, odom out)
         self.session = open_session(emulator_config(base_cfg, tuple(listen), mode, zenoh_config_file))
         try:
             fast = {"express": True, "priority": zenoh.Priority.REAL_TIME}
@@ -370,15 +370,17 @@ class Emulator:
         return {**self.core.summary(), "cmd_latency": self.core.latencies()[-1000:], "loop": self.loop_stats()}
 
     def loop_stats(self) -> dict:
-        """The tick loop over its last 3000 ticks: period p50/p99/max and the CPU time per
-        tick p50/p99 [ms] (the thread's, so time spent descheduled does not count)."""
-        a = np.array(self._timing, dtype=float).reshape(-1, 2)
+        """The tick loop over its last 3000 ticks [ms]: period p50/p99/max, CPU time per tick
+        p50/p99 (the thread's, so time spent descheduled does not count) and the odometry's
+        delay from its sample time to the wire p50/p99 (the world step in between)."""
+        a = np.array(self._timing, dtype=float).reshape(-1, 3)
         if len(a) < 3:
             return {}
-        period, cpu = np.diff(a[:, 0]) * 1e3, np.diff(a[:, 1]) * 1e3
+        period, cpu, out = np.diff(a[:, 0]) * 1e3, np.diff(a[:, 1]) * 1e3, a[:, 2] * 1e3
         return {"period_p50_ms": float(np.percentile(period, 50)), "period_p99_ms": float(np.percentile(period, 99)),
                 "period_max_ms": float(period.max()), "cpu_p50_ms": float(np.percentile(cpu, 50)),
-                "cpu_p99_ms": float(np.percentile(cpu, 99)), "ticks": len(a)}
+                "cpu_p99_ms": float(np.percentile(cpu, 99)), "odom_out_p50_ms": float(np.percentile(out, 50)),
+                "odom_out_p99_ms": float(np.percentile(out, 99)), "ticks": len(a)}
 
     def _q_truth(self) -> dict:
         return self.core.truth()
@@ -389,11 +391,12 @@ class Emulator:
         deadline = self._clock()
         while not self._stop.is_set():
             now = self._clock()
-            self._timing.append((now, time.thread_time()))
+            cpu = time.thread_time()
             try:
                 with self._lock:
                     out = self.core.step(now)
                 self._put(out)
+                self._timing.append((now, cpu, self._clock() - now))
                 with self._lock:
                     out = self.core.sense(now)
                 self._put(out)

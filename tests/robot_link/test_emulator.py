@@ -480,3 +480,25 @@ def test_cli_emulate_rejects_bad_arguments(capsys):
         err = capsys.readouterr().err
         assert len(err.strip().splitlines()) == 1 and field in err, err
     assert signal.getsignal(signal.SIGINT) is handler
+
+
+def test_keys_follow_the_link_config_namespace_and_rmw_zenoh_format():
+    from robot_link.topics import key_expr
+
+    for cfg in (load_config().with_ros(namespace="/lab/scout"),
+                load_config().with_ros(key_format="rmw_zenoh", domain_id=7)):
+        core = EmulatorCore(cfg, seed=0)
+        t = cfg.topics
+        # What the link subscribes to must match what the emulator publishes, and vice versa.
+        subs = {"odom": key_expr(t.odom, msgs.ODOMETRY, cfg.ros, subscribe=True),
+                "lidar": key_expr(t.lidar, msgs.POINTCLOUD2, cfg.ros, subscribe=True),
+                **{c.name: key_expr(cfg.camera_topic(c), msgs.OBJECTS_STAMPED, cfg.ros, subscribe=True)
+                   for c in cfg.cameras}}
+        for name, sub in subs.items():
+            assert zenoh.KeyExpr(sub).intersects(zenoh.KeyExpr(core.keys[name])), (sub, core.keys[name])
+        link_pub = key_expr(t.cmd_vel, msgs.TWIST, cfg.ros)
+        assert zenoh.KeyExpr(core.cmd_key).intersects(zenoh.KeyExpr(link_pub))
+        if cfg.ros.key_format == "bridge":
+            assert core.keys["odom"] == "lab/scout/odom"
+        else:
+            assert core.keys["odom"] == "7/odom/nav_msgs::msg::dds_::Odometry_/TypeHashNotSupported"
