@@ -36,9 +36,9 @@ import numpy as np
 import viser
 
 from app.ticks import TickRecord, TrialInfo
-from app.view_scene import (FORCE_COLORS, FIELD_HIGH, FIELD_LOW, LAYERS, Frame, ReplaySeries,
-                            SceneDrawer, frame_from_tick, params_from_mapping,
-                            series_from_ticks)
+from app.view_draw import FIELD_HIGH, FIELD_LOW, LAYERS, SceneDrawer
+from app.view_scene import (FORCE_COLORS, Frame, ReplaySeries, frame_from_tick,
+                            params_from_mapping, series_from_ticks)
 from nav_core.field import SCALINGS
 from nav_core.params import Params, Variant, params_for
 
