@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import functools
 import math
-import time
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 

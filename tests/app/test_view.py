@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 
 from app.recorder import TrialRecorder, read_recording
-from app.view import SLIDERS, DemoWorld, ViserView
+from app.view import ViserView
+from app.view_demo import DemoWorld
+from app.view_gui import SLIDERS
 from app.view_scene import frame_from_tick
 from nav_core.field import force_field
 from nav_core.params import Params, Variant, params_for
