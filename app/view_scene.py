@@ -3,7 +3,7 @@
 ``Frame`` is one instant of a trial — robot pose, pedestrians, walls, the force
 breakdown and the command — built from a ``TickRecord`` (live) or taken from a
 ``ReplaySeries`` (a finished trial). ``app.view_draw`` draws frames with viser;
-``app.recorder`` writes them to rerun and reads them back.
+``app.recorder`` writes them to rerun and ``app.recording_reader`` reads them back.
 """
 
 from __future__ import annotations

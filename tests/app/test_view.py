@@ -10,7 +10,8 @@ import httpx
 import numpy as np
 import pytest
 
-from app.recorder import TrialRecorder, read_recording
+from app.recorder import TrialRecorder
+from app.recording_reader import read_recording
 from app.view import ViserView
 from app.view_demo import DemoWorld
 from app.view_gui import SLIDERS
