@@ -31,7 +31,7 @@ import zenoh
 from zenoh import ext as zext
 
 from nav_core.state import RobotState
-from robot_link import msgs
+from robot_link import msgs, msgs_sensors
 from robot_link.base import Health, Observation
 from robot_link.perception_api import Perception
 from robot_link.pose_history import PoseHistory
@@ -196,7 +196,8 @@ class ZenohLink:
                     return
                 source, payload, arrived = self._queue.popleft()
             try:
-                data = msgs.decode_pointcloud(payload) if source == LIDAR else msgs.decode_objects(payload)
+                decode = msgs_sensors.decode_pointcloud if source == LIDAR else msgs_sensors.decode_objects
+                data = decode(payload)
             except Exception as exc:  # MessageError, or a decoder bug: the worker must survive
                 self._reject(source, exc)
                 continue

@@ -15,7 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from robot_link import msgs
+from robot_link import msgs, msgs_sensors
 from robot_link.msgs import MessageError
 
 HDR = b"\x00\x01\x00\x00"
@@ -230,7 +230,7 @@ def _objects(n=3):
     rng = np.random.default_rng(7)
     kps = rng.normal(size=(n, 70, 3))
     kps[0, 5:] = np.nan  # the SDK leaves undetected joints NaN
-    return msgs.make_camera_objects(
+    return msgs_sensors.make_camera_objects(
         12.5, "zed_left_left_camera_frame", rng.normal(size=(n, 3)) * 3, velocity=rng.normal(size=(n, 3)),
         label_id=[4, 9, 17][:n], confidence=[90.0, 55.5, 99.0][:n], tracking_state=[1, 2, 1][:n],
         dimensions=np.tile([0.6, 1.8, 0.4], (n, 1)), keypoints=kps)
@@ -238,7 +238,7 @@ def _objects(n=3):
 
 def test_objects_stamped_round_trip():
     src = _objects()
-    got = msgs.decode_objects(msgs.encode_objects(src))
+    got = msgs_sensors.decode_objects(msgs_sensors.encode_objects(src))
     assert got.stamp == 12.5 and got.frame_id == src.frame_id and len(got) == 3
     np.testing.assert_array_equal(got.label_id, [4, 9, 17])
     np.testing.assert_array_equal(got.tracking_state, [1, 2, 1])
@@ -253,14 +253,14 @@ def test_objects_stamped_round_trip():
 
 
 def test_objects_stamped_empty_and_layout_prefix():
-    payload = msgs.encode_objects(msgs.make_camera_objects(2.0, "cam", np.zeros((0, 3))))
+    payload = msgs_sensors.encode_objects(msgs_sensors.make_camera_objects(2.0, "cam", np.zeros((0, 3))))
     # Header then an empty sequence: the whole message is the header plus a zero count.
     assert payload == Cdr().put("i", 2).put("I", 0).string("cam").put("I", 0).done()
-    assert len(msgs.decode_objects(payload)) == 0
+    assert len(msgs_sensors.decode_objects(payload)) == 0
 
 
 def test_objects_stamped_first_object_layout():
-    payload = msgs.encode_objects(msgs.make_camera_objects(0.0, "c", [[1.0, 2.0, 3.0]], label_id=[42]))
+    payload = msgs_sensors.encode_objects(msgs_sensors.make_camera_objects(0.0, "c", [[1.0, 2.0, 3.0]], label_id=[42]))
     # header(8) + "c\0" string(4+2) -> count at 16 (aligned), then Object: label string.
     off = 4 + 16
     assert struct.unpack_from("<I", payload, off)[0] == 1
@@ -270,21 +270,21 @@ def test_objects_stamped_first_object_layout():
 
 
 def test_person_labels_of_detection_and_body_tracking():
-    objs = msgs.make_camera_objects(0.0, "c", np.zeros((3, 3)), label=["Person", "Body_3", "Car"])
+    objs = msgs_sensors.make_camera_objects(0.0, "c", np.zeros((3, 3)), label=["Person", "Body_3", "Car"])
     np.testing.assert_array_equal(objs.is_person, [True, True, False])
 
 
 def test_objects_with_nan_position_rejected():
-    bad = msgs.make_camera_objects(0.0, "c", [[math.nan, 0.0, 0.0]])
+    bad = msgs_sensors.make_camera_objects(0.0, "c", [[math.nan, 0.0, 0.0]])
     with pytest.raises(MessageError, match="position"):
-        msgs.decode_objects(msgs.encode_objects(bad))
+        msgs_sensors.decode_objects(msgs_sensors.encode_objects(bad))
 
 
 # ------------------------------------------------------------------ PointCloud2
 
 def test_livox_pointcloud_layout():
     pts = np.array([[1.0, 2.0, 3.0], [-4.5, 0.25, 0.0]])
-    payload = msgs.encode_pointcloud(1.0, "livox_frame", pts, intensity=[10, 20], tag=[0, 16], line=[1, 3],
+    payload = msgs_sensors.encode_pointcloud(1.0, "livox_frame", pts, intensity=[10, 20], tag=[0, 16], line=[1, 3],
                                      timestamp=[1.5, 2.5])
     msg = msgs.decode(payload, msgs.POINTCLOUD2)
     assert [(f.name, f.offset, f.datatype, f.count) for f in msg.fields] == [
@@ -293,7 +293,7 @@ def test_livox_pointcloud_layout():
     assert (msg.height, msg.width, msg.point_step, msg.row_step) == (1, 2, 26, 52)
     expected = struct.pack("<4f2Bd", 1, 2, 3, 10, 0, 1, 1.5) + struct.pack("<4f2Bd", -4.5, 0.25, 0, 20, 16, 3, 2.5)
     assert bytes(msg.data) == expected
-    np.testing.assert_array_equal(msgs.decode_pointcloud(payload).points, pts)
+    np.testing.assert_array_equal(msgs_sensors.decode_pointcloud(payload).points, pts)
 
 
 def _cloud(points_bytes: bytes, height, width, step, row_step, fields, bigendian=False) -> bytes:
@@ -312,19 +312,19 @@ def test_pointcloud_other_layouts_decode():
         row = b"".join(struct.pack("<ddd", p[2], p[0], p[1]) for p in pts[2 * r: 2 * r + 2])
         rows.append(row + b"\xee" * 4)
     payload = _cloud(b"".join(rows), 2, 2, 24, 52, [("z", 0, 8), ("x", 8, 8), ("y", 16, 8)])
-    np.testing.assert_array_equal(msgs.decode_pointcloud(payload).points, [[1, 2, 3], [4, 5, 6], [7, 8, 9]])
+    np.testing.assert_array_equal(msgs_sensors.decode_pointcloud(payload).points, [[1, 2, 3], [4, 5, 6], [7, 8, 9]])
     big = _cloud(struct.pack(">fff", 1.5, -2.0, 0.5), 1, 1, 12, 12, [("x", 0, 7), ("y", 4, 7), ("z", 8, 7)], True)
-    np.testing.assert_array_equal(msgs.decode_pointcloud(big).points, [[1.5, -2.0, 0.5]])
+    np.testing.assert_array_equal(msgs_sensors.decode_pointcloud(big).points, [[1.5, -2.0, 0.5]])
 
 
 def test_pointcloud_inconsistent_sizes_rejected():
     xyz = [("x", 0, 7), ("y", 4, 7), ("z", 8, 7)]
     with pytest.raises(MessageError, match="data"):
-        msgs.decode_pointcloud(_cloud(b"\x00" * 12, 1, 2, 12, 24, xyz))
+        msgs_sensors.decode_pointcloud(_cloud(b"\x00" * 12, 1, 2, 12, 24, xyz))
     with pytest.raises(MessageError, match="z"):
-        msgs.decode_pointcloud(_cloud(b"\x00" * 12, 1, 1, 12, 12, xyz[:2]))
+        msgs_sensors.decode_pointcloud(_cloud(b"\x00" * 12, 1, 1, 12, 12, xyz[:2]))
     with pytest.raises(MessageError, match="offset"):
-        msgs.decode_pointcloud(_cloud(b"\x00" * 12, 1, 1, 12, 12, [("x", 0, 7), ("y", 4, 7), ("z", 10, 7)]))
+        msgs_sensors.decode_pointcloud(_cloud(b"\x00" * 12, 1, 1, 12, 12, [("x", 0, 7), ("y", 4, 7), ("z", 10, 7)]))
 
 
 # ------------------------------------------------------------------ malformed payloads
@@ -334,8 +334,8 @@ DECODERS = {
     "odom": (msgs.decode_odometry, msgs.encode_odometry(msgs.OdomSample(1.0, 1, 2, 0.5, 0.1, 0.2))),
     "status": (msgs.decode_scout_status, msgs.encode_scout_status(
         msgs.ScoutStatusSample(1.0, 0, 1, 0, 24.0, 0.0, 0.0))),
-    "objects": (msgs.decode_objects, msgs.encode_objects(_objects(2))),
-    "cloud": (msgs.decode_pointcloud, msgs.encode_pointcloud(1.0, "l", np.ones((5, 3)))),
+    "objects": (msgs_sensors.decode_objects, msgs_sensors.encode_objects(_objects(2))),
+    "cloud": (msgs_sensors.decode_pointcloud, msgs_sensors.encode_pointcloud(1.0, "l", np.ones((5, 3)))),
 }
 
 
@@ -372,3 +372,11 @@ def test_stamp_conversion_carries_nanoseconds():
 
 def test_dds_type_name():
     assert msgs.dds_type_name("geometry_msgs/msg/Twist") == "geometry_msgs::msg::dds_::Twist_"
+
+
+def test_sensor_messages_are_still_reachable_through_msgs():
+    # The emulator uses one ``msgs`` namespace; the sensor messages live in msgs_sensors.
+    for name in msgs._SENSOR_NAMES:
+        assert getattr(msgs, name) is getattr(msgs_sensors, name)
+    with pytest.raises(AttributeError):
+        msgs.no_such_message  # noqa: B018

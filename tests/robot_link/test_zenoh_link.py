@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from robot_link import msgs
+from robot_link import msgs, msgs_sensors
 from robot_link.base import RobotLink
 from robot_link.perception_api import Perception
 from robot_link.topics import LidarExtrinsics, LinkConfig, key_expr, load_config
@@ -139,9 +139,9 @@ class Robot:
         now = time.time()
         for cam in self.cfg.cameras:
             people = self.people.get(cam.name, np.zeros((0, 3))) if isinstance(self.people, dict) else self.people
-            self.put(cam.name, msgs.encode_objects(
-                msgs.make_camera_objects(now, f"{cam.name}_left_camera_frame", people)))
-        self.put("lidar", msgs.encode_pointcloud(now, "livox_frame", self.cloud))
+            self.put(cam.name, msgs_sensors.encode_objects(
+                msgs_sensors.make_camera_objects(now, f"{cam.name}_left_camera_frame", people)))
+        self.put("lidar", msgs_sensors.encode_pointcloud(now, "livox_frame", self.cloud))
 
     def start_feeding(self, rate=50.0) -> None:
         def run():
@@ -355,9 +355,9 @@ def test_malformed_payloads_are_counted_and_the_link_keeps_running(rig, source):
     assert wait_for(lambda: healthy(link))
     good = {"odom": msgs.encode_odometry(msgs.OdomSample(0.0, 0, 0, 0, 0, 0)),
             "scout_status": msgs.encode_scout_status(msgs.ScoutStatusSample(0.0, 0, 1, 0, 24.0, 0, 0)),
-            "zed_left": msgs.encode_objects(msgs.make_camera_objects(0.0, "c", [[1, 0, 0]])),
-            "zed_right": msgs.encode_objects(msgs.make_camera_objects(0.0, "c", [[1, 0, 0]])),
-            "lidar": msgs.encode_pointcloud(0.0, "l", np.ones((3, 3)))}[source]
+            "zed_left": msgs_sensors.encode_objects(msgs_sensors.make_camera_objects(0.0, "c", [[1, 0, 0]])),
+            "zed_right": msgs_sensors.encode_objects(msgs_sensors.make_camera_objects(0.0, "c", [[1, 0, 0]])),
+            "lidar": msgs_sensors.encode_pointcloud(0.0, "l", np.ones((3, 3)))}[source]
     garbage = [b"", b"\x00\x01\x00\x00", b"\xde\xad\xbe\xef" * 9, good[:-7], good + b"\x01" * 12,
                b"\x00\x00\x00\x00" + good[4:], bytes(np.random.default_rng(1).integers(0, 256, 300, np.uint8))]
     for payload in garbage:
