@@ -10,14 +10,16 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import (BaseModel, ConfigDict, Field, StrictFloat, StrictInt, StrictStr,
+                      field_validator)
 
 from nav_core.params import Variant
 
 Rating = Annotated[int, Field(ge=1, le=5, strict=True)]
 Gender = Literal["female", "male", "diverse", "undisclosed"]
 Experience = Literal["none", "some", "regular"]
-ParamValue = float | int | str | None
+# Strict: JSON true must not become alpha = 1.0.
+ParamValue = StrictFloat | StrictInt | StrictStr | None
 
 
 def finite(d: dict[str, Any] | None) -> dict[str, Any] | None:

@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Any
-
 import socket
+from pathlib import Path
+from typing import Annotated, Any
 
-from fastapi import Request
+from fastapi import Path as PathParam
+from fastapi import Query, Request
 
 from app.auth import is_loopback
 from app.schemas import ParticipantOut, ScheduleItem, TrialOut, finite
 from app.service import Lab
+
+# Database ids are SQL BIGINTs: a larger path id is a 422 naming it, not a 500.
+RowId = Annotated[int, PathParam(ge=1, le=2**63 - 1)]
+OptionalRowId = Annotated[int | None, Query(ge=1, le=2**63 - 1)]
 
 
 def get_lab(request: Request) -> Lab:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Request
 
-from app.api.common import blinded, get_lab, participant_out, schedule
+from app.api.common import RowId, blinded, get_lab, participant_out, schedule
 from app.auth import require_experimenter
 from app.schemas import ParticipantCreated, ParticipantDetail, ParticipantIn, ParticipantOut
 from app.service import Lab
@@ -30,7 +30,7 @@ def list_all(request: Request, lab: Lab = Depends(get_lab)) -> list[ParticipantO
 
 
 @router.get("/participants/{pid}", response_model=ParticipantDetail)
-def get_one(pid: int, request: Request, lab: Lab = Depends(get_lab)) -> ParticipantDetail:
+def get_one(pid: RowId, request: Request, lab: Lab = Depends(get_lab)) -> ParticipantDetail:
     p = lab.store.participant(pid)
     trials = lab.store.trials(pid)
     return ParticipantDetail(participant=participant_out(request, p, trials),

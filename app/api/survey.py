@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends, HTTPException
 
-from app.api.common import get_lab
+from app.api.common import RowId, get_lab
 from app.auth import require_participant
 from app.schemas import SurveyCurrent, SurveyDone, SurveyIn, SurveyTrial
 from app.service import Lab
@@ -32,7 +32,7 @@ def current(participant: dict = Depends(require_participant), lab: Lab = Depends
 
 
 @router.post("/trials/{tid}/survey", response_model=SurveyDone, status_code=201)
-def submit(tid: int, body: SurveyIn, participant: dict = Depends(require_participant),
+def submit(tid: RowId, body: SurveyIn, participant: dict = Depends(require_participant),
            lab: Lab = Depends(get_lab)) -> SurveyDone:
     """One submission per finished trial of this participant (409 when rated or not finished)."""
     tr = lab.store.trial(tid)

@@ -93,6 +93,8 @@ def test_study_defaults_update_validation_and_freeze(s):
     assert r.status_code == 422 and r.json()["detail"].startswith("scenario: unknown scenario 'moon'")
     r = s.put("/api/study", {"params": {"SFM": {"beta": -2}}})
     assert r.status_code == 422 and r.json()["detail"].startswith("params.SFM.beta:")
+    r = s.put("/api/study", {"params": {"SFM": {"alpha": True}}})  # not silently 1.0
+    assert r.status_code == 422 and "alpha" in r.text
     r = s.put("/api/study", {"params": {"TSFM": {"alpha": 150.0}}})
     assert r.status_code == 200 and r.json()["params"]["TSFM"]["alpha"] == 150.0
     assert r.json()["params"]["TSFM"]["t_cr"] == 2.5  # the rest kept
@@ -549,3 +551,21 @@ def test_survey_url_reaches_the_tablet_when_serving_on_the_network(tmp_path):
         c.base_url = "http://127.0.0.1:8000"
         out = s.register()
         assert out["survey_url"] == f"http://{socket.gethostname()}:8000/survey.html?token={out['survey_token']}"
+
+
+def test_out_of_range_ids_are_422_not_500(s):
+    huge = 10**21
+    for method, path in [("get", f"/api/trials/{huge}"), ("post", f"/api/trials/{huge}/abort"),
+                         ("get", f"/api/participants/{huge}"), ("get", f"/api/trials?participant_id={huge}")]:
+        r = getattr(s, method)(path)
+        assert r.status_code == 422, (path, r.status_code, r.text)
+    assert s.get("/api/trials/0").status_code == 422
+    assert s.get("/api/trials/12345").status_code == 404
+
+
+def test_nan_in_a_body_is_a_422_naming_the_field(s):
+    # JSON has no NaN literal but Python's encoder writes one; the server must still say where.
+    before = s.get("/api/study").json()
+    r = s.c.put("/api/study", content='{"timeout_s": NaN}', headers={**s.h, "Content-Type": "application/json"})
+    assert r.status_code == 422 and ("body", "timeout_s") in loc_fields(r), r.text
+    assert s.get("/api/study").json() == before  # nothing saved is changed
