@@ -1,4 +1,4 @@
-"""Durable study storage: SQLAlchemy 2 models and the repository functions.
+"""Durable study storage: the repository (``Store``) over the tables of app/store_models.py.
 
 Default: SQLite in ``<data>/pedsafe.db`` with WAL and ``synchronous=FULL``, so a
 commit is on disk before the HTTP response that confirms it; ``DATABASE_URL``
@@ -26,115 +26,19 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterator
 
-from sqlalchemy import (JSON, Boolean, Float, ForeignKey, Integer, String, Text, UniqueConstraint,
-                        create_engine, event, func, select)
+from sqlalchemy import create_engine, event, func, select
 from sqlalchemy.exc import IntegrityError
-from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
+from sqlalchemy.orm import Session, sessionmaker
 
 from app.protocol import (ACTIVE_STATES, REPLACED_STATES, ProtocolError, assign_codes, counter,
                           schedule_for, transition)
+from app.store_models import RATING_ITEMS, AuthToken, Base, Event, Meta, Participant, Rating, Study, Trial
 from app.study_settings import decode_numbers, default_settings, encode_numbers, validate_settings
-
-RATING_ITEMS = ("comfort", "smoothness", "distance", "speed")
 
 
 class NotFound(Exception):
     """Unknown id (HTTP 404)."""
 
-
-class Base(DeclarativeBase):
-    type_annotation_map = {dict[str, Any]: JSON, list[Any]: JSON}
-
-
-class Study(Base):
-    __tablename__ = "study"
-    id: Mapped[int] = mapped_column(primary_key=True)
-    created_at: Mapped[float] = mapped_column(Float)
-    settings: Mapped[dict[str, Any]] = mapped_column(JSON)
-    codes: Mapped[dict[str, Any]] = mapped_column(JSON)
-    simulated: Mapped[bool] = mapped_column(Boolean, default=False)
-
-
-class Participant(Base):
-    __tablename__ = "participant"
-    __table_args__ = (UniqueConstraint("study_id", "code"),)
-    id: Mapped[int] = mapped_column(primary_key=True)
-    study_id: Mapped[int] = mapped_column(ForeignKey("study.id"))
-    index: Mapped[int] = mapped_column(Integer)
-    code: Mapped[str] = mapped_column(String(64))
-    age: Mapped[int] = mapped_column(Integer)
-    gender: Mapped[str] = mapped_column(String(32))
-    experience: Mapped[str] = mapped_column(String(32))
-    trust: Mapped[int] = mapped_column(Integer)
-    consent: Mapped[bool] = mapped_column(Boolean)
-    survey_token: Mapped[str] = mapped_column(String(64), unique=True)
-    seed: Mapped[int] = mapped_column(Integer)
-    simulated: Mapped[bool] = mapped_column(Boolean, default=False)
-    created_at: Mapped[float] = mapped_column(Float)
-
-
-class Trial(Base):
-    __tablename__ = "trial"
-    __table_args__ = (UniqueConstraint("participant_id", "index"),)
-    id: Mapped[int] = mapped_column(primary_key=True)
-    participant_id: Mapped[int] = mapped_column(ForeignKey("participant.id"), index=True)
-    index: Mapped[int] = mapped_column(Integer)
-    round: Mapped[int] = mapped_column(Integer)
-    variant: Mapped[str] = mapped_column(String(16))
-    state: Mapped[str] = mapped_column(String(16), index=True)
-    seed: Mapped[int] = mapped_column(Integer)
-    reason: Mapped[str | None] = mapped_column(Text, nullable=True)
-    end_reason: Mapped[str | None] = mapped_column(String(32), nullable=True)
-    requeued_from: Mapped[int | None] = mapped_column(Integer, nullable=True)
-    replaced_by: Mapped[int | None] = mapped_column(Integer, nullable=True)
-    params: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
-    metrics: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
-    metrics_error: Mapped[str | None] = mapped_column(Text, nullable=True)
-    series_path: Mapped[str | None] = mapped_column(Text, nullable=True)
-    created_at: Mapped[float] = mapped_column(Float)
-    armed_at: Mapped[float | None] = mapped_column(Float, nullable=True)
-    started_at: Mapped[float | None] = mapped_column(Float, nullable=True)
-    ended_at: Mapped[float | None] = mapped_column(Float, nullable=True)
-    simulated: Mapped[bool] = mapped_column(Boolean, default=False)
-
-
-class Rating(Base):
-    __tablename__ = "rating"
-    id: Mapped[int] = mapped_column(primary_key=True)
-    trial_id: Mapped[int] = mapped_column(ForeignKey("trial.id"), unique=True)
-    comfort: Mapped[int] = mapped_column(Integer)
-    smoothness: Mapped[int] = mapped_column(Integer)
-    distance: Mapped[int] = mapped_column(Integer)
-    speed: Mapped[int] = mapped_column(Integer)
-    submitted_at: Mapped[float] = mapped_column(Float)
-    simulated: Mapped[bool] = mapped_column(Boolean, default=False)
-
-
-class Event(Base):
-    """Append-only audit log: who did what to which trial, when."""
-
-    __tablename__ = "event"
-    id: Mapped[int] = mapped_column(primary_key=True)
-    at: Mapped[float] = mapped_column(Float)
-    kind: Mapped[str] = mapped_column(String(32))
-    trial_id: Mapped[int | None] = mapped_column(Integer, nullable=True)
-    detail: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
-
-
-class AuthToken(Base):
-    __tablename__ = "auth_token"
-    token_hash: Mapped[str] = mapped_column(String(64), primary_key=True)
-    created_at: Mapped[float] = mapped_column(Float)
-    expires_at: Mapped[float] = mapped_column(Float)
-
-
-class Meta(Base):
-    __tablename__ = "meta"
-    key: Mapped[str] = mapped_column(String(64), primary_key=True)
-    value: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
-
-
-# ----------------------------------------------------------------------------- the store
 
 # pg_advisory_xact_lock key (bigint) of the study's writers; advisory locks are per database.
 _PG_WRITER_LOCK = 0x7065647361666501  # "pedsafe" + 1
