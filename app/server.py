@@ -56,6 +56,7 @@ class ServerConfig:
     run_loop: bool = True
     view: bool = False  # the viser 3D view (app/view.py) as a tick sink
     view_port: int = 8080
+    view_host: str = "127.0.0.1"
     rerun: bool = False  # one rerun recording per trial in <data>/recordings (app/recorder.py)
     static_dir: Path = STATIC_DIR
     extra: dict[str, Any] = field(default_factory=dict)
@@ -128,8 +129,11 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
             if config.view:
                 from app.view import ViserView
 
-                view = ViserView(host=config.host, port=config.view_port, simulated=lab.simulated,
-                                 nav_source=lab.nav_source, on_params_change=lab.params_change,
+                # The view has no login: it binds the loopback unless asked otherwise.
+                view = ViserView(host=config.view_host, port=config.view_port,
+                                 simulated=lab.simulated, nav_source=lab.nav_source,
+                                 blinded=lambda: bool(lab.store.study()["settings"]["blinded"]),
+                                 on_params_change=lab.params_change,
                                  load_series=lambda tid: _replay_series(lab.store, tid)).start()
                 helpers.append(view)
                 lab.loop.sinks.append(view)

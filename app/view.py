@@ -58,12 +58,15 @@ class ViserView(ViewGui):
     ``port`` after ``start()``). ``simulated``: show the navigator controls.
     ``on_params_change``, ``load_series``, ``nav_source``: see the module docstring
     (``nav_source() -> (variant, params)`` is what the navigator runs now; the field
-    of a blinded trial needs it). ``variant``/``params``: the controls' start values.
+    of a blinded trial needs it). ``blinded() -> bool``: whether the study hides the
+    variant, which then is not named before the trial's own info says it may be.
+    ``variant``/``params``: the controls' start values.
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 8080, *, simulated: bool = True,
                  on_params_change: ParamsCallback | None = None,
                  load_series: SeriesLoader | None = None, nav_source: NavSource | None = None,
+                 blinded: Callable[[], bool] | None = None,
                  variant: Variant | str = Variant.SFM, params: Params | None = None,
                  rate_hz: float = 20.0, field_hz: float = 10.0, grid_spacing: float = 0.3,
                  label: str = "pedsafe view") -> None:
@@ -75,6 +78,7 @@ class ViserView(ViewGui):
         self._on_params_change = on_params_change
         self._load_series = load_series
         self._nav_source = nav_source
+        self._blinded = blinded
         self.variant = Variant(variant)
         self.params = params_for(self.variant, params) if params is None else params
         self.param_log: list[dict] = []

@@ -107,8 +107,12 @@ class ViewGui:
             head = f"**Trial {self._trial.trial_id}** (code {self._trial.variant_code})"
         else:
             head = f"**{frame.mode}**"
-        shown = variant.value if variant is not None and (
-            self._trial is None or self._trial.variant is not None) else "hidden"
+        if self._trial is not None:
+            hide = self._trial.variant is None
+        else:  # armed or counting down: the trial's info (and its blinding) is not in yet
+            hide = self._nav_source is not None and self._nav_source() is not None \
+                and self._blinded is not None and self._blinded()
+        shown = variant.value if variant is not None and not hide else "hidden"
         self.gui["status"].content = (
             f"{head} · t = {frame.t:5.1f} s · navigator {shown}  \n"
             f"v = {frame.v:4.2f} m/s · ω = {frame.omega:+4.2f} rad/s · "

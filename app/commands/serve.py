@@ -49,6 +49,8 @@ def add_parser(sub) -> None:
     p.add_argument("--view", action=argparse.BooleanOptionalAction, default=True,
                    help="serve the viser 3D view of the forces (default on)")
     p.add_argument("--view-port", type=_port, default=8080, help="port of the 3D view (next free if busy)")
+    p.add_argument("--view-host", default="127.0.0.1",
+                   help="address the 3D view binds (it has no login: loopback by default)")
     p.add_argument("--rerun", action=argparse.BooleanOptionalAction, default=True,
                    help="record every trial as <data>/recordings/<id>.rrd (default on)")
     p.set_defaults(run=run)
@@ -79,7 +81,7 @@ def run(args) -> int:
         raise ValueError(f"--zenoh-config: {args.zenoh_config} is not a readable file")
     config = ServerConfig(data_dir=args.data, host=args.host, port=args.port, link=args.link,
                           time_scale=args.time_scale, password=password, view=args.view,
-                          view_port=args.view_port, rerun=args.rerun, zenoh_config=args.zenoh_config)
+                          view_port=args.view_port, view_host=args.view_host, rerun=args.rerun, zenoh_config=args.zenoh_config)
     check_link(config)
     app = create_app(config)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")

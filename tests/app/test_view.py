@@ -274,3 +274,21 @@ def test_replay_from_a_saved_series_file(tmp_path, view):
     blinded = series_from_arrays(load_series(save_series(
         tmp_path / "22.npz", build_arrays(world.info(blinded=True), ticks))))
     assert blinded.variant is None and blinded.params is None
+
+
+@pytest.mark.parametrize("blinded", [True, False])
+def test_armed_trial_of_a_blinded_study_does_not_name_the_variant(blinded):
+    # Armed / counting down: the navigator is known (nav_source) but the trial's own
+    # info, which carries the blinding, has not arrived yet.
+    world = DemoWorld(Variant.PTSFM)
+    view = ViserView("127.0.0.1", free_port(), nav_source=world.nav, blinded=lambda: blinded)
+    view.start()
+    try:
+        world.reset()
+        for _ in range(20):
+            view.on_tick(world.tick(trial_id=None))
+        wait_for(lambda: "navigator" in view.gui["status"].content, what="status")
+        text = view.gui["status"].content
+        assert ("PTSFM" not in text and "hidden" in text) if blinded else "PTSFM" in text
+    finally:
+        view.stop()
