@@ -40,7 +40,7 @@ from app.control import ControlLoop, TrialPlan  # noqa: E402
 from app.ticks import TrialInfo  # noqa: E402
 from nav_core.params import Variant, params_for  # noqa: E402
 from robot_link import msgs  # noqa: E402
-from robot_link.emulator import control  # noqa: E402
+from robot_link.emulator_node import control  # noqa: E402
 from robot_link.topics import load_config  # noqa: E402
 from robot_link.zenoh_link import open_link  # noqa: E402
 

@@ -1,6 +1,7 @@
 """The robot this machine lacks: a Scout Mini with two ZED 2i and a Livox Mid-360 on zenoh.
 
-``pedsafe emulate`` runs an ``Emulator``: a zenoh router (by default) listening where
+``pedsafe emulate`` runs an ``Emulator`` (robot_link.emulator_node: this core on a zenoh
+session): a zenoh router (by default) listening where
 ``pedsafe serve --link zenoh`` looks for zenoh-bridge-ros2dds, speaking the same keys
 and CDR payloads (robot_link.topics, robot_link.msgs) as the real robot:
 
@@ -31,23 +32,20 @@ them (queries; JSON replies):
 - ``pedsafe/emulator/start``: pedestrians walk now (``start_on="query"`` waits for it);
 - ``pedsafe/emulator/estop``: payload ``{"on": bool}``: the base's E-STOP button;
 - ``pedsafe/emulator/state``: ground truth now, counters, cmd_vel-after-odom latencies;
-- ``pedsafe/emulator/truth``: the ground-truth trajectory since the pedestrians started.
+- ``pedsafe/emulator/truth``: the ground-truth trajectory since the pedestrians started;
+
+and a liveliness token ``pedsafe/emulator/alive``, so a console can tell (liveliness get)
+that the robot it drives is emulated and label its trials simulated.
 """
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import heapq
-import json
-import logging
 import math
-import threading
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import zenoh
 
 from nav_core.params import Params
 from nav_core.scenarios import make_scenario
@@ -55,8 +53,6 @@ from nav_core.sim import make_world, trial_streams, world_step
 from robot_link import msgs
 from robot_link.emulator_sensors import LidarParams, ZedCamera, ZedParams, lidar_scan
 from robot_link.topics import LinkConfig, key_expr, load_config
-
-log = logging.getLogger("pedsafe.emulator")
 
 CONTROL_PREFIX = "pedsafe/emulator"
 START_MODES = ("motion", "query", "immediately")
@@ -282,163 +278,3 @@ class EmulatorCore:
                 "ped_vel": [np.reshape(r, (n, 2)).tolist() for r in cols[8]],
                 "start": self.scenario.robot_start[:2].tolist(), "goal": self.scenario.robot_goal.tolist(),
                 "walls": self.scenario.walls.tolist()}
-
-
-# ---------------------------------------------------------------- the zenoh node
-
-def emulator_config(config: LinkConfig | None = None, listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",),
-                    mode: str = "router", zenoh_config_file: str | None = None) -> LinkConfig:
-    """robot.toml with the emulator's side of the session: ``mode`` listening on ``listen``
-    (a zenoh JSON5 file instead, if given), connecting nowhere, multicast scouting off."""
-    cfg = config if config is not None else load_config()
-    if zenoh_config_file:
-        return cfg.with_zenoh_file(zenoh_config_file)
-    return cfg.with_zenoh(mode=mode, listen=tuple(listen), connect=(), multicast_scouting=False, config_file="")
-
-
-class Emulator:
-    """``EmulatorCore`` on a zenoh session, ticking in real time on its own thread.
-
-    ``config`` is robot.toml as the link uses it (topics, namespace, key format, camera
-    and lidar extrinsics); the session comes from ``emulator_config``. ``close()`` (or
-    the context manager) stops the thread and closes the session.
-    """
-
-    def __init__(self, config: LinkConfig | None = None, *, scenario: str = "facing", seed: int = 0,
-                 listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",), mode: str = "router",
-                 zenoh_config_file: str | None = None, params: EmulatorParams = EmulatorParams(),
-                 start_on: str = "motion") -> None:
-        from robot_link.zenoh_link import open_session  # one place builds zenoh configs
-
-        base_cfg = config if config is not None else load_config()
-        self._clock = time.monotonic
-        self.core = EmulatorCore(base_cfg, scenario, seed, params, start_on,
-                                 epoch_offset=time.time() - time.monotonic())
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._timing: collections.deque = collections.deque(maxlen=3000)  # (tick start, thread CPU, odom out)
-        self.session = open_session(emulator_config(base_cfg, tuple(listen), mode, zenoh_config_file))
-        try:
-            fast = {"express": True, "priority": zenoh.Priority.REAL_TIME}
-            self._pubs = {key: self.session.declare_publisher(key, **(fast if name in ("odom", "scout_status") else {}))
-                          for name, key in self.core.keys.items()}
-            self._sub = self.session.declare_subscriber(self.core.cmd_key, self._on_cmd)
-            self._queryables = [self.session.declare_queryable(f"{CONTROL_PREFIX}/{name}", self._control(fn))
-                                for name, fn in (("reset", self._q_reset), ("start", self._q_start),
-                                                 ("estop", self._q_estop), ("state", self._q_state),
-                                                 ("truth", self._q_truth))]
-        except Exception:
-            self.session.close()
-            raise
-        self._thread = threading.Thread(target=self._run, name="pedsafe-emulator", daemon=True)
-        self._thread.start()
-
-    # ------------------------------------------------------------------ zenoh callbacks
-    def _on_cmd(self, sample) -> None:
-        payload, now = sample.payload.to_bytes(), self._clock()
-        with self._lock:
-            self.core.command(payload, now)
-
-    def _control(self, fn):
-        def handler(query) -> None:
-            try:
-                raw = query.payload.to_bytes() if query.payload is not None else b""
-                args = json.loads(raw) if raw.strip() else {}
-                if not isinstance(args, dict):
-                    raise ValueError("payload: expected a JSON object")
-                with self._lock:
-                    out = fn(**args)
-                query.reply(query.key_expr, json.dumps(out))
-            except Exception as exc:  # a bad request must not kill the robot
-                query.reply_err(json.dumps({"error": f"{type(exc).__name__}: {exc}"}))
-        return handler
-
-    def _q_reset(self, scenario: str | None = None, seed: int | None = None) -> dict:
-        return self.core.reset(scenario, seed)
-
-    def _q_start(self) -> dict:
-        self.core.start_pedestrians()
-        return {"ok": True}
-
-    def _q_estop(self, on: bool = True) -> dict:
-        if not isinstance(on, bool):
-            raise ValueError(f"on: expected true/false, got {on!r}")
-        self.core.set_estop(on)
-        return {"estop": self.core.estop}
-
-    def _q_state(self) -> dict:
-        return {**self.core.summary(), "cmd_latency": self.core.latencies()[-1000:], "loop": self.loop_stats()}
-
-    def loop_stats(self) -> dict:
-        """The tick loop over its last 3000 ticks [ms]: period p50/p99/max, CPU time per tick
-        p50/p99 (the thread's, so time spent descheduled does not count) and the odometry's
-        delay from its sample time to the wire p50/p99 (the world step in between)."""
-        a = np.array(self._timing, dtype=float).reshape(-1, 3)
-        if len(a) < 3:
-            return {}
-        period, cpu, out = np.diff(a[:, 0]) * 1e3, np.diff(a[:, 1]) * 1e3, a[:, 2] * 1e3
-        return {"period_p50_ms": float(np.percentile(period, 50)), "period_p99_ms": float(np.percentile(period, 99)),
-                "period_max_ms": float(period.max()), "cpu_p50_ms": float(np.percentile(cpu, 50)),
-                "cpu_p99_ms": float(np.percentile(cpu, 99)), "odom_out_p50_ms": float(np.percentile(out, 50)),
-                "odom_out_p99_ms": float(np.percentile(out, 99)), "ticks": len(a)}
-
-    def _q_truth(self) -> dict:
-        return self.core.truth()
-
-    # ------------------------------------------------------------------ the loop
-    def _run(self) -> None:
-        period = self.core.params.dt
-        deadline = self._clock()
-        while not self._stop.is_set():
-            now = self._clock()
-            cpu = time.thread_time()
-            try:
-                with self._lock:
-                    out = self.core.step(now)
-                self._put(out)
-                self._timing.append((now, cpu, self._clock() - now))
-                with self._lock:
-                    out = self.core.sense(now)
-                self._put(out)
-            except zenoh.ZError:
-                if self.session.is_closed():
-                    return
-                log.exception("emulator publish failed")
-            deadline += period
-            delay = deadline - self._clock()
-            if delay > 0:
-                self._stop.wait(delay)
-            elif delay < -0.1:
-                deadline = self._clock()  # overloaded: run slower rather than burst
-
-    def _put(self, out: list[tuple[str, bytes]]) -> None:
-        for key, payload in out:
-            self._pubs[key].put(payload)
-            if key == self.core.keys["odom"]:
-                with self._lock:
-                    self.core.odom_published(self._clock())
-
-    def close(self) -> None:
-        """Stop ticking and close the session (idempotent)."""
-        self._stop.set()
-        if self._thread.is_alive() and self._thread is not threading.current_thread():
-            self._thread.join(timeout=2.0)
-        if not self.session.is_closed():
-            self.session.close()
-
-    def __enter__(self) -> "Emulator":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-
-def control(session: zenoh.Session, name: str, timeout: float = 5.0, **args) -> dict:
-    """Query the emulator's control key ``name`` (reset, start, estop, state, truth) with
-    keyword ``args`` as its JSON payload; the JSON reply, RuntimeError on its error."""
-    payload = json.dumps(args) if args else None
-    for reply in session.get(f"{CONTROL_PREFIX}/{name}", payload=payload, timeout=timeout):
-        if reply.ok is not None:
-            return json.loads(reply.ok.payload.to_bytes())
-        raise RuntimeError(f"emulator {name}: {reply.err.payload.to_string()}")
-    raise TimeoutError(f"emulator {name}: no reply within {timeout} s (is `pedsafe emulate` running?)")

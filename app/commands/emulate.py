@@ -57,7 +57,8 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from robot_link.emulator import Emulator, EmulatorParams
+    from robot_link.emulator import EmulatorParams
+    from robot_link.emulator_node import Emulator
     from robot_link.topics import load_config
 
     config = load_config(args.config)

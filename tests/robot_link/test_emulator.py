@@ -23,7 +23,8 @@ import pytest
 import zenoh
 
 from robot_link import msgs
-from robot_link.emulator import CONTROL_PREFIX, BaseParams, Emulator, EmulatorCore, base_step, control
+from robot_link.emulator import CONTROL_PREFIX, BaseParams, EmulatorCore, base_step
+from robot_link.emulator_node import ALIVE_KEY, Emulator, control
 from robot_link.emulator_sensors import (SURFACE_CEILING, SURFACE_FLOOR, SURFACE_PERSON, SURFACE_WALL,
                                          LidarParams, ZedCamera, ZedParams, lidar_scan)
 from robot_link.sim_link import SimLink
@@ -444,6 +445,8 @@ def test_node_control_keys(node):
     time.sleep(0.2)
     assert control(session, "state")["counters"]["ticks"] > n
     assert CONTROL_PREFIX.startswith("pedsafe/")  # outside the ROS key space of the bridge
+    alive = [str(r.ok.key_expr) for r in session.liveliness().get(ALIVE_KEY, timeout=2.0) if r.ok is not None]
+    assert alive == [ALIVE_KEY]
 
 
 def test_cli_emulate_shuts_down_cleanly_on_sigterm_and_sigint():
