@@ -134,15 +134,16 @@ def assign_codes(variants: Sequence[str], rng: secrets.SystemRandom | None = Non
     return dict(zip(variants, letters))
 
 
-def counter(states_by_index: Sequence[tuple[int, str]], trial_index: int) -> tuple[int, int]:
+def counter(trials_by_index: Sequence[tuple[int, bool]], trial_index: int) -> tuple[int, int]:
     """("Trial k of n") for the trial at schedule ``trial_index``.
 
-    ``states_by_index`` lists (index, state) of all the participant's trials.
-    Replaced trials (aborted, interrupted) do not count: their replacement does,
-    so n stays the planned number of trials. A replaced trial reports the
+    ``trials_by_index`` lists (index, replaced) of all the participant's trials,
+    ``replaced`` true when a replacement was appended for it (aborted, interrupted,
+    or invalid and re-queued). Replaced trials do not count: their replacement
+    does, so n stays the planned number of trials. A replaced trial reports the
     position it would have had.
     """
-    live = sorted(i for i, s in states_by_index if s not in REPLACED_STATES)
+    live = sorted(i for i, replaced in trials_by_index if not replaced)
     n = len(live)
     k = sum(1 for i in live if i <= trial_index)
     if trial_index not in live:

@@ -170,7 +170,11 @@ class Store:
         return self.participant(pid)
 
     def _add_schedule(self, s: Session, p: Participant, settings: dict[str, Any]) -> None:
-        for planned in schedule_for(p.index, settings["variants"], settings["repeats"]):
+        # The Williams rows are public, so they index the variants in the order of their
+        # secret letter codes: a schedule shows the letter pattern, never the mapping.
+        codes = s.get(Study, 1).codes
+        variants = sorted(settings["variants"], key=lambda v: codes.get(v, v))
+        for planned in schedule_for(p.index, variants, settings["repeats"]):
             s.add(Trial(participant_id=p.id, index=planned.index, round=planned.round,
                         variant=planned.variant, state="scheduled", seed=secrets.randbelow(2**31),
                         created_at=time.time(), simulated=p.simulated))
@@ -208,10 +212,11 @@ class Store:
         codes = s.get(Study, 1).codes
         pids = sorted({t.participant_id for t in trials})
         pcode = dict(s.execute(select(Participant.id, Participant.code).where(Participant.id.in_(pids))).all())
-        siblings: dict[int, list[tuple[int, str]]] = {}
-        for pid, i, st in s.execute(select(Trial.participant_id, Trial.index, Trial.state)
-                                    .where(Trial.participant_id.in_(pids))).all():
-            siblings.setdefault(pid, []).append((i, st))
+        siblings: dict[int, list[tuple[int, bool]]] = {}
+        for pid, i, replaced_by in s.execute(
+                select(Trial.participant_id, Trial.index, Trial.replaced_by)
+                .where(Trial.participant_id.in_(pids))).all():
+            siblings.setdefault(pid, []).append((i, replaced_by is not None))
         ratings = {r.trial_id: r for r in s.scalars(select(Rating).where(
             Rating.trial_id.in_([t.id for t in trials])))}
         out = []

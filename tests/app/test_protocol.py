@@ -107,7 +107,7 @@ def test_transition_total(state, action):
 
 
 def test_counter_ignores_replaced_trials():
-    states = [(i, "rated") for i in range(1, 4)] + [(4, "aborted"), (5, "scheduled"), (6, "scheduled")]
+    states = [(i, False) for i in range(1, 4)] + [(4, True), (5, False), (6, False)]
     assert counter(states, 1) == (1, 5)
     assert counter(states, 5) == (4, 5)
     assert counter(states, 6) == (5, 5)

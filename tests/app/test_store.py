@@ -56,6 +56,34 @@ def test_participant_gets_a_counterbalanced_schedule(store):
     assert store.participant_by_token("nope") is None
 
 
+def test_schedule_does_not_reveal_which_variant_a_letter_codes(tmp_path):
+    # The letter pattern of a schedule is public (Williams rows); the variants behind
+    # the letters must differ from study to study, or one schedule decodes them all.
+    orders, patterns = set(), set()
+    for k in range(6):
+        st = Store.open(tmp_path / f"s{k}", url=f"sqlite:///{tmp_path / f's{k}.db'}")
+        try:
+            trials = st.trials(st.add_participant(PERSON)["id"])[:4]
+            orders.add(tuple(t["variant"] for t in trials))
+            patterns.add(tuple(t["variant_code"] for t in trials))
+        finally:
+            st.close()
+    assert patterns == {("A", "B", "D", "C")}
+    assert len(orders) > 1  # all six alike by chance: (1/24)^5
+
+
+def test_invalid_and_requeued_trial_does_not_grow_the_counter(store):
+    pid = store.add_participant(PERSON)["id"]
+    first = store.trials(pid)[0]["id"]
+    for action in ("arm", "start", "finish"):
+        store.transition(first, action)
+    store.transition(first, "invalid", requeue=True, reason="lidar recording lost")
+    trials = store.trials(pid)
+    assert len(trials) == 21
+    assert {t["counter"]["n"] for t in trials} == {20}
+    assert trials[-1]["counter"] == {"k": 20, "n": 20}
+
+
 def test_participant_validation(store):
     store.add_participant(PERSON)
     with pytest.raises(ProtocolError, match="already exists"):
