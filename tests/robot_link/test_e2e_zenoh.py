@@ -13,7 +13,8 @@ computer crashed. The tests run in file order on one rig:
 2. the emulator is SIGKILLed mid-trial: zero cmd_vel follows within the stale-odometry
    bound, the trial is aborted with the reason, and its series is kept;
 3. with the robot gone, malformed payloads are counted and rejected, health keeps saying
-   why it is not ok, and the link recovers when an emulator comes back.
+   why it is not ok, and the link recovers when an emulator comes back; then the base's own
+   E-STOP button latches the console's E-STOP until released and cleared.
 """
 
 from __future__ import annotations
@@ -139,8 +140,6 @@ class Rig:
     odom_arrivals: list = field(default_factory=list)  # monotonic arrival times at the observer
     cmds: list = field(default_factory=list)  # (arrival, v, omega)
     participant: dict = field(default_factory=dict)
-    first_trial: dict = field(default_factory=dict)
-    next_entry: int = 1
 
     def get(self, path):
         r = self.http.get(path, headers=self.h)
@@ -182,7 +181,8 @@ def rig(tmp_path_factory):
                                  "connect": {"endpoints": [f"tcp/127.0.0.1:{e_port}"]},
                                  "scouting": {"multicast": {"enabled": False}}}))
     srv = Proc(["serve", "--link", "zenoh", "--zenoh-config", str(zconf), "--data", str(tmp / "data"),
-                "--port", "0", "--time-scale", "1"], env={"PEDSAFE_PASSWORD": PASSWORD})
+                "--port", "0", "--time-scale", "1", "--no-view", "--no-rerun"],  # the link is under test here
+               env={"PEDSAFE_PASSWORD": PASSWORD})
     observer = None
     try:
         base = srv.wait_line(r"console: (http://[\d.]+:\d+)/console.html").group(1)
@@ -337,7 +337,9 @@ def run_with_garbage(rig: Rig, tid: int) -> tuple[dict, dict, dict]:
 
 
 def test_trial_over_zenoh_matches_a_simlink_trial_of_the_same_seed(rig):
-    assert rig.http.put("/api/study", json={"blinded": False}, headers=rig.h).status_code == 200
+    # A one-variant study (SFM, the paper's baseline): the tolerances below were measured for it.
+    r = rig.http.put("/api/study", json={"blinded": False, "variants": ["SFM"], "repeats": 4}, headers=rig.h)
+    assert r.status_code == 200, r.text
     study = rig.get("/api/study")
     r = rig.post("/api/participants", PERSON)
     assert r.status_code == 201, r.text
@@ -357,7 +359,6 @@ def test_trial_over_zenoh_matches_a_simlink_trial_of_the_same_seed(rig):
             control(rig.observer, "reset")
             continue
         break
-    rig.next_entry = attempt + 1
     time.sleep(0.3)
     st = rig.status()
     assert done["state"] == "finished" and done["end_reason"] == "goal", (done["state"], done["reason"])
@@ -378,20 +379,31 @@ def test_trial_over_zenoh_matches_a_simlink_trial_of_the_same_seed(rig):
     # D_min down, so only their timing is compared with the truth here).
     assert abs(done["metrics"]["duration"] - emulated["duration"]) < 0.1
     assert abs(done["metrics"]["path_length"] - emulated["path_length"]) < 0.2
-    rig.first_trial = done
 
 
 # ---------------------------------------------------------------- 2. the robot dies mid-trial
 
+def next_trial(rig: Rig) -> int:
+    """The participant's next scheduled trial, rating the finished ones first (the protocol
+    wants a rating before the next trial); registers the participant if test 1 did not."""
+    if not rig.participant:
+        r = rig.post("/api/participants", PERSON)
+        assert r.status_code == 201, r.text
+        rig.participant = r.json()
+    pid = rig.participant["participant"]["id"]
+    trials = sorted(rig.get(f"/api/trials?participant_id={pid}"), key=lambda t: t["index"])
+    for t in trials:
+        if t["state"] == "finished":
+            r = rig.post(f"/api/trials/{t['id']}/survey", dict(comfort=4, smoothness=4, distance=4, speed=4),
+                         headers={"Authorization": f"Bearer {rig.participant['survey_token']}"})
+            assert r.status_code == 201, r.text
+    return next(t["id"] for t in trials if t["state"] == "scheduled")
+
+
 def test_emulator_killed_mid_trial_zero_command_and_abort_with_data_kept(rig):
-    assert rig.first_trial, "needs the first trial"
-    t1 = rig.first_trial["id"]
-    r = rig.post(f"/api/trials/{t1}/survey", dict(comfort=4, smoothness=4, distance=4, speed=4),
-                 headers={"Authorization": f"Bearer {rig.participant['survey_token']}"})
-    assert r.status_code == 201, r.text
+    tid = next_trial(rig)
     # The experimenter puts the robot back at the start (the emulator's reset key).
     assert not control(rig.observer, "reset")["peds_active"]
-    tid = rig.participant["schedule"][rig.next_entry]["trial_id"]
     post_when_healthy(rig, f"/api/trials/{tid}/arm")
     post_when_healthy(rig, f"/api/trials/{tid}/start")
     wait_for(lambda: (s := rig.status())["trial"] and s["trial"]["phase"] == "running"
@@ -446,3 +458,18 @@ def test_malformed_payloads_without_a_robot_are_rejected_and_the_link_recovers(r
     rig.emu = start_emulator(rig.emu_port)
     wait_for(lambda: healthy(rig), 30, "the link to recover")
     assert rig.get("/api/health")["ok"]
+
+    # The base's own E-STOP (scout_status vehicle_state 1): latched by the console, zero
+    # commands, not clearable while the button is down, clearable once released.
+    control(rig.observer, "estop", on=True)
+    st = wait_for(lambda: (s := rig.status())["estop"] and s, 10, "the base E-STOP to latch")
+    assert st["health"]["estop"] and not st["health"]["ok"]
+    n = len(rig.cmds)
+    time.sleep(0.3)
+    assert len(rig.cmds) > n and all(v == 0.0 and w == 0.0 for _, v, w in rig.cmds[n:])
+    assert rig.post("/api/estop/clear").status_code == 409
+    control(rig.observer, "estop", on=False)
+    time.sleep(0.3)
+    r = rig.post("/api/estop/clear")
+    assert r.status_code == 200, r.text
+    wait_for(lambda: healthy(rig) and not rig.status()["estop"], 10, "the E-STOP to clear")
