@@ -4,21 +4,37 @@ One tick: ``link.observe()`` and ``link.health()``, pick the mode, compute the
 command, send it, hand a ``TickRecord`` to every sink (app/ticks.py). Modes:
 
 * ``stopped``: E-STOP latched (ours, or the robot's own, which latches ours) or
-  the link is down: zero command. A trial in progress is aborted.
+  the link is down: zero command. A trial in progress is aborted. Our E-STOP also
+  latches the link's own (``link.estop()``, where it has one), so a command already
+  on its way is zeroed by the link too.
 * ``trial``: a trial is running: ``nav_core.navigate`` on the observation. A
   link fault (stale odometry/perception, link down) stops the robot and aborts
   the trial; the trial ends by itself when the robot has passed every pedestrian
   and is in the goal zone (``finished``, end reason ``goal``) or at the timeout
   (``finished``, ``timeout``).
-* ``teleop``: no trial armed, deadman held and re-sent within 300 ms, link up
-  with fresh odometry: the teleop command, clamped to the teleop limits.
+* ``teleop``: no trial armed, deadman held and re-sent within ``teleop_timeout_s``
+  (0.15 s: three messages of the console's 20 Hz), link up with fresh odometry:
+  the teleop command, clamped to the teleop limits.
 * ``idle``: zero command (also while a trial is armed and during the countdown).
+
+Just before a command goes out the tick re-checks, under the lock, that no E-STOP
+was latched and the trial (or teleop) it computed for is still the active one: an
+E-STOP or abort that arrives while the navigator runs wins.
+
+Sinks are best effort (an exception is logged), except the ``critical_sinks``
+(the lab's series recorder): their failure stops the robot and aborts the trial
+with the error as the reason, since the trial's data would be incomplete.
+
+Liveness: while a trial is armed or running or teleop is active, a watch thread
+(app.loopstats.StallWatch) stops the robot if no tick has completed for
+``stall_timeout_s`` (0.1 s wall time) and aborts a trial in countdown or running
+("control loop stalled"), keeping the ticks recorded so far.
 
 Time: the loop ticks every ``1 / (rate_hz * time_scale)`` wall seconds; each tick
 is ``1 / rate_hz`` seconds of world time (the navigator's ``dt``). Trial time is
 the link's clock (``obs.t``) since the trial went running; the countdown is
-counted in ticks, so both follow ``time_scale``. Watchdogs (teleop silence) use
-wall time because they guard a person's hand, not the simulated world.
+counted in ticks, so both follow ``time_scale``. Watchdogs (teleop silence, the
+stall watch) use wall time because they guard a person's hand, not the simulated world.
 
 Everything the loop reports back (a trial went running, a trial ended) goes to
 ``on_event(kind, trial_id, data)`` from the loop thread; the receiver must not
@@ -36,7 +52,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from app.loopstats import LoopStats  # noqa: F401  (re-exported)
+from app.loopstats import LoopStats, StallWatch
 from app.ticks import TickRecord, TickSink, TrialInfo
 from nav_core import navigate
 from nav_core.params import Params, Variant
@@ -46,6 +62,9 @@ from robot_link.safety import Deadman, Limits, clamp_command
 log = logging.getLogger("pedsafe.control")
 
 COUNTDOWN_S = 3.0  # the audible 3-2-1 before the pedestrian and the robot start
+TELEOP_TIMEOUT_S = 0.15  # wall time without a teleop message before the robot stops
+STALL_TIMEOUT_S = 0.1  # wall time without a completed tick before the watch stops the robot
+STALLED = "control loop stalled"
 
 
 @dataclass(frozen=True)
@@ -76,7 +95,9 @@ class ControlLoop:
     """Owns the robot command; everything else asks it (thread-safe methods)."""
 
     def __init__(self, link: RobotLink, sinks: Sequence[TickSink] = (), *, rate_hz: float = 50.0,
-                 time_scale: float = 1.0, limits: Limits | None = None, teleop_timeout_s: float = 0.3,
+                 time_scale: float = 1.0, limits: Limits | None = None,
+                 teleop_timeout_s: float = TELEOP_TIMEOUT_S, critical_sinks: Sequence[TickSink] = (),
+                 stall_timeout_s: float = STALL_TIMEOUT_S,
                  on_event: Callable[[str, int, dict[str, Any]], None] | None = None,
                  clock: Callable[[], float] = time.monotonic) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
@@ -85,6 +106,8 @@ class ControlLoop:
             raise ValueError(f"time_scale: must be > 0, got {time_scale!r}")
         self.link = link
         self.sinks: list[TickSink] = list(sinks)
+        self.sinks += [c for c in critical_sinks if not any(c is s for s in self.sinks)]
+        self._critical = {id(c) for c in critical_sinks}
         self.dt = 1.0 / rate_hz
         self.time_scale = time_scale
         self.wall_period = self.dt / time_scale
@@ -103,6 +126,8 @@ class ControlLoop:
         self._prev_start: float | None = None
         self._sink_errors: dict[int, int] = {}
         self.stats = LoopStats(self.wall_period)
+        # Never shorter than a few nominal periods (a slowed-down simulation ticks rarely).
+        self.watch = StallWatch(max(stall_timeout_s, 3.0 * self.wall_period), self._on_stall)
         self._thread: threading.Thread | None = None
         self._running = threading.Event()
 
@@ -113,8 +138,10 @@ class ControlLoop:
         self._running.set()
         self._thread = threading.Thread(target=self._run, name="pedsafe-control", daemon=True)
         self._thread.start()
+        self.watch.start()
 
     def stop(self) -> None:
+        self.watch.stop()
         self._running.clear()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
@@ -151,21 +178,36 @@ class ControlLoop:
 
     # ------------------------------------------------------------------ requests
     def estop(self, reason: str = "E-STOP") -> int | None:
-        """Latch the E-STOP and stop now; returns the id of a trial that this aborted."""
+        """Latch the E-STOP (ours and the link's) and stop now; returns the id of a trial it aborted."""
+        # Flag and stop before waiting for the lock: a tick holds it briefly, a stop must not wait.
+        self._estop, self._estop_reason = True, reason
+        latch = getattr(self.link, "estop", None)
+        if latch is not None:
+            try:  # the link words it "e-stop (<source>)" itself
+                latch(reason[8:-1] if reason.startswith("E-STOP (") and reason.endswith(")") else reason)
+            except Exception:
+                log.exception("link.estop failed")
+        self._safe_stop()
         with self._lock:
             self._estop, self._estop_reason = True, reason
             self._deadman.release()
             active, self._active = self._active, None
-        self._safe_stop()
-        if active is not None:
+        if active is not None and active.phase == "running":  # only a running trial has sink data
             self._end_sinks(active, "aborted", reason)
         return None if active is None else active.plan.trial_id
 
-    def clear_estop(self) -> None:
-        """Unlatch. Teleop needs a fresh deadman press afterwards."""
+    def clear_estop(self) -> bool:
+        """Unlatch the link's E-STOP, then ours; False (still latched) while the robot's own
+        E-STOP is engaged. Teleop needs a fresh deadman press afterwards."""
+        unlatch = getattr(self.link, "clear_estop", None)
+        if unlatch is not None and unlatch() is False:
+            return False
+        if self.link.health().estop:
+            return False
         with self._lock:
             self._estop, self._estop_reason = False, None
             self._deadman.release()
+        return True
 
     @property
     def estop_latched(self) -> bool:
@@ -251,20 +293,18 @@ class ControlLoop:
         except Exception as exc:  # a fault anywhere stops the robot
             log.exception("control tick failed")
             self._safe_stop()
-            with self._lock:
-                a, self._active = self._active, None
-            if a is not None:
-                self._end(a, "aborted", f"control error: {exc}")
+            self._abort_active(f"control error: {exc}")
+            self.watch.tick_done()
             return None
         self._last = rec
-        for sink in self.sinks:
-            try:
-                sink.on_tick(rec)
-            except Exception:
-                self._sink_failed(sink)
-        if end is not None:  # after on_tick, so the recorder has the trial's last sample
+        failed = self._call_sinks(self.sinks, "on_tick", rec)
+        if failed is not None:  # the trial's data is incomplete: stop and say why
+            self._safe_stop()
+            self._abort_active(failed)
+        elif end is not None:  # after on_tick, so the recorder has the trial's last sample
             self._take_and_end(*end)
         self.stats.add(period, time.perf_counter() - t_start)
+        self.watch.tick_done()
         return rec
 
     def _run_pending(self) -> None:
@@ -289,7 +329,7 @@ class ControlLoop:
             if health.estop and not self._estop:
                 self._estop, self._estop_reason = True, "robot E-STOP"
                 latched_now = True
-            a = self._active
+            a = active = self._active
             estop = self._estop
             teleop_on = self._deadman.held(self._clock())
             teleop_cmd = self._teleop_cmd
@@ -317,9 +357,9 @@ class ControlLoop:
         elif a is not None:
             mode = "idle"
             if a.phase == "countdown":
-                a.countdown_left -= 1
-                if a.countdown_left <= 0:
-                    self._go(a, obs)
+                failed = self._count_down(a, obs)
+                if failed is not None:
+                    mode, end, a = "stopped", (a, "aborted", failed), None
         elif teleop_on and health.odom_age <= 0.2 + self.dt:
             mode = "teleop"
             v, omega = clamp_command(*teleop_cmd, self.limits, teleop=True)
@@ -328,27 +368,42 @@ class ControlLoop:
         if mode == "stopped":
             self._safe_stop()
         else:
+            if (v, omega) != (0.0, 0.0) and not self._still_current(active, mode):
+                # An E-STOP, abort or teleop release came in while we computed: it wins.
+                mode, v, omega, a = ("stopped" if self._estop else "idle"), 0.0, 0.0, None
             self._command(v, omega)
+            if (v, omega) != (0.0, 0.0) and not self._still_current(active, mode):
+                self._safe_stop()  # it came in while the command was on its way: zero it again
         rec = TickRecord(t=t, obs=obs, nav=nav, v_cmd=v, omega_cmd=omega, mode=mode, health=health,
                          compute_s=time.perf_counter() - t_start, period_s=period,
                          trial_id=a.plan.trial_id if a is not None and mode == "trial" else None)
-        if a is not None and a.phase == "running" and nav is not None:
+        if a is not None and a.phase == "running" and nav is not None and mode == "trial":
             end = self._check_end(a, obs)
         return rec, end
 
-    def _go(self, a: _Active, obs: Observation) -> None:
-        a.phase = "running"
-        a.t0 = obs.t
-        a.start_xy = obs.robot.position
-        activate = getattr(self.link, "set_pedestrians_active", None)
-        if activate is not None:
-            activate(True)
-        for sink in self.sinks:
-            try:
-                sink.on_trial_start(a.plan.info)
-            except Exception:
-                self._sink_failed(sink)
-        self.on_event("running", a.plan.trial_id, {"wall_time": time.time()})
+    def _still_current(self, active: _Active | None, mode: str) -> bool:
+        """No E-STOP latched, the same trial active, and (teleop) the deadman still held."""
+        with self._lock:
+            return (not self._estop and self._active is active
+                    and (mode != "teleop" or self._deadman.held(self._clock())))
+
+    def _count_down(self, a: _Active, obs: Observation) -> str | None:
+        """One countdown tick; at zero the trial goes running. Returns why it must abort, if so."""
+        with self._lock:  # a cancel or E-STOP that took the trial away must not be undone here
+            if self._active is not a or self._estop:
+                return None
+            a.countdown_left -= 1
+            if a.countdown_left > 0:
+                return None
+            a.phase = "running"
+            a.t0 = obs.t
+            a.start_xy = obs.robot.position
+            activate = getattr(self.link, "set_pedestrians_active", None)
+            if activate is not None:
+                activate(True)
+            failed = self._call_sinks(self.sinks, "on_trial_start", a.plan.info)
+            self.on_event("running", a.plan.trial_id, {"wall_time": time.time()})
+            return failed
 
     def _check_end(self, a: _Active, obs: Observation) -> tuple | None:
         p = a.plan
@@ -378,20 +433,52 @@ class ControlLoop:
                 return
         self._end(a, state, reason)
 
+    def _abort_active(self, reason: str) -> None:
+        with self._lock:
+            a, self._active = self._active, None
+        if a is not None:
+            self._end(a, "aborted", reason)
+
     def _end(self, a: _Active, state: str, reason: str) -> None:
-        was_running = a.phase == "running"
-        if was_running:
-            self._end_sinks(a, state, reason)
+        if a.phase == "running":
+            state, reason = self._end_sinks(a, state, reason)
         self.on_event("ended", a.plan.trial_id, {"state": state, "reason": reason,
                                                  "phase": a.phase, "elapsed": a.elapsed,
                                                  "wall_time": time.time()})
 
-    def _end_sinks(self, a: _Active, state: str, reason: str | None) -> None:
-        for sink in self.sinks:
-            try:
-                sink.on_trial_end(a.plan.info, state, reason)
-            except Exception:
-                self._sink_failed(sink)
+    def _end_sinks(self, a: _Active, state: str, reason: str | None) -> tuple[str, str | None]:
+        """Tell the sinks the trial ended, critical ones first; a critical failure turns the
+        end into an abort with its reason (returned), which the other sinks then hear."""
+        critical = [s for s in self.sinks if id(s) in self._critical]
+        failed = self._call_sinks(critical, "on_trial_end", a.plan.info, state, reason)
+        if failed is not None:
+            self._safe_stop()
+            state, reason = "aborted", failed
+        rest = [s for s in self.sinks if id(s) not in self._critical]
+        self._call_sinks(rest, "on_trial_end", a.plan.info, state, reason)
+        return state, reason
+
+    def _on_stall(self) -> bool:
+        """The watch saw no tick complete in time: stop, and abort a trial under way.
+        False when there is nothing to guard (no trial, no teleop)."""
+        # Unlocked reads: the hung tick may hold the lock, and the stop must not wait for it.
+        if self._active is None and not self._deadman.held(self._clock()):
+            return False
+        self._safe_stop()
+        log.error("control loop stalled for %.0f ms: robot stopped", self.watch.stalled_for() * 1e3)
+        if not self._lock.acquire(timeout=1.0):
+            log.error("control loop stalled holding its lock: trial left to the link's timeouts")
+            return True
+        try:
+            self._deadman.release()
+            a = self._active
+            if a is None or a.phase == "armed":
+                return True
+            self._active = None
+        finally:
+            self._lock.release()
+        self._end(a, "aborted", STALLED)
+        return True
 
     # ------------------------------------------------------------------ helpers
     def _command(self, v: float, omega: float) -> None:
@@ -406,6 +493,18 @@ class ControlLoop:
             self.link.stop()
         except Exception:
             log.exception("link.stop failed")
+
+    def _call_sinks(self, sinks: Sequence[TickSink], method: str, *args: Any) -> str | None:
+        """``method(*args)`` on each sink; returns why a critical sink failed (None if none did)."""
+        failed = None
+        for sink in sinks:
+            try:
+                getattr(sink, method)(*args)
+            except Exception as exc:
+                self._sink_failed(sink)
+                if id(sink) in self._critical and failed is None:
+                    failed = f"{type(sink).__name__} failed: {type(exc).__name__}: {exc}"
+        return failed
 
     def _sink_failed(self, sink: TickSink) -> None:
         n = self._sink_errors.get(id(sink), 0) + 1

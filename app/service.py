@@ -30,6 +30,7 @@ from app.study_settings import params_json
 from app.ticks import TickSink, TrialInfo
 from nav_core.params import Params, Variant
 from robot_link.base import RobotLink
+from robot_link.safety import Limits, SafetyConfig
 
 log = logging.getLogger("pedsafe.lab")
 
@@ -59,8 +60,19 @@ class Lab:
         self.recorder = SeriesRecorder()
         # Folder of per-trial rerun recordings; set by the server when it records them.
         self.recordings_dir: Path | None = None
+        # Series that could not be written anywhere (disk full): kept here, never dropped.
+        self.unsaved_series: dict[int, dict[str, Any]] = {}
+        # The robot's config (ZenohLink.config: robot.toml) sets the limits and the deadman.
+        cfg = getattr(link, "config", None)
+        limits, safety = getattr(cfg, "limits", None), getattr(cfg, "safety", None)
+        extra: dict[str, Any] = {}
+        if isinstance(limits, Limits):
+            extra["limits"] = limits
+        if isinstance(safety, SafetyConfig):
+            extra["teleop_timeout_s"] = safety.deadman_timeout
+        # The series recorder is critical: a trial whose data it cannot keep is aborted.
         self.loop = ControlLoop(link, [self.recorder, *sinks], rate_hz=rate_hz, time_scale=time_scale,
-                                on_event=self._on_event)
+                                critical_sinks=(self.recorder,), on_event=self._on_event, **extra)
         self.lock = threading.RLock()
         self._jobs: queue.Queue = queue.Queue()
         self._worker: threading.Thread | None = None
@@ -86,9 +98,10 @@ class Lab:
         for tr in self.store.trials(states=ACTIVE_STATES):
             try:
                 if tr["state"] == "running":
-                    path, _ = self._save(tr["id"])
+                    path, _, error = self._save(tr["id"])
                     self.store.transition(tr["id"], "interrupt", reason="server shut down during the trial",
-                                          ended_at=time.time(), series_path=path)
+                                          ended_at=time.time(), series_path=path,
+                                          **({"metrics_error": error} if error else {}))
                 else:
                     self.store.transition(tr["id"], "disarm", armed_at=None)
             except Exception:
@@ -135,15 +148,34 @@ class Lab:
             else:
                 self._record_abort(tid, data["reason"], data["wall_time"])
 
-    def _save(self, tid: int) -> tuple[str | None, dict[str, Any] | None]:
+    def _save(self, tid: int) -> tuple[str | None, dict[str, Any] | None, str | None]:
+        """Write the trial's series: (path relative to the data dir, arrays, what went wrong).
+
+        A write error must not lose the series (the recorder has handed it over) nor keep
+        the trial from ending: it is retried once at ``<data dir>/series-fallback-<id>.npz``,
+        and if that fails too the arrays stay in ``unsaved_series``."""
         series = self.recorder.take(tid)
         if series is None:
-            return None, None
-        path = save_series(self.store.series_dir / f"{tid}.npz", series)
-        return str(path.relative_to(self.store.data_dir)), series
+            return None, None, None
+        data_dir = self.store.data_dir
+        target = self.store.series_dir / f"{tid}.npz"
+        try:
+            return str(save_series(target, series).relative_to(data_dir)), series, None
+        except Exception as exc:
+            error = f"series not written to {target.relative_to(data_dir)} ({type(exc).__name__}: {exc})"
+            log.exception("trial %s: %s", tid, error)
+        fallback = data_dir / f"series-fallback-{tid}.npz"
+        try:
+            path = str(save_series(fallback, series).relative_to(data_dir))
+            return path, series, f"{error}; saved to {path} instead"
+        except Exception as exc:
+            log.exception("trial %s: fallback series file failed too; kept in memory", tid)
+            self.unsaved_series[tid] = series
+            return None, series, f"{error}; fallback {fallback.name} failed too ({type(exc).__name__}: " \
+                                  f"{exc}); kept in memory only"
 
     def _finish(self, tid: int, data: dict[str, Any]) -> None:
-        path, series = self._save(tid)
+        path, series, save_error = self._save(tid)
         metrics, error = None, None
         if series is None or series["t"].size < 2:
             error = "too few samples recorded"
@@ -152,16 +184,25 @@ class Lab:
                 metrics = compute_metrics(series)
             except Exception as exc:  # keep the trial; the reason is stored
                 error = f"{type(exc).__name__}: {exc}"
+        error = "; ".join(e for e in (error, save_error) if e) or None
         self.store.transition(tid, "finish", ended_at=data["wall_time"], end_reason=data["reason"],
                               series_path=path, metrics=metrics, metrics_error=error,
-                              detail={"end_reason": data["reason"], "elapsed": data["elapsed"]})
+                              detail={"end_reason": data["reason"], "elapsed": data["elapsed"],
+                                      **({"series_error": save_error} if save_error else {})})
 
     def _record_abort(self, tid: int, reason: str, wall_time: float) -> None:
-        path, _ = self._save(tid)
+        path, _, save_error = self._save(tid)
         tr = self.store.trial(tid)
         if tr["state"] in ACTIVE_STATES:
-            self.store.transition(tid, "abort", reason=reason, ended_at=wall_time, series_path=path,
-                                  end_reason="aborted", detail={"reason": reason})
+            self._abort_transition(tid, reason, wall_time, path, save_error, detail={"reason": reason})
+
+    def _abort_transition(self, tid: int, reason: str, wall_time: float, path: str | None,
+                          save_error: str | None, detail: dict[str, Any] | None = None) -> dict[str, Any]:
+        extra = {"metrics_error": save_error} if save_error else {}
+        if save_error:
+            detail = {**(detail or {}), "series_error": save_error}
+        return self.store.transition(tid, "abort", reason=reason, ended_at=wall_time, series_path=path,
+                                     end_reason="aborted", detail=detail, **extra)
 
     # ------------------------------------------------------------------ the viser view's hooks
     def nav_source(self) -> tuple[Variant, Params] | None:
@@ -296,10 +337,9 @@ class Lab:
             tr = self.store.trial(tid)
             if tr["state"] not in ACTIVE_STATES:
                 raise ProtocolError(f"cannot abort trial {tid}: it is {tr['state']} (must be armed or running)")
-            path, _ = self._save(tid)
-            return self.store.transition(tid, "abort", reason=reason, ended_at=time.time(),
-                                         end_reason="aborted", series_path=path,
-                                         detail={"reason": reason})
+            path, _, save_error = self._save(tid)
+            return self._abort_transition(tid, reason, time.time(), path, save_error,
+                                          detail={"reason": reason})
 
     def invalid(self, tid: int, reason: str, requeue: bool = False) -> dict[str, Any]:
         with self.lock:
@@ -322,18 +362,17 @@ class Lab:
             if tid is not None:
                 tr = self.store.trial(tid)
                 if tr["state"] in ACTIVE_STATES:
-                    path, _ = self._save(tid)
-                    self.store.transition(tid, "abort", reason="E-STOP", ended_at=time.time(),
-                                          end_reason="aborted", series_path=path)
+                    path, _, save_error = self._save(tid)
+                    self._abort_transition(tid, "E-STOP", time.time(), path, save_error)
                     aborted = tid
             return {"estop": True, "aborted_trial": aborted}
 
     def clear_estop(self) -> dict[str, Any]:
+        """Release the loop's and the link's latch (ZenohLink keeps the base's E-STOP latched
+        until told); 409 while the base still reports its own E-STOP."""
         with self.lock:
-            h = self.link.health()
-            if h.estop:
+            if not self.loop.clear_estop():
                 raise ProtocolError("cannot clear: the robot's own E-STOP is still engaged")
-            self.loop.clear_estop()
             self.store.set_meta("estop", False)
             self.store.log("estop_clear")
             return {"estop": False}

@@ -10,7 +10,9 @@ the same behaviour.  The rules (DESIGN.md, "Robot link"):
 - an E-STOP (from the console, or the base reporting ``vehicle_state == 1``) is latched
   until an experimenter clears it, and cannot be cleared while the base still reports it;
 - every command is clamped to :class:`Limits` (non-finite values become zero);
-- teleop commands pass only while the deadman is held (re-asserted within a timeout).
+- teleop commands pass only while the deadman is held (re-asserted within a timeout);
+- the heartbeat repeats the last command for at most ``command_timeout`` (0.15 s), so a
+  control process that dies or hangs has the robot commanded to zero within 200 ms.
 """
 
 from __future__ import annotations
@@ -44,13 +46,17 @@ class Limits:
 
 @dataclass(frozen=True)
 class SafetyConfig:
-    """Watchdog thresholds [s] and heartbeat rate [Hz]."""
+    """Watchdog thresholds [s] and heartbeat rate [Hz].
+
+    ``command_timeout`` plus one heartbeat period stays under the 200 ms stop bound;
+    ``deadman_timeout`` is three messages of the console's 20 Hz teleop stream.
+    """
 
     odom_timeout: float = 0.2
     perception_timeout: float = 0.3
     heartbeat_hz: float = 50.0
-    command_timeout: float = 0.25
-    deadman_timeout: float = 0.3
+    command_timeout: float = 0.15
+    deadman_timeout: float = 0.15
 
     def __post_init__(self) -> None:
         for name in ("odom_timeout", "perception_timeout", "heartbeat_hz", "command_timeout",
@@ -182,7 +188,7 @@ class Deadman:
     a dropped connection simply stops the holds, so the robot stops by itself.
     """
 
-    def __init__(self, timeout: float = 0.3) -> None:
+    def __init__(self, timeout: float = SafetyConfig.deadman_timeout) -> None:
         if not (math.isfinite(timeout) and timeout > 0.0):
             raise ValueError(f"deadman_timeout: must be a finite number > 0, got {timeout}")
         self.timeout = timeout

@@ -32,7 +32,7 @@ Teleop WebSocket, ``/ws/teleop?token=<experimenter token>`` (see app/api/teleop.
 the client sends ``{"deadman": bool, "v": float, "omega": float}`` at ~20 Hz
 ([m/s], [rad/s]; clamped by the server to the teleop limits). The robot moves only
 while ``deadman`` is true and messages keep coming: it stops on ``deadman: false``,
-after 300 ms without a message, and when the socket closes. The server answers
+after 150 ms without a message, and when the socket closes. The server answers
 every message with ``{"type": "teleop", "ok": bool, "reason": str | null,
 "limits": {"v": float, "omega": float}}`` (``ok`` false: refused, e.g. E-STOP
 latched or a trial armed; ``reason`` says why). ``POST /api/teleop/stop`` stops

@@ -335,11 +335,10 @@ def test_estop_stops_latches_and_blocks_until_cleared(s):
     r = s.post(f"/api/trials/{tids[1]}/arm")
     assert r.status_code == 409 and "E-STOP" in r.json()["detail"]
     assert s.c.post("/api/estop/clear").status_code == 401
-    s.link.estop("button on the base")
-    r = s.post("/api/estop/clear")
-    assert r.status_code == 409 and "robot's own E-STOP" in r.json()["detail"]
-    s.link.clear_estop()
+    assert s.link.health().estop  # the console's E-STOP latched the link's own too
+    # (a base that still reports its E-STOP refuses the clear: tests/app/test_safety_paths.py)
     assert s.post("/api/estop/clear").json() == {"estop": False, "aborted_trial": None}
+    assert not s.link.health().estop
     assert s.c.get("/api/health").json()["estop"] is False
     assert s.post(f"/api/trials/{tids[1]}/arm").status_code == 200
     r = s.c.post("/api/estop").json()
@@ -366,7 +365,7 @@ def test_teleop_websocket_deadman_and_stop(s):
         assert ws.receive_json()["reason"].startswith("deadman:")
         ws.send_text(json.dumps({"deadman": True, "v": None}))
         assert ws.receive_json()["reason"].startswith("v:")
-        # silence: the 300 ms watchdog (wall time) stops the robot by itself
+        # silence: the 150 ms watchdog (wall time) stops the robot by itself
         ws.send_text(json.dumps({"deadman": True, "v": 0.3, "omega": 0.0}))
         ws.receive_json()
         wait_for(lambda: s.link.commands[-1][0] == 0.3, what="moving")

@@ -138,7 +138,7 @@ def test_perception_fault_aborts_running_trial():
     assert events[-1][2]["state"] == "aborted" and "perception stale" in events[-1][2]["reason"]
 
 
-def test_teleop_needs_deadman_refreshed_within_300_ms_and_is_capped():
+def test_teleop_needs_deadman_refreshed_within_150_ms_and_is_capped():
     clock = Clock()
     loop, link, rec, events = make(clock=clock)
     loop.teleop(0.3, 0.2, True)
@@ -148,9 +148,9 @@ def test_teleop_needs_deadman_refreshed_within_300_ms_and_is_capped():
     r = loop.tick()
     lim = loop.limits
     assert (r.v_cmd, r.omega_cmd) == (lim.teleop_v_max, -lim.teleop_omega_max)
-    clock.now += 0.29
+    clock.now += 0.14  # the console sends at 20 Hz: two messages lost still drive
     assert loop.tick().mode == "teleop"
-    clock.now += 0.02  # 310 ms of silence
+    clock.now += 0.02  # 160 ms of silence
     r = loop.tick()
     assert r.mode == "idle" and r.v_cmd == 0.0
     loop.teleop(0.3, 0.0, True)
@@ -273,3 +273,322 @@ def test_trial_on_the_real_simulator_reaches_the_goal_past_the_pedestrian(varian
     assert along[0] > 0 > along[-1]  # ahead at the start, behind at the end
     d = np.hypot(*(arrays["robot_xy"] - arrays["ped_xy"][:, 0]).T)
     assert d.min() > 0.5  # a pass, not a collision (bodies ~0.3 m + 0.25 m)
+
+
+# ----------------------------------------------------------------------------- races and faults
+
+class LoggingSim:
+    """The real SimLink, logging every command/stop/estop call in order."""
+
+    def __new__(cls, *a, **kw):
+        from robot_link.sim_link import SimLink
+
+        class _Logging(SimLink):
+            def __init__(self, *a, **kw):
+                self.log = []
+                super().__init__(*a, **kw)
+
+            def command(self, v, omega):
+                self.log.append(("command", v, omega))
+                super().command(v, omega)
+
+            def stop(self):
+                self.log.append(("stop",))
+                super().stop()
+
+            def estop(self, reason="console"):
+                self.log.append(("estop",))
+                super().estop(reason)
+
+        return _Logging(*a, **kw)
+
+
+def wait(pred, timeout=10.0):
+    """Poll ``pred`` (a bound on waiting, not a speed assertion)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.005)
+    return bool(pred())
+
+
+def running_on_sim(events):
+    link = LoggingSim("facing", seed=0, autostart=False)
+    loop = ControlLoop(link, on_event=lambda k, tid, d: events.append((k, tid, d)))
+    loop.arm(plan())
+    loop.begin_countdown(1)
+    while loop.status()["trial"]["phase"] != "running":
+        link.step()
+        loop.tick()
+    for _ in range(30):
+        link.step()
+        loop.tick()
+    assert link.world.robot.v > 0.3
+    return loop, link
+
+
+@pytest.mark.parametrize("action", ["estop", "abort"])
+def test_estop_or_abort_while_the_navigator_runs_wins_over_its_command(action, monkeypatch):
+    import app.control as control
+
+    events = []
+    loop, link = running_on_sim(events)
+    inside, hold = threading.Event(), threading.Event()
+    real = control.navigate
+
+    def slow_navigate(*a, **kw):
+        inside.set()
+        assert hold.wait(10)
+        return real(*a, **kw)
+
+    monkeypatch.setattr(control, "navigate", slow_navigate)
+    link.log.clear()
+    th = threading.Thread(target=loop.tick)
+    th.start()
+    assert inside.wait(10)
+    if action == "estop":
+        assert loop.estop("E-STOP (console)") == 1
+    else:
+        assert loop.cancel(1, "aborted by the experimenter") == "running"
+    n = len(link.log)
+    hold.set()
+    th.join(10)
+    moving = [c for c in link.log[n:] if c[0] == "command" and c[1:] != (0.0, 0.0)]
+    assert moving == [], "a command computed before the stop reached the link after it"
+    if action == "estop":
+        assert ("estop",) in link.log[:n] and link.health().estop  # the link's latch is set too
+    for _ in range(60):  # and the base brakes to a halt
+        link.step()
+        loop.tick()
+    assert link.world.robot.v == 0.0
+
+
+def test_a_countdown_ending_while_the_trial_is_cancelled_does_not_start_it():
+    class CancellingClock(Clock):
+        loop = None
+        cancel_next = False
+        result = None
+
+        def __call__(self):
+            if self.cancel_next:  # the abort arrives after the tick read the active trial
+                self.cancel_next = False
+                self.result = self.loop.cancel(1, "aborted during the countdown")
+            return self.now
+
+    clock = CancellingClock()
+    loop, link, rec, events = make(clock=clock)
+    clock.loop = loop
+    loop.arm(plan())
+    loop.begin_countdown(1)
+    for _ in range(round(COUNTDOWN_S * 50) - 1):
+        loop.tick()
+    assert events == [] and loop.status()["trial"]["phase"] == "countdown"
+    clock.cancel_next = True
+    loop.tick()  # the countdown's last tick
+    assert clock.result == "countdown"
+    assert events == [] and not link.active and loop.status()["trial"] is None
+    assert rec.take(1) is None
+    for _ in range(5):
+        assert loop.tick().mode == "idle"
+    assert all(c == (0.0, 0.0) for c in link.commands)
+
+
+class CallLog:
+    def __init__(self):
+        self.calls = []
+
+    def on_trial_start(self, info):
+        self.calls.append(("start", info.trial_id))
+
+    def on_tick(self, record):
+        pass
+
+    def on_trial_end(self, info, state, reason):
+        self.calls.append(("end", info.trial_id, state))
+
+
+@pytest.mark.parametrize("phase", ["armed", "countdown"])
+def test_estop_before_the_trial_runs_ends_nothing_in_the_sinks(phase):
+    sink = CallLog()
+    loop, link, rec, events = make()
+    loop.sinks.append(sink)
+    loop.arm(plan(tid=2))
+    if phase == "countdown":
+        loop.begin_countdown(2)
+        for _ in range(10):
+            loop.tick()
+    assert loop.estop() == 2
+    assert sink.calls == []  # a view would file the previous trial's ticks under trial 2
+    loop.clear_estop()
+    loop.arm(plan(tid=3))
+    loop.begin_countdown(3)
+    run_until_ended(loop, events)
+    assert sink.calls == [("start", 3), ("end", 3, "finished")]
+
+
+def test_clear_estop_refused_while_the_robot_button_is_pressed():
+    loop, link, rec, events = make()
+    link.estop_button = True
+    assert loop.tick().mode == "stopped" and loop.estop_latched
+    assert loop.clear_estop() is False and loop.estop_latched
+    link.estop_button = False
+    assert loop.clear_estop() is True and not loop.estop_latched
+    assert loop.tick().mode == "idle"
+
+
+def test_estop_latches_and_clear_releases_the_links_own_latch():
+    from robot_link.sim_link import SimLink
+
+    link = SimLink("facing", autostart=False)
+    loop = ControlLoop(link)
+    loop.estop("E-STOP (console)")
+    h = link.health()
+    assert h.estop and h.reasons == ("e-stop (console)",)
+    assert loop.tick().mode == "stopped"
+    assert loop.clear_estop() and not link.health().estop and not loop.estop_latched
+    assert loop.tick().mode == "idle" and not loop.estop_latched  # not re-latched as "robot E-STOP"
+
+
+class FlakyRecorder(SeriesRecorder):
+    """A series recorder whose storage fails after ``ok_ticks`` trial ticks (or at start)."""
+
+    def __init__(self, ok_ticks=None, fail_start=False):
+        super().__init__()
+        self.ok_ticks, self.fail_start, self.seen = ok_ticks, fail_start, 0
+
+    def on_trial_start(self, info):
+        if self.fail_start:
+            raise OSError("no space left on device")
+        super().on_trial_start(info)
+
+    def on_tick(self, record):
+        if record.trial_id is not None:
+            self.seen += 1
+            if self.ok_ticks is not None and self.seen > self.ok_ticks:
+                raise MemoryError("recorder out of memory")
+        super().on_tick(record)
+
+
+def test_failing_series_recorder_stops_the_robot_and_aborts_with_the_reason():
+    events = []
+    link = FakeLink()
+    rec = FlakyRecorder(ok_ticks=40)
+    other = CallLog()
+    loop = ControlLoop(link, [other], critical_sinks=[rec],
+                       on_event=lambda k, tid, d: events.append((k, tid, d)))
+    assert rec in loop.sinks
+    loop.arm(plan())
+    loop.begin_countdown(1)
+    run_until_ended(loop, events)
+    kind, tid, data = events[-1]
+    assert (kind, tid, data["state"]) == ("ended", 1, "aborted")
+    assert data["reason"] == "FlakyRecorder failed: MemoryError: recorder out of memory"
+    assert link.commands[-1] == (0.0, 0.0) and link.stops >= 1
+    assert other.calls == [("start", 1), ("end", 1, "aborted")]
+    assert rec.take(1)["t"].size == 40  # what it did record is kept
+    assert loop.status()["trial"] is None
+
+
+def test_series_recorder_failing_at_trial_start_aborts_at_once():
+    events = []
+    loop = ControlLoop(FakeLink(), critical_sinks=[FlakyRecorder(fail_start=True)],
+                       on_event=lambda k, tid, d: events.append((k, tid, d)))
+    loop.arm(plan())
+    loop.begin_countdown(1)
+    run_until_ended(loop, events)
+    assert [e[0] for e in events] == ["running", "ended"]
+    assert events[-1][2]["state"] == "aborted" and "no space left on device" in events[-1][2]["reason"]
+    assert events[-1][2]["elapsed"] == 0.0
+
+
+class Blocker:
+    """A sink (or navigator) that hangs once ``armed`` until released."""
+
+    def __init__(self):
+        self.armed, self.inside, self.release = False, threading.Event(), threading.Event()
+
+    def hang(self):
+        if self.armed:
+            self.armed = False
+            self.inside.set()
+            self.release.wait(10)
+
+    def on_trial_start(self, info):
+        pass
+
+    def on_tick(self, record):
+        if record.mode in ("trial", "teleop"):
+            self.hang()
+
+    def on_trial_end(self, info, state, reason):
+        pass
+
+
+@pytest.mark.parametrize("where", ["sink", "navigate"])
+def test_stalled_loop_stops_the_robot_and_aborts_the_trial_keeping_its_data(where, monkeypatch):
+    import app.control as control
+
+    events = []
+    link = FakeLink()
+    rec = SeriesRecorder()
+    blocker = Blocker()
+    loop = ControlLoop(link, [rec, blocker] if where == "sink" else [rec], time_scale=10.0,
+                       on_event=lambda k, tid, d: events.append((k, tid, d)))
+    if where == "navigate":
+        real = control.navigate
+
+        def navigate(*a, **kw):
+            blocker.hang()
+            return real(*a, **kw)
+
+        monkeypatch.setattr(control, "navigate", navigate)
+    loop.arm(plan())
+    loop.begin_countdown(1)
+    loop.start()
+    try:
+        assert wait(lambda: (st := loop.status()["trial"]) and st["elapsed"] > 0.5)
+        blocker.armed = True
+        assert blocker.inside.wait(10)
+        n, stops = len(link.commands), link.stops
+        assert wait(lambda: any(e[0] == "ended" for e in events)), "the stall went unnoticed"
+        assert link.stops > stops
+        kind, tid, data = events[-1]
+        assert (tid, data["state"], data["reason"]) == (1, "aborted", "control loop stalled")
+        assert rec.take(1)["t"].size > 10  # the ticks recorded before the stall are kept
+        blocker.release.set()
+        assert wait(lambda: loop.stats.ticks > 0 and len(link.commands) > n + 10)
+        # the hung tick's own command (navigate case) never goes out once it resumes
+        assert all(c == (0.0, 0.0) for c in link.commands[n:])
+        assert [e[0] for e in events].count("ended") == 1
+    finally:
+        blocker.release.set()
+        loop.stop()
+
+
+def test_stalled_loop_during_teleop_stops_the_robot():
+    link = FakeLink()
+    blocker = Blocker()
+    loop = ControlLoop(link, [blocker], time_scale=10.0)
+    loop.start()
+    stop_sending = threading.Event()
+
+    def console():  # the experimenter keeps the deadman down at 20 Hz
+        while not stop_sending.is_set():
+            loop.teleop(0.5, 0.0, True)
+            stop_sending.wait(0.05)
+
+    th = threading.Thread(target=console, daemon=True)
+    th.start()
+    try:
+        assert wait(lambda: link.commands and link.commands[-1] == (0.5, 0.0))
+        blocker.armed = True
+        assert blocker.inside.wait(10)
+        stops = link.stops
+        assert wait(lambda: link.stops > stops), "the stall went unnoticed"
+        assert link.commands[-1] == (0.0, 0.0)
+    finally:
+        stop_sending.set()
+        blocker.release.set()
+        loop.stop()
+        th.join(5)

@@ -175,3 +175,17 @@ def test_bad_safety_config_names_the_field(name):
         SafetyConfig(**{name: 0.0})
     with pytest.raises(ValueError, match="deadman_timeout"):
         Deadman(timeout=-1)
+
+
+def test_default_timeouts_stop_a_dead_console_within_200_ms():
+    from robot_link.topics import load_config
+
+    cfg = SafetyConfig()
+    assert cfg.command_timeout <= 0.18 and cfg.command_timeout + 1.0 / cfg.heartbeat_hz <= 0.2
+    assert cfg.deadman_timeout == 0.15 and Deadman().timeout == 0.15
+    packaged = load_config().safety  # robot.toml says the same as the defaults
+    assert (packaged.command_timeout, packaged.deadman_timeout, packaged.heartbeat_hz) == \
+        (cfg.command_timeout, cfg.deadman_timeout, cfg.heartbeat_hz)
+    d = Deadman()
+    d.hold(1.0)
+    assert d.held(1.149) and not d.held(1.151)
