@@ -27,8 +27,12 @@ with the error as the reason, since the trial's data would be incomplete.
 
 Liveness: while a trial is armed or running or teleop is active, a watch thread
 (app.loopstats.StallWatch) stops the robot if no tick has completed for
-``stall_timeout_s`` (0.1 s wall time) and aborts a trial in countdown or running
-("control loop stalled"), keeping the ticks recorded so far.
+``stall_timeout_s`` (0.5 s wall time) and aborts a trial in countdown or running
+("control loop stalled"), keeping the ticks recorded so far. The zero command itself
+does not wait for it: ZenohLink's heartbeat stops repeating a command older than
+0.15 s and the base stops after 0.5 s without one. The watch is there to end the
+trial and make the stop explicit, and sits above scheduling hiccups of a loaded
+laptop (a 100 ms threshold aborted healthy trials under load).
 
 Time: the loop ticks every ``1 / (rate_hz * time_scale)`` wall seconds; each tick
 is ``1 / rate_hz`` seconds of world time (the navigator's ``dt``). Trial time is
@@ -63,7 +67,7 @@ log = logging.getLogger("pedsafe.control")
 
 COUNTDOWN_S = 3.0  # the audible 3-2-1 before the pedestrian and the robot start
 TELEOP_TIMEOUT_S = 0.15  # wall time without a teleop message before the robot stops
-STALL_TIMEOUT_S = 0.1  # wall time without a completed tick before the watch stops the robot
+STALL_TIMEOUT_S = 0.5  # wall time without a completed tick before the watch stops the robot
 STALLED = "control loop stalled"
 
 
