@@ -49,6 +49,7 @@ class ServerConfig:
     link: str = "sim"
     time_scale: float = 1.0
     zenoh_config: Path | None = None  # --zenoh-config: a zenoh JSON5 file for --link zenoh
+    robot_config: Path | None = None  # --robot-config: the lab's robot.toml for --link zenoh
     password: str | None = None
     database_url: str | None = None
     link_factory: Callable[["ServerConfig", str], RobotLink] | None = None
@@ -98,7 +99,8 @@ def make_link(config: ServerConfig, scenario: str) -> RobotLink:
         from nav_core.scenarios import make_scenario
 
         # The study's scenario gives the goal in the odom frame (start at its origin, heading +x).
-        return zl.open_link(zenoh_config_file=str(config.zenoh_config) if config.zenoh_config else None,
+        return zl.open_link(str(config.robot_config) if config.robot_config else None,
+                            zenoh_config_file=str(config.zenoh_config) if config.zenoh_config else None,
                             goal=make_scenario(scenario).robot_goal)
     if ":" in config.link:  # "package.module:factory", any RobotLink of your own
         return _factory(config.link)()

@@ -44,6 +44,9 @@ def add_parser(sub) -> None:
                    help="robot: sim (embedded simulator), zenoh (real robot), or module:factory")
     p.add_argument("--zenoh-config", type=Path, metavar="FILE",
                    help="with --link zenoh: a zenoh JSON5 config (mode, endpoints) instead of robot.toml's")
+    p.add_argument("--robot-config", type=Path, metavar="FILE",
+                   help="with --link zenoh: the lab's robot.toml (topics, cameras, limits; "
+                        "default: the packaged robot_link/robot.toml)")
     p.add_argument("--time-scale", type=_scale, default=1.0,
                    help="run the simulated world this many times faster than real time")
     p.add_argument("--view", action=argparse.BooleanOptionalAction, default=True,
@@ -77,11 +80,17 @@ def run(args) -> int:
     except AuthConfigError as exc:
         print(f"pedsafe serve: error: {exc}", file=sys.stderr)
         return 2
-    if args.zenoh_config is not None and not args.zenoh_config.is_file():
-        raise ValueError(f"--zenoh-config: {args.zenoh_config} is not a readable file")
+    for flag, path in (("--zenoh-config", args.zenoh_config), ("--robot-config", args.robot_config)):
+        if path is not None and not path.is_file():
+            raise ValueError(f"{flag}: {path} is not a readable file")
+        if path is not None and args.link != "zenoh":
+            raise ValueError(f"{flag}: only applies with --link zenoh")
+    if args.link == "zenoh" and args.time_scale != 1.0:
+        raise ValueError("--time-scale: a real robot (or the emulator) runs in real time; use 1")
     config = ServerConfig(data_dir=args.data, host=args.host, port=args.port, link=args.link,
                           time_scale=args.time_scale, password=password, view=args.view,
-                          view_port=args.view_port, view_host=args.view_host, rerun=args.rerun, zenoh_config=args.zenoh_config)
+                          view_port=args.view_port, view_host=args.view_host, rerun=args.rerun,
+                          zenoh_config=args.zenoh_config, robot_config=args.robot_config)
     check_link(config)
     app = create_app(config)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")

@@ -90,3 +90,34 @@ def test_campaign_writes_trials_summary_and_figure(tmp_path):
         assert medians[(v, "T_p")] == pytest.approx(sum(values) / 2)  # median of two
     assert (tmp_path / "fig4.png").read_bytes()[:4] == b"\x89PNG"
     assert b"<svg" in (tmp_path / "fig4.svg").read_bytes()[:500]
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["serve", "--link", "zenoh", "--time-scale", "5"], "--time-scale"),
+    (["serve", "--link", "zenoh", "--robot-config", "/nonexistent/robot.toml"], "--robot-config"),
+    (["serve", "--robot-config", "robot_link/robot.toml"], "only applies with --link zenoh"),
+])
+def test_serve_refuses_inconsistent_robot_options(args, needle, tmp_path):
+    proc = pedsafe(*args, "--data", str(tmp_path / "data"), check=False)
+    assert proc.returncode == 2 and needle in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_robot_config_reaches_the_zenoh_link(tmp_path):
+    # A lab's robot.toml (here: a namespace and a peer endpoint) is what the link uses.
+    import socket
+
+    from app.server import ServerConfig, make_link
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    toml = tmp_path / "robot.toml"
+    toml.write_text(f'[zenoh]\nmode = "peer"\nconnect = []\nlisten = ["tcp/127.0.0.1:{port}"]\n'
+                    '[ros]\nnamespace = "scout7"\n')
+    link = make_link(ServerConfig(data_dir=tmp_path, link="zenoh", robot_config=toml), "facing")
+    try:
+        assert link.config.ros.namespace == "scout7"
+        assert link.config.zenoh.listen == (f"tcp/127.0.0.1:{port}",)
+    finally:
+        link.close()
