@@ -11,24 +11,17 @@ from pathlib import Path
 from tqdm import tqdm
 
 from app.campaign import METRICS, ordered_variants, plan_campaign, run_campaign, summarize
-from app.commands.common import add_params_option, load_params
+from app.commands.common import add_params_option, int_in, load_params
 from nav_core.scenarios import SCENARIOS
-
-
-def _positive(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise ValueError(f"expected an integer >= 1, got {text}")
-    return value
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("campaign", help="simulate a whole counterbalanced study")
-    p.add_argument("--participants", type=_positive, default=10)
-    p.add_argument("--repeats", type=_positive, default=5, help="trials per variant and participant")
+    p.add_argument("--participants", type=int_in(1), default=10)
+    p.add_argument("--repeats", type=int_in(1), default=5, help="trials per variant and participant")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--scenario", default="facing", choices=SCENARIOS)
-    p.add_argument("--workers", type=_positive, default=None, help="processes (default: all cores)")
+    p.add_argument("--workers", type=int_in(1), default=None, help="processes (default: all cores)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
     add_params_option(p)
     p.set_defaults(run=run)

@@ -9,6 +9,22 @@ from pathlib import Path
 from nav_core import Params, Variant, params_for
 
 
+def int_in(lo: int, hi: int | None = None):
+    """An argparse type: an integer in [lo, hi] (no upper bound when ``hi`` is None)."""
+    bounds = f"an integer >= {lo}" if hi is None else f"an integer in {lo}..{hi}"
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < lo or (hi is not None and value > hi):
+            raise argparse.ArgumentTypeError(f"expected {bounds}, got {text!r}")
+        return value
+
+    return parse
+
+
 def variant_arg(text: str) -> Variant:
     try:
         return Variant(text.upper())

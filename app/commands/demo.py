@@ -28,27 +28,17 @@ from typing import Any
 
 import numpy as np
 
-
-def _positive(text: str) -> int:
-    import argparse
-
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
-    return value
+from app.commands.common import int_in
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("demo", help="fill a study with a simulated campaign (labelled simulated)")
     p.add_argument("--data", type=Path, required=True, metavar="DIR",
                    help="an empty or new data directory (then: pedsafe serve --data DIR)")
-    p.add_argument("--participants", type=_positive, default=10)
-    p.add_argument("--repeats", type=_positive, default=5, help="trials per variant and participant")
+    p.add_argument("--participants", type=int_in(1), default=10)
+    p.add_argument("--repeats", type=int_in(1), default=5, help="trials per variant and participant")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=_positive, default=None, help="processes (default: all cores)")
+    p.add_argument("--workers", type=int_in(1), default=None, help="processes (default: all cores)")
     p.set_defaults(run=run)
 
 

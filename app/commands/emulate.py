@@ -14,33 +14,14 @@ import sys
 import threading
 from pathlib import Path
 
+from app.commands.common import int_in
 from nav_core.scenarios import SCENARIOS
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
-    return value
-
-
-def _rays(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if not 1 <= value <= 200_000:
-        raise argparse.ArgumentTypeError(f"expected an integer in 1..200000, got {text!r}")
-    return value
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("emulate", help="emulate the robot and its sensors on zenoh (for `serve --link zenoh`)")
     p.add_argument("--scenario", choices=SCENARIOS, default="facing", help="world to emulate (default facing)")
-    p.add_argument("--seed", type=_seed, default=0, help="scenario jitter, traits and pedestrian noise (as SimLink)")
+    p.add_argument("--seed", type=int_in(0), default=0, help="scenario jitter, traits and pedestrian noise (as SimLink)")
     p.add_argument("--config", type=Path, metavar="FILE",
                    help="robot.toml (topics, namespace, key format, sensor extrinsics); default: the packaged one")
     p.add_argument("--listen", action="append", metavar="ENDPOINT",
@@ -52,7 +33,7 @@ def add_parser(sub) -> None:
     p.add_argument("--start-on", choices=("motion", "query", "immediately"), default="motion",
                    help="when the pedestrians start walking: at the first non-zero cmd_vel after a reset "
                         "(default), on a pedsafe/emulator/start query, or at once")
-    p.add_argument("--lidar-rays", type=_rays, default=None, metavar="N", help="rays per lidar scan (default 4000)")
+    p.add_argument("--lidar-rays", type=int_in(1, 200_000), default=None, metavar="N", help="rays per lidar scan (default 4000)")
     p.set_defaults(run=run)
 
 

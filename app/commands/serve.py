@@ -11,16 +11,7 @@ import sys
 from pathlib import Path
 
 from app.auth import PASSWORD_FILE, AuthConfigError, is_loopback, resolve_password
-
-
-def _port(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if not 0 <= value <= 65535:
-        raise argparse.ArgumentTypeError(f"expected an integer 0..65535, got {text!r}")
-    return value
+from app.commands.common import int_in
 
 
 def _scale(text: str) -> float:
@@ -37,7 +28,7 @@ def add_parser(sub) -> None:
     p = sub.add_parser("serve", help="run the trial server (experimenter console, survey, results)")
     p.add_argument("--host", default="127.0.0.1",
                    help="address to listen on (beyond localhost PEDSAFE_PASSWORD is required)")
-    p.add_argument("--port", type=_port, default=8000)
+    p.add_argument("--port", type=int_in(0, 65535), default=8000)
     p.add_argument("--data", type=Path, default=Path("data"), metavar="DIR",
                    help="study database and trial series (default ./data; DATABASE_URL overrides the DB)")
     p.add_argument("--link", default="sim",
@@ -51,7 +42,7 @@ def add_parser(sub) -> None:
                    help="run the simulated world this many times faster than real time")
     p.add_argument("--view", action=argparse.BooleanOptionalAction, default=True,
                    help="serve the viser 3D view of the forces (default on)")
-    p.add_argument("--view-port", type=_port, default=8080, help="port of the 3D view (next free if busy)")
+    p.add_argument("--view-port", type=int_in(0, 65535), default=8080, help="port of the 3D view (next free if busy)")
     p.add_argument("--view-host", default="127.0.0.1",
                    help="address the 3D view binds (it has no login: loopback by default)")
     p.add_argument("--rerun", action=argparse.BooleanOptionalAction, default=True,
