@@ -13,12 +13,12 @@ the prediction in the pair's own frame: along-track offset a = d·ê (ê = v_j/|
 a > 0 approaching) and miss distance h ⊥ ê, so a(τ) = a₀ − |v_j| τ. Substituting
 a = h·sinh(u) spreads nodes logarithmically away from closest approach (a = 0,
 u = 0) at the scale of the miss distance. Splitting at u = 0 (closest approach,
-where SFM has a cusp and TSFM switches off), at the PTTC minimum (a = h) and at
-|a| = L, the law's own length scale (β for SFM, |v_j|·β_T for TSFM), leaves five
-smooth panels, each integrated with ``params.quad_nodes`` Gauss–Legendre nodes
-(32 give < 1e-6 relative error against ``scipy.integrate.quad``, see
-tests/nav_core/test_prediction.py). All pedestrians and nodes are evaluated in
-one broadcast call.
+where SFM has a cusp and TSFM switches off), at the PTTC minimum (a = h), where
+the TSFM ramp inside a < h begins (a = h²/L) and at |a| = ±L, the law's own length
+scale (β for SFM, |v_j|·β_T for TSFM), leaves six smooth panels, each integrated
+with ``params.quad_nodes`` Gauss–Legendre nodes (32 give < 1e-6 relative error
+against ``scipy.integrate.quad``, see tests/nav_core/test_prediction.py). Only
+panels the horizon reaches get nodes; all pairs are evaluated in one flat call.
 """
 
 from __future__ import annotations
