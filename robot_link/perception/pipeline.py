@@ -12,8 +12,10 @@ from being born twice. With ``camera_sync > 0`` frames of different cameras whos
 lie within that window are fused first by ``merge_duplicates`` (confidence-weighted mean),
 at the price of up to that much latency; use it for synchronized cameras.
 
-The LiDAR gives walls (RANSAC) and, where no camera looks, person clusters that feed the
-same tracker.
+The LiDAR gives walls (RANSAC, folded into a persistent world-frame ``WallMap``: the
+sensor loses the band above heads within ~1.1 m of a wall, so the wall beside the robot
+is known from earlier scans) and, where no camera looks, person clusters that feed the
+same tracker; body-height points on a mapped wall never become clusters.
 """
 
 from __future__ import annotations
@@ -27,8 +29,9 @@ import numpy as np
 from .cameras import (DEFAULT_CAMERAS, CameraParams, as_pose, as_extrinsics,
                       covered, detections_in_robot, merge_duplicates, robot_to_world,
                       rotation_2d)
-from .lidar import Clusters, LidarParams, WallFit, detect_clusters, fit_walls
+from .lidar import Clusters, LidarParams, WallFit, as_points3, detect_clusters, fit_walls
 from .tracking import Tracker, TrackerParams
+from .wall_map import WallMap, WallMapParams, near_walls
 
 NEVER = -math.inf  # stamp of a source that has not reported yet: its age is infinite
 
@@ -38,7 +41,8 @@ class PerceptionParams:
     """Constants of the whole pipeline; ``lidar_std`` [m] position std of a LiDAR cluster;
     ``coverage_margin`` [rad] a camera covers only the inside of its FOV narrowed by this on
     each side (people at the image border are often missed), LiDAR clusters elsewhere feed
-    the tracker; ``camera_sync`` [s] see the module docstring."""
+    the tracker; ``camera_sync`` [s] see the module docstring; ``wall_map`` the wall
+    memory (``wall_map.lifetime = 0`` for walls from the newest scan only)."""
 
     camera: CameraParams = CameraParams()
     tracker: TrackerParams = TrackerParams()
@@ -46,6 +50,7 @@ class PerceptionParams:
     lidar_std: float = 0.12
     coverage_margin: float = math.radians(5.0)
     camera_sync: float = 0.0
+    wall_map: WallMapParams = WallMapParams()
 
     def __post_init__(self) -> None:
         for name in ("lidar_std", "coverage_margin", "camera_sync"):
@@ -55,6 +60,8 @@ class PerceptionParams:
                 raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
         if self.lidar_std <= 0:
             raise ValueError("lidar_std: must be > 0")
+        if not isinstance(self.wall_map, WallMapParams):
+            raise ValueError(f"wall_map: expected WallMapParams, got {type(self.wall_map).__name__}")
 
 
 class Perception:
@@ -92,9 +99,15 @@ class Perception:
         margin = params.coverage_margin
         self._coverage = tuple(
             dataclasses.replace(c, fov=max(c.fov - 2 * margin, 1e-3)) for c in self.cameras)
-        self.tracker = Tracker(params.tracker)
         self._rng = np.random.default_rng(seed)
-        self._walls = np.zeros((0, 2, 2))
+        self.wall_map = WallMap(params.wall_map)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything seen (tracks, pending camera frames, mapped walls): a new trial
+        or a robot put down elsewhere (the odom frame may have moved)."""
+        self.tracker = Tracker(self.params.tracker)
+        self.wall_map.clear()
         self._walls_stamp = NEVER
         self._pending: dict[str, tuple[float, np.ndarray, np.ndarray, np.ndarray]] = {}
         self.last_wall_fit: WallFit | None = None  # lidar frame, for views and debugging
@@ -128,20 +141,23 @@ class Perception:
 
     def update_lidar(self, points, stamp: float, robot_pose) -> None:
         """One scan (M, 3) [m] in the lidar frame (at the centre of rotation), sampled at
-        ``stamp`` [s] with the robot at ``robot_pose`` = (x, y, θ): updates the walls, and
-        feeds person clusters no camera covers to the tracker."""
+        ``stamp`` [s] with the robot at ``robot_pose`` = (x, y, θ): merges the scan's walls
+        into the wall map, and feeds person clusters no camera covers to the tracker."""
         stamp = _stamp(stamp)
         pose = as_pose(robot_pose)
         self._flush_due(stamp)
+        points = as_points3(points)
         fit = fit_walls(points, self.params.lidar, self._rng)
-        clusters = detect_clusters(points, fit.segments, self.params.lidar)
-        self.last_wall_fit, self.last_clusters = fit, clusters
         # lidar -> robot (mount) -> world (pose), in one rotation and offset.
         r_w = rotation_2d(pose[2])
         r = r_w @ self._lidar_r
         t = r_w @ self._lidar_t + np.array(pose[:2])
-        self._walls = fit.segments @ r.T + t
-        self._walls_stamp = stamp
+        self.wall_map.merge(fit.segments @ r.T + t, fit.inliers, stamp)
+        self._walls_stamp = max(stamp, self._walls_stamp)
+        mapped = (self.wall_map.segments - t) @ r  # world -> lidar frame: Rᵀ (p - t)
+        on_wall = near_walls(points[:, :2], mapped, self.params.wall_map.cluster_margin)
+        clusters = detect_clusters(points[~on_wall], fit.segments, self.params.lidar)
+        self.last_wall_fit, self.last_clusters = fit, clusters
         centres = clusters.centres @ self._lidar_r.T + self._lidar_t
         xy = centres[~covered(self._coverage, centres)] @ r_w.T + np.array(pose[:2])
         self.last_blind_clusters = xy
@@ -159,11 +175,11 @@ class Perception:
         return ids, pos, vel, (NEVER if self.tracker.stamp is None else self.tracker.stamp)
 
     def walls(self, now: float):
-        """Walls from the newest scan: ``((K, 2, 2) world [m], stamp [s])`` (-inf before the
-        first scan). Walls do not move, so they are returned as seen; the caller judges the
-        age ``now - stamp``."""
+        """Mapped walls: ``((K, 2, 2) world [m], stamp [s])``, ``stamp`` the newest scan
+        merged (-inf before the first). Walls do not move, so they are returned as mapped;
+        the caller judges the age ``now - stamp``."""
         _stamp(now, "now")
-        return self._walls.copy(), self._walls_stamp
+        return self.wall_map.segments.copy(), self._walls_stamp
 
     # -- camera synchronization -------------------------------------------------------
 

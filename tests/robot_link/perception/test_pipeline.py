@@ -215,3 +215,33 @@ def test_lidar_mount_offset_and_yaw(synth):
     np.testing.assert_allclose(np.abs(long[:, :, 1]), 1.6, atol=0.05)
     ids, pos, _, _ = perc.pedestrians(0.5)
     assert len(ids) == 1 and np.linalg.norm(pos[0] - person) < 0.12
+
+
+def test_walls_persist_through_scans_without_them_and_reset_forgets_everything(synth):
+    """The wall map keeps a wall a scan no longer sees (lidar blinded, here an empty scan)
+    and ``reset`` clears walls and tracks alike."""
+    rng = np.random.default_rng(5)
+    perc = Perception(seed=5)
+    pose = (1.0, -2.0, 0.7)
+    perc.update_lidar(synth.corridor_scan(rng, n=15000, people=[(-2.0, 0.0)]), 0.0, pose)
+    perc.update_lidar(synth.corridor_scan(rng, n=15000, people=[(-2.0, 0.0)]), 0.1, pose)
+    assert len(perc.tracker) >= 1  # the person behind, in the cameras' blind spot
+    perc.update_lidar(np.zeros((0, 3)), 0.2, pose)
+    segs, stamp = perc.walls(0.25)
+    assert stamp == 0.2
+    # Both corridor walls y_c = ±1.6 (corridor frame = robot frame here), in the world.
+    r = synth.rot(pose[2])
+    n_w = (r @ np.array([[0.0, 1.0], [0.0, -1.0]]).T).T
+    c_w = 1.6 + n_w @ pose[:2]
+    resid = np.abs(segs @ n_w.T - c_w).max(axis=1)  # (K, 2)
+    assert (resid.min(axis=1) < 0.03).all()
+    assert {0, 1} <= set(resid.argmin(axis=1).tolist())
+    perc.reset()
+    segs, stamp = perc.walls(0.3)
+    assert segs.shape == (0, 2, 2) and stamp == -math.inf
+    assert perc.pedestrians(0.3)[1].shape == (0, 2) and len(perc.tracker) == 0
+
+
+def test_wall_map_params_are_checked():
+    with pytest.raises(ValueError, match="wall_map"):
+        PerceptionParams(wall_map={"lifetime": 1.0})
