@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from robot_link.perception import Perception, PerceptionParams
+from robot_link.perception import Perception, PerceptionParams, point_segment_distance
 from robot_link.perception.wall_map import WallMap, WallMapParams, near_walls
 
 PHI, ORIGIN = 0.4, np.array([2.0, -1.0])  # world = R(PHI) corridor + ORIGIN
@@ -156,7 +156,6 @@ def near_wall_distance(segments, robot_xy):
     on = np.abs(segments @ n[0] - c[0]).max(axis=1) < 0.1
     if not on.any():
         return math.inf
-    from robot_link.perception import point_segment_distance
     return float(point_segment_distance(robot_xy[None], segments[on]).min())
 
 
@@ -219,7 +218,7 @@ def test_wall_points_make_no_phantom_pedestrians_but_people_stay(drives):
     assert phantoms["map"] == 0
 
 
-def test_reset_clears_the_map(drives):
+def test_reset_clears_the_map():
     perc = Perception()
     perc.update_lidar(np.zeros((0, 3)), 1.0, (0, 0, 0))
     perc.wall_map.merge(seg(0, 1, 4, 1), [50], 1.0)
