@@ -59,6 +59,15 @@ def participant_traits(seed: int, participant: int):
     return draw_traits(np.random.default_rng([seed, participant, 0xBEEF]))
 
 
+def variant_batches(variants: Sequence[str], batch: int) -> list[list[int]]:
+    """Indices into ``variants`` grouped by variant, at most ``batch`` per group: the
+    lockstep batches of ``run_trials`` (one navigator and parameter set each)."""
+    by_variant: dict[str, list[int]] = {}
+    for index, variant in enumerate(variants):
+        by_variant.setdefault(variant, []).append(index)
+    return [ix[i:i + batch] for ix in by_variant.values() for i in range(0, len(ix), batch)]
+
+
 def simulate_batch(job: tuple[list[SimTrialPlan], str, Params, int]) -> list[dict]:
     """Run planned trials of ONE variant in lockstep; flat, CSV-ready rows."""
     plans, scenario, base, campaign_seed = job
@@ -88,11 +97,7 @@ def run_campaign(plan: Sequence[SimTrialPlan], scenario: str = "facing",
     tick for the whole batch, nav_core.sim.run_trials); batches spread over the
     process pool. ``progress(n)`` is called as each batch of n trials completes.
     """
-    by_variant: dict[str, list[int]] = {}
-    for index, p in enumerate(plan):
-        by_variant.setdefault(p.variant, []).append(index)
-    chunks = [indices[i:i + batch] for indices in by_variant.values()
-              for i in range(0, len(indices), batch)]
+    chunks = variant_batches([p.variant for p in plan], batch)
     jobs = [([plan[i] for i in chunk], scenario, params or Params(), campaign_seed)
             for chunk in chunks]
     workers = min(workers or os.cpu_count() or 1, len(jobs))

@@ -94,7 +94,7 @@ def simulated_ratings(metrics: dict[str, Any] | None, leniency: float, rng: np.r
 def run(args) -> int:
     from tqdm import tqdm
 
-    from app.campaign import participant_traits
+    from app.campaign import participant_traits, variant_batches
     from app.series import save_series
     from app.service import compute_metrics
     from app.store import Store
@@ -124,10 +124,7 @@ def run(args) -> int:
                 jobs.append((tr, (settings["scenario"], tr["variant"], settings["params"][tr["variant"]],
                                   traits, int(tr["seed"]))))
         # One lockstep batch per variant (and at most BATCH trials), spread over the pool.
-        groups: dict[str, list[int]] = {}
-        for index, (tr, _) in enumerate(jobs):
-            groups.setdefault(tr["variant"], []).append(index)
-        chunks = [ix[i:i + BATCH] for ix in groups.values() for i in range(0, len(ix), BATCH)]
+        chunks = variant_batches([tr["variant"] for tr, _ in jobs], BATCH)
         workers = args.workers or os.cpu_count() or 1
         started = time.perf_counter()
         with ProcessPoolExecutor(max_workers=workers) as pool, \
