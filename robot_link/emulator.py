@@ -50,7 +50,7 @@ import numpy as np
 from nav_core.params import Params
 from nav_core.scenarios import make_scenario
 from nav_core.sim import make_world, trial_streams, world_step
-from robot_link import msgs
+from robot_link import msgs, msgs_sensors
 from robot_link.emulator_sensors import LidarParams, ZedCamera, ZedParams, lidar_scan
 from robot_link.topics import LinkConfig, key_expr, load_config
 
@@ -232,11 +232,11 @@ class EmulatorCore:
         for cam, phase in zip(self._cameras, p.camera_phases * len(self._cameras)):
             if k % p.camera_every == phase % p.camera_every:
                 objs = cam.frame(stamp, w.ped_pos, w.ped_vel, pose, self._sensor_rng)
-                self._defer(now + p.camera_latency, self.keys[cam.ext.name], msgs.encode_objects(objs))
+                self._defer(now + p.camera_latency, self.keys[cam.ext.name], msgs_sensors.encode_objects(objs))
         if k % p.lidar_every == p.lidar_phase % p.lidar_every:
             scan = lidar_scan(self._sensor_rng, pose, self.config.lidar, w.walls, w.ped_pos, p.lidar)
             stamp_ns = stamp * 1e9
-            self._defer(now + p.lidar_latency, self.keys["lidar"], msgs.encode_pointcloud(
+            self._defer(now + p.lidar_latency, self.keys["lidar"], msgs_sensors.encode_pointcloud(
                 stamp, "livox_frame", scan.points, intensity=scan.intensity, line=scan.line,
                 timestamp=stamp_ns + scan.offset * 1e9))
         while self._pending and self._pending[0][0] <= now + 1e-9:

@@ -36,8 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot_link.msgs import (TRACKING_OK, TRACKING_SEARCHING, TRACKING_TERMINATE,
-                             CameraObjects, make_camera_objects)
+from robot_link.msgs_sensors import (TRACKING_OK, TRACKING_SEARCHING, TRACKING_TERMINATE,
+                                     CameraObjects, make_camera_objects)
 
 
 def _rot(theta: float) -> np.ndarray:

@@ -265,20 +265,3 @@ def decode_scout_status(payload: bytes) -> ScoutStatusSample:
 def encode_any(msgtype: str, **fields: Any) -> bytes:
     """Encode a message built from keyword fields (tests and tools)."""
     return encode(T(msgtype)(**fields), msgtype)
-
-# The sensor messages moved to robot_link.msgs_sensors; code written against the one
-# ``msgs`` namespace (the emulator and its tests) still finds them here. Resolved on
-# first use, not imported above: msgs_sensors itself imports this module.
-_SENSOR_NAMES = frozenset({
-    "TRACKING_OFF", "TRACKING_OK", "TRACKING_SEARCHING", "TRACKING_TERMINATE",
-    "CameraObjects", "make_camera_objects", "encode_objects", "decode_objects",
-    "LIVOX_FIELDS", "LIVOX_POINT_STEP", "encode_pointcloud", "Cloud", "decode_pointcloud",
-})
-
-
-def __getattr__(name: str) -> Any:
-    if name in _SENSOR_NAMES:
-        from robot_link import msgs_sensors
-
-        return getattr(msgs_sensors, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

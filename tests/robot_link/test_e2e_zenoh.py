@@ -45,7 +45,7 @@ from app.service import compute_metrics
 from app.ticks import TrialInfo
 from nav_core.metrics import trial_metrics
 from nav_core.params import Params, Variant
-from robot_link import msgs
+from robot_link import msgs, msgs_sensors
 from robot_link.emulator_node import control
 from robot_link.sim_link import SimLink
 
@@ -221,14 +221,14 @@ def malformed(topic: str, rng: np.random.Generator) -> list[bytes]:
         valid = msgs.encode_scout_status(msgs.ScoutStatusSample(1.0, 0, 1, 0, 25.0, 0.0, 0.0))
         bad = msgs.encode_scout_status(msgs.ScoutStatusSample(1.0, 0, 1, 0, math.nan, 0.0, 0.0))
     elif topic == "livox/lidar":
-        valid = msgs.encode_pointcloud(1.0, "livox_frame", rng.normal(size=(50, 3)))
+        valid = msgs_sensors.encode_pointcloud(1.0, "livox_frame", rng.normal(size=(50, 3)))
         raw = msgs.decode(valid, msgs.POINTCLOUD2)
         bad = msgs.encode(msgs.T(msgs.POINTCLOUD2)(
             header=raw.header, height=1, width=500, fields=raw.fields, is_bigendian=False,
             point_step=26, row_step=26 * 500, data=raw.data, is_dense=True), msgs.POINTCLOUD2)
     else:
-        valid = msgs.encode_objects(msgs.make_camera_objects(1.0, "cam", [[2.0, 0.0, 0.1]]))
-        bad = msgs.encode_objects(msgs.make_camera_objects(1.0, "cam", [[math.nan, 0.0, 0.1]]))
+        valid = msgs_sensors.encode_objects(msgs_sensors.make_camera_objects(1.0, "cam", [[2.0, 0.0, 0.1]]))
+        bad = msgs_sensors.encode_objects(msgs_sensors.make_camera_objects(1.0, "cam", [[math.nan, 0.0, 0.1]]))
     return [rng.bytes(64), msgs.CDR_LE_HEADER + rng.bytes(90), valid[: len(valid) // 2], bad]
 
 

@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from robot_link import msgs
+from robot_link import msgs, msgs_sensors
 from robot_link.emulator import CONTROL_PREFIX, BaseParams, EmulatorCore, base_step
 from robot_link.emulator_node import ALIVE_KEY, Emulator, control
 from robot_link.emulator_sensors import (SURFACE_CEILING, SURFACE_FLOOR, SURFACE_PERSON, SURFACE_WALL,
@@ -221,7 +221,7 @@ def test_camera_frame_positions_transform_back_to_the_world_and_respect_the_fov(
     seen_by = []
     for cam_cfg in cfg.cameras:
         cam = ZedCamera(cam_cfg, len(people), EXACT_ZED)
-        objs = msgs.decode_objects(msgs.encode_objects(cam.frame(5.0, people, vel, pose, np.random.default_rng(0))))
+        objs = msgs_sensors.decode_objects(msgs_sensors.encode_objects(cam.frame(5.0, people, vel, pose, np.random.default_rng(0))))
         assert objs.frame_id == f"{cam_cfg.name}_left_camera_frame"
         assert np.all(objs.tracking_ok) and np.all(objs.is_person)
         # Independent inverse transform: camera -> base_link -> odom.
@@ -265,7 +265,7 @@ def test_camera_noise_confidence_and_lifecycle():
         r = 2.0 + 10.0 * (k % 60) / 60
         person = np.array([[0.2 + r, 0.06]])  # straight ahead of the camera
         o = cam.frame(k * 0.1, person, np.zeros((1, 2)), pose, rng)
-        if len(o) and o.tracking_state[0] == msgs.TRACKING_OK:
+        if len(o) and o.tracking_state[0] == msgs_sensors.TRACKING_OK:
             err.append(o.position[0, 0] - r)
             rngs.append(r)
             conf.append(o.confidence[0])
@@ -290,7 +290,7 @@ def test_camera_noise_confidence_and_lifecycle():
     flaky = ZedCamera(cam_cfg, 1, dataclasses.replace(EXACT_ZED, p_detect=0.5))
     seq = [flaky.frame(k * 0.1, np.array([[4.0, 0.0]]), np.zeros((1, 2)), pose, rng) for k in range(40)]
     st = [o.tracking_state[0] for o in seq if len(o)]
-    assert msgs.TRACKING_SEARCHING in st and msgs.TRACKING_OK in st
+    assert msgs_sensors.TRACKING_SEARCHING in st and msgs_sensors.TRACKING_OK in st
     assert len({int(o.label_id[0]) for o in seq if len(o)}) < 10  # ids survive short misses
 
 
@@ -305,7 +305,7 @@ def test_core_camera_payloads_track_the_pedestrian_in_their_own_frames():
     for now, m in frames:
         for name, key in keys.items():
             for payload in m.get(key, []):
-                o = msgs.decode_objects(payload)
+                o = msgs_sensors.decode_objects(payload)
                 per_cam[name] += 1
                 sample = round(o.stamp - core.epoch_offset, 6)
                 assert now - sample == pytest.approx(core.params.camera_latency, abs=DT)
@@ -373,7 +373,7 @@ def test_lidar_payload_has_the_livox_layout():
     assert rec["ts"][0] == pytest.approx(stamp * 1e9, abs=1e3) and rec["ts"][-1] - rec["ts"][0] < 0.1e9
     assert set(np.unique(rec["line"]).tolist()) == {0, 1, 2, 3} and np.all(rec["tag"] == 0)
     assert np.all((rec["i"] >= 0) & (rec["i"] <= 255))
-    cloud = msgs.decode_pointcloud(clouds[-1])
+    cloud = msgs_sensors.decode_pointcloud(clouds[-1])
     np.testing.assert_allclose(cloud.points, np.column_stack([rec["x"], rec["y"], rec["z"]]), rtol=1e-6)
 
 
@@ -410,9 +410,9 @@ def test_node_speaks_the_robot_protocol_over_zenoh(node):
     assert state["robot"][0] >= 0.5 and state["peds_active"]
     assert state["counters"]["cmd_vel"] > 10
     for key, decode in (("odom", msgs.decode_odometry), ("scout_status", msgs.decode_scout_status),
-                        ("livox/lidar", msgs.decode_pointcloud),
-                        ("zed_left/zed_node/body_trk/skeletons", msgs.decode_objects),
-                        ("zed_right/zed_node/body_trk/skeletons", msgs.decode_objects)):
+                        ("livox/lidar", msgs_sensors.decode_pointcloud),
+                        ("zed_left/zed_node/body_trk/skeletons", msgs_sensors.decode_objects),
+                        ("zed_right/zed_node/body_trk/skeletons", msgs_sensors.decode_objects)):
         assert got.get(key), f"nothing on {key}"
         decode(got[key][-1])
     assert len(got["odom"]) > 2 * len(got["livox/lidar"])  # 50 Hz vs 10 Hz

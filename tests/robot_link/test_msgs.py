@@ -372,11 +372,3 @@ def test_stamp_conversion_carries_nanoseconds():
 
 def test_dds_type_name():
     assert msgs.dds_type_name("geometry_msgs/msg/Twist") == "geometry_msgs::msg::dds_::Twist_"
-
-
-def test_sensor_messages_are_still_reachable_through_msgs():
-    # The emulator uses one ``msgs`` namespace; the sensor messages live in msgs_sensors.
-    for name in msgs._SENSOR_NAMES:
-        assert getattr(msgs, name) is getattr(msgs_sensors, name)
-    with pytest.raises(AttributeError):
-        msgs.no_such_message  # noqa: B018
