@@ -45,3 +45,6 @@ class Perception(Protocol):
 
     def walls(self, now: float) -> tuple[np.ndarray, float]:
         """``(segments (K, 2, 2), stamp)`` in odom."""
+
+    def reset(self) -> None:
+        """Forget every track and mapped wall (a new trial: the link calls it at arm)."""

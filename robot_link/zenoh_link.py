@@ -315,6 +315,13 @@ class ZenohLink:
         with self._lock:
             return self._watchdog.clear_estop()
 
+    def reset_perception(self) -> None:
+        """Forget tracks and mapped walls: at arm, so a trial starts from what is seen then
+        (no ghost track from the previous trial, no wall map drifted with the odometry
+        since)."""
+        with self._perception_lock:
+            self.perception.reset()
+
     def set_goal(self, goal) -> None:
         with self._lock:
             self._goal = np.asarray(goal, dtype=float).reshape(2)

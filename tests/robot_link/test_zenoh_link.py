@@ -66,6 +66,10 @@ class PassThrough:
     def update_lidar(self, points, stamp, robot_pose):
         self.lidar = (points, stamp, np.asarray(robot_pose))
 
+    def reset(self):
+        self.frames.clear()
+        self.lidar = None
+
     def pedestrians(self, now):
         if self.query_fail:
             raise ValueError("tracker state corrupt")
@@ -254,6 +258,18 @@ def test_odometry_and_perception_show_up_in_observe(rig):
     np.testing.assert_allclose(obs.ped_pos, [expected, expected], atol=1e-6)
     assert obs.walls.shape == (1, 2, 2) and obs.stamp_walls > -math.inf
     np.testing.assert_allclose(perception.frames["zed_left"][2], [1.5, -2.0, 0.3], atol=1e-9)
+
+
+def test_reset_perception_forgets_tracks_and_walls(rig):
+    robot, link, perception = rig
+    robot.odom()
+    assert wait_for(lambda: link.stats()["received"]["odom"] > 0)
+    robot.perception()
+    assert wait_for(lambda: (o := link.observe()).ped_pos.shape[0] == 2 and o.walls.shape[0] == 1)
+    link.reset_perception()
+    obs = link.observe()
+    assert obs.ped_pos.shape == (0, 2) and obs.walls.shape == (0, 2, 2)
+    assert obs.stamp_peds == -math.inf and obs.stamp_walls == -math.inf
 
 
 def test_no_odometry_yet_means_not_ok_and_zero(rig):
