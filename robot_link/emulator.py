@@ -15,6 +15,14 @@ and CDR payloads (robot_link.topics, robot_link.msgs) as the real robot:
   the lidar's PointCloud2 (10 Hz, Livox xfer_format 0 layout); sensor models in
   robot_link.emulator_sensors.
 
+Odometry is exact by default (the odom frame is the world frame, the published pose the
+true one). ``EmulatorParams.odom`` (``OdomDrift``; ``pedsafe emulate --odom-heading-bias
+DEG_PER_S --odom-yaw-scale F --odom-scale F``) makes it drift as a skid-steer's wheel
+odometry does: ``odom`` (pose and twist) and scout_status' speeds are then the integral
+of the biased wheel velocities from the reset pose, while the cameras and the lidar
+still sense the true world from the true pose - so what perception maps in odom drifts
+away from the world as it would on the real robot. ``truth`` carries both poses.
+
 The world is nav_core's: ``nav_core.sim.make_world`` / ``world_step`` with the same seed
 streams as SimLink (``trial_streams``), so the pedestrian behaves as in a SimLink trial of
 that seed; sensor noise has its own stream.
@@ -51,7 +59,8 @@ from nav_core.params import Params
 from nav_core.scenarios import make_scenario
 from nav_core.sim import make_world, trial_streams, world_step
 from robot_link import msgs, msgs_sensors
-from robot_link.emulator_sensors import LidarParams, ZedCamera, ZedParams, lidar_scan
+from robot_link.emulator_sensors import (LidarParams, OdomDrift, ZedCamera, ZedParams, lidar_scan,
+                                         odom_step)
 from robot_link.topics import LinkConfig, key_expr, load_config
 
 CONTROL_PREFIX = "pedsafe/emulator"
@@ -88,7 +97,7 @@ class EmulatorParams:
     ``camera_every`` / ``lidar_every`` / ``status_every`` ticks at the given tick
     ``*_phase``s (cameras unsynchronized); ``camera_latency`` / ``lidar_latency`` [s] from
     a frame's sample time to its publication; ``battery`` [V] at reset, draining
-    ``battery_drain`` [V/s]."""
+    ``battery_drain`` [V/s]; ``odom`` the wheel odometry's errors (default exact)."""
 
     dt: float = 0.02
     camera_every: int = 5
@@ -103,6 +112,7 @@ class EmulatorParams:
     base: BaseParams = field(default_factory=BaseParams)
     zed: ZedParams = field(default_factory=ZedParams)
     lidar: LidarParams = field(default_factory=LidarParams)
+    odom: OdomDrift = field(default_factory=OdomDrift)
 
 
 class EmulatorCore:
@@ -152,6 +162,9 @@ class EmulatorCore:
         else:
             self._cameras = [ZedCamera(c, scen.n_peds, self.params.zed) for c in self.config.cameras]
         self._sampled = self.world
+        r = self.world.robot
+        self._odom = (r.x, r.y, r.theta)  # the odom frame starts on the world at each reset
+        self._wheel = (0.0, 0.0)
         self._cmd = (0.0, 0.0)
         self._cmd_t = -math.inf
         self._start_requested = False
@@ -209,12 +222,13 @@ class EmulatorCore:
         v, omega = base_step(w.robot.v, w.robot.omega, tv, tw, p.dt, p.base)
         self.world = self._sampled = w = world_step(w, v, omega, p.dt, self._ped_rng)
         self.counters["ticks"] += 1
-        r = w.robot
+        self._odom, self._wheel = odom_step(self._odom, v, omega, p.dt, p.odom)
+        r, o = w.robot, self._odom
         if w.peds_active:
             self._truth.append((w.t, now, r.x, r.y, r.theta, r.v, r.omega,
-                                w.ped_pos.ravel().tolist(), w.ped_vel.ravel().tolist()))
+                                w.ped_pos.ravel().tolist(), w.ped_vel.ravel().tolist(), *o))
         return [(self.keys["odom"], msgs.encode_odometry(
-            msgs.OdomSample(now + self.epoch_offset, r.x, r.y, r.theta, r.v, r.omega)))]
+            msgs.OdomSample(now + self.epoch_offset, *o, *self._wheel)))]
 
     def sense(self, now: float) -> list[tuple[str, bytes]]:
         """scout_status and the camera and lidar frames of the state the last ``step`` reached
@@ -227,7 +241,7 @@ class EmulatorCore:
         if k % p.status_every == 0:
             out.append((self.keys["scout_status"], msgs.encode_scout_status(msgs.ScoutStatusSample(
                 stamp, msgs.VEHICLE_STATE_ESTOP if self.estop else msgs.VEHICLE_STATE_NORMAL, 1, 0,
-                p.battery - p.battery_drain * k * p.dt, r.v, r.omega))))
+                p.battery - p.battery_drain * k * p.dt, *self._wheel))))
         pose = (r.x, r.y, r.theta)
         for cam, phase in zip(self._cameras, p.camera_phases * len(self._cameras)):
             if k % p.camera_every == phase % p.camera_every:
@@ -257,7 +271,7 @@ class EmulatorCore:
         w = self.world
         r = w.robot
         return {"scenario": self.scenario_name, "seed": self.seed, "t": w.t, "peds_active": w.peds_active,
-                "robot": [r.x, r.y, r.theta, r.v, r.omega], "ped_pos": w.ped_pos.tolist(),
+                "robot": [r.x, r.y, r.theta, r.v, r.omega], "odom": list(self._odom), "ped_pos": w.ped_pos.tolist(),
                 "ped_vel": w.ped_vel.tolist(), "goal": w.goal.tolist(), "walls": w.walls.tolist(),
                 "estop": self.estop, "cmd": list(self._cmd), "counters": dict(self.counters),
                 "last_error": self.last_error, "start_on": self.start_on}
@@ -268,13 +282,16 @@ class EmulatorCore:
 
     def truth(self) -> dict:
         """Trajectory since the pedestrians started: ``t`` pedestrian clock, ``clock`` the
-        robot's, robot x, y, θ, v, ω (T,), ``ped_pos`` / ``ped_vel`` (T, N, 2)."""
+        robot's, robot x, y, θ, v, ω (T,), ``ped_pos`` / ``ped_vel`` (T, N, 2), and the pose
+        the odometry published ``odom_x``, ``odom_y``, ``odom_theta`` (T,) (= x, y, θ unless
+        ``params.odom`` drifts)."""
         rows = self._truth
         n = self.scenario.n_peds
-        cols = list(zip(*rows)) if rows else [()] * 9
+        cols = list(zip(*rows)) if rows else [()] * 12
         return {"t": list(cols[0]), "clock": list(cols[1]), "x": list(cols[2]), "y": list(cols[3]),
                 "theta": list(cols[4]), "v": list(cols[5]), "omega": list(cols[6]),
                 "ped_pos": [np.reshape(r, (n, 2)).tolist() for r in cols[7]],
                 "ped_vel": [np.reshape(r, (n, 2)).tolist() for r in cols[8]],
+                "odom_x": list(cols[9]), "odom_y": list(cols[10]), "odom_theta": list(cols[11]),
                 "start": self.scenario.robot_start[:2].tolist(), "goal": self.scenario.robot_goal.tolist(),
                 "walls": self.scenario.walls.tolist()}

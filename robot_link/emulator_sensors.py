@@ -27,6 +27,13 @@ walls (vertical, floor to ceiling) and each pedestrian's body (a vertical cylind
 Gaussian range noise; no returns beyond ``max_range``. Points are in the sensor frame
 (``livox_frame``, at the mount), all taken at the scan's instant (no motion distortion;
 the per-point ``timestamp`` spreads over the 100 ms scan as the driver stamps them).
+
+Wheel odometry (``OdomDrift``, ``wheel_odometry``): what the base reports of its own motion.
+A skid-steer's wheel speeds misjudge its motion: its yaw rate most (the tyres scrub
+sideways in a turn), by a scale error, plus a heading-rate bias that also turns a
+straight drive (unequal tyre radii or grip). The published odometry is the exact-arc
+integral of these wheel velocities from the reset pose, as the base computes it; the
+cameras and the lidar sense the true world from the true pose.
 """
 
 from __future__ import annotations
@@ -36,6 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from nav_core.dynamics import step_pose
 from robot_link.msgs_sensors import (TRACKING_OK, TRACKING_SEARCHING, TRACKING_TERMINATE,
                                      CameraObjects, make_camera_objects)
 
@@ -58,6 +66,45 @@ def camera_to_world(p_cam: np.ndarray, pose, cam) -> np.ndarray:
     x, y, theta = (float(v) for v in pose)
     p_r = np.asarray(p_cam, float).reshape(-1, 2) @ _rot(cam.yaw).T + (cam.x, cam.y)
     return p_r @ _rot(theta).T + (x, y)
+
+
+# ---------------------------------------------------------------- wheel odometry
+
+@dataclass(frozen=True)
+class OdomDrift:
+    """Wheel-odometry errors: the base reports ``v·(1 + scale)`` [m/s] and
+    ``ω·(1 + yaw_scale) + heading_bias`` [rad/s] for the true ``v``, ``ω``; the bias acts
+    only while the wheels turn (``v`` or ``ω`` non-zero: at rest the encoders count
+    nothing). All 0 (the default): exact odometry."""
+
+    heading_bias: float = 0.0
+    yaw_scale: float = 0.0
+    scale: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("heading_bias", "yaw_scale", "scale"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"{name}: expected a finite number, got {value!r}")
+        for name in ("yaw_scale", "scale"):
+            if getattr(self, name) <= -1.0:
+                raise ValueError(f"{name}: must be > -1 (a factor 1 + {name} > 0), got {getattr(self, name)!r}")
+
+
+def wheel_odometry(v: float, omega: float, drift: OdomDrift = OdomDrift()) -> tuple[float, float]:
+    """The velocities [m/s], [rad/s] the base reports when it truly moves at ``v``, ``omega``."""
+    if v == 0.0 and omega == 0.0:
+        return 0.0, 0.0
+    return v * (1.0 + drift.scale), omega * (1.0 + drift.yaw_scale) + drift.heading_bias
+
+
+def odom_step(pose, v: float, omega: float, dt: float,
+              drift: OdomDrift = OdomDrift()) -> tuple[tuple[float, float, float], tuple[float, float]]:
+    """The base's odometry over one ``dt`` [s] of true motion at ``v``, ``omega`` from its
+    odom ``pose`` (x, y, θ): ``(new pose, reported (v, ω))``, integrated on the exact arc
+    as the truth is (so zero drift reproduces the true pose bit for bit)."""
+    v_o, w_o = wheel_odometry(v, omega, drift)
+    return step_pose(*(float(p) for p in pose), v_o, w_o, dt), (v_o, w_o)
 
 
 # ---------------------------------------------------------------- ZED body tracking
