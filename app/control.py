@@ -9,9 +9,7 @@ command, send it, hand a ``TickRecord`` to every sink (app/ticks.py). Modes:
   on its way is zeroed by the link too.
 * ``trial``: a trial is running: ``nav_core.navigate`` on the observation. A
   link fault (stale odometry/perception, link down) stops the robot and aborts
-  the trial; the trial ends by itself when the robot has passed every pedestrian
-  and is in the goal zone (``finished``, end reason ``goal``) or at the timeout
-  (``finished``, ``timeout``).
+  the trial; the trial ends by itself at the goal or the timeout (app/trial_run.py).
 * ``teleop``: no trial armed, deadman held and re-sent within ``teleop_timeout_s``
   (0.15 s: three messages of the console's 20 Hz), link up with fresh odometry:
   the teleop command, clamped to the teleop limits.
@@ -21,28 +19,23 @@ Just before a command goes out the tick re-checks, under the lock, that no E-STO
 was latched and the trial (or teleop) it computed for is still the active one: an
 E-STOP or abort that arrives while the navigator runs wins.
 
-Sinks are best effort (an exception is logged), except the ``critical_sinks``
-(the lab's series recorder): their failure stops the robot and aborts the trial
-with the error as the reason, since the trial's data would be incomplete.
+Sinks are best effort, except the ``critical_sinks`` (the lab's series recorder),
+whose failure stops the robot and aborts the trial (app/loop_report.py).
 
 Liveness: while a trial is armed or running or teleop is active, a watch thread
 (app.loopstats.StallWatch) stops the robot if no tick has completed for
-``stall_timeout_s`` (0.5 s wall time) and aborts a trial in countdown or running
-("control loop stalled"), keeping the ticks recorded so far. The zero command itself
-does not wait for it: ZenohLink's heartbeat stops repeating a command older than
-0.15 s and the base stops after 0.5 s without one. The watch is there to end the
-trial and make the stop explicit, and sits above scheduling hiccups of a loaded
-laptop (a 100 ms threshold aborted healthy trials under load).
+``stall_timeout_s`` (0.5 s wall time; 100 ms aborted healthy trials on a loaded laptop)
+and aborts a trial in countdown or running ("control loop stalled"), keeping the ticks
+recorded so far. The zero command does not wait for it (ZenohLink's heartbeat stops
+repeating a command older than 0.15 s, the base stops after 0.5 s without one).
 
-Time: the loop ticks every ``1 / (rate_hz * time_scale)`` wall seconds; each tick
-is ``1 / rate_hz`` seconds of world time (the navigator's ``dt``). Trial time is
-the link's clock (``obs.t``) since the trial went running; the countdown is
-counted in ticks, so both follow ``time_scale``. Watchdogs (teleop silence, the
-stall watch) use wall time because they guard a person's hand, not the simulated world.
+Time: the thread (app/loop_thread.py) ticks every ``1 / (rate_hz * time_scale)`` wall
+seconds, each tick ``1 / rate_hz`` seconds of world time (the navigator's ``dt``); trial
+time and the countdown follow ``time_scale`` (app/trial_run.py). Watchdogs (teleop
+silence, the stall watch) use wall time: they guard a person's hand, not the simulated world.
 
-Everything the loop reports back (a trial went running, a trial ended) goes to
-``on_event(kind, trial_id, data)`` from the loop thread; the receiver must not
-block (app/service.py queues it to a worker thread).
+Everything the loop reports back (a trial went running, a trial ended, the robot's
+E-STOP) goes to ``on_event(kind, trial_id, data)`` from the loop thread.
 """
 
 from __future__ import annotations
@@ -51,48 +44,22 @@ import logging
 import math
 import threading
 import time
-from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
-import numpy as np
-
+from app.loop_report import LoopReport
+from app.loop_thread import LoopThread
 from app.loopstats import LoopStats, StallWatch
-from app.ticks import TickRecord, TickSink, TrialInfo
+from app.ticks import TickRecord, TickSink
+from app.trial_run import COUNTDOWN_S, ActiveTrial, TrialPlan
 from nav_core import navigate
-from nav_core.params import Params, Variant
 from robot_link.base import Health, Observation, RobotLink
 from robot_link.safety import Deadman, Limits, clamp_command
 
 log = logging.getLogger("pedsafe.control")
 
-COUNTDOWN_S = 3.0  # the audible 3-2-1 before the pedestrian and the robot start
 TELEOP_TIMEOUT_S = 0.15  # wall time without a teleop message before the robot stops
 STALL_TIMEOUT_S = 0.5  # wall time without a completed tick before the watch stops the robot
 STALLED = "control loop stalled"
-
-
-@dataclass(frozen=True)
-class TrialPlan:
-    """What the loop needs to run one trial. ``timeout_s`` and ``goal_radius`` [s], [m]."""
-
-    trial_id: int
-    info: TrialInfo
-    variant: Variant
-    params: Params
-    timeout_s: float = 30.0
-    goal_radius: float = 0.5
-
-
-@dataclass
-class _Active:
-    plan: TrialPlan
-    phase: str = "armed"  # armed | countdown | running
-    countdown_left: int = 0
-    t0: float = 0.0
-    start_xy: np.ndarray = field(default_factory=lambda: np.zeros(2))
-    ahead_seen: bool = False
-    passed: bool = False
-    elapsed: float = 0.0
 
 
 class ControlLoop:
@@ -109,76 +76,48 @@ class ControlLoop:
         if not (math.isfinite(time_scale) and time_scale > 0):
             raise ValueError(f"time_scale: must be > 0, got {time_scale!r}")
         self.link = link
-        self.sinks: list[TickSink] = list(sinks)
-        self.sinks += [c for c in critical_sinks if not any(c is s for s in self.sinks)]
-        self._critical = {id(c) for c in critical_sinks}
+        self._report = LoopReport(sinks, critical_sinks, on_event, stop=self._safe_stop)
         self.dt = 1.0 / rate_hz
         self.time_scale = time_scale
         self.wall_period = self.dt / time_scale
         self.limits = limits or Limits()
-        self.on_event = on_event or (lambda kind, tid, data: None)
         self._clock = clock
         self._lock = threading.RLock()
         self._estop = False
         self._estop_reason: str | None = None
         self._deadman = Deadman(teleop_timeout_s)
         self._teleop_cmd = (0.0, 0.0)
-        self._active: _Active | None = None
-        self._pending: list[tuple[Callable[[], Any], threading.Event, list]] = []
+        self._active: ActiveTrial | None = None
         self._last: TickRecord | None = None
         self._last_health: Health | None = None
         self._prev_start: float | None = None
-        self._sink_errors: dict[int, int] = {}
         self.stats = LoopStats(self.wall_period)
         # Never shorter than a few nominal periods (a slowed-down simulation ticks rarely).
         self.watch = StallWatch(max(stall_timeout_s, 3.0 * self.wall_period), self._on_stall)
-        self._thread: threading.Thread | None = None
-        self._running = threading.Event()
+        self._thread = LoopThread(self.tick, self.wall_period, "pedsafe-control")
+
+    @property
+    def sinks(self) -> list[TickSink]:
+        """The live list of sinks (append to add one)."""
+        return self._report.sinks
 
     # ------------------------------------------------------------------ thread
     def start(self) -> None:
-        if self._thread is not None:
-            return
-        self._running.set()
-        self._thread = threading.Thread(target=self._run, name="pedsafe-control", daemon=True)
-        self._thread.start()
-        self.watch.start()
+        if self._thread.start():
+            self.watch.start()
 
     def stop(self) -> None:
         self.watch.stop()
-        self._running.clear()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-            self._thread = None
+        self._thread.stop()
         self._safe_stop()
 
     @property
     def alive(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
-
-    def _run(self) -> None:
-        deadline = time.perf_counter()
-        while self._running.is_set():
-            self.tick()
-            deadline += self.wall_period
-            delay = deadline - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
-            elif delay < -self.wall_period:
-                deadline = time.perf_counter()  # fell behind: do not try to catch up in a burst
+        return self._thread.alive
 
     def call_in_loop(self, fn: Callable[[], Any], timeout: float = 5.0) -> Any:
         """Run ``fn`` on the loop thread between ticks (e.g. a world reset) and return its result."""
-        if not self.alive:
-            return fn()
-        done, box = threading.Event(), []
-        with self._lock:
-            self._pending.append((fn, done, box))
-        if not done.wait(timeout):
-            raise TimeoutError("control loop did not run the request in time")
-        if box and isinstance(box[0], BaseException):
-            raise box[0]
-        return box[0] if box else None
+        return self._thread.call_in_loop(fn, timeout)
 
     # ------------------------------------------------------------------ requests
     def estop(self, reason: str = "E-STOP") -> int | None:
@@ -197,7 +136,7 @@ class ControlLoop:
             self._deadman.release()
             active, self._active = self._active, None
         if active is not None and active.phase == "running":  # only a running trial has sink data
-            self._end_sinks(active, "aborted", reason)
+            self._report.sinks_end(active.plan.info, "aborted", reason)
         return None if active is None else active.plan.trial_id
 
     def clear_estop(self) -> bool:
@@ -235,7 +174,7 @@ class ControlLoop:
             if self._active is not None:
                 raise RuntimeError(f"trial {self._active.plan.trial_id} is {self._active.phase}")
             self._deadman.release()
-            self._active = _Active(plan=plan)
+            self._active = ActiveTrial(plan=plan)
 
     def begin_countdown(self, trial_id: int) -> float:
         """Start the 3-2-1; returns its length in wall seconds (scaled by ``time_scale``)."""
@@ -243,8 +182,7 @@ class ControlLoop:
             a = self._active
             if a is None or a.plan.trial_id != trial_id or a.phase != "armed":
                 raise RuntimeError(f"trial {trial_id} is not armed in the control loop")
-            a.phase = "countdown"
-            a.countdown_left = max(1, round(COUNTDOWN_S / self.dt))
+            a.begin_countdown(self.dt)
         return COUNTDOWN_S / self.time_scale
 
     def cancel(self, trial_id: int, reason: str) -> str | None:
@@ -256,7 +194,7 @@ class ControlLoop:
             self._active = None
         self._command(0.0, 0.0)
         if a.phase == "running":
-            self._end_sinks(a, "aborted", reason)
+            self._report.sinks_end(a.plan.info, "aborted", reason)
         return a.phase
 
     def status(self) -> dict[str, Any]:
@@ -267,10 +205,7 @@ class ControlLoop:
                 "mode": rec.mode if rec else "idle",
                 "estop": self._estop, "estop_reason": self._estop_reason,
                 "teleop": self._deadman.held(self._clock()),
-                "trial": None if a is None else {
-                    "id": a.plan.trial_id, "phase": a.phase, "elapsed": a.elapsed,
-                    "countdown_s": a.countdown_left * self.dt / self.time_scale
-                    if a.phase == "countdown" else None},
+                "trial": None if a is None else a.live(self.dt, self.time_scale),
             }
 
     @property
@@ -291,7 +226,7 @@ class ControlLoop:
         t_start = time.perf_counter()
         period = self.wall_period if self._prev_start is None else t_start - self._prev_start
         self._prev_start = t_start
-        self._run_pending()
+        self._thread.run_pending()
         try:
             rec, end = self._tick(t_start, period)
         except Exception as exc:  # a fault anywhere stops the robot
@@ -301,7 +236,7 @@ class ControlLoop:
             self.watch.tick_done()
             return None
         self._last = rec
-        failed = self._call_sinks(self.sinks, "on_tick", rec)
+        failed = self._report.tick(rec)
         if failed is not None:  # the trial's data is incomplete: stop and say why
             self._safe_stop()
             self._abort_active(failed)
@@ -310,16 +245,6 @@ class ControlLoop:
         self.stats.add(period, time.perf_counter() - t_start)
         self.watch.tick_done()
         return rec
-
-    def _run_pending(self) -> None:
-        with self._lock:
-            pending, self._pending = self._pending, []
-        for fn, done, box in pending:
-            try:
-                box.append(fn())
-            except BaseException as exc:  # handed back to the caller
-                box.append(exc)
-            done.set()
 
     def _tick(self, t_start: float, period: float) -> tuple[TickRecord, tuple | None]:
         obs = self.link.observe()
@@ -338,7 +263,7 @@ class ControlLoop:
             teleop_on = self._deadman.held(self._clock())
             teleop_cmd = self._teleop_cmd
         if latched_now:
-            self.on_event("estop", a.plan.trial_id if a else 0, {"reason": "robot E-STOP"})
+            self._report.event("estop", a.plan.trial_id if a else 0, {"reason": "robot E-STOP"})
         t = obs.t
         if estop or not health.link_up:
             mode = "stopped"
@@ -382,85 +307,38 @@ class ControlLoop:
                          compute_s=time.perf_counter() - t_start, period_s=period,
                          trial_id=a.plan.trial_id if a is not None and mode == "trial" else None)
         if a is not None and a.phase == "running" and nav is not None and mode == "trial":
-            end = self._check_end(a, obs)
+            over = a.check_end(obs)
+            end = None if over is None else (a, *over)
         return rec, end
 
-    def _still_current(self, active: _Active | None, mode: str) -> bool:
+    def _still_current(self, active: ActiveTrial | None, mode: str) -> bool:
         """No E-STOP latched, the same trial active, and (teleop) the deadman still held."""
         with self._lock:
             return (not self._estop and self._active is active
                     and (mode != "teleop" or self._deadman.held(self._clock())))
 
-    def _count_down(self, a: _Active, obs: Observation) -> str | None:
+    def _count_down(self, a: ActiveTrial, obs: Observation) -> str | None:
         """One countdown tick; at zero the trial goes running. Returns why it must abort, if so."""
         with self._lock:  # a cancel or E-STOP that took the trial away must not be undone here
-            if self._active is not a or self._estop:
+            if self._active is not a or self._estop or not a.count_down(obs):
                 return None
-            a.countdown_left -= 1
-            if a.countdown_left > 0:
-                return None
-            a.phase = "running"
-            a.t0 = obs.t
-            a.start_xy = obs.robot.position
             activate = getattr(self.link, "set_pedestrians_active", None)
             if activate is not None:
                 activate(True)
-            failed = self._call_sinks(self.sinks, "on_trial_start", a.plan.info)
-            self.on_event("running", a.plan.trial_id, {"wall_time": time.time()})
-            return failed
+            return self._report.trial_started(a)
 
-    def _check_end(self, a: _Active, obs: Observation) -> tuple | None:
-        p = a.plan
-        peds = obs.truth_ped_pos if obs.truth_ped_pos is not None else obs.ped_pos
-        peds = np.asarray(peds, dtype=float).reshape(-1, 2)
-        robot = obs.robot.position
-        axis = np.asarray(obs.goal, dtype=float) - a.start_xy
-        norm = float(np.hypot(*axis))
-        if peds.shape[0] and norm > 1e-9:
-            ahead = (peds - robot) @ (axis / norm) > 0.0
-            a.ahead_seen = a.ahead_seen or bool(ahead.any())
-            a.passed = a.ahead_seen and not bool(ahead.any())
-        elif a.ahead_seen:
-            a.passed = True  # the pedestrian left the field of view behind the robot
-        at_goal = float(np.hypot(*(robot - np.asarray(obs.goal, dtype=float)))) <= p.goal_radius
-        if at_goal and (a.passed or not a.ahead_seen):
-            return a, "finished", "goal"
-        if a.elapsed >= p.timeout_s:
-            return a, "finished", "timeout"
-        return None
-
-    def _take_and_end(self, a: _Active, state: str, reason: str) -> None:
+    def _take_and_end(self, a: ActiveTrial, state: str, reason: str) -> None:
         with self._lock:
-            if self._active is a:
-                self._active = None
-            else:
+            if self._active is not a:
                 return
-        self._end(a, state, reason)
+            self._active = None
+        self._report.trial_ended(a, state, reason)
 
     def _abort_active(self, reason: str) -> None:
         with self._lock:
             a, self._active = self._active, None
         if a is not None:
-            self._end(a, "aborted", reason)
-
-    def _end(self, a: _Active, state: str, reason: str) -> None:
-        if a.phase == "running":
-            state, reason = self._end_sinks(a, state, reason)
-        self.on_event("ended", a.plan.trial_id, {"state": state, "reason": reason,
-                                                 "phase": a.phase, "elapsed": a.elapsed,
-                                                 "wall_time": time.time()})
-
-    def _end_sinks(self, a: _Active, state: str, reason: str | None) -> tuple[str, str | None]:
-        """Tell the sinks the trial ended, critical ones first; a critical failure turns the
-        end into an abort with its reason (returned), which the other sinks then hear."""
-        critical = [s for s in self.sinks if id(s) in self._critical]
-        failed = self._call_sinks(critical, "on_trial_end", a.plan.info, state, reason)
-        if failed is not None:
-            self._safe_stop()
-            state, reason = "aborted", failed
-        rest = [s for s in self.sinks if id(s) not in self._critical]
-        self._call_sinks(rest, "on_trial_end", a.plan.info, state, reason)
-        return state, reason
+            self._report.trial_ended(a, "aborted", reason)
 
     def _on_stall(self) -> bool:
         """The watch saw no tick complete in time: stop, and abort a trial under way.
@@ -481,7 +359,7 @@ class ControlLoop:
             self._active = None
         finally:
             self._lock.release()
-        self._end(a, "aborted", STALLED)
+        self._report.trial_ended(a, "aborted", STALLED)
         return True
 
     # ------------------------------------------------------------------ helpers
@@ -497,21 +375,3 @@ class ControlLoop:
             self.link.stop()
         except Exception:
             log.exception("link.stop failed")
-
-    def _call_sinks(self, sinks: Sequence[TickSink], method: str, *args: Any) -> str | None:
-        """``method(*args)`` on each sink; returns why a critical sink failed (None if none did)."""
-        failed = None
-        for sink in sinks:
-            try:
-                getattr(sink, method)(*args)
-            except Exception as exc:
-                self._sink_failed(sink)
-                if id(sink) in self._critical and failed is None:
-                    failed = f"{type(sink).__name__} failed: {type(exc).__name__}: {exc}"
-        return failed
-
-    def _sink_failed(self, sink: TickSink) -> None:
-        n = self._sink_errors.get(id(sink), 0) + 1
-        self._sink_errors[id(sink)] = n
-        if n == 1 or n % 500 == 0:
-            log.exception("sink %r failed (%d times)", sink, n)

@@ -8,9 +8,11 @@ import time
 import numpy as np
 import pytest
 
-from app.control import COUNTDOWN_S, ControlLoop, LoopStats, TrialPlan
+from app.control import ControlLoop, TrialPlan
+from app.loopstats import LoopStats
 from app.series import SeriesRecorder, load_series, save_series
 from app.ticks import TrialInfo
+from app.trial_run import COUNTDOWN_S
 from app_fake_robot import FakeLink
 from nav_core.params import Variant, params_for
 
