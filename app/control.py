@@ -19,6 +19,10 @@ Just before a command goes out the tick re-checks, under the lock, that no E-STO
 was latched and the trial (or teleop) it computed for is still the active one: an
 E-STOP or abort that arrives while the navigator runs wins.
 
+Arming a trial makes the link forget what it perceived (``link.reset_perception()``),
+so the trial starts from what the sensors see then: no ghost track from the previous
+trial, no wall map drifted with the odometry since. A failing reset fails the arm.
+
 Sinks are best effort, except the ``critical_sinks`` (the lab's series recorder),
 whose failure stops the robot and aborts the trial (app/loop_report.py).
 
@@ -170,11 +174,28 @@ class ControlLoop:
         self.teleop(0.0, 0.0, False)
 
     def arm(self, plan: TrialPlan) -> None:
+        """Hold the robot ready for ``plan`` and make the link forget what it perceived.
+
+        RuntimeError (nothing armed, robot stopped) if a trial is active already or the
+        link's perception reset fails; the message says why."""
         with self._lock:
             if self._active is not None:
-                raise RuntimeError(f"trial {self._active.plan.trial_id} is {self._active.phase}")
+                raise RuntimeError(f"cannot arm trial {plan.trial_id}: trial "
+                                   f"{self._active.plan.trial_id} is {self._active.phase}")
             self._deadman.release()
-            self._active = ActiveTrial(plan=plan)
+            a = self._active = ActiveTrial(plan=plan)
+        # Armed before the reset, so teleop and a second arm are shut out while it runs (an
+        # armed trial only holds the robot still); outside the lock, so a slow reset holds up
+        # neither the ticks (zero command, stall watch) nor an E-STOP.
+        try:
+            self.link.reset_perception()
+        except Exception as exc:
+            with self._lock:
+                if self._active is a:
+                    self._active = None
+            self._safe_stop()
+            raise RuntimeError(f"cannot arm trial {plan.trial_id}: perception reset failed "
+                               f"({type(exc).__name__}: {exc})") from exc
 
     def begin_countdown(self, trial_id: int) -> float:
         """Start the 3-2-1; returns its length in wall seconds (scaled by ``time_scale``)."""

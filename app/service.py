@@ -288,10 +288,22 @@ class Lab:
                              params=params_json, simulated=self.simulated or tr["simulated"])
             out = self.store.transition(tid, "arm", armed_at=time.time(), params=params_json,
                                         simulated=self.simulated or tr["simulated"])
-            self.loop.arm(TrialPlan(trial_id=tid, info=info, variant=Variant(tr["variant"]),
-                                    params=params, timeout_s=float(settings["timeout_s"]),
-                                    goal_radius=float(settings["goal_radius"])))
+            try:
+                self.loop.arm(TrialPlan(trial_id=tid, info=info, variant=Variant(tr["variant"]),
+                                        params=params, timeout_s=float(settings["timeout_s"]),
+                                        goal_radius=float(settings["goal_radius"])))
+            except RuntimeError as exc:  # e.g. the link's perception reset failed: nothing armed
+                self._undo_arm(tid, str(exc))
+                raise ProtocolError(str(exc)) from exc
             return out
+
+    def _undo_arm(self, tid: int, reason: str) -> None:
+        """Back to scheduled after the loop refused the arm (stored first, so a loop event for
+        the trial finds it armed); the audit log keeps why. Left alone if the loop already
+        ended it (a link fault while it was held armed)."""
+        self.drain()
+        if self.store.trial(tid)["state"] == "armed":
+            self.store.transition(tid, "disarm", armed_at=None, detail={"reason": reason})
 
     def _reset_world(self, scenario: str, seed: int, participant_seed: int) -> None:
         reset = getattr(self.link, "reset", None)

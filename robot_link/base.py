@@ -62,4 +62,9 @@ class RobotLink(Protocol):
 
     def health(self) -> Health: ...
 
+    def reset_perception(self) -> None:
+        """A trial is being armed: forget tracked pedestrians and mapped walls, so the trial
+        starts from what the sensors see now (no ghost tracks from the previous trial, no
+        wall map drifted with the odometry since). Raises if the link cannot."""
+
     def close(self) -> None: ...

@@ -155,6 +155,10 @@ class SimLink:
             self._estop = None
         return True
 
+    def reset_perception(self) -> None:
+        """Nothing to forget: the simulator's observations are its ground truth, recomputed
+        from the world every ``observe()`` (no tracker, no wall map carried over)."""
+
     def health(self) -> Health:
         with self._lock:
             reasons = tuple(r for r in ("link closed" if self._closed else None, self._estop) if r)

@@ -31,6 +31,8 @@ class FakeLink:
         self.commands: list[tuple[float, float]] = []
         self.stops = 0
         self.resets: list[tuple] = []
+        self.perception_resets = 0
+        self.perception_reset_error: Exception | None = None  # raised by reset_perception if set
         self.reset("facing", 0, None)
 
     def reset(self, scenario, seed, traits) -> None:
@@ -85,6 +87,13 @@ class FakeLink:
             return Health(ok=not reasons, link_up=self.link_up, estop=self.estop_button,
                           odom_age=0.0, perception_age=5.0 if self.stale_perception else 0.0,
                           reasons=tuple(reasons))
+
+    def reset_perception(self) -> None:
+        """Counts the calls (the pedestrian is scripted: there is no track to forget)."""
+        with self.lock:
+            self.perception_resets += 1
+            if self.perception_reset_error is not None:
+                raise self.perception_reset_error
 
     def close(self) -> None:
         pass
