@@ -133,6 +133,18 @@ class LidarExtrinsics:
     yaw: float = 0.0
 
 
+@dataclass(frozen=True)
+class PerceptionSettings:
+    """``process``: run perception in a child process (``robot_link.perception_runner``),
+    so lidar processing never holds the GIL against the control loop."""
+
+    process: bool = True
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.process, bool):
+            raise ValueError(f"perception.process: expected true or false, got {self.process!r}")
+
+
 def _default_cameras() -> tuple[CameraExtrinsics, ...]:
     return (
         CameraExtrinsics("zed_left", 0.20, 0.06, 0.80, math.radians(33.0)),
@@ -151,6 +163,7 @@ class LinkConfig:
     lidar: LidarExtrinsics = field(default_factory=LidarExtrinsics)
     limits: Limits = field(default_factory=Limits)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
+    perception: PerceptionSettings = field(default_factory=PerceptionSettings)
 
     def __post_init__(self) -> None:
         names = [c.name for c in self.cameras]
@@ -211,7 +224,7 @@ def _number(value: Any, where: str) -> float:
 
 def config_from_dict(data: Mapping[str, Any]) -> LinkConfig:
     """LinkConfig from parsed TOML; ValueError naming the offending key."""
-    top = {"zenoh", "ros", "topics", "cameras", "lidar", "limits", "safety"}
+    top = {"zenoh", "ros", "topics", "cameras", "lidar", "limits", "safety", "perception"}
     unknown = sorted(set(data) - top)
     if unknown:
         raise ValueError(f"{unknown[0]}: unknown section (known: {', '.join(sorted(top))})")
@@ -236,6 +249,7 @@ def config_from_dict(data: Mapping[str, Any]) -> LinkConfig:
         lidar=_section(data, "lidar", LidarExtrinsics, {"yaw_deg": "yaw"}),
         limits=_section(data, "limits", Limits),
         safety=_section(data, "safety", SafetyConfig),
+        perception=_section(data, "perception", PerceptionSettings),
     )
 
 

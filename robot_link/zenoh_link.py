@@ -5,9 +5,11 @@ computes, so it works against a zenoh-bridge-ros2dds router or rmw_zenoh nodes w
 ROS install here.  Threads:
 
 - zenoh callbacks (zenoh's threads): odometry and scout_status are decoded on the spot
-  (tiny, latency-critical); camera and lidar payloads are only copied into a bounded
-  queue.  Nothing in a callback blocks or calls user code.
-- the perception worker: decodes camera/lidar payloads and feeds ``perception``.
+  (tiny, latency-critical); camera and lidar payloads are only copied to the perception
+  runner's bounded queue.  Nothing in a callback blocks or calls user code.
+- the perception runner (``robot_link.perception_runner``): decodes camera/lidar payloads
+  and feeds ``perception``, in a child process by default (robot.toml ``[perception]
+  process``) so that lidar processing never holds this process's GIL, else in a thread.
 - the heartbeat (``safety.heartbeat_hz``, 50 Hz): re-sends the last command while it
   is younger than ``safety.command_timeout`` and every watchdog is happy, else zero.
   A watchdog trip therefore reaches cmd_vel within one heartbeat period.
@@ -18,7 +20,7 @@ raises into zenoh or the control loop.
 
 from __future__ import annotations
 
-import collections
+import dataclasses
 import json
 import math
 import threading
@@ -31,14 +33,13 @@ import zenoh
 from zenoh import ext as zext
 
 from nav_core.state import RobotState
-from robot_link import msgs, msgs_sensors
+from robot_link import msgs
 from robot_link.base import Health, Observation
 from robot_link.perception_api import Perception
-from robot_link.pose_history import PoseHistory
+from robot_link.perception_runner import PerceptionRunner, ProcessRunner, ThreadRunner
 from robot_link.safety import Watchdog, clamp_command
+from robot_link.sensor_ingest import LIDAR, Outcome
 from robot_link.topics import LinkConfig, key_expr, load_config
-
-LIDAR = "lidar"
 
 
 def zenoh_config(cfg: LinkConfig) -> zenoh.Config:
@@ -79,33 +80,28 @@ def rmw_attachment(sequence_number: int, source_timestamp_ns: int, gid: bytes) -
 
 
 class ZenohLink:
-    """RobotLink over zenoh. ``perception`` turns camera/lidar messages into pedestrians and walls."""
+    """RobotLink over zenoh. ``perception`` turns camera/lidar messages into pedestrians and
+    walls; with ``config.perception.process`` it is pickled into the perception process."""
 
     def __init__(self, config: LinkConfig | None = None, *, perception: Perception,
                  goal=(0.0, 0.0), clock: Callable[[], float] = time.monotonic) -> None:
         self.config = cfg = config if config is not None else load_config()
-        self.perception = perception
         self._clock = clock
         self._goal = np.asarray(goal, dtype=float).reshape(2)
         self._lock = threading.Lock()
         self._pub_lock = threading.Lock()
-        self._wake = threading.Condition(self._lock)
         self._stop = threading.Event()
         self._closed = False
         cams = tuple(c.name for c in cfg.cameras)
         self._watchdog = Watchdog(cfg.safety, perception_sources=cams + (LIDAR,))
         self._odom: tuple[msgs.OdomSample, float] | None = None
-        self._history = PoseHistory()
-        self._perception_lock = threading.Lock()
         self._battery: float | None = None
         self._cmd = (0.0, 0.0, -math.inf)  # v, omega, monotonic time of command()
         self._last_pub = (math.nan, math.nan, -math.inf)
-        self._queue: collections.deque = collections.deque(maxlen=4 * (len(cams) + 1))
         topics = ["odom", "scout_status", LIDAR, *cams]
         self._received = dict.fromkeys(topics, 0)
         self._rejected = dict.fromkeys(topics, 0)
         self._last_error: dict[str, str] = {}
-        self._dropped = 0
         self._published = 0
         self._seq = 0
         self._latency = math.nan
@@ -114,7 +110,10 @@ class ZenohLink:
 
         self._session = open_session(cfg)
         ros, t = cfg.ros, cfg.topics
+        self._runner: PerceptionRunner | None = None
         try:
+            runner = ProcessRunner if cfg.perception.process else ThreadRunner
+            self._runner = runner(perception, cfg.lidar, self._on_outcome, queue_len=4 * (len(cams) + 1))
             self._events = self._session.info.declare_transport_events_listener(self._on_transport, history=True)
             self._cmd_key = key_expr(t.cmd_vel, msgs.TWIST, ros)
             self._pub = self._session.declare_publisher(self._cmd_key, express=True, priority=zenoh.Priority.REAL_TIME)
@@ -129,12 +128,12 @@ class ZenohLink:
                 *(sub(cfg.camera_topic(c), msgs.OBJECTS_STAMPED, self._enqueue(c)) for c in cams),
             ]
         except Exception:
+            if self._runner is not None:
+                self._runner.close()
             self._session.close()
             raise
-        self._threads = [threading.Thread(target=self._heartbeat, name="zenoh-link-heartbeat", daemon=True),
-                         threading.Thread(target=self._worker, name="zenoh-link-perception", daemon=True)]
-        for th in self._threads:
-            th.start()
+        self._heartbeat_thread = threading.Thread(target=self._heartbeat, name="zenoh-link-heartbeat", daemon=True)
+        self._heartbeat_thread.start()
 
     # ------------------------------------------------------------------ zenoh callbacks
     def _on_transport(self, event) -> None:
@@ -160,8 +159,8 @@ class ZenohLink:
         with self._lock:
             self._received["odom"] += 1
             self._odom = (odom, now)
-            self._history.add(odom.stamp, now, odom.x, odom.y, odom.theta)
             self._watchdog.odom_received(now)
+        self._runner.odom(odom.stamp, now, odom.x, odom.y, odom.theta)
 
     def _on_status(self, sample) -> None:
         try:
@@ -178,61 +177,22 @@ class ZenohLink:
 
     def _enqueue(self, source: str):
         def callback(sample) -> None:
-            item = (source, sample.payload.to_bytes(), self._clock())
-            with self._lock:
-                if len(self._queue) == self._queue.maxlen:
-                    self._dropped += 1
-                self._queue.append(item)
-                self._wake.notify()
+            self._runner.submit(source, sample.payload.to_bytes(), self._clock())
         return callback
 
-    # ------------------------------------------------------------------ worker
-    def _worker(self) -> None:
-        while not self._stop.is_set():
-            with self._lock:
-                while not self._queue and not self._stop.is_set():
-                    self._wake.wait(0.1)
-                if self._stop.is_set():
-                    return
-                source, payload, arrived = self._queue.popleft()
-            try:
-                decode = msgs_sensors.decode_pointcloud if source == LIDAR else msgs_sensors.decode_objects
-                data = decode(payload)
-            except Exception as exc:  # MessageError, or a decoder bug: the worker must survive
-                self._reject(source, exc)
-                continue
-            with self._lock:
-                placed = self._history.at(data.stamp, arrived)
-            if placed is None:
-                continue  # no pose to place the frame with yet (the odom watchdog already stops us)
-            pose, stamp = placed
-            try:
-                with self._perception_lock:
-                    if source == LIDAR:
-                        self.perception.update_lidar(self._lidar_to_base(data.points), stamp, pose)
-                    else:
-                        self.perception.update_cameras(source, data.position, data.velocity, data.confidence,
-                                                       data.tracking_ok, data.is_person, stamp, pose)
-            except Exception as exc:  # a perception bug must stop the robot, not the link
-                with self._lock:  # per source: another source's success must not clear it
-                    self._watchdog.set_fault(f"perception:{source}",
-                                             f"perception error on {source} ({type(exc).__name__}: {exc})"[:200])
-                continue
-            with self._lock:
+    def _on_outcome(self, outcome: Outcome) -> None:
+        """A payload's fate, from the perception runner's thread."""
+        source, fault_key = outcome.source, f"perception:{outcome.source}"
+        with self._lock:
+            if outcome.kind == "rejected":
+                self._rejected[source] += 1
+                self._last_error[source] = outcome.message
+            elif outcome.kind == "fault":  # per source: another source's success must not clear it
+                self._watchdog.set_fault(fault_key, outcome.message)
+            elif outcome.kind == "ok":
                 self._received[source] += 1
-                self._watchdog.set_fault(f"perception:{source}", None)
-                self._watchdog.perception_received(source, arrived)
-
-    def _lidar_to_base(self, points: np.ndarray) -> np.ndarray:
-        """Apply the [lidar] mount's x, y, yaw; z stays measured from the sensor."""
-        m = self.config.lidar
-        if m.x == 0.0 and m.y == 0.0 and m.yaw == 0.0:
-            return points
-        c, s = math.cos(m.yaw), math.sin(m.yaw)
-        out = points.copy()
-        out[:, 0] = c * points[:, 0] - s * points[:, 1] + m.x
-        out[:, 1] = s * points[:, 0] + c * points[:, 1] + m.y
-        return out
+                self._watchdog.set_fault(fault_key, None)
+                self._watchdog.perception_received(source, outcome.arrived)
 
     # ------------------------------------------------------------------ command path
     def _link_up_locked(self) -> bool:
@@ -319,8 +279,7 @@ class ZenohLink:
         """Forget tracks and mapped walls: at arm, so a trial starts from what is seen then
         (no ghost track from the previous trial, no wall map drifted with the odometry
         since)."""
-        with self._perception_lock:
-            self.perception.reset()
+        self._runner.reset()
 
     def set_goal(self, goal) -> None:
         with self._lock:
@@ -336,9 +295,8 @@ class ZenohLink:
             o = odom[0]
             robot, t_odom = RobotState(x=o.x, y=o.y, theta=o.theta, v=o.v, omega=o.omega), odom[1]
         try:
-            with self._perception_lock:
-                ids, pos, vel, t_peds = self.perception.pedestrians(now)
-                walls, t_walls = self.perception.walls(now)
+            ids, pos, vel, t_peds = self._runner.pedestrians(now)
+            walls, t_walls = self._runner.walls(now)
             pos = np.asarray(pos, dtype=float).reshape(-1, 2)
             vel = np.asarray(vel, dtype=float).reshape(pos.shape)
             ids = np.asarray(ids).reshape(pos.shape[0])
@@ -369,11 +327,13 @@ class ZenohLink:
 
     def stats(self) -> dict:
         """Counters (received/rejected per input, dropped queue items, published commands),
+        ``alive`` (the heartbeat and perception still run),
         the last command and its publish time, and ``latency`` [s]: from the arrival of the
         newest odometry to the publication of the last ``command()``."""
         with self._lock:
             return {"received": dict(self._received), "rejected": dict(self._rejected),
-                    "last_error": dict(self._last_error), "dropped": self._dropped,
+                    "last_error": dict(self._last_error), "dropped": self._runner.dropped,
+                    "alive": self._heartbeat_thread.is_alive() and self._runner.alive,
                     "published": self._published, "last_command": self._last_pub[:2],
                     "last_publish_t": self._last_pub[2], "cmd_key": self._cmd_key,
                     "last_odom_arrival": -math.inf if self._odom is None else self._odom[1],
@@ -384,15 +344,13 @@ class ZenohLink:
         if self._closed:
             return
         self._stop.set()
-        with self._lock:
-            self._wake.notify_all()
-        for th in self._threads:
-            th.join(timeout=2.0)
+        self._heartbeat_thread.join(timeout=2.0)
         for _ in range(3):
             self._publish(0.0, 0.0, self._clock())
         with self._lock:
             self._closed = True
         self._session.close()
+        self._runner.close()
 
     def __enter__(self) -> "ZenohLink":
         return self
@@ -410,7 +368,11 @@ def open_link(config: LinkConfig | str | None = None, *, zenoh_config_file: str 
         cfg = cfg.with_zenoh_file(zenoh_config_file)
     if perception is None:
         from robot_link.perception import Perception as Pipeline
+        from robot_link.perception import PerceptionParams
         from robot_link.perception.cameras import as_extrinsics
 
-        perception = Pipeline(cameras=tuple(as_extrinsics(c) for c in cfg.cameras))
+        # The link applies the mount's x, y, yaw; the pipeline needs the sensor's height.
+        params = PerceptionParams()
+        params = dataclasses.replace(params, lidar=dataclasses.replace(params.lidar, lidar_height=cfg.lidar.z))
+        perception = Pipeline(cameras=tuple(as_extrinsics(c) for c in cfg.cameras), params=params)
     return ZenohLink(cfg, perception=perception, goal=goal)

@@ -20,7 +20,7 @@ import zenoh
 from robot_link import msgs, msgs_sensors
 from robot_link.base import RobotLink
 from robot_link.perception_api import Perception
-from robot_link.topics import LidarExtrinsics, LinkConfig, key_expr, load_config
+from robot_link.topics import LidarExtrinsics, LinkConfig, PerceptionSettings, key_expr, load_config
 from robot_link.zenoh_link import ZenohLink, open_link, rmw_attachment, zenoh_config
 
 DECLARE_WAIT = 0.3
@@ -172,9 +172,11 @@ class Robot:
             self.session.close()
 
 
-def link_config(port: int, **ros) -> LinkConfig:
+def link_config(port: int, process: bool = False, **ros) -> LinkConfig:
+    """Perception in a thread by default: the tests' PassThrough is inspected and broken in place."""
     cfg = load_config().with_zenoh(mode="peer", connect=(f"tcp/127.0.0.1:{port}",), listen=(),
                                    multicast_scouting=False)
+    cfg = replace(cfg, perception=PerceptionSettings(process=process))
     return cfg.with_ros(**ros) if ros else cfg
 
 
@@ -385,7 +387,7 @@ def test_malformed_payloads_are_counted_and_the_link_keeps_running(rig, source):
     t0 = time.monotonic()
     link.command(0.25, 0.0)
     assert wait_for(lambda: [c for c in robot.commands() if c[0] > t0 and c[1] == 0.25])
-    assert all(th.is_alive() for th in link._threads)
+    assert link.stats()["alive"]
 
 
 def test_perception_exception_stops_the_robot(rig):
@@ -522,9 +524,10 @@ def test_lidar_mount_is_applied_in_the_plane():
         robot.close()
 
 
-def test_open_link_with_the_perception_pipeline_tracks_a_person():
+@pytest.mark.parametrize("process", [True, False], ids=["perception-process", "perception-thread"])
+def test_open_link_with_the_perception_pipeline_tracks_a_person(process):
     port = free_port()
-    cfg = link_config(port)
+    cfg = link_config(port, process=process)
     robot = Robot(port, cfg)
     link = open_link(cfg)
     try:
@@ -538,6 +541,27 @@ def test_open_link_with_the_perception_pipeline_tracks_a_person():
         obs = wait_for(lambda: (o := link.observe()).ped_pos.shape[0] >= 1 and o, timeout=5.0)
         assert obs, "no track from the pipeline"
         assert np.min(np.linalg.norm(obs.ped_pos - expected, axis=1)) < 0.2
+    finally:
+        link.close()
+        robot.close()
+
+
+def test_a_dead_perception_process_stops_the_robot():
+    port = free_port()
+    cfg = link_config(port, process=True)
+    robot = Robot(port, cfg)
+    link = open_link(cfg)
+    try:
+        time.sleep(DECLARE_WAIT)
+        robot.start_feeding()
+        assert wait_for(lambda: healthy(link), timeout=10.0), link.health().reasons
+        link.command(0.3, 0.0)
+        assert wait_for(lambda: link.stats()["last_command"] == (0.3, 0.0))
+        link._runner.process.kill()
+        h = wait_for(lambda: (h := link.health()) and not h.ok and h)
+        assert any("perception process exited" in r for r in h.reasons), h.reasons
+        assert not link.stats()["alive"]
+        only_zeros_after(robot, zero_arrived(robot), link)
     finally:
         link.close()
         robot.close()
