@@ -10,7 +10,8 @@ walking toward the robot, both cameras and the lidar streaming).
 1. Event-driven: each odometry sample triggers one control tick as soon as the link has
    it, so the latency is the pipeline's: sample time (the odometry header, mapped onto
    this machine's monotonic clock) -> emulator encode + publish -> zenoh -> decode ->
-   observe + navigate -> cmd_vel published. Also the round trip the robot sees:
+   observe + navigate -> cmd_vel published (``--perception thread`` shows what running
+   perception in this process costs: its lidar work holds the GIL). Also the round trip the robot sees:
    odometry publish -> cmd_vel arrival at the emulator. Target: p99 < 5 ms.
 2. Periodic, as `pedsafe serve` runs it: the loop ticks at 50 Hz on its own; the newest
    odometry sample's age when the command goes out (includes the 0-20 ms phase between
@@ -28,6 +29,7 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -41,7 +43,7 @@ from app.ticks import TrialInfo  # noqa: E402
 from nav_core.params import Variant, params_for  # noqa: E402
 from robot_link import msgs  # noqa: E402
 from robot_link.emulator_node import control  # noqa: E402
-from robot_link.topics import load_config  # noqa: E402
+from robot_link.topics import PerceptionSettings, load_config  # noqa: E402
 from robot_link.zenoh_link import open_link  # noqa: E402
 
 
@@ -93,6 +95,8 @@ def main() -> int:
     ap.add_argument("--ticks", type=int, default=500, help="ticks per phase (50 per second)")
     ap.add_argument("--seed", type=int, default=3)
     ap.add_argument("--lidar-rays", type=int, default=4000, help="rays per emulated scan (CPU of the lidar pipeline)")
+    ap.add_argument("--perception", choices=("process", "thread"), default="process",
+                    help="where perception runs (robot.toml [perception] process; default: its own process)")
     ap.add_argument("--switch-interval", type=float, default=None, metavar="S",
                     help="sys.setswitchinterval for this process (GIL hand-over; Python's default 0.005)")
     args = ap.parse_args()
@@ -106,6 +110,7 @@ def main() -> int:
     try:
         emu.stdout.readline()
         cfg = load_config().with_zenoh(mode="client", connect=(f"tcp/127.0.0.1:{port}",), listen=())
+        cfg = replace(cfg, perception=PerceptionSettings(process=args.perception == "process"))
         link = open_link(cfg, goal=(30.0, 0.0))
         sess = session(port)
         watch = OdomWatch(sess)
@@ -164,7 +169,7 @@ def main() -> int:
 
     print(f"\nzenoh loopback latency: robot = `pedsafe emulate` (own process, router), link = ZenohLink + "
           f"perception + ControlLoop, variant {variant.value}, {args.ticks} ticks per phase, "
-          f"{args.lidar_rays} lidar rays, GIL switch interval {sys.getswitchinterval() * 1e3:g} ms\n")
+          f"{args.lidar_rays} lidar rays, perception in a {args.perception}, GIL switch interval {sys.getswitchinterval() * 1e3:g} ms\n")
     rows = [
         ("event-driven: odom sample -> cmd_vel publish", event_lat, "p99 < 5"),
         ("  of which: sample -> arrival at the link", transport, ""),
