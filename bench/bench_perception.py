@@ -3,8 +3,11 @@
     .venv/bin/python bench/bench_perception.py [--seed N] [--quick]
 
 Stages: cameras (frames + FOV + duplicate merge), tracker (CV Kalman, world frame),
-LiDAR walls (RANSAC), LiDAR blind-spot clusters, and the whole pipeline on a turning,
-driving robot with people crossing the overlap and passing behind it. Sensors are
+LiDAR walls (RANSAC), LiDAR blind-spot clusters, the whole pipeline on a turning,
+driving robot with people crossing the overlap and passing behind it, and the wall map
+under wheel-odometry drift (robot_link.emulator_sensors.OdomDrift) on a drive 0.64 m
+beside a wall, where the band above heads is out of view: the wall beside the robot as
+seen from its odom pose vs the truth, the map vs the newest scan only (lifetime 0). Sensors are
 simulated here: ZED detections with range-dependent noise, per-camera calibration bias,
 dropouts and rejected objects; a Mid-360-like ray caster (360° x [-7°, 52°]) in a corridor
 3.2 m wide with range noise and outliers. Times are medians per call on this machine.
@@ -22,9 +25,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from robot_link.perception import (DEFAULT_CAMERAS, Perception, Tracker,  # noqa: E402
-                                   detect_clusters, detections_in_robot, fit_walls,
-                                   merge_duplicates, robot_to_world)
+from nav_core.dynamics import step_pose  # noqa: E402
+from robot_link.emulator_sensors import OdomDrift, odom_step  # noqa: E402
+from robot_link.perception import (DEFAULT_CAMERAS, Perception, PerceptionParams,  # noqa: E402
+                                   Tracker, detect_clusters, detections_in_robot, fit_walls,
+                                   merge_duplicates, point_segment_distance, robot_to_world)
+from robot_link.perception.wall_map import WallMapParams  # noqa: E402
 
 HALF_WIDTH, CEILING, LIDAR_H = 1.6, 2.8, 0.45
 
@@ -302,6 +308,62 @@ def bench_pipeline(rng, seconds):
              f"cam {t_cam.ms:.2f} / lidar {t_lidar.ms:.1f} / query {t_query.ms:.3f} ms")]
 
 
+def bench_wall_drift(rng, n_rays):
+    """20 s at 1 m/s down the corridor: veer left at 3-6 s to 0.64 m from the wall, along
+    it to 14 s, back by 17 s; odometry drifting 2°/s heading, 5 % yaw scale, 3 % scale
+    (40° and ~0.6 m off by the end). Distance error of the left wall beside the robot
+    (robot within 1 m of it), from the odom pose, vs the truth."""
+    drift = OdomDrift(heading_bias=math.radians(2.0), yaw_scale=0.05, scale=0.03)
+    dt, n = 0.02, 1000
+    t = np.arange(n) * dt
+
+    def veer(t0, t1, a):
+        return np.where((t >= t0) & (t < t1), a * np.sin(2 * np.pi * (t - t0) / (t1 - t0)), 0.0)
+
+    omega = veer(3.0, 6.0, 0.7) + veer(14.0, 17.0, -0.7)
+    rows = []
+    for label, d, wm in (("exact odom, map", OdomDrift(), WallMapParams()),
+                         ("drift, map (memory 1 s)", drift, WallMapParams()),
+                         ("drift, map since first sight", drift, WallMapParams(memory=30.0)),
+                         ("drift, newest scan (lifetime 0)", drift, WallMapParams(lifetime=0.0))):
+        scan_rng = np.random.default_rng(rng.integers(1 << 31))
+        perc, timer = Perception(params=PerceptionParams(wall_map=wm)), Timer()
+        true = odom = (0.0, 0.0, 0.0)
+        err, ang = [], []
+        for k in range(n):
+            true = step_pose(*true, 1.0, float(omega[k]), dt)
+            odom, _ = odom_step(odom, 1.0, float(omega[k]), dt, d)
+            if k % 5 != 4:
+                continue
+            stamp = (k + 1) * dt
+            timer(perc.update_lidar, scan(scan_rng, true, n=n_rays), stamp, odom)
+            if HALF_WIDTH - true[1] >= 1.0:
+                continue
+            segs, _ = perc.walls(stamp)
+            s_r = (segs - odom[:2]) @ rot(odom[2])  # robot frame, as the navigator sees them
+            along, left = rot(-true[2]) @ [1.0, 0.0], rot(-true[2]) @ [0.0, 1.0]
+            u = s_r[:, 1] - s_r[:, 0]
+            u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
+            sel = (np.abs(u @ along) > math.cos(math.radians(25))) & (s_r.mean(axis=1) @ left > 0)
+            dist = point_segment_distance(np.zeros((1, 2)), s_r[sel])[0]
+            if not len(dist):
+                err.append(math.inf)
+                continue
+            j = int(np.argmin(dist))
+            err.append(dist[j] - (HALF_WIDTH - true[1]))
+            a = u[sel][j] * np.sign(u[sel][j] @ along)
+            ang.append(math.degrees(abs(math.atan2(along[0] * a[1] - along[1] * a[0], along @ a))))
+        e = np.abs(np.array(err))
+        fin = e[np.isfinite(e)]
+        rows.append((f"wall beside robot: {label}", f"{len(e)} scans <1 m",
+                     f"dist err max {100 * fin.max():.1f} cm (RMSE {100 * rmse(fin):.1f})"
+                     if len(fin) else "-",
+                     f"angle max {max(ang, default=math.nan):.1f}°",
+                     f"lost (err > 30 cm) {100 * np.mean(e > 0.3):.0f}%",
+                     f"{timer.ms:.1f} ms/scan"))
+    return rows
+
+
 def print_table(rows):
     head = ("stage", "data", "position", "velocity / angle", "association", "time per call")
     widths = [max(len(str(r[k])) for r in rows + [head]) for k in range(len(head))]
@@ -325,6 +387,7 @@ def main(argv=None) -> int:
     rows += bench_walls(rng, int(40 * q))
     rows += bench_clusters(rng, int(60 * q))
     rows += bench_pipeline(rng, 14.0)
+    rows += bench_wall_drift(rng, 6000 if args.quick else 18000)
     print(f"pedsafe perception benchmark (seed {args.seed}; synthetic sensors with ground truth)")
     print_table(rows)
     return 0

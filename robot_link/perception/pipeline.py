@@ -16,6 +16,18 @@ The LiDAR gives walls (RANSAC, folded into a persistent world-frame ``WallMap``:
 sensor loses the band above heads within ~1.1 m of a wall, so the wall beside the robot
 is known from earlier scans) and, where no camera looks, person clusters that feed the
 same tracker; body-height points on a mapped wall never become clusters.
+
+World frame = odom, so it drifts from the real world with the wheel odometry; what the
+navigator needs is the geometry relative to the robot now. Every frame is placed with the
+pose of its own instant, so it is right relative to the robot then. Mapped walls average
+the scans of the last ``wall_map.memory`` (1 s) about the sensor's position and are
+dropped when a newer scan sees through them, so relative to the robot now they are off by
+the odometry's error over that window only (see wall_map; ~2 cm at 2°/s heading drift,
+3 % scale error, 1 m/s); walls not seen again keep their odom place until
+``wall_map.lifetime``. Tracks inherit the drift rate: a heading drifting at ω_e places a
+person standing r away on an arc, i.e. moving at ω_e·r (0.17 m/s at 2°/s, 5 m), plus the
+odometry's speed error s·v.
+``reset()`` at each trial's arm starts afresh.
 """
 
 from __future__ import annotations
@@ -152,7 +164,9 @@ class Perception:
         r_w = rotation_2d(pose[2])
         r = r_w @ self._lidar_r
         t = r_w @ self._lidar_t + np.array(pose[:2])
-        self.wall_map.merge(fit.segments @ r.T + t, fit.inliers, stamp)
+        self.wall_map.merge(fit.segments @ r.T + t, fit.inliers, stamp, origin=t)
+        self.wall_map.clear_seen_through(t, _band_rays(points, fit.ceiling, self.params.lidar) @ r.T + t,
+                                         stamp)
         self._walls_stamp = max(stamp, self._walls_stamp)
         mapped = (self.wall_map.segments - t) @ r  # world -> lidar frame: Rᵀ (p - t)
         on_wall = near_walls(points[:, :2], mapped, self.params.wall_map.cluster_margin)
@@ -203,6 +217,19 @@ class Perception:
         var = np.bincount(merged.index, weights=(conf * std) ** 2, minlength=len(merged.pos))
         std_m = np.sqrt(var) / np.maximum(merged.weight, 1e-12) if len(merged.pos) else std[:0]
         self.tracker.update(merged.pos, float(stamps.mean()), std_m)
+
+
+def _band_rays(points: np.ndarray, ceiling, lp: LidarParams) -> np.ndarray:
+    """The wall-band returns the fit used (lidar.wall_band, with the ceiling it found), one
+    per ``voxel`` cell: (L, 2) in the lidar frame. Cheaper than wall_band + thin: the ceiling
+    is known, and any return of a cell serves as a ray end."""
+    zf = points[:, 2] + lp.lidar_height
+    top = lp.wall_z_max if ceiling is None else min(ceiling - lp.ceiling_margin, lp.wall_z_max)
+    xy = points[(zf >= lp.wall_z_min) & (zf <= top), :2]
+    xy = xy[np.einsum("ld,ld->l", xy, xy) <= lp.max_range ** 2]
+    cell = np.floor(xy / lp.voxel).astype(np.int64)
+    _, first = np.unique((cell[:, 0] << 32) + (cell[:, 1] & 0xFFFFFFFF), return_index=True)
+    return xy[first]
 
 
 def _stamp(value, name: str = "stamp") -> float:
