@@ -34,7 +34,8 @@ recorded so far. The zero command does not wait for it (ZenohLink's heartbeat st
 repeating a command older than 0.15 s, the base stops after 0.5 s without one).
 
 Time: the thread (app/loop_thread.py) ticks every ``1 / (rate_hz * time_scale)`` wall
-seconds, each tick ``1 / rate_hz`` seconds of world time (the navigator's ``dt``); trial
+seconds, each tick ``1 / rate_hz`` seconds of world time (the navigator's ``dt``) - or, on
+a real robot, as each odometry sample arrives (``sync_to_odometry``); trial
 time and the countdown follow ``time_scale`` (app/trial_run.py). Watchdogs (teleop
 silence, the stall watch) use wall time: they guard a person's hand, not the simulated world.
 
@@ -56,7 +57,7 @@ from app.loopstats import LoopStats, StallWatch
 from app.ticks import TickRecord, TickSink
 from app.trial_run import COUNTDOWN_S, ActiveTrial, TrialPlan
 from nav_core import navigate
-from robot_link.base import Health, Observation, RobotLink
+from robot_link.base import Health, Observation, OdometryTrigger, RobotLink
 from robot_link.safety import Deadman, Limits, clamp_command
 
 log = logging.getLogger("pedsafe.control")
@@ -74,7 +75,7 @@ class ControlLoop:
                  teleop_timeout_s: float = TELEOP_TIMEOUT_S, critical_sinks: Sequence[TickSink] = (),
                  stall_timeout_s: float = STALL_TIMEOUT_S,
                  on_event: Callable[[str, int, dict[str, Any]], None] | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, sync_to_odometry: bool = True) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"rate_hz: must be > 0, got {rate_hz!r}")
         if not (math.isfinite(time_scale) and time_scale > 0):
@@ -98,7 +99,10 @@ class ControlLoop:
         self.stats = LoopStats(self.wall_period)
         # Never shorter than a few nominal periods (a slowed-down simulation ticks rarely).
         self.watch = StallWatch(max(stall_timeout_s, 3.0 * self.wall_period), self._on_stall)
-        self._thread = LoopThread(self.tick, self.wall_period, "pedsafe-control")
+        # In real time on a link that offers it, tick on each odometry sample (app/loop_thread.py).
+        sync = sync_to_odometry and time_scale == 1.0 and isinstance(link, OdometryTrigger)
+        self._thread = LoopThread(self.tick, self.wall_period, "pedsafe-control",
+                                  trigger=link.wait_for_odometry if sync else None)
 
     @property
     def sinks(self) -> list[TickSink]:

@@ -402,6 +402,19 @@ class Lab:
         return None
 
 
+def link_latency(link) -> dict[str, Any] | None:
+    """The link's sensor-to-command latency percentiles [ms] (ZenohLink.latency()); None for a
+    link without them (the simulator: its observations are made at the tick)."""
+    latency = getattr(link, "latency", None)
+    if not callable(latency):
+        return None
+    try:
+        return {k: (float(v) if np.isfinite(v) else None) for k, v in latency().items()}
+    except Exception:  # diagnostics must not break telemetry
+        log.exception("link latency failed")
+        return None
+
+
 def link_stats(link) -> dict[str, Any] | None:
     """The link's own counters (ZenohLink.stats(): received/rejected per input, latency), JSON-safe;
     None for a link without them."""

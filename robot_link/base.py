@@ -68,3 +68,14 @@ class RobotLink(Protocol):
         wall map drifted with the odometry since). Raises if the link cannot."""
 
     def close(self) -> None: ...
+
+
+@runtime_checkable
+class OdometryTrigger(Protocol):
+    """A link whose odometry can pace the control loop (ZenohLink): ticking as each sample
+    arrives keeps the sensor-to-command latency at the processing time, instead of adding
+    up to a period of phase between the robot's clock and the loop's."""
+
+    def wait_for_odometry(self, newer_than: float, timeout: float) -> float:
+        """Block until odometry that arrived after ``newer_than`` [s] is here or ``timeout``
+        [s] passed; return the newest arrival time (-inf: none yet)."""

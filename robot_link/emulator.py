@@ -139,8 +139,8 @@ class EmulatorCore:
         self.counters = {"cmd_vel": 0, "cmd_vel_rejected": 0, "ticks": 0, "resets": 0}
         self.last_error = ""
         self._cameras: list[ZedCamera] = []
-        self._cmd_latency: list[float] = []
-        self._last_odom_pub = -math.inf
+        self._cmd_latency: list[tuple[float, float]] = []
+        self._last_odom_pub = self._last_odom_sample = -math.inf
         self.estop = False
         self.reset(scenario, seed)
 
@@ -193,7 +193,7 @@ class EmulatorCore:
         self.counters["cmd_vel"] += 1
         self._cmd, self._cmd_t = (v, omega), now
         if math.isfinite(self._last_odom_pub):
-            self._cmd_latency.append(now - self._last_odom_pub)
+            self._cmd_latency.append((now - self._last_odom_pub, now - self._last_odom_sample))
             del self._cmd_latency[:-5000]
         if self.start_on == "motion" and not self.world.peds_active and (v != 0.0 or omega != 0.0):
             self._start_requested = True
@@ -224,6 +224,7 @@ class EmulatorCore:
         self.counters["ticks"] += 1
         self._odom, self._wheel = odom_step(self._odom, v, omega, p.dt, p.odom)
         r, o = w.robot, self._odom
+        self._last_odom_sample = now
         if w.peds_active:
             self._truth.append((w.t, now, r.x, r.y, r.theta, r.v, r.omega,
                                 w.ped_pos.ravel().tolist(), w.ped_vel.ravel().tolist(), *o))
@@ -276,9 +277,10 @@ class EmulatorCore:
                 "estop": self.estop, "cmd": list(self._cmd), "counters": dict(self.counters),
                 "last_error": self.last_error, "start_on": self.start_on}
 
-    def latencies(self) -> list[float]:
-        """cmd_vel arrival minus the latest odometry publication [s], per command."""
-        return list(self._cmd_latency)
+    def latencies(self, since: str = "publish") -> list[float]:
+        """cmd_vel arrival minus the latest odometry's publication (``since="publish"``) or
+        its sample time (``"sample"``: the whole loop as the robot sees it) [s], per command."""
+        return [c[since == "sample"] for c in self._cmd_latency]
 
     def truth(self) -> dict:
         """Trajectory since the pedestrians started: ``t`` pedestrian clock, ``clock`` the

@@ -108,7 +108,8 @@ class Emulator:
         return {"estop": self.core.estop}
 
     def _q_state(self) -> dict:
-        return {**self.core.summary(), "cmd_latency": self.core.latencies()[-1000:], "loop": self.loop_stats()}
+        return {**self.core.summary(), "cmd_latency": self.core.latencies()[-1000:],
+                "cmd_sample_latency": self.core.latencies("sample")[-1000:], "loop": self.loop_stats()}
 
     def loop_stats(self) -> dict:
         """The tick loop over its last 3000 ticks [ms]: period p50/p99/max, CPU time per tick

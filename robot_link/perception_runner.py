@@ -204,9 +204,10 @@ class ProcessRunner:
     # -- into the child ---------------------------------------------------------------
 
     def odom(self, header: float, arrival: float, x: float, y: float, theta: float) -> None:
+        # Kept until the next frame goes out (the child needs poses only to place frames):
+        # no wake-up and no pipe write per 50 Hz sample in this, the control loop's, process.
         with self._cv:
             self._odom.append((header, arrival, x, y, theta))
-            self._cv.notify()
 
     def submit(self, source: str, payload: bytes, arrived: float) -> None:
         with self._cv:
@@ -226,7 +227,7 @@ class ProcessRunner:
     def _send_loop(self) -> None:
         while True:
             with self._cv:
-                while not (self._odom or self._frames or self._control):
+                while not (self._frames or self._control):
                     self._cv.wait()
                 # Odometry first: the child must have every pose up to a frame's arrival to place it.
                 odom, self._odom = list(self._odom), collections.deque(maxlen=self._odom.maxlen)

@@ -21,6 +21,32 @@ def _wrap(a: float) -> float:
     return math.pi if a == -math.pi else a
 
 
+class ClockMap:
+    """Header stamps (the robot's clock) onto this machine's monotonic clock: ``local =
+    header + min(arrival - header)`` over the last ``window`` seconds of arrivals, i.e.
+    the clock offset plus the smallest transport delay seen (a sample that arrived
+    fastest defines the mapping; later ones were only delayed more)."""
+
+    def __init__(self, window: float = 2.0) -> None:
+        self.window = window
+        self._offsets: collections.deque = collections.deque()
+
+    def add(self, header: float, arrival: float) -> None:
+        self._offsets.append((arrival, arrival - header))
+        while self._offsets and self._offsets[0][0] < arrival - self.window:
+            self._offsets.popleft()
+
+    def clear(self) -> None:
+        self._offsets.clear()
+
+    def to_local(self, header: float, arrival: float) -> float:
+        """The sample time on the monotonic clock of a message stamped ``header`` that
+        arrived at ``arrival`` (never later than its arrival); ``arrival`` before any sample."""
+        if not self._offsets:
+            return arrival
+        return min(header + min(o for _, o in self._offsets), arrival)
+
+
 class PoseHistory:
     """Odometry samples ``(header [s], arrival [s], x, y, θ)`` of the last ``window`` seconds."""
 
@@ -28,22 +54,20 @@ class PoseHistory:
         self.window = window
         self.tolerance = tolerance  # how far outside the history a header may lie [s]
         self._samples: collections.deque = collections.deque()
-        self._offsets: collections.deque = collections.deque()
+        self._clock = ClockMap(window)
 
     def add(self, header: float, arrival: float, x: float, y: float, theta: float) -> None:
         if self._samples and header <= self._samples[-1][0]:
             # A robot restart or clock jump: the old history describes another timeline.
             if header < self._samples[-1][0] - self.tolerance:
                 self._samples.clear()
-                self._offsets.clear()
+                self._clock.clear()
             else:
                 return
         self._samples.append((header, arrival, x, y, theta))
-        self._offsets.append((arrival, arrival - header))
+        self._clock.add(header, arrival)
         while self._samples and self._samples[0][0] < header - self.window:
             self._samples.popleft()
-        while self._offsets and self._offsets[0][0] < arrival - self.window:
-            self._offsets.popleft()
 
     def latest(self) -> np.ndarray | None:
         if not self._samples:
@@ -60,8 +84,7 @@ class PoseHistory:
         first, last = self._samples[0][0], self._samples[-1][0]
         if not (math.isfinite(header) and first - self.tolerance <= header <= last + self.tolerance):
             return self.latest(), arrival
-        offset = min(o for _, o in self._offsets)
-        stamp = min(header + offset, arrival)
+        stamp = self._clock.to_local(header, arrival)
         if header <= first:
             return np.array(self._samples[0][2:]), stamp
         if header >= last:

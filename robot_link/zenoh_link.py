@@ -20,6 +20,7 @@ raises into zenoh or the control loop.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import json
 import math
@@ -37,9 +38,12 @@ from robot_link import msgs
 from robot_link.base import Health, Observation
 from robot_link.perception_api import Perception
 from robot_link.perception_runner import PerceptionRunner, ProcessRunner, ThreadRunner
+from robot_link.pose_history import ClockMap
 from robot_link.safety import Watchdog, clamp_command
 from robot_link.sensor_ingest import LIDAR, Outcome
 from robot_link.topics import LinkConfig, key_expr, load_config
+
+LATENCY_WINDOW = 500  # commands (10 s at 50 Hz) behind the latency percentiles in stats()
 
 
 def zenoh_config(cfg: LinkConfig) -> zenoh.Config:
@@ -89,12 +93,18 @@ class ZenohLink:
         self._clock = clock
         self._goal = np.asarray(goal, dtype=float).reshape(2)
         self._lock = threading.Lock()
+        self._odom_arrived = threading.Condition(self._lock)
         self._pub_lock = threading.Lock()
         self._stop = threading.Event()
         self._closed = False
         cams = tuple(c.name for c in cfg.cameras)
         self._watchdog = Watchdog(cfg.safety, perception_sources=cams + (LIDAR,))
         self._odom: tuple[msgs.OdomSample, float] | None = None
+        self._odom_clock = ClockMap()
+        # Sample time and arrival of the odometry the last observe() returned [s, monotonic].
+        self._observed = (-math.inf, -math.inf)
+        # Per command: odometry sample -> cmd_vel published, and arrival -> published [s].
+        self._latencies: collections.deque = collections.deque(maxlen=LATENCY_WINDOW)
         self._battery: float | None = None
         self._cmd = (0.0, 0.0, -math.inf)  # v, omega, monotonic time of command()
         self._last_pub = (math.nan, math.nan, -math.inf)
@@ -158,8 +168,10 @@ class ZenohLink:
             return
         with self._lock:
             self._received["odom"] += 1
+            self._odom_clock.add(odom.stamp, now)
             self._odom = (odom, now)
             self._watchdog.odom_received(now)
+            self._odom_arrived.notify_all()
         self._runner.odom(odom.stamp, now, odom.x, odom.y, odom.theta)
 
     def _on_status(self, sample) -> None:
@@ -255,7 +267,11 @@ class ZenohLink:
             t_odom = -math.inf if self._odom is None else self._odom[1]
         self._publish(*target, now)
         with self._lock:  # odometry arrival -> this cmd_vel on the wire (the part this machine adds)
-            self._latency = self._clock() - t_odom
+            done = self._clock()
+            self._latency = done - t_odom
+            sample, arrival = self._observed
+            if math.isfinite(sample):
+                self._latencies.append((done - sample, done - arrival))
 
     def stop(self) -> None:
         now = self._clock()
@@ -289,6 +305,8 @@ class ZenohLink:
         now = self._clock()
         with self._lock:
             odom, goal = self._odom, self._goal.copy()
+            if odom is not None:
+                self._observed = (self._odom_clock.to_local(odom[0].stamp, odom[1]), odom[1])
         if odom is None:
             robot, t_odom = RobotState(), -math.inf
         else:
@@ -327,17 +345,42 @@ class ZenohLink:
 
     def stats(self) -> dict:
         """Counters (received/rejected per input, dropped queue items, published commands),
-        ``alive`` (the heartbeat and perception still run),
+        ``alive`` (the heartbeat and perception still run), the sensor-to-command latency
+        over the last ``LATENCY_WINDOW`` commands (``sample_to_cmd_p50_ms``/``_p99_ms``: from
+        the sample time of the odometry the command was computed from, on this machine's
+        clock through ``ClockMap`` (so without the smallest transport delay), to the
+        publication; ``arrival_to_cmd_*``: from that odometry's arrival),
         the last command and its publish time, and ``latency`` [s]: from the arrival of the
         newest odometry to the publication of the last ``command()``."""
         with self._lock:
-            return {"received": dict(self._received), "rejected": dict(self._rejected),
-                    "last_error": dict(self._last_error), "dropped": self._runner.dropped,
-                    "alive": self._heartbeat_thread.is_alive() and self._runner.alive,
-                    "published": self._published, "last_command": self._last_pub[:2],
-                    "last_publish_t": self._last_pub[2], "cmd_key": self._cmd_key,
-                    "last_odom_arrival": -math.inf if self._odom is None else self._odom[1],
-                    "latency": self._latency}
+            stats = {"received": dict(self._received), "rejected": dict(self._rejected),
+                     "last_error": dict(self._last_error), "dropped": self._runner.dropped,
+                     "alive": self._heartbeat_thread.is_alive() and self._runner.alive,
+                     "published": self._published, "last_command": self._last_pub[:2],
+                     "last_publish_t": self._last_pub[2], "cmd_key": self._cmd_key,
+                     "last_odom_arrival": -math.inf if self._odom is None else self._odom[1],
+                     "latency": self._latency}
+        return {**stats, **self.latency()}
+
+    def latency(self) -> dict:
+        """Sensor-to-command latency of the last ``LATENCY_WINDOW`` commands [ms] (see ``stats``);
+        ``latency_n`` commands behind it, no percentiles before the first."""
+        with self._lock:
+            lat = np.array(self._latencies, dtype=float).reshape(-1, 2) * 1e3
+        if not lat.size:
+            return {"latency_n": 0}
+        p = np.percentile(lat, [50, 99], axis=0)
+        return {"latency_n": len(lat), "sample_to_cmd_p50_ms": float(p[0, 0]), "sample_to_cmd_p99_ms": float(p[1, 0]),
+                "arrival_to_cmd_p50_ms": float(p[0, 1]), "arrival_to_cmd_p99_ms": float(p[1, 1])}
+
+    def wait_for_odometry(self, newer_than: float, timeout: float) -> float:
+        """Block until odometry that arrived after ``newer_than`` [s, monotonic] is here, or
+        ``timeout`` [s] passed; the newest odometry's arrival time (-inf: none yet). The
+        control loop ticks on it, so a command follows each sample at once."""
+        with self._odom_arrived:
+            self._odom_arrived.wait_for(
+                lambda: self._odom is not None and self._odom[1] > newer_than or self._closed, timeout)
+            return -math.inf if self._odom is None else self._odom[1]
 
     def close(self) -> None:
         """Send zero, stop the threads and close the session (idempotent)."""
@@ -349,6 +392,7 @@ class ZenohLink:
             self._publish(0.0, 0.0, self._clock())
         with self._lock:
             self._closed = True
+            self._odom_arrived.notify_all()
         self._session.close()
         self._runner.close()
 

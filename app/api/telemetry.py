@@ -22,7 +22,9 @@ throttled from the 50 Hz loop; the latest tick each time)::
      "health": {"ok", "link_up", "estop", "odom_age", "perception_age", "reasons": [str],
                 "battery_voltage"},
      "loop": {"period_p50_ms", "period_p99_ms", "compute_p50_ms", "compute_p99_ms",
-              "jitter_p99_ms", "nominal_period_ms", "ticks", "overruns"}}
+              "jitter_p99_ms", "nominal_period_ms", "ticks", "overruns"},
+     "latency": {"latency_n", "sample_to_cmd_p50_ms", "sample_to_cmd_p99_ms",   # real robot only:
+                 "arrival_to_cmd_p50_ms", "arrival_to_cmd_p99_ms"} | null}      # ZenohLink.latency()
 
 JSON has no inf/NaN: every non-finite number is sent as null. Before the first
 tick the server sends {"type": "waiting"}. A bad token gets the socket closed with
@@ -49,7 +51,7 @@ from typing import Any
 import numpy as np
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
-from app.service import Lab, health_dict
+from app.service import Lab, health_dict, link_latency
 from app.ticks import TickRecord
 
 router = APIRouter(tags=["telemetry"])
@@ -69,7 +71,7 @@ def _vec(a: Any) -> Any:
 
 
 def telemetry_message(rec: TickRecord | None, status: dict[str, Any], loop_stats: dict[str, Any],
-                      simulated: bool) -> dict[str, Any]:
+                      simulated: bool, latency: dict[str, Any] | None = None) -> dict[str, Any]:
     """The JSON-safe tick message (format in the module docstring)."""
     if rec is None:
         return {"type": "waiting"}
@@ -106,6 +108,7 @@ def telemetry_message(rec: TickRecord | None, status: dict[str, Any], loop_stats
         "cmd": {"v": _num(rec.v_cmd), "omega": _num(rec.omega_cmd)},
         "health": health_dict(rec.health),
         "loop": loop_stats,
+        "latency": latency,
     }
 
 
@@ -134,7 +137,7 @@ async def telemetry(websocket: WebSocket) -> None:
     try:
         while True:
             msg = telemetry_message(lab.loop.latest, lab.loop.status(), lab.loop.stats.snapshot(),
-                                    lab.simulated)
+                                    lab.simulated, link_latency(lab.link))
             await websocket.send_text(json.dumps(msg, allow_nan=False))
             await asyncio.sleep(1.0 / hz)
     except (WebSocketDisconnect, RuntimeError):

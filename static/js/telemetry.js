@@ -83,6 +83,10 @@ function renderHealth(msg) {
   $("h-period").textContent = `${ms(l.period_p50_ms)} / ${ms(l.period_p99_ms)}${l.nominal_period_ms ? ` (nominal ${l.nominal_period_ms.toFixed(1)} ms)` : ""}`;
   $("h-compute").textContent = `${ms(l.compute_p50_ms)} / ${ms(l.compute_p99_ms)}`;
   $("h-jitter").textContent = `${ms(l.jitter_p99_ms)}${l.overruns ? ` · ${l.overruns} overruns` : ""}`;
+  const lat = msg.latency;
+  $("h-latency").textContent = !lat ? "— (simulated: sensed at the tick)"
+    : lat.latency_n ? `${ms(lat.sample_to_cmd_p50_ms)} / ${ms(lat.sample_to_cmd_p99_ms)} (last ${lat.latency_n} commands)`
+    : "— (no command yet)";
   $("h-reasons").textContent = (h.reasons || []).join("; ") || "none";
 }
 

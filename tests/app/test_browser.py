@@ -233,6 +233,8 @@ def test_study_end_to_end(server, chromium):
     page.keyboard.up("Shift")  # deadman released: stops although W is still held
     wait_until(lambda: stopped(page), 30, "the robot to stop on deadman release")
     page.keyboard.up("KeyW")
+    # The simulator senses at the tick: no sensor-to-command latency to show, and the console says so.
+    assert "simulated" in page.text_content("#h-latency")
 
     # ---------------------------------------------------------------- E-STOP on a running trial
     tid3 = schedule[2]["trial_id"]

@@ -364,6 +364,9 @@ def test_trial_over_zenoh_matches_a_simlink_trial_of_the_same_seed(rig):
     assert done["state"] == "finished" and done["end_reason"] == "goal", (done["state"], done["reason"])
     assert st["loop_alive"] and st["health"]["ok"], st["health"]
     check_rejected(before, st["link_stats"], sent)
+    # The console's sensor-to-command figures (the odometry-synced loop's; bounds are sanity, not speed).
+    ls = st["link_stats"]
+    assert ls["latency_n"] > 100 and 0.0 < ls["arrival_to_cmd_p50_ms"] <= ls["sample_to_cmd_p50_ms"] < 200.0
     assert st["link_stats"]["received"]["odom"] - before["received"]["odom"] > 40 * done["metrics"]["duration"]
 
     truth = control(rig.observer, "truth")

@@ -418,8 +418,11 @@ def test_node_speaks_the_robot_protocol_over_zenoh(node):
     assert len(got["odom"]) > 2 * len(got["livox/lidar"])  # 50 Hz vs 10 Hz
     time.sleep(0.1)
     assert control(session, "state")["counters"]["cmd_vel_rejected"] == 1
-    lat = control(session, "state")["cmd_latency"]
+    state = control(session, "state")
+    lat, since_sample = state["cmd_latency"], state["cmd_sample_latency"]
     assert lat and all(0.0 <= x < 1.0 for x in lat)
+    # A sample is taken before it is published: the whole loop is never shorter.
+    assert len(since_sample) == len(lat) and all(s >= p for s, p in zip(since_sample, lat))
 
 
 def test_node_control_keys(node):

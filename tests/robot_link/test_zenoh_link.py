@@ -565,3 +565,42 @@ def test_a_dead_perception_process_stops_the_robot():
     finally:
         link.close()
         robot.close()
+
+
+def test_wait_for_odometry_returns_on_the_next_sample(rig):
+    robot, link, _ = rig
+    t0 = time.monotonic()
+    assert link.wait_for_odometry(-math.inf, 0.1) == -math.inf  # nothing yet: the timeout
+    assert time.monotonic() - t0 >= 0.09
+    robot.odom()
+    first = link.wait_for_odometry(-math.inf, 3.0)
+    assert math.isfinite(first) and first == link.stats()["last_odom_arrival"]
+    assert link.wait_for_odometry(first, 0.05) == first  # no newer sample: the same arrival back
+    threading.Timer(0.1, robot.odom).start()
+    second = link.wait_for_odometry(first, 3.0)
+    assert second > first
+    # close() wakes a waiter at once
+    threading.Timer(0.1, link.close).start()
+    t0 = time.monotonic()
+    link.wait_for_odometry(second, 5.0)
+    assert time.monotonic() - t0 < 3.0
+
+
+def test_latency_runs_from_the_observed_samples_time_to_the_publication(rig):
+    robot, link, _ = rig
+    assert link.latency() == {"latency_n": 0}
+    link.command(0.1, 0.0)  # nothing observed yet: not counted
+    assert link.latency()["latency_n"] == 0
+    robot.odom()
+    assert wait_for(lambda: link.stats()["received"]["odom"] > 0)
+    time.sleep(0.05)  # the command comes >= 50 ms after the sample arrived
+    for _ in range(5):
+        link.observe()
+        link.command(0.1, 0.0)
+    lat = link.latency()
+    assert lat["latency_n"] == 5
+    assert 50.0 <= lat["arrival_to_cmd_p50_ms"] < 1000.0
+    # The sample time is mapped no later than its arrival: never a shorter latency.
+    assert lat["sample_to_cmd_p50_ms"] >= lat["arrival_to_cmd_p50_ms"]
+    assert lat["sample_to_cmd_p99_ms"] >= lat["arrival_to_cmd_p99_ms"]
+    assert {k: link.stats()[k] for k in lat}.keys() == lat.keys()
