@@ -102,7 +102,7 @@ class ControlLoop:
         # In real time on a link that offers it, tick on each odometry sample (app/loop_thread.py).
         sync = sync_to_odometry and time_scale == 1.0 and isinstance(link, OdometryTrigger)
         self._thread = LoopThread(self.tick, self.wall_period, "pedsafe-control",
-                                  trigger=link.wait_for_odometry if sync else None)
+                                  trigger=link.wait_for_odometry if sync else None, clock=clock)
 
     @property
     def sinks(self) -> list[TickSink]:

@@ -10,10 +10,14 @@ tick's own duration. A thread that fell more than a period behind (a loaded lapt
 restarts its deadline instead of catching up in a burst of ticks.
 
 With a ``trigger`` (the link's ``wait_for_odometry``), ticks follow the robot's
-odometry instead: each tick runs as soon as a new sample has arrived, but never sooner
-than ``EARLIEST`` and never later than ``LATEST`` periods after the previous one - so the
-rate stays the loop's even if odometry comes faster, and a late or lost sample still
-gets its tick (whose watchdog then stops the robot).
+odometry instead, phase-locked: tick k is due at ``due_k = due_{k-1} + period`` and runs
+as soon as a new sample has arrived within ``WINDOW`` periods either side of it (at the
+window's end without one: a late or lost sample still gets its tick, whose watchdog
+then stops the robot). Each new sample pulls the grid a fraction ``PULL`` of its
+phase error toward its arrival time (the trigger returns it, on ``clock``), so the grid
+settles onto the odometry's phase at any starting phase, while the mean period stays
+``period`` for a stream at the loop's rate (and within ``PULL * WINDOW`` of it for a
+faster one).
 
 ``call_in_loop(fn)`` runs ``fn`` on the loop thread between two ticks (e.g. a world reset,
 which must not interleave with a tick's observe/command) and hands back its result or
@@ -31,19 +35,24 @@ from typing import Any, Callable
 
 log = logging.getLogger("pedsafe.control")
 
-EARLIEST, LATEST = 0.75, 1.25  # bounds on a triggered tick's spacing [periods]
+WINDOW = 0.25  # a triggered tick runs within this many periods of its due time
+PULL = 0.1  # how far each triggered tick moves the grid toward when it ran
 
 
 class LoopThread:
     """Runs ``body()`` every ``period`` [s] of wall time on a daemon thread called ``name``;
-    ``trigger(newer_than, timeout) -> newest`` paces it by a sensor stream instead."""
+    ``trigger(newer_than, timeout) -> newest arrival`` paces it by a sensor stream instead."""
 
     def __init__(self, body: Callable[[], Any], period: float, name: str,
-                 trigger: Callable[[float, float], float] | None = None) -> None:
+                 trigger: Callable[[float, float], float] | None = None,
+                 clock: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], Any] = time.sleep) -> None:
         self.body = body
         self.period = period
         self.name = name
         self.trigger = trigger
+        self.clock = clock  # the trigger's clock: it returns arrival times on it
+        self.sleep = sleep
         self._lock = threading.Lock()
         self._pending: list[tuple[Callable[[], Any], threading.Event, list]] = []
         self._thread: threading.Thread | None = None
@@ -60,11 +69,13 @@ class LoopThread:
         return True
 
     def stop(self, timeout: float = 5.0) -> None:
-        """Let the current tick finish and end the thread."""
+        """Let the current tick finish and end the thread (kept if it did not end in time:
+        ``start`` then refuses rather than run two)."""
         self._running.clear()
         if self._thread is not None:
             self._thread.join(timeout=timeout)
-            self._thread = None
+            if not self._thread.is_alive():
+                self._thread = None
 
     @property
     def alive(self) -> bool:
@@ -82,28 +93,43 @@ class LoopThread:
                 deadline = time.perf_counter()  # fell behind: do not try to catch up in a burst
 
     def _run_triggered(self) -> None:
-        seen, last = -math.inf, time.perf_counter()
+        clock, period = self.clock, self.period
+        seen, due = -math.inf, clock()
         while self._running.is_set():
-            delay = last + EARLIEST * self.period - time.perf_counter()
+            delay = due - WINDOW * period - clock()
             if delay > 0:
-                time.sleep(delay)
+                self.sleep(delay)
+            newest = seen
             try:
-                seen = self.trigger(seen, max(0.0, last + LATEST * self.period - time.perf_counter()))
+                newest = self.trigger(seen, max(0.0, due + WINDOW * period - clock()))
             except Exception:  # the tick still runs on time; its watchdogs judge the link
                 log.exception("control loop trigger failed")
-                time.sleep(max(0.0, last + LATEST * self.period - time.perf_counter()))
-            last = time.perf_counter()
+                self.sleep(max(0.0, due + WINDOW * period - clock()))
             self.body()
+            # Pull the grid toward the sample's arrival, the error clipped to the window: a
+            # sample waiting when the window opened pulls it earlier until samples land inside
+            # (from any phase), and a faster stream biases the period by PULL * WINDOW at most.
+            error = newest - due if newest != seen and math.isfinite(newest) else 0.0
+            seen = newest
+            due += period + PULL * max(-WINDOW * period, min(WINDOW * period, error))
+            if clock() - due > period:
+                due = clock()  # fell behind: do not try to catch up in a burst
 
     def call_in_loop(self, fn: Callable[[], Any], timeout: float = 5.0) -> Any:
         """Run ``fn`` on the loop thread between ticks and return its result (or raise its error)."""
         if not self.alive:
             return fn()
         done, box = threading.Event(), []
+        entry = (fn, done, box)
         with self._lock:
-            self._pending.append((fn, done, box))
+            self._pending.append(entry)
         if not done.wait(timeout):
-            raise TimeoutError("control loop did not run the request in time")
+            with self._lock:
+                queued = entry in self._pending
+                if queued:
+                    self._pending.remove(entry)  # never run it later, unasked
+            if queued or not done.wait(timeout):
+                raise TimeoutError("control loop did not run the request in time")
         if box and isinstance(box[0], BaseException):
             raise box[0]
         return box[0] if box else None

@@ -78,4 +78,5 @@ class OdometryTrigger(Protocol):
 
     def wait_for_odometry(self, newer_than: float, timeout: float) -> float:
         """Block until odometry that arrived after ``newer_than`` [s] is here or ``timeout``
-        [s] passed; return the newest arrival time (-inf: none yet)."""
+        [s] passed; return the newest arrival time (-inf: none yet), on the control loop's
+        clock (``time.monotonic``): the loop locks its ticks onto these arrivals."""

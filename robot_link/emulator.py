@@ -280,6 +280,8 @@ class EmulatorCore:
     def latencies(self, since: str = "publish") -> list[float]:
         """cmd_vel arrival minus the latest odometry's publication (``since="publish"``) or
         its sample time (``"sample"``: the whole loop as the robot sees it) [s], per command."""
+        if since not in ("publish", "sample"):
+            raise ValueError(f"since: expected 'publish' or 'sample', got {since!r}")
         return [c[since == "sample"] for c in self._cmd_latency]
 
     def truth(self) -> dict:

@@ -1,13 +1,13 @@
 """Entry point of the perception process: ``python -m robot_link.perception_child R W``.
 
-A module of its own so that the code it runs lives in ``robot_link.perception_runner``
+A module of its own so that the code it runs lives in ``robot_link.perception_process``
 under that name (pickled snapshots then name classes the parent can import), not in
 ``__main__``.
 """
 
 import sys
 
-from robot_link.perception_runner import child_main
+from robot_link.perception_process import child_main
 
 if __name__ == "__main__":
     child_main(int(sys.argv[1]), int(sys.argv[2]))

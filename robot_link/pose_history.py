@@ -25,19 +25,23 @@ class ClockMap:
     """Header stamps (the robot's clock) onto this machine's monotonic clock: ``local =
     header + min(arrival - header)`` over the last ``window`` seconds of arrivals, i.e.
     the clock offset plus the smallest transport delay seen (a sample that arrived
-    fastest defines the mapping; later ones were only delayed more)."""
+    fastest defines the mapping; later ones were only delayed more). A header more than
+    ``tolerance`` [s] older than the previous one (the robot restarted, its clock jumped)
+    starts the mapping afresh."""
 
-    def __init__(self, window: float = 2.0) -> None:
+    def __init__(self, window: float = 2.0, tolerance: float = 0.25) -> None:
         self.window = window
+        self.tolerance = tolerance
         self._offsets: collections.deque = collections.deque()
+        self._last_header = -math.inf
 
     def add(self, header: float, arrival: float) -> None:
+        if header < self._last_header - self.tolerance:
+            self._offsets.clear()
+        self._last_header = header
         self._offsets.append((arrival, arrival - header))
         while self._offsets and self._offsets[0][0] < arrival - self.window:
             self._offsets.popleft()
-
-    def clear(self) -> None:
-        self._offsets.clear()
 
     def to_local(self, header: float, arrival: float) -> float:
         """The sample time on the monotonic clock of a message stamped ``header`` that
@@ -54,14 +58,13 @@ class PoseHistory:
         self.window = window
         self.tolerance = tolerance  # how far outside the history a header may lie [s]
         self._samples: collections.deque = collections.deque()
-        self._clock = ClockMap(window)
+        self._clock = ClockMap(window, tolerance)
 
     def add(self, header: float, arrival: float, x: float, y: float, theta: float) -> None:
         if self._samples and header <= self._samples[-1][0]:
             # A robot restart or clock jump: the old history describes another timeline.
             if header < self._samples[-1][0] - self.tolerance:
-                self._samples.clear()
-                self._clock.clear()
+                self._samples.clear()  # (the ClockMap restarts itself)
             else:
                 return
         self._samples.append((header, arrival, x, y, theta))

@@ -20,7 +20,6 @@ raises into zenoh or the control loop.
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import json
 import math
@@ -37,8 +36,9 @@ from nav_core.state import RobotState
 from robot_link import msgs
 from robot_link.base import Health, Observation
 from robot_link.perception_api import Perception
-from robot_link.perception_runner import PerceptionRunner, ProcessRunner, ThreadRunner
-from robot_link.pose_history import ClockMap
+from robot_link.perception_process import ProcessRunner
+from robot_link.perception_runner import PerceptionRunner, ThreadRunner
+from robot_link.latency import LatencyWindow
 from robot_link.safety import Watchdog, clamp_command
 from robot_link.sensor_ingest import LIDAR, Outcome
 from robot_link.topics import LinkConfig, key_expr, load_config
@@ -100,11 +100,7 @@ class ZenohLink:
         cams = tuple(c.name for c in cfg.cameras)
         self._watchdog = Watchdog(cfg.safety, perception_sources=cams + (LIDAR,))
         self._odom: tuple[msgs.OdomSample, float] | None = None
-        self._odom_clock = ClockMap()
-        # Sample time and arrival of the odometry the last observe() returned [s, monotonic].
-        self._observed = (-math.inf, -math.inf)
-        # Per command: odometry sample -> cmd_vel published, and arrival -> published [s].
-        self._latencies: collections.deque = collections.deque(maxlen=LATENCY_WINDOW)
+        self._latencies = LatencyWindow(LATENCY_WINDOW)
         self._battery: float | None = None
         self._cmd = (0.0, 0.0, -math.inf)  # v, omega, monotonic time of command()
         self._last_pub = (math.nan, math.nan, -math.inf)
@@ -168,7 +164,7 @@ class ZenohLink:
             return
         with self._lock:
             self._received["odom"] += 1
-            self._odom_clock.add(odom.stamp, now)
+            self._latencies.odom(odom.stamp, now)
             self._odom = (odom, now)
             self._watchdog.odom_received(now)
             self._odom_arrived.notify_all()
@@ -269,9 +265,7 @@ class ZenohLink:
         with self._lock:  # odometry arrival -> this cmd_vel on the wire (the part this machine adds)
             done = self._clock()
             self._latency = done - t_odom
-            sample, arrival = self._observed
-            if math.isfinite(sample):
-                self._latencies.append((done - sample, done - arrival))
+        self._latencies.commanded(done)
 
     def stop(self) -> None:
         now = self._clock()
@@ -306,7 +300,7 @@ class ZenohLink:
         with self._lock:
             odom, goal = self._odom, self._goal.copy()
             if odom is not None:
-                self._observed = (self._odom_clock.to_local(odom[0].stamp, odom[1]), odom[1])
+                self._latencies.observed(odom[0].stamp, odom[1])
         if odom is None:
             robot, t_odom = RobotState(), -math.inf
         else:
@@ -336,8 +330,10 @@ class ZenohLink:
 
     def health(self) -> Health:
         now = self._clock()
+        running = self._runner.alive
         with self._lock:
             self._watchdog.set_link_up(self._link_up_locked())
+            self._watchdog.set_fault("perception:runner", None if running else "perception stopped running")
             s = self._watchdog.state(now)
             battery = self._battery
         return Health(ok=s.ok, link_up=s.link_up, estop=s.estop, odom_age=s.odom_age,
@@ -346,10 +342,7 @@ class ZenohLink:
     def stats(self) -> dict:
         """Counters (received/rejected per input, dropped queue items, published commands),
         ``alive`` (the heartbeat and perception still run), the sensor-to-command latency
-        over the last ``LATENCY_WINDOW`` commands (``sample_to_cmd_p50_ms``/``_p99_ms``: from
-        the sample time of the odometry the command was computed from, on this machine's
-        clock through ``ClockMap`` (so without the smallest transport delay), to the
-        publication; ``arrival_to_cmd_*``: from that odometry's arrival),
+        (``latency()``),
         the last command and its publish time, and ``latency`` [s]: from the arrival of the
         newest odometry to the publication of the last ``command()``."""
         with self._lock:
@@ -363,15 +356,9 @@ class ZenohLink:
         return {**stats, **self.latency()}
 
     def latency(self) -> dict:
-        """Sensor-to-command latency of the last ``LATENCY_WINDOW`` commands [ms] (see ``stats``);
-        ``latency_n`` commands behind it, no percentiles before the first."""
-        with self._lock:
-            lat = np.array(self._latencies, dtype=float).reshape(-1, 2) * 1e3
-        if not lat.size:
-            return {"latency_n": 0}
-        p = np.percentile(lat, [50, 99], axis=0)
-        return {"latency_n": len(lat), "sample_to_cmd_p50_ms": float(p[0, 0]), "sample_to_cmd_p99_ms": float(p[1, 0]),
-                "arrival_to_cmd_p50_ms": float(p[0, 1]), "arrival_to_cmd_p99_ms": float(p[1, 1])}
+        """Sensor-to-command latency of the last ``LATENCY_WINDOW`` commands [ms]
+        (``robot_link.latency``)."""
+        return self._latencies.summary()
 
     def wait_for_odometry(self, newer_than: float, timeout: float) -> float:
         """Block until odometry that arrived after ``newer_than`` [s, monotonic] is here, or

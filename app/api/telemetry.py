@@ -51,7 +51,8 @@ from typing import Any
 import numpy as np
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
-from app.service import Lab, health_dict, link_latency
+from app.link_status import health_dict, link_latency
+from app.service import Lab
 from app.ticks import TickRecord
 
 router = APIRouter(tags=["telemetry"])

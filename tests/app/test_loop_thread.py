@@ -7,7 +7,7 @@ import threading
 import time
 
 from app.control import ControlLoop
-from app.loop_thread import EARLIEST, LoopThread
+from app.loop_thread import PULL, WINDOW, LoopThread
 from app_fake_robot import FakeLink
 from robot_link.base import OdometryTrigger
 
@@ -65,23 +65,73 @@ def test_each_tick_waits_for_a_sample_newer_than_the_last_one_it_saw():
     assert all(0.0 <= timeout <= PERIOD for _, timeout, _ in calls)
 
 
-def test_without_samples_the_loop_still_ticks_and_never_faster_than_its_bound():
-    stream, ticks = Stream(), []
-    thread = LoopThread(lambda: ticks.append(time.perf_counter()), PERIOD, "t", trigger=stream.wait_for_odometry)
-    run_for(thread, 0.5)
-    assert len(ticks) >= 5, "a silent stream must not stop the ticks (their watchdogs act)"
-    gaps = [b - a for a, b in zip(ticks, ticks[1:])]
-    assert min(gaps) >= EARLIEST * PERIOD * 0.99
+class FakeTime:
+    """Simulated time for the triggered loop: ``sleep`` and the stream's waits advance it, so
+    the pacing logic is checked exactly, not against this machine's scheduler."""
+
+    def __init__(self, stream_period: float | None, phase: float = 0.0) -> None:
+        self.now = 0.0
+        self.stream_period, self.phase = stream_period, phase
+
+    def sleep(self, d: float) -> None:
+        self.now += max(0.0, d)
+
+    def newest(self) -> float:
+        if self.stream_period is None or self.now < self.phase:
+            return -math.inf
+        return self.phase + math.floor((self.now - self.phase) / self.stream_period + 1e-9) * self.stream_period
+
+    def wait_for_odometry(self, newer_than: float, timeout: float) -> float:
+        if self.newest() > newer_than:
+            return self.newest()
+        nxt = math.inf if self.stream_period is None else \
+            max(self.newest() + self.stream_period, self.phase)
+        if nxt <= self.now + timeout:
+            self.now = nxt
+        else:
+            self.now += timeout
+        return self.newest()
 
 
-def test_a_stream_faster_than_the_loop_does_not_speed_it_up():
-    stream, ticks = Stream(), []
-    stream.sample()
-    stream.arrival = math.inf  # every wait returns at once: as if samples came without end
-    thread = LoopThread(lambda: ticks.append(time.perf_counter()), PERIOD, "t", trigger=stream.wait_for_odometry)
-    run_for(thread, 0.5)
+def run_ticks(ft: FakeTime, n: int) -> list[float]:
+    ticks: list[float] = []
+    thread = LoopThread(None, PERIOD, "t", trigger=ft.wait_for_odometry, clock=lambda: ft.now, sleep=ft.sleep)
+
+    def body():
+        ticks.append(ft.now)
+        if len(ticks) == n:
+            thread._running.clear()
+    thread.body = body
+    thread._running.set()
+    thread._run_triggered()  # on this thread, in simulated time
+    return ticks
+
+
+def test_a_silent_stream_still_gets_a_tick_per_period():
+    ticks = run_ticks(FakeTime(None), 50)
     gaps = [b - a for a, b in zip(ticks, ticks[1:])]
-    assert gaps and min(gaps) >= EARLIEST * PERIOD * 0.99
+    assert max(abs(g - PERIOD) for g in gaps) < 1e-12  # each at its window's end, one period apart
+
+
+def test_the_grid_locks_onto_a_stream_at_the_loops_rate_whatever_its_phase():
+    for phase in (0.1 * PERIOD, 0.4 * PERIOD, 0.6 * PERIOD, 0.95 * PERIOD):
+        ft = FakeTime(PERIOD, phase)
+        ticks = run_ticks(ft, 200)
+        # Locked: each late tick runs the moment its sample arrives.
+        late = ticks[-50:]
+        age = [t - (phase + math.floor((t - phase) / PERIOD + 1e-9) * PERIOD) for t in late]
+        assert max(age) < 1e-6, (phase, max(age))
+        mean = (ticks[-1] - ticks[-51]) / 50
+        assert abs(mean - PERIOD) < 1e-9
+
+
+def test_a_faster_stream_moves_the_rate_by_at_most_pull_times_window():
+    ft = FakeTime(PERIOD / 2)
+    ticks = run_ticks(ft, 400)
+    mean = (ticks[-1] - ticks[100]) / (len(ticks) - 101)
+    assert (1 - PULL * WINDOW) * PERIOD - 1e-9 <= mean <= PERIOD + 1e-9
+    old_rule = 0.75 * PERIOD  # the first design ticked at 0.75 of a period on such a stream
+    assert mean > old_rule + 0.2 * PERIOD
 
 
 def test_a_failing_trigger_leaves_the_ticks_running():
@@ -109,7 +159,8 @@ def test_the_control_loop_ticks_on_odometry_where_the_link_offers_it():
     loop = ControlLoop(link)
     loop.start()
     try:
-        for _ in range(10):
+        deadline = time.monotonic() + 10.0
+        while loop.stats.snapshot()["ticks"] < 5 and time.monotonic() < deadline:
             link.stream.sample()
             time.sleep(PERIOD)
     finally:

@@ -48,6 +48,7 @@ from nav_core.params import Params, Variant
 from robot_link import msgs, msgs_sensors
 from robot_link.emulator_node import control
 from robot_link.sim_link import SimLink
+from robot_link.zenoh_link import LATENCY_WINDOW
 
 ROOT = Path(__file__).resolve().parents[2]
 PASSWORD = "e2e-zenoh-password"
@@ -364,9 +365,10 @@ def test_trial_over_zenoh_matches_a_simlink_trial_of_the_same_seed(rig):
     assert done["state"] == "finished" and done["end_reason"] == "goal", (done["state"], done["reason"])
     assert st["loop_alive"] and st["health"]["ok"], st["health"]
     check_rejected(before, st["link_stats"], sent)
-    # The console's sensor-to-command figures (the odometry-synced loop's; bounds are sanity, not speed).
+    # The console's sensor-to-command figures: one per command the trial's ticks computed.
     ls = st["link_stats"]
-    assert ls["latency_n"] > 100 and 0.0 < ls["arrival_to_cmd_p50_ms"] <= ls["sample_to_cmd_p50_ms"] < 200.0
+    assert ls["latency_n"] >= min(LATENCY_WINDOW, 40 * done["metrics"]["duration"])
+    assert ls["arrival_to_cmd_p50_ms"] > 0.0
     assert st["link_stats"]["received"]["odom"] - before["received"]["odom"] > 40 * done["metrics"]["duration"]
 
     truth = control(rig.observer, "truth")

@@ -199,7 +199,9 @@ def test_cli_emulate_publishes_the_drift_it_was_given():
             pub.put(msgs.encode_twist(0.5, 1.0))
             time.sleep(0.02)
         pub.put(msgs.encode_twist(0.0, 0.0))
-        time.sleep(1.0)  # the base brakes to rest
+        deadline = time.monotonic() + 10.0  # the base brakes to rest (slower if this machine is busy)
+        while time.monotonic() < deadline and control(session, "state")["robot"][3:5] != [0.0, 0.0]:
+            time.sleep(0.05)
         st = control(session, "state")
         robot, odom = np.array(st["robot"][:3]), np.array(st["odom"])
         assert st["robot"][3] == 0.0 and robot[2] - start[2] > 0.8

@@ -23,7 +23,8 @@ from robot_link import msgs_sensors
 from robot_link.emulator_sensors import LidarParams as EmuLidar
 from robot_link.emulator_sensors import lidar_scan
 from robot_link.perception import Perception
-from robot_link.perception_runner import PROCESS, ProcessRunner, ThreadRunner
+from robot_link.perception_process import ProcessRunner
+from robot_link.perception_runner import PROCESS, ThreadRunner
 from robot_link.topics import LidarExtrinsics
 
 WALLS = np.array([[[-5.0, -1.6], [15.0, -1.6]], [[-5.0, 1.6], [15.0, 1.6]]])
@@ -57,6 +58,22 @@ class Exploding(Perception):
 
     def update_lidar(self, points, stamp, robot_pose):
         raise ZeroDivisionError("lidar stage bug")
+
+
+class SlowFrames(Perception):
+    """The pipeline, but each camera frame takes 50 ms: frames stay in flight in the child."""
+
+    def update_cameras(self, *args):
+        time.sleep(0.05)
+        super().update_cameras(*args)
+
+
+class ResetFails(Perception):
+    def reset(self):
+        if getattr(self, "started", False):
+            raise RuntimeError("tracker busy")
+        self.started = True
+        super().reset()
 
 
 def camera_payload(t: float, person_robot_xy) -> bytes:
@@ -160,23 +177,43 @@ def test_a_perception_exception_is_a_fault_of_that_source(kind):
 
 def test_reset_forgets_at_once_and_ignores_results_from_before_it():
     got = Outcomes()
-    runner = ProcessRunner(Perception(), None, got, queue_len=64)
+    runner = ProcessRunner(SlowFrames(), None, got, queue_len=64)
     try:
         n = feed(runner, seconds=1.0)
         assert got.wait(n)
         assert len(runner.pedestrians(T0 + 1.0)[0]) == 1 and runner.walls(T0 + 1.0)[0].shape[0] >= 2
-        runner.reset()
-        ids, pos, _, stamp = runner.pedestrians(T0 + 1.0)
-        assert ids.shape == (0,) and pos.shape == (0, 2) and stamp == -math.inf
-        assert runner.walls(T0 + 1.0)[1] == -math.inf
-        time.sleep(0.5)  # results of frames in flight before the reset must not bring tracks back
-        assert runner.pedestrians(T0 + 1.0)[0].shape == (0,)
-        # New frames after the reset are taken up again (the odometry history is kept).
         t = T0 + 1.0
+        for k in range(4):  # still tracking the person: results that would bring the track back
+            runner.submit("zed_left", camera_payload(t + 0.02 * k, (4.5, 0.8)), t + 0.02 * k)
+        assert got.wait(n + 1)  # the child is working through them: the rest are in the pipe
+        runner.reset()  # returns once the child has reset, after those frames' results came in
+        assert len(got.kinds()) == n + 4, "the in-flight frames were processed before the reset"
+        ids, pos, _, stamp = runner.pedestrians(t + 0.1)
+        assert ids.shape == (0,) and pos.shape == (0, 2) and stamp == -math.inf
+        assert runner.walls(t + 0.1)[1] == -math.inf
+        # New frames after the reset are taken up again (the odometry history is kept).
         runner.odom(t, t, 0.5, 0.0, 0.0)
         runner.submit("lidar", lidar_payload(t, (0.5, 0.0, 0.0), (5.0, 0.8)), t)
-        assert got.wait(n + 1)
+        assert got.wait(n + 5)
         assert wait_until(lambda: runner.walls(t)[0].shape[0] >= 2)
+    finally:
+        runner.close()
+
+
+def test_a_failing_reset_raises_with_the_reason_and_perception_goes_on():
+    got = Outcomes()
+    runner = ProcessRunner(ResetFails(), None, got)
+    try:
+        with pytest.raises(RuntimeError, match=r"perception reset failed \(RuntimeError: tracker busy\)"):
+            runner.reset()
+        assert runner.alive
+        runner.odom(T0, T0, 0.0, 0.0, 0.0)
+        runner.submit("zed_left", camera_payload(T0, (3.0, 0.5)), T0)
+        assert got.wait(1) and got.kinds() == ["ok"]
+        runner.process.kill()
+        assert wait_until(lambda: not runner.alive)
+        with pytest.raises(RuntimeError, match="perception reset failed .*not running"):
+            runner.reset()
     finally:
         runner.close()
 
@@ -211,7 +248,7 @@ def test_the_perception_process_exits_when_its_parent_is_killed():
     parent = subprocess.Popen([sys.executable, "-c", textwrap.dedent("""
         import time
         from robot_link.perception import Perception
-        from robot_link.perception_runner import ProcessRunner
+        from robot_link.perception_process import ProcessRunner
         r = ProcessRunner(Perception(), None, lambda o: None)
         print(r.process.pid, flush=True)
         time.sleep(60)

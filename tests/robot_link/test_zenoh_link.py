@@ -559,7 +559,8 @@ def test_a_dead_perception_process_stops_the_robot():
         assert wait_for(lambda: link.stats()["last_command"] == (0.3, 0.0))
         link._runner.process.kill()
         h = wait_for(lambda: (h := link.health()) and not h.ok and h)
-        assert any("perception process exited" in r for r in h.reasons), h.reasons
+        assert any(r.startswith(("perception process exited", "perception stopped running")) for r in h.reasons), \
+            h.reasons
         assert not link.stats()["alive"]
         only_zeros_after(robot, zero_arrived(robot), link)
     finally:

@@ -1,0 +1,60 @@
+"""Sensor-to-command latency, per command: how old the odometry behind each cmd_vel was.
+
+Two figures per command, over the last ``window`` commands: from the odometry sample's
+time - its header stamp mapped onto this machine's monotonic clock by ``ClockMap``, so
+without the smallest transport delay seen, and exact up to that whatever the two clocks
+read - and from its arrival here, to the moment the cmd_vel was published. Only a command
+computed from an observation counts (``observed`` then ``commanded``): a zero sent by a
+watchdog or a cancel is not a sensor-to-command path.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import threading
+
+import numpy as np
+
+from robot_link.pose_history import ClockMap
+
+
+class LatencyWindow:
+    """Thread-safe; times in seconds on the monotonic clock, figures out in milliseconds."""
+
+    def __init__(self, window: int = 500) -> None:
+        self.window = window
+        self._lock = threading.Lock()
+        self._clock = ClockMap()
+        self._observed = (-math.inf, -math.inf)  # sample time, arrival of the observed odometry
+        self._values: collections.deque = collections.deque(maxlen=window)
+
+    def odom(self, header: float, arrival: float) -> None:
+        """An odometry sample stamped ``header`` (the robot's clock) arrived at ``arrival``."""
+        with self._lock:
+            self._clock.add(header, arrival)
+
+    def observed(self, header: float, arrival: float) -> None:
+        """The next command will be computed from this odometry sample."""
+        with self._lock:
+            self._observed = (self._clock.to_local(header, arrival), arrival)
+
+    def commanded(self, published: float) -> None:
+        """A command computed from the observed sample went out at ``published``."""
+        with self._lock:
+            sample, arrival = self._observed
+            self._observed = (-math.inf, -math.inf)
+            if math.isfinite(sample):
+                self._values.append((published - sample, published - arrival))
+
+    def summary(self) -> dict:
+        """``latency_n`` commands behind ``sample_to_cmd_p50_ms`` / ``_p99_ms`` and
+        ``arrival_to_cmd_p50_ms`` / ``_p99_ms`` (no percentiles before the first)."""
+        with self._lock:
+            values = list(self._values)
+        if not values:
+            return {"latency_n": 0}
+        p = np.percentile(np.array(values) * 1e3, [50, 99], axis=0)
+        return {"latency_n": len(values), "sample_to_cmd_p50_ms": float(p[0, 0]),
+                "sample_to_cmd_p99_ms": float(p[1, 0]), "arrival_to_cmd_p50_ms": float(p[0, 1]),
+                "arrival_to_cmd_p99_ms": float(p[1, 1])}
