@@ -1,10 +1,12 @@
-"""LoopThread paced by a sensor stream (``trigger``), and ControlLoop's choice of pacing."""
+"""LoopThread paced by a sensor stream (``trigger``), its requests and stop, and ControlLoop's choice of pacing."""
 
 from __future__ import annotations
 
 import math
 import threading
 import time
+
+import pytest
 
 from app.control import ControlLoop
 from app.loop_thread import PULL, WINDOW, LoopThread
@@ -167,3 +169,38 @@ def test_the_control_loop_ticks_on_odometry_where_the_link_offers_it():
         loop.stop()
     assert link.stream.calls, "the running loop waits on the link's odometry"
     assert loop.stats.snapshot()["ticks"] >= 5
+
+
+def test_a_request_that_timed_out_never_runs_later():
+    entered, gate, ran = threading.Event(), threading.Event(), []
+    thread = LoopThread(None, PERIOD, "t")
+
+    def body():
+        thread.run_pending()
+        entered.set()
+        gate.wait()
+    thread.body = body
+    thread.start()
+    try:
+        assert entered.wait(5.0)
+        with pytest.raises(TimeoutError):
+            thread.call_in_loop(lambda: ran.append(1), timeout=0.05)  # the tick is stuck
+        gate.set()
+        assert thread.call_in_loop(lambda: "next", timeout=5.0) == "next"  # the loop moved on
+        assert ran == []
+    finally:
+        gate.set()
+        thread.stop()
+
+
+def test_a_thread_that_would_not_stop_is_kept_and_not_started_twice():
+    gate = threading.Event()
+    thread = LoopThread(lambda: gate.wait(), PERIOD, "t")
+    thread.start()
+    time.sleep(0.05)
+    thread.stop(timeout=0.1)  # stuck in its tick
+    assert thread.alive and thread.start() is False
+    gate.set()
+    thread.stop()
+    assert not thread.alive and thread.start() is True
+    thread.stop()
