@@ -36,7 +36,7 @@ from typing import Any, Callable
 log = logging.getLogger("pedsafe.control")
 
 WINDOW = 0.25  # a triggered tick runs within this many periods of its due time
-PULL = 0.1  # how far each triggered tick moves the grid toward when it ran
+PULL = 0.1  # the fraction of a new sample's phase error (clipped to the window) each tick corrects
 
 
 class LoopThread:
