@@ -288,7 +288,7 @@ class ZenohLink:
     def reset_perception(self) -> None:
         """Forget tracks and mapped walls: at arm, so a trial starts from what is seen then
         (no ghost track from the previous trial, no wall map drifted with the odometry
-        since)."""
+        since). RuntimeError with the reason if perception did not confirm it."""
         self._runner.reset()
 
     def set_goal(self, goal) -> None:
