@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import re
 import tomllib
 from pathlib import Path
 
@@ -31,6 +32,50 @@ def variant_arg(text: str) -> Variant:
     except ValueError:
         names = ", ".join(v.value for v in Variant)
         raise argparse.ArgumentTypeError(f"unknown variant {text!r} (choose from {names})")
+
+
+def add_robot_options(parser: argparse.ArgumentParser, when: str = "") -> None:
+    """``--robot-config`` and ``--zenoh-config``, as every command that opens the real robot
+    link takes them (``when``: a help prefix such as ``"with --link zenoh: "``)."""
+    parser.add_argument("--zenoh-config", type=Path, metavar="FILE",
+                        help=f"{when}a zenoh JSON5 config (mode, endpoints) instead of robot.toml's")
+    parser.add_argument("--robot-config", type=Path, metavar="FILE",
+                        help=f"{when}the lab's robot.toml (topics, cameras, limits; "
+                             "default: the packaged robot_link/robot.toml)")
+
+
+def robot_files(args) -> dict[str, Path]:
+    """The robot options given (flag -> path); ValueError naming the flag of one that is
+    not a readable file."""
+    given = {flag: path for flag, path in (("--zenoh-config", args.zenoh_config),
+                                           ("--robot-config", args.robot_config)) if path is not None}
+    for flag, path in given.items():
+        if not path.is_file():
+            raise ValueError(f"{flag}: {path} is not a readable file")
+    return given
+
+
+def robot_link_config(args):
+    """The ``LinkConfig`` the zenoh link will run with: robot.toml (``--robot-config`` or the
+    packaged one) with ``--zenoh-config`` in place of its session settings, the zenoh config
+    parsed too, so that a bad file is a one-line error before anything connects."""
+    from robot_link.topics import load_config
+    from robot_link.zenoh_link import zenoh_config
+
+    robot_files(args)
+    cfg = load_config(args.robot_config)
+    if args.zenoh_config is not None:
+        cfg = cfg.with_zenoh_file(args.zenoh_config)
+    try:
+        zenoh_config(cfg)
+    except ValueError as exc:  # zenoh's parse errors span lines and end in its source path
+        raise ValueError(one_line(exc)) from None
+    return cfg
+
+
+def one_line(exc: BaseException) -> str:
+    """An error message on one line, without the Rust source location zenoh appends."""
+    return re.sub(r"\s+at \S+\.rs:\d+\.?$", "", " ".join(str(exc).split()))
 
 
 def add_params_option(parser: argparse.ArgumentParser) -> None:

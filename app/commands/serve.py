@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 from app.auth import PASSWORD_FILE, AuthConfigError, is_loopback, resolve_password
-from app.commands.common import int_in
+from app.commands.common import add_robot_options, int_in, robot_files, robot_link_config
 
 
 def _scale(text: str) -> float:
@@ -33,11 +33,7 @@ def add_parser(sub) -> None:
                    help="study database and trial series (default ./data; DATABASE_URL overrides the DB)")
     p.add_argument("--link", default="sim",
                    help="robot: sim (embedded simulator), zenoh (real robot), or module:factory")
-    p.add_argument("--zenoh-config", type=Path, metavar="FILE",
-                   help="with --link zenoh: a zenoh JSON5 config (mode, endpoints) instead of robot.toml's")
-    p.add_argument("--robot-config", type=Path, metavar="FILE",
-                   help="with --link zenoh: the lab's robot.toml (topics, cameras, limits; "
-                        "default: the packaged robot_link/robot.toml)")
+    add_robot_options(p, when="with --link zenoh: ")
     p.add_argument("--time-scale", type=_scale, default=1.0,
                    help="run the simulated world this many times faster than real time")
     p.add_argument("--view", action=argparse.BooleanOptionalAction, default=True,
@@ -71,13 +67,13 @@ def run(args) -> int:
     except AuthConfigError as exc:
         print(f"pedsafe serve: error: {exc}", file=sys.stderr)
         return 2
-    for flag, path in (("--zenoh-config", args.zenoh_config), ("--robot-config", args.robot_config)):
-        if path is not None and not path.is_file():
-            raise ValueError(f"{flag}: {path} is not a readable file")
-        if path is not None and args.link != "zenoh":
+    for flag in robot_files(args):
+        if args.link != "zenoh":
             raise ValueError(f"{flag}: only applies with --link zenoh")
     if args.link == "zenoh" and args.time_scale != 1.0:
         raise ValueError("--time-scale: a real robot (or the emulator) runs in real time; use 1")
+    if args.link == "zenoh":
+        robot_link_config(args)  # a bad robot.toml or zenoh config: one line now, not at startup
     config = ServerConfig(data_dir=args.data, host=args.host, port=args.port, link=args.link,
                           time_scale=args.time_scale, password=password, view=args.view,
                           view_port=args.view_port, view_host=args.view_host, rerun=args.rerun,
