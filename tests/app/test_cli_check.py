@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -182,6 +183,33 @@ def test_wrong_lidar_topic_names_the_lidar_and_its_key(robot, tmp_path):
     assert not any("odom" in p for p in problems), problems  # the rest of the robot is fine
     assert "Traceback" not in proc.stderr
     assert_zero_only(robot.commands_since(before))
+
+
+def test_malformed_camera_messages_are_counted_and_named(robot, tmp_path):
+    """Garbage on one camera's key (from another publisher on the robot's router): the check
+    fails naming that camera, how many it rejected (at most what was sent) and why."""
+    key = "zed_right/zed_node/body_trk/skeletons"
+    sent, halt = [0], threading.Event()
+
+    def inject() -> None:
+        while not halt.wait(0.05):
+            robot.session.put(key, msgs.CDR_LE_HEADER + bytes(range(40)))
+            sent[0] += 1
+
+    injector = threading.Thread(target=inject, daemon=True)
+    injector.start()
+    try:
+        proc = pedsafe("check", "--robot-config", str(robot_toml(tmp_path / "robot.toml", robot.port)),
+                       "--seconds", "1")
+    finally:
+        halt.set()
+        injector.join()
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    problems = [line for line in proc.stdout.splitlines() if line.startswith("problem:")]
+    bad = [re.match(r"problem: zed_right: (\d+) malformed messages?: \S", p) for p in problems]
+    counts = [int(m.group(1)) for m in bad if m]
+    assert len(counts) == 1 and 1 <= counts[0] <= sent[0], (problems, sent)
+    assert not any("zed_left" in p or "lidar" in p for p in problems), problems
 
 
 def test_no_robot_at_the_port_cannot_connect(tmp_path):
