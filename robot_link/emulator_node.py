@@ -47,7 +47,7 @@ class Emulator:
                  listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",), mode: str = "router",
                  zenoh_config_file: str | None = None, params: EmulatorParams = EmulatorParams(),
                  start_on: str = "motion") -> None:
-        from robot_link.zenoh_link import open_session  # one place builds zenoh configs
+        from robot_link.zenoh_session import open_session  # one place builds zenoh configs
 
         base_cfg = config if config is not None else load_config()
         self._clock = time.monotonic

@@ -1,8 +1,8 @@
 """ZenohLink: the real robot (Scout Mini, two ZED 2i, Livox Mid-360) over eclipse-zenoh.
 
 Speaks ROS 2 Humble messages as CDR (robot_link.msgs) on the keys robot_link.topics
-computes, so it works against a zenoh-bridge-ros2dds router or rmw_zenoh nodes with no
-ROS install here.  Threads:
+computes (the session itself: robot_link.zenoh_session), so it works against a
+zenoh-bridge-ros2dds router or rmw_zenoh nodes with no ROS install here.  Threads:
 
 - zenoh callbacks (zenoh's threads): odometry and scout_status are decoded on the spot
   (tiny, latency-critical); camera and lidar payloads are only copied to the perception
@@ -21,7 +21,6 @@ raises into zenoh or the control loop.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import threading
 import time
@@ -30,57 +29,20 @@ from typing import Callable
 
 import numpy as np
 import zenoh
-from zenoh import ext as zext
 
 from nav_core.state import RobotState
 from robot_link import msgs
 from robot_link.base import Health, Observation
 from robot_link.perception_api import Perception
+from robot_link.latency import LatencyWindow
 from robot_link.perception_process import ProcessRunner
 from robot_link.perception_runner import PerceptionRunner, ThreadRunner
-from robot_link.latency import LatencyWindow
 from robot_link.safety import Watchdog, clamp_command
 from robot_link.sensor_ingest import LIDAR, Outcome
 from robot_link.topics import LinkConfig, key_expr, load_config
+from robot_link.zenoh_session import open_session, rmw_attachment
 
 LATENCY_WINDOW = 500  # commands (10 s at 50 Hz) behind the latency percentiles in stats()
-
-
-def zenoh_config(cfg: LinkConfig) -> zenoh.Config:
-    """A zenoh.Config from the [zenoh] settings (see ``ZenohSettings``)."""
-    z = cfg.zenoh
-    try:
-        conf = zenoh.Config.from_file(z.config_file) if z.config_file else zenoh.Config()
-    except zenoh.ZError as exc:
-        raise ValueError(f"zenoh.config_file: {z.config_file}: {exc}") from exc
-    # listen is always explicit without a file: a peer would otherwise listen on every interface.
-    for key, value in z.resolved().items():
-        conf.insert_json5(key, json.dumps(value))
-    if json.loads(conf.get_json("scouting/multicast/enabled")) is None:
-        conf.insert_json5("scouting/multicast/enabled", "false")  # off unless asked for
-    return conf
-
-
-def open_session(cfg: LinkConfig) -> zenoh.Session:
-    try:
-        return zenoh.open(zenoh_config(cfg))
-    except zenoh.ZError as exc:
-        z = cfg.zenoh
-        r = z.resolved()
-        raise ConnectionError(f"zenoh: cannot open a {r.get('mode', 'configured')} session (connect "
-                              f"{r.get('connect/endpoints', 'from ' + z.config_file)}, listen "
-                              f"{r.get('listen/endpoints', 'from ' + z.config_file)}): {exc}") from exc
-
-
-def rmw_attachment(sequence_number: int, source_timestamp_ns: int, gid: bytes) -> bytes:
-    """rmw_zenoh's per-sample attachment: int64 seq, int64 timestamp [ns], 16-byte GID.
-
-    Serialized with zenoh-ext like rmw_zenoh_cpp (std::array -> LEB128 length + bytes):
-    8 + 8 + 1 + 16 = 33 bytes.
-    """
-    if len(gid) != 16:
-        raise ValueError(f"gid: expected 16 bytes, got {len(gid)}")
-    return zext.z_serialize((zext.Int64(sequence_number), zext.Int64(source_timestamp_ns), bytes(gid))).to_bytes()
 
 
 class ZenohLink:
@@ -105,8 +67,10 @@ class ZenohLink:
         self._cmd = (0.0, 0.0, -math.inf)  # v, omega, monotonic time of command()
         self._last_pub = (math.nan, math.nan, -math.inf)
         topics = ["odom", "scout_status", LIDAR, *cams]
+        self._arrived = dict.fromkeys(topics, 0)  # samples on the key, before any decoding
         self._received = dict.fromkeys(topics, 0)
         self._rejected = dict.fromkeys(topics, 0)
+        self._unplaced = dict.fromkeys(topics, 0)  # sensor frames before any odometry placed them
         self._last_error: dict[str, str] = {}
         self._published = 0
         self._seq = 0
@@ -124,16 +88,15 @@ class ZenohLink:
             self._cmd_key = key_expr(t.cmd_vel, msgs.TWIST, ros)
             self._pub = self._session.declare_publisher(self._cmd_key, express=True, priority=zenoh.Priority.REAL_TIME)
 
-            def sub(topic, msgtype, callback):
-                return self._session.declare_subscriber(key_expr(topic, msgtype, ros, subscribe=True), callback)
-
-            self._subs = [
-                sub(t.odom, msgs.ODOMETRY, self._on_odom),
-                sub(t.scout_status, msgs.SCOUT_STATUS, self._on_status),
-                sub(t.lidar, msgs.POINTCLOUD2, self._enqueue(LIDAR)),
-                *(sub(cfg.camera_topic(c), msgs.OBJECTS_STAMPED, self._enqueue(c)) for c in cams),
-            ]
-        except Exception:
+            self.keys = {"odom": key_expr(t.odom, msgs.ODOMETRY, ros, subscribe=True),
+                         "scout_status": key_expr(t.scout_status, msgs.SCOUT_STATUS, ros, subscribe=True),
+                         LIDAR: key_expr(t.lidar, msgs.POINTCLOUD2, ros, subscribe=True),
+                         **{c.name: key_expr(cfg.camera_topic(c), msgs.OBJECTS_STAMPED, ros, subscribe=True)
+                            for c in cfg.cameras}}
+            callbacks = {"odom": self._on_odom, "scout_status": self._on_status,
+                         **{name: self._enqueue(name) for name in (LIDAR, *cams)}}
+            self._subs = [self._session.declare_subscriber(self.keys[name], callbacks[name]) for name in topics]
+        except BaseException:  # Ctrl-C while opening too: no session or perception process left behind
             if self._runner is not None:
                 self._runner.close()
             self._session.close()
@@ -151,7 +114,9 @@ class ZenohLink:
                 self._transports.discard(zid)
 
     def _reject(self, topic: str, exc: Exception) -> None:
+        """A malformed odom/scout_status (sensor payloads are judged by the runner)."""
         with self._lock:
+            self._arrived[topic] += 1
             self._rejected[topic] += 1
             self._last_error[topic] = str(exc)[:300]
 
@@ -163,6 +128,7 @@ class ZenohLink:
             self._reject("odom", exc)
             return
         with self._lock:
+            self._arrived["odom"] += 1
             self._received["odom"] += 1
             self._latencies.odom(odom.stamp, now)
             self._odom = (odom, now)
@@ -177,6 +143,7 @@ class ZenohLink:
             self._reject("scout_status", exc)
             return
         with self._lock:
+            self._arrived["scout_status"] += 1
             self._received["scout_status"] += 1
             self._battery = status.battery_voltage
             self._watchdog.base_status(status.vehicle_state)
@@ -185,6 +152,8 @@ class ZenohLink:
 
     def _enqueue(self, source: str):
         def callback(sample) -> None:
+            with self._lock:
+                self._arrived[source] += 1
             self._runner.submit(source, sample.payload.to_bytes(), self._clock())
         return callback
 
@@ -195,6 +164,8 @@ class ZenohLink:
             if outcome.kind == "rejected":
                 self._rejected[source] += 1
                 self._last_error[source] = outcome.message
+            elif outcome.kind == "unplaced":
+                self._unplaced[source] += 1
             elif outcome.kind == "fault":  # per source: another source's success must not clear it
                 self._watchdog.set_fault(fault_key, outcome.message)
             elif outcome.kind == "ok":
@@ -340,13 +311,16 @@ class ZenohLink:
                       perception_age=s.perception_age, reasons=s.reasons, battery_voltage=battery)
 
     def stats(self) -> dict:
-        """Counters (received/rejected per input, dropped queue items, published commands),
+        """Counters per input (``arrived`` on its key, ``received``: decoded, and for sensors taken
+        by perception; ``rejected``: malformed; ``unplaced``: sensor frames before odometry),
+        the subscribed ``keys``, dropped queue items, published commands,
         ``alive`` (the heartbeat and perception still run), the sensor-to-command latency
         (``latency()``),
         the last command and its publish time, and ``latency`` [s]: from the arrival of the
         newest odometry to the publication of the last ``command()``."""
         with self._lock:
-            stats = {"received": dict(self._received), "rejected": dict(self._rejected),
+            stats = {"arrived": dict(self._arrived), "received": dict(self._received),
+                     "rejected": dict(self._rejected), "unplaced": dict(self._unplaced), "keys": dict(self.keys),
                      "last_error": dict(self._last_error), "dropped": self._runner.dropped,
                      "alive": self._heartbeat_thread.is_alive() and self._runner.alive,
                      "published": self._published, "last_command": self._last_pub[:2],

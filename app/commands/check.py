@@ -114,7 +114,7 @@ def inputs(cfg) -> list[tuple[str, str, tuple[float, float], str]]:
 
 def _where(cfg) -> str:
     """The session's mode and endpoints as zenoh will use them (robot.toml's or the file's)."""
-    from robot_link.zenoh_link import zenoh_config
+    from robot_link.zenoh_session import zenoh_config
 
     conf = zenoh_config(cfg)
     mode = json.loads(conf.get_json("mode")) or "peer"
@@ -193,7 +193,13 @@ def assess(report: CheckReport, rows, s0: dict, s1: dict, window: float) -> None
                           (got > 0) if sensor else None)
         report.inputs.append(row)
         what = "odometry" if name == "odom" else name
-        if got == 0 and bad == 0:
+        arrived = s1.get("arrived", {}).get(name, 0)
+        if got == 0 and bad == 0 and arrived > 0:  # on the key, but perception took none
+            missing.add(name)
+            report.problems.append(
+                f"{name}: {arrived} messages on key {key!r} but none taken by perception "
+                f"({s1.get('unplaced', {}).get(name, 0)} before any odometry could place them)")
+        elif got == 0 and bad == 0:
             missing.add(name)
             report.problems.append(f"no {what} on key {key!r} in {heard:.0f} s: {hint}")
         elif got == 0:

@@ -60,7 +60,7 @@ def robot_link_config(args):
     packaged one) with ``--zenoh-config`` in place of its session settings, the zenoh config
     parsed too, so that a bad file is a one-line error before anything connects."""
     from robot_link.topics import load_config
-    from robot_link.zenoh_link import zenoh_config
+    from robot_link.zenoh_session import zenoh_config
 
     robot_files(args)
     cfg = load_config(args.robot_config)

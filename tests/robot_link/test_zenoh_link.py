@@ -21,7 +21,8 @@ from robot_link import msgs, msgs_sensors
 from robot_link.base import RobotLink
 from robot_link.perception_api import Perception
 from robot_link.topics import LidarExtrinsics, LinkConfig, PerceptionSettings, key_expr, load_config
-from robot_link.zenoh_link import ZenohLink, open_link, rmw_attachment, zenoh_config
+from robot_link.zenoh_link import ZenohLink, open_link
+from robot_link.zenoh_session import rmw_attachment, zenoh_config
 
 DECLARE_WAIT = 0.3
 
@@ -605,3 +606,19 @@ def test_latency_runs_from_the_observed_samples_time_to_the_publication(rig):
     assert lat["sample_to_cmd_p50_ms"] >= lat["arrival_to_cmd_p50_ms"]
     assert lat["sample_to_cmd_p99_ms"] >= lat["arrival_to_cmd_p99_ms"]
     assert {k: link.stats()[k] for k in lat}.keys() == lat.keys()
+
+
+def test_stats_count_what_arrived_on_each_key_apart_from_what_was_taken(rig):
+    robot, link, perception = rig
+    st = link.stats()
+    assert st["keys"]["odom"] == key_expr("/odom", msgs.ODOMETRY, link.config.ros, subscribe=True)
+    assert set(st["keys"]) == set(st["arrived"]) == {"odom", "scout_status", "lidar", "zed_left", "zed_right"}
+    robot.perception()  # before any odometry: on the keys, but nothing to place the frames with
+    assert wait_for(lambda: link.stats()["unplaced"]["zed_left"] == 1 and link.stats()["unplaced"]["lidar"] == 1)
+    st = link.stats()
+    assert st["arrived"]["zed_left"] == 1 and st["received"]["zed_left"] == 0
+    robot.put("odom", b"\x00\x01\x00\x00")  # malformed: arrived and rejected, not received
+    robot.odom()
+    assert wait_for(lambda: link.stats()["received"]["odom"] == 1)
+    st = link.stats()
+    assert st["arrived"]["odom"] == 2 and st["rejected"]["odom"] == 1
