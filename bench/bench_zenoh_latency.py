@@ -16,10 +16,12 @@ each, the loop on its own thread as ``pedsafe serve`` runs it:
    between the two unsynchronized 50 Hz clocks.
 
 Measured on both sides, each with its own clock: the link's own per-command figures
-(``ZenohLink.stats()``: odometry sample time, mapped onto this machine's clock, and its
-arrival -> cmd_vel published) and the robot's (the emulator: its odometry sample ->
-cmd_vel arrival). ``--perception thread`` shows what running perception in this
-process costs (its lidar work holds the GIL).
+(``ZenohLink.latency()``: from the sample time of the odometry the command was computed
+from, mapped onto this machine's clock, and from its arrival, to cmd_vel published) and
+the robot's (the emulator: from its newest odometry sample when the cmd_vel arrives -
+the same sample when the loop is synced, a newer one, so less, when it is not).
+``--perception thread`` shows what running perception in this process costs (its lidar
+work holds the GIL).
 """
 
 from __future__ import annotations
