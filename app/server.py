@@ -50,6 +50,10 @@ class ServerConfig:
     time_scale: float = 1.0
     zenoh_config: Path | None = None  # --zenoh-config: a zenoh JSON5 file for --link zenoh
     robot_config: Path | None = None  # --robot-config: the lab's robot.toml for --link zenoh
+    # --zenoh-mode / --zenoh-connect / --zenoh-listen: override both files (None: as they say)
+    zenoh_mode: str | None = None
+    zenoh_connect: tuple[str, ...] | None = None
+    zenoh_listen: tuple[str, ...] | None = None
     password: str | None = None
     database_url: str | None = None
     link_factory: Callable[["ServerConfig", str], RobotLink] | None = None
@@ -97,11 +101,12 @@ def make_link(config: ServerConfig, scenario: str) -> RobotLink:
         import robot_link.zenoh_link as zl
 
         from nav_core.scenarios import make_scenario
+        from robot_link.topics import link_config
 
+        cfg = link_config(config.robot_config, config.zenoh_config, mode=config.zenoh_mode,
+                          connect=config.zenoh_connect, listen=config.zenoh_listen)
         # The study's scenario gives the goal in the odom frame (start at its origin, heading +x).
-        return zl.open_link(str(config.robot_config) if config.robot_config else None,
-                            zenoh_config_file=str(config.zenoh_config) if config.zenoh_config else None,
-                            goal=make_scenario(scenario).robot_goal)
+        return zl.open_link(cfg, goal=make_scenario(scenario).robot_goal)
     if ":" in config.link:  # "package.module:factory", any RobotLink of your own
         return _factory(config.link)()
     raise ValueError(f"link: expected one of {', '.join(LINKS)} or module:factory, got {config.link!r}")

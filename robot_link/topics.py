@@ -253,6 +253,18 @@ def config_from_dict(data: Mapping[str, Any]) -> LinkConfig:
     )
 
 
+def link_config(robot_config: str | Path | None = None, zenoh_config: str | Path | None = None,
+                **zenoh: Any) -> LinkConfig:
+    """robot.toml (the packaged one when None), then a zenoh JSON5 file in place of its
+    session settings, then ``zenoh`` overrides that are not None (``mode``, ``connect``,
+    ``listen``: the command-line flags, which win over both)."""
+    cfg = load_config(robot_config)
+    if zenoh_config:
+        cfg = cfg.with_zenoh_file(zenoh_config)
+    changes = {k: (tuple(v) if isinstance(v, list) else v) for k, v in zenoh.items() if v is not None}
+    return cfg.with_zenoh(**changes) if changes else cfg
+
+
 def load_config(path: str | Path | None = None) -> LinkConfig:
     """Read robot.toml (the packaged default when ``path`` is None)."""
     p = Path(path) if path is not None else DEFAULT_CONFIG

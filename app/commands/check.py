@@ -23,7 +23,7 @@ import threading
 import time
 from dataclasses import asdict, dataclass, field
 
-from app.commands.common import add_robot_options, one_line, robot_link_config
+from app.commands.common import add_robot_options, one_line, robot_link_config, zenoh_flags
 
 RATE_HZ = 50.0  # the serve loop's rate: the latency figures are those of serve's loop
 WARMUP = 5.0  # [s] at most, waiting for every input before the measured window
@@ -133,8 +133,8 @@ def _open(args):
     """The link exactly as serve opens it (its goal, from a scenario, is not used: zero only)."""
     from app.server import ServerConfig, make_link
 
-    return make_link(ServerConfig(link="zenoh", robot_config=args.robot_config,
-                                  zenoh_config=args.zenoh_config), "facing")
+    return make_link(ServerConfig(link="zenoh", robot_config=args.robot_config, zenoh_config=args.zenoh_config,
+                                  **{f"zenoh_{k}": v for k, v in zenoh_flags(args).items()}), "facing")
 
 
 def listen(link, seconds: float, stop: threading.Event, report: CheckReport) -> tuple[dict, dict, float]:

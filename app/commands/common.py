@@ -42,30 +42,48 @@ def add_robot_options(parser: argparse.ArgumentParser, when: str = "") -> None:
     parser.add_argument("--robot-config", type=Path, metavar="FILE",
                         help=f"{when}the lab's robot.toml (topics, cameras, limits; "
                              "default: the packaged robot_link/robot.toml)")
+    parser.add_argument("--zenoh-mode", choices=("client", "peer"),
+                        help=f"{when}zenoh session mode (overrides both files)")
+    parser.add_argument("--zenoh-connect", action="append", metavar="ENDPOINT",
+                        help=f"{when}endpoint to connect to, e.g. tcp/192.168.1.10:7447 (repeatable; "
+                             "overrides both files)")
+    parser.add_argument("--zenoh-listen", action="append", metavar="ENDPOINT",
+                        help=f"{when}endpoint to listen on (repeatable; overrides both files)")
 
 
-def robot_files(args) -> dict[str, Path]:
-    """The robot options given (flag -> path); ValueError naming the flag of one that is
-    not a readable file."""
+def zenoh_flags(args) -> dict:
+    """The zenoh session flags given: ``{mode, connect, listen}``, None where not given."""
+    return {"mode": args.zenoh_mode,
+            "connect": None if args.zenoh_connect is None else tuple(args.zenoh_connect),
+            "listen": None if args.zenoh_listen is None else tuple(args.zenoh_listen)}
+
+
+def robot_files(args) -> dict:
+    """The robot options given (flag -> path or value); ValueError naming the flag of a
+    file that is not readable."""
     given = {flag: path for flag, path in (("--zenoh-config", args.zenoh_config),
                                            ("--robot-config", args.robot_config)) if path is not None}
     for flag, path in given.items():
         if not path.is_file():
             raise ValueError(f"{flag}: {path} is not a readable file")
-    return given
+    flags = {f"--zenoh-{k}": v for k, v in zenoh_flags(args).items() if v is not None}
+    return {**given, **flags}
 
 
 def robot_link_config(args):
     """The ``LinkConfig`` the zenoh link will run with: robot.toml (``--robot-config`` or the
     packaged one) with ``--zenoh-config`` in place of its session settings, the zenoh config
     parsed too, so that a bad file is a one-line error before anything connects."""
-    from robot_link.topics import load_config
+    from robot_link.topics import link_config
     from robot_link.zenoh_session import zenoh_config
 
     robot_files(args)
-    cfg = load_config(args.robot_config)
-    if args.zenoh_config is not None:
-        cfg = cfg.with_zenoh_file(args.zenoh_config)
+    try:
+        cfg = link_config(args.robot_config, args.zenoh_config, **zenoh_flags(args))
+    except ValueError as exc:  # name the flag, not robot.toml's key, when a flag was wrong
+        flag = next((f"--zenoh-{k}" for k in ("mode", "connect", "listen")
+                     if str(exc).startswith(f"zenoh.{k}") and getattr(args, f"zenoh_{k}") is not None), None)
+        raise ValueError(f"{flag}: {exc}" if flag else str(exc)) from None
     try:
         zenoh_config(cfg)
     except ValueError as exc:  # zenoh's parse errors span lines and end in its source path

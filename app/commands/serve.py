@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 from app.auth import PASSWORD_FILE, AuthConfigError, is_loopback, resolve_password
-from app.commands.common import add_robot_options, int_in, robot_files, robot_link_config
+from app.commands.common import add_robot_options, int_in, robot_files, robot_link_config, zenoh_flags
 
 
 def _scale(text: str) -> float:
@@ -77,7 +77,8 @@ def run(args) -> int:
     config = ServerConfig(data_dir=args.data, host=args.host, port=args.port, link=args.link,
                           time_scale=args.time_scale, password=password, view=args.view,
                           view_port=args.view_port, view_host=args.view_host, rerun=args.rerun,
-                          zenoh_config=args.zenoh_config, robot_config=args.robot_config)
+                          zenoh_config=args.zenoh_config, robot_config=args.robot_config,
+                          **{f"zenoh_{k}": v for k, v in zenoh_flags(args).items()})
     check_link(config)
     app = create_app(config)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")

@@ -275,6 +275,10 @@ def test_ctrl_c_closes_the_link_cleanly(robot, tmp_path):
     (["--seconds", "nan"], "--seconds"),
     (["--robot-config", "/nonexistent/robot.toml"], "--robot-config"),
     (["--zenoh-config", "/nonexistent/z.json5"], "--zenoh-config"),
+    (["--zenoh-connect", "localhost:7447"], "--zenoh-connect"),
+    (["--zenoh-mode", "client", "--zenoh-connect", "tcp/127.0.0.1:7447", "--zenoh-listen", "x"],
+     "--zenoh-listen"),
+    (["--zenoh-mode", "router"], "--zenoh-mode"),
 ])
 def test_bad_arguments_exit_2_with_one_line(args, needle):
     proc = pedsafe("check", *args)
@@ -297,3 +301,21 @@ def test_unreadable_config_exits_2_before_connecting(command, tmp_path):
         assert proc.returncode == 2, proc.stdout + proc.stderr
         lines = proc.stderr.strip().splitlines()
         assert len(lines) == 1 and needle in lines[0] and "Traceback" not in proc.stderr, proc.stderr
+
+
+def test_session_flags_override_the_robot_toml(robot, tmp_path):
+    """--zenoh-connect reaches the robot although robot.toml points at a port with nobody on it."""
+    before = len(robot.commands_since(0))
+    toml = robot_toml(tmp_path / "robot.toml", free_port())
+    proc = pedsafe("check", "--robot-config", str(toml), "--zenoh-connect", f"tcp/127.0.0.1:{robot.port}",
+                   "--seconds", "1", "--json")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    report = json.loads(proc.stdout)
+    assert report["ok"] and f"tcp/127.0.0.1:{robot.port}" in report["zenoh"]
+    assert_zero_only(robot.commands_since(before))
+
+
+def test_session_flags_only_apply_to_the_zenoh_link(tmp_path):
+    proc = pedsafe("serve", "--data", str(tmp_path / "data"), "--no-view", "--no-rerun",
+                   "--zenoh-connect", "tcp/127.0.0.1:7447")
+    assert proc.returncode == 2 and "--zenoh-connect: only applies with --link zenoh" in proc.stderr, proc.stderr

@@ -98,3 +98,22 @@ def test_key_expr_rejects_bad_topics():
     for bad in ("", "/", "/a/*", "a//b", "/1abc"):
         with pytest.raises(ValueError, match="topic"):
             key_expr(bad, msgs.TWIST, RosSettings())
+
+
+def test_link_config_layers_robot_toml_then_zenoh_file_then_flags(tmp_path):
+    from robot_link.topics import link_config
+
+    toml = tmp_path / "robot.toml"
+    toml.write_text('[zenoh]\nconnect = ["tcp/10.0.0.1:7447"]\n[topics]\nodom = "/wheel/odom"\n')
+    zfile = tmp_path / "zenoh.json5"
+    zfile.write_text('{ mode: "peer" }')
+    cfg = link_config(toml)
+    assert cfg.zenoh.connect == ("tcp/10.0.0.1:7447",) and cfg.topics.odom == "/wheel/odom"
+    cfg = link_config(toml, zfile)
+    assert cfg.zenoh.config_file == str(zfile) and cfg.zenoh.connect is None  # the file rules
+    cfg = link_config(toml, zfile, mode="client", connect=["tcp/10.0.0.2:7447"], listen=None)
+    assert cfg.zenoh.mode == "client" and cfg.zenoh.connect == ("tcp/10.0.0.2:7447",)
+    assert cfg.zenoh.listen is None and cfg.zenoh.config_file == str(zfile)  # not given: the file's
+    assert cfg.topics.odom == "/wheel/odom"  # flags touch only the session
+    with pytest.raises(ValueError, match="zenoh.connect"):
+        link_config(connect=["nowhere"])
