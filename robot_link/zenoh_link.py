@@ -364,13 +364,12 @@ class ZenohLink:
         self.close()
 
 
-def open_link(config: LinkConfig | str | None = None, *, zenoh_config_file: str | None = None,
-              perception: Perception | None = None, goal=(0.0, 0.0)) -> ZenohLink:
-    """The console's factory: robot.toml (path, LinkConfig or the packaged default), an
-    optional zenoh config file (``--zenoh-config``), and ``robot_link.perception`` by default."""
+def open_link(config: LinkConfig | str | None = None, *, perception: Perception | None = None,
+              goal=(0.0, 0.0)) -> ZenohLink:
+    """The console's factory: a LinkConfig (``robot_link.topics.link_config`` layers robot.toml,
+    a zenoh file and the flags), a robot.toml path or the packaged default; and
+    ``robot_link.perception`` unless given."""
     cfg = config if isinstance(config, LinkConfig) else load_config(config)
-    if zenoh_config_file:
-        cfg = cfg.with_zenoh_file(zenoh_config_file)
     if perception is None:
         from robot_link.perception import Perception as Pipeline
         from robot_link.perception import PerceptionParams
