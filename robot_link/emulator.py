@@ -140,7 +140,7 @@ class EmulatorCore:
         self.last_error = ""
         self._cameras: list[ZedCamera] = []
         self._cmd_latency: list[tuple[float, float]] = []
-        self._last_odom_pub = self._last_odom_sample = -math.inf
+        self._last_odom_pub = self._last_odom_sample = self._stepped = -math.inf
         self.estop = False
         self.reset(scenario, seed)
 
@@ -224,7 +224,7 @@ class EmulatorCore:
         self.counters["ticks"] += 1
         self._odom, self._wheel = odom_step(self._odom, v, omega, p.dt, p.odom)
         r, o = w.robot, self._odom
-        self._last_odom_sample = now
+        self._stepped = now  # the sample time of the odometry about to go out
         if w.peds_active:
             self._truth.append((w.t, now, r.x, r.y, r.theta, r.v, r.omega,
                                 w.ped_pos.ravel().tolist(), w.ped_vel.ravel().tolist(), *o))
@@ -260,8 +260,9 @@ class EmulatorCore:
         return out
 
     def odom_published(self, t: float) -> None:
-        """The node's clock when the last odometry went on the wire (for latencies)."""
-        self._last_odom_pub = t
+        """The node's clock when the last odometry went on the wire (for latencies); both
+        latencies then refer to that one sample."""
+        self._last_odom_pub, self._last_odom_sample = t, self._stepped
 
     def _defer(self, due: float, key: str, payload: bytes) -> None:
         self._seq += 1
