@@ -186,15 +186,16 @@ def test_reset_forgets_at_once_and_ignores_results_from_before_it():
         for k in range(4):  # still tracking the person: results that would bring the track back
             runner.submit("zed_left", camera_payload(t + 0.02 * k, (4.5, 0.8)), t + 0.02 * k)
         assert got.wait(n + 1)  # the child is working through them: the rest are in the pipe
-        runner.reset()  # returns once the child has reset, after those frames' results came in
-        assert len(got.kinds()) == n + 4, "the in-flight frames were processed before the reset"
+        runner.reset()  # returns once the child has reset, after the in-flight frames' results came in
+        assert n + 1 <= len(got.kinds()) <= n + 4  # (any frame not yet sent was dropped by the reset)
         ids, pos, _, stamp = runner.pedestrians(t + 0.1)
         assert ids.shape == (0,) and pos.shape == (0, 2) and stamp == -math.inf
         assert runner.walls(t + 0.1)[1] == -math.inf
         # New frames after the reset are taken up again (the odometry history is kept).
+        k = len(got.kinds())
         runner.odom(t, t, 0.5, 0.0, 0.0)
         runner.submit("lidar", lidar_payload(t, (0.5, 0.0, 0.0), (5.0, 0.8)), t)
-        assert got.wait(n + 5)
+        assert got.wait(k + 1)
         assert wait_until(lambda: runner.walls(t)[0].shape[0] >= 2)
     finally:
         runner.close()
