@@ -102,6 +102,8 @@ def main() -> int:
     ap.add_argument("--lidar-rays", type=int, default=4000, help="rays per emulated scan (CPU of the lidar pipeline)")
     ap.add_argument("--perception", choices=("process", "thread"), default="process",
                     help="where perception runs (robot.toml [perception] process; default: its own process)")
+    ap.add_argument("--perception-nice", type=int, default=None, metavar="N",
+                    help="the perception process's niceness (robot.toml [perception] nice; default: the file's)")
     args = ap.parse_args()
     if not 10 <= args.ticks <= LATENCY_WINDOW:
         ap.error(f"--ticks: expected 10..{LATENCY_WINDOW}, got {args.ticks}")
@@ -114,7 +116,8 @@ def main() -> int:
     try:
         emu.stdout.readline()
         cfg = load_config().with_zenoh(mode="client", connect=(f"tcp/127.0.0.1:{port}",), listen=())
-        cfg = replace(cfg, perception=PerceptionSettings(process=args.perception == "process"))
+        nice = cfg.perception.nice if args.perception_nice is None else args.perception_nice
+        cfg = replace(cfg, perception=PerceptionSettings(process=args.perception == "process", nice=nice))
         link = open_link(cfg, goal=(30.0, 0.0))
         sess = session(port)
         time.sleep(0.5)
@@ -127,7 +130,9 @@ def main() -> int:
         emu.wait(timeout=30)
 
     print(f"\nzenoh loopback latency: robot = `pedsafe emulate` (own process, router), link = ZenohLink + "
-          f"perception in a {args.perception} + ControlLoop on its thread, variant {variant.value}, "
+          f"perception in a {args.perception}"
+          f"{f' (nice {nice})' if args.perception == 'process' else ''} + ControlLoop on its thread, "
+          f"variant {variant.value}, "
           f"{args.ticks} commands per phase, {args.lidar_rays} lidar rays\n")
     print(f"{'measure':58s} {'p50 ms':>8s} {'p99 ms':>8s}  target")
     for name, r in phases:

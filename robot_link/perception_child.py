@@ -1,4 +1,4 @@
-"""Entry point of the perception process: ``python -m robot_link.perception_child R W``.
+"""Entry point of the perception process: ``python -m robot_link.perception_child R W NICE``.
 
 A module of its own so that the code it runs lives in ``robot_link.perception_process``
 under that name (pickled snapshots then name classes the parent can import), not in
@@ -10,4 +10,4 @@ import sys
 from robot_link.perception_process import child_main
 
 if __name__ == "__main__":
-    child_main(int(sys.argv[1]), int(sys.argv[2]))
+    child_main(int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]))

@@ -7,7 +7,7 @@ prediction). Tracks therefore die (``t_death``) and synchronized camera frames f
 (``camera_sync``) at frame times rather than at query times: at most one frame period
 (~33 ms) later than in a ``ThreadRunner``.
 
-``child_main`` is the child: ``python -m robot_link.perception_child R W``, a fresh
+``child_main`` is the child: ``python -m robot_link.perception_child R W NICE``, a fresh
 interpreter (no inherited zenoh threads; unlike multiprocessing's spawn it never
 re-imports the caller's main script). Messages, in order, parent -> child: the parent's
 ``sys.path``, the pickled ``(perception, lidar_mount)``, then ``("odom", samples)``,
@@ -38,7 +38,7 @@ from robot_link.perception_api import Perception
 from robot_link.perception_runner import PROCESS, Report, offer
 from robot_link.sensor_ingest import Outcome, SensorIngest
 
-NICE = 5  # the child's niceness increment: perception can lag a frame, a command cannot
+NICE = 5  # the child's default niceness increment: perception can lag a frame, a command cannot
 RESET_TIMEOUT = 2.0  # [s] for the child to confirm a reset
 
 
@@ -75,13 +75,13 @@ class ProcessRunner:
     then on. Implements ``robot_link.perception_runner.PerceptionRunner``."""
 
     def __init__(self, perception: Perception, lidar_mount, report: Report, queue_len: int = 12,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, nice: int = NICE) -> None:
         try:
             state = pickle.dumps((perception, lidar_mount))
         except Exception as exc:
             raise ValueError(f"perception: cannot be pickled into the perception process ({exc}); "
                              "use robot.toml [perception] process = false") from exc
-        self.process, self._send_conn, self._recv_conn = _start_child(state)
+        self.process, self._send_conn, self._recv_conn = _start_child(state, nice)
         self._report = report
         self._clock = clock
         self._cv = threading.Condition()
@@ -232,7 +232,7 @@ class ProcessRunner:
         self._recv_conn.close()
 
 
-def _start_child(state: bytes) -> tuple[subprocess.Popen, Connection, Connection]:
+def _start_child(state: bytes, nice: int) -> tuple[subprocess.Popen, Connection, Connection]:
     """The child with its two pipes, the path and ``state`` sent; RuntimeError if it cannot start."""
     to_child_r, to_child_w = os.pipe()
     from_child_r, from_child_w = os.pipe()
@@ -241,7 +241,7 @@ def _start_child(state: bytes) -> tuple[subprocess.Popen, Connection, Connection
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, (root, os.environ.get("PYTHONPATH")))))
     try:
         process = subprocess.Popen(
-            [sys.executable, "-m", "robot_link.perception_child", str(to_child_r), str(from_child_w)],
+            [sys.executable, "-m", "robot_link.perception_child", str(to_child_r), str(from_child_w), str(nice)],
             pass_fds=(to_child_r, from_child_w), env=env)
     except OSError:
         for fd in (to_child_w, from_child_r):
@@ -264,11 +264,11 @@ def _start_child(state: bytes) -> tuple[subprocess.Popen, Connection, Connection
     return process, send, recv
 
 
-def child_main(read_fd: int, write_fd: int) -> None:
+def child_main(read_fd: int, write_fd: int, nice: int = NICE) -> None:
     """The perception process: messages in order from the parent, a snapshot out per frame."""
     # Ctrl-C reaches the whole process group; the parent decides when perception stops.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    os.nice(NICE)
+    os.nice(nice)
     inbox, outbox = Connection(read_fd, writable=False), Connection(write_fd, readable=False)
     try:
         sys.path[:] = inbox.recv()

@@ -135,14 +135,19 @@ class LidarExtrinsics:
 
 @dataclass(frozen=True)
 class PerceptionSettings:
-    """``process``: run perception in a child process (``robot_link.perception_runner``),
-    so lidar processing never holds the GIL against the control loop."""
+    """``process``: run perception in a child process (``robot_link.perception_process``),
+    so lidar processing never holds the GIL against the control loop; ``nice``: that
+    process's niceness increment (0-19; higher yields the CPU to the control loop sooner,
+    but starves perception sooner on a machine loaded by other work)."""
 
     process: bool = True
+    nice: int = 5
 
     def __post_init__(self) -> None:
         if not isinstance(self.process, bool):
             raise ValueError(f"perception.process: expected true or false, got {self.process!r}")
+        if isinstance(self.nice, bool) or not isinstance(self.nice, int) or not 0 <= self.nice <= 19:
+            raise ValueError(f"perception.nice: expected an integer 0..19, got {self.nice!r}")
 
 
 def _default_cameras() -> tuple[CameraExtrinsics, ...]:

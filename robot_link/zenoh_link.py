@@ -82,8 +82,10 @@ class ZenohLink:
         ros, t = cfg.ros, cfg.topics
         self._runner: PerceptionRunner | None = None
         try:
-            runner = ProcessRunner if cfg.perception.process else ThreadRunner
-            self._runner = runner(perception, cfg.lidar, self._on_outcome, queue_len=4 * (len(cams) + 1))
+            queue_len = 4 * (len(cams) + 1)
+            self._runner = (ProcessRunner(perception, cfg.lidar, self._on_outcome, queue_len, nice=cfg.perception.nice)
+                            if cfg.perception.process else
+                            ThreadRunner(perception, cfg.lidar, self._on_outcome, queue_len))
             self._events = self._session.info.declare_transport_events_listener(self._on_transport, history=True)
             self._cmd_key = key_expr(t.cmd_vel, msgs.TWIST, ros)
             self._pub = self._session.declare_publisher(self._cmd_key, express=True, priority=zenoh.Priority.REAL_TIME)

@@ -320,3 +320,12 @@ def test_the_lidar_mount_is_applied_before_perception():
         np.testing.assert_allclose(perception.seen, [[0.1, 0.8, 0.3]], atol=1e-6)
     finally:
         runner.close()
+
+
+def test_the_child_runs_at_the_niceness_asked_for():
+    runner = ProcessRunner(Perception(), None, Outcomes(), nice=7)
+    try:
+        own = os.getpriority(os.PRIO_PROCESS, 0)
+        assert wait_until(lambda: os.getpriority(os.PRIO_PROCESS, runner.process.pid) == min(19, own + 7))
+    finally:
+        runner.close()

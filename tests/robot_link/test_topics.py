@@ -60,6 +60,8 @@ def test_toml_overrides(tmp_path):
     ({"robot": {}}, "robot"),
     ({"perception": {"process": "yes"}}, "perception.process"),
     ({"perception": {"procces": True}}, "perception.procces"),
+    ({"perception": {"nice": 20}}, "perception.nice"),
+    ({"perception": {"nice": 2.5}}, "perception.nice"),
 ])
 def test_bad_config_names_the_key(data, field):
     with pytest.raises(ValueError, match=field.replace(".", r"\.")):
