@@ -61,7 +61,7 @@ from nav_core.sim import make_world, trial_streams, world_step
 from robot_link import msgs, msgs_sensors
 from robot_link.emulator_sensors import (LidarParams, OdomDrift, ZedCamera, ZedParams, lidar_scan,
                                          odom_step)
-from robot_link.topics import LinkConfig, key_expr, load_config
+from robot_link.topics import LinkConfig, input_keys, key_expr, load_config
 
 CONTROL_PREFIX = "pedsafe/emulator"
 START_MODES = ("motion", "query", "immediately")
@@ -131,10 +131,7 @@ class EmulatorCore:
         self.start_on = start_on
         self.epoch_offset = float(epoch_offset)
         ros, t = cfg.ros, cfg.topics
-        self.keys = {"odom": key_expr(t.odom, msgs.ODOMETRY, ros),
-                     "scout_status": key_expr(t.scout_status, msgs.SCOUT_STATUS, ros),
-                     "lidar": key_expr(t.lidar, msgs.POINTCLOUD2, ros),
-                     **{c.name: key_expr(cfg.camera_topic(c), msgs.OBJECTS_STAMPED, ros) for c in cfg.cameras}}
+        self.keys = input_keys(cfg, subscribe=False)
         self.cmd_key = key_expr(t.cmd_vel, msgs.TWIST, ros, subscribe=True)
         self.counters = {"cmd_vel": 0, "cmd_vel_rejected": 0, "ticks": 0, "resets": 0}
         self.last_error = ""

@@ -312,3 +312,17 @@ def key_expr(topic: str, msgtype: str, ros: RosSettings, *, subscribe: bool = Fa
 
     hash_chunk = "*" if subscribe else type_hash(msgtype, ros.rmw_distro)
     return f"{ros.domain_id}/{name}/{dds_type_name(msgtype)}/{hash_chunk}"
+
+
+def input_keys(cfg: LinkConfig, *, subscribe: bool) -> dict[str, str]:
+    """The key expression of every robot-to-pedsafe input by its name (``odom``,
+    ``scout_status``, ``lidar`` and each camera's name): as the link subscribes
+    (``subscribe=True``) or as the robot publishes."""
+    from robot_link import msgs  # the ROS type names; msgs is heavy, this module is plain data
+
+    ros, t = cfg.ros, cfg.topics
+    return {"odom": key_expr(t.odom, msgs.ODOMETRY, ros, subscribe=subscribe),
+            "scout_status": key_expr(t.scout_status, msgs.SCOUT_STATUS, ros, subscribe=subscribe),
+            "lidar": key_expr(t.lidar, msgs.POINTCLOUD2, ros, subscribe=subscribe),
+            **{c.name: key_expr(cfg.camera_topic(c), msgs.OBJECTS_STAMPED, ros, subscribe=subscribe)
+               for c in cfg.cameras}}

@@ -39,7 +39,7 @@ from robot_link.perception_process import ProcessRunner
 from robot_link.perception_runner import PerceptionRunner, ThreadRunner
 from robot_link.safety import Watchdog, clamp_command
 from robot_link.sensor_ingest import LIDAR, Outcome
-from robot_link.topics import LinkConfig, key_expr, load_config
+from robot_link.topics import LinkConfig, input_keys, key_expr, load_config
 from robot_link.zenoh_session import open_session, rmw_attachment
 
 LATENCY_WINDOW = 500  # commands (10 s at 50 Hz) behind the latency percentiles in stats()
@@ -90,11 +90,7 @@ class ZenohLink:
             self._cmd_key = key_expr(t.cmd_vel, msgs.TWIST, ros)
             self._pub = self._session.declare_publisher(self._cmd_key, express=True, priority=zenoh.Priority.REAL_TIME)
 
-            self.keys = {"odom": key_expr(t.odom, msgs.ODOMETRY, ros, subscribe=True),
-                         "scout_status": key_expr(t.scout_status, msgs.SCOUT_STATUS, ros, subscribe=True),
-                         LIDAR: key_expr(t.lidar, msgs.POINTCLOUD2, ros, subscribe=True),
-                         **{c.name: key_expr(cfg.camera_topic(c), msgs.OBJECTS_STAMPED, ros, subscribe=True)
-                            for c in cfg.cameras}}
+            self.keys = input_keys(cfg, subscribe=True)
             callbacks = {"odom": self._on_odom, "scout_status": self._on_status,
                          **{name: self._enqueue(name) for name in (LIDAR, *cams)}}
             self._subs = [self._session.declare_subscriber(self.keys[name], callbacks[name]) for name in topics]

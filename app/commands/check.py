@@ -91,23 +91,19 @@ def add_parser(sub) -> None:
 
 def inputs(cfg) -> list[tuple[str, str, tuple[float, float], str]]:
     """``(name, key, expected Hz, hint)`` per input, name as in ``ZenohLink.stats()``, key as
-    the link subscribes (``robot_link.topics.key_expr``)."""
-    from robot_link import msgs
-    from robot_link.topics import key_expr
+    the link subscribes (``robot_link.topics.input_keys``)."""
+    from robot_link.topics import input_keys
 
-    def key(topic, msgtype):
-        return key_expr(topic, msgtype, cfg.ros, subscribe=True)
-
-    t = cfg.topics
-    rows = [("odom", key(t.odom, msgs.ODOMETRY), EXPECTED["odom"],
+    key = input_keys(cfg, subscribe=True)
+    rows = [("odom", key["odom"], EXPECTED["odom"],
              "is zenoh-bridge-ros2dds running and does robot.toml [topics] odom match?"),
-            ("scout_status", key(t.scout_status, msgs.SCOUT_STATUS), EXPECTED["scout_status"],
+            ("scout_status", key["scout_status"], EXPECTED["scout_status"],
              "is scout_base running and does robot.toml [topics] scout_status match?")]
     for c in cfg.cameras:
-        rows.append((c.name, key(cfg.camera_topic(c), msgs.OBJECTS_STAMPED), EXPECTED["camera"],
+        rows.append((c.name, key[c.name], EXPECTED["camera"],
                      f"is its ZED node running with body tracking, and do robot.toml [[cameras]] "
                      f"name = {c.name!r} and [topics] camera_suffix match?"))
-    rows.append(("lidar", key(t.lidar, msgs.POINTCLOUD2), EXPECTED["lidar"],
+    rows.append(("lidar", key["lidar"], EXPECTED["lidar"],
                  "is the Livox driver running and does robot.toml [topics] lidar match?"))
     return rows
 
