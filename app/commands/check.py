@@ -15,7 +15,6 @@ starts meanwhile) precedes the ``--seconds`` window the rates are measured over,
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import signal
@@ -23,7 +22,7 @@ import threading
 import time
 from dataclasses import asdict, dataclass, field
 
-from app.commands.common import add_robot_options, one_line, robot_link_config, zenoh_flags
+from app.commands.common import add_robot_options, one_line, positive_up_to, robot_link_config, zenoh_flags
 
 RATE_HZ = 50.0  # the serve loop's rate: the latency figures are those of serve's loop
 WARMUP = 5.0  # [s] at most, waiting for every input before the measured window
@@ -69,21 +68,11 @@ class CheckReport:
     problems: list[str] = field(default_factory=list)
 
 
-def _seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and 0 < value <= 600):
-        raise argparse.ArgumentTypeError(f"expected seconds in (0, 600], got {text!r}")
-    return value
-
-
 def add_parser(sub) -> None:
     p = sub.add_parser("check", help="preflight the real robot link: inputs, rates, health "
                                      "(sends only zero commands)")
     add_robot_options(p)
-    p.add_argument("--seconds", type=_seconds, default=3.0,
+    p.add_argument("--seconds", type=positive_up_to(600, "seconds"), default=3.0,
                    help="measure rates over this long, after a warm-up of at most 5 s (default 3)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.set_defaults(run=run)

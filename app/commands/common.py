@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import re
 import tomllib
 from pathlib import Path
@@ -32,6 +33,21 @@ def variant_arg(text: str) -> Variant:
     except ValueError:
         names = ", ".join(v.value for v in Variant)
         raise argparse.ArgumentTypeError(f"unknown variant {text!r} (choose from {names})")
+
+
+def positive_up_to(hi: float, what: str = "a number"):
+    """An argparse type: a finite number in (0, hi]; ``what`` names it in the error."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and 0 < value <= hi):
+            raise argparse.ArgumentTypeError(f"expected {what} in (0, {hi:g}], got {text!r}")
+        return value
+
+    return parse
 
 
 def add_robot_options(parser: argparse.ArgumentParser, when: str = "") -> None:

@@ -4,24 +4,14 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import os
 import socket
 import sys
 from pathlib import Path
 
 from app.auth import PASSWORD_FILE, AuthConfigError, is_loopback, resolve_password
-from app.commands.common import add_robot_options, int_in, robot_files, robot_link_config, zenoh_flags
-
-
-def _scale(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and 0 < value <= 1000):
-        raise argparse.ArgumentTypeError(f"expected a number in (0, 1000], got {text!r}")
-    return value
+from app.commands.common import (add_robot_options, int_in, positive_up_to, robot_files, robot_link_config,
+                                 zenoh_flags)
 
 
 def add_parser(sub) -> None:
@@ -34,7 +24,7 @@ def add_parser(sub) -> None:
     p.add_argument("--link", default="sim",
                    help="robot: sim (embedded simulator), zenoh (real robot), or module:factory")
     add_robot_options(p, when="with --link zenoh: ")
-    p.add_argument("--time-scale", type=_scale, default=1.0,
+    p.add_argument("--time-scale", type=positive_up_to(1000), default=1.0,
                    help="run the simulated world this many times faster than real time")
     p.add_argument("--view", action=argparse.BooleanOptionalAction, default=True,
                    help="serve the viser 3D view of the forces (default on)")
