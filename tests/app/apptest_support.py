@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import socket
 import time
 import warnings
 from contextlib import contextmanager
@@ -16,6 +17,13 @@ from robot_link.sim_link import SimLink  # noqa: E402
 
 PASSWORD = "correct-horse-battery"
 PERSON = dict(code="P01", age=30, gender="female", experience="none", trust=4, consent=True)
+
+
+def free_port() -> int:
+    """A TCP port free on the loopback now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 def wait_for(pred, timeout=60.0, what="condition"):

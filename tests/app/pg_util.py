@@ -20,7 +20,6 @@ import itertools
 import os
 import pwd
 import shutil
-import socket
 import subprocess
 import tempfile
 import time
@@ -28,6 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from apptest_support import free_port
 
 INSTALL_HINT = "install the PostgreSQL server: apt-get install -y postgresql (and psycopg[binary] in the venv)"
 FALLBACK_USER = "pedsafe-pg"
@@ -60,12 +60,6 @@ def server_user() -> str:
     subprocess.run(["useradd", "--system", "--no-create-home", "--shell", "/usr/sbin/nologin", FALLBACK_USER],
                    check=True, capture_output=True)
     return FALLBACK_USER
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @dataclass

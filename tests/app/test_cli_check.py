@@ -13,7 +13,6 @@ import json
 import os
 import re
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -24,26 +23,10 @@ import pytest
 import zenoh
 
 from robot_link import msgs
+from apptest_support import free_port, wait_for
 
 ROOT = Path(__file__).resolve().parents[2]
 INPUTS = ("odom", "scout_status", "zed_left", "zed_right", "lidar")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_for(pred, timeout: float, what: str):
-    """Poll ``pred`` until truthy (a bound on waiting, not a speed assertion)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = pred()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def robot_toml(path: Path, port: int, extra: str = "") -> Path:

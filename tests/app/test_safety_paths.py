@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import socket
 import time
 from dataclasses import replace
 
@@ -17,7 +16,7 @@ from app.protocol import ProtocolError
 from app.series import load_series
 from app.service import Lab
 from app.store import Store
-from apptest_support import ProbedSimLink, serve, wait_for
+from apptest_support import ProbedSimLink, free_port, serve, wait_for
 from robot_link import msgs
 from robot_link.safety import Limits, SafetyConfig
 from robot_link.topics import key_expr, load_config
@@ -25,12 +24,6 @@ from robot_link.zenoh_link import ZenohLink
 
 
 # ----------------------------------------------------------------------------- the base's E-STOP
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
 
 class Base:
     """The robot side of the zenoh link, as far as this needs: odometry and scout_status."""

@@ -18,12 +18,7 @@ from app.view_gui import SLIDERS
 from app.view_scene import frame_from_tick
 from nav_core.field import force_field
 from nav_core.params import Params, Variant, params_for
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from apptest_support import free_port
 
 
 def wait_for(cond, timeout=15.0, what="condition"):
