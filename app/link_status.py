@@ -15,40 +15,41 @@ import numpy as np
 log = logging.getLogger("pedsafe.lab")
 
 
+def json_safe(x):
+    """Nested dicts/lists of numbers as JSON can carry them: non-finite -> None, keys str."""
+    if isinstance(x, dict):
+        return {str(k): json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_safe(v) for v in x]
+    if isinstance(x, (bool, int, str)) or x is None:
+        return x
+    x = float(x)
+    return x if np.isfinite(x) else None
+
+
+def _report(link, method: str) -> dict[str, Any] | None:
+    """``link.<method>()`` JSON-safe; None for a link without it, or if it raised (logged:
+    diagnostics must not break the status page or telemetry)."""
+    fn = getattr(link, method, None)
+    if not callable(fn):
+        return None
+    try:
+        return json_safe(fn())
+    except Exception:
+        log.exception("link %s failed", method)
+        return None
+
+
 def link_latency(link) -> dict[str, Any] | None:
     """The link's sensor-to-command latency percentiles [ms] (ZenohLink.latency()); None for a
     link without them (the simulator: its observations are made at the tick)."""
-    latency = getattr(link, "latency", None)
-    if not callable(latency):
-        return None
-    try:
-        return {k: (float(v) if np.isfinite(v) else None) for k, v in latency().items()}
-    except Exception:  # diagnostics must not break telemetry
-        log.exception("link latency failed")
-        return None
+    return _report(link, "latency")
 
 
 def link_stats(link) -> dict[str, Any] | None:
     """The link's own counters (ZenohLink.stats(): received/rejected per input, latency), JSON-safe;
     None for a link without them."""
-    def safe(x):
-        if isinstance(x, dict):
-            return {str(k): safe(v) for k, v in x.items()}
-        if isinstance(x, (list, tuple)):
-            return [safe(v) for v in x]
-        if isinstance(x, (bool, int, str)) or x is None:
-            return x
-        x = float(x)
-        return x if np.isfinite(x) else None
-
-    stats = getattr(link, "stats", None)
-    if not callable(stats):
-        return None
-    try:
-        return safe(stats())
-    except Exception:  # diagnostics must not break the status page
-        log.exception("link stats failed")
-        return None
+    return _report(link, "stats")
 
 
 def health_dict(h) -> dict[str, Any]:
