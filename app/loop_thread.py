@@ -10,14 +10,18 @@ tick's own duration. A thread that fell more than a period behind (a loaded lapt
 restarts its deadline instead of catching up in a burst of ticks.
 
 With a ``trigger`` (the link's ``wait_for_odometry``), ticks follow the robot's
-odometry instead, phase-locked: tick k is due at ``due_k = due_{k-1} + period`` and runs
-as soon as a new sample has arrived within ``WINDOW`` periods either side of it (at the
-window's end without one: a late or lost sample still gets its tick, whose watchdog
-then stops the robot). Each new sample pulls the grid a fraction ``PULL`` of its
-phase error toward its arrival time (the trigger returns it, on ``clock``), so the grid
-settles onto the odometry's phase at any starting phase, while the mean period stays
-``period`` for a stream at the loop's rate (and within ``PULL * WINDOW`` of it for a
-faster one).
+odometry instead, phase-locked to it: tick k is due at ``due_k = due_{k-1} + period``, the
+grid starting on the first sample's arrival. The tick runs as soon as a new sample has
+arrived, but no sooner than ``EARLY`` periods before its due time (so a faster stream cannot
+speed the loop up) and no later than ``LATE`` periods after it (a late or lost sample still
+gets its tick, whose watchdog then stops the robot). One sample per tick: a sample waiting
+when a window opens that is nearer the last grid point than this one, or that came after
+the last tick's window closed empty, is the last tick's, late, and this tick waits for its
+own rather than run on the leftover (which would leave every later tick one sample behind). Each tick pulls the grid a fraction ``PULL``
+of its sample's phase error (to the nearest grid point, clipped to ``EARLY`` periods), so
+the grid follows a drifting stream while the mean period stays ``period`` for a stream at
+the loop's rate (and within ``PULL * EARLY`` of it for a faster or slower one). A thread
+that fell more than a period behind ticks at once on the newest sample and locks again on it.
 
 ``call_in_loop(fn)`` runs ``fn`` on the loop thread between two ticks (e.g. a world reset,
 which must not interleave with a tick's observe/command) and hands back its result or
@@ -35,8 +39,9 @@ from typing import Any, Callable
 
 log = logging.getLogger("pedsafe.control")
 
-WINDOW = 0.25  # a triggered tick runs within this many periods of its due time
-PULL = 0.1  # the fraction of a new sample's phase error (clipped to the window) each tick corrects
+EARLY = 0.25  # a triggered tick runs no sooner than this many periods before its due time,
+LATE = 0.5  # and no later than this many after it: a sample a few ms late still gets its tick
+PULL = 0.1  # the fraction of a new sample's phase error (clipped to EARLY) each tick corrects
 
 
 class LoopThread:
@@ -94,26 +99,43 @@ class LoopThread:
 
     def _run_triggered(self) -> None:
         clock, period = self.clock, self.period
-        seen, due = -math.inf, clock()
+        seen, due, locked, missed = -math.inf, 0.0, False, False
         while self._running.is_set():
-            delay = due - WINDOW * period - clock()
-            if delay > 0:
-                self.sleep(delay)
-            newest = seen
-            try:
-                newest = self.trigger(seen, max(0.0, due + WINDOW * period - clock()))
-            except Exception:  # the tick still runs on time; its watchdogs judge the link
-                log.exception("control loop trigger failed")
-                self.sleep(max(0.0, due + WINDOW * period - clock()))
+            if not locked:  # a whole period for the stream's first sample: the grid starts on it
+                newest = self._wait(seen, clock() + period)
+            else:
+                delay = due - EARLY * period - clock()
+                if delay > 0:
+                    self.sleep(delay)
+                newest = self._wait(seen, due + LATE * period)
+                if newest != seen and (newest < due - period / 2 or missed and newest < due - EARLY * period):
+                    # Nearer the last grid point than this one, or after the last tick's window
+                    # closed empty: the last tick's sample, late. This tick waits for its own
+                    # (one sample per tick) unless none comes.
+                    newest = self._wait(newest, due + LATE * period)
             self.body()
-            # Pull the grid toward the sample's arrival, the error clipped to the window: a
-            # sample waiting when the window opened pulls it earlier until samples land inside
-            # (from any phase), and a faster stream biases the period by PULL * WINDOW at most.
-            error = newest - due if newest != seen and math.isfinite(newest) else 0.0
-            seen = newest
-            due += period + PULL * max(-WINDOW * period, min(WINDOW * period, error))
+            fresh = newest != seen and math.isfinite(newest)
+            seen, missed = newest, not fresh
+            if not locked:
+                if fresh:
+                    due, locked = newest + period * max(1, math.ceil((clock() - newest) / period)), True
+                continue
+            # The phase error to the nearest grid point, in [-period/2, period/2).
+            error = (newest - due + period / 2) % period - period / 2 if fresh else 0.0
+            due += period + PULL * max(-EARLY * period, min(EARLY * period, error))
             if clock() - due > period:
-                due = clock()  # fell behind: do not try to catch up in a burst
+                locked = False  # fell behind: tick at once on the newest sample, lock again on it
+
+    def _wait(self, newer_than: float, until: float) -> float:
+        """The trigger's newest arrival, waiting until ``until`` [s, clock] for one after
+        ``newer_than``; a failing trigger waits out the time (the tick still runs then, and
+        its watchdogs judge the link)."""
+        try:
+            return self.trigger(newer_than, max(0.0, until - self.clock()))
+        except Exception:
+            log.exception("control loop trigger failed")
+            self.sleep(max(0.0, until - self.clock()))
+            return newer_than
 
     def call_in_loop(self, fn: Callable[[], Any], timeout: float = 5.0) -> Any:
         """Run ``fn`` on the loop thread between ticks and return its result (or raise its error)."""

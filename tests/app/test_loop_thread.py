@@ -6,10 +6,11 @@ import math
 import threading
 import time
 
+import numpy as np
 import pytest
 
 from app.control import ControlLoop
-from app.loop_thread import PULL, WINDOW, LoopThread
+from app.loop_thread import EARLY, LATE, PULL, LoopThread
 from app_fake_robot import FakeLink
 from robot_link.base import OdometryTrigger
 
@@ -68,39 +69,45 @@ def test_each_tick_waits_for_a_sample_newer_than_the_last_one_it_saw():
 
 
 class FakeTime:
-    """Simulated time for the triggered loop: ``sleep`` and the stream's waits advance it, so
-    the pacing logic is checked exactly, not against this machine's scheduler."""
+    """Simulated time for the triggered loop: ``sleep``, the stream's waits and each tick's
+    ``cost`` advance it, so the pacing logic is checked exactly, not against this machine's
+    scheduler. ``arrivals``: the odometry samples' arrival times [s], ascending."""
 
-    def __init__(self, stream_period: float | None, phase: float = 0.0) -> None:
+    def __init__(self, arrivals=(), cost: float = 0.0) -> None:
         self.now = 0.0
-        self.stream_period, self.phase = stream_period, phase
+        self.arrivals = np.asarray(arrivals, dtype=float)
+        self.cost = cost
+
+    @classmethod
+    def periodic(cls, period: float, phase: float = 0.0, n: int = 2000) -> "FakeTime":
+        return cls(phase + period * np.arange(n))
 
     def sleep(self, d: float) -> None:
         self.now += max(0.0, d)
 
-    def newest(self) -> float:
-        if self.stream_period is None or self.now < self.phase:
-            return -math.inf
-        return self.phase + math.floor((self.now - self.phase) / self.stream_period + 1e-9) * self.stream_period
+    def newest(self, at: float | None = None) -> float:
+        k = np.searchsorted(self.arrivals, self.now if at is None else at, side="right")
+        return float(self.arrivals[k - 1]) if k else -math.inf
 
     def wait_for_odometry(self, newer_than: float, timeout: float) -> float:
         if self.newest() > newer_than:
             return self.newest()
-        nxt = math.inf if self.stream_period is None else \
-            max(self.newest() + self.stream_period, self.phase)
-        if nxt <= self.now + timeout:
-            self.now = nxt
+        later = self.arrivals[self.arrivals > self.now]
+        if later.size and later[0] <= self.now + timeout:
+            self.now = float(later[0])
         else:
             self.now += timeout
         return self.newest()
 
 
-def run_ticks(ft: FakeTime, n: int) -> list[float]:
+def run_ticks(ft: FakeTime, n: int, stall_at: int | None = None) -> list[float]:
+    """The times of ``n`` ticks (at their start); tick ``stall_at`` takes 3.5 periods."""
     ticks: list[float] = []
     thread = LoopThread(None, PERIOD, "t", trigger=ft.wait_for_odometry, clock=lambda: ft.now, sleep=ft.sleep)
 
     def body():
         ticks.append(ft.now)
+        ft.now += 3.5 * PERIOD if len(ticks) == stall_at else ft.cost
         if len(ticks) == n:
             thread._running.clear()
     thread.body = body
@@ -109,30 +116,72 @@ def run_ticks(ft: FakeTime, n: int) -> list[float]:
     return ticks
 
 
+def ages(ft: FakeTime, ticks) -> np.ndarray:
+    """How long each tick's newest sample had been waiting when the tick ran [s]."""
+    return np.array([t - ft.newest(t) for t in ticks])
+
+
 def test_a_silent_stream_still_gets_a_tick_per_period():
-    ticks = run_ticks(FakeTime(None), 50)
+    ticks = run_ticks(FakeTime(), 50)
     gaps = [b - a for a, b in zip(ticks, ticks[1:])]
     assert max(abs(g - PERIOD) for g in gaps) < 1e-12  # each at its window's end, one period apart
 
 
-def test_the_grid_locks_onto_a_stream_at_the_loops_rate_whatever_its_phase():
+def test_the_grid_locks_onto_a_stream_at_the_loops_rate_at_its_first_sample_whatever_its_phase():
     for phase in (0.1 * PERIOD, 0.4 * PERIOD, 0.6 * PERIOD, 0.95 * PERIOD):
-        ft = FakeTime(PERIOD, phase)
+        ft = FakeTime.periodic(PERIOD, phase)
         ticks = run_ticks(ft, 200)
-        # Locked: each late tick runs the moment its sample arrives.
-        late = ticks[-50:]
-        age = [t - (phase + math.floor((t - phase) / PERIOD + 1e-9) * PERIOD) for t in late]
-        assert max(age) < 1e-6, (phase, max(age))
-        mean = (ticks[-1] - ticks[-51]) / 50
-        assert abs(mean - PERIOD) < 1e-9
+        # Each tick runs the moment its own sample arrives, from the first on.
+        assert ages(ft, ticks).max() < 1e-9, phase
+        assert np.allclose(np.diff(ticks), PERIOD, atol=1e-9)
 
 
-def test_a_faster_stream_moves_the_rate_by_at_most_pull_times_window():
-    ft = FakeTime(PERIOD / 2)
+def test_a_late_sample_gets_its_tick_and_the_next_tick_waits_for_its_own_sample():
+    k = np.arange(300)
+    arrivals = PERIOD * k + np.where(k % 10 == 5, 0.4 * PERIOD, 0.0)  # late, within LATE
+    arrivals = np.where(k % 10 == 7, arrivals + 0.7 * PERIOD, arrivals)  # later than LATE
+    ft = FakeTime(np.sort(arrivals))
+    ticks = np.array(run_ticks(ft, 250))
+    a = ages(ft, ticks)
+    own = np.array([ft.arrivals[np.searchsorted(ft.arrivals, t, side="right") - 1] for t in ticks])
+    missed = a > LATE * PERIOD  # slot 7's tick: its window closed empty
+    assert np.allclose(own[missed] % (10 * PERIOD), 6 * PERIOD, atol=1e-9)
+    assert missed.sum() >= 20
+    assert a[~missed].max() < 1e-9  # every other tick, the late slot 5 and slot 8 after the miss too
+    # After the miss, the tick of slot 8 ran on sample 8, not on sample 7 that came after
+    # slot 7's window: the grid is still on the stream, one tick per sample.
+    after = np.flatnonzero(missed) + 1
+    after = after[after < len(ticks)]
+    assert np.allclose(own[after] % (10 * PERIOD), 8 * PERIOD, atol=1e-9)
+    assert abs((ticks[-1] - ticks[0]) / (len(ticks) - 1) - PERIOD) < 1e-3 * PERIOD
+
+
+def test_a_jittery_stream_gets_one_tick_per_sample_at_its_arrival():
+    rng = np.random.default_rng(5)
+    arrivals = PERIOD * np.arange(600) + rng.uniform(-0.05, 0.25, 600) * PERIOD  # within EARLY of the mean
+    ft = FakeTime(np.sort(arrivals), cost=0.05 * PERIOD)
+    ticks = run_ticks(ft, 550)
+    assert ages(ft, ticks[1:]).max() < 1e-9
+    assert abs((ticks[-1] - ticks[1]) / (len(ticks) - 2) - PERIOD) < 0.01 * PERIOD
+
+
+def test_after_falling_behind_the_loop_restarts_on_the_streams_phase():
+    phase = 0.3 * PERIOD
+    ft = FakeTime.periodic(PERIOD, phase)
+    ticks = run_ticks(ft, 100, stall_at=40)
+    a = ages(ft, ticks)
+    assert a[:40].max() < 1e-9
+    assert a[41] < PERIOD  # the first tick after the stall runs on the newest sample waiting
+    assert a[42:].max() < 1e-9  # and the next ones on their samples again at once
+
+
+@pytest.mark.parametrize("stream_period", [PERIOD / 2, 0.8 * PERIOD, 1.25 * PERIOD])
+def test_a_faster_or_slower_stream_moves_the_rate_by_at_most_pull_times_early(stream_period):
+    ft = FakeTime.periodic(stream_period, n=4000)
     ticks = run_ticks(ft, 400)
     mean = (ticks[-1] - ticks[100]) / (len(ticks) - 101)
-    assert (1 - PULL * WINDOW) * PERIOD - 1e-9 <= mean <= PERIOD + 1e-9
-    old_rule = 0.75 * PERIOD  # the first design ticked at 0.75 of a period on such a stream
+    assert abs(mean - PERIOD) <= PULL * EARLY * PERIOD + 1e-9
+    old_rule = 0.75 * PERIOD  # the first design ticked at 0.75 of a period on a fast stream
     assert mean > old_rule + 0.2 * PERIOD
 
 
