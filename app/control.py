@@ -57,7 +57,7 @@ from app.loopstats import LoopStats, StallWatch
 from app.ticks import TickRecord, TickSink
 from app.trial_run import COUNTDOWN_S, ActiveTrial, TrialPlan
 from nav_core import navigate
-from robot_link.base import Health, Observation, OdometryTrigger, RobotLink
+from robot_link.base import Health, Observation, OdometryTrigger, RealtimeThreads, RobotLink
 from robot_link.safety import Deadman, Limits, clamp_command
 
 log = logging.getLogger("pedsafe.control")
@@ -98,11 +98,14 @@ class ControlLoop:
         self._prev_start: float | None = None
         self.stats = LoopStats(self.wall_period)
         # Never shorter than a few nominal periods (a slowed-down simulation ticks rarely).
-        self.watch = StallWatch(max(stall_timeout_s, 3.0 * self.wall_period), self._on_stall)
+        # A link with a real-time path (robot.toml [realtime]) takes the loop's threads onto it.
+        promote = link.promote_thread if isinstance(link, RealtimeThreads) else None
+        self.watch = StallWatch(max(stall_timeout_s, 3.0 * self.wall_period), self._on_stall, on_start=promote)
         # In real time on a link that offers it, tick on each odometry sample (app/loop_thread.py).
         sync = sync_to_odometry and time_scale == 1.0 and isinstance(link, OdometryTrigger)
         self._thread = LoopThread(self.tick, self.wall_period, "pedsafe-control",
-                                  trigger=link.wait_for_odometry if sync else None, clock=clock)
+                                  trigger=link.wait_for_odometry if sync else None, clock=clock,
+                                  on_start=promote)
 
     @property
     def sinks(self) -> list[TickSink]:

@@ -51,13 +51,15 @@ class LoopThread:
     def __init__(self, body: Callable[[], Any], period: float, name: str,
                  trigger: Callable[[float, float], float] | None = None,
                  clock: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], Any] = time.sleep) -> None:
+                 sleep: Callable[[float], Any] = time.sleep,
+                 on_start: Callable[[], Any] | None = None) -> None:
         self.body = body
         self.period = period
         self.name = name
         self.trigger = trigger
         self.clock = clock  # the trigger's clock: it returns arrival times on it
         self.sleep = sleep
+        self.on_start = on_start  # called first thing on the new thread (e.g. real-time priority)
         self._lock = threading.Lock()
         self._pending: list[tuple[Callable[[], Any], threading.Event, list]] = []
         self._thread: threading.Thread | None = None
@@ -69,7 +71,12 @@ class LoopThread:
             return False
         self._running.set()
         run = self._run if self.trigger is None else self._run_triggered
-        self._thread = threading.Thread(target=run, name=self.name, daemon=True)
+
+        def main() -> None:
+            if self.on_start is not None:
+                self.on_start()
+            run()
+        self._thread = threading.Thread(target=main, name=self.name, daemon=True)
         self._thread.start()
         return True
 

@@ -71,11 +71,13 @@ class StallWatch:
     there was nothing to guard (asked again later).
     """
 
-    def __init__(self, timeout: float, on_stall: Callable[[], bool]) -> None:
+    def __init__(self, timeout: float, on_stall: Callable[[], bool],
+                 on_start: Callable[[], object] | None = None) -> None:
         if not timeout > 0:
             raise ValueError(f"stall_timeout_s: must be > 0, got {timeout!r}")
         self.timeout = float(timeout)
         self.on_stall = on_stall
+        self.on_start = on_start  # called first thing on the watch's thread (real-time priority)
         self._done = time.monotonic()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -102,6 +104,8 @@ class StallWatch:
             self._thread = None
 
     def _run(self) -> None:
+        if self.on_start is not None:
+            self.on_start()
         period = self.timeout / 4
         prev = last_done = self._done
         watched, acted = 0.0, False  # silence watched since the last completed tick [s]

@@ -1,7 +1,7 @@
 """Sensor-to-command latency over zenoh loopback, and the control loop's period jitter.
 
     .venv/bin/python bench/bench_zenoh_latency.py [--variant PSFM] [--ticks 500] [--seed 3]
-                                                  [--perception process|thread]
+                                                  [--perception process|thread] [--realtime N]
 
 The robot is ``pedsafe emulate`` in its own process (a zenoh router on a free loopback
 port, as zenoh-bridge-ros2dds would be); this process runs ZenohLink (client) with the
@@ -21,7 +21,9 @@ from, mapped onto this machine's clock, and from its arrival, to cmd_vel publish
 the robot's (the emulator: from its newest odometry sample when the cmd_vel arrives -
 the same sample when the loop is synced, a newer one, so less, when it is not).
 ``--perception thread`` shows what running perception in this process costs (its lidar
-work holds the GIL).
+work holds the GIL). ``--realtime N`` (default: robot.toml ``[realtime] priority``) is the
+SCHED_FIFO priority of the link's path and of the emulated base (``--realtime 0``: both off,
+as on a machine without CAP_SYS_NICE).
 """
 
 from __future__ import annotations
@@ -47,7 +49,7 @@ from app.ticks import TrialInfo  # noqa: E402
 from app.trial_run import COUNTDOWN_S  # noqa: E402
 from nav_core.params import Variant, params_for  # noqa: E402
 from robot_link.emulator_node import control  # noqa: E402
-from robot_link.topics import PerceptionSettings, load_config  # noqa: E402
+from robot_link.topics import PerceptionSettings, RealtimeSettings, load_config  # noqa: E402
 from robot_link.zenoh_link import LATENCY_WINDOW, open_link  # noqa: E402
 
 
@@ -104,20 +106,24 @@ def main() -> int:
                     help="where perception runs (robot.toml [perception] process; default: its own process)")
     ap.add_argument("--perception-nice", type=int, default=None, metavar="N",
                     help="the perception process's niceness (robot.toml [perception] nice; default: the file's)")
+    ap.add_argument("--realtime", type=int, default=None, metavar="N",
+                    help="SCHED_FIFO priority of the link's path and the emulator (0: off; default: robot.toml's)")
     args = ap.parse_args()
     if not 10 <= args.ticks <= LATENCY_WINDOW:
         ap.error(f"--ticks: expected 10..{LATENCY_WINDOW}, got {args.ticks}")
     variant = Variant(args.variant)
 
     port = free_port()
+    cfg = load_config().with_zenoh(mode="client", connect=(f"tcp/127.0.0.1:{port}",), listen=())
+    rt = cfg.realtime.priority if args.realtime is None else args.realtime
+    nice = cfg.perception.nice if args.perception_nice is None else args.perception_nice
+    cfg = replace(cfg, perception=PerceptionSettings(process=args.perception == "process", nice=nice),
+                  realtime=RealtimeSettings(rt))
     emu = subprocess.Popen([sys.executable, "-m", "app.cli", "emulate", "--seed", str(args.seed),
-                            "--listen", f"tcp/127.0.0.1:{port}", "--lidar-rays", str(args.lidar_rays)],
-                           cwd=ROOT, stdout=subprocess.PIPE, text=True)
+                            "--listen", f"tcp/127.0.0.1:{port}", "--lidar-rays", str(args.lidar_rays),
+                            "--realtime", str(rt)], cwd=ROOT, stdout=subprocess.PIPE, text=True)
     try:
         emu.stdout.readline()
-        cfg = load_config().with_zenoh(mode="client", connect=(f"tcp/127.0.0.1:{port}",), listen=())
-        nice = cfg.perception.nice if args.perception_nice is None else args.perception_nice
-        cfg = replace(cfg, perception=PerceptionSettings(process=args.perception == "process", nice=nice))
         link = open_link(cfg, goal=(30.0, 0.0))
         sess = session(port)
         time.sleep(0.5)
@@ -134,6 +140,10 @@ def main() -> int:
           f"{f' (nice {nice})' if args.perception == 'process' else ''} + ControlLoop on its thread, "
           f"variant {variant.value}, "
           f"{args.ticks} commands per phase, {args.lidar_rays} lidar rays\n")
+    realtime = phases[0][1]["link"]["realtime"]
+    print(f"real-time: {'off' if not rt else f'SCHED_FIFO {rt} on the link threads ' + ', '.join(realtime['threads'])}"
+          f"{' - REFUSED: ' + realtime['refused'] if realtime['refused'] else ''}"
+          f"{f'; the emulator at SCHED_FIFO {rt}' if rt else ''}\n")
     print(f"{'measure':58s} {'p50 ms':>8s} {'p99 ms':>8s}  target")
     for name, r in phases:
         s, lp = r["link"], r["loop"]

@@ -80,3 +80,13 @@ class OdometryTrigger(Protocol):
         """Block until odometry that arrived after ``newer_than`` [s] is here or ``timeout``
         [s] passed; return the newest arrival time (-inf: none yet), on the control loop's
         clock (``time.monotonic``): the loop locks its ticks onto these arrivals."""
+
+
+@runtime_checkable
+class RealtimeThreads(Protocol):
+    """A link that runs its sensor-to-command path at real-time priority (ZenohLink, robot.toml
+    ``[realtime]``): the control loop's threads join it, as the loop is on that path too."""
+
+    def promote_thread(self, name: str | None = None) -> str | None:
+        """Put the calling thread on the link's real-time priority; None if done (or off),
+        else why not (``robot_link.realtime.promote``)."""

@@ -3,7 +3,9 @@
 ``Emulator`` opens the robot's side of the session (a router listening where the link
 connects, multicast scouting off), publishes what the core produces on the keys it
 computes, feeds it cmd_vel, and answers the control keys under ``pedsafe/emulator/``;
-``control()`` is the client side of those keys (tests, tools).
+``control()`` is the client side of those keys (tests, tools). With ``realtime`` its
+tick thread, cmd_vel callback and zenoh threads run at that SCHED_FIFO priority, as a
+real base's driver would not share its cores' queue with perception.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import numpy as np
 import zenoh
 
 from robot_link.emulator import CONTROL_PREFIX, EmulatorCore, EmulatorParams
+from robot_link.realtime import RealtimeReport, promote_current, promote_named
 from robot_link.topics import LinkConfig, load_config
 
 log = logging.getLogger("pedsafe.emulator")
@@ -46,7 +49,7 @@ class Emulator:
     def __init__(self, config: LinkConfig | None = None, *, scenario: str = "facing", seed: int = 0,
                  listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",), mode: str = "router",
                  zenoh_config_file: str | None = None, params: EmulatorParams = EmulatorParams(),
-                 start_on: str = "motion") -> None:
+                 start_on: str = "motion", realtime: int = 0) -> None:
         from robot_link.zenoh_session import open_session  # one place builds zenoh configs
 
         base_cfg = config if config is not None else load_config()
@@ -55,6 +58,8 @@ class Emulator:
                                  epoch_offset=time.time() - time.monotonic())
         self._lock = threading.Lock()
         self._stop = threading.Event()
+        self.realtime = RealtimeReport(realtime)
+        self._cmd_promoted = False
         self._timing: collections.deque = collections.deque(maxlen=3000)  # (tick start, thread CPU, odom out)
         self.session = open_session(emulator_config(base_cfg, tuple(listen), mode, zenoh_config_file))
         try:
@@ -71,12 +76,16 @@ class Emulator:
         except Exception:
             self.session.close()
             raise
+        promote_named(realtime, report=self.realtime)
         self._thread = threading.Thread(target=self._run, name="pedsafe-emulator", daemon=True)
         self._thread.start()
 
     # ------------------------------------------------------------------ zenoh callbacks
     def _on_cmd(self, sample) -> None:
         payload, now = sample.payload.to_bytes(), self._clock()
+        if not self._cmd_promoted:
+            self._cmd_promoted = True
+            promote_current(self.realtime.priority, self.realtime, "cmd_vel callback")
         with self._lock:
             self.core.command(payload, now)
 
@@ -129,6 +138,7 @@ class Emulator:
 
     # ------------------------------------------------------------------ the loop
     def _run(self) -> None:
+        promote_current(self.realtime.priority, self.realtime)
         period = self.core.params.dt
         deadline = self._clock()
         while not self._stop.is_set():

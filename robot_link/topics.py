@@ -150,6 +150,18 @@ class PerceptionSettings:
             raise ValueError(f"perception.nice: expected an integer 0..19, got {self.nice!r}")
 
 
+@dataclass(frozen=True)
+class RealtimeSettings:
+    """``priority``: the SCHED_FIFO priority (1-99; 0: off) of the sensor-to-command path's
+    threads (``robot_link.realtime``); 40 sits below the kernel's threaded interrupts (50)."""
+
+    priority: int = 40
+
+    def __post_init__(self) -> None:
+        if isinstance(self.priority, bool) or not isinstance(self.priority, int) or not 0 <= self.priority <= 99:
+            raise ValueError(f"realtime.priority: expected an integer 0..99 (0: off), got {self.priority!r}")
+
+
 def _default_cameras() -> tuple[CameraExtrinsics, ...]:
     return (
         CameraExtrinsics("zed_left", 0.20, 0.06, 0.80, math.radians(33.0)),
@@ -169,6 +181,7 @@ class LinkConfig:
     limits: Limits = field(default_factory=Limits)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     perception: PerceptionSettings = field(default_factory=PerceptionSettings)
+    realtime: RealtimeSettings = field(default_factory=RealtimeSettings)
 
     def __post_init__(self) -> None:
         names = [c.name for c in self.cameras]
@@ -229,7 +242,7 @@ def _number(value: Any, where: str) -> float:
 
 def config_from_dict(data: Mapping[str, Any]) -> LinkConfig:
     """LinkConfig from parsed TOML; ValueError naming the offending key."""
-    top = {"zenoh", "ros", "topics", "cameras", "lidar", "limits", "safety", "perception"}
+    top = {"zenoh", "ros", "topics", "cameras", "lidar", "limits", "safety", "perception", "realtime"}
     unknown = sorted(set(data) - top)
     if unknown:
         raise ValueError(f"{unknown[0]}: unknown section (known: {', '.join(sorted(top))})")
@@ -255,6 +268,7 @@ def config_from_dict(data: Mapping[str, Any]) -> LinkConfig:
         limits=_section(data, "limits", Limits),
         safety=_section(data, "safety", SafetyConfig),
         perception=_section(data, "perception", PerceptionSettings),
+        realtime=_section(data, "realtime", RealtimeSettings),
     )
 
 

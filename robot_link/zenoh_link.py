@@ -14,6 +14,10 @@ zenoh-bridge-ros2dds router or rmw_zenoh nodes with no ROS install here.  Thread
   is younger than ``safety.command_timeout`` and every watchdog is happy, else zero.
   A watchdog trip therefore reaches cmd_vel within one heartbeat period.
 
+zenoh's network threads, the odometry and scout_status callbacks and the heartbeat run
+at robot.toml ``[realtime] priority`` (SCHED_FIFO, ``robot_link.realtime``), and so do
+the control loop's threads (``promote_thread``): they are the sensor-to-command path.
+
 A malformed payload on any input is counted (``stats()``) and dropped; it never
 raises into zenoh or the control loop.
 """
@@ -37,6 +41,7 @@ from robot_link.perception_api import Perception
 from robot_link.latency import LatencyWindow
 from robot_link.perception_process import ProcessRunner
 from robot_link.perception_runner import PerceptionRunner, ThreadRunner
+from robot_link.realtime import RealtimeReport, promote_current, promote_named
 from robot_link.safety import Watchdog, clamp_command
 from robot_link.sensor_ingest import LIDAR, Outcome
 from robot_link.topics import LinkConfig, input_keys, key_expr, load_config
@@ -77,6 +82,8 @@ class ZenohLink:
         self._latency = math.nan
         self._gid = uuid.uuid4().bytes
         self._transports: set[str] = set()
+        self.realtime = RealtimeReport(cfg.realtime.priority)  # what runs at real-time priority
+        self._promoted: set[str] = set()  # callbacks whose thread was promoted
 
         self._session = open_session(cfg)
         ros, t = cfg.ros, cfg.topics
@@ -94,6 +101,7 @@ class ZenohLink:
             callbacks = {"odom": self._on_odom, "scout_status": self._on_status,
                          **{name: self._enqueue(name) for name in (LIDAR, *cams)}}
             self._subs = [self._session.declare_subscriber(self.keys[name], callbacks[name]) for name in topics]
+            promote_named(cfg.realtime.priority, report=self.realtime)
         except BaseException:  # Ctrl-C while opening too: no session or perception process left behind
             if self._runner is not None:
                 self._runner.close()
@@ -118,8 +126,16 @@ class ZenohLink:
             self._rejected[topic] += 1
             self._last_error[topic] = str(exc)[:300]
 
+    def _promote_callback(self, topic: str) -> None:
+        """On a callback's first call: its thread (zenoh-python's, one per subscriber) joins
+        the real-time path."""
+        if topic not in self._promoted:
+            self._promoted.add(topic)
+            self.promote_thread(f"{topic} callback")
+
     def _on_odom(self, sample) -> None:
         now = self._clock()
+        self._promote_callback("odom")
         try:
             odom = msgs.decode_odometry(sample.payload.to_bytes())
         except Exception as exc:  # never raise into zenoh's thread
@@ -135,6 +151,7 @@ class ZenohLink:
         self._runner.odom(odom.stamp, now, odom.x, odom.y, odom.theta)
 
     def _on_status(self, sample) -> None:
+        self._promote_callback("scout_status")
         try:
             status = msgs.decode_scout_status(sample.payload.to_bytes())
         except Exception as exc:  # never raise into zenoh's thread
@@ -206,6 +223,7 @@ class ZenohLink:
         self._publish(v, omega, now)
 
     def _heartbeat(self) -> None:
+        self.promote_thread()
         period = 1.0 / self.config.safety.heartbeat_hz
         next_t = self._clock()
         while not self._stop.is_set():
@@ -253,6 +271,11 @@ class ZenohLink:
         """Release the E-STOP latch; False while the base still reports its own E-STOP."""
         with self._lock:
             return self._watchdog.clear_estop()
+
+    def promote_thread(self, name: str | None = None) -> str | None:
+        """Put the calling thread on robot.toml ``[realtime] priority`` (SCHED_FIFO); None if
+        done or off, else why not (also in ``stats()["realtime"]``)."""
+        return promote_current(self.config.realtime.priority, self.realtime, name)
 
     def reset_perception(self) -> None:
         """Forget tracks and mapped walls: at arm, so a trial starts from what is seen then
@@ -313,7 +336,7 @@ class ZenohLink:
         by perception; ``rejected``: malformed; ``unplaced``: sensor frames before odometry),
         the subscribed ``keys``, dropped queue items, published commands,
         ``alive`` (the heartbeat and perception still run), the sensor-to-command latency
-        (``latency()``),
+        (``latency()``), ``realtime`` (the priority, the threads at it, why any was refused),
         the last command and its publish time, and ``latency`` [s]: from the arrival of the
         newest odometry to the publication of the last ``command()``."""
         with self._lock:
@@ -324,7 +347,7 @@ class ZenohLink:
                      "published": self._published, "last_command": self._last_pub[:2],
                      "last_publish_t": self._last_pub[2], "cmd_key": self._cmd_key,
                      "last_odom_arrival": -math.inf if self._odom is None else self._odom[1],
-                     "latency": self._latency}
+                     "latency": self._latency, "realtime": self.realtime.as_dict()}
         return {**stats, **self.latency()}
 
     def latency(self) -> dict:

@@ -63,9 +63,11 @@ class CheckReport:
     pedestrians: int | None = None
     walls: int | None = None
     latency: dict = field(default_factory=dict)
+    realtime: dict = field(default_factory=dict)  # ZenohLink.stats()["realtime"]
     commands_published: int = 0
     dropped: int = 0
     problems: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)  # worth fixing, but the robot may run
 
 
 def add_parser(sub) -> None:
@@ -138,7 +140,8 @@ def listen(link, seconds: float, stop: threading.Event, report: CheckReport) -> 
             if not errors:
                 errors.append(f"control tick failed: {type(exc).__name__}: {one_line(exc)}")
 
-    loop = LoopThread(tick, 1.0 / RATE_HZ, "pedsafe-check", trigger=link.wait_for_odometry)
+    loop = LoopThread(tick, 1.0 / RATE_HZ, "pedsafe-check", trigger=link.wait_for_odometry,
+                      on_start=link.promote_thread)
     names = [n for n, *_ in inputs(link.config)]
     start = time.monotonic()
     loop.start()
@@ -198,6 +201,10 @@ def assess(report: CheckReport, rows, s0: dict, s1: dict, window: float) -> None
             report.problems.append(f"{name}: {bad} malformed message{'s' * (bad != 1)}"
                                    f"{', none decoded' if got == 0 else ''}: {row.last_error}")
     report.commands_published = s1["published"]
+    report.realtime = s1.get("realtime", {})
+    if report.realtime.get("refused"):
+        report.warnings.append(f"real-time priority refused, the latency tail will be longer: "
+                               f"{report.realtime['refused']}")
     report.dropped = s1["dropped"]
     redundant = {"no odometry"} if "odom" in missing else set()
     redundant |= {f"no {n}" for n in missing}
@@ -312,6 +319,14 @@ def render(report: CheckReport) -> str:
         else:
             out.append("latency: no figures (no command followed an odometry sample)")
         out.append(f"commands: {report.commands_published} published, zero only")
+        rt = report.realtime
+        if rt.get("priority"):
+            threads = rt.get("threads") or []
+            out.append(f"real-time: SCHED_FIFO {rt['priority']} on {len(threads)} threads"
+                       f"{' (' + ', '.join(threads) + ')' if threads else ''}")
+        elif rt:
+            out.append("real-time: off (robot.toml [realtime] priority = 0)")
+    out.extend(f"warning: {w}" for w in report.warnings)
     out.extend(f"problem: {p}" for p in report.problems)
     out.append("ready for a trial" if report.ok else
                f"NOT ready: {len(report.problems)} problem{'s' * (len(report.problems) != 1)}")

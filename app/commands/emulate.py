@@ -52,6 +52,8 @@ def add_parser(sub) -> None:
     p.add_argument("--start-on", choices=("motion", "query", "immediately"), default="motion",
                    help="when the pedestrians start walking: at the first non-zero cmd_vel after a reset "
                         "(default), on a pedsafe/emulator/start query, or at once")
+    p.add_argument("--realtime", type=int_in(0, 99), default=0, metavar="PRIORITY",
+                   help="SCHED_FIFO priority of the emulated base's tick and zenoh threads (default 0: off)")
     p.add_argument("--lidar-rays", type=int_in(1, 200_000), default=None, metavar="N", help="rays per lidar scan (default 4000)")
     p.add_argument("--odom-heading-bias", type=_finite(), default=0.0, metavar="DEG_PER_S",
                    help="odometry drift: yaw-rate bias while the wheels turn [deg/s] (default 0; a skid-steer: ~1-3)")
@@ -81,7 +83,7 @@ def run(args) -> int:
     try:
         emu = Emulator(config, scenario=args.scenario, seed=args.seed, listen=listen, mode=args.mode,
                        zenoh_config_file=str(args.zenoh_config) if args.zenoh_config else None,
-                       params=params, start_on=args.start_on)
+                       params=params, start_on=args.start_on, realtime=args.realtime)
     except ConnectionError as exc:
         print(f"pedsafe emulate: error: {exc}", file=sys.stderr)
         return 2
@@ -95,6 +97,9 @@ def run(args) -> int:
             f"scale {args.odom_scale:+g})")
         print(f"pedsafe emulator: Scout Mini + ZED ({cams}) + Mid-360, scenario {args.scenario} seed {args.seed}, "
               f"pedestrians start on {args.start_on}, {odom}; zenoh {where}", flush=True)
+        if emu.realtime.refused:
+            print(f"pedsafe emulate: warning: --realtime {args.realtime} refused: {emu.realtime.refused}",
+                  file=sys.stderr, flush=True)
         while not stop.wait(0.2):
             pass
     finally:

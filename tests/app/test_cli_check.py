@@ -152,6 +152,10 @@ def test_healthy_robot_table_lists_every_input_and_exits_0(robot, tmp_path):
         assert any(line.split()[:2] == [name, key] for line in out.splitlines()), (name, out)
     assert "link health: ok" in out and "battery: " in out and "latency [ms] over" in out
     assert "problem:" not in out and out.rstrip().endswith("ready for a trial")
+    # robot.toml's [realtime] priority 40: on, or (without CAP_SYS_NICE) a warning, never a problem.
+    rt = [line for line in out.splitlines() if line.startswith(("real-time:", "warning: real-time"))]
+    assert rt and (rt[0].startswith("real-time: SCHED_FIFO 40 on ") and "pedsafe-check" in rt[0]
+                   or rt[-1].startswith("warning: real-time priority refused")), out
     assert_zero_only(robot.commands_since(before))
 
 

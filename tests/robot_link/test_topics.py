@@ -62,6 +62,9 @@ def test_toml_overrides(tmp_path):
     ({"perception": {"procces": True}}, "perception.procces"),
     ({"perception": {"nice": 20}}, "perception.nice"),
     ({"perception": {"nice": 2.5}}, "perception.nice"),
+    ({"realtime": {"priority": 100}}, "realtime.priority"),
+    ({"realtime": {"priority": True}}, "realtime.priority"),
+    ({"realtime": {"prio": 10}}, "realtime.prio"),
 ])
 def test_bad_config_names_the_key(data, field):
     with pytest.raises(ValueError, match=field.replace(".", r"\.")):
