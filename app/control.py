@@ -35,7 +35,8 @@ repeating a command older than 0.15 s, the base stops after 0.5 s without one).
 
 Time: the thread (app/loop_thread.py) ticks every ``1 / (rate_hz * time_scale)`` wall
 seconds, each tick ``1 / rate_hz`` seconds of world time (the navigator's ``dt``) - or, on
-a real robot, as each odometry sample arrives (``sync_to_odometry``); trial
+a link that offers it (``sync_to_odometry``), as each odometry sample arrives (a real
+robot, phase-locked) or once per step of a simulated world in lockstep (SimLink); trial
 time and the countdown follow ``time_scale`` (app/trial_run.py). Watchdogs (teleop
 silence, the stall watch) use wall time: they guard a person's hand, not the simulated world.
 
@@ -57,7 +58,7 @@ from app.loopstats import LoopStats, StallWatch
 from app.ticks import TickRecord, TickSink
 from app.trial_run import COUNTDOWN_S, ActiveTrial, TrialPlan
 from nav_core import navigate
-from robot_link.base import Health, Observation, OdometryTrigger, RealtimeThreads, RobotLink
+from robot_link.base import Health, Observation, OdometryTrigger, RealtimeThreads, RobotLink, SteppedWorld
 from robot_link.safety import Deadman, Limits, clamp_command
 
 log = logging.getLogger("pedsafe.control")
@@ -102,10 +103,10 @@ class ControlLoop:
         promote = link.promote_thread if isinstance(link, RealtimeThreads) else None
         self.watch = StallWatch(max(stall_timeout_s, 3.0 * self.wall_period), self._on_stall, on_start=promote)
         # In real time on a link that offers it, tick on each odometry sample (app/loop_thread.py).
-        sync = sync_to_odometry and time_scale == 1.0 and isinstance(link, OdometryTrigger)
+        sync = sync_to_odometry and isinstance(link, OdometryTrigger)
         self._thread = LoopThread(self.tick, self.wall_period, "pedsafe-control",
                                   trigger=link.wait_for_odometry if sync else None, clock=clock,
-                                  on_start=promote)
+                                  on_start=promote, grid=not isinstance(link, SteppedWorld))
 
     @property
     def sinks(self) -> list[TickSink]:

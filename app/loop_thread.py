@@ -23,6 +23,10 @@ the grid follows a drifting stream while the mean period stays ``period`` for a 
 the loop's rate (and within ``PULL * EARLY`` of it for a faster or slower one). A thread
 that fell more than a period behind ticks at once on the newest sample and locks again on it.
 
+With ``grid=False`` (a simulated world that steps once per command, SimLink) the
+thread ticks on every sample as it comes, waiting at most a period for one: the world
+and the loop then run in lockstep.
+
 ``call_in_loop(fn)`` runs ``fn`` on the loop thread between two ticks (e.g. a world reset,
 which must not interleave with a tick's observe/command) and hands back its result or
 exception; the tick calls ``run_pending()`` first thing. Without a running thread ``fn``
@@ -52,7 +56,7 @@ class LoopThread:
                  trigger: Callable[[float, float], float] | None = None,
                  clock: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], Any] = time.sleep,
-                 on_start: Callable[[], Any] | None = None) -> None:
+                 on_start: Callable[[], Any] | None = None, grid: bool = True) -> None:
         self.body = body
         self.period = period
         self.name = name
@@ -60,6 +64,7 @@ class LoopThread:
         self.clock = clock  # the trigger's clock: it returns arrival times on it
         self.sleep = sleep
         self.on_start = on_start  # called first thing on the new thread (e.g. real-time priority)
+        self.grid = grid  # False: tick on every sample as it comes (a world stepping in lockstep)
         self._lock = threading.Lock()
         self._pending: list[tuple[Callable[[], Any], threading.Event, list]] = []
         self._thread: threading.Thread | None = None
@@ -70,7 +75,7 @@ class LoopThread:
         if self._thread is not None:
             return False
         self._running.set()
-        run = self._run if self.trigger is None else self._run_triggered
+        run = self._run if self.trigger is None else self._run_triggered if self.grid else self._run_on_samples
 
         def main() -> None:
             if self.on_start is not None:
@@ -132,6 +137,13 @@ class LoopThread:
             due += period + PULL * max(-EARLY * period, min(EARLY * period, error))
             if clock() - due > period:
                 locked = False  # fell behind: tick at once on the newest sample, lock again on it
+
+    def _run_on_samples(self) -> None:
+        seen = -math.inf
+        while self._running.is_set():
+            newest = self._wait(seen, self.clock() + self.period)
+            self.body()
+            seen = newest
 
     def _wait(self, newer_than: float, until: float) -> float:
         """The trigger's newest arrival, waiting until ``until`` [s, clock] for one after

@@ -83,6 +83,15 @@ class OdometryTrigger(Protocol):
 
 
 @runtime_checkable
+class SteppedWorld(Protocol):
+    """A simulated world that steps once per command of its driver (SimLink): the control
+    loop ticks on each step (``wait_for_odometry``) with no phase grid, one tick per step,
+    so the two run in lockstep at whatever rate the machine manages."""
+
+    lockstep: bool
+
+
+@runtime_checkable
 class RealtimeThreads(Protocol):
     """A link that runs its sensor-to-command path at real-time priority (ZenohLink, robot.toml
     ``[realtime]``): the control loop's threads join it, as the loop is on that path too."""

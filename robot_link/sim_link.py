@@ -3,6 +3,13 @@
 A thread advances ``nav_core.sim`` in fixed 20 ms (50 Hz) steps of simulated time,
 paced at ``time_scale`` × real time (10 runs ten times faster than the wall clock;
 ``autostart=False`` leaves the stepping to ``step()``, for tests and batch use).
+While something drives it (a command or stop within ``LOCK_GRACE`` wall seconds), each
+step after the first also waits for the driver's next command: a control loop that
+cannot keep up with ``time_scale`` (a slow machine at 20×) then slows the world down
+instead of missing steps, so a simulated trial's outcome does not depend on the
+machine; and the control loop ticks on each step (``wait_for_odometry``, as on the real
+link), one tick per step. A driver that stops commanding (a hung loop) lets the world run on after
+``LOCK_GRACE``, and the base's command timeout then stops the robot as on the real one.
 Every timestamp the link reports (``Observation.t``, the stamps, ``now()``) is its
 own simulated monotonic clock, which never goes back, not even across ``reset``.
 
@@ -37,10 +44,13 @@ from robot_link.base import Health, Observation
 from robot_link.safety import Limits, clamp_command
 
 _MAX_LAG = 0.1  # wall seconds the pacing may fall behind before it stops catching up
+LOCK_GRACE = 0.1  # wall seconds a step waits for the next command of a driver that commanded this recently
 
 
 class SimLink:
     """RobotLink over the simulated world (see module docstring)."""
+
+    lockstep = True  # robot_link.base.SteppedWorld: the control loop ticks once per step
 
     def __init__(self, scenario_name: str | Scenario = "facing", seed: int = 0,
                  time_scale: float = 1.0, traits=None, *, dt: float = 0.02,
@@ -64,6 +74,11 @@ class SimLink:
         self.model = model
         self.n_peds = n_peds
         self._lock = threading.Lock()
+        self._commanded = threading.Condition(self._lock)  # notified by command/stop/estop
+        self._commands = 0
+        self._command_wall = -math.inf  # time.monotonic() of the last command/stop/estop
+        self._stepped = threading.Condition(self._lock)  # notified by each step
+        self._step_wall = -math.inf  # time.monotonic() of the last step
         self._clock = 0.0
         self._cmd = (0.0, 0.0)
         self._cmd_t = -math.inf
@@ -138,17 +153,25 @@ class SimLink:
             if self._closed:
                 return
             self._cmd, self._cmd_t = (v, omega), self._clock
+            self._commanded_locked()
 
     def stop(self) -> None:
         """Zero command now (the base then brakes at its deceleration limit)."""
         with self._lock:
             self._cmd, self._cmd_t = (0.0, 0.0), self._clock
+            self._commanded_locked()
 
     def estop(self, reason: str = "console") -> None:
         """Latch a zero command, like the base's own E-STOP button."""
         with self._lock:
             self._estop = self._estop or f"e-stop ({reason})"
             self._cmd, self._cmd_t = (0.0, 0.0), self._clock
+            self._commanded_locked()
+
+    def _commanded_locked(self) -> None:
+        self._commands += 1
+        self._command_wall = time.monotonic()
+        self._commanded.notify_all()
 
     def clear_estop(self) -> bool:
         with self._lock:
@@ -170,6 +193,7 @@ class SimLink:
         with self._lock:
             self._closed = True
             self._cmd = (0.0, 0.0)
+            self._commanded.notify_all()
         if self._thread is not None:
             self._stop_event.set()
             if self._thread is not threading.current_thread():
@@ -206,6 +230,19 @@ class SimLink:
         self._world = world_step(w, v, omega, dt, self._rng)
         self._clock = round(self._clock + dt, 12)
         self._ticks += 1
+        self._step_wall = time.monotonic()
+        self._stepped.notify_all()
+
+    def wait_for_odometry(self, newer_than: float, timeout: float) -> float:
+        """Block until a step after ``newer_than`` [s, time.monotonic] or ``timeout`` [s];
+        the newest step's wall time (-inf: none yet). The control loop ticks on it. While
+        driven the wait runs to ``LOCK_GRACE`` whatever ``timeout``: the next step follows
+        the driver's command, so a tick without one would only repeat the last state."""
+        with self._lock:
+            if time.monotonic() - self._command_wall <= LOCK_GRACE:
+                timeout = max(timeout, LOCK_GRACE)
+            self._stepped.wait_for(lambda: self._step_wall > newer_than or self._closed, timeout)
+            return self._step_wall
 
     def _run(self) -> None:
         period = self.dt / self.time_scale
@@ -215,9 +252,13 @@ class SimLink:
                 if self._closed:
                     return
                 self._tick_locked()
+                stepped = self._commands
             deadline += period
             delay = deadline - time.monotonic()
             if delay > 0:
                 self._stop_event.wait(delay)
-            elif delay < -_MAX_LAG:
+            with self._lock:  # driven: the next step waits for the driver's next command
+                if time.monotonic() - self._command_wall <= LOCK_GRACE:
+                    self._commanded.wait_for(lambda: self._commands != stepped or self._closed, LOCK_GRACE)
+            if deadline - time.monotonic() < -_MAX_LAG:
                 deadline = time.monotonic()  # overloaded: run slower rather than burst

@@ -12,6 +12,7 @@ import pytest
 from app.control import ControlLoop
 from app.loop_thread import EARLY, LATE, PULL, LoopThread
 from app_fake_robot import FakeLink
+from robot_link.sim_link import SimLink
 from robot_link.base import OdometryTrigger
 
 PERIOD = 0.02
@@ -205,7 +206,8 @@ def test_the_control_loop_ticks_on_odometry_where_the_link_offers_it():
     assert isinstance(link, OdometryTrigger) and not isinstance(FakeLink(), OdometryTrigger)
     assert ControlLoop(link)._thread.trigger == link.wait_for_odometry
     assert ControlLoop(link, sync_to_odometry=False)._thread.trigger is None
-    assert ControlLoop(link, time_scale=5.0)._thread.trigger is None  # simulated time: its own clock
+    assert ControlLoop(link, time_scale=5.0)._thread.trigger == link.wait_for_odometry  # wall-clock arrivals
+    assert ControlLoop(link)._thread.grid and not ControlLoop(SimLink(autostart=False))._thread.grid
     assert ControlLoop(FakeLink())._thread.trigger is None
     loop = ControlLoop(link)
     loop.start()

@@ -13,7 +13,7 @@ from nav_core.pedestrian import PedestrianTraits
 from nav_core.scenarios import make_scenario
 from nav_core.sim import run_trial
 from robot_link.base import RobotLink
-from robot_link.sim_link import SimLink
+from robot_link.sim_link import LOCK_GRACE, SimLink
 
 
 @pytest.fixture
@@ -171,6 +171,44 @@ def test_runs_on_its_own_thread_and_time_scale_speeds_it_up():
     n = lk.ticks
     time.sleep(0.05)
     assert lk.ticks == n  # the thread has stopped
+
+
+def test_a_slow_driver_slows_the_world_one_step_per_command_then_it_runs_on_alone():
+    # 50x real time is a 0.4 ms period; the driver commands every 5 ms wall, far slower.
+    with SimLink("facing", seed=0, time_scale=50.0) as lk:
+        lk.command(0.5, 0.0)
+        time.sleep(0.05)
+        n0, commands = lk.ticks, 0
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 0.5:
+            lk.command(0.5, 0.0)
+            commands += 1
+            time.sleep(0.005)
+        stepped = lk.ticks - n0
+        # Driven: at most one step per command (not the ~1250 the wall clock would allow),
+        # and not fewer than the driver asked for.
+        assert commands - 3 <= stepped <= commands + 1, (stepped, commands)
+        # The driver went quiet: after LOCK_GRACE the world runs on at its own pace.
+        n1 = lk.ticks
+        time.sleep(LOCK_GRACE + 0.3)
+        assert lk.ticks - n1 > 0.3 * 0.3 / (lk.dt / 50.0)
+
+
+def test_the_control_loop_ticks_once_per_step_at_a_high_time_scale():
+    from app.control import ControlLoop
+
+    with SimLink("facing", seed=0, time_scale=20.0) as lk:
+        loop = ControlLoop(lk, time_scale=20.0)
+        loop.start()
+        try:
+            time.sleep(0.3)
+            t0, n0 = loop.stats.snapshot()["ticks"], lk.ticks
+            time.sleep(1.0)
+            ticks, steps = loop.stats.snapshot()["ticks"] - t0, lk.ticks - n0
+        finally:
+            loop.stop()
+    assert steps > 100
+    assert abs(ticks - steps) <= 2, (ticks, steps)  # lockstep: no step unseen, no tick without one
 
 
 def test_threaded_teleop_moves_the_robot():
