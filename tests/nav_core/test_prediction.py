@@ -97,11 +97,15 @@ def test_peak_near_collision_is_large_and_accurate():
 @given(st.floats(0.5, 10), st.floats(-1, 1), st.floats(0.1, 3), st.sampled_from([Variant.PSFM, Variant.PTSFM]))
 def test_short_horizon_recovers_instantaneous_law(a, b, speed, variant):
     d, v = np.array([[a, b]]), np.array([[speed, 0.3]])
-    inst = (tsfm_force(d, v, Params()) if variant.uses_pttc else sfm_force(d, Params()))[0]
+    law = (lambda x: tsfm_force(x, v, Params())) if variant.uses_pttc else (lambda x: sfm_force(x, Params()))
+    inst = law(d)[0]
     assert np.array_equal(social_forces(variant, d, v, Params(t_h=0.0))[0], inst)
-    near = social_forces(variant, d, v, Params(t_h=1e-6))[0]
-    # Over 1 µs the prediction moves d by ~1e-6 m: the average moves O(1e-6) relative.
-    np.testing.assert_allclose(near, inst, rtol=0, atol=1e-5 * (1 + np.linalg.norm(inst)))
+    t_h = 1e-6
+    near = social_forces(variant, d, v, Params(t_h=t_h))[0]
+    # The average over a horizon this short is the law at its midpoint d - v t_h/2, to
+    # O(t_h² f''): TSFM's steep exp(-t_c/β_T) moves it by ~1e-5 relative from f(0) already.
+    mid = law(d - v * t_h / 2)[0]
+    np.testing.assert_allclose(near, mid, rtol=0, atol=1e-7 * (1 + np.linalg.norm(inst)))
 
 
 def test_prediction_sign_is_physical():
