@@ -3,9 +3,10 @@
 ``Emulator`` opens the robot's side of the session (a router listening where the link
 connects, multicast scouting off), publishes what the core produces on the keys it
 computes, feeds it cmd_vel, and answers the control keys under ``pedsafe/emulator/``;
-``control()`` is the client side of those keys (tests, tools). With ``realtime`` its
-tick thread, cmd_vel callback and zenoh threads run at that SCHED_FIFO priority, as a
-real base's driver would not share its cores' queue with perception.
+``control()`` is the client side of those keys (tests, tools). With ``realtime`` the
+base's part (its world step and odometry, cmd_vel, zenoh's threads) runs at that SCHED_FIFO
+priority and the sensor rendering as an ordinary thread: on the robot these are separate
+devices, and rendering lidar scans in real time would preempt the link it is measured on.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import numpy as np
 import zenoh
 
 from robot_link.emulator import CONTROL_PREFIX, EmulatorCore, EmulatorParams
-from robot_link.realtime import RealtimeReport, promote_current, promote_named
+from robot_link.realtime import RealtimeReport, demote, promote, promote_current, promote_named
 from robot_link.topics import LinkConfig, load_config
 
 log = logging.getLogger("pedsafe.emulator")
@@ -138,7 +139,7 @@ class Emulator:
 
     # ------------------------------------------------------------------ the loop
     def _run(self) -> None:
-        promote_current(self.realtime.priority, self.realtime)
+        rt = promote_current(self.realtime.priority, self.realtime) is None and self.realtime.priority > 0
         period = self.core.params.dt
         deadline = self._clock()
         while not self._stop.is_set():
@@ -149,9 +150,15 @@ class Emulator:
                     out = self.core.step(now)
                 self._put(out)
                 self._timing.append((now, cpu, self._clock() - now))
-                with self._lock:
-                    out = self.core.sense(now)
-                self._put(out)
+                if rt:
+                    demote()  # the sensors are not the base: they render as an ordinary thread
+                try:
+                    with self._lock:
+                        out = self.core.sense(now)
+                    self._put(out)
+                finally:
+                    if rt:
+                        promote(self.realtime.priority)
             except zenoh.ZError:
                 if self.session.is_closed():
                     return
