@@ -38,13 +38,18 @@ def step_velocity(v: float, omega: float, f_m: float, f_n: float,
     if not dt > 0:
         raise ValueError(f"dt: must be > 0, got {dt!r}")
     v_dot, omega_dot = accelerations(v, omega, f_m, f_n, params)
-    v_dot = np.clip(v_dot, -params.accel_limit, params.accel_limit)
-    omega_dot = np.clip(omega_dot, -params.alpha_limit, params.alpha_limit)
-    v_new = np.clip(v + v_dot * dt, params.v_min, params.v_limit)
-    omega_new = np.clip(omega + omega_dot * dt, -params.omega_limit, params.omega_limit)
+    v_dot = _clip(v_dot, -params.accel_limit, params.accel_limit)
+    omega_dot = _clip(omega_dot, -params.alpha_limit, params.alpha_limit)
+    v_new = _clip(v + v_dot * dt, params.v_min, params.v_limit)
+    omega_new = _clip(omega + omega_dot * dt, -params.omega_limit, params.omega_limit)
     if np.ndim(v_new) == 0:
         return float(v_new), float(omega_new)
     return v_new, omega_new
+
+
+def _clip(x, lo: float, hi: float):
+    # np.clip's wrappers cost ~10 us a call; two ufuncs do the same for lo <= hi.
+    return np.minimum(np.maximum(x, lo), hi)
 
 
 def wrap_angle(theta: float) -> float:

@@ -16,7 +16,8 @@ from nav_core.params import Params, Variant
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.einsum("...i,...i->...", a, b)
+    # Spelled out for 2-vectors: einsum's dispatch costs more than the arithmetic at N ≤ 10.
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
 
 
 def _unit(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -101,5 +102,5 @@ def wall_vectors(position: np.ndarray, walls: np.ndarray) -> np.ndarray:
     len2 = _dot(ab, ab)
     with np.errstate(invalid="ignore", divide="ignore"):
         s = np.where(len2 > 0, _dot(p - a, ab) / len2, 0.0)
-    foot = a + np.clip(s, 0.0, 1.0)[..., None] * ab
+    foot = a + np.minimum(np.maximum(s, 0.0), 1.0)[..., None] * ab
     return p - foot

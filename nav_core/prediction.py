@@ -59,7 +59,9 @@ def social_forces(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
     """
     variant = Variant(variant)
     d = np.asarray(d, dtype=float)
-    v_rel = np.broadcast_to(np.asarray(v_rel, dtype=float), d.shape)
+    v_rel = np.asarray(v_rel, dtype=float)
+    if v_rel.shape != d.shape:
+        v_rel = np.broadcast_to(v_rel, d.shape)
     if not variant.predictive:
         return instantaneous_force(variant, d, v_rel, params)
     return predicted_force(variant, d, v_rel, params)
@@ -73,7 +75,9 @@ def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
     (the limit of eq. (13) as T_h → 0).
     """
     d = np.asarray(d, dtype=float)
-    v_rel = np.broadcast_to(np.asarray(v_rel, dtype=float), d.shape)
+    v_rel = np.asarray(v_rel, dtype=float)
+    if v_rel.shape != d.shape:
+        v_rel = np.broadcast_to(v_rel, d.shape)
     decay = params.weighting == "decay"
     if not decay and params.t_h <= 0.0:
         return instantaneous_force(variant, d, v_rel, params)
@@ -106,7 +110,8 @@ def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
     u_ramp = np.arcsinh(h * np.minimum(h / scale, 1.0) / h_nodes)
     edges = np.column_stack([u1, -u_scale, np.zeros(m), u_ramp, np.arcsinh(h / h_nodes),
                              u_scale, u0])
-    np.clip(edges, u1[:, None], u0[:, None], out=edges)
+    np.maximum(edges, u1[:, None], out=edges)  # clip to [u1, u0] (np.clip costs more here)
+    np.minimum(edges, u0[:, None], out=edges)
     edges.sort(axis=1)
     # Only panels of nonzero width cost nodes: most pairs never reach closest
     # approach within the horizon, which empties four of the six panels.
