@@ -5,9 +5,14 @@ under that name (pickled snapshots then name classes the parent can import), not
 ``__main__``.
 """
 
+import signal
 import sys
 
-from robot_link.perception_process import child_main
+# Before the imports (numpy and the pipeline take a while): a Ctrl-C reaches the whole
+# process group, and the parent, not the signal, decides when perception stops.
+signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+from robot_link.perception_process import child_main  # noqa: E402
 
 if __name__ == "__main__":
     child_main(int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]))
