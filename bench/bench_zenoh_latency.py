@@ -111,6 +111,8 @@ def main() -> int:
     args = ap.parse_args()
     if not 10 <= args.ticks <= LATENCY_WINDOW:
         ap.error(f"--ticks: expected 10..{LATENCY_WINDOW}, got {args.ticks}")
+    if args.realtime is not None and not 0 <= args.realtime <= 99:
+        ap.error(f"--realtime: expected 0..99 (0: off), got {args.realtime}")
     variant = Variant(args.variant)
 
     port = free_port()

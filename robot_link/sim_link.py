@@ -4,11 +4,11 @@ A thread advances ``nav_core.sim`` in fixed 20 ms (50 Hz) steps of simulated tim
 paced at ``time_scale`` × real time (10 runs ten times faster than the wall clock;
 ``autostart=False`` leaves the stepping to ``step()``, for tests and batch use).
 While something drives it (a command or stop within ``LOCK_GRACE`` wall seconds), each
-step after the first also waits for the driver's next command: a control loop that
-cannot keep up with ``time_scale`` (a slow machine at 20×) then slows the world down
-instead of missing steps, so a simulated trial's outcome does not depend on the
-machine; and the control loop ticks on each step (``wait_for_odometry``, as on the real
-link), one tick per step. A driver that stops commanding (a hung loop) lets the world run on after
+step after the first also waits for the driver's next command, and the control loop
+ticks on each step (``wait_for_odometry``, as on the real link): one tick per step. A
+loop that cannot keep up with ``time_scale`` (a slow machine at 20×) then slows the world
+down instead of missing steps, so a simulated trial's outcome does not depend on the
+machine. A driver that stops commanding (a hung loop) lets the world run on after
 ``LOCK_GRACE``, and the base's command timeout then stops the robot as on the real one.
 Every timestamp the link reports (``Observation.t``, the stamps, ``now()``) is its
 own simulated monotonic clock, which never goes back, not even across ``reset``.
@@ -194,6 +194,7 @@ class SimLink:
             self._closed = True
             self._cmd = (0.0, 0.0)
             self._commanded.notify_all()
+            self._stepped.notify_all()
         if self._thread is not None:
             self._stop_event.set()
             if self._thread is not threading.current_thread():
