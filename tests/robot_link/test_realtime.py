@@ -1,8 +1,8 @@
 """Real-time priority of the sensor-to-command path (robot_link.realtime), on this kernel.
 
-Raising a thread to SCHED_FIFO needs CAP_SYS_NICE (CI runs as root); as another user the
-same tests check the refusal instead, and a root run also checks it for an unprivileged
-child process.
+Raising a thread to SCHED_FIFO needs CAP_SYS_NICE (CI runs as root); without it the same
+tests check the refusal instead, and a root run also checks the refusal in a child process
+that ``setpriv`` started without CAP_SYS_NICE.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from robot_link.realtime import RealtimeReport, policy, promote, promote_current
 from robot_link.topics import RealtimeSettings
 from robot_link.zenoh_link import open_link
 from test_zenoh_link import DECLARE_WAIT, Robot, free_port, link_config, wait_for
+
 
 def in_thread(fn):
     """Run ``fn`` on a fresh thread (so pytest's own thread keeps its policy); its result."""
