@@ -205,12 +205,17 @@ def test_a_failing_reset_raises_with_the_reason_and_perception_goes_on():
     got = Outcomes()
     runner = ProcessRunner(ResetFails(), None, got)
     try:
-        with pytest.raises(RuntimeError, match=r"perception reset failed \(RuntimeError: tracker busy\)"):
-            runner.reset()
-        assert runner.alive
+        # A frame first: the child is up (its imports take seconds on a loaded machine, longer
+        # than the reset's 2 s), so the failure below is the tracker's, not a slow start.
         runner.odom(T0, T0, 0.0, 0.0, 0.0)
         runner.submit("zed_left", camera_payload(T0, (3.0, 0.5)), T0)
         assert got.wait(1) and got.kinds() == ["ok"]
+        with pytest.raises(RuntimeError, match=r"perception reset failed \(RuntimeError: tracker busy\)"):
+            runner.reset()
+        assert runner.alive
+        runner.odom(T0 + 0.1, T0 + 0.1, 0.0, 0.0, 0.0)
+        runner.submit("zed_left", camera_payload(T0 + 0.1, (3.0, 0.5)), T0 + 0.1)
+        assert got.wait(2) and got.kinds() == ["ok", "ok"]  # perception goes on after the failed reset
         runner.process.kill()
         assert wait_until(lambda: not runner.alive)
         with pytest.raises(RuntimeError, match="perception reset failed .*not running"):
