@@ -106,7 +106,7 @@ class ControlLoop:
         sync = sync_to_odometry and isinstance(link, OdometryTrigger)
         self._thread = LoopThread(self.tick, self.wall_period, "pedsafe-control",
                                   trigger=link.wait_for_odometry if sync else None, clock=clock,
-                                  on_start=promote, grid=not isinstance(link, SteppedWorld))
+                                  on_start=promote, grid=not (isinstance(link, SteppedWorld) and link.lockstep))
 
     @property
     def sinks(self) -> list[TickSink]:

@@ -17,11 +17,12 @@ speed the loop up) and no later than ``LATE`` periods after it (a late or lost s
 gets its tick, whose watchdog then stops the robot). One sample per tick: a sample waiting
 when a window opens that is nearer the last grid point than this one, or that came after
 the last tick's window closed empty, is the last tick's, late, and this tick waits for its
-own rather than run on the leftover (which would leave every later tick one sample behind). Each tick pulls the grid a fraction ``PULL``
-of its sample's phase error (to the nearest grid point, clipped to ``EARLY`` periods), so
-the grid follows a drifting stream while the mean period stays ``period`` for a stream at
-the loop's rate (and within ``PULL * EARLY`` of it for a faster or slower one). A thread
-that fell more than a period behind ticks at once on the newest sample and locks again on it.
+own rather than run on the leftover (which would leave every later tick one sample
+behind). Each tick pulls the grid a fraction ``PULL`` of its sample's phase error (to the
+nearest grid point, clipped to ``EARLY`` periods), so the grid follows a drifting stream
+while the mean period stays ``period`` for a stream at the loop's rate (and within
+``PULL * EARLY`` of it for a faster or slower one). A thread that fell more than a period
+behind ticks at once on the newest sample and locks again on it.
 
 With ``grid=False`` (a simulated world that steps once per command, SimLink) the
 thread ticks on every sample as it comes, waiting at most a period for one: the world

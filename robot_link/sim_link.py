@@ -168,6 +168,10 @@ class SimLink:
             self._cmd, self._cmd_t = (0.0, 0.0), self._clock
             self._commanded_locked()
 
+    def _driven_locked(self) -> bool:
+        """A driver commanded within ``LOCK_GRACE``: steps and ticks go in lockstep."""
+        return time.monotonic() - self._command_wall <= LOCK_GRACE
+
     def _commanded_locked(self) -> None:
         self._commands += 1
         self._command_wall = time.monotonic()
@@ -240,7 +244,7 @@ class SimLink:
         driven the wait runs to ``LOCK_GRACE`` whatever ``timeout``: the next step follows
         the driver's command, so a tick without one would only repeat the last state."""
         with self._lock:
-            if time.monotonic() - self._command_wall <= LOCK_GRACE:
+            if self._driven_locked():
                 timeout = max(timeout, LOCK_GRACE)
             self._stepped.wait_for(lambda: self._step_wall > newer_than or self._closed, timeout)
             return self._step_wall
@@ -259,7 +263,7 @@ class SimLink:
             if delay > 0:
                 self._stop_event.wait(delay)
             with self._lock:  # driven: the next step waits for the driver's next command
-                if time.monotonic() - self._command_wall <= LOCK_GRACE:
+                if self._driven_locked():
                     self._commanded.wait_for(lambda: self._commands != stepped or self._closed, LOCK_GRACE)
             if deadline - time.monotonic() < -_MAX_LAG:
                 deadline = time.monotonic()  # overloaded: run slower rather than burst

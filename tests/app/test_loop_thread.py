@@ -208,6 +208,9 @@ def test_the_control_loop_ticks_on_odometry_where_the_link_offers_it():
     assert ControlLoop(link, sync_to_odometry=False)._thread.trigger is None
     assert ControlLoop(link, time_scale=5.0)._thread.trigger == link.wait_for_odometry  # wall-clock arrivals
     assert ControlLoop(link)._thread.grid and not ControlLoop(SimLink(autostart=False))._thread.grid
+    free = SimLink(autostart=False)
+    free.lockstep = False  # a world that says it does not step per command keeps the phase grid
+    assert ControlLoop(free)._thread.grid
     assert ControlLoop(FakeLink())._thread.trigger is None
     loop = ControlLoop(link)
     loop.start()
