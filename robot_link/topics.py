@@ -133,6 +133,11 @@ class LidarExtrinsics:
     yaw: float = 0.0
 
 
+def _int_in(value: Any, lo: int, hi: int) -> bool:
+    """An integer (not a bool: TOML's true is no niceness) in [lo, hi]."""
+    return isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi
+
+
 @dataclass(frozen=True)
 class PerceptionSettings:
     """``process``: run perception in a child process (``robot_link.perception_process``),
@@ -146,7 +151,7 @@ class PerceptionSettings:
     def __post_init__(self) -> None:
         if not isinstance(self.process, bool):
             raise ValueError(f"perception.process: expected true or false, got {self.process!r}")
-        if isinstance(self.nice, bool) or not isinstance(self.nice, int) or not 0 <= self.nice <= 19:
+        if not _int_in(self.nice, 0, 19):
             raise ValueError(f"perception.nice: expected an integer 0..19, got {self.nice!r}")
 
 
@@ -158,7 +163,7 @@ class RealtimeSettings:
     priority: int = 40
 
     def __post_init__(self) -> None:
-        if isinstance(self.priority, bool) or not isinstance(self.priority, int) or not 0 <= self.priority <= 99:
+        if not _int_in(self.priority, 0, 99):
             raise ValueError(f"realtime.priority: expected an integer 0..99 (0: off), got {self.priority!r}")
 
 
