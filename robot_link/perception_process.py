@@ -12,8 +12,9 @@ interpreter (no inherited zenoh threads; unlike multiprocessing's spawn it never
 re-imports the caller's main script). Messages, in order, parent -> child: the parent's
 ``sys.path``, the pickled ``(perception, lidar_mount)``, then ``("odom", samples)``,
 ``("frame", source, payload, arrived)``, ``("reset", epoch)``, ``("close",)``; child ->
-parent: ``("result", epoch, outcome, snapshot)`` per frame, ``("reset", epoch, error)``
-per reset, ``("fault", message)`` when handling a message raised. Two pipes carry them,
+parent: ``("ready",)`` once its imports are done and perception is loaded,
+``("result", epoch, outcome, snapshot)`` per frame, ``("reset", epoch, error)`` per reset,
+``("fault", message)`` when handling a message raised. Two pipes carry them,
 so the child sees EOF and exits when the parent dies, however it dies.
 """
 
@@ -39,7 +40,10 @@ from robot_link.perception_runner import PROCESS, Report, offer
 from robot_link.sensor_ingest import Outcome, SensorIngest
 
 NICE = 5  # the child's default niceness increment: perception can lag a frame, a command cannot
-RESET_TIMEOUT = 2.0  # [s] for the child to confirm a reset
+RESET_TIMEOUT = 2.0  # [s] for a running child to confirm a reset
+# [s] from the child's launch until it is ready; its imports alone take seconds on a loaded
+# machine, and an arm right after `serve` starts must wait for them rather than fail.
+STARTUP_TIMEOUT = 30.0
 
 
 @dataclass(frozen=True)
@@ -81,9 +85,11 @@ class ProcessRunner:
         except Exception as exc:
             raise ValueError(f"perception: cannot be pickled into the perception process ({exc}); "
                              "use robot.toml [perception] process = false") from exc
-        self.process, self._send_conn, self._recv_conn = _start_child(state, nice)
         self._report = report
         self._clock = clock
+        self._launched = clock()
+        self.process, self._send_conn, self._recv_conn = _start_child(state, nice)
+        self._ready = False  # the child said it is loaded
         self._cv = threading.Condition()
         self._odom: collections.deque = collections.deque(maxlen=256)  # > 2 s of 50 Hz odometry
         self._frames: collections.deque = collections.deque(maxlen=queue_len)
@@ -118,7 +124,8 @@ class ProcessRunner:
 
     def reset(self) -> None:
         """Forget at once (queries return nothing from now on), and wait for the child to
-        confirm; RuntimeError with the reason if it does not within ``RESET_TIMEOUT``."""
+        confirm; RuntimeError with the reason if it does not within ``RESET_TIMEOUT`` (while the
+        child is still starting, until ``STARTUP_TIMEOUT`` after its launch)."""
         with self._cv:
             self._epoch += 1
             epoch = self._epoch
@@ -126,12 +133,17 @@ class ProcessRunner:
             self._control.append(("reset", epoch))
             self._snapshot = Snapshot()
             self._cv.notify_all()
-            done = self._cv.wait_for(lambda: self._reset_done[0] >= epoch or self._dead, RESET_TIMEOUT)
-            confirmed, error = self._reset_done
+            timeout = RESET_TIMEOUT
+            if not self._ready:
+                timeout = max(timeout, self._launched + STARTUP_TIMEOUT - self._clock())
+            done = self._cv.wait_for(lambda: self._reset_done[0] >= epoch or self._dead, timeout)
+            confirmed, error, ready = *self._reset_done, self._ready
         if confirmed >= epoch and not error:
             return
         reason = error if confirmed >= epoch else "the perception process is not running" if self._dead \
-            else f"no answer from the perception process in {RESET_TIMEOUT:g} s" if not done else "unknown"
+            else f"the perception process is still starting, {self._clock() - self._launched:.1f} s after launch" \
+            if not ready \
+            else f"no answer from the perception process in {timeout:.3g} s" if not done else "unknown"
         raise RuntimeError(f"perception reset failed ({reason})")
 
     def _send_loop(self) -> None:
@@ -189,6 +201,9 @@ class ProcessRunner:
                 if epoch == self._epoch:
                     self._snapshot = snapshot
             self._report(outcome)  # whatever the epoch: the sensor is alive
+        elif kind == "ready":
+            with self._cv:
+                self._ready = True
         elif kind == "reset":
             _, epoch, error = message
             with self._cv:
@@ -273,6 +288,7 @@ def child_main(read_fd: int, write_fd: int, nice: int = NICE) -> None:
     try:
         sys.path[:] = inbox.recv()
         perception, lidar_mount = pickle.loads(inbox.recv_bytes())
+        outbox.send(("ready",))
     except (EOFError, OSError):
         return
     ingest = SensorIngest(perception, lidar_mount)

@@ -23,6 +23,7 @@ from robot_link import msgs_sensors
 from robot_link.emulator_sensors import LidarParams as EmuLidar
 from robot_link.emulator_sensors import lidar_scan
 from robot_link.perception import Perception
+from robot_link import perception_process
 from robot_link.perception_process import ProcessRunner
 from robot_link.perception_runner import PROCESS, ThreadRunner
 from robot_link.topics import LidarExtrinsics
@@ -74,6 +75,14 @@ class ResetFails(Perception):
             raise RuntimeError("tracker busy")
         self.started = True
         super().reset()
+
+
+class SlowToLoad(Perception):
+    """The pipeline, but loading it in the child takes 3 s (more than a reset's own timeout)."""
+
+    def __setstate__(self, state):
+        time.sleep(3.0)
+        self.__dict__.update(state)
 
 
 def camera_payload(t: float, person_robot_xy) -> bytes:
@@ -205,21 +214,41 @@ def test_a_failing_reset_raises_with_the_reason_and_perception_goes_on():
     got = Outcomes()
     runner = ProcessRunner(ResetFails(), None, got)
     try:
-        # A frame first: the child is up (its imports take seconds on a loaded machine, longer
-        # than the reset's 2 s), so the failure below is the tracker's, not a slow start.
-        runner.odom(T0, T0, 0.0, 0.0, 0.0)
-        runner.submit("zed_left", camera_payload(T0, (3.0, 0.5)), T0)
-        assert got.wait(1) and got.kinds() == ["ok"]
         with pytest.raises(RuntimeError, match=r"perception reset failed \(RuntimeError: tracker busy\)"):
             runner.reset()
         assert runner.alive
         runner.odom(T0 + 0.1, T0 + 0.1, 0.0, 0.0, 0.0)
         runner.submit("zed_left", camera_payload(T0 + 0.1, (3.0, 0.5)), T0 + 0.1)
-        assert got.wait(2) and got.kinds() == ["ok", "ok"]  # perception goes on after the failed reset
+        assert got.wait(1) and got.kinds() == ["ok"]  # perception goes on after the failed reset
         runner.process.kill()
         assert wait_until(lambda: not runner.alive)
         with pytest.raises(RuntimeError, match="perception reset failed .*not running"):
             runner.reset()
+    finally:
+        runner.close()
+
+
+def test_a_reset_while_the_child_is_still_starting_waits_for_it():
+    got = Outcomes()
+    runner = ProcessRunner(SlowToLoad(), None, got)
+    try:
+        t0 = time.monotonic()
+        runner.reset()  # an arm right after `serve` started: the child is still loading
+        assert time.monotonic() - t0 > perception_process.RESET_TIMEOUT
+        runner.odom(T0, T0, 0.0, 0.0, 0.0)
+        runner.submit("zed_left", camera_payload(T0, (3.0, 0.5)), T0)
+        assert got.wait(1) and got.kinds() == ["ok"]
+    finally:
+        runner.close()
+
+
+def test_a_child_that_never_gets_ready_fails_the_reset_with_that_reason(monkeypatch):
+    monkeypatch.setattr(perception_process, "STARTUP_TIMEOUT", 0.5)
+    runner = ProcessRunner(SlowToLoad(), None, Outcomes())
+    try:
+        with pytest.raises(RuntimeError, match=r"perception reset failed \(the perception process is still "
+                                               r"starting, 2\.\d+ s after launch\)"):
+            runner.reset()  # waits the reset's own 2 s, not less
     finally:
         runner.close()
 
