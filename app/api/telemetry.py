@@ -24,7 +24,9 @@ throttled from the 50 Hz loop; the latest tick each time)::
      "loop": {"period_p50_ms", "period_p99_ms", "compute_p50_ms", "compute_p99_ms",
               "jitter_p99_ms", "nominal_period_ms", "ticks", "overruns"},
      "latency": {"latency_n", "sample_to_cmd_p50_ms", "sample_to_cmd_p99_ms",   # real robot only:
-                 "arrival_to_cmd_p50_ms", "arrival_to_cmd_p99_ms"} | null}      # ZenohLink.latency()
+                 "arrival_to_cmd_p50_ms", "arrival_to_cmd_p99_ms"} | null,      # ZenohLink.latency()
+     "realtime": {"priority": int, "threads": [str],      # real robot only: robot.toml [realtime],
+                  "refused": str | null} | null}          # priority 0 = off (robot_link/realtime.py)
 
 JSON has no inf/NaN: every non-finite number is sent as null. Before the first
 tick the server sends {"type": "waiting"}. A bad token gets the socket closed with
@@ -51,7 +53,7 @@ from typing import Any
 import numpy as np
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
-from app.link_status import health_dict, link_latency
+from app.link_status import health_dict, link_latency, link_realtime
 from app.service import Lab
 from app.ticks import TickRecord
 
@@ -72,7 +74,8 @@ def _vec(a: Any) -> Any:
 
 
 def telemetry_message(rec: TickRecord | None, status: dict[str, Any], loop_stats: dict[str, Any],
-                      simulated: bool, latency: dict[str, Any] | None = None) -> dict[str, Any]:
+                      simulated: bool, latency: dict[str, Any] | None = None,
+                      realtime: dict[str, Any] | None = None) -> dict[str, Any]:
     """The JSON-safe tick message (format in the module docstring)."""
     if rec is None:
         return {"type": "waiting"}
@@ -110,6 +113,7 @@ def telemetry_message(rec: TickRecord | None, status: dict[str, Any], loop_stats
         "health": health_dict(rec.health),
         "loop": loop_stats,
         "latency": latency,
+        "realtime": realtime,
     }
 
 
@@ -138,7 +142,7 @@ async def telemetry(websocket: WebSocket) -> None:
     try:
         while True:
             msg = telemetry_message(lab.loop.latest, lab.loop.status(), lab.loop.stats.snapshot(),
-                                    lab.simulated, link_latency(lab.link))
+                                    lab.simulated, link_latency(lab.link), link_realtime(lab.link))
             await websocket.send_text(json.dumps(msg, allow_nan=False))
             await asyncio.sleep(1.0 / hz)
     except (WebSocketDisconnect, RuntimeError):

@@ -87,7 +87,20 @@ function renderHealth(msg) {
   $("h-latency").textContent = !lat ? "— (simulated: sensed at the tick)"
     : lat.latency_n ? `${ms(lat.sample_to_cmd_p50_ms)} / ${ms(lat.sample_to_cmd_p99_ms)} (last ${lat.latency_n} commands)`
     : "— (no command yet)";
+  const rt = realtimeStatus(msg.realtime);
+  $("h-realtime").replaceChildren(...(rt.ok === null ? [] : [el("span", { class: `chip ${rt.ok ? "ok" : "bad"}` },
+    rt.ok ? "on" : "off"), " "]), rt.text);
   $("h-reasons").textContent = (h.reasons || []).join("; ") || "none";
+}
+
+// The link's [realtime] report as {ok, text}: ok null where it does not apply (simulator),
+// false when it is off or was refused (the latency tail is then the machine's scheduler's).
+export function realtimeStatus(rt) {
+  if (!rt) return { ok: null, text: "— (simulated)" };
+  if (!rt.priority) return { ok: false, text: "robot.toml [realtime] priority = 0" };
+  const on = `SCHED_FIFO ${rt.priority} on ${rt.threads.length} thread${rt.threads.length === 1 ? "" : "s"}`;
+  if (rt.refused) return { ok: rt.threads.length > 0, text: `${rt.threads.length ? on + "; " : ""}refused: ${rt.refused}` };
+  return { ok: true, text: on };
 }
 
 export function frame() {

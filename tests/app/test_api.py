@@ -397,7 +397,7 @@ def _strict_json(text):
 
 def test_telemetry_websocket_messages(s):
     keys = {"type", "t", "mode", "estop", "teleop", "simulated", "trial", "robot", "goal", "peds", "walls",
-            "forces", "s", "pttc", "dist", "cmd", "health", "loop", "latency"}
+            "forces", "s", "pttc", "dist", "cmd", "health", "loop", "latency", "realtime"}
     with s.c.websocket_connect(f"/ws/telemetry?token={s.token}&hz=50") as ws:
         m = _strict_json(ws.receive_text())
         assert set(m) == keys and m["type"] == "tick" and m["trial"] is None and m["forces"] is None
@@ -447,6 +447,9 @@ def test_telemetry_sends_null_for_infinite_pttc():
     assert m["latency"] is None  # the simulator senses at the tick
     lat = {"latency_n": 3, "sample_to_cmd_p50_ms": 2.0}
     assert telemetry_message(rec, {"trial": None}, {}, False, lat)["latency"] == lat
+    assert m["realtime"] is None  # nor a real-time path
+    rt = {"priority": 40, "threads": ["odom callback", "pedsafe-control"], "refused": None}
+    assert telemetry_message(rec, {"trial": None}, {}, False, lat, rt)["realtime"] == rt
     assert telemetry_message(None, {}, {}, True) == {"type": "waiting"}
 
 

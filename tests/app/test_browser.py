@@ -235,6 +235,16 @@ def test_study_end_to_end(server, chromium):
     page.keyboard.up("KeyW")
     # The simulator senses at the tick: no sensor-to-command latency to show, and the console says so.
     assert "simulated" in page.text_content("#h-latency")
+    assert "simulated" in page.text_content("#h-realtime")  # nor a real-time path
+    # What it shows for a robot link's robot.toml [realtime] report (app/api/telemetry.py).
+    shown = page.evaluate("""async () => {
+      const { realtimeStatus } = await import("./js/telemetry.js");
+      return [{ priority: 40, threads: ["pedsafe-control", "rx-0"], refused: null },
+              { priority: 40, threads: [], refused: "EPERM: SCHED_FIFO needs CAP_SYS_NICE" },
+              { priority: 0, threads: [], refused: null }].map(realtimeStatus); }""")
+    assert shown == [{"ok": True, "text": "SCHED_FIFO 40 on 2 threads"},
+                     {"ok": False, "text": "refused: EPERM: SCHED_FIFO needs CAP_SYS_NICE"},
+                     {"ok": False, "text": "robot.toml [realtime] priority = 0"}]
 
     # ---------------------------------------------------------------- E-STOP on a running trial
     tid3 = schedule[2]["trial_id"]
