@@ -26,7 +26,6 @@ import os
 import queue
 import re
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -50,6 +49,9 @@ from robot_link.emulator_node import control
 from robot_link.sim_link import SimLink
 from robot_link.zenoh_link import LATENCY_WINDOW
 
+import linktest_support
+from linktest_support import free_port
+
 ROOT = Path(__file__).resolve().parents[2]
 PASSWORD = "e2e-zenoh-password"
 SEED = 3
@@ -70,12 +72,6 @@ SOURCE = {"odom": "odom", "scout_status": "scout_status", "livox/lidar": "lidar"
 # rho_max (the curvature of a noisy path) is not compared.
 TIMING = ("stale", "stalled")  # abort reasons of the timing watchdogs (sensor age, loop liveness)
 TOL = {"D_min": 0.2, "D_lat": 0.45, "T_p": 0.35, "v_vic": 0.1, "duration": 2.5, "path_length": 3.5}
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class Proc:
@@ -120,14 +116,8 @@ class Proc:
 
 
 def wait_for(pred, timeout: float, what: str, step: float = 0.05):
-    """Poll ``pred`` until truthy (a bound on waiting, not a speed assertion)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = pred()
-        if value:
-            return value
-        time.sleep(step)
-    raise AssertionError(f"timed out waiting for {what}")
+    # Coarser polling than the shared default: most conditions here are HTTP requests.
+    return linktest_support.wait_for(pred, timeout, what, step)
 
 
 @dataclass

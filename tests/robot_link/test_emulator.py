@@ -12,7 +12,6 @@ import dataclasses
 import json
 import math
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -30,6 +29,8 @@ from robot_link.emulator_sensors import (SURFACE_CEILING, SURFACE_FLOOR, SURFACE
 from robot_link.sim_link import SimLink
 from robot_link.topics import CameraExtrinsics, LidarExtrinsics, load_config
 
+from linktest_support import free_port
+
 ROOT = Path(__file__).resolve().parents[2]
 DT = 0.02
 EXACT_ZED = ZedParams(p_detect=1.0, edge_miss=0.0, far_miss=0.0, std_range0=0.0, std_range_per_m=0.0,
@@ -38,12 +39,6 @@ EXACT_ZED = ZedParams(p_detect=1.0, edge_miss=0.0, far_miss=0.0, std_range0=0.0,
 
 def rot(a: float) -> np.ndarray:
     return np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def run_core(core: EmulatorCore, commands, t0: float = 100.0):

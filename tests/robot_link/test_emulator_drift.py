@@ -23,7 +23,9 @@ from robot_link import msgs, msgs_sensors
 from robot_link.emulator import BaseParams, EmulatorCore, EmulatorParams
 from robot_link.emulator_node import control
 from robot_link.emulator_sensors import OdomDrift, wheel_odometry
-from tests.robot_link.test_emulator import DT, EXACT_ZED, ROOT, free_port, odoms, rot, run_core
+
+from linktest_support import free_port
+from test_emulator import DT, EXACT_ZED, ROOT, odoms, rot, run_core
 
 INSTANT = BaseParams(accel=1e6, alpha=1e6)  # the commanded speed from the first tick on
 

@@ -19,14 +19,15 @@ import time
 import numpy as np
 import pytest
 
-from robot_link import msgs_sensors
+from robot_link import msgs_sensors, perception_process
 from robot_link.emulator_sensors import LidarParams as EmuLidar
 from robot_link.emulator_sensors import lidar_scan
 from robot_link.perception import Perception
-from robot_link import perception_process
 from robot_link.perception_process import ProcessRunner
 from robot_link.perception_runner import PROCESS, ThreadRunner
 from robot_link.topics import LidarExtrinsics
+
+from linktest_support import wait_for
 
 WALLS = np.array([[[-5.0, -1.6], [15.0, -1.6]], [[-5.0, 1.6], [15.0, 1.6]]])
 T0 = 1000.0  # monotonic time of the first sample [s]; headers use the same clock here
@@ -205,7 +206,7 @@ def test_reset_forgets_at_once_and_ignores_results_from_before_it():
         runner.odom(t, t, 0.5, 0.0, 0.0)
         runner.submit("lidar", lidar_payload(t, (0.5, 0.0, 0.0), (5.0, 0.8)), t)
         assert got.wait(k + 1)
-        assert wait_until(lambda: runner.walls(t)[0].shape[0] >= 2)
+        assert wait_for(lambda: runner.walls(t)[0].shape[0] >= 2)
     finally:
         runner.close()
 
@@ -221,7 +222,7 @@ def test_a_failing_reset_raises_with_the_reason_and_perception_goes_on():
         runner.submit("zed_left", camera_payload(T0 + 0.1, (3.0, 0.5)), T0 + 0.1)
         assert got.wait(1) and got.kinds() == ["ok"]  # perception goes on after the failed reset
         runner.process.kill()
-        assert wait_until(lambda: not runner.alive)
+        assert wait_for(lambda: not runner.alive)
         with pytest.raises(RuntimeError, match="perception reset failed .*not running"):
             runner.reset()
     finally:
@@ -251,15 +252,6 @@ def test_a_child_that_never_gets_ready_fails_the_reset_with_that_reason(monkeypa
             runner.reset()  # waits the reset's own 2 s, not less
     finally:
         runner.close()
-
-
-def wait_until(pred, timeout=10.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.01)
-    return pred()
 
 
 def test_a_dead_perception_process_is_reported_as_a_fault():
@@ -293,7 +285,7 @@ def test_the_perception_process_exits_when_its_parent_is_killed():
         os.kill(child, 0)  # alive
         parent.kill()
         parent.wait()
-        assert wait_until(lambda: not pid_alive(child), timeout=10.0), "the orphaned child kept running"
+        assert wait_for(lambda: not pid_alive(child), timeout=10.0), "the orphaned child kept running"
     finally:
         parent.kill()
 
@@ -328,7 +320,7 @@ def test_a_full_queue_drops_the_oldest_payload_and_counts_it():
     try:
         runner.odom(T0, T0, 0.0, 0.0, 0.0)
         runner.submit("zed_left", camera_payload(T0, (3.0, 0.5)), T0)  # taken by the worker, blocks
-        assert wait_until(lambda: not runner._queue)  # the worker holds it
+        assert wait_for(lambda: not runner._queue)  # the worker holds it
         for k in range(1, 5):
             runner.submit("zed_left", camera_payload(T0, (3.0, 0.5)), T0 + k)
         assert runner.dropped == 2
@@ -350,7 +342,7 @@ def test_the_lidar_mount_is_applied_before_perception():
     try:
         runner.odom(T0, T0, 0.0, 0.0, 0.0)
         runner.submit("lidar", msgs_sensors.encode_pointcloud(T0, "l", np.array([[1.0, 0.0, 0.3]])), T0)
-        assert wait_until(lambda: hasattr(perception, "seen"))
+        assert wait_for(lambda: hasattr(perception, "seen"))
         np.testing.assert_allclose(perception.seen, [[0.1, 0.8, 0.3]], atol=1e-6)
     finally:
         runner.close()
@@ -360,6 +352,6 @@ def test_the_child_runs_at_the_niceness_asked_for():
     runner = ProcessRunner(Perception(), None, Outcomes(), nice=7)
     try:
         own = os.getpriority(os.PRIO_PROCESS, 0)
-        assert wait_until(lambda: os.getpriority(os.PRIO_PROCESS, runner.process.pid) == min(19, own + 7))
+        assert wait_for(lambda: os.getpriority(os.PRIO_PROCESS, runner.process.pid) == min(19, own + 7))
     finally:
         runner.close()

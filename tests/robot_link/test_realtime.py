@@ -24,7 +24,8 @@ from robot_link import msgs
 from robot_link.realtime import RealtimeReport, policy, promote, promote_current, promote_named
 from robot_link.topics import RealtimeSettings
 from robot_link.zenoh_link import open_link
-from test_zenoh_link import DECLARE_WAIT, Robot, free_port, link_config, wait_for
+from linktest_support import free_port, wait_for
+from test_zenoh_link import DECLARE_WAIT, Robot, link_config
 
 
 def in_thread(fn):

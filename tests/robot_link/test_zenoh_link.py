@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import math
-import socket
 import threading
 import time
 from dataclasses import replace
@@ -24,23 +23,9 @@ from robot_link.topics import LidarExtrinsics, LinkConfig, PerceptionSettings, k
 from robot_link.zenoh_link import ZenohLink, open_link
 from robot_link.zenoh_session import rmw_attachment, zenoh_config
 
+from linktest_support import free_port, wait_for
+
 DECLARE_WAIT = 0.3
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_for(pred, timeout=3.0, step=0.005):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        value = pred()
-        if value:
-            return value
-        time.sleep(step)
-    return pred()
 
 
 class PassThrough:
