@@ -23,9 +23,8 @@ def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def _unit(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(|d|, d/|d|); the unit vector is 0 where |d| = 0 (no defined direction)."""
     r = np.sqrt(_dot(d, d))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        e = np.where(r[..., None] > 0, d / r[..., None], 0.0)
-    return r, e
+    # divide(where=) leaves the zeros where |d| = 0 and, unlike np.where, raises no warning there.
+    return r, np.divide(d, r[..., None], out=np.zeros_like(d), where=r[..., None] > 0)
 
 
 def pttc(d: np.ndarray, v_rel: np.ndarray) -> np.ndarray:
@@ -100,7 +99,7 @@ def wall_vectors(position: np.ndarray, walls: np.ndarray) -> np.ndarray:
     a, b = walls[..., 0, :], walls[..., 1, :]
     ab = b - a
     len2 = _dot(ab, ab)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s = np.where(len2 > 0, _dot(p - a, ab) / len2, 0.0)
+    along = _dot(p - a, ab)
+    s = np.divide(along, len2, out=np.zeros_like(along), where=len2 > 0)  # 0: a point-like segment
     foot = a + np.minimum(np.maximum(s, 0.0), 1.0)[..., None] * ab
     return p - foot

@@ -80,8 +80,9 @@ def navigate_batch(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, params:
     pedestrians; ``walls`` (K, 2, 2) shared or (B, K, 2, 2); ``goal`` (B, 2).
     """
     cos, sin = np.cos(theta), np.sin(theta)
-    heading = np.stack([cos, sin], axis=-1)  # e_θ (B, 2)
-    position = np.stack([x, y], axis=-1)
+    # (B, 2) as views of (2, B): np.stack's dispatch costs more than a tick's arithmetic.
+    heading = np.array((cos, sin)).T  # e_θ
+    position = np.array((x, y)).T
     d = position[:, None, :] - ped_pos
     v_rel = ped_vel - (v[:, None] * heading)[:, None, :]
 
@@ -92,8 +93,7 @@ def navigate_batch(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, params:
 
     to_goal = goal - position
     dist = np.sqrt((to_goal * to_goal).sum(axis=-1))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        e_des = np.where(dist[:, None] > 1e-9, to_goal / dist[:, None], 0.0)
+    e_des = np.divide(to_goal, dist[:, None], out=np.zeros_like(to_goal), where=dist[:, None] > 1e-9)
     v_des = (params.v_max * np.exp(-s / params.sigma))[:, None] * e_des
     f_des = params.mass * (v_des - v[:, None] * heading) / params.tau_d
 

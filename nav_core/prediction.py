@@ -84,18 +84,20 @@ def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
     horizon = DECAY_HORIZON if decay else params.t_h
     uses_pttc = Variant(variant).uses_pttc
     shape = d.shape
-    d, v_rel = d.reshape(-1, 2), v_rel.reshape(-1, 2)  # (M, 2): pairs, any leading shape
-    m = len(d)
+    # (M,) pairs, any leading shape, each 2-vector as the complex number x + iy: a change
+    # of frame is then one product (and far fewer numpy calls, which is what a tick costs).
+    dz = np.ascontiguousarray(d).reshape(-1, 2).view(complex)[:, 0]
+    vz = np.ascontiguousarray(v_rel).reshape(-1, 2).view(complex)[:, 0]
+    m = len(dz)
 
     # The pair's frame: ê along v_j, n̂ normal to it; d(τ) = a(τ) ê + h n̂ with
     # a(τ) = a₀ − w τ, so the integrand needs only the scalars a and h.
-    vx, vy = v_rel[:, 0], v_rel[:, 1]
-    w = np.sqrt(vx * vx + vy * vy)
+    w = np.abs(vz)
     moving = w > _STILL
     w = np.where(moving, w, 1.0)
-    ex, ey = np.where(moving, vx / w, 0.0), np.where(moving, vy / w, 0.0)
-    a0 = d[:, 0] * ex + d[:, 1] * ey
-    signed_h = ex * d[:, 1] - ey * d[:, 0]  # d = a₀ ê + signed_h n̂, n̂ = (−e_y, e_x)
+    e = np.where(moving, vz / w, 0.0)  # ê
+    local = dz * e.conj()  # d in the pair's frame: a₀ + i·signed_h, n̂ = i·ê
+    a0, signed_h = local.real, local.imag
     h = np.abs(signed_h)
     scale = w * params.beta_t if uses_pttc else np.full(m, params.beta)
     h_nodes = np.maximum(h, _H_FLOOR * scale)
@@ -108,8 +110,9 @@ def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
     u1 = np.arcsinh((a0 - w * horizon) / h_nodes)
     u_scale = np.arcsinh(scale / h_nodes)
     u_ramp = np.arcsinh(h * np.minimum(h / scale, 1.0) / h_nodes)
-    edges = np.column_stack([u1, -u_scale, np.zeros(m), u_ramp, np.arcsinh(h / h_nodes),
-                             u_scale, u0])
+    edges = np.empty((m, 7))  # filled column by column: np.column_stack costs more here
+    edges[:, 0], edges[:, 1], edges[:, 2], edges[:, 3] = u1, -u_scale, 0.0, u_ramp
+    edges[:, 4], edges[:, 5], edges[:, 6] = np.arcsinh(h / h_nodes), u_scale, u0
     np.maximum(edges, u1[:, None], out=edges)  # clip to [u1, u0] (np.clip costs more here)
     np.minimum(edges, u0[:, None], out=edges)
     edges.sort(axis=1)
@@ -132,8 +135,7 @@ def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
     r = np.sqrt(r2)  # |d(τ)|
     if uses_pttc:
         # t_c = |d|²/(d·v_j) = r²/(w a), approaching only while a > 0.
-        with np.errstate(divide="ignore", invalid="ignore"):
-            tc = np.where(a > 0, r2 / (wp * a), np.inf)
+        tc = np.divide(r2, wp * a, out=np.full_like(r2, np.inf), where=a > 0)
         mag = tsfm_magnitude(tc, params)
     else:
         mag = sfm_magnitude(r, params)
@@ -143,16 +145,15 @@ def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
         coeff *= np.exp(-(a0[pair, None] - a) / wp)
     else:
         coeff *= 1.0 / horizon
-    with np.errstate(invalid="ignore", divide="ignore"):
-        g = np.where(r > 0, coeff * mag / r, 0.0)
+    g = np.divide(coeff * mag, r, out=np.zeros_like(r), where=r > 0)
     along = np.bincount(pair, weights=(g * a).sum(axis=1), minlength=m)  # ê component
     across = np.bincount(pair, weights=g.sum(axis=1), minlength=m) * signed_h  # n̂ component
-    f_pred = np.column_stack([along * ex - across * ey, along * ey + across * ex])
+    f_pred = ((along + 1j * across) * e).view(float).reshape(m, 2)  # back from the pair's frame
 
-    if not np.all(moving):
+    if not moving.all():
         # d(τ) ≡ d(0): the weighted average of a constant is the constant times
         # the weights' total (1 for eq. (13), 1 − e^{−horizon} for eq. (14)).
         total = (1.0 - np.exp(-horizon)) if decay else 1.0
-        f_still = instantaneous_force(variant, d, v_rel, params) * total
+        f_still = instantaneous_force(variant, d.reshape(-1, 2), v_rel.reshape(-1, 2), params) * total
         f_pred = np.where(moving[:, None], f_pred, f_still)
     return f_pred.reshape(shape)

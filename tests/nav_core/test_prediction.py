@@ -1,6 +1,7 @@
 """The predictive average, eq. (13), and the decaying weight, eq. (14), vs scipy quad."""
 
 import math
+import zlib
 
 import numpy as np
 import pytest
@@ -67,7 +68,8 @@ def random_states(rng, n, near_collision):
 @pytest.mark.parametrize("near_collision", [False, True])
 def test_against_quad(variant, weighting, near_collision):
     params = Params(weighting=weighting)
-    rng = np.random.default_rng(hash((variant.value, weighting, near_collision)) % 2**32)
+    # crc32, not hash(): str hashes change with each interpreter (PYTHONHASHSEED), the cases must not.
+    rng = np.random.default_rng(zlib.crc32(f"{variant.value}/{weighting}/{near_collision}".encode()))
     states = random_states(rng, 60, near_collision)
     d = np.array([s[0] for s in states])
     v = np.array([s[1] for s in states])
