@@ -84,7 +84,7 @@ class RosSettings:
             raise ValueError(f"ros.key_format: expected one of {KEY_FORMATS}, got {self.key_format!r}")
         if not _NS_RE.match(self.namespace):
             raise ValueError(f"ros.namespace: {self.namespace!r} is not a ROS namespace")
-        if not (isinstance(self.domain_id, int) and 0 <= self.domain_id <= 232):
+        if not _int_in(self.domain_id, 0, 232):
             raise ValueError(f"ros.domain_id: expected an integer in [0, 232], got {self.domain_id!r}")
 
 
@@ -134,7 +134,7 @@ class LidarExtrinsics:
 
 
 def _int_in(value: Any, lo: int, hi: int) -> bool:
-    """An integer (not a bool: TOML's true is no niceness) in [lo, hi]."""
+    """An integer in [lo, hi], and not a bool (TOML's true is no domain, niceness or priority)."""
     return isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi
 
 

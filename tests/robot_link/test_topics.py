@@ -51,6 +51,7 @@ def test_toml_overrides(tmp_path):
     ({"ros": {"key_format": "dds"}}, "ros.key_format"),
     ({"ros": {"namespace": "bad ns"}}, "ros.namespace"),
     ({"ros": {"domain_id": 300}}, "ros.domain_id"),
+    ({"ros": {"domain_id": True}}, "ros.domain_id"),
     ({"topics": {"odom": "/odom//x"}}, "topics.odom"),
     ({"topics": {"cmd_vel": "cmd vel"}}, "topics.cmd_vel"),
     ({"limits": {"v_max": "fast"}}, "limits.v_max"),
