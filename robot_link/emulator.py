@@ -48,6 +48,7 @@ that the robot it drives is emulated and label its trials simulated.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import heapq
 import math
@@ -65,6 +66,9 @@ from robot_link.topics import LinkConfig, input_keys, key_expr, load_config
 
 CONTROL_PREFIX = "pedsafe/emulator"
 START_MODES = ("motion", "query", "immediately")
+# Steps waiting for ``sense`` at most [ticks]: a renderer further behind loses their frames,
+# as an overloaded sensor drops them.
+SENSE_BACKLOG = 5
 _P = Params()
 
 
@@ -118,7 +122,13 @@ class EmulatorParams:
 class EmulatorCore:
     """The emulated robot without I/O: ``command(payload, now)`` feeds a cmd_vel,
     ``tick(now)`` advances one ``dt`` and returns ``[(key, payload)]`` to publish now.
-    ``now`` is the robot's monotonic clock [s]; header stamps are ``now + epoch_offset``."""
+    ``now`` is the robot's monotonic clock [s]; header stamps are ``now + epoch_offset``.
+
+    ``tick`` is ``step`` (the base: world and odometry) then ``sense`` (the sensors). The two
+    may run on different threads, as the base and its sensors are different devices:
+    ``step`` queues each new state for ``sense`` (``SENSE_BACKLOG`` at most), and the
+    sensors' state (cameras, their noise, frames in flight) is touched only by ``sense``
+    and ``reset``; the caller keeps ``reset`` apart from both."""
 
     def __init__(self, config: LinkConfig | None = None, scenario: str = "facing", seed: int = 0,
                  params: EmulatorParams = EmulatorParams(), start_on: str = "motion",
@@ -133,7 +143,7 @@ class EmulatorCore:
         ros, t = cfg.ros, cfg.topics
         self.keys = input_keys(cfg, subscribe=False)
         self.cmd_key = key_expr(t.cmd_vel, msgs.TWIST, ros, subscribe=True)
-        self.counters = {"cmd_vel": 0, "cmd_vel_rejected": 0, "ticks": 0, "resets": 0}
+        self.counters = {"cmd_vel": 0, "cmd_vel_rejected": 0, "ticks": 0, "resets": 0, "unsensed": 0}
         self.last_error = ""
         self._cameras: list[ZedCamera] = []
         self._cmd_latency: list[tuple[float, float]] = []
@@ -158,7 +168,6 @@ class EmulatorCore:
                 cam.reset(scen.n_peds)
         else:
             self._cameras = [ZedCamera(c, scen.n_peds, self.params.zed) for c in self.config.cameras]
-        self._sampled = self.world
         r = self.world.robot
         self._odom = (r.x, r.y, r.theta)  # the odom frame starts on the world at each reset
         self._wheel = (0.0, 0.0)
@@ -166,6 +175,8 @@ class EmulatorCore:
         self._cmd_t = -math.inf
         self._start_requested = False
         self._truth: list[tuple] = []
+        # (tick index, sample time, world, wheel speeds) of each step not yet sensed
+        self._to_sense: collections.deque = collections.deque(maxlen=SENSE_BACKLOG)
         self._pending: list[tuple[float, int, str, bytes]] = []
         self._seq = 0
         self.counters["resets"] += 1
@@ -202,8 +213,9 @@ class EmulatorCore:
         return self.step(now) + self.sense(now)
 
     def step(self, now: float) -> list[tuple[str, bytes]]:
-        """Advance the world by ``dt`` to ``now`` with the command in force, and the odometry
-        of the new state, before anything else of the tick is rendered.
+        """Advance the world by ``dt`` to ``now`` with the command in force: the odometry of
+        the new state and (every ``status_every`` ticks) scout_status, the base's own
+        messages; the new state is queued for ``sense``.
 
         The command that arrived during the last tick drives it whole, as the base's own
         controller (running far faster than 50 Hz) applies it on arrival; so one command
@@ -217,44 +229,51 @@ class EmulatorCore:
         fresh = now - self._cmd_t <= p.base.command_timeout
         tv, tw = self._cmd if fresh and not self.estop else (0.0, 0.0)
         v, omega = base_step(w.robot.v, w.robot.omega, tv, tw, p.dt, p.base)
-        self.world = self._sampled = w = world_step(w, v, omega, p.dt, self._ped_rng)
+        self.world = w = world_step(w, v, omega, p.dt, self._ped_rng)
         self.counters["ticks"] += 1
+        k = self.counters["ticks"] - 1
         self._odom, self._wheel = odom_step(self._odom, v, omega, p.dt, p.odom)
         r, o = w.robot, self._odom
         self._stepped = now  # the sample time of the odometry about to go out
         if w.peds_active:
             self._truth.append((w.t, now, r.x, r.y, r.theta, r.v, r.omega,
                                 w.ped_pos.ravel().tolist(), w.ped_vel.ravel().tolist(), *o))
-        return [(self.keys["odom"], msgs.encode_odometry(
-            msgs.OdomSample(now + self.epoch_offset, *o, *self._wheel)))]
-
-    def sense(self, now: float) -> list[tuple[str, bytes]]:
-        """scout_status and the camera and lidar frames of the state the last ``step`` reached
-        at ``now`` (frames queued for their latency), and the frames due by ``now``."""
-        p, w = self.params, self._sampled
-        k = self.counters["ticks"] - 1
-        r = w.robot
+        if len(self._to_sense) == self._to_sense.maxlen:
+            self.counters["unsensed"] += 1  # the oldest state goes unrendered
+        self._to_sense.append((k, now, w))
         stamp = now + self.epoch_offset
-        out: list[tuple[str, bytes]] = []
+        out = [(self.keys["odom"], msgs.encode_odometry(msgs.OdomSample(stamp, *o, *self._wheel)))]
         if k % p.status_every == 0:
             out.append((self.keys["scout_status"], msgs.encode_scout_status(msgs.ScoutStatusSample(
                 stamp, msgs.VEHICLE_STATE_ESTOP if self.estop else msgs.VEHICLE_STATE_NORMAL, 1, 0,
                 p.battery - p.battery_drain * k * p.dt, *self._wheel))))
-        pose = (r.x, r.y, r.theta)
-        for cam, phase in zip(self._cameras, p.camera_phases * len(self._cameras)):
-            if k % p.camera_every == phase % p.camera_every:
-                objs = cam.frame(stamp, w.ped_pos, w.ped_vel, pose, self._sensor_rng)
-                self._defer(now + p.camera_latency, self.keys[cam.ext.name], msgs_sensors.encode_objects(objs))
-        if k % p.lidar_every == p.lidar_phase % p.lidar_every:
-            scan = lidar_scan(self._sensor_rng, pose, self.config.lidar, w.walls, w.ped_pos, p.lidar)
-            stamp_ns = stamp * 1e9
-            self._defer(now + p.lidar_latency, self.keys["lidar"], msgs_sensors.encode_pointcloud(
-                stamp, "livox_frame", scan.points, intensity=scan.intensity, line=scan.line,
-                timestamp=stamp_ns + scan.offset * 1e9))
+        return out
+
+    def sense(self, now: float) -> list[tuple[str, bytes]]:
+        """The camera and lidar frames of each state ``step`` queued (each frame queued for
+        its latency from that state's sample time), and the frames due by ``now``."""
+        for _ in range(len(self._to_sense)):  # not those queued meanwhile: the frames due must go out
+            self._render(*self._to_sense.popleft())
+        out: list[tuple[str, bytes]] = []
         while self._pending and self._pending[0][0] <= now + 1e-9:
             _, _, key, payload = heapq.heappop(self._pending)
             out.append((key, payload))
         return out
+
+    def _render(self, k: int, t: float, w) -> None:
+        """The frames the sensors take of world ``w``, tick ``k``, sampled at ``t``."""
+        p, r = self.params, w.robot
+        stamp = t + self.epoch_offset
+        pose = (r.x, r.y, r.theta)
+        for cam, phase in zip(self._cameras, p.camera_phases * len(self._cameras)):
+            if k % p.camera_every == phase % p.camera_every:
+                objs = cam.frame(stamp, w.ped_pos, w.ped_vel, pose, self._sensor_rng)
+                self._defer(t + p.camera_latency, self.keys[cam.ext.name], msgs_sensors.encode_objects(objs))
+        if k % p.lidar_every == p.lidar_phase % p.lidar_every:
+            scan = lidar_scan(self._sensor_rng, pose, self.config.lidar, w.walls, w.ped_pos, p.lidar)
+            self._defer(t + p.lidar_latency, self.keys["lidar"], msgs_sensors.encode_pointcloud(
+                stamp, "livox_frame", scan.points, intensity=scan.intensity, line=scan.line,
+                timestamp=stamp * 1e9 + scan.offset * 1e9))
 
     def odom_published(self, t: float) -> None:
         """The node's clock when the last odometry went on the wire (for latencies); both

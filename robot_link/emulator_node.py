@@ -3,10 +3,15 @@
 ``Emulator`` opens the robot's side of the session (a router listening where the link
 connects, multicast scouting off), publishes what the core produces on the keys it
 computes, feeds it cmd_vel, and answers the control keys under ``pedsafe/emulator/``;
-``control()`` is the client side of those keys (tests, tools). With ``realtime`` the
-base's part (its world step and odometry, cmd_vel, zenoh's threads) runs at that SCHED_FIFO
-priority and the sensor rendering as an ordinary thread: on the robot these are separate
-devices, and rendering lidar scans in real time would preempt the link it is measured on.
+``control()`` is the client side of those keys (tests, tools).
+
+Two threads, as the robot's base and its sensors are separate devices: the base's
+(``pedsafe-emulator``: world step, odometry, scout_status at the tick's deadline) and the
+sensors' (``pedsafe-emulator-sensors``: renders each step's cameras and lidar and
+publishes frames when due), so a slow lidar scan never delays an odometry sample. With
+``realtime`` the base's thread, cmd_vel and zenoh's threads run at that SCHED_FIFO
+priority and the sensors as an ordinary thread: rendering lidar scans in real time would
+preempt the link it is measured on.
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ import numpy as np
 import zenoh
 
 from robot_link.emulator import CONTROL_PREFIX, EmulatorCore, EmulatorParams
-from robot_link.realtime import RealtimeReport, demote, promote, promote_current, promote_named
+from robot_link.realtime import RealtimeReport, promote_current, promote_named
 from robot_link.topics import LinkConfig, load_config
 
 log = logging.getLogger("pedsafe.emulator")
@@ -57,7 +62,9 @@ class Emulator:
         self._clock = time.monotonic
         self.core = EmulatorCore(base_cfg, scenario, seed, params, start_on,
                                  epoch_offset=time.time() - time.monotonic())
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # the world: step, cmd_vel, control queries
+        self._sense_lock = threading.Lock()  # the sensors: sense, reset
+        self._stepped = threading.Event()  # a step is queued for the sensors
         self._stop = threading.Event()
         self.realtime = RealtimeReport(realtime)
         self._cmd_promoted = False
@@ -79,6 +86,8 @@ class Emulator:
             raise
         promote_named(realtime, report=self.realtime)
         self._thread = threading.Thread(target=self._run, name="pedsafe-emulator", daemon=True)
+        self._sensors = threading.Thread(target=self._run_sensors, name="pedsafe-emulator-sensors", daemon=True)
+        self._sensors.start()
         self._thread.start()
 
     # ------------------------------------------------------------------ zenoh callbacks
@@ -105,7 +114,8 @@ class Emulator:
         return handler
 
     def _q_reset(self, scenario: str | None = None, seed: int | None = None) -> dict:
-        return self.core.reset(scenario, seed)
+        with self._sense_lock:  # after the world's lock (_control): the one order both are taken in
+            return self.core.reset(scenario, seed)
 
     def _q_start(self) -> dict:
         self.core.start_pedestrians()
@@ -122,9 +132,10 @@ class Emulator:
                 "cmd_sample_latency": self.core.latencies("sample")[-1000:], "loop": self.loop_stats()}
 
     def loop_stats(self) -> dict:
-        """The tick loop over its last 3000 ticks [ms]: period p50/p99/max, CPU time per tick
-        p50/p99 (the thread's, so time spent descheduled does not count) and the odometry's
-        delay from its sample time to the wire p50/p99 (the world step in between)."""
+        """The base's tick loop over its last 3000 ticks [ms]: period p50/p99/max, CPU time per
+        tick p50/p99 (the thread's, so neither time spent descheduled nor the sensors' rendering
+        counts) and the odometry's delay from its sample time to the wire p50/p99 (the world
+        step in between)."""
         a = np.array(self._timing, dtype=float).reshape(-1, 3)
         if len(a) < 3:
             return {}
@@ -139,7 +150,8 @@ class Emulator:
 
     # ------------------------------------------------------------------ the loop
     def _run(self) -> None:
-        rt = promote_current(self.realtime.priority, self.realtime) is None and self.realtime.priority > 0
+        """The base: one world step and its odometry per tick, on the tick's deadline."""
+        promote_current(self.realtime.priority, self.realtime)
         period = self.core.params.dt
         deadline = self._clock()
         while not self._stop.is_set():
@@ -150,15 +162,7 @@ class Emulator:
                     out = self.core.step(now)
                 self._put(out)
                 self._timing.append((now, cpu, self._clock() - now))
-                if rt:
-                    demote()  # the sensors are not the base: they render as an ordinary thread
-                try:
-                    with self._lock:
-                        out = self.core.sense(now)
-                    self._put(out)
-                finally:
-                    if rt:
-                        promote(self.realtime.priority)
+                self._stepped.set()
             except zenoh.ZError:
                 if self.session.is_closed():
                     return
@@ -170,6 +174,21 @@ class Emulator:
             elif delay < -0.1:
                 deadline = self._clock()  # overloaded: run slower rather than burst
 
+    def _run_sensors(self) -> None:
+        """The sensors: after each step, its frames rendered and those due published."""
+        while not self._stop.is_set():
+            if not self._stepped.wait(0.1):
+                continue
+            self._stepped.clear()
+            try:
+                with self._sense_lock:
+                    out = self.core.sense(self._clock())
+                self._put(out)
+            except zenoh.ZError:
+                if self.session.is_closed():
+                    return
+                log.exception("emulator publish failed")
+
     def _put(self, out: list[tuple[str, bytes]]) -> None:
         for key, payload in out:
             self._pubs[key].put(payload)
@@ -180,8 +199,9 @@ class Emulator:
     def close(self) -> None:
         """Stop ticking and close the session (idempotent)."""
         self._stop.set()
-        if self._thread.is_alive() and self._thread is not threading.current_thread():
-            self._thread.join(timeout=2.0)
+        for thread in (self._thread, self._sensors):
+            if thread.is_alive() and thread is not threading.current_thread():
+                thread.join(timeout=2.0)
         if not self.session.is_closed():
             self.session.close()
 

@@ -94,12 +94,6 @@ def promote_named(priority: int, prefixes=ZENOH_THREADS, report: RealtimeReport 
     return done
 
 
-def demote(tid: int = 0) -> None:
-    """Thread ``tid`` (0: the calling one) back to SCHED_OTHER, if it was promoted."""
-    if hasattr(os, "sched_setscheduler") and os.sched_getscheduler(tid) & ~os.SCHED_RESET_ON_FORK != os.SCHED_OTHER:
-        os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
-
-
 def policy(tid: int = 0) -> tuple[str, int]:
     """(policy name, priority) of thread ``tid`` (0: the calling one), e.g. ("SCHED_FIFO", 40)."""
     names = {os.SCHED_OTHER: "SCHED_OTHER", os.SCHED_FIFO: "SCHED_FIFO", os.SCHED_RR: "SCHED_RR"}

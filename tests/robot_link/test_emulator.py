@@ -8,6 +8,7 @@ transforms written here, not from the emulator's own helpers.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import json
 import math
@@ -21,11 +22,12 @@ import numpy as np
 import pytest
 import zenoh
 
-from robot_link import msgs, msgs_sensors
+from robot_link import emulator, msgs, msgs_sensors
 from robot_link.emulator import CONTROL_PREFIX, BaseParams, EmulatorCore, base_step
 from robot_link.emulator_node import ALIVE_KEY, Emulator, control
 from robot_link.emulator_sensors import (SURFACE_CEILING, SURFACE_FLOOR, SURFACE_PERSON, SURFACE_WALL,
                                          LidarParams, ZedCamera, ZedParams, lidar_scan)
+from robot_link.realtime import policy
 from robot_link.sim_link import SimLink
 from robot_link.topics import CameraExtrinsics, LidarExtrinsics, load_config
 
@@ -445,6 +447,51 @@ def test_node_control_keys(node):
     assert CONTROL_PREFIX.startswith("pedsafe/")  # outside the ROS key space of the bridge
     alive = [str(r.ok.key_expr) for r in session.liveliness().get(ALIVE_KEY, timeout=2.0) if r.ok is not None]
     assert alive == [ALIVE_KEY]
+
+
+def test_a_slow_sensor_never_holds_up_the_odometry(monkeypatch):
+    # The base and its sensors are separate devices: rendering takes its own thread, so a
+    # lidar scan that takes 150 ms (1.5 ticks of the 10 Hz lidar) costs scans, not odometry.
+    scan = emulator.lidar_scan
+    monkeypatch.setattr(emulator, "lidar_scan", lambda *a: (time.sleep(0.15), scan(*a))[1])
+    port = free_port()
+    emu = Emulator(scenario="facing", seed=3, listen=(f"tcp/127.0.0.1:{port}",))
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    session = zenoh.open(conf)
+    keys: list[str] = []  # appended from zenoh's thread (list.append is atomic)
+    try:
+        session.declare_subscriber("**", lambda s: keys.append(str(s.key_expr)))
+        time.sleep(0.3)
+        first, t0 = len(keys), time.monotonic()
+        time.sleep(1.5)
+        n = collections.Counter(keys[first:])
+        elapsed = time.monotonic() - t0
+        state = control(session, "state")
+    finally:
+        session.close()
+        emu.close()
+    # Coupled, a 150 ms scan every 5th tick would leave ~33 odometry samples in 1.5 s (22 Hz).
+    assert n["odom"] >= 0.8 * 50 * elapsed and n["scout_status"] >= 0.8 * 10 * elapsed
+    assert 2 <= n["livox/lidar"] < 0.8 * 10 * elapsed  # scans go out, fewer than the 10 Hz asked
+    assert state["counters"]["unsensed"] > 0  # the renderer fell behind and dropped the oldest steps
+
+
+def test_the_base_runs_at_real_time_priority_and_the_sensors_do_not():
+    port = free_port()
+    emu = Emulator(scenario="facing", seed=3, listen=(f"tcp/127.0.0.1:{port}",), realtime=7)
+    try:
+        if emu.realtime.refused:
+            pytest.fail(f"this test needs CAP_SYS_NICE (CI runs as root): {emu.realtime.refused}")
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline and policy(emu._thread.native_id) != ("SCHED_FIFO", 7):
+            time.sleep(0.01)
+        assert policy(emu._thread.native_id) == ("SCHED_FIFO", 7)
+        assert policy(emu._sensors.native_id) == ("SCHED_OTHER", 0)
+    finally:
+        emu.close()
 
 
 def test_cli_emulate_shuts_down_cleanly_on_sigterm_and_sigint():
