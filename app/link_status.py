@@ -55,8 +55,7 @@ def link_stats(link) -> dict[str, Any] | None:
 def link_realtime(link) -> dict[str, Any] | None:
     """The link's real-time report (robot.toml ``[realtime]``: ``priority``, the ``threads``
     at it, why any was ``refused``); None for a link without a real-time path (the simulator)."""
-    report = getattr(link, "realtime", None)
-    return None if report is None else json_safe(report.as_dict())
+    return _report(getattr(link, "realtime", None), "as_dict")
 
 
 def health_dict(h) -> dict[str, Any]:

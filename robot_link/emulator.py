@@ -175,7 +175,7 @@ class EmulatorCore:
         self._cmd_t = -math.inf
         self._start_requested = False
         self._truth: list[tuple] = []
-        # (tick index, sample time, world, wheel speeds) of each step not yet sensed
+        # (tick index, sample time, world) of each step not yet sensed
         self._to_sense: collections.deque = collections.deque(maxlen=SENSE_BACKLOG)
         self._pending: list[tuple[float, int, str, bytes]] = []
         self._seq = 0
@@ -239,7 +239,8 @@ class EmulatorCore:
             self._truth.append((w.t, now, r.x, r.y, r.theta, r.v, r.omega,
                                 w.ped_pos.ravel().tolist(), w.ped_vel.ravel().tolist(), *o))
         if len(self._to_sense) == self._to_sense.maxlen:
-            self.counters["unsensed"] += 1  # the oldest state goes unrendered
+            # The oldest state goes unrendered (give or take one: sense may pop it meanwhile).
+            self.counters["unsensed"] += 1
         self._to_sense.append((k, now, w))
         stamp = now + self.epoch_offset
         out = [(self.keys["odom"], msgs.encode_odometry(msgs.OdomSample(stamp, *o, *self._wheel)))]

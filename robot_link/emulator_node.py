@@ -17,6 +17,7 @@ preempt the link it is measured on.
 from __future__ import annotations
 
 import collections
+import contextlib
 import json
 import logging
 import threading
@@ -77,10 +78,12 @@ class Emulator:
             self._sub = self.session.declare_subscriber(self.core.cmd_key, self._on_cmd)
             # Announces "this robot is emulated" to whoever asks (liveliness get on ALIVE_KEY).
             self._alive = self.session.liveliness().declare_token(ALIVE_KEY)
-            self._queryables = [self.session.declare_queryable(f"{CONTROL_PREFIX}/{name}", self._control(fn))
-                                for name, fn in (("reset", self._q_reset), ("start", self._q_start),
-                                                 ("estop", self._q_estop), ("state", self._q_state),
-                                                 ("truth", self._q_truth))]
+            world, both = (self._lock,), (self._sense_lock, self._lock)  # reset: the sensors' too
+            self._queryables = [self.session.declare_queryable(f"{CONTROL_PREFIX}/{name}", self._control(fn, locks))
+                                for name, fn, locks in (("reset", self._q_reset, both), ("start", self._q_start, world),
+                                                        ("estop", self._q_estop, world),
+                                                        ("state", self._q_state, world),
+                                                        ("truth", self._q_truth, world))]
         except Exception:
             self.session.close()
             raise
@@ -99,14 +102,19 @@ class Emulator:
         with self._lock:
             self.core.command(payload, now)
 
-    def _control(self, fn):
+    def _control(self, fn, locks: tuple[threading.Lock, ...]):
+        """A query handler running ``fn`` under ``locks``, taken in that order. The sensors'
+        lock always comes first: waiting for a scan to finish must not hold the world's lock,
+        which the base's next step needs."""
         def handler(query) -> None:
             try:
                 raw = query.payload.to_bytes() if query.payload is not None else b""
                 args = json.loads(raw) if raw.strip() else {}
                 if not isinstance(args, dict):
                     raise ValueError("payload: expected a JSON object")
-                with self._lock:
+                with contextlib.ExitStack() as held:
+                    for lock in locks:
+                        held.enter_context(lock)
                     out = fn(**args)
                 query.reply(query.key_expr, json.dumps(out))
             except Exception as exc:  # a bad request must not kill the robot
@@ -114,8 +122,7 @@ class Emulator:
         return handler
 
     def _q_reset(self, scenario: str | None = None, seed: int | None = None) -> dict:
-        with self._sense_lock:  # after the world's lock (_control): the one order both are taken in
-            return self.core.reset(scenario, seed)
+        return self.core.reset(scenario, seed)
 
     def _q_start(self) -> dict:
         self.core.start_pedestrians()

@@ -87,7 +87,7 @@ class ProcessRunner:
                              "use robot.toml [perception] process = false") from exc
         self._report = report
         self._clock = clock
-        self._launched = clock()
+        self._launched = time.monotonic()  # the startup deadline is real time, as the waits are
         self.process, self._send_conn, self._recv_conn = _start_child(state, nice)
         self._ready = False  # the child said it is loaded
         self._cv = threading.Condition()
@@ -124,8 +124,8 @@ class ProcessRunner:
 
     def reset(self) -> None:
         """Forget at once (queries return nothing from now on), and wait for the child to
-        confirm; RuntimeError with the reason if it does not within ``RESET_TIMEOUT`` (while the
-        child is still starting, until ``STARTUP_TIMEOUT`` after its launch)."""
+        confirm; RuntimeError with the reason if it is not up ``STARTUP_TIMEOUT`` after its
+        launch or does not confirm within ``RESET_TIMEOUT``."""
         with self._cv:
             self._epoch += 1
             epoch = self._epoch
@@ -133,17 +133,16 @@ class ProcessRunner:
             self._control.append(("reset", epoch))
             self._snapshot = Snapshot()
             self._cv.notify_all()
-            timeout = RESET_TIMEOUT
-            if not self._ready:
-                timeout = max(timeout, self._launched + STARTUP_TIMEOUT - self._clock())
-            done = self._cv.wait_for(lambda: self._reset_done[0] >= epoch or self._dead, timeout)
-            confirmed, error, ready = *self._reset_done, self._ready
+            ready = self._cv.wait_for(lambda: self._ready or self._dead,
+                                      max(0.0, self._launched + STARTUP_TIMEOUT - time.monotonic()))
+            done = ready and self._cv.wait_for(lambda: self._reset_done[0] >= epoch or self._dead, RESET_TIMEOUT)
+            confirmed, error = self._reset_done
         if confirmed >= epoch and not error:
             return
         reason = error if confirmed >= epoch else "the perception process is not running" if self._dead \
-            else f"the perception process is still starting, {self._clock() - self._launched:.1f} s after launch" \
-            if not ready \
-            else f"no answer from the perception process in {timeout:.3g} s" if not done else "unknown"
+            else f"the perception process is still starting, {time.monotonic() - self._launched:.1f} s after launch" \
+            if not ready else f"no answer from the perception process in {RESET_TIMEOUT:g} s" if not done \
+            else "unknown"
         raise RuntimeError(f"perception reset failed ({reason})")
 
     def _send_loop(self) -> None:
@@ -204,6 +203,7 @@ class ProcessRunner:
         elif kind == "ready":
             with self._cv:
                 self._ready = True
+                self._cv.notify_all()
         elif kind == "reset":
             _, epoch, error = message
             with self._cv:

@@ -88,19 +88,22 @@ function renderHealth(msg) {
     : lat.latency_n ? `${ms(lat.sample_to_cmd_p50_ms)} / ${ms(lat.sample_to_cmd_p99_ms)} (last ${lat.latency_n} commands)`
     : "— (no command yet)";
   const rt = realtimeStatus(msg.realtime);
-  $("h-realtime").replaceChildren(...(rt.ok === null ? [] : [el("span", { class: `chip ${rt.ok ? "ok" : "bad"}` },
-    rt.ok ? "on" : "off"), " "]), rt.text);
+  $("h-realtime").replaceChildren(...(rt.chip ? [el("span", { class: `chip ${rt.chip === "on" ? "ok" : "bad"}` },
+    rt.chip), " "] : []), rt.text);
   $("h-reasons").textContent = (h.reasons || []).join("; ") || "none";
 }
 
-// The link's [realtime] report as {ok, text}: ok null where it does not apply (simulator),
-// false when it is off or was refused (the latency tail is then the machine's scheduler's).
+// The link's [realtime] report as {chip, text}: chip null where it does not apply (the
+// simulator); anything but "on" means part of the sensor-to-command path runs at ordinary
+// priority, and its latency tail is the machine's scheduler's.
 export function realtimeStatus(rt) {
-  if (!rt) return { ok: null, text: "— (simulated)" };
-  if (!rt.priority) return { ok: false, text: "robot.toml [realtime] priority = 0" };
-  const on = `SCHED_FIFO ${rt.priority} on ${rt.threads.length} thread${rt.threads.length === 1 ? "" : "s"}`;
-  if (rt.refused) return { ok: rt.threads.length > 0, text: `${rt.threads.length ? on + "; " : ""}refused: ${rt.refused}` };
-  return { ok: true, text: on };
+  if (!rt) return { chip: null, text: "— (simulated)" };
+  if (!rt.priority) return { chip: "off", text: "robot.toml [realtime] priority = 0" };
+  const n = rt.threads.length;
+  const on = `SCHED_FIFO ${rt.priority} on ${n} thread${n === 1 ? "" : "s"}`;
+  if (rt.refused) return { chip: n ? "partial" : "off", text: `${n ? on + "; " : ""}refused: ${rt.refused}` };
+  if (!n) return { chip: "off", text: `SCHED_FIFO ${rt.priority} asked; no thread on it yet` };
+  return { chip: "on", text: on };
 }
 
 export function frame() {

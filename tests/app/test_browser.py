@@ -241,10 +241,14 @@ def test_study_end_to_end(server, chromium):
       const { realtimeStatus } = await import("./js/telemetry.js");
       return [{ priority: 40, threads: ["pedsafe-control", "rx-0"], refused: null },
               { priority: 40, threads: [], refused: "EPERM: SCHED_FIFO needs CAP_SYS_NICE" },
+              { priority: 40, threads: ["rx-0"], refused: "EPERM" },
+              { priority: 40, threads: [], refused: null },
               { priority: 0, threads: [], refused: null }].map(realtimeStatus); }""")
-    assert shown == [{"ok": True, "text": "SCHED_FIFO 40 on 2 threads"},
-                     {"ok": False, "text": "refused: EPERM: SCHED_FIFO needs CAP_SYS_NICE"},
-                     {"ok": False, "text": "robot.toml [realtime] priority = 0"}]
+    assert shown == [{"chip": "on", "text": "SCHED_FIFO 40 on 2 threads"},
+                     {"chip": "off", "text": "refused: EPERM: SCHED_FIFO needs CAP_SYS_NICE"},
+                     {"chip": "partial", "text": "SCHED_FIFO 40 on 1 thread; refused: EPERM"},
+                     {"chip": "off", "text": "SCHED_FIFO 40 asked; no thread on it yet"},
+                     {"chip": "off", "text": "robot.toml [realtime] priority = 0"}]
 
     # ---------------------------------------------------------------- E-STOP on a running trial
     tid3 = schedule[2]["trial_id"]

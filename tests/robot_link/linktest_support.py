@@ -13,16 +13,13 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def wait_for(pred, timeout: float = 3.0, what: str = "condition", step: float = 0.005):
-    """Poll ``pred`` until it returns something truthy and return that; AssertionError naming
-    ``what`` after ``timeout`` [s] (a bound on waiting, not a speed assertion)."""
+def wait_for(pred, timeout: float = 3.0, step: float = 0.005):
+    """Poll ``pred`` until it returns something truthy, for at most ``timeout`` [s] (a bound
+    on waiting, not a speed assertion); its last value, so ``assert wait_for(...), why``."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         value = pred()
         if value:
             return value
         time.sleep(step)
-    value = pred()
-    if value:
-        return value
-    raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+    return pred()

@@ -116,8 +116,12 @@ class Proc:
 
 
 def wait_for(pred, timeout: float, what: str, step: float = 0.05):
-    # Coarser polling than the shared default: most conditions here are HTTP requests.
-    return linktest_support.wait_for(pred, timeout, what, step)
+    """``linktest_support.wait_for`` that fails naming ``what``; polling coarser than its
+    default, as most conditions here are HTTP requests."""
+    value = linktest_support.wait_for(pred, timeout, step)
+    if not value:
+        raise AssertionError(f"timed out waiting for {what}")
+    return value
 
 
 @dataclass

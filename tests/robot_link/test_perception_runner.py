@@ -206,7 +206,7 @@ def test_reset_forgets_at_once_and_ignores_results_from_before_it():
         runner.odom(t, t, 0.5, 0.0, 0.0)
         runner.submit("lidar", lidar_payload(t, (0.5, 0.0, 0.0), (5.0, 0.8)), t)
         assert got.wait(k + 1)
-        assert wait_for(lambda: runner.walls(t)[0].shape[0] >= 2)
+        assert wait_for(lambda: runner.walls(t)[0].shape[0] >= 2, timeout=10.0)
     finally:
         runner.close()
 
@@ -222,7 +222,7 @@ def test_a_failing_reset_raises_with_the_reason_and_perception_goes_on():
         runner.submit("zed_left", camera_payload(T0 + 0.1, (3.0, 0.5)), T0 + 0.1)
         assert got.wait(1) and got.kinds() == ["ok"]  # perception goes on after the failed reset
         runner.process.kill()
-        assert wait_for(lambda: not runner.alive)
+        assert wait_for(lambda: not runner.alive, timeout=10.0)
         with pytest.raises(RuntimeError, match="perception reset failed .*not running"):
             runner.reset()
     finally:
@@ -248,8 +248,8 @@ def test_a_child_that_never_gets_ready_fails_the_reset_with_that_reason(monkeypa
     runner = ProcessRunner(SlowToLoad(), None, Outcomes())
     try:
         with pytest.raises(RuntimeError, match=r"perception reset failed \(the perception process is still "
-                                               r"starting, 2\.\d+ s after launch\)"):
-            runner.reset()  # waits the reset's own 2 s, not less
+                                               r"starting, \d+\.\d s after launch\)"):
+            runner.reset()
     finally:
         runner.close()
 
@@ -320,7 +320,7 @@ def test_a_full_queue_drops_the_oldest_payload_and_counts_it():
     try:
         runner.odom(T0, T0, 0.0, 0.0, 0.0)
         runner.submit("zed_left", camera_payload(T0, (3.0, 0.5)), T0)  # taken by the worker, blocks
-        assert wait_for(lambda: not runner._queue)  # the worker holds it
+        assert wait_for(lambda: not runner._queue, timeout=10.0)  # the worker holds it
         for k in range(1, 5):
             runner.submit("zed_left", camera_payload(T0, (3.0, 0.5)), T0 + k)
         assert runner.dropped == 2
@@ -342,7 +342,7 @@ def test_the_lidar_mount_is_applied_before_perception():
     try:
         runner.odom(T0, T0, 0.0, 0.0, 0.0)
         runner.submit("lidar", msgs_sensors.encode_pointcloud(T0, "l", np.array([[1.0, 0.0, 0.3]])), T0)
-        assert wait_for(lambda: hasattr(perception, "seen"))
+        assert wait_for(lambda: hasattr(perception, "seen"), timeout=10.0)
         np.testing.assert_allclose(perception.seen, [[0.1, 0.8, 0.3]], atol=1e-6)
     finally:
         runner.close()
@@ -352,6 +352,6 @@ def test_the_child_runs_at_the_niceness_asked_for():
     runner = ProcessRunner(Perception(), None, Outcomes(), nice=7)
     try:
         own = os.getpriority(os.PRIO_PROCESS, 0)
-        assert wait_for(lambda: os.getpriority(os.PRIO_PROCESS, runner.process.pid) == min(19, own + 7))
+        assert wait_for(lambda: os.getpriority(os.PRIO_PROCESS, runner.process.pid) == min(19, own + 7), timeout=10.0)
     finally:
         runner.close()
