@@ -449,31 +449,21 @@ def test_node_control_keys(node):
     assert alive == [ALIVE_KEY]
 
 
-def test_a_slow_sensor_never_holds_up_the_odometry(monkeypatch):
+def test_a_slow_sensor_never_holds_up_the_odometry(node, monkeypatch):
     # The base and its sensors are separate devices: rendering takes its own thread, so a
     # lidar scan that takes 150 ms (1.5 ticks of the 10 Hz lidar) costs scans, not odometry.
+    emu, session = node
     scan = emulator.lidar_scan
-    monkeypatch.setattr(emulator, "lidar_scan", lambda *a: (time.sleep(0.15), scan(*a))[1])
-    port = free_port()
-    emu = Emulator(scenario="facing", seed=3, listen=(f"tcp/127.0.0.1:{port}",))
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    session = zenoh.open(conf)
+    monkeypatch.setattr(emulator, "lidar_scan", lambda *a: (time.sleep(0.15), scan(*a))[1])  # from the next scan
     keys: list[str] = []  # appended from zenoh's thread (list.append is atomic)
-    try:
-        session.declare_subscriber("**", lambda s: keys.append(str(s.key_expr)))
-        time.sleep(0.3)
-        first, t0 = len(keys), time.monotonic()
-        time.sleep(1.5)
-        counts = collections.Counter(keys[first:])
-        n = {name: counts[emu.core.keys[name]] for name in ("odom", "scout_status", "lidar")}
-        elapsed = time.monotonic() - t0
-        state = control(session, "state")
-    finally:
-        session.close()
-        emu.close()
+    session.declare_subscriber("**", lambda s: keys.append(str(s.key_expr)))
+    time.sleep(0.5)
+    first, t0 = len(keys), time.monotonic()
+    time.sleep(1.5)
+    counts = collections.Counter(keys[first:])
+    n = {name: counts[emu.core.keys[name]] for name in ("odom", "scout_status", "lidar")}
+    elapsed = time.monotonic() - t0
+    state = control(session, "state")
     # Coupled, a 150 ms scan every 5th tick would leave ~33 odometry samples in 1.5 s (22 Hz).
     assert n["odom"] >= 0.8 * 50 * elapsed and n["scout_status"] >= 0.8 * 10 * elapsed
     assert 2 <= n["lidar"] < 0.8 * 10 * elapsed  # scans go out, fewer than the 10 Hz asked
