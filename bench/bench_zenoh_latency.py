@@ -24,6 +24,12 @@ the same sample when the loop is synced, a newer one, so less, when it is not).
 work holds the GIL). ``--realtime N`` (default: robot.toml ``[realtime] priority``) is the
 SCHED_FIFO priority of the link's path and of the emulated base (``--realtime 0``: both off,
 as on a machine without CAP_SYS_NICE).
+
+Two rows say how far to trust the figures: the machine's own wake-up lateness from a 1 ms
+sleep at that priority, measured before the bench starts (every hop of the path is such a
+wake-up, so its p99 is a floor under the path's), and a line if a phase's trial ended
+early (e.g. aborted on a stale sensor): its figures are then partly of a robot standing
+still, and the verdict says the target is missed.
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ import os
 import socket
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -49,6 +56,7 @@ from app.ticks import TrialInfo  # noqa: E402
 from app.trial_run import COUNTDOWN_S  # noqa: E402
 from nav_core.params import Variant, params_for  # noqa: E402
 from robot_link.emulator_node import control  # noqa: E402
+from robot_link.realtime import promote  # noqa: E402
 from robot_link.topics import PerceptionSettings, RealtimeSettings, load_config  # noqa: E402
 from robot_link.zenoh_link import LATENCY_WINDOW, open_link  # noqa: E402
 
@@ -72,10 +80,32 @@ def session(port: int) -> zenoh.Session:
     return zenoh.open(conf)
 
 
+def wakeup_overshoot(priority: int, n: int = 1000) -> list[float]:
+    """How late this machine wakes a thread from a 1 ms sleep [s], n times, on a thread at
+    SCHED_FIFO ``priority`` (0: ordinary): the floor under every hop of the measured path,
+    each of which is such a wake-up (the emulator's step, zenoh's receive, the callback,
+    the control loop)."""
+    late: list[float] = []
+
+    def probe() -> None:
+        promote(priority)
+        for _ in range(n):
+            t = time.perf_counter()
+            time.sleep(0.001)
+            late.append(time.perf_counter() - t - 0.001)
+
+    th = threading.Thread(target=probe, name="bench-wakeup-probe")
+    th.start()
+    th.join()
+    return late
+
+
 def run_phase(link, sess, variant: Variant, tid: int, ticks: int, sync: bool) -> dict:
     """One trial with the loop on its thread; the figures of its last ``ticks`` commands."""
     control(sess, "reset")
-    loop = ControlLoop(link, [], sync_to_odometry=sync)
+    ended: list[dict] = []  # a trial that ended before the phase did: its figures are not a trial's
+    loop = ControlLoop(link, [], sync_to_odometry=sync,
+                       on_event=lambda kind, _tid, data: ended.append(data) if kind == "ended" else None)
     loop.start()
     try:
         while not link.health().ok:
@@ -88,11 +118,13 @@ def run_phase(link, sess, variant: Variant, tid: int, ticks: int, sync: bool) ->
         link_stats = link.stats()
         robot = control(sess, "state")
         loop_stats = loop.stats.snapshot()
+        early = list(ended)
         loop.cancel(tid, "bench phase over")
     finally:
         loop.stop()
     return {"link": link_stats, "robot_sample": robot["cmd_sample_latency"][-ticks:],
-            "robot_publish": robot["cmd_latency"][-ticks:], "loop": loop_stats, "emulator": robot["loop"]}
+            "robot_publish": robot["cmd_latency"][-ticks:], "loop": loop_stats, "emulator": robot["loop"],
+            "ended": early[0] if early else None}
 
 
 def main() -> int:
@@ -121,6 +153,7 @@ def main() -> int:
     nice = cfg.perception.nice if args.perception_nice is None else args.perception_nice
     cfg = replace(cfg, perception=PerceptionSettings(process=args.perception == "process", nice=nice),
                   realtime=RealtimeSettings(rt))
+    idle_wake = wakeup_overshoot(rt)  # before anything of the bench runs
     emu = subprocess.Popen([sys.executable, "-m", "app.cli", "emulate", "--seed", str(args.seed),
                             "--listen", f"tcp/127.0.0.1:{port}", "--lidar-rays", str(args.lidar_rays),
                             "--realtime", str(rt)], cwd=ROOT, stdout=subprocess.PIPE, text=True)
@@ -166,6 +199,12 @@ def main() -> int:
         for label, p50, p99, target in rows:
             f = lambda x: f"{x:8.3f}" if x is not None else f"{'':8s}"  # noqa: E731
             print(f"{label:58s} {f(p50)} {f(p99)}  {target}")
+        if r["ended"]:
+            e = r["ended"]
+            print(f"  THE TRIAL ENDED {e['elapsed']:.1f} s in ({e['state']}: {e['reason']}): "
+                  "the figures above are partly of a robot standing still")
+    print(f"{f'machine: 1 ms sleep, wake-up lateness (idle, ' + (f'SCHED_FIFO {rt})' if rt else 'ordinary)'):58s} "
+          f"{pct(idle_wake, 50):8.3f} {pct(idle_wake, 99):8.3f}")
     emu_loop = phases[-1][1]["emulator"]
     if emu_loop:
         print(f"{'emulator: odom sample -> on the wire (world step)':58s} {emu_loop['odom_out_p50_ms']:8.3f}"
@@ -173,7 +212,7 @@ def main() -> int:
         print(f"{'emulator: tick period':58s} {emu_loop['period_p50_ms']:8.3f} {emu_loop['period_p99_ms']:8.3f}"
               f"  (CPU per tick p50 {emu_loop['cpu_p50_ms']:.2f} ms)")
     p99 = phases[0][1]["link"].get("sample_to_cmd_p99_ms")
-    ok = p99 is not None and p99 < 5.0
+    ok = p99 is not None and p99 < 5.0 and phases[0][1]["ended"] is None
     print(f"\nsensor-to-command p99 (odometry-synced) {'meets' if ok else 'MISSES'} the 5 ms target on this "
           f"machine (load average {', '.join(f'{x:.1f}' for x in os.getloadavg())})")
     return 0
