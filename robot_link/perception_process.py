@@ -42,7 +42,8 @@ from robot_link.sensor_ingest import Outcome, SensorIngest
 NICE = 5  # the child's default niceness increment: perception can lag a frame, a command cannot
 RESET_TIMEOUT = 2.0  # [s] for a running child to confirm a reset
 # [s] from the child's launch until it is ready; its imports alone take seconds on a loaded
-# machine, and an arm right after `serve` starts must wait for them rather than fail.
+# machine, and a reset sent meanwhile waits for them rather than failing. (The console's arm
+# cannot send one that early: the link is not healthy before perception's first results.)
 STARTUP_TIMEOUT = 30.0
 
 
