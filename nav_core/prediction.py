@@ -58,13 +58,23 @@ def social_forces(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
     shape broadcasts, e.g. (G, N, 2) for a grid of robot positions.
     """
     variant = Variant(variant)
+    if not variant.predictive:
+        return instantaneous_force(variant, *_as_pairs(d, v_rel), params)
+    return predicted_force(variant, d, v_rel, params)
+
+
+def _as_pairs(d, v_rel) -> tuple[np.ndarray, np.ndarray]:
+    """``d`` and ``v_rel`` as float arrays of ``d``'s shape (``v_rel`` broadcast to it)."""
     d = np.asarray(d, dtype=float)
     v_rel = np.asarray(v_rel, dtype=float)
     if v_rel.shape != d.shape:
         v_rel = np.broadcast_to(v_rel, d.shape)
-    if not variant.predictive:
-        return instantaneous_force(variant, d, v_rel, params)
-    return predicted_force(variant, d, v_rel, params)
+    return d, v_rel
+
+
+def _as_complex(a: np.ndarray) -> np.ndarray:
+    """(..., 2) float pairs as (M,) complex numbers x + iy (a view where ``a`` is contiguous)."""
+    return np.ascontiguousarray(a, dtype=float).reshape(-1, 2).view(complex)[:, 0]
 
 
 def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
@@ -74,10 +84,7 @@ def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
     With ``weighting == "uniform"`` and T_h = 0 this is the instantaneous law
     (the limit of eq. (13) as T_h → 0).
     """
-    d = np.asarray(d, dtype=float)
-    v_rel = np.asarray(v_rel, dtype=float)
-    if v_rel.shape != d.shape:
-        v_rel = np.broadcast_to(v_rel, d.shape)
+    d, v_rel = _as_pairs(d, v_rel)
     decay = params.weighting == "decay"
     if not decay and params.t_h <= 0.0:
         return instantaneous_force(variant, d, v_rel, params)
@@ -86,8 +93,7 @@ def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
     shape = d.shape
     # (M,) pairs, any leading shape, each 2-vector as the complex number x + iy: a change
     # of frame is then one product (and far fewer numpy calls, which is what a tick costs).
-    dz = np.ascontiguousarray(d).reshape(-1, 2).view(complex)[:, 0]
-    vz = np.ascontiguousarray(v_rel).reshape(-1, 2).view(complex)[:, 0]
+    dz, vz = _as_complex(d), _as_complex(v_rel)
     m = len(dz)
 
     # The pair's frame: ê along v_j, n̂ normal to it; d(τ) = a(τ) ê + h n̂ with
