@@ -78,12 +78,11 @@ class Emulator:
             self._sub = self.session.declare_subscriber(self.core.cmd_key, self._on_cmd)
             # Announces "this robot is emulated" to whoever asks (liveliness get on ALIVE_KEY).
             self._alive = self.session.liveliness().declare_token(ALIVE_KEY)
-            world, both = (self._lock,), (self._sense_lock, self._lock)  # reset: the sensors' too
-            self._queryables = [self.session.declare_queryable(f"{CONTROL_PREFIX}/{name}", self._control(fn, locks))
-                                for name, fn, locks in (("reset", self._q_reset, both), ("start", self._q_start, world),
-                                                        ("estop", self._q_estop, world),
-                                                        ("state", self._q_state, world),
-                                                        ("truth", self._q_truth, world))]
+            self._queryables = [self.session.declare_queryable(f"{CONTROL_PREFIX}/{name}",
+                                                               self._control(fn, sensors=name == "reset"))
+                                for name, fn in (("reset", self._q_reset), ("start", self._q_start),
+                                                 ("estop", self._q_estop), ("state", self._q_state),
+                                                 ("truth", self._q_truth))]
         except Exception:
             self.session.close()
             raise
@@ -102,9 +101,9 @@ class Emulator:
         with self._lock:
             self.core.command(payload, now)
 
-    def _control(self, fn, locks: tuple[threading.Lock, ...]):
-        """A query handler running ``fn`` under ``locks``, taken in that order. The sensors'
-        lock always comes first: waiting for a scan to finish must not hold the world's lock,
+    def _control(self, fn, sensors: bool = False):
+        """A query handler running ``fn`` under the world's lock, and first the sensors' one if
+        ``sensors`` (a reset): waiting for a scan to finish must not hold the world's lock,
         which the base's next step needs."""
         def handler(query) -> None:
             try:
@@ -112,9 +111,7 @@ class Emulator:
                 args = json.loads(raw) if raw.strip() else {}
                 if not isinstance(args, dict):
                     raise ValueError("payload: expected a JSON object")
-                with contextlib.ExitStack() as held:
-                    for lock in locks:
-                        held.enter_context(lock)
+                with self._sense_lock if sensors else contextlib.nullcontext(), self._lock:
                     out = fn(**args)
                 query.reply(query.key_expr, json.dumps(out))
             except Exception as exc:  # a bad request must not kill the robot
