@@ -36,7 +36,8 @@ emulator knowledge. Control keys, outside the ROS key space so a real robot neve
 them (queries; JSON replies):
 
 - ``pedsafe/emulator/reset``: payload ``{"scenario": ..., "seed": ...}`` (both optional):
-  robot at rest at the start pose, pedestrians standing, trigger re-armed;
+  robot at rest at the start pose, pedestrians standing, trigger re-armed (the frames
+  the sensors already took still go out);
 - ``pedsafe/emulator/start``: pedestrians walk now (``start_on="query"`` waits for it);
 - ``pedsafe/emulator/estop``: payload ``{"on": bool}``: the base's E-STOP button;
 - ``pedsafe/emulator/state``: ground truth now, counters, cmd_vel-after-odom latencies;
@@ -146,6 +147,11 @@ class EmulatorCore:
         self.counters = {"cmd_vel": 0, "cmd_vel_rejected": 0, "ticks": 0, "resets": 0, "unsensed": 0}
         self.last_error = ""
         self._cameras: list[ZedCamera] = []
+        # (tick index, sample time, world) of each step not yet sensed; frames in flight
+        # (due time, sequence number, key, payload). Both outlive a reset: see ``reset``.
+        self._to_sense: collections.deque = collections.deque(maxlen=SENSE_BACKLOG)
+        self._pending: list[tuple[float, int, str, bytes]] = []
+        self._seq = 0
         self._cmd_latency: list[tuple[float, float]] = []
         self._last_odom_pub = self._last_odom_sample = self._stepped = -math.inf
         self.estop = False
@@ -154,7 +160,13 @@ class EmulatorCore:
     # ------------------------------------------------------------------ trials
     def reset(self, scenario: str | None = None, seed: int | None = None) -> dict:
         """Robot at rest at the start of ``scenario`` (jitter, traits and pedestrian noise
-        from ``seed`` as SimLink), pedestrians standing until the trial starts."""
+        from ``seed`` as SimLink), pedestrians standing until the trial starts.
+
+        The sensors do not notice: the frames they already took (states queued for
+        ``sense``, frames in flight) still go out, of the world before the reset, and they
+        keep their rhythm. Dropping them would leave each sensor a frame period short at
+        every reset, close to the link's 300 ms perception watchdog."""
+        self.render_queued()  # with the old world's pedestrians: the scenario may change their number
         scenario = getattr(self, "scenario_name", "facing") if scenario is None else scenario
         seed = getattr(self, "seed", 0) if seed is None else seed
         trait_rng, noise_rng, scen_rng = trial_streams(seed)
@@ -175,10 +187,6 @@ class EmulatorCore:
         self._cmd_t = -math.inf
         self._start_requested = False
         self._truth: list[tuple] = []
-        # (tick index, sample time, world) of each step not yet sensed
-        self._to_sense: collections.deque = collections.deque(maxlen=SENSE_BACKLOG)
-        self._pending: list[tuple[float, int, str, bytes]] = []
-        self._seq = 0
         self.counters["resets"] += 1
         return self.summary()
 
@@ -253,13 +261,17 @@ class EmulatorCore:
     def sense(self, now: float) -> list[tuple[str, bytes]]:
         """The camera and lidar frames of each state ``step`` queued (each frame queued for
         its latency from that state's sample time), and the frames due by ``now``."""
-        for _ in range(len(self._to_sense)):  # not those queued meanwhile: the frames due must go out
-            self._render(*self._to_sense.popleft())
+        self.render_queued()
         out: list[tuple[str, bytes]] = []
         while self._pending and self._pending[0][0] <= now + 1e-9:
             _, _, key, payload = heapq.heappop(self._pending)
             out.append((key, payload))
         return out
+
+    def render_queued(self) -> None:
+        """Render the states ``step`` has queued so far, their frames put in flight."""
+        for _ in range(len(self._to_sense)):  # not those queued meanwhile: the frames due must go out
+            self._render(*self._to_sense.popleft())
 
     def _render(self, k: int, t: float, w) -> None:
         """The frames the sensors take of world ``w``, tick ``k``, sampled at ``t``."""

@@ -103,16 +103,20 @@ class Emulator:
 
     def _control(self, fn, sensors: bool = False):
         """A query handler running ``fn`` under the world's lock, and first the sensors' one if
-        ``sensors`` (a reset): waiting for a scan to finish must not hold the world's lock,
-        which the base's next step needs."""
+        ``sensors`` (a reset): waiting for a scan to finish, or rendering the states queued
+        (``reset`` renders them first), must not hold the world's lock, which the base's next
+        step needs."""
         def handler(query) -> None:
             try:
                 raw = query.payload.to_bytes() if query.payload is not None else b""
                 args = json.loads(raw) if raw.strip() else {}
                 if not isinstance(args, dict):
                     raise ValueError("payload: expected a JSON object")
-                with self._sense_lock if sensors else contextlib.nullcontext(), self._lock:
-                    out = fn(**args)
+                with self._sense_lock if sensors else contextlib.nullcontext():
+                    if sensors:
+                        self.core.render_queued()
+                    with self._lock:
+                        out = fn(**args)
                 query.reply(query.key_expr, json.dumps(out))
             except Exception as exc:  # a bad request must not kill the robot
                 query.reply_err(json.dumps({"error": f"{type(exc).__name__}: {exc}"}))

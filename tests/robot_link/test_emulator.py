@@ -203,6 +203,41 @@ def test_pedestrians_start_on_first_motion_or_on_query():
         EmulatorCore(start_on="never")
 
 
+
+def test_a_reset_keeps_the_frames_the_sensors_took_and_their_rhythm():
+    """Frames sampled before a reset (in flight, or states not yet rendered) still go out,
+    and no sensor misses a frame period, even when the scenario changes its crowd size."""
+    core = EmulatorCore(seed=1)
+    period, n = core.params.camera_every * DT, core.scenario.n_peds
+    sensors = [core.keys[c.name] for c in core.config.cameras] + [core.keys["lidar"]]
+    sent: dict[str, list[tuple[float, float]]] = collections.defaultdict(list)  # key -> (publish, sample)
+
+    def collect(out, now):
+        for key, payload in out:
+            if key in sensors:
+                decode = msgs_sensors.decode_pointcloud if key == core.keys["lidar"] else msgs_sensors.decode_objects
+                sent[key].append((now, decode(payload).stamp - core.epoch_offset))
+
+    now = 100.0
+    for _ in range(23):
+        now = round(now + DT, 9)
+        collect(core.tick(now), now)
+    for _ in range(2):  # two states the sensors have not rendered when the reset comes
+        now = round(now + DT, 9)
+        collect(core.step(now), now)
+    reset_at = now
+    core.reset(scenario="crowd", seed=2)
+    assert core.scenario.n_peds > n
+    for _ in range(30):
+        now = round(now + DT, 9)
+        collect(core.tick(now), now)
+    for key in sensors:  # every frame period sampled once, across the reset
+        np.testing.assert_allclose(np.diff([s for _, s in sent[key]]), period, atol=1e-6, err_msg=key)
+    old_after = [(t, s) for key in sensors for t, s in sent[key] if s <= reset_at < t]
+    assert any(s > reset_at - 2 * DT for _, s in old_after)  # the unrendered states were rendered
+    assert len({round(s, 6) for _, s in old_after}) >= 2
+
+
 # ---------------------------------------------------------------- ZED objects
 
 def ring_of_people(n=360, radii=(1.0, 4.0, 9.0, 14.0)):
