@@ -32,6 +32,9 @@ class ClockMap:
     def __init__(self, window: float = 2.0, tolerance: float = 0.25) -> None:
         self.window = window
         self.tolerance = tolerance
+        # (arrival, offset) of the samples that can still be the window's minimum: offsets
+        # increase from the front (the minimum) to the back, so a lookup is O(1) - it sits
+        # on the sensor-to-command path, once per command.
         self._offsets: collections.deque = collections.deque()
         self._last_header = -math.inf
 
@@ -39,8 +42,11 @@ class ClockMap:
         if header < self._last_header - self.tolerance:
             self._offsets.clear()
         self._last_header = header
-        self._offsets.append((arrival, arrival - header))
-        while self._offsets and self._offsets[0][0] < arrival - self.window:
+        offset = arrival - header
+        while self._offsets and self._offsets[-1][1] >= offset:
+            self._offsets.pop()  # never the minimum again: this one is smaller and stays longer
+        self._offsets.append((arrival, offset))
+        while self._offsets[0][0] < arrival - self.window:
             self._offsets.popleft()
 
     def to_local(self, header: float, arrival: float) -> float:
@@ -48,7 +54,7 @@ class ClockMap:
         arrived at ``arrival`` (never later than its arrival); ``arrival`` before any sample."""
         if not self._offsets:
             return arrival
-        return min(header + min(o for _, o in self._offsets), arrival)
+        return min(header + self._offsets[0][1], arrival)
 
 
 class PoseHistory:

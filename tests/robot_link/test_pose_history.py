@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from robot_link.pose_history import PoseHistory
+from robot_link.pose_history import ClockMap, PoseHistory
 
 
 def test_empty_history_gives_none():
@@ -64,3 +64,27 @@ def test_window_and_clock_jump():
     h.add(1.0, 60.0, 99.0, 0.0, 0.0)  # robot restarted: its clock went back
     np.testing.assert_allclose(h.latest(), [99.0, 0.0, 0.0])
     assert h.at(2.0, 60.1)[1] == 60.1
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_clock_map_offset_is_the_minimum_over_the_window(seed):
+    """Against a brute-force minimum of arrival - header over the last ``window`` seconds
+    of arrivals (monotonic, as this machine's clock): random transport delays, dropouts,
+    and restarts (the robot's clock jumping back, with a new offset) that clear it."""
+    rng = np.random.default_rng(seed)
+    clock = ClockMap(window=2.0, tolerance=0.25)
+    seen: list[tuple[float, float]] = []  # (arrival, arrival - header) since the last restart
+    header, offset, arrival = 0.0, 50.0, -math.inf
+    for _ in range(1500):
+        if rng.random() < 0.003 and header > 1.0:
+            header, offset = 0.0, offset + 7.0
+            seen.clear()
+        else:
+            header += 0.02 if rng.random() < 0.95 else rng.uniform(0.1, 1.0)
+        arrival = max(arrival + 1e-6, header + offset + rng.exponential(0.005))
+        clock.add(header, arrival)
+        seen.append((arrival, arrival - header))
+        smallest = min(o for a, o in seen if a >= arrival - 2.0)
+        probe = header + 0.01
+        assert clock.to_local(probe, math.inf) == pytest.approx(probe + smallest, abs=1e-9)
+        assert clock.to_local(probe, arrival) == min(probe + smallest, arrival)
