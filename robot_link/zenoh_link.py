@@ -307,9 +307,12 @@ class ZenohLink:
             walls = np.asarray(walls, dtype=float).reshape(-1, 2, 2)
             t_peds, t_walls = float(t_peds), float(t_walls)
             # A non-finite track would poison every force; it is dropped, not navigated.
-            keep = np.isfinite(pos).all(axis=1) & np.isfinite(vel).all(axis=1)
-            pos, vel, ids = pos[keep], vel[keep], ids[keep]
-            walls = walls[np.isfinite(walls).all(axis=(1, 2))]
+            # (One check for the usual all-finite case: this is on the path to the command.)
+            if not (np.isfinite(pos).all() and np.isfinite(vel).all()):
+                keep = np.isfinite(pos).all(axis=1) & np.isfinite(vel).all(axis=1)
+                pos, vel, ids = pos[keep], vel[keep], ids[keep]
+            if not np.isfinite(walls).all():
+                walls = walls[np.isfinite(walls).all(axis=(1, 2))]
             fault = None
         except Exception as exc:  # a perception bug stops the robot (health) instead of raising
             ids, pos, vel, t_peds = np.zeros(0, dtype=np.int64), np.zeros((0, 2)), np.zeros((0, 2)), -math.inf
