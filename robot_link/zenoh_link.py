@@ -163,7 +163,7 @@ class ZenohLink:
             self._battery = status.battery_voltage
             self._watchdog.base_status(status.vehicle_state)
         if status.vehicle_state != msgs.VEHICLE_STATE_NORMAL:
-            self._publish_gated()  # zero now rather than at the next heartbeat
+            self._publish()  # zero now rather than at the next heartbeat
 
     def _enqueue(self, source: str):
         def callback(sample) -> None:
@@ -199,9 +199,22 @@ class ZenohLink:
             return 0.0, 0.0
         return self._watchdog.gate(v, omega, self.config.limits, now)
 
-    def _publish(self, v: float, omega: float, now: float) -> None:
-        payload = msgs.encode_twist(v, omega)
+    def _publish(self, heartbeat: bool = False) -> None:
+        """Put the gated command (``_target_locked``) on cmd_vel now; a ``heartbeat`` only
+        when the last put is getting old, or to turn it into a zero.
+
+        The target is computed under the publisher's lock, so commands go out in the order
+        they were decided: a heartbeat that read the previous command can never put it
+        after a newer one, nor after an E-STOP's zero."""
         with self._pub_lock:
+            now = self._clock()
+            with self._lock:
+                v, omega = self._target_locked(now)
+                if heartbeat:
+                    last_v, last_w, last_t = self._last_pub
+                    if not (now - last_t >= 0.9 / self.config.safety.heartbeat_hz
+                            or ((v, omega) == (0.0, 0.0) and (last_v, last_w) != (v, omega))):
+                        return
             if self._session.is_closed():
                 return
             kwargs = {}
@@ -209,31 +222,19 @@ class ZenohLink:
                 self._seq += 1
                 kwargs["attachment"] = rmw_attachment(self._seq, time.time_ns(), self._gid)
             try:
-                self._pub.put(payload, **kwargs)
+                self._pub.put(msgs.encode_twist(v, omega), **kwargs)
             except zenoh.ZError:
                 return  # session went away under us; link_up already says so
-        with self._lock:
-            self._published += 1
-            self._last_pub = (v, omega, now)
-
-    def _publish_gated(self) -> None:
-        now = self._clock()
-        with self._lock:
-            v, omega = self._target_locked(now)
-        self._publish(v, omega, now)
+            with self._lock:
+                self._published += 1
+                self._last_pub = (v, omega, now)
 
     def _heartbeat(self) -> None:
         self.promote_thread()
         period = 1.0 / self.config.safety.heartbeat_hz
         next_t = self._clock()
         while not self._stop.is_set():
-            now = self._clock()
-            with self._lock:
-                target = self._target_locked(now)
-                last_v, last_w, last_t = self._last_pub
-                due = now - last_t >= 0.9 * period or (target == (0.0, 0.0) and (last_v, last_w) != target)
-            if due:
-                self._publish(*target, now)
+            self._publish(heartbeat=True)
             next_t += period
             self._stop.wait(max(0.0, next_t - self._clock()))
             if self._clock() - next_t > period:
@@ -242,30 +243,27 @@ class ZenohLink:
     # ------------------------------------------------------------------ RobotLink
     def command(self, v: float, omega: float) -> None:
         """Clamp, remember for the heartbeat, and publish now (zero while a watchdog is tripped)."""
-        now = self._clock()
         v, omega = clamp_command(v, omega, self.config.limits)
         with self._lock:
-            self._cmd = (v, omega, now)
-            target = self._target_locked(now)
+            self._cmd = (v, omega, self._clock())
             t_odom = -math.inf if self._odom is None else self._odom[1]
-        self._publish(*target, now)
+        self._publish()
         with self._lock:  # odometry arrival -> this cmd_vel on the wire (the part this machine adds)
             done = self._clock()
             self._latency = done - t_odom
         self._latencies.commanded(done)
 
     def stop(self) -> None:
-        now = self._clock()
         with self._lock:
-            self._cmd = (0.0, 0.0, now)
-        self._publish(0.0, 0.0, now)
+            self._cmd = (0.0, 0.0, self._clock())
+        self._publish()
 
     def estop(self, reason: str = "console") -> None:
         """Latch an E-STOP and send zero now."""
         with self._lock:
             self._watchdog.estop(reason)
             self._cmd = (0.0, 0.0, self._clock())
-        self._publish(0.0, 0.0, self._clock())
+        self._publish()
 
     def clear_estop(self) -> bool:
         """Release the E-STOP latch; False while the base still reports its own E-STOP."""
@@ -373,8 +371,10 @@ class ZenohLink:
             return
         self._stop.set()
         self._heartbeat_thread.join(timeout=2.0)
+        with self._lock:
+            self._cmd = (0.0, 0.0, self._clock())
         for _ in range(3):
-            self._publish(0.0, 0.0, self._clock())
+            self._publish()
         with self._lock:
             self._closed = True
             self._odom_arrived.notify_all()

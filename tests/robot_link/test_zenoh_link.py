@@ -352,6 +352,32 @@ def test_heartbeat_repeats_the_last_command_then_times_out(rig):
     assert all(c[1:3] == (0.0, 0.0) for c in after[first_zero:])  # command too old: zero
 
 
+def test_a_command_is_never_overtaken_by_an_older_heartbeat(rig, monkeypatch):
+    """The heartbeat re-sends the last command; slowed down between deciding what to send
+    and sending it, it must still never put an older command after a newer one."""
+    robot, link, _ = rig
+    robot.start_feeding()
+    assert wait_for(lambda: healthy(link))
+    encode = msgs.encode_twist
+
+    def slow_on_the_heartbeat(v, omega):
+        if threading.current_thread().name == "zenoh-link-heartbeat":
+            time.sleep(0.012)  # (less than its period: it still keeps its rhythm)
+        return encode(v, omega)
+
+    monkeypatch.setattr(msgs, "encode_twist", slow_on_the_heartbeat)
+    t0 = time.monotonic()
+    sent = [0.30 + 0.01 * i for i in range(12)]
+    for v in sent:
+        link.command(v, 0.0)
+        time.sleep(0.025)  # past the heartbeat's 18 ms: it re-sends in between
+    assert wait_for(lambda: any(c[1] == sent[-1] for c in robot.commands() if c[0] >= t0))
+    got = [c[1] for c in robot.commands() if c[0] >= t0]
+    got = got[:got.index(sent[-1]) + 1]  # (then the heartbeat goes on, and times out to zero)
+    assert len(got) > len(sent)  # the heartbeat did put some in between
+    assert got == sorted(got), got  # each command larger than the last: none went out of order
+
+
 @pytest.mark.parametrize("source", ["odom", "scout_status", "zed_left", "zed_right", "lidar"])
 def test_malformed_payloads_are_counted_and_the_link_keeps_running(rig, source):
     robot, link, _ = rig
