@@ -207,7 +207,7 @@ def main() -> int:
           f"{pct(idle_wake, 50):8.3f} {pct(idle_wake, 99):8.3f}")
     emu_loop = phases[-1][1]["emulator"]
     if emu_loop:
-        print(f"{'emulator: odom sample -> on the wire (world step)':58s} {emu_loop['odom_out_p50_ms']:8.3f}"
+        print(f"{'emulator: odom sample -> on the wire':58s} {emu_loop['odom_out_p50_ms']:8.3f}"
               f" {emu_loop['odom_out_p99_ms']:8.3f}")
         print(f"{'emulator: tick period':58s} {emu_loop['period_p50_ms']:8.3f} {emu_loop['period_p99_ms']:8.3f}"
               f"  (CPU per tick p50 {emu_loop['cpu_p50_ms']:.2f} ms)")

@@ -125,11 +125,12 @@ class EmulatorCore:
     ``tick(now)`` advances one ``dt`` and returns ``[(key, payload)]`` to publish now.
     ``now`` is the robot's monotonic clock [s]; header stamps are ``now + epoch_offset``.
 
-    ``tick`` is ``step`` (the base: world and odometry) then ``sense`` (the sensors). The two
-    may run on different threads, as the base and its sensors are different devices:
-    ``step`` queues each new state for ``sense`` (``SENSE_BACKLOG`` at most), and the
-    sensors' state (cameras, their noise, frames in flight) is touched only by ``sense``
-    and ``reset``; the caller keeps ``reset`` apart from both."""
+    ``tick`` is ``step`` (the base and its odometry), ``advance`` (the world, once after
+    each step) then ``sense`` (the sensors). The sensors may run on another thread, as the
+    base and its sensors are different devices: ``advance`` queues each new state for
+    ``sense`` (``SENSE_BACKLOG`` at most), and the sensors' state (cameras, their noise,
+    frames in flight) is touched only by ``sense`` and ``reset``; the caller keeps
+    ``reset`` apart from all three."""
 
     def __init__(self, config: LinkConfig | None = None, scenario: str = "facing", seed: int = 0,
                  params: EmulatorParams = EmulatorParams(), start_on: str = "motion",
@@ -186,6 +187,7 @@ class EmulatorCore:
         self._cmd = (0.0, 0.0)
         self._cmd_t = -math.inf
         self._start_requested = False
+        self._base: tuple[int, float, float, float] | None = None  # the step the world has yet to follow
         self._truth: list[tuple] = []
         self.counters["resets"] += 1
         return self.summary()
@@ -217,32 +219,53 @@ class EmulatorCore:
 
     # ------------------------------------------------------------------ the tick
     def tick(self, now: float) -> list[tuple[str, bytes]]:
-        """``step`` then ``sense``: every message due at ``now``, odometry first."""
-        return self.step(now) + self.sense(now)
+        """``step``, ``advance`` then ``sense``: every message due at ``now``, odometry first."""
+        out = self.step(now)
+        self.advance()
+        return out + self.sense(now)
 
     def step(self, now: float) -> list[tuple[str, bytes]]:
-        """Advance the world by ``dt`` to ``now`` with the command in force: the odometry of
-        the new state and (every ``status_every`` ticks) scout_status, the base's own
-        messages; the new state is queued for ``sense``.
+        """The base at ``now``: its velocity after one ``dt`` with the command in force, and
+        its messages, the odometry and (every ``status_every`` ticks) scout_status. The
+        world follows in ``advance``, after they are on the wire: the base's own driver
+        sends its odometry as soon as it has sampled it, and the pedestrians' step is not
+        the base's to wait for.
 
         The command that arrived during the last tick drives it whole, as the base's own
         controller (running far faster than 50 Hz) applies it on arrival; so one command
         acts on the robot exactly as SimLink's does: over the 20 ms after it was computed.
         """
         p = self.params
+        r = self.world.robot
+        fresh = now - self._cmd_t <= p.base.command_timeout
+        tv, tw = self._cmd if fresh and not self.estop else (0.0, 0.0)
+        v, omega = base_step(r.v, r.omega, tv, tw, p.dt, p.base)
+        self.counters["ticks"] += 1
+        k = self.counters["ticks"] - 1
+        self._odom, self._wheel = odom_step(self._odom, v, omega, p.dt, p.odom)
+        self._stepped = now  # the sample time of the odometry about to go out
+        self._base = (k, now, v, omega)
+        stamp = now + self.epoch_offset
+        out = [(self.keys["odom"], msgs.encode_odometry(msgs.OdomSample(stamp, *self._odom, *self._wheel)))]
+        if k % p.status_every == 0:
+            out.append((self.keys["scout_status"], msgs.encode_scout_status(msgs.ScoutStatusSample(
+                stamp, msgs.VEHICLE_STATE_ESTOP if self.estop else msgs.VEHICLE_STATE_NORMAL, 1, 0,
+                p.battery - p.battery_drain * k * p.dt, *self._wheel))))
+        return out
+
+    def advance(self) -> None:
+        """The world moves by ``dt`` with the base's last ``step`` (none since a reset: it
+        stays), and the new state is queued for ``sense``."""
+        if self._base is None:
+            return
+        k, now, v, omega = self._base
+        self._base = None
         w = self.world
         if self._start_requested and not w.peds_active:
             w = dataclasses.replace(w, peds_active=True, t=0.0)
         self._start_requested = False
-        fresh = now - self._cmd_t <= p.base.command_timeout
-        tv, tw = self._cmd if fresh and not self.estop else (0.0, 0.0)
-        v, omega = base_step(w.robot.v, w.robot.omega, tv, tw, p.dt, p.base)
-        self.world = w = world_step(w, v, omega, p.dt, self._ped_rng)
-        self.counters["ticks"] += 1
-        k = self.counters["ticks"] - 1
-        self._odom, self._wheel = odom_step(self._odom, v, omega, p.dt, p.odom)
+        self.world = w = world_step(w, v, omega, self.params.dt, self._ped_rng)
         r, o = w.robot, self._odom
-        self._stepped = now  # the sample time of the odometry about to go out
         if w.peds_active:
             self._truth.append((w.t, now, r.x, r.y, r.theta, r.v, r.omega,
                                 w.ped_pos.ravel().tolist(), w.ped_vel.ravel().tolist(), *o))
@@ -250,16 +273,9 @@ class EmulatorCore:
             # The oldest state goes unrendered (give or take one: sense may pop it meanwhile).
             self.counters["unsensed"] += 1
         self._to_sense.append((k, now, w))
-        stamp = now + self.epoch_offset
-        out = [(self.keys["odom"], msgs.encode_odometry(msgs.OdomSample(stamp, *o, *self._wheel)))]
-        if k % p.status_every == 0:
-            out.append((self.keys["scout_status"], msgs.encode_scout_status(msgs.ScoutStatusSample(
-                stamp, msgs.VEHICLE_STATE_ESTOP if self.estop else msgs.VEHICLE_STATE_NORMAL, 1, 0,
-                p.battery - p.battery_drain * k * p.dt, *self._wheel))))
-        return out
 
     def sense(self, now: float) -> list[tuple[str, bytes]]:
-        """The camera and lidar frames of each state ``step`` queued (each frame queued for
+        """The camera and lidar frames of each state ``advance`` queued (each frame queued for
         its latency from that state's sample time), and the frames due by ``now``."""
         self.render_queued()
         out: list[tuple[str, bytes]] = []
@@ -269,7 +285,7 @@ class EmulatorCore:
         return out
 
     def render_queued(self) -> None:
-        """Render the states ``step`` has queued so far, their frames put in flight."""
+        """Render the states ``advance`` has queued so far, their frames put in flight."""
         for _ in range(len(self._to_sense)):  # not those queued meanwhile: the frames due must go out
             self._render(*self._to_sense.popleft())
 

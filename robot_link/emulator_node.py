@@ -6,9 +6,10 @@ computes, feeds it cmd_vel, and answers the control keys under ``pedsafe/emulato
 ``control()`` is the client side of those keys (tests, tools).
 
 Two threads, as the robot's base and its sensors are separate devices: the base's
-(``pedsafe-emulator``: world step, odometry, scout_status at the tick's deadline) and the
-sensors' (``pedsafe-emulator-sensors``: renders each step's cameras and lidar and
-publishes frames when due), so a slow lidar scan never delays an odometry sample. With
+(``pedsafe-emulator``: odometry and scout_status at the tick's deadline, then the world's
+step) and the sensors' (``pedsafe-emulator-sensors``: renders each step's cameras and
+lidar and publishes frames when due), so a slow lidar scan never delays an odometry
+sample. With
 ``realtime`` the base's thread, cmd_vel and zenoh's threads run at that SCHED_FIFO
 priority and the sensors as an ordinary thread: rendering lidar scans in real time would
 preempt the link it is measured on.
@@ -142,8 +143,8 @@ class Emulator:
     def loop_stats(self) -> dict:
         """The base's tick loop over its last 3000 ticks [ms]: period p50/p99/max, CPU time per
         tick p50/p99 (the thread's, so neither time spent descheduled nor the sensors' rendering
-        counts) and the odometry's delay from its sample time to the wire p50/p99 (the world
-        step in between)."""
+        counts) and the odometry's delay from its sample time to the wire p50/p99 (the base's
+        step in between; the world moves after)."""
         a = np.array(self._timing, dtype=float).reshape(-1, 3)
         if len(a) < 3:
             return {}
@@ -158,7 +159,7 @@ class Emulator:
 
     # ------------------------------------------------------------------ the loop
     def _run(self) -> None:
-        """The base: one world step and its odometry per tick, on the tick's deadline."""
+        """The base: its step and odometry, then the world's step, per tick, on the tick's deadline."""
         promote_current(self.realtime.priority, self.realtime)
         period = self.core.params.dt
         deadline = self._clock()
@@ -168,8 +169,11 @@ class Emulator:
             try:
                 with self._lock:
                     out = self.core.step(now)
-                self._put(out)
-                self._timing.append((now, cpu, self._clock() - now))
+                self._put(out)  # the odometry on the wire before the world moves
+                sent = self._clock()
+                with self._lock:
+                    self.core.advance()
+                self._timing.append((now, cpu, sent - now))
                 self._stepped.set()
             except zenoh.ZError:
                 if self.session.is_closed():

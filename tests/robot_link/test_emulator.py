@@ -119,6 +119,30 @@ def test_commands_time_out_after_500_ms_then_the_base_brakes():
     assert v[-1] == 0.0 and w[-1] == 0.0
 
 
+def test_the_odometry_goes_out_before_the_world_moves():
+    """``step`` gives the base's new odometry without moving the world (the node puts it on
+    the wire first); ``advance`` then moves the world onto exactly that pose, once."""
+    core = EmulatorCore(seed=0)
+    run_core(core, [(1.0, 0.5)] * 10)
+    world = core.world
+    now = 100.0 + 11 * DT
+    out = dict(core.step(now))
+    assert core.world is world
+    odom = msgs.decode_odometry(out[core.keys["odom"]])
+    core.advance()
+    r = core.world.robot
+    assert (odom.x, odom.y, odom.theta, odom.v, odom.omega) == pytest.approx((r.x, r.y, r.theta, r.v, r.omega), abs=1e-6)
+    assert math.hypot(r.x - world.robot.x, r.y - world.robot.y) > 0.005  # it did move (v ≈ 0.44 m/s)
+    moved = core.world
+    core.advance()  # no step since: the world stays
+    assert core.world is moved
+    core.step(now + DT)
+    core.reset()  # between a step and its advance: the robot stays at rest at the start
+    start = core.world
+    core.advance()
+    assert core.world is start and core.world.robot.v == 0.0
+
+
 def test_malformed_cmd_vel_is_counted_and_ignored():
     core = EmulatorCore(seed=0)
     good = msgs.encode_twist(0.8, 0.0)
@@ -225,6 +249,7 @@ def test_a_reset_keeps_the_frames_the_sensors_took_and_their_rhythm():
     for _ in range(2):  # two states the sensors have not rendered when the reset comes
         now = round(now + DT, 9)
         collect(core.step(now), now)
+        core.advance()
     reset_at = now
     core.reset(scenario="crowd", seed=2)
     assert core.scenario.n_peds > n
