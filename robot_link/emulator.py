@@ -129,8 +129,8 @@ class EmulatorCore:
     each step) then ``sense`` (the sensors). The sensors may run on another thread, as the
     base and its sensors are different devices: ``advance`` queues each new state for
     ``sense`` (``SENSE_BACKLOG`` at most), and the sensors' state (cameras, their noise,
-    frames in flight) is touched only by ``sense`` and ``reset``; the caller keeps
-    ``reset`` apart from all three."""
+    frames in flight) is touched only by ``sense`` (a reset reaches them through a queue).
+    The caller keeps ``step``, ``advance``, ``command`` and ``reset`` apart (one lock)."""
 
     def __init__(self, config: LinkConfig | None = None, scenario: str = "facing", seed: int = 0,
                  params: EmulatorParams = EmulatorParams(), start_on: str = "motion",
@@ -153,10 +153,14 @@ class EmulatorCore:
         self._to_sense: collections.deque = collections.deque(maxlen=SENSE_BACKLOG)
         self._pending: list[tuple[float, int, str, bytes]] = []
         self._seq = 0
+        # (first tick, pedestrians, seed) of each reset the sensors have yet to take up
+        self._sensor_resets: collections.deque = collections.deque()
+        self._base: tuple | None = None  # the step the world has yet to follow (see ``advance``)
         self._cmd_latency: list[tuple[float, float]] = []
         self._last_odom_pub = self._last_odom_sample = self._stepped = -math.inf
         self.estop = False
         self.reset(scenario, seed)
+        self._reset_sensors()  # the cameras exist from the start
 
     # ------------------------------------------------------------------ trials
     def reset(self, scenario: str | None = None, seed: int | None = None) -> dict:
@@ -165,9 +169,11 @@ class EmulatorCore:
 
         The sensors do not notice: the frames they already took (states queued for
         ``sense``, frames in flight) still go out, of the world before the reset, and they
-        keep their rhythm. Dropping them would leave each sensor a frame period short at
-        every reset, close to the link's 300 ms perception watchdog."""
-        self.render_queued()  # with the old world's pedestrians: the scenario may change their number
+        keep their rhythm; they take up the new world (camera tracks, noise stream) from its
+        first state on, in ``sense``, so a reset never waits for a render. Dropping those
+        frames would leave each sensor a frame period short at every reset, close to the
+        link's 300 ms perception watchdog."""
+        self.advance()  # a step whose world has yet to follow belongs to the old world
         scenario = getattr(self, "scenario_name", "facing") if scenario is None else scenario
         seed = getattr(self, "seed", 0) if seed is None else seed
         trait_rng, noise_rng, scen_rng = trial_streams(seed)
@@ -175,19 +181,13 @@ class EmulatorCore:
         self.scenario_name, self.seed, self.scenario = scenario, int(seed), scen
         self.world = make_world(scen, None, trait_rng, peds_active=self.start_on == "immediately")
         self._ped_rng = noise_rng
-        self._sensor_rng = np.random.default_rng([int(seed), 0x5E5])
-        if self._cameras:
-            for cam in self._cameras:
-                cam.reset(scen.n_peds)
-        else:
-            self._cameras = [ZedCamera(c, scen.n_peds, self.params.zed) for c in self.config.cameras]
+        self._sensor_resets.append((self.counters["ticks"], scen.n_peds, int(seed)))
         r = self.world.robot
         self._odom = (r.x, r.y, r.theta)  # the odom frame starts on the world at each reset
         self._wheel = (0.0, 0.0)
         self._cmd = (0.0, 0.0)
         self._cmd_t = -math.inf
         self._start_requested = False
-        self._base: tuple[int, float, float, float] | None = None  # the step the world has yet to follow
         self._truth: list[tuple] = []
         self.counters["resets"] += 1
         return self.summary()
@@ -244,7 +244,9 @@ class EmulatorCore:
         k = self.counters["ticks"] - 1
         self._odom, self._wheel = odom_step(self._odom, v, omega, p.dt, p.odom)
         self._stepped = now  # the sample time of the odometry about to go out
-        self._base = (k, now, v, omega)
+        # A trial start is taken with the command that caused it (start_on="motion").
+        self._base = (k, now, v, omega, self._start_requested)
+        self._start_requested = False
         stamp = now + self.epoch_offset
         out = [(self.keys["odom"], msgs.encode_odometry(msgs.OdomSample(stamp, *self._odom, *self._wheel)))]
         if k % p.status_every == 0:
@@ -258,12 +260,11 @@ class EmulatorCore:
         stays), and the new state is queued for ``sense``."""
         if self._base is None:
             return
-        k, now, v, omega = self._base
+        k, now, v, omega, start = self._base
         self._base = None
         w = self.world
-        if self._start_requested and not w.peds_active:
+        if start and not w.peds_active:
             w = dataclasses.replace(w, peds_active=True, t=0.0)
-        self._start_requested = False
         self.world = w = world_step(w, v, omega, self.params.dt, self._ped_rng)
         r, o = w.robot, self._odom
         if w.peds_active:
@@ -277,17 +278,26 @@ class EmulatorCore:
     def sense(self, now: float) -> list[tuple[str, bytes]]:
         """The camera and lidar frames of each state ``advance`` queued (each frame queued for
         its latency from that state's sample time), and the frames due by ``now``."""
-        self.render_queued()
+        for _ in range(len(self._to_sense)):  # not those queued meanwhile: the frames due must go out
+            k, t, w = self._to_sense.popleft()
+            while self._sensor_resets and k >= self._sensor_resets[0][0]:
+                self._reset_sensors()  # the first state after a reset
+            self._render(k, t, w)
         out: list[tuple[str, bytes]] = []
         while self._pending and self._pending[0][0] <= now + 1e-9:
             _, _, key, payload = heapq.heappop(self._pending)
             out.append((key, payload))
         return out
 
-    def render_queued(self) -> None:
-        """Render the states ``advance`` has queued so far, their frames put in flight."""
-        for _ in range(len(self._to_sense)):  # not those queued meanwhile: the frames due must go out
-            self._render(*self._to_sense.popleft())
+    def _reset_sensors(self) -> None:
+        """The sensors take up the oldest reset not yet taken up: new tracks, noise stream."""
+        _, n_peds, seed = self._sensor_resets.popleft()
+        self._sensor_rng = np.random.default_rng([seed, 0x5E5])
+        if self._cameras:
+            for cam in self._cameras:
+                cam.reset(n_peds)
+        else:
+            self._cameras = [ZedCamera(c, n_peds, self.params.zed) for c in self.config.cameras]
 
     def _render(self, k: int, t: float, w) -> None:
         """The frames the sensors take of world ``w``, tick ``k``, sampled at ``t``."""

@@ -18,7 +18,6 @@ preempt the link it is measured on.
 from __future__ import annotations
 
 import collections
-import contextlib
 import json
 import logging
 import threading
@@ -64,8 +63,7 @@ class Emulator:
         self._clock = time.monotonic
         self.core = EmulatorCore(base_cfg, scenario, seed, params, start_on,
                                  epoch_offset=time.time() - time.monotonic())
-        self._lock = threading.Lock()  # the world: step, cmd_vel, control queries
-        self._sense_lock = threading.Lock()  # the sensors: sense, reset
+        self._lock = threading.Lock()  # the base and the world: step, advance, cmd_vel, control queries
         self._stepped = threading.Event()  # a step is queued for the sensors
         self._stop = threading.Event()
         self.realtime = RealtimeReport(realtime)
@@ -80,7 +78,7 @@ class Emulator:
             # Announces "this robot is emulated" to whoever asks (liveliness get on ALIVE_KEY).
             self._alive = self.session.liveliness().declare_token(ALIVE_KEY)
             self._queryables = [self.session.declare_queryable(f"{CONTROL_PREFIX}/{name}",
-                                                               self._control(fn, sensors=name == "reset"))
+                                                               self._control(fn))
                                 for name, fn in (("reset", self._q_reset), ("start", self._q_start),
                                                  ("estop", self._q_estop), ("state", self._q_state),
                                                  ("truth", self._q_truth))]
@@ -102,22 +100,17 @@ class Emulator:
         with self._lock:
             self.core.command(payload, now)
 
-    def _control(self, fn, sensors: bool = False):
-        """A query handler running ``fn`` under the world's lock, and first the sensors' one if
-        ``sensors`` (a reset): waiting for a scan to finish, or rendering the states queued
-        (``reset`` renders them first), must not hold the world's lock, which the base's next
-        step needs."""
+    def _control(self, fn):
+        """A query handler running ``fn`` under the world's lock (never the sensors': a reset
+        reaches them through the core's queue, so it never waits for a lidar scan)."""
         def handler(query) -> None:
             try:
                 raw = query.payload.to_bytes() if query.payload is not None else b""
                 args = json.loads(raw) if raw.strip() else {}
                 if not isinstance(args, dict):
                     raise ValueError("payload: expected a JSON object")
-                with self._sense_lock if sensors else contextlib.nullcontext():
-                    if sensors:
-                        self.core.render_queued()
-                    with self._lock:
-                        out = fn(**args)
+                with self._lock:
+                    out = fn(**args)
                 query.reply(query.key_expr, json.dumps(out))
             except Exception as exc:  # a bad request must not kill the robot
                 query.reply_err(json.dumps({"error": f"{type(exc).__name__}: {exc}"}))
@@ -169,10 +162,12 @@ class Emulator:
             try:
                 with self._lock:
                     out = self.core.step(now)
-                self._put(out)  # the odometry on the wire before the world moves
-                sent = self._clock()
-                with self._lock:
-                    self.core.advance()
+                try:
+                    self._put(out)  # the odometry on the wire before the world moves
+                finally:  # (the world follows the base even if a put failed)
+                    sent = self._clock()
+                    with self._lock:
+                        self.core.advance()
                 self._timing.append((now, cpu, sent - now))
                 self._stepped.set()
             except zenoh.ZError:
@@ -193,8 +188,7 @@ class Emulator:
                 continue
             self._stepped.clear()
             try:
-                with self._sense_lock:
-                    out = self.core.sense(self._clock())
+                out = self.core.sense(self._clock())
                 self._put(out)
             except zenoh.ZError:
                 if self.session.is_closed():

@@ -141,6 +141,16 @@ def test_the_odometry_goes_out_before_the_world_moves():
     start = core.world
     core.advance()
     assert core.world is start and core.world.robot.v == 0.0
+    # A first command arriving between a step and its advance moves the base from the next
+    # step on, and the pedestrians start with it, not a tick before (as in SimLink).
+    now += 2 * DT
+    core.step(now)
+    core.command(msgs.encode_twist(0.5, 0.0), now)
+    core.advance()
+    assert not core.world.peds_active
+    core.step(now + DT)
+    core.advance()
+    assert core.world.peds_active and core.world.robot.v > 0.0
 
 
 def test_malformed_cmd_vel_is_counted_and_ignored():
@@ -246,10 +256,11 @@ def test_a_reset_keeps_the_frames_the_sensors_took_and_their_rhythm():
     for _ in range(23):
         now = round(now + DT, 9)
         collect(core.tick(now), now)
-    for _ in range(2):  # two states the sensors have not rendered when the reset comes
+    for i in range(2):  # two states the sensors have not rendered when the reset comes,
         now = round(now + DT, 9)
         collect(core.step(now), now)
-        core.advance()
+        if i == 0:
+            core.advance()  # the second one's world step still pending (the node is publishing)
     reset_at = now
     core.reset(scenario="crowd", seed=2)
     assert core.scenario.n_peds > n
