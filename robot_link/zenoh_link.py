@@ -372,12 +372,10 @@ class ZenohLink:
         self._stop.set()
         self._heartbeat_thread.join(timeout=2.0)
         with self._lock:
-            self._cmd = (0.0, 0.0, self._clock())
+            self._closed = True  # the link is down from here: whatever command() does, zero goes out
+            self._odom_arrived.notify_all()
         for _ in range(3):
             self._publish()
-        with self._lock:
-            self._closed = True
-            self._odom_arrived.notify_all()
         self._session.close()
         self._runner.close()
 

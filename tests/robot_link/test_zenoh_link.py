@@ -375,7 +375,8 @@ def test_a_command_is_never_overtaken_by_an_older_heartbeat(rig, monkeypatch):
     got = [c[1] for c in robot.commands() if c[0] >= t0]
     got = got[:got.index(sent[-1]) + 1]  # (then the heartbeat goes on, and times out to zero)
     assert len(got) > len(sent)  # the heartbeat did put some in between
-    assert got == sorted(got), got  # each command larger than the last: none went out of order
+    moving = [v for v in got if v]  # (a watchdog that a stall on this machine trips puts zeros)
+    assert moving == sorted(moving), got  # each command larger than the last: none went out of order
 
 
 @pytest.mark.parametrize("source", ["odom", "scout_status", "zed_left", "zed_right", "lidar"])
@@ -452,6 +453,29 @@ def test_close_sends_zero_and_reports_link_down(rig):
     h = link.health()
     assert not h.link_up and not h.ok
     link.close()  # idempotent
+
+
+def test_close_ends_on_zero_even_with_commands_racing_it(rig):
+    robot, link, _ = rig
+    robot.start_feeding()
+    assert wait_for(lambda: healthy(link))
+    done = threading.Event()
+
+    def console():  # a control loop that has not been stopped first
+        while not done.is_set():
+            link.command(0.4, 0.0)
+            time.sleep(0.0005)
+
+    thread = threading.Thread(target=console, daemon=True)
+    thread.start()
+    time.sleep(0.1)
+    link.close()
+    done.set()
+    thread.join(timeout=2.0)
+    time.sleep(0.2)  # anything still in flight arrives
+    cmds = robot.commands()
+    assert any(c[1] == 0.4 for c in cmds)
+    assert cmds[-1][1:3] == (0.0, 0.0), cmds[-5:]
 
 
 @pytest.mark.parametrize("rig", [{"key_format": "rmw_zenoh", "domain_id": 7}], indirect=True)
