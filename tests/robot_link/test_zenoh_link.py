@@ -594,9 +594,11 @@ def test_a_dead_perception_process_stops_the_robot():
         link.command(0.3, 0.0)
         assert wait_for(lambda: link.stats()["last_command"] == (0.3, 0.0))
         link._runner.process.kill()
-        h = wait_for(lambda: (h := link.health()) and not h.ok and h)
-        assert any(r.startswith(("perception process exited", "perception stopped running")) for r in h.reasons), \
-            h.reasons
+        # (A frame lost with the process can also make a sensor go stale meanwhile: the reason
+        # looked for is the death, whatever else the health says.)
+        dead = ("perception process exited", "perception stopped running")
+        h = wait_for(lambda: (h := link.health()) and any(r.startswith(dead) for r in h.reasons) and h)
+        assert h and not h.ok, link.health().reasons
         assert not link.stats()["alive"]
         only_zeros_after(robot, zero_arrived(robot), link)
     finally:
