@@ -146,8 +146,9 @@ def test_controls_lock_during_a_trial_and_changes_are_refused(view):
     view.set_variant_control(lambda v, p: calls.append(p) or True)
     world = DemoWorld(Variant.SFM)
     run_trial(view, world, n=20, end=False)
-    wait_for(lambda: view.gui["alpha"].disabled, what="controls locked")
-    assert all(view.gui[n].disabled for n in SLIDERS) and view.gui["variant"].disabled
+    # (the view locks them one by one, from its own thread)
+    wait_for(lambda: all(view.gui[n].disabled for n in SLIDERS) and view.gui["variant"].disabled,
+             what="controls locked")
     old = view.params.alpha
     assert view.request_change(Variant.SFM, view.params.replace(alpha=10.0)) is False
     assert calls == [] and view.params.alpha == old

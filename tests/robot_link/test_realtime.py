@@ -134,8 +134,12 @@ def test_the_link_and_control_loop_run_their_path_at_the_configured_priority(pri
         assert on_path == [("SCHED_FIFO", priority)] * 3
         assert zenoh_threads and all(p == ("SCHED_FIFO", priority) for p in zenoh_threads)
         for name in ("pedsafe-control", "pedsafe-control-watch", "zenoh-link-heartbeat", "odom callback",
-                     "scout_status callback", "rx-0", "tx-0"):
-            assert name in rt["threads"]
+                     "scout_status callback"):
+            assert name in rt["threads"], (name, rt["threads"])
+        # zenoh's runtime is the process's, and its pools renumber threads they replace
+        # (rx-0 may be gone after a whole suite of sessions): any receive and send thread.
+        for pool in ("rx-", "tx-"):
+            assert any(n.startswith(pool) for n in rt["threads"]), (pool, rt["threads"])
     elif priority:
         assert rt["refused"].startswith("EPERM") and on_path == [("SCHED_OTHER", 0)] * 3
     else:
