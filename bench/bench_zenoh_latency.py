@@ -2,6 +2,7 @@
 
     .venv/bin/python bench/bench_zenoh_latency.py [--variant PSFM] [--ticks 500] [--seed 3]
                                                   [--perception process|thread] [--realtime N]
+                                                  [--runs N]
 
 The robot is ``pedsafe emulate`` in its own process (a zenoh router on a free loopback
 port, as zenoh-bridge-ros2dds would be); this process runs ZenohLink (client) with the
@@ -30,12 +31,17 @@ sleep at that priority, measured before the bench starts (every hop of the path 
 wake-up, so its p99 is a floor under the path's), and a line if a phase's trial ended
 early (e.g. aborted on a stale sensor): its figures are then partly of a robot standing
 still, and the verdict says the target is missed.
+
+A p99 over 500 commands moves by milliseconds from one minute to the next on a shared or
+virtual machine, so ``--runs N`` repeats the odometry-synced phase N times (a fresh trial
+each) and the verdict says in how many runs the target was met, with one row per run.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import socket
 import subprocess
@@ -140,9 +146,13 @@ def main() -> int:
                     help="the perception process's niceness (robot.toml [perception] nice; default: the file's)")
     ap.add_argument("--realtime", type=int, default=None, metavar="N",
                     help="SCHED_FIFO priority of the link's path and the emulator (0: off; default: robot.toml's)")
+    ap.add_argument("--runs", type=int, default=1, metavar="N",
+                    help="odometry-synced phases to run, a trial each (default 1; ~14 s each)")
     args = ap.parse_args()
     if not 10 <= args.ticks <= LATENCY_WINDOW:
         ap.error(f"--ticks: expected 10..{LATENCY_WINDOW}, got {args.ticks}")
+    if not 1 <= args.runs <= 100:
+        ap.error(f"--runs: expected 1..100, got {args.runs}")
     if args.realtime is not None and not 0 <= args.realtime <= 99:
         ap.error(f"--realtime: expected 0..99 (0: off), got {args.realtime}")
     variant = Variant(args.variant)
@@ -162,8 +172,9 @@ def main() -> int:
         link = open_link(cfg, goal=(30.0, 0.0))
         sess = session(port)
         time.sleep(0.5)
-        phases = [("odometry-synced", run_phase(link, sess, variant, 1, args.ticks, True)),
-                  ("free-running 50 Hz", run_phase(link, sess, variant, 2, args.ticks, False))]
+        synced = [run_phase(link, sess, variant, 1 + i, args.ticks, True) for i in range(args.runs)]
+        phases = [("odometry-synced", synced[0]),
+                  ("free-running 50 Hz", run_phase(link, sess, variant, args.runs + 1, args.ticks, False))]
         link.close()
         sess.close()
     finally:
@@ -211,11 +222,27 @@ def main() -> int:
               f" {emu_loop['odom_out_p99_ms']:8.3f}")
         print(f"{'emulator: tick period':58s} {emu_loop['period_p50_ms']:8.3f} {emu_loop['period_p99_ms']:8.3f}"
               f"  (CPU per tick p50 {emu_loop['cpu_p50_ms']:.2f} ms)")
-    p99 = phases[0][1]["link"].get("sample_to_cmd_p99_ms")
-    ok = p99 is not None and p99 < 5.0 and phases[0][1]["ended"] is None
-    print(f"\nsensor-to-command p99 (odometry-synced) {'meets' if ok else 'MISSES'} the 5 ms target on this "
-          f"machine (load average {', '.join(f'{x:.1f}' for x in os.getloadavg())})")
+    met = [meets(r) for r in synced]
+    if args.runs > 1:
+        print(f"\n{'odometry-synced run':22s} {'p50 ms':>8s} {'p99 ms':>8s} {'compute p99 ms':>15s}  trial")
+        for i, r in enumerate(synced, 1):
+            s, e = r["link"], r["ended"]
+            print(f"{i:<22d} {s.get('sample_to_cmd_p50_ms', math.nan):8.3f} {s.get('sample_to_cmd_p99_ms', math.nan):8.3f} "
+                  f"{r['loop']['compute_p99_ms']:15.3f}  {'ran through' if e is None else 'ENDED: ' + e['reason']}")
+    p99s = sorted(r["link"].get("sample_to_cmd_p99_ms", math.inf) for r in synced)
+    every = f" in all {len(met)} runs" if len(met) > 1 else ""
+    verdict = (f"meets the 5 ms target{every}" if all(met) else f"MISSES the 5 ms target{every}" if not any(met)
+               else f"meets the 5 ms target in {sum(met)} of {len(met)} runs")
+    spread = f" (p99 median {float(np.median(p99s)):.1f} ms, worst {p99s[-1]:.1f} ms)" if len(met) > 1 else ""
+    print(f"\nsensor-to-command p99 (odometry-synced) {verdict} on this machine{spread} "
+          f"(load average {', '.join(f'{x:.1f}' for x in os.getloadavg())})")
     return 0
+
+
+def meets(phase: dict) -> bool:
+    """A phase met the target: sample-to-command p99 under 5 ms, its trial running throughout."""
+    p99 = phase["link"].get("sample_to_cmd_p99_ms")
+    return p99 is not None and p99 < 5.0 and phase["ended"] is None
 
 
 if __name__ == "__main__":
