@@ -145,7 +145,8 @@ class EmulatorCore:
         ros, t = cfg.ros, cfg.topics
         self.keys = input_keys(cfg, subscribe=False)
         self.cmd_key = key_expr(t.cmd_vel, msgs.TWIST, ros, subscribe=True)
-        self.counters = {"cmd_vel": 0, "cmd_vel_rejected": 0, "ticks": 0, "resets": 0, "unsensed": 0}
+        self.counters = {"cmd_vel": 0, "cmd_vel_rejected": 0, "ticks": 0, "resets": 0, "unsensed": 0,
+                         "sense_errors": 0}
         self.last_error = ""
         self._cameras: list[ZedCamera] = []
         # (tick index, sample time, world) of each step not yet sensed; frames in flight
@@ -178,8 +179,8 @@ class EmulatorCore:
         seed = getattr(self, "seed", 0) if seed is None else seed
         trait_rng, noise_rng, scen_rng = trial_streams(seed)
         scen = make_scenario(scenario, scen_rng)
-        self.scenario_name, self.seed, self.scenario = scenario, int(seed), scen
-        self.world = make_world(scen, None, trait_rng, peds_active=self.start_on == "immediately")
+        world = make_world(scen, None, trait_rng, peds_active=self.start_on == "immediately")
+        self.scenario_name, self.seed, self.scenario, self.world = scenario, int(seed), scen, world
         self._ped_rng = noise_rng
         self._sensor_resets.append((self.counters["ticks"], scen.n_peds, int(seed)))
         r = self.world.robot

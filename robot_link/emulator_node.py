@@ -194,6 +194,10 @@ class Emulator:
                 if self.session.is_closed():
                     return
                 log.exception("emulator publish failed")
+            except Exception:  # a sensor that fails drops its frames, as a real one would, not the others
+                self.core.counters["sense_errors"] += 1
+                if self.core.counters["sense_errors"] % 500 == 1:
+                    log.exception("emulator sensors failed (%d times)", self.core.counters["sense_errors"])
 
     def _put(self, out: list[tuple[str, bytes]]) -> None:
         for key, payload in out:

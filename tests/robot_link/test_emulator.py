@@ -253,10 +253,11 @@ def test_a_reset_keeps_the_frames_the_sensors_took_and_their_rhythm():
                 sent[key].append((now, decode(payload).stamp - core.epoch_offset))
 
     now = 100.0
-    for _ in range(23):
+    for _ in range(22):
         now = round(now + DT, 9)
         collect(core.tick(now), now)
-    for i in range(2):  # two states the sensors have not rendered when the reset comes,
+    for i in range(2):  # two states the sensors have not rendered when the reset comes (k = 22,
+        # a camera's tick, and 23),
         now = round(now + DT, 9)
         collect(core.step(now), now)
         if i == 0:
@@ -272,6 +273,36 @@ def test_a_reset_keeps_the_frames_the_sensors_took_and_their_rhythm():
     old_after = [(t, s) for key in sensors for t, s in sent[key] if s <= reset_at < t]
     assert any(s > reset_at - 2 * DT for _, s in old_after)  # the unrendered states were rendered
     assert len({round(s, 6) for _, s in old_after}) >= 2
+
+
+
+def test_resets_in_a_row_before_the_sensors_run_render_each_world_with_its_own_crowd():
+    core = EmulatorCore(seed=1, params=dataclasses.replace(emulator.EmulatorParams(), zed=EXACT_ZED))
+    now = 100.0
+    for _ in range(22):  # up to a camera's tick (k = 22) whose state waits for the sensors
+        now = round(now + DT, 9)
+        core.tick(now)
+    now = round(now + DT, 9)
+    core.step(now)
+    core.advance()
+    core.reset(scenario="crowd", seed=2)
+    with pytest.raises(ValueError):
+        core.reset(scenario="nowhere")  # refused, and nothing changed
+    assert core.scenario_name == "crowd" and core.world.ped_pos.shape == (core.scenario.n_peds, 2)
+    for _ in range(3):
+        now = round(now + DT, 9)
+        core.step(now)
+        core.advance()
+    core.reset(scenario="facing", seed=3)
+    frames = []
+    for _ in range(15):
+        now = round(now + DT, 9)
+        frames += [msgs_sensors.decode_objects(p) for key, p in core.tick(now)
+                   if key in {core.keys[c.name] for c in core.config.cameras}]
+    # Frames of the old facing world (1 pedestrian), the crowd's (several) and the new facing
+    # world's, each rendered by cameras reset for its own crowd (a mismatch raises).
+    seen = [len(f) for f in frames]
+    assert len(frames) >= 5 and 1 < max(seen) <= 6
 
 
 # ---------------------------------------------------------------- ZED objects
@@ -539,6 +570,21 @@ def test_a_slow_sensor_never_holds_up_the_odometry(node, monkeypatch):
     assert n["odom"] >= 0.8 * 50 * elapsed and n["scout_status"] >= 0.8 * 10 * elapsed
     assert 2 <= n["lidar"] < 0.8 * 10 * elapsed  # scans go out, fewer than the 10 Hz asked
     assert state["counters"]["unsensed"] > 0  # the renderer fell behind and dropped the oldest steps
+
+
+def test_a_failing_lidar_drops_its_scans_and_the_cameras_go_on(node, monkeypatch):
+    emu, session = node
+    monkeypatch.setattr(emulator, "lidar_scan", lambda *a: 1 / 0)
+    keys: list[str] = []  # appended from zenoh's thread (list.append is atomic)
+    session.declare_subscriber("**", lambda s: keys.append(str(s.key_expr)))
+    time.sleep(0.3)
+    first = len(keys)
+    time.sleep(1.0)
+    counts = collections.Counter(keys[first:])
+    state = control(session, "state")
+    assert counts[emu.core.keys["lidar"]] == 0 and state["counters"]["sense_errors"] >= 5
+    assert all(counts[emu.core.keys[c.name]] >= 5 for c in emu.core.config.cameras)  # ~10 Hz each
+    assert counts[emu.core.keys["odom"]] >= 40
 
 
 def test_the_base_runs_at_real_time_priority_and_the_sensors_do_not():

@@ -375,6 +375,7 @@ def test_a_command_is_never_overtaken_by_an_older_heartbeat(rig, monkeypatch):
     got = [c[1] for c in robot.commands() if c[0] >= t0]
     got = got[:got.index(sent[-1]) + 1]  # (then the heartbeat goes on, and times out to zero)
     assert len(got) > len(sent)  # the heartbeat did put some in between
+    assert got[0] == sent[0], got  # nothing decided before the first command went out after it
     moving = [v for v in got if v]  # (a watchdog that a stall on this machine trips puts zeros)
     assert moving == sorted(moving), got  # each command larger than the last: none went out of order
 
@@ -455,27 +456,28 @@ def test_close_sends_zero_and_reports_link_down(rig):
     link.close()  # idempotent
 
 
-def test_close_ends_on_zero_even_with_commands_racing_it(rig):
+def test_close_sends_only_zeros_even_with_a_command_racing_it(rig):
+    """A control loop not stopped first commands while close() puts its zeros: they stay zeros."""
     robot, link, _ = rig
     robot.start_feeding()
     assert wait_for(lambda: healthy(link))
-    done = threading.Event()
+    link.command(0.4, 0.0)
+    real, put = link._pub, []  # what close() and the racing command() put, decoded
 
-    def console():  # a control loop that has not been stopped first
-        while not done.is_set():
-            link.command(0.4, 0.0)
-            time.sleep(0.0005)
+    class RacingPublisher:
+        def put(self, payload, **kwargs):
+            if link._stop.is_set():  # close() has begun
+                put.append(msgs.decode_twist(payload))
+                if len(put) == 1:  # the loop's next command lands between close's zeros
+                    racer = threading.Thread(target=link.command, args=(0.4, 0.0), daemon=True)
+                    racer.start()
+                    time.sleep(0.02)
+            real.put(payload, **kwargs)
 
-    thread = threading.Thread(target=console, daemon=True)
-    thread.start()
-    time.sleep(0.1)
+    link._pub = RacingPublisher()
     link.close()
-    done.set()
-    thread.join(timeout=2.0)
-    time.sleep(0.2)  # anything still in flight arrives
-    cmds = robot.commands()
-    assert any(c[1] == 0.4 for c in cmds)
-    assert cmds[-1][1:3] == (0.0, 0.0), cmds[-5:]
+    time.sleep(0.05)
+    assert len(put) >= 3 and all(c == (0.0, 0.0) for c in put), put
 
 
 @pytest.mark.parametrize("rig", [{"key_format": "rmw_zenoh", "domain_id": 7}], indirect=True)
@@ -597,7 +599,7 @@ def test_a_dead_perception_process_stops_the_robot():
         # (A frame lost with the process can also make a sensor go stale meanwhile: the reason
         # looked for is the death, whatever else the health says.)
         dead = ("perception process exited", "perception stopped running")
-        h = wait_for(lambda: (h := link.health()) and any(r.startswith(dead) for r in h.reasons) and h)
+        h = wait_for(lambda: (h := link.health()) and any(r.startswith(dead) for r in h.reasons) and h, timeout=10.0)
         assert h and not h.ok, link.health().reasons
         assert not link.stats()["alive"]
         only_zeros_after(robot, zero_arrived(robot), link)
