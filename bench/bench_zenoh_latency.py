@@ -120,7 +120,9 @@ def run_phase(link, sess, variant: Variant, tid: int, ticks: int, sync: bool) ->
                          params={}, simulated=False)
         loop.arm(TrialPlan(tid, info, variant, params_for(variant), timeout_s=60.0))
         loop.begin_countdown(tid)
-        time.sleep(COUNTDOWN_S + 0.2 + ticks / 50.0)
+        # At least the link's whole window (its figures are of its last 500 commands), so none
+        # of them is from the phase before.
+        time.sleep(max(COUNTDOWN_S + ticks / 50.0, LATENCY_WINDOW / 50.0) + 0.2)
         link_stats = link.stats()
         robot = control(sess, "state")
         loop_stats = loop.stats.snapshot()
