@@ -9,10 +9,9 @@ Two threads, as the robot's base and its sensors are separate devices: the base'
 (``pedsafe-emulator``: odometry and scout_status at the tick's deadline, then the world's
 step) and the sensors' (``pedsafe-emulator-sensors``: renders each step's cameras and
 lidar and publishes frames when due), so a slow lidar scan never delays an odometry
-sample. With
-``realtime`` the base's thread, cmd_vel and zenoh's threads run at that SCHED_FIFO
-priority and the sensors as an ordinary thread: rendering lidar scans in real time would
-preempt the link it is measured on.
+sample. With ``realtime`` the base's thread, cmd_vel and zenoh's threads run at that
+SCHED_FIFO priority and the sensors as an ordinary thread: rendering lidar scans in real
+time would preempt the link it is measured on.
 """
 
 from __future__ import annotations
