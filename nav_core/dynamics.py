@@ -42,12 +42,14 @@ def step_velocity(v: float, omega: float, f_m: float, f_n: float,
     omega_dot = _clip(omega_dot, -params.alpha_limit, params.alpha_limit)
     v_new = _clip(v + v_dot * dt, params.v_min, params.v_limit)
     omega_new = _clip(omega + omega_dot * dt, -params.omega_limit, params.omega_limit)
-    if np.ndim(v_new) == 0:
+    if isinstance(v_new, float) or np.ndim(v_new) == 0:
         return float(v_new), float(omega_new)
     return v_new, omega_new
 
 
 def _clip(x, lo: float, hi: float):
+    if isinstance(x, float):  # one robot, in the control loop: comparisons (NaN passes, as in numpy)
+        return lo if x < lo else hi if x > hi else x
     # np.clip's wrappers cost ~10 us a call; two ufuncs do the same for lo <= hi.
     return np.minimum(np.maximum(x, lo), hi)
 

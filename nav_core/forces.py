@@ -51,8 +51,9 @@ def tsfm_magnitude(tc: np.ndarray, params: Params) -> np.ndarray:
 
     0 for t_c = +inf (receding); peaks at exp(T_cr/β_T) ≈ 2.7·10⁵ N as t_c → 0.
     """
-    with np.errstate(over="ignore"):  # t_c ≈ 1e308 for grazing pairs: the force is 0
-        return np.minimum(np.exp(-(tc - params.t_cr) / params.beta_t), params.force_cap)
+    # t_c ≈ 1e308 for grazing pairs would overflow the exponent; e^{−750} is already 0.
+    tc = np.minimum(tc, params.t_cr + 750.0 * params.beta_t)
+    return np.minimum(np.exp((params.t_cr - tc) / params.beta_t), params.force_cap)
 
 
 def sfm_force(d: np.ndarray, params: Params) -> np.ndarray:
@@ -80,26 +81,35 @@ def boundary_forces(position: np.ndarray, walls: np.ndarray, params: Params) -> 
     """Boundary force α_b exp(−|d_k|/β_b) e_k from each wall segment, eq. (9) [N].
 
     ``position`` (2,) or (G, 2) robot centre [m]; ``walls`` (K, 2, 2) segments
-    [[x0, y0], [x1, y1]] [m], or (G, K, 2, 2) walls per position. ``d_k`` runs from the nearest point of segment k to the
-    robot centre (the perpendicular foot when it lies on the segment, else the
-    nearer end). Returns (K, 2) or (G, K, 2).
+    [[x0, y0], [x1, y1]] [m], or (G, K, 2, 2) walls per position. ``d_k`` runs from the
+    nearest point of segment k to the robot centre (the perpendicular foot when it lies
+    on the segment, else the nearer end); a robot centre on a wall gets no force from it
+    (no direction). Returns (K, 2) or (G, K, 2).
     """
-    d = wall_vectors(position, walls)
-    r, e = _unit(d)
-    return params.alpha_b * np.exp(-r / params.beta_b)[..., None] * e
+    d = wall_offsets(position, walls)
+    r = np.abs(d)
+    f = np.divide(params.alpha_b * np.exp(-r / params.beta_b), r, out=np.zeros(r.shape), where=r > 0) * d
+    return f.view(float).reshape(*d.shape, 2)
 
 
-def wall_vectors(position: np.ndarray, walls: np.ndarray) -> np.ndarray:
-    """Vectors d_k from the nearest point of each segment to ``position``.
+def wall_offsets(position: np.ndarray, walls: np.ndarray) -> np.ndarray:
+    """d_k from the nearest point of each segment to ``position``, as complex x + iy [m].
 
-    ``position`` (..., 2), ``walls`` (K, 2, 2) or (..., K, 2, 2) → (..., K, 2) [m].
+    ``position`` (..., 2), ``walls`` (K, 2, 2) or (..., K, 2, 2) → (..., K) complex.
+    (Complex numbers: a projection is then two products, and a tick pays per numpy call.)
     """
-    p = np.asarray(position, dtype=float)[..., None, :]
-    walls = np.asarray(walls, dtype=float)
-    a, b = walls[..., 0, :], walls[..., 1, :]
-    ab = b - a
-    len2 = _dot(ab, ab)
-    along = _dot(p - a, ab)
-    s = np.divide(along, len2, out=np.zeros_like(along), where=len2 > 0)  # 0: a point-like segment
-    foot = a + np.minimum(np.maximum(s, 0.0), 1.0)[..., None] * ab
-    return p - foot
+    p = as_complex(position)[..., None]
+    ends = as_complex(walls)
+    a = ends[..., 0]
+    ab = ends[..., 1] - a
+    ap = p - a
+    ab_conj = ab.conj()
+    len2 = (ab * ab_conj).real
+    along = (ap * ab_conj).real  # (p − a) · (b − a)
+    s = np.divide(along, len2, out=np.zeros(along.shape), where=len2 > 0)  # 0: a point-like segment
+    return ap - np.minimum(np.maximum(s, 0.0), 1.0) * ab
+
+
+def as_complex(a) -> np.ndarray:
+    """(..., 2) float pairs as (...) complex numbers x + iy (a view where ``a`` is contiguous)."""
+    return np.ascontiguousarray(a, dtype=float).view(complex)[..., 0]

@@ -4,10 +4,15 @@
 ``navigate_batch`` is the same law for B independent robots at once (a simulated
 campaign steps many trials in lockstep). Callers own all state: pose and velocity
 come in, the saturated command goes out.
+
+Both share ``_robot_law`` (eq. 6–8, 1, 4 from the summed forces), written once over
+Python floats (one robot: math's functions cost a tenth of numpy's on one value, and
+``navigate`` runs in the real-time control loop) or (B,) arrays (a batch).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,6 +22,10 @@ from nav_core.forces import boundary_forces, pttc
 from nav_core.params import Params, Variant
 from nav_core.prediction import social_forces
 from nav_core.state import RobotState, as_points, as_segments
+
+# Below this distance to the goal [m] the goal direction e_des shrinks linearly to 0
+# (eq. 6 has no direction at the goal itself).
+_AT_GOAL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -62,14 +71,20 @@ def navigate(state: RobotState, ped_pos, ped_vel, walls, goal, params: Params,
     goal = np.asarray(goal, dtype=float)
     if goal.shape != (2,):
         raise ValueError(f"goal: expected shape (2,), got {goal.shape}")
-    one = lambda value: np.array([value], dtype=float)
-    out = navigate_batch(one(state.x), one(state.y), one(state.theta), one(state.v),
-                         one(state.omega), ped_pos[None], ped_vel[None], walls, goal[None],
-                         params, variant, dt)
-    return NavOutput(force=out.force[0], f_des=out.f_des[0], f_soc=out.f_soc[0],
-                     f_bnd=out.f_bnd[0], s=float(out.s[0]), v_des=out.v_des[0],
-                     pttc=out.pttc[0], f_m=float(out.f_m[0]), f_n=float(out.f_n[0]),
-                     v_cmd=float(out.v_cmd[0]), omega_cmd=float(out.omega_cmd[0]))
+    cos, sin = math.cos(state.theta), math.sin(state.theta)
+    position = np.array((state.x, state.y))
+    d = position - ped_pos
+    v_rel = ped_vel - np.array((state.v * cos, state.v * sin))
+
+    f_soc = social_forces(variant, d, v_rel, params)  # (N, 2)
+    f_bnd = boundary_forces(position, walls, params)  # (K, 2)
+    s, (fx, fy) = _crowding_and_sum(f_soc, f_bnd)
+    gx, gy = goal.tolist()
+    law = _robot_law(state.x, state.y, cos, sin, state.v, state.omega, float(fx), float(fy), float(s),
+                     gx, gy, params, dt, _FLOATS)
+    return NavOutput(force=np.array(law.force), f_des=np.array(law.f_des), f_soc=f_soc, f_bnd=f_bnd,
+                     s=float(s), v_des=np.array(law.v_des), pttc=pttc(d, v_rel), f_m=law.f_m,
+                     f_n=law.f_n, v_cmd=law.v_cmd, omega_cmd=law.omega_cmd)
 
 
 def navigate_batch(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, params: Params,
@@ -81,25 +96,65 @@ def navigate_batch(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, params:
     """
     cos, sin = np.cos(theta), np.sin(theta)
     # (B, 2) as views of (2, B): np.stack's dispatch costs more than a tick's arithmetic.
-    heading = np.array((cos, sin)).T  # e_θ
     position = np.array((x, y)).T
     d = position[:, None, :] - ped_pos
-    v_rel = ped_vel - (v[:, None] * heading)[:, None, :]
+    v_rel = ped_vel - np.array((v * cos, v * sin)).T[:, None, :]
 
     f_soc = social_forces(variant, d, v_rel, params)  # (B, N, 2)
     f_bnd = boundary_forces(position, walls, params)  # (B, K, 2)
-    s = np.sqrt((f_soc * f_soc).sum(axis=-1)).sum(axis=-1) \
-        + np.sqrt((f_bnd * f_bnd).sum(axis=-1)).sum(axis=-1)
+    s, total = _crowding_and_sum(f_soc, f_bnd)
+    law = _robot_law(x, y, cos, sin, v, omega, total[:, 0], total[:, 1], s, goal[:, 0], goal[:, 1],
+                     params, dt, np)
+    pair = lambda xy: np.array(xy).T  # noqa: E731 - (2, B) -> (B, 2)
+    return NavOutput(force=pair(law.force), f_des=pair(law.f_des), f_soc=f_soc, f_bnd=f_bnd, s=s,
+                     v_des=pair(law.v_des), pttc=pttc(d, v_rel), f_m=law.f_m, f_n=law.f_n,
+                     v_cmd=law.v_cmd, omega_cmd=law.omega_cmd)
 
-    to_goal = goal - position
-    dist = np.sqrt((to_goal * to_goal).sum(axis=-1))
-    e_des = np.divide(to_goal, dist[:, None], out=np.zeros_like(to_goal), where=dist[:, None] > 1e-9)
-    v_des = (params.v_max * np.exp(-s / params.sigma))[:, None] * e_des
-    f_des = params.mass * (v_des - v[:, None] * heading) / params.tau_d
 
-    force = f_des + f_soc.sum(axis=1) + f_bnd.sum(axis=1)
-    f_m = force[:, 0] * cos + force[:, 1] * sin
-    f_n = force[:, 1] * cos - force[:, 0] * sin  # F · n_θ, n_θ = (−sin θ, cos θ)
+def _crowding_and_sum(f_soc: np.ndarray, f_bnd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """S = Σ|f_soc,j| + Σ|f_bnd,k| (eq. 8) [N] and Σ f_soc + Σ f_bnd (the eq. 1 terms) [N],
+    over the second-last axis of (..., N, 2) and (..., K, 2)."""
+    both = np.concatenate((f_soc, f_bnd), axis=-2)
+    return np.sqrt((both * both).sum(axis=-1)).sum(axis=-1), both.sum(axis=-2)
+
+
+class _Floats:
+    """The law's elementary functions on Python floats (numpy's, on arrays, are ``np``)."""
+
+    exp, sqrt, maximum = math.exp, math.sqrt, max
+
+
+_FLOATS = _Floats()
+
+
+@dataclass(frozen=True)
+class _Law:
+    """``_robot_law``'s result: vectors as (x, y) pairs of floats or (B,) arrays."""
+
+    v_des: tuple
+    f_des: tuple
+    force: tuple
+    f_m: float
+    f_n: float
+    v_cmd: float
+    omega_cmd: float
+
+
+def _robot_law(x, y, cos, sin, v, omega, fx, fy, s, gx, gy, params: Params, dt: float, xp) -> _Law:
+    """Eq. (6)–(8), (1) and (4) for robots at (x, y) [m] heading (cos θ, sin θ) at ``v`` [m/s],
+    ``omega`` [rad/s], given the summed social and boundary force (fx, fy) [N], the
+    crowding sum ``s`` [N] and the goal (gx, gy) [m]: floats with ``xp = _FLOATS``,
+    (B,) arrays with ``xp = np``."""
+    tx, ty = gx - x, gy - y
+    # v_des = v_max e^{−S/σ} e_des (eq. 7–8), e_des the unit vector to the goal.
+    k = params.v_max * xp.exp(-s / params.sigma) / xp.maximum(xp.sqrt(tx * tx + ty * ty), _AT_GOAL)
+    vdx, vdy = k * tx, k * ty
+    # f_des = m (v_des − v e_θ) / τ_d, eq. (6).
+    fdx = params.mass * (vdx - v * cos) / params.tau_d
+    fdy = params.mass * (vdy - v * sin) / params.tau_d
+    force_x, force_y = fdx + fx, fdy + fy
+    f_m = force_x * cos + force_y * sin
+    f_n = force_y * cos - force_x * sin  # F · n_θ, n_θ = (−sin θ, cos θ)
     v_cmd, omega_cmd = step_velocity(v, omega, f_m, f_n, params, dt)
-    return NavOutput(force=force, f_des=f_des, f_soc=f_soc, f_bnd=f_bnd, s=s, v_des=v_des,
-                     pttc=pttc(d, v_rel), f_m=f_m, f_n=f_n, v_cmd=v_cmd, omega_cmd=omega_cmd)
+    return _Law(v_des=(vdx, vdy), f_des=(fdx, fdy), force=(force_x, force_y), f_m=f_m, f_n=f_n,
+                v_cmd=v_cmd, omega_cmd=omega_cmd)

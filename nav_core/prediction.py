@@ -27,7 +27,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from nav_core.forces import instantaneous_force, sfm_magnitude, tsfm_magnitude
+from nav_core.forces import as_complex, instantaneous_force, sfm_magnitude, tsfm_magnitude
 from nav_core.params import Params, Variant
 
 # e^{-τ} weight of eq. (14) is truncated here [s]: e^{-40}·e^{12.5} ≈ 1e-12 N.
@@ -72,11 +72,6 @@ def _as_pairs(d, v_rel) -> tuple[np.ndarray, np.ndarray]:
     return d, v_rel
 
 
-def _as_complex(a: np.ndarray) -> np.ndarray:
-    """(..., 2) float pairs as (M,) complex numbers x + iy (a view where ``a`` is contiguous)."""
-    return np.ascontiguousarray(a, dtype=float).reshape(-1, 2).view(complex)[:, 0]
-
-
 def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
                     params: Params) -> np.ndarray:
     """Predicted social force, eq. (13) or (14), of ``variant``'s family [N].
@@ -93,35 +88,36 @@ def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
     shape = d.shape
     # (M,) pairs, any leading shape, each 2-vector as the complex number x + iy: a change
     # of frame is then one product (and far fewer numpy calls, which is what a tick costs).
-    dz, vz = _as_complex(d), _as_complex(v_rel)
+    dz, vz = as_complex(d).reshape(-1), as_complex(v_rel).reshape(-1)
     m = len(dz)
 
     # The pair's frame: ê along v_j, n̂ normal to it; d(τ) = a(τ) ê + h n̂ with
     # a(τ) = a₀ − w τ, so the integrand needs only the scalars a and h.
     w = np.abs(vz)
     moving = w > _STILL
-    w = np.where(moving, w, 1.0)
-    e = np.where(moving, vz / w, 0.0)  # ê
+    all_moving = moving.all()  # the usual case skips two np.where (a tick pays per numpy call)
+    if not all_moving:
+        w = np.where(moving, w, 1.0)
+    e = vz / w if all_moving else np.where(moving, vz / w, 0.0)  # ê
     local = dz * e.conj()  # d in the pair's frame: a₀ + i·signed_h, n̂ = i·ê
     a0, signed_h = local.real, local.imag
     h = np.abs(signed_h)
-    scale = w * params.beta_t if uses_pttc else np.full(m, params.beta)
+    scale = w * params.beta_t if uses_pttc else params.beta
     h_nodes = np.maximum(h, _H_FLOOR * scale)
 
-    # Panels in u between the horizon's end (u1) and start (u0), split at closest
-    # approach (u = 0), at the PTTC minimum (a = h) and at |a| = L. TSFM also ramps
-    # up steeply inside a < h, where t_c ≈ h²/(w a): cut where that ramp turns on
-    # (a = h²/L, if below a = h).
-    u0 = np.arcsinh(a0 / h_nodes)
-    u1 = np.arcsinh((a0 - w * horizon) / h_nodes)
-    u_scale = np.arcsinh(scale / h_nodes)
-    u_ramp = np.arcsinh(h * np.minimum(h / scale, 1.0) / h_nodes)
+    # Panels between the horizon's end (a₁ = a₀ − w·horizon) and start (a₀), split at
+    # closest approach (a = 0), at the PTTC minimum (a = h) and at |a| = L. TSFM also
+    # ramps up steeply inside a < h, where t_c ≈ h²/(w a): cut where that ramp turns on
+    # (a = h²/L, if below a = h). Found in a, then mapped to u = arcsinh(a/h) at once
+    # (monotonic, so the order and the clipping carry over).
+    a1 = a0 - w * horizon
     edges = np.empty((m, 7))  # filled column by column: np.column_stack costs more here
-    edges[:, 0], edges[:, 1], edges[:, 2], edges[:, 3] = u1, -u_scale, 0.0, u_ramp
-    edges[:, 4], edges[:, 5], edges[:, 6] = np.arcsinh(h / h_nodes), u_scale, u0
-    np.maximum(edges, u1[:, None], out=edges)  # clip to [u1, u0] (np.clip costs more here)
-    np.minimum(edges, u0[:, None], out=edges)
+    edges[:, 0], edges[:, 1], edges[:, 2], edges[:, 3] = a1, -scale, 0.0, h * np.minimum(h / scale, 1.0)
+    edges[:, 4], edges[:, 5], edges[:, 6] = h, scale, a0
+    np.maximum(edges, a1[:, None], out=edges)  # clip to [a₁, a₀] (np.clip costs more here)
+    np.minimum(edges, a0[:, None], out=edges)
     edges.sort(axis=1)
+    edges = np.arcsinh(edges / h_nodes[:, None])
     # Only panels of nonzero width cost nodes: most pairs never reach closest
     # approach within the horizon, which empties four of the six panels.
     lo, hi = edges[:, :-1], edges[:, 1:]
@@ -129,34 +125,33 @@ def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
     lo, hi = lo[pair, panel], hi[pair, panel]
 
     x, wq = _gauss_legendre(params.quad_nodes)
-    half = (0.5 * (hi - lo))[:, None]
-    u = (0.5 * (hi + lo))[:, None] + half * x  # (P, n) over active panels
+    half = 0.5 * (hi - lo)
+    u = (0.5 * (hi + lo))[:, None] + half[:, None] * x  # (P, n) over active panels
     exp_u = np.exp(u)
     inv_exp_u = 1.0 / exp_u
-    hn = h_nodes[pair, None]
-    wp = w[pair, None]
-    a = hn * 0.5 * (exp_u - inv_exp_u)  # h·sinh(u)
-    hh = h[pair, None]
-    r2 = a * a + hh * hh
+    hn = h_nodes[pair]
+    a = (0.5 * hn)[:, None] * (exp_u - inv_exp_u)  # h·sinh(u)
+    r2 = a * a + (h * h)[pair, None]
     r = np.sqrt(r2)  # |d(τ)|
     if uses_pttc:
         # t_c = |d|²/(d·v_j) = r²/(w a), approaching only while a > 0.
-        tc = np.divide(r2, wp * a, out=np.full_like(r2, np.inf), where=a > 0)
+        tc = np.divide(r2, w[pair, None] * a, out=np.full(r2.shape, np.inf), where=a > 0)
         mag = tsfm_magnitude(tc, params)
     else:
         mag = sfm_magnitude(r, params)
     # Quadrature weight × dτ/du = h cosh(u)/w × the time weight of eq. (13)/(14).
-    coeff = (half * wq) * (hn * 0.5 * (exp_u + inv_exp_u) / wp)
+    panel_coeff = half * hn / w[pair]
+    coeff = (0.5 * (exp_u + inv_exp_u)) * wq * (panel_coeff if decay else panel_coeff / horizon)[:, None]
     if decay:
-        coeff *= np.exp(-(a0[pair, None] - a) / wp)
-    else:
-        coeff *= 1.0 / horizon
-    g = np.divide(coeff * mag, r, out=np.zeros_like(r), where=r > 0)
+        coeff *= np.exp(-(a0[pair, None] - a) / w[pair, None])  # e^{−τ}, eq. (14)
+    g = np.divide(coeff * mag, r, out=np.zeros(r.shape), where=r > 0)
+    # Row sums, not g @ wq: BLAS may sum a row differently by where it sits, and a
+    # pedestrian's force must not depend on the others (tests/nav_core/test_forces.py).
     along = np.bincount(pair, weights=(g * a).sum(axis=1), minlength=m)  # ê component
     across = np.bincount(pair, weights=g.sum(axis=1), minlength=m) * signed_h  # n̂ component
     f_pred = ((along + 1j * across) * e).view(float).reshape(m, 2)  # back from the pair's frame
 
-    if not moving.all():
+    if not all_moving:
         # d(τ) ≡ d(0): the weighted average of a constant is the constant times
         # the weights' total (1 for eq. (13), 1 − e^{−horizon} for eq. (14)).
         total = (1.0 - np.exp(-horizon)) if decay else 1.0

@@ -18,6 +18,7 @@ parse, has trailing garbage, or carries non-finite numbers raises
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -130,10 +131,16 @@ def header(t: float, frame_id: str):
 
 # ---------------------------------------------------------------- Twist
 
+# Twist is two Vector3 of float64: fixed layout, no padding after the 4-byte header.
+_TWIST_CDR = struct.Struct("<4s6d")
+
+
 def encode_twist(v: float, omega: float) -> bytes:
-    """cmd_vel for a differential base: linear.x = v [m/s], angular.z = omega [rad/s]."""
-    vec = T("geometry_msgs/msg/Vector3")
-    return encode(T(TWIST)(linear=vec(x=float(v), y=0.0, z=0.0), angular=vec(x=0.0, y=0.0, z=float(omega))), TWIST)
+    """cmd_vel for a differential base: linear.x = v [m/s], angular.z = omega [rad/s].
+
+    Packed directly (the same bytes as ``encode`` of the typestore's Twist, tested): it is
+    on the path from sensor to command, and the generic serializer costs 15-40 µs."""
+    return _TWIST_CDR.pack(CDR_LE_HEADER, float(v), 0.0, 0.0, 0.0, 0.0, float(omega))
 
 
 def decode_twist(payload: bytes) -> tuple[float, float]:

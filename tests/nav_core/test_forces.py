@@ -60,6 +60,35 @@ def test_boundary_hand_values():
     np.testing.assert_allclose(end, 300 * math.exp(-math.sqrt(8) / 0.5) * e, rtol=1e-12)
 
 
+
+def test_boundary_point_segment_robot_on_a_wall_and_grids():
+    # A point-like segment pushes from the point; a centre on a wall has no direction: 0, not NaN.
+    point = np.array([[[3.0, 4.0], [3.0, 4.0]]])
+    np.testing.assert_allclose(boundary_forces(np.zeros(2), point, P)[0],
+                               300 * math.exp(-5.0 / 0.5) * np.array([-0.6, -0.8]), rtol=1e-12)
+    wall = np.array([[[-1.0, 0.0], [1.0, 0.0]]])
+    assert np.all(boundary_forces(np.array([0.3, 0.0]), wall, P) == 0.0)
+    # A grid of G positions against shared walls, and against walls of its own per position,
+    # equals one position at a time.
+    grid = np.array([[0.0, 0.6], [12.0, -0.4], [0.3, 0.0]])
+    walls = np.array([[[-10.0, 1.6], [10.0, 1.6]], [[-10.0, -1.6], [10.0, -1.6]]])
+    one_by_one = np.stack([boundary_forces(g, walls, P) for g in grid])
+    np.testing.assert_array_equal(boundary_forces(grid, walls, P), one_by_one)
+    own = np.stack([walls, walls + 0.5, walls - 0.5])
+    np.testing.assert_array_equal(boundary_forces(grid, own, P)[1], boundary_forces(grid[1], walls + 0.5, P))
+    assert boundary_forces(grid, np.zeros((0, 2, 2)), P).shape == (3, 0, 2)
+
+
+def test_tsfm_magnitude_of_a_grazing_pair_is_zero_without_warnings():
+    import warnings
+
+    from nav_core.forces import tsfm_magnitude
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no overflow in the exponent for t_c near the float range
+        assert np.all(tsfm_magnitude(np.array([1e308, np.inf, 1e3]), P) == 0.0)
+    assert math.isclose(float(tsfm_magnitude(np.array([2.5 + 0.2]), P)[0]), math.exp(-1.0))
+
 @settings(max_examples=60, deadline=None)
 @given(points, st.lists(vel, min_size=2, max_size=2), st.sampled_from(list(Variant)))
 def test_direction_along_e_j(d, u, variant):

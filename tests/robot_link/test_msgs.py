@@ -63,6 +63,10 @@ def test_twist_decodes_hand_built_bytes_and_ignores_other_axes():
 @given(st.floats(allow_nan=False, allow_infinity=False), st.floats(allow_nan=False, allow_infinity=False))
 def test_twist_round_trip_is_exact(v, omega):
     assert msgs.decode_twist(msgs.encode_twist(v, omega)) == (v, omega)
+    # The packed bytes are the typestore serializer's (rosbags) for the same message.
+    vec = msgs.T("geometry_msgs/msg/Vector3")
+    msg = msgs.T(msgs.TWIST)(linear=vec(x=v, y=0.0, z=0.0), angular=vec(x=0.0, y=0.0, z=omega))
+    assert msgs.encode_twist(v, omega) == msgs.encode(msg, msgs.TWIST)
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
