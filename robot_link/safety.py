@@ -100,7 +100,8 @@ class Watchdog:
     def __init__(self, config: SafetyConfig | None = None, perception_sources: tuple[str, ...] = ()) -> None:
         self.config = config or SafetyConfig()
         self._odom_t = -math.inf
-        self._perception_t = {name: -math.inf for name in perception_sources}
+        # Kept in name order, so state() lists stale sources in a stable order without sorting.
+        self._perception_t = {name: -math.inf for name in sorted(perception_sources)}
         self._link_up = True
         self._estop_reason: str | None = None
         self._base_estop = False
@@ -161,10 +162,11 @@ class Watchdog:
             reasons.append("link down")
         if self._estop_reason is not None:
             reasons.append(self._estop_reason)
-        reasons.extend(reason for _, reason in sorted(self._faults.items()))
+        if self._faults:  # on every tick, where there are usually none
+            reasons.extend(reason for _, reason in sorted(self._faults.items()))
         if odom_age > cfg.odom_timeout:
             reasons.append("no odometry" if math.isinf(odom_age) else f"stale odometry ({odom_age * 1e3:.0f} ms)")
-        for name, t in sorted(self._perception_t.items()):
+        for name, t in self._perception_t.items():
             age = now - t
             if age > cfg.perception_timeout:
                 reasons.append(f"no {name}" if math.isinf(age) else f"stale {name} ({age * 1e3:.0f} ms)")
