@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -118,13 +119,8 @@ def _crowding_and_sum(f_soc: np.ndarray, f_bnd: np.ndarray) -> tuple[np.ndarray,
     return np.sqrt((both * both).sum(axis=-1)).sum(axis=-1), both.sum(axis=-2)
 
 
-class _Floats:
-    """The law's elementary functions on Python floats (numpy's, on arrays, are ``np``)."""
-
-    exp, sqrt, maximum = math.exp, math.sqrt, max
-
-
-_FLOATS = _Floats()
+# The law's elementary functions on Python floats (on arrays they are numpy's).
+_FLOATS = SimpleNamespace(exp=math.exp, sqrt=math.sqrt, maximum=max)
 
 
 @dataclass(frozen=True)

@@ -145,8 +145,8 @@ def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
     if decay:
         coeff *= np.exp(-(a0[pair, None] - a) / w[pair, None])  # e^{−τ}, eq. (14)
     g = np.divide(coeff * mag, r, out=np.zeros(r.shape), where=r > 0)
-    # Row sums, not g @ wq: BLAS may sum a row differently by where it sits, and a
-    # pedestrian's force must not depend on the others (tests/nav_core/test_forces.py).
+    # Row sums, not a BLAS product (whose rounding can depend on where a row sits): a
+    # pedestrian's force must not depend on the others, to the last bit.
     along = np.bincount(pair, weights=(g * a).sum(axis=1), minlength=m)  # ê component
     across = np.bincount(pair, weights=g.sum(axis=1), minlength=m) * signed_h  # n̂ component
     f_pred = ((along + 1j * across) * e).view(float).reshape(m, 2)  # back from the pair's frame
