@@ -16,11 +16,15 @@ each, the loop on its own thread as ``pedsafe serve`` runs it:
 2. free-running 50 Hz (``sync_to_odometry=False``): the same plus the 0-20 ms phase
    between the two unsynchronized 50 Hz clocks.
 
-Measured on both sides, each with its own clock: the link's own per-command figures
-(``ZenohLink.latency()``: from the sample time of the odometry the command was computed
-from, mapped onto this machine's clock, and from its arrival, to cmd_vel published) and
-the robot's (the emulator: from its newest odometry sample when the cmd_vel arrives -
-the same sample when the loop is synced, a newer one, so less, when it is not).
+The target's figure is exact here: robot and link share this machine's monotonic clock,
+so each command's publish time minus its odometry's sample time (the header stamp less the
+emulator's epoch offset, ``ZenohLink.stamp_lags``) is the whole latency. The link's own
+per-command figures follow (``ZenohLink.latency()``, what the console shows on a real
+robot, whose clock is not ours: from the sample time mapped onto this machine's clock,
+which leaves out the smallest transport delay seen, and from the odometry's arrival, to
+cmd_vel published), then the robot's (the emulator: from its newest odometry sample when
+the cmd_vel arrives - the same sample when the loop is synced, a newer one, so less, when
+it is not).
 ``--perception thread`` shows what running perception in this process costs (its lidar
 work holds the GIL). ``--realtime N`` (default: robot.toml ``[realtime] priority``) is the
 SCHED_FIFO priority of the link's path and of the emulated base (``--realtime 0``: both off,
@@ -124,13 +128,15 @@ def run_phase(link, sess, variant: Variant, tid: int, ticks: int, sync: bool) ->
         # of them is from the phase before.
         time.sleep(max(COUNTDOWN_S + ticks / 50.0, LATENCY_WINDOW / 50.0) + 0.2)
         link_stats = link.stats()
+        lags = link.stamp_lags()[-ticks:]
         robot = control(sess, "state")
         loop_stats = loop.stats.snapshot()
         early = list(ended)
         loop.cancel(tid, "bench phase over")
     finally:
         loop.stop()
-    return {"link": link_stats, "robot_sample": robot["cmd_sample_latency"][-ticks:],
+    # header stamp = the emulator's monotonic sample time + its epoch offset
+    return {"link": link_stats, "exact": lags + robot["epoch_offset"], "robot_sample": robot["cmd_sample_latency"][-ticks:],
             "robot_publish": robot["cmd_latency"][-ticks:], "loop": loop_stats, "emulator": robot["loop"],
             "ended": early[0] if early else None}
 
@@ -192,12 +198,14 @@ def main() -> int:
     print(f"real-time: {'off' if not rt else f'SCHED_FIFO {rt} on the link threads ' + ', '.join(realtime['threads'])}"
           f"{' - REFUSED: ' + realtime['refused'] if realtime['refused'] else ''}"
           f"{f'; the emulator at SCHED_FIFO {rt}' if rt else ''}\n")
-    print(f"{'measure':58s} {'p50 ms':>8s} {'p99 ms':>8s}  target")
+    print(f"{'measure':64s} {'p50 ms':>8s} {'p99 ms':>8s}  target")
     for name, r in phases:
         s, lp = r["link"], r["loop"]
         rows = [
-            (f"{name}: odom sample -> cmd_vel publish (link)", s.get("sample_to_cmd_p50_ms"),
-             s.get("sample_to_cmd_p99_ms"), "p99 < 5"),
+            (f"{name}: odom sample -> cmd_vel publish (one clock)", pct(r["exact"], 50), pct(r["exact"], 99),
+             "p99 < 5"),
+            ("  the same, as the link shows it (least delay unseen)", s.get("sample_to_cmd_p50_ms"),
+             s.get("sample_to_cmd_p99_ms"), ""),
             ("  odom arrival -> cmd_vel publish (link)", s.get("arrival_to_cmd_p50_ms"),
              s.get("arrival_to_cmd_p99_ms"), ""),
             ("  odom sample -> cmd_vel at the robot (emulator)", pct(r["robot_sample"], 50),
@@ -211,27 +219,27 @@ def main() -> int:
         ]
         for label, p50, p99, target in rows:
             f = lambda x: f"{x:8.3f}" if x is not None else f"{'':8s}"  # noqa: E731
-            print(f"{label:58s} {f(p50)} {f(p99)}  {target}")
+            print(f"{label:64s} {f(p50)} {f(p99)}  {target}")
         if r["ended"]:
             e = r["ended"]
             print(f"  THE TRIAL ENDED {e['elapsed']:.1f} s in ({e['state']}: {e['reason']}): "
                   "the figures above are partly of a robot standing still")
-    print(f"{f'machine: 1 ms sleep, wake-up lateness (idle, ' + (f'SCHED_FIFO {rt})' if rt else 'ordinary)'):58s} "
+    print(f"{f'machine: 1 ms sleep, wake-up lateness (idle, ' + (f'SCHED_FIFO {rt})' if rt else 'ordinary)'):64s} "
           f"{pct(idle_wake, 50):8.3f} {pct(idle_wake, 99):8.3f}")
     emu_loop = phases[-1][1]["emulator"]
     if emu_loop:
-        print(f"{'emulator: odom sample -> on the wire':58s} {emu_loop['odom_out_p50_ms']:8.3f}"
+        print(f"{'emulator: odom sample -> on the wire':64s} {emu_loop['odom_out_p50_ms']:8.3f}"
               f" {emu_loop['odom_out_p99_ms']:8.3f}")
-        print(f"{'emulator: tick period':58s} {emu_loop['period_p50_ms']:8.3f} {emu_loop['period_p99_ms']:8.3f}"
+        print(f"{'emulator: tick period':64s} {emu_loop['period_p50_ms']:8.3f} {emu_loop['period_p99_ms']:8.3f}"
               f"  (CPU per tick p50 {emu_loop['cpu_p50_ms']:.2f} ms)")
     met = [meets(r) for r in synced]
     if args.runs > 1:
         print(f"\n{'odometry-synced run':22s} {'p50 ms':>8s} {'p99 ms':>8s} {'compute p99 ms':>15s}  trial")
         for i, r in enumerate(synced, 1):
-            s, e = r["link"], r["ended"]
-            print(f"{i:<22d} {s.get('sample_to_cmd_p50_ms', math.nan):8.3f} {s.get('sample_to_cmd_p99_ms', math.nan):8.3f} "
+            e = r["ended"]
+            print(f"{i:<22d} {pct(r['exact'], 50):8.3f} {pct(r['exact'], 99):8.3f} "
                   f"{r['loop']['compute_p99_ms']:15.3f}  {'ran through' if e is None else 'ENDED: ' + e['reason']}")
-    p99s = sorted(r["link"].get("sample_to_cmd_p99_ms", math.inf) for r in synced)
+    p99s = sorted(pct(r["exact"], 99) if len(r["exact"]) else math.inf for r in synced)
     every = f" in all {len(met)} runs" if len(met) > 1 else ""
     verdict = (f"meets the 5 ms target{every}" if all(met) else f"MISSES the 5 ms target{every}" if not any(met)
                else f"meets the 5 ms target in {sum(met)} of {len(met)} runs")
@@ -243,8 +251,7 @@ def main() -> int:
 
 def meets(phase: dict) -> bool:
     """A phase met the target: sample-to-command p99 under 5 ms, its trial running throughout."""
-    p99 = phase["link"].get("sample_to_cmd_p99_ms")
-    return p99 is not None and p99 < 5.0 and phase["ended"] is None
+    return len(phase["exact"]) > 0 and pct(phase["exact"], 99) < 5.0 and phase["ended"] is None
 
 
 if __name__ == "__main__":

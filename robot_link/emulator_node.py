@@ -129,7 +129,8 @@ class Emulator:
         return {"estop": self.core.estop}
 
     def _q_state(self) -> dict:
-        return {**self.core.summary(), "cmd_latency": self.core.latencies()[-1000:],
+        return {**self.core.summary(), "epoch_offset": self.core.epoch_offset,
+                "cmd_latency": self.core.latencies()[-1000:],
                 "cmd_sample_latency": self.core.latencies("sample")[-1000:], "loop": self.loop_stats()}
 
     def loop_stats(self) -> dict:

@@ -3,7 +3,10 @@
 Two figures per command, over the last ``window`` commands: from the odometry sample's
 time - its header stamp mapped onto this machine's monotonic clock by ``ClockMap``, so
 without the smallest transport delay seen, and exact up to that whatever the two clocks
-read - and from its arrival here, to the moment the cmd_vel was published. Only a command
+read - and from its arrival here, to the moment the cmd_vel was published. ``stamp_lags``
+keeps the raw difference too (publish time minus header stamp), which is exact once the
+clocks' offset is known: the bench, with the emulated robot on this machine's clocks,
+adds it back. Only a command
 computed from an observation counts (``observed`` then ``commanded``): a zero sent by a
 watchdog or a cancel is not a sensor-to-command path.
 """
@@ -26,7 +29,7 @@ class LatencyWindow:
         self.window = window
         self._lock = threading.Lock()
         self._clock = ClockMap()
-        self._observed = (-math.inf, -math.inf)  # sample time, arrival of the observed odometry
+        self._observed = (-math.inf, -math.inf, -math.inf)  # sample time, arrival, header stamp
         self._values: collections.deque = collections.deque(maxlen=window)
 
     def odom(self, header: float, arrival: float) -> None:
@@ -37,15 +40,15 @@ class LatencyWindow:
     def observed(self, header: float, arrival: float) -> None:
         """The next command will be computed from this odometry sample."""
         with self._lock:
-            self._observed = (self._clock.to_local(header, arrival), arrival)
+            self._observed = (self._clock.to_local(header, arrival), arrival, header)
 
     def commanded(self, published: float) -> None:
         """A command computed from the observed sample went out at ``published``."""
         with self._lock:
-            sample, arrival = self._observed
-            self._observed = (-math.inf, -math.inf)
+            sample, arrival, header = self._observed
+            self._observed = (-math.inf, -math.inf, -math.inf)
             if math.isfinite(sample):
-                self._values.append((published - sample, published - arrival))
+                self._values.append((published - sample, published - arrival, published - header))
 
     def summary(self) -> dict:
         """``latency_n`` commands behind ``sample_to_cmd_p50_ms`` / ``_p99_ms`` and
@@ -54,7 +57,13 @@ class LatencyWindow:
             values = list(self._values)
         if not values:
             return {"latency_n": 0}
-        p = np.percentile(np.array(values) * 1e3, [50, 99], axis=0)
+        p = np.percentile(np.array(values)[:, :2] * 1e3, [50, 99], axis=0)
         return {"latency_n": len(values), "sample_to_cmd_p50_ms": float(p[0, 0]),
                 "sample_to_cmd_p99_ms": float(p[1, 0]), "arrival_to_cmd_p50_ms": float(p[0, 1]),
                 "arrival_to_cmd_p99_ms": float(p[1, 1])}
+
+    def stamp_lags(self) -> np.ndarray:
+        """Publish time minus the header stamp [s] of each command in the window, oldest first:
+        the sample-to-command latency plus the offset of the robot's clock from this one."""
+        with self._lock:
+            return np.array([lag for _, _, lag in self._values])

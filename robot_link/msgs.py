@@ -87,16 +87,20 @@ def encode(msg: Any, msgtype: str) -> bytes:
 def decode(payload: bytes | bytearray | memoryview, msgtype: str) -> Any:
     """Parse CDR bytes into a typestore message object; :class:`MessageError` if malformed."""
     data = bytes(payload)
-    if len(data) < 4:
-        raise MessageError(f"{msgtype}: payload of {len(data)} bytes is shorter than the CDR header")
-    if data[:4] != CDR_LE_HEADER:
-        raise MessageError(f"{msgtype}: encapsulation header {data[:4].hex()} is not little-endian CDR (00010000)")
+    _check_header(data, msgtype)
     try:
         # rosbags raises SerdeError for a size mismatch or a malformed field, and plain
         # struct/Index/Unicode errors for some garbage: all mean "not this message".
         return typestore().deserialize_cdr(data, msgtype)
     except Exception as exc:
         raise MessageError(f"{msgtype}: cannot parse payload ({type(exc).__name__}: {exc})") from exc
+
+
+def _check_header(data: bytes, msgtype: str) -> None:
+    if len(data) < 4:
+        raise MessageError(f"{msgtype}: payload of {len(data)} bytes is shorter than the CDR header")
+    if data[:4] != CDR_LE_HEADER:
+        raise MessageError(f"{msgtype}: encapsulation header {data[:4].hex()} is not little-endian CDR (00010000)")
 
 
 def _finite(msgtype: str, **values: float) -> None:
@@ -114,6 +118,12 @@ def stamp_to_sec(stamp: Any) -> float:
 
 def sec_to_stamp(t: float):
     """seconds -> builtin_interfaces/Time (sec int32, nanosec uint32 in [0, 1e9))."""
+    sec, nanosec = stamp_parts(t)
+    return T("builtin_interfaces/msg/Time")(sec=sec, nanosec=nanosec)
+
+
+def stamp_parts(t: float) -> tuple[int, int]:
+    """seconds -> (sec, nanosec) of builtin_interfaces/Time; ValueError if it does not fit."""
     if not math.isfinite(t):
         raise ValueError(f"stamp: not finite ({t})")
     sec = math.floor(t)
@@ -122,7 +132,7 @@ def sec_to_stamp(t: float):
         sec, nanosec = sec + 1, nanosec - 1_000_000_000
     if not -(2**31) <= sec < 2**31:
         raise ValueError(f"stamp: {t} s does not fit int32 seconds")
-    return T("builtin_interfaces/msg/Time")(sec=int(sec), nanosec=nanosec)
+    return int(sec), nanosec
 
 
 def header(t: float, frame_id: str):
@@ -177,46 +187,67 @@ def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
     return math.pi if yaw == -math.pi else yaw
 
 
+# Odometry is on the path from sensor to command (the base encodes it, the link decodes it
+# at 50 Hz), so it is packed and parsed directly: the typestore's codec costs ~40 µs each
+# way hot and ~250 µs after an idle 10 ms; the bytes are the same (tested against it).
+# Layout after the header: stamp (int32, uint32), frame_id and child_frame_id (uint32
+# length with the NUL, the bytes, the NUL; each 4-aligned), then 85 float64, 8-aligned:
+# pose position 3, orientation 4, covariance 36; twist linear 3, angular 3, covariance 36.
+_STAMP = struct.Struct("<iI")
+_U32 = struct.Struct("<I")
+_ODOM_FLOATS = struct.Struct("<85d")
+_NO_COVARIANCE = (0.0,) * 36
+
+
 def encode_odometry(sample: OdomSample) -> bytes:
     """nav_msgs/Odometry with a yaw-only orientation and zero covariances."""
     half = 0.5 * sample.theta
-    g = "geometry_msgs/msg/"
-    pose = T(g + "PoseWithCovariance")(
-        pose=T(g + "Pose")(
-            position=T(g + "Point")(x=float(sample.x), y=float(sample.y), z=0.0),
-            orientation=T(g + "Quaternion")(x=0.0, y=0.0, z=math.sin(half), w=math.cos(half)),
-        ),
-        covariance=np.zeros(36, dtype=np.float64),
-    )
-    twist = T(g + "TwistWithCovariance")(
-        twist=T(g + "Twist")(
-            linear=T(g + "Vector3")(x=float(sample.v), y=0.0, z=0.0),
-            angular=T(g + "Vector3")(x=0.0, y=0.0, z=float(sample.omega)),
-        ),
-        covariance=np.zeros(36, dtype=np.float64),
-    )
-    msg = T(ODOMETRY)(header=header(sample.stamp, sample.frame_id), child_frame_id=sample.child_frame_id,
-                      pose=pose, twist=twist)
-    return encode(msg, ODOMETRY)
+    body = bytearray(_STAMP.pack(*stamp_parts(sample.stamp)))
+    for name in (sample.frame_id, sample.child_frame_id):
+        raw = name.encode() + b"\x00"
+        body += bytes(-len(body) % 4) + _U32.pack(len(raw)) + raw
+    body += bytes(-len(body) % 8)
+    body += _ODOM_FLOATS.pack(float(sample.x), float(sample.y), 0.0, 0.0, 0.0, math.sin(half), math.cos(half),
+                              *_NO_COVARIANCE, float(sample.v), 0.0, 0.0, 0.0, 0.0, float(sample.omega),
+                              *_NO_COVARIANCE)
+    return CDR_LE_HEADER + bytes(body)
 
 
 def decode_odometry(payload: bytes) -> OdomSample:
     """Planar pose and body velocity of an Odometry; MessageError on a non-finite or non-unit pose."""
-    msg = decode(payload, ODOMETRY)
-    p, q = msg.pose.pose.position, msg.pose.pose.orientation
-    lin, ang = msg.twist.twist.linear, msg.twist.twist.angular
-    _finite(ODOMETRY, **{"pose.position.x": p.x, "pose.position.y": p.y, "pose.orientation.x": q.x,
-                         "pose.orientation.y": q.y, "pose.orientation.z": q.z, "pose.orientation.w": q.w,
-                         "twist.linear.x": lin.x, "twist.angular.z": ang.z})
-    norm = math.sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w)
+    data = bytes(payload)
+    _check_header(data, ODOMETRY)
+    try:
+        sec, nanosec = _STAMP.unpack_from(data, 4)
+        frame_id, at = _cdr_string(data, 12)
+        child_frame_id, at = _cdr_string(data, at)
+        at += -(at - 4) % 8
+        if len(data) - at != _ODOM_FLOATS.size:
+            raise ValueError(f"{len(data) - at} bytes of pose and twist, expected {_ODOM_FLOATS.size}")
+        f = _ODOM_FLOATS.unpack_from(data, at)
+    except (ValueError, struct.error) as exc:  # UnicodeDecodeError is a ValueError
+        raise MessageError(f"{ODOMETRY}: cannot parse payload ({type(exc).__name__}: {exc})") from exc
+    x, y, (qx, qy, qz, qw), v, omega = f[0], f[1], f[3:7], f[43], f[48]
+    _finite(ODOMETRY, **{"pose.position.x": x, "pose.position.y": y, "pose.orientation.x": qx,
+                         "pose.orientation.y": qy, "pose.orientation.z": qz, "pose.orientation.w": qw,
+                         "twist.linear.x": v, "twist.angular.z": omega})
+    norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
     if abs(norm - 1.0) > 1e-3:
         raise MessageError(f"{ODOMETRY}: field pose.orientation is not a unit quaternion (|q| = {norm:.6g})")
-    return OdomSample(
-        stamp=stamp_to_sec(msg.header.stamp), x=float(p.x), y=float(p.y),
-        theta=yaw_from_quaternion(q.x / norm, q.y / norm, q.z / norm, q.w / norm),
-        v=float(lin.x), omega=float(ang.z),
-        frame_id=msg.header.frame_id, child_frame_id=msg.child_frame_id,
-    )
+    return OdomSample(stamp=sec + nanosec * 1e-9, x=x, y=y,
+                      theta=yaw_from_quaternion(qx / norm, qy / norm, qz / norm, qw / norm),
+                      v=v, omega=omega, frame_id=frame_id, child_frame_id=child_frame_id)
+
+
+def _cdr_string(data: bytes, at: int) -> tuple[str, int]:
+    """The CDR string at byte ``at`` of ``data`` (4-aligned from the end of the header) and the
+    offset after it; ValueError unless its length and NUL terminator are in the payload."""
+    at += -(at - 4) % 4
+    (n,) = _U32.unpack_from(data, at)
+    end = at + 4 + n
+    if n == 0 or end > len(data) or data[end - 1] != 0:
+        raise ValueError(f"string at byte {at} of length {n} does not fit a {len(data)}-byte payload")
+    return data[at + 4:end - 1].decode(), end
 
 
 # ---------------------------------------------------------------- ScoutStatus

@@ -353,8 +353,11 @@ class ZenohLink:
 
     def latency(self) -> dict:
         """Sensor-to-command latency of the last ``LATENCY_WINDOW`` commands [ms]
-        (``robot_link.latency``)."""
+        (``robot_link.latency``; ``stamp_lags`` the raw figures [s])."""
         return self._latencies.summary()
+
+    def stamp_lags(self):
+        return self._latencies.stamp_lags()
 
     def wait_for_odometry(self, newer_than: float, timeout: float) -> float:
         """Block until odometry that arrived after ``newer_than`` [s, monotonic] is here, or

@@ -38,6 +38,9 @@ def test_the_sample_time_is_the_header_plus_the_smallest_offset_seen():
     assert s["arrival_to_cmd_p50_ms"] == pytest.approx(2.0, abs=1e-3)
     # Only the smallest delay is not seen: sample -> command = this sample's delay above it + 2 ms.
     assert s["sample_to_cmd_p50_ms"] == pytest.approx((delays[-1] - delays.min()) * 1e3 + 2.0, abs=1e-3)
+    # The raw lag with the clocks' offset added back is the whole latency, smallest delay included.
+    lags = w.stamp_lags()
+    assert lags.shape == (1,) and lags[0] + OFFSET == pytest.approx(delays[-1] + 0.002, abs=1e-6)
 
 
 def test_a_robot_clock_jumping_back_restarts_the_mapping():
@@ -62,5 +65,6 @@ def test_percentiles_over_the_last_window_commands():
         w.commanded(t + x)
     s = w.summary()
     assert s["latency_n"] == 50
+    np.testing.assert_allclose(w.stamp_lags() + OFFSET, lat[-50:], atol=1e-6)  # oldest first
     assert s["arrival_to_cmd_p99_ms"] == pytest.approx(np.percentile(lat[-50:], 99) * 1e3)
     assert s["sample_to_cmd_p50_ms"] == pytest.approx(np.median(lat[-50:]) * 1e3)

@@ -117,6 +117,49 @@ def test_odometry_yaw_round_trip(theta):
     assert -math.pi < o.theta <= math.pi
 
 
+def _typestore_odometry(stamp, frame, child, x, y, theta, v, omega, cov):
+    """The same Odometry through rosbags' generic serializer (the reference for the packed codec)."""
+    g = "geometry_msgs/msg/"
+    pose = msgs.T(g + "PoseWithCovariance")(
+        pose=msgs.T(g + "Pose")(position=msgs.T(g + "Point")(x=x, y=y, z=0.0),
+                                orientation=msgs.T(g + "Quaternion")(x=0.0, y=0.0, z=math.sin(theta / 2),
+                                                                    w=math.cos(theta / 2))),
+        covariance=cov)
+    twist = msgs.T(g + "TwistWithCovariance")(
+        twist=msgs.T(g + "Twist")(linear=msgs.T(g + "Vector3")(x=v, y=0.0, z=0.0),
+                                  angular=msgs.T(g + "Vector3")(x=0.0, y=0.0, z=omega)),
+        covariance=cov[::-1].copy())
+    return msgs.encode(msgs.T(msgs.ODOMETRY)(header=msgs.header(stamp, frame), child_frame_id=child,
+                                             pose=pose, twist=twist), msgs.ODOMETRY)
+
+
+names = st.text(st.characters(codec="utf-8", exclude_characters="\x00"), max_size=11)
+finite = st.floats(-1e6, 1e6, allow_nan=False)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(0, 2e9), names, names, finite, finite, st.floats(-3.14, 3.14), finite, finite)
+def test_packed_odometry_is_the_typestore_bytes_both_ways(stamp, frame, child, x, y, theta, v, omega):
+    # Names of every length exercise the alignment of the second string and of the floats.
+    sample = msgs.OdomSample(stamp, x, y, theta, v, omega, frame, child)
+    zero = np.zeros(36)
+    assert msgs.encode_odometry(sample) == _typestore_odometry(stamp, frame, child, x, y, theta, v, omega, zero)
+    # Covariances a driver fills in are skipped over, not mistaken for the twist.
+    theirs = _typestore_odometry(stamp, frame, child, x, y, theta, v, omega, np.arange(36.0) + 0.5)
+    o = msgs.decode_odometry(theirs)
+    assert (o.x, o.y, o.v, o.omega, o.frame_id, o.child_frame_id) == (x, y, v, omega, frame, child)
+    assert o.stamp == pytest.approx(stamp, abs=2e-9) and o.theta == pytest.approx(theta, abs=1e-9)
+
+
+def test_odometry_string_that_overruns_the_payload_is_rejected():
+    good = msgs.encode_odometry(msgs.OdomSample(1.0, 0, 0, 0, 0, 0))
+    too_long = good[:12] + struct.pack("<I", 10_000) + good[16:]
+    no_nul = good[:16] + b"odomX" + good[21:]
+    for bad in (too_long, no_nul):
+        with pytest.raises(MessageError, match="string at byte"):
+            msgs.decode_odometry(bad)
+
+
 def test_yaw_from_quaternion_against_rotation_matrix():
     rng = np.random.default_rng(3)
     for q in rng.normal(size=(200, 4)):
