@@ -356,7 +356,9 @@ class ZenohLink:
         (``robot_link.latency``; ``stamp_lags`` the raw figures [s])."""
         return self._latencies.summary()
 
-    def stamp_lags(self):
+    def stamp_lags(self) -> np.ndarray:
+        """Per command: publish time minus its odometry's header stamp [s] (exact latency plus
+        the clocks' offset)."""
         return self._latencies.stamp_lags()
 
     def wait_for_odometry(self, newer_than: float, timeout: float) -> float:
