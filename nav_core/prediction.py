@@ -119,9 +119,14 @@ def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
     edges.sort(axis=1)
     edges = np.arcsinh(edges / h_nodes[:, None])
     # Only panels of nonzero width cost nodes: most pairs never reach closest
-    # approach within the horizon, which empties four of the six panels.
+    # approach within the horizon, which empties four of the six panels. TSFM's force is
+    # 0 once the pair recedes (a < 0, eq. 11), and no panel straddles a = 0 (it is an
+    # edge), so its panels past closest approach get no nodes either.
     lo, hi = edges[:, :-1], edges[:, 1:]
-    pair, panel = np.nonzero(hi > lo)
+    active = hi > lo
+    if uses_pttc:
+        active &= lo >= 0.0
+    pair, panel = np.nonzero(active)
     lo, hi = lo[pair, panel], hi[pair, panel]
 
     x, wq = _gauss_legendre(params.quad_nodes)
