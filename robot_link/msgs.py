@@ -6,7 +6,9 @@ sensor_msgs/PointCloud2) plus two vendor packages whose definitions are kept in
 data): zed_msgs (Stereolabs ZED ROS 2 wrapper) and scout_msgs (Agilex scout_ros2).
 This module holds the typestore, the generic codec and the robot base's own messages
 (Twist, Odometry, ScoutStatus); the sensor messages (ZED ObjectsStamped, Livox
-PointCloud2) are in ``robot_link.msgs_sensors``.
+PointCloud2) are in ``robot_link.msgs_sensors``. On the path from sensor to command,
+Odometry is packed and parsed and cmd_vel's Twist packed with ``struct``, into the same
+bytes as the typestore's (tested against it); everything else goes through the typestore.
 
 Every payload on the wire is the CDR serialization *with* its 4-byte encapsulation
 header (``00 01 00 00`` = little-endian CDR), exactly what the zenoh-bridge-ros2dds
@@ -24,7 +26,6 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 
 MSG_DIR = Path(__file__).with_name("msg")
