@@ -88,7 +88,9 @@ def boundary_forces(position: np.ndarray, walls: np.ndarray, params: Params) -> 
     """
     d = wall_offsets(position, walls)
     r = np.abs(d)
-    f = np.divide(params.alpha_b * np.exp(-r / params.beta_b), r, out=np.zeros(r.shape), where=r > 0) * d
+    # d/r first: (α_b e^{−r/β_b}/r) would overflow for a centre within ~1e-306 m of a wall.
+    e = np.divide(d, r, out=np.zeros(d.shape, dtype=complex), where=r > 0)
+    f = params.alpha_b * np.exp(-r / params.beta_b) * e
     return f.view(float).reshape(*d.shape, 2)
 
 
@@ -111,5 +113,6 @@ def wall_offsets(position: np.ndarray, walls: np.ndarray) -> np.ndarray:
 
 
 def as_complex(a) -> np.ndarray:
-    """(..., 2) float pairs as (...) complex numbers x + iy (a view where ``a`` is contiguous)."""
+    """(..., 2) float pairs as (...) complex numbers x + iy (a view where ``a`` is contiguous).
+    The last axis must have length 2; callers check shapes (``nav_core.state``)."""
     return np.ascontiguousarray(a, dtype=float).view(complex)[..., 0]

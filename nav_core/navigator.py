@@ -7,7 +7,8 @@ come in, the saturated command goes out.
 
 Both share ``_robot_law`` (eq. 6–8, 1, 4 from the summed forces), written once over
 Python floats (one robot: math's functions cost a tenth of numpy's on one value, and
-``navigate`` runs in the real-time control loop) or (B,) arrays (a batch).
+``navigate`` runs in the real-time control loop) or (B,) arrays (a batch). The two agree
+to rounding, not to the bit: math's exp and numpy's may differ in the last place.
 """
 
 from __future__ import annotations
@@ -24,8 +25,8 @@ from nav_core.params import Params, Variant
 from nav_core.prediction import social_forces
 from nav_core.state import RobotState, as_points, as_segments
 
-# Below this distance to the goal [m] the goal direction e_des shrinks linearly to 0
-# (eq. 6 has no direction at the goal itself).
+# Below this distance to the goal [m] the goal direction e_des of eq. (7) shrinks
+# linearly to 0: it has no direction at the goal itself.
 _AT_GOAL = 1e-9
 
 
@@ -72,17 +73,17 @@ def navigate(state: RobotState, ped_pos, ped_vel, walls, goal, params: Params,
     goal = np.asarray(goal, dtype=float)
     if goal.shape != (2,):
         raise ValueError(f"goal: expected shape (2,), got {goal.shape}")
-    cos, sin = math.cos(state.theta), math.sin(state.theta)
-    position = np.array((state.x, state.y))
+    x, y, theta, v, omega = _finite_state(state)
+    cos, sin = math.cos(theta), math.sin(theta)
+    position = np.array((x, y))
     d = position - ped_pos
-    v_rel = ped_vel - np.array((state.v * cos, state.v * sin))
+    v_rel = ped_vel - np.array((v * cos, v * sin))
 
     f_soc = social_forces(variant, d, v_rel, params)  # (N, 2)
     f_bnd = boundary_forces(position, walls, params)  # (K, 2)
     s, (fx, fy) = _crowding_and_sum(f_soc, f_bnd)
     gx, gy = goal.tolist()
-    law = _robot_law(state.x, state.y, cos, sin, state.v, state.omega, float(fx), float(fy), float(s),
-                     gx, gy, params, dt, _FLOATS)
+    law = _robot_law(x, y, cos, sin, v, omega, float(fx), float(fy), float(s), gx, gy, params, dt, _FLOATS)
     return NavOutput(force=np.array(law.force), f_des=np.array(law.f_des), f_soc=f_soc, f_bnd=f_bnd,
                      s=float(s), v_des=np.array(law.v_des), pttc=pttc(d, v_rel), f_m=law.f_m,
                      f_n=law.f_n, v_cmd=law.v_cmd, omega_cmd=law.omega_cmd)
@@ -106,10 +107,25 @@ def navigate_batch(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, params:
     s, total = _crowding_and_sum(f_soc, f_bnd)
     law = _robot_law(x, y, cos, sin, v, omega, total[:, 0], total[:, 1], s, goal[:, 0], goal[:, 1],
                      params, dt, np)
-    pair = lambda xy: np.array(xy).T  # noqa: E731 - (2, B) -> (B, 2)
-    return NavOutput(force=pair(law.force), f_des=pair(law.f_des), f_soc=f_soc, f_bnd=f_bnd, s=s,
-                     v_des=pair(law.v_des), pttc=pttc(d, v_rel), f_m=law.f_m, f_n=law.f_n,
+    return NavOutput(force=_rows(law.force), f_des=_rows(law.f_des), f_soc=f_soc, f_bnd=f_bnd, s=s,
+                     v_des=_rows(law.v_des), pttc=pttc(d, v_rel), f_m=law.f_m, f_n=law.f_n,
                      v_cmd=law.v_cmd, omega_cmd=law.omega_cmd)
+
+
+def _rows(xy: tuple) -> np.ndarray:
+    """(x, y) of (B,) arrays -> (B, 2)."""
+    return np.array(xy).T
+
+
+def _finite_state(state: RobotState) -> tuple[float, float, float, float, float]:
+    """(x, y, θ, v, ω) as Python floats (float32 fields would otherwise carry into the
+    results); ValueError naming a non-finite one."""
+    values = (float(state.x), float(state.y), float(state.theta), float(state.v), float(state.omega))
+    if not math.isfinite(sum(values)):
+        for name, value in zip(("x", "y", "theta", "v", "omega"), values):
+            if not math.isfinite(value):
+                raise ValueError(f"state.{name}: not finite ({value})")
+    return values
 
 
 def _crowding_and_sum(f_soc: np.ndarray, f_bnd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -119,21 +135,22 @@ def _crowding_and_sum(f_soc: np.ndarray, f_bnd: np.ndarray) -> tuple[np.ndarray,
     return np.sqrt((both * both).sum(axis=-1)).sum(axis=-1), both.sum(axis=-2)
 
 
-# The law's elementary functions on Python floats (on arrays they are numpy's).
+# The law's elementary functions on Python floats (on arrays they are numpy's). ``max``
+# passes a NaN on as np.maximum does only as its first argument, which is how it is called.
 _FLOATS = SimpleNamespace(exp=math.exp, sqrt=math.sqrt, maximum=max)
 
 
 @dataclass(frozen=True)
 class _Law:
-    """``_robot_law``'s result: vectors as (x, y) pairs of floats or (B,) arrays."""
+    """``_robot_law``'s result, each value a float or a (B,) array; vectors as (x, y) pairs."""
 
     v_des: tuple
     f_des: tuple
     force: tuple
-    f_m: float
-    f_n: float
-    v_cmd: float
-    omega_cmd: float
+    f_m: float | np.ndarray
+    f_n: float | np.ndarray
+    v_cmd: float | np.ndarray
+    omega_cmd: float | np.ndarray
 
 
 def _robot_law(x, y, cos, sin, v, omega, fx, fy, s, gx, gy, params: Params, dt: float, xp) -> _Law:

@@ -3,12 +3,13 @@
 Two figures per command, over the last ``window`` commands: from the odometry sample's
 time - its header stamp mapped onto this machine's monotonic clock by ``ClockMap``, so
 without the smallest transport delay seen, and exact up to that whatever the two clocks
-read - and from its arrival here, to the moment the cmd_vel was published. ``stamp_lags``
-keeps the raw difference too (publish time minus header stamp), which is exact once the
-clocks' offset is known: the bench, with the emulated robot on this machine's clocks,
-adds it back. Only a command
+read - and from its arrival here, to the moment the cmd_vel was published. Only a command
 computed from an observation counts (``observed`` then ``commanded``): a zero sent by a
 watchdog or a cancel is not a sensor-to-command path.
+
+``stamp_lags`` keeps the raw difference too (publish time minus header stamp), which is
+the latency once the clocks' offset is added back: the bench does so, its emulated robot
+stamping with this machine's clock plus a known epoch offset.
 """
 
 from __future__ import annotations
@@ -64,6 +65,6 @@ class LatencyWindow:
 
     def stamp_lags(self) -> np.ndarray:
         """Publish time minus the header stamp [s] of each command in the window, oldest first:
-        the sample-to-command latency plus the offset of the robot's clock from this one."""
+        the sample-to-command latency minus the offset of the robot's clock from this one."""
         with self._lock:
             return np.array([lag for _, _, lag in self._values])

@@ -357,8 +357,8 @@ class ZenohLink:
         return self._latencies.summary()
 
     def stamp_lags(self) -> np.ndarray:
-        """Per command: publish time minus its odometry's header stamp [s] (exact latency plus
-        the clocks' offset)."""
+        """Per command: publish time minus its odometry's header stamp [s] (the latency minus
+        the robot clock's offset from ours)."""
         return self._latencies.stamp_lags()
 
     def wait_for_odometry(self, newer_than: float, timeout: float) -> float:

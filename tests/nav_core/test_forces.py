@@ -1,6 +1,7 @@
 """Force laws (eq. 5, 9, 10, 11) against hand computations and invariants."""
 
 import math
+import warnings
 
 import numpy as np
 from hypothesis import given, settings
@@ -8,6 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from nav_core import Params, Variant, boundary_forces, pttc, social_forces
+from nav_core.forces import tsfm_magnitude
 
 P = Params()
 coord = st.floats(-20, 20, allow_nan=False)
@@ -60,7 +62,6 @@ def test_boundary_hand_values():
     np.testing.assert_allclose(end, 300 * math.exp(-math.sqrt(8) / 0.5) * e, rtol=1e-12)
 
 
-
 def test_boundary_point_segment_robot_on_a_wall_and_grids():
     # A point-like segment pushes from the point; a centre on a wall has no direction: 0, not NaN.
     point = np.array([[[3.0, 4.0], [3.0, 4.0]]])
@@ -77,17 +78,17 @@ def test_boundary_point_segment_robot_on_a_wall_and_grids():
     own = np.stack([walls, walls + 0.5, walls - 0.5])
     np.testing.assert_array_equal(boundary_forces(grid, own, P)[1], boundary_forces(grid[1], walls + 0.5, P))
     assert boundary_forces(grid, np.zeros((0, 2, 2)), P).shape == (3, 0, 2)
+    # A centre a hair (1e-307 m) off a wall: the force stays finite, straight off the wall.
+    f = boundary_forces(np.array([0.3, 1e-307]), wall, P)[0]
+    np.testing.assert_allclose(f, [0.0, 300.0], rtol=1e-12)
 
 
 def test_tsfm_magnitude_of_a_grazing_pair_is_zero_without_warnings():
-    import warnings
-
-    from nav_core.forces import tsfm_magnitude
-
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # no overflow in the exponent for t_c near the float range
         assert np.all(tsfm_magnitude(np.array([1e308, np.inf, 1e3]), P) == 0.0)
     assert math.isclose(float(tsfm_magnitude(np.array([2.5 + 0.2]), P)[0]), math.exp(-1.0))
+
 
 @settings(max_examples=60, deadline=None)
 @given(points, st.lists(vel, min_size=2, max_size=2), st.sampled_from(list(Variant)))

@@ -83,6 +83,21 @@ def test_batch_equals_one_robot_at_a_time(variant):
     for i in range(b):
         one = navigate(RobotState(x[i], y[i], theta[i], v[i], omega[i]), ped_pos[i], ped_vel[i],
                        WALLS, goal[i], p, variant)
-        for field in ("force", "f_soc", "f_bnd", "v_des", "pttc", "s", "f_m", "v_cmd", "omega_cmd"):
+        for field in ("force", "f_des", "f_soc", "f_bnd", "v_des", "pttc", "s", "f_m", "f_n", "v_cmd",
+                      "omega_cmd"):
             np.testing.assert_allclose(getattr(batch, field)[i], getattr(one, field),
                                        rtol=1e-12, atol=1e-12, err_msg=field)
+
+
+@pytest.mark.parametrize("field", ["x", "y", "theta", "v", "omega"])
+def test_a_non_finite_state_is_an_error_naming_the_field(field):
+    state = RobotState(**{**dict(x=0.0, y=0.0, theta=0.0, v=1.0, omega=0.0), field: math.inf})
+    with pytest.raises(ValueError, match=f"state.{field}"):
+        navigate(state, np.zeros((0, 2)), np.zeros((0, 2)), WALLS, [30, 0], Params(), Variant.PSFM)
+
+
+def test_a_float32_state_gives_float64_results():
+    f32 = np.float32
+    state = RobotState(f32(1.0), f32(0.4), f32(0.2), f32(1.5), f32(-0.1))
+    out = navigate(state, [[8.0, -0.2]], [[-1.3, 0.0]], WALLS, [30, 0], Params(), Variant.SFM)
+    assert out.force.dtype == np.float64 and out.v_des.dtype == np.float64 and out.f_des.dtype == np.float64

@@ -151,6 +151,17 @@ def test_packed_odometry_is_the_typestore_bytes_both_ways(stamp, frame, child, x
     assert o.stamp == pytest.approx(stamp, abs=2e-9) and o.theta == pytest.approx(theta, abs=1e-9)
 
 
+@pytest.mark.parametrize("frame_len", range(9))
+def test_packed_odometry_every_alignment_of_the_strings(frame_len):
+    # Lengths 0-8 of both names: every padding before the second string and the floats.
+    for child_len in range(9):
+        frame, child = "f" * frame_len, "c" * child_len
+        payload = msgs.encode_odometry(msgs.OdomSample(12.5, 1.0, -2.0, 0.3, 0.4, -0.1, frame, child))
+        assert payload == _typestore_odometry(12.5, frame, child, 1.0, -2.0, 0.3, 0.4, -0.1, np.zeros(36))
+        o = msgs.decode_odometry(payload)
+        assert (o.frame_id, o.child_frame_id, o.x, o.omega) == (frame, child, 1.0, -0.1)
+
+
 def test_odometry_string_that_overruns_the_payload_is_rejected():
     good = msgs.encode_odometry(msgs.OdomSample(1.0, 0, 0, 0, 0, 0))
     too_long = good[:12] + struct.pack("<I", 10_000) + good[16:]
