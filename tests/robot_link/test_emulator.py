@@ -237,7 +237,6 @@ def test_pedestrians_start_on_first_motion_or_on_query():
         EmulatorCore(start_on="never")
 
 
-
 def test_a_reset_keeps_the_frames_the_sensors_took_and_their_rhythm():
     """Frames sampled before a reset (in flight, or states not yet rendered) still go out,
     and no sensor misses a frame period, even when the scenario changes its crowd size."""
@@ -273,7 +272,6 @@ def test_a_reset_keeps_the_frames_the_sensors_took_and_their_rhythm():
     old_after = [(t, s) for key in sensors for t, s in sent[key] if s <= reset_at < t]
     assert any(s > reset_at - 2 * DT for _, s in old_after)  # the unrendered states were rendered
     assert len({round(s, 6) for _, s in old_after}) >= 2
-
 
 
 def test_resets_in_a_row_before_the_sensors_run_render_each_world_with_its_own_crowd():
