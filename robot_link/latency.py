@@ -49,16 +49,18 @@ class LatencyWindow:
             sample, arrival, header = self._observed
             self._observed = (-math.inf, -math.inf, -math.inf)
             if math.isfinite(sample):
-                self._values.append((published - sample, published - arrival, published - header))
+                self._values.append((published - sample, published - arrival, published - header, published))
 
-    def summary(self) -> dict:
+    def summary(self, since: float = -math.inf) -> dict:
         """``latency_n`` commands behind ``sample_to_cmd_p50_ms`` / ``_p99_ms`` and
-        ``arrival_to_cmd_p50_ms`` / ``_p99_ms`` (no percentiles before the first)."""
+        ``arrival_to_cmd_p50_ms`` / ``_p99_ms`` (no percentiles before the first), of those
+        in the window published at ``since`` or later (monotonic [s]; a preflight leaves out
+        its warm-up so)."""
         with self._lock:
-            values = list(self._values)
+            values = [v[:2] for v in self._values if v[3] >= since]
         if not values:
             return {"latency_n": 0}
-        p = np.percentile(np.array(values)[:, :2] * 1e3, [50, 99], axis=0)
+        p = np.percentile(np.array(values) * 1e3, [50, 99], axis=0)
         return {"latency_n": len(values), "sample_to_cmd_p50_ms": float(p[0, 0]),
                 "sample_to_cmd_p99_ms": float(p[1, 0]), "arrival_to_cmd_p50_ms": float(p[0, 1]),
                 "arrival_to_cmd_p99_ms": float(p[1, 1])}
@@ -67,4 +69,4 @@ class LatencyWindow:
         """Publish time minus the header stamp [s] of each command in the window, oldest first:
         the sample-to-command latency minus the offset of the robot's clock from this one."""
         with self._lock:
-            return np.array([lag for _, _, lag in self._values])
+            return np.array([lag for _, _, lag, _ in self._values])

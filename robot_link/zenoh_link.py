@@ -351,10 +351,11 @@ class ZenohLink:
                      "latency": self._latency, "realtime": self.realtime.as_dict()}
         return {**stats, **self.latency()}
 
-    def latency(self) -> dict:
-        """Sensor-to-command latency of the last ``LATENCY_WINDOW`` commands [ms]
-        (``robot_link.latency``; ``stamp_lags`` the raw figures [s])."""
-        return self._latencies.summary()
+    def latency(self, since: float = -math.inf) -> dict:
+        """Sensor-to-command latency of the last ``LATENCY_WINDOW`` commands [ms], of those
+        published at ``since`` (monotonic [s]) or later (``robot_link.latency``;
+        ``stamp_lags`` the raw figures [s])."""
+        return self._latencies.summary(since)
 
     def stamp_lags(self) -> np.ndarray:
         """Per command: publish time minus its odometry's header stamp [s] (the latency minus

@@ -65,7 +65,8 @@ class CheckReport:
     latency: dict = field(default_factory=dict)
     realtime: dict = field(default_factory=dict)  # ZenohLink.stats()["realtime"]
     commands_published: int = 0
-    dropped: int = 0
+    dropped: int = 0  # camera and lidar frames perception fell behind on, in the measured window
+    dropped_warmup: int = 0  # the same before it, while the perception process started
     problems: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)  # worth fixing, but the robot may run
 
@@ -154,7 +155,7 @@ def listen(link, seconds: float, stop: threading.Event, report: CheckReport) -> 
         report.warmup = t0 - start
         stop.wait(seconds)
         t1, s1 = time.monotonic(), link.stats()
-        report.latency = link.latency()
+        report.latency = link.latency(since=t0)  # the window's commands, not the warm-up's
         h = link.health()
         report.health = {"ok": h.ok, "link_up": h.link_up, "estop": h.estop, "odom_age": h.odom_age,
                          "perception_age": h.perception_age, "reasons": list(h.reasons)}
@@ -205,7 +206,10 @@ def assess(report: CheckReport, rows, s0: dict, s1: dict, window: float) -> None
     if report.realtime.get("refused"):
         report.warnings.append(f"real-time priority refused, the latency tail will be longer: "
                                f"{report.realtime['refused']}")
-    report.dropped = s1["dropped"]
+    report.dropped, report.dropped_warmup = s1["dropped"] - s0["dropped"], s0["dropped"]
+    if report.dropped:
+        report.warnings.append(f"perception fell behind its inputs: {report.dropped} camera and lidar frames "
+                               f"dropped in {window:.1f} s (the oldest go first; tracks and walls lag)")
     redundant = {"no odometry"} if "odom" in missing else set()
     redundant |= {f"no {n}" for n in missing}
     for reason in (report.health or {}).get("reasons", []):
@@ -309,10 +313,11 @@ def render(report: CheckReport) -> str:
         out.append(f"battery: {'-' if v is None else f'{v:.1f} V'}")
         out.append(f"perception: {report.pedestrians if report.pedestrians is not None else '-'} pedestrians "
                    f"tracked, {report.walls if report.walls is not None else '-'} walls mapped, "
-                   f"{report.dropped} frames dropped (perception behind)")
+                   f"frames dropped (perception behind) {report.dropped} in the window, "
+                   f"{report.dropped_warmup} while it started")
         lat = report.latency
         if lat.get("latency_n"):
-            out.append(f"latency [ms] over {lat['latency_n']} commands (warm-up included): odometry sample "
+            out.append(f"latency [ms] over {lat['latency_n']} commands in the window: odometry sample "
                        f"-> cmd_vel p50 {lat['sample_to_cmd_p50_ms']:.2f} p99 {lat['sample_to_cmd_p99_ms']:.2f}; "
                        f"arrival -> cmd_vel p50 {lat['arrival_to_cmd_p50_ms']:.2f} "
                        f"p99 {lat['arrival_to_cmd_p99_ms']:.2f}")

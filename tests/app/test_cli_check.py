@@ -134,6 +134,10 @@ def test_healthy_robot_json_report(robot, tmp_path):
     assert 25.0 < report["battery_voltage"] <= 26.4  # the emulator's pack: 26.4 V at reset, draining
     assert report["walls"] >= 1  # the corridor's walls, from real lidar scans through perception
     assert report["latency"]["latency_n"] > 0 and report["latency"]["sample_to_cmd_p50_ms"] > 0
+    # The latency is the measured window's: the warm-up's ticks (the perception process
+    # starting, ~1.5 s) would add ~75 commands to the window's ~150.
+    assert report["latency"]["latency_n"] <= 1.1 * 50 * report["seconds"] + 2, report["latency"]
+    assert report["dropped"] >= 0 and report["dropped_warmup"] >= 0
     cmds = robot.commands_since(before)
     assert_zero_only(cmds)
     # The check's commands reached the robot (close() adds its final zeros after the count).
@@ -197,6 +201,40 @@ def test_malformed_camera_messages_are_counted_and_named(robot, tmp_path):
     counts = [int(m.group(1)) for m in bad if m]
     assert len(counts) == 1 and 1 <= counts[0] <= sent[0], (problems, sent)
     assert not any("zed_left" in p or "lidar" in p for p in problems), problems
+
+
+def _stats(received: int, dropped: int, published: int) -> dict:
+    """A ZenohLink.stats() snapshot with every input at ``received`` messages."""
+    zero = dict.fromkeys(INPUTS, 0)
+    return {"received": dict.fromkeys(INPUTS, received), "rejected": zero, "arrived": dict.fromkeys(INPUTS, received),
+            "unplaced": zero, "last_error": {}, "dropped": dropped, "published": published, "realtime": {}}
+
+
+def test_frames_dropped_in_the_window_warn_and_the_warm_ups_do_not():
+    from app.commands.check import CheckReport, assess, inputs, render
+    from robot_link.topics import link_config
+
+    rows = inputs(link_config(None))  # the packaged robot.toml
+    healthy = {"ok": True, "link_up": True, "estop": False, "odom_age": 0.01, "perception_age": 0.05,
+               "reasons": []}
+
+    def report(dropped_before: int, dropped_after: int) -> CheckReport:
+        r = CheckReport(connected=True, warmup=1.5, health=dict(healthy))
+        # 2 s: odometry at 50 Hz, status, cameras and lidar at 10 Hz, all within their bands
+        s1 = _stats(0, dropped_after, 100)
+        s1["received"].update(odom=100, scout_status=20, zed_left=20, zed_right=20, lidar=20)
+        assess(r, rows, _stats(0, dropped_before, 0), s1, 2.0)
+        return r
+
+    quiet = report(30, 30)  # all 30 while perception started
+    assert (quiet.dropped, quiet.dropped_warmup) == (0, 30)
+    assert quiet.ok and quiet.warnings == [], (quiet.problems, quiet.warnings)
+    assert "0 in the window, 30 while it started" in render(quiet)
+    behind = report(30, 34)
+    assert (behind.dropped, behind.dropped_warmup) == (4, 30)
+    assert behind.ok, behind.problems  # a warning: the robot may run, tracks lag
+    assert len(behind.warnings) == 1 and "4 camera and lidar frames dropped in 2.0 s" in behind.warnings[0]
+    assert "warning: perception fell behind" in render(behind)
 
 
 def test_no_robot_at_the_port_cannot_connect(tmp_path):

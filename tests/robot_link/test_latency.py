@@ -68,3 +68,18 @@ def test_percentiles_over_the_last_window_commands():
     np.testing.assert_allclose(w.stamp_lags() + OFFSET, lat[-50:], atol=1e-6)  # oldest first
     assert s["arrival_to_cmd_p99_ms"] == pytest.approx(np.percentile(lat[-50:], 99) * 1e3)
     assert s["sample_to_cmd_p50_ms"] == pytest.approx(np.median(lat[-50:]) * 1e3)
+
+
+def test_since_leaves_out_the_commands_published_before_it():
+    w = LatencyWindow()
+    lat = np.r_[np.full(20, 0.030), np.linspace(0.001, 0.003, 30)]  # a slow warm-up, then steady
+    for k, x in enumerate(lat):
+        t = float(k)
+        w.odom(OFFSET + t, t)
+        w.observed(OFFSET + t, t)
+        w.commanded(t + x)
+    s = w.summary(since=20.0)  # command k is published at k + lat[k]: the first 20 before 20 s
+    assert s["latency_n"] == 30
+    assert s["sample_to_cmd_p99_ms"] == pytest.approx(np.percentile(lat[20:], 99) * 1e3)
+    assert w.summary()["sample_to_cmd_p99_ms"] == pytest.approx(30.0, abs=1e-3)  # all 50
+    assert w.summary(since=100.0) == {"latency_n": 0}
