@@ -11,9 +11,12 @@ Odometry is packed and parsed and cmd_vel's Twist packed with ``struct``, into t
 bytes as the typestore's (tested against it); everything else goes through the typestore.
 
 Every payload on the wire is the CDR serialization *with* its 4-byte encapsulation
-header (``00 01 00 00`` = little-endian CDR), exactly what the zenoh-bridge-ros2dds
-and rmw_zenoh put on zenoh.  Decoders never trust the bytes: anything that does not
-parse, has trailing garbage, or carries non-finite numbers raises
+header, exactly what the zenoh-bridge-ros2dds and rmw_zenoh put on zenoh. Encoders write
+``00 01 00 00`` (little-endian CDR, as Fast DDS does); decoders also take the 0-3
+padding bytes that XTypes 1.3 writers (Cyclone DDS's own serializer, OpenDDS, newer
+Fast-CDR) append and count in the header's last two bits (``00 01 00 01`` to
+``00 01 00 03``). Decoders never trust the bytes: anything that does not parse, has
+trailing garbage, or carries non-finite numbers raises
 :class:`MessageError` (a ``ValueError`` naming the message type and the field).
 """
 
@@ -88,20 +91,39 @@ def encode(msg: Any, msgtype: str) -> bytes:
 def decode(payload: bytes | bytearray | memoryview, msgtype: str) -> Any:
     """Parse CDR bytes into a typestore message object; :class:`MessageError` if malformed."""
     data = bytes(payload)
-    _check_header(data, msgtype)
+    end = _message_end(data, msgtype)
     try:
         # rosbags raises SerdeError for a size mismatch or a malformed field, and plain
-        # struct/Index/Unicode errors for some garbage: all mean "not this message".
-        return typestore().deserialize_cdr(data, msgtype)
+        # struct/Index/Unicode errors for some garbage: all mean "not this message". It
+        # bounds-checks every field, so padding announced but not there (the message
+        # cut short by stripping it) fails here too. It also lets up to 3 unannounced
+        # trailing bytes pass: the RTPS 4-byte alignment that Fast DDS (Humble) and
+        # rmw_cyclonedds leave on a payload whose header says 00 01 00 00.
+        return typestore().deserialize_cdr(data[:end], msgtype)
     except Exception as exc:
-        raise MessageError(f"{msgtype}: cannot parse payload ({type(exc).__name__}: {exc})") from exc
+        raise _cannot_parse(msgtype, exc, len(data) - end) from exc
 
 
-def _check_header(data: bytes, msgtype: str) -> None:
+def _message_end(data: bytes, msgtype: str) -> int:
+    """Where the message in ``data`` ends: its length less the padding its header announces.
+
+    The header is ``00 01`` (plain CDR, little-endian) and two option bytes whose last two
+    bits count the bytes appended to reach a multiple of 4 (DDS-XTypes 1.3 §7.6.3.1.2);
+    like Cyclone DDS, the other option bits (reserved) are not interpreted."""
     if len(data) < 4:
         raise MessageError(f"{msgtype}: payload of {len(data)} bytes is shorter than the CDR header")
-    if data[:4] != CDR_LE_HEADER:
-        raise MessageError(f"{msgtype}: encapsulation header {data[:4].hex()} is not little-endian CDR (00010000)")
+    if data[:2] != CDR_LE_HEADER[:2]:
+        raise MessageError(f"{msgtype}: encapsulation header {data[:4].hex()} is not little-endian CDR (0001xxxx)")
+    pad = data[3] & 0b11
+    if len(data) - 4 < pad:
+        raise MessageError(f"{msgtype}: encapsulation header {data[:4].hex()} announces {pad} padding bytes, "
+                           f"the payload has {len(data) - 4} after it")
+    return len(data) - pad
+
+
+def _cannot_parse(msgtype: str, exc: Exception, pad: int) -> MessageError:
+    cut = f" without the {pad} padding bytes its header announces" if pad else ""
+    return MessageError(f"{msgtype}: cannot parse payload{cut} ({type(exc).__name__}: {exc})")
 
 
 def _finite(msgtype: str, **values: float) -> None:
@@ -217,7 +239,10 @@ def encode_odometry(sample: OdomSample) -> bytes:
 def decode_odometry(payload: bytes) -> OdomSample:
     """Planar pose and body velocity of an Odometry; MessageError on a non-finite or non-unit pose."""
     data = bytes(payload)
-    _check_header(data, ODOMETRY)
+    # Odometry is always a multiple of 4 long, but a writer may still announce padding:
+    # parse without it, so a name or the floats running into it is an error.
+    end = _message_end(data, ODOMETRY)
+    pad, data = len(data) - end, data[:end]
     try:
         sec, nanosec = _STAMP.unpack_from(data, 4)
         frame_id, at = _cdr_string(data, 12)
@@ -227,7 +252,7 @@ def decode_odometry(payload: bytes) -> OdomSample:
             raise ValueError(f"{len(data) - at} bytes of pose and twist, expected {_ODOM_FLOATS.size}")
         f = _ODOM_FLOATS.unpack_from(data, at)
     except (ValueError, struct.error) as exc:  # UnicodeDecodeError is a ValueError
-        raise MessageError(f"{ODOMETRY}: cannot parse payload ({type(exc).__name__}: {exc})") from exc
+        raise _cannot_parse(ODOMETRY, exc, pad) from exc
     x, y, (qx, qy, qz, qw), v, omega = f[0], f[1], f[3:7], f[43], f[48]
     _finite(ODOMETRY, **{"pose.position.x": x, "pose.position.y": y, "pose.orientation.x": qx,
                          "pose.orientation.y": qy, "pose.orientation.z": qz, "pose.orientation.w": qw,

@@ -7,6 +7,7 @@ encapsulation header), independent of rosbags.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import struct
 
@@ -417,6 +418,90 @@ def test_random_corruption_never_raises_anything_but_message_error(name, noise, 
         decode(corrupted)
     except MessageError:
         pass
+
+
+# ------------------------------------------------------------------ XTypes padding (Cyclone DDS)
+
+def cyclone_wrap(payload: bytes) -> bytes:
+    """``payload`` as Cyclone DDS writes it (DDS-XTypes 1.3 7.6.3.1.2): zero bytes appended up
+    to a multiple of 4, their count in the last two bits of the options (header byte 3)."""
+    assert payload[:4] == HDR
+    pad = -len(payload) % 4
+    return payload[:3] + bytes([pad]) + payload[4:] + bytes(pad)
+
+
+def _assert_same(got, expected) -> None:
+    if not dataclasses.is_dataclass(expected):
+        assert got == expected
+        return
+    for f in dataclasses.fields(expected):  # arrays (NaN keypoints too) compared element-wise
+        np.testing.assert_array_equal(getattr(got, f.name), getattr(expected, f.name), err_msg=f.name)
+
+
+# Every decoded type, with 0, 1 and 3 padding bytes needed (ScoutStatus is 191 bytes, PointCloud2
+# 4k + 26 M + 1); 2 comes from the cloud layouts below.
+PADDED = {**DECODERS,
+          "cloud_pad3": (msgs_sensors.decode_pointcloud,
+                         msgs_sensors.encode_pointcloud(2.0, "livox_frame", np.arange(6.0).reshape(2, 3)))}
+
+
+def test_padded_cases_need_0_1_and_3_padding_bytes():
+    pads = {-len(good) % 4 for _, good in PADDED.values()}
+    assert pads == {0, 1, 3}, pads
+    assert -len(PADDED["status"][1]) % 4 == 1 and -len(PADDED["cloud_pad3"][1]) % 4 == 3
+
+
+@pytest.mark.parametrize("name", sorted(PADDED))
+def test_cyclone_padded_payload_decodes_to_the_same_values(name):
+    decode, good = PADDED[name]
+    wrapped = cyclone_wrap(good)
+    assert len(wrapped) % 4 == 0 and wrapped[3] == len(wrapped) - len(good)
+    _assert_same(decode(wrapped), decode(good))
+    # Reserved option bits are not interpreted (as Cyclone DDS does): only the last two count.
+    _assert_same(decode(wrapped[:2] + bytes([0x80, 0xFC | wrapped[3]]) + wrapped[4:]), decode(good))
+
+
+@pytest.mark.parametrize("extra", range(4))
+def test_every_padding_count_on_a_cloud(extra):
+    # One point of x, y, z float32 plus ``extra`` bytes: the payload needs (-(1 + extra)) % 4 padding.
+    raw = struct.pack("<fff", 1.5, -2.0, 0.25) + b"\xee" * extra
+    step = 12 + extra
+    good = _cloud(raw, 1, 1, step, step, [("x", 0, 7), ("y", 4, 7), ("z", 8, 7)])
+    wrapped = cyclone_wrap(good)
+    assert wrapped[3] == (-(1 + extra)) % 4
+    np.testing.assert_array_equal(msgs_sensors.decode_pointcloud(wrapped).points, [[1.5, -2.0, 0.25]])
+    # Padding the header does not announce (rmw_cyclonedds, or RTPS alignment) still passes, up to 3 bytes.
+    np.testing.assert_array_equal(msgs_sensors.decode_pointcloud(good + bytes(wrapped[3])).points,
+                                  [[1.5, -2.0, 0.25]])
+
+
+@pytest.mark.parametrize("name", sorted(PADDED))
+def test_header_announcing_more_padding_than_there_is_is_rejected(name):
+    decode, good = PADDED[name]
+    wrapped = cyclone_wrap(good)
+    pad = wrapped[3]
+    short = [good[:3] + bytes([n]) + good[4:] for n in (1, 2, 3)]  # counted, none appended
+    short += [wrapped[:3] + bytes([n]) + wrapped[4:] for n in range(pad + 1, 4)]  # more counted than appended
+    if pad:
+        short.append(wrapped[:-1])  # one padding byte lost, the count kept
+    for bad in short:
+        with pytest.raises(MessageError, match="padding bytes its header announces"):
+            decode(bad)
+    # More padding announced than there are bytes after the header at all.
+    for bad in (b"\x00\x01\x00\x01", b"\x00\x01\x00\x03\x00\x00"):
+        with pytest.raises(MessageError, match=f"{bad[:4].hex()} announces {bad[3]} padding bytes"):
+            decode(bad)
+
+
+@pytest.mark.parametrize("name", sorted(PADDED))
+@pytest.mark.parametrize("kind", ["0000", "0002", "0003", "0006", "0007", "0100"])
+def test_big_endian_and_other_encapsulations_are_rejected_by_name(name, kind):
+    # 0000 big-endian CDR, 0002/0003 parameter lists, 0006/0007 XCDR2; with and without padding bits.
+    decode, good = PADDED[name]
+    for options in (b"\x00\x00", b"\x00\x01"):
+        header = bytes.fromhex(kind) + options
+        with pytest.raises(MessageError, match=f"encapsulation header {header.hex()} is not little-endian CDR"):
+            decode(header + good[4:])
 
 
 def test_stamp_conversion_carries_nanoseconds():
