@@ -43,7 +43,7 @@ def pttc(d: np.ndarray, v_rel: np.ndarray) -> np.ndarray:
 
 def sfm_magnitude(r: np.ndarray, params: Params) -> np.ndarray:
     """|f_soc| of SFM, α exp(−r/β), eq. (10) [N], capped at ``params.force_cap``."""
-    return np.minimum(params.alpha * np.exp(-r / params.beta), params.force_cap)
+    return _capped(params.alpha * np.exp(r * (-1.0 / params.beta)), params)
 
 
 def tsfm_magnitude(tc: np.ndarray, params: Params) -> np.ndarray:
@@ -53,7 +53,12 @@ def tsfm_magnitude(tc: np.ndarray, params: Params) -> np.ndarray:
     """
     # t_c ≈ 1e308 for grazing pairs would overflow the exponent; e^{−750} is already 0.
     tc = np.minimum(tc, params.t_cr + 750.0 * params.beta_t)
-    return np.minimum(np.exp((params.t_cr - tc) / params.beta_t), params.force_cap)
+    return _capped(np.exp((params.t_cr - tc) * (1.0 / params.beta_t)), params)
+
+
+def _capped(magnitude: np.ndarray, params: Params) -> np.ndarray:
+    # The default cap is +inf: skipping it saves a pass over the predictive average's nodes.
+    return magnitude if params.force_cap == np.inf else np.minimum(magnitude, params.force_cap)
 
 
 def sfm_force(d: np.ndarray, params: Params) -> np.ndarray:

@@ -72,7 +72,8 @@ class Params:
     alpha_limit: float = 6.0
     # Prediction: "uniform" = eq. (13) over [0, t_h]; "decay" = eq. (14).
     weighting: str = "uniform"
-    quad_nodes: int = 32
+    # Gauss–Legendre nodes per panel of the predictive average (nav_core.prediction).
+    quad_nodes: int = 24
     # Optional cap on each |f_soc,j| [N]; math.inf disables it.
     force_cap: float = math.inf
 

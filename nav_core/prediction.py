@@ -15,10 +15,13 @@ a = h·sinh(u) spreads nodes logarithmically away from closest approach (a = 0,
 u = 0) at the scale of the miss distance. Splitting at u = 0 (closest approach,
 where SFM has a cusp and TSFM switches off), at the PTTC minimum (a = h), where
 the TSFM ramp inside a < h begins (a = h²/L) and at |a| = ±L, the law's own length
-scale (β for SFM, |v_j|·β_T for TSFM), leaves six smooth panels, each integrated
-with ``params.quad_nodes`` Gauss–Legendre nodes (32 give < 1e-6 relative error
-against ``scipy.integrate.quad``, see tests/nav_core/test_prediction.py). Only
-panels the horizon reaches get nodes; all pairs are evaluated in one flat call.
+scale (β for SFM, |v_j|·β_T for TSFM), leaves six smooth panels (TSFM's ramp is
+split once more, at its middle in log a), each integrated
+with ``params.quad_nodes`` Gauss–Legendre nodes (24 give < 1e-6 relative error
+against ``scipy.integrate.quad``, ~1e-11 where quad itself is that exact; see
+tests/nav_core/test_prediction.py). Only panels the horizon reaches get nodes, TSFM's
+none past closest approach; all pairs are evaluated in one flat call. The miss
+distance is floored at 1e-7 L (``_H_FLOOR``), which makes |d(τ)| = h cosh u exactly.
 """
 
 from __future__ import annotations
@@ -34,8 +37,10 @@ from nav_core.params import Params, Variant
 DECAY_HORIZON = 40.0
 # Relative speeds below this [m/s] leave d(τ) constant over any horizon.
 _STILL = 1e-9
-# Node-placement floor on h as a fraction of the law's length scale L, so that an
-# exact collision course (h = 0) still has finite panels.
+# Floor on the miss distance h as a fraction of the law's length scale L (under a
+# micrometre): nodes are placed and the integrand is evaluated at max(h, 1e-7 L), so an
+# exact collision course (h = 0) still has finite panels. The average moves by a few
+# 1e-7 relative at most (tests/nav_core/test_prediction.py).
 _H_FLOOR = 1e-7
 
 
@@ -108,18 +113,24 @@ def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
     # Panels between the horizon's end (a₁ = a₀ − w·horizon) and start (a₀), split at
     # closest approach (a = 0), at the PTTC minimum (a = h) and at |a| = L. TSFM also
     # ramps up steeply inside a < h, where t_c ≈ h²/(w a): cut where that ramp turns on
-    # (a = h²/L, if below a = h). Found in a, then mapped to u = arcsinh(a/h) at once
-    # (monotonic, so the order and the clipping carry over).
+    # (a = h²/L, if below a = h) and halfway up it in log a. (The h²/a term's pole at
+    # a = 0 lies just before the ramp: over one panel, 24 nodes missed 3e-6 of a near
+    # miss's cross-track force, split 1e-13; tests/nav_core/test_prediction.py.) Found
+    # in a, then mapped to u = arcsinh(a/h) at once (monotonic, so the order and the
+    # clipping carry over).
     a1 = a0 - w * horizon
-    edges = np.empty((m, 7))  # filled column by column: np.column_stack costs more here
-    edges[:, 0], edges[:, 1], edges[:, 2], edges[:, 3] = a1, -scale, 0.0, h * np.minimum(h / scale, 1.0)
+    ramp = h * np.minimum(h / scale, 1.0)
+    edges = np.empty((m, 8 if uses_pttc else 7))  # filled column by column: np.column_stack costs more
+    edges[:, 0], edges[:, 1], edges[:, 2], edges[:, 3] = a1, -scale, 0.0, ramp
     edges[:, 4], edges[:, 5], edges[:, 6] = h, scale, a0
+    if uses_pttc:
+        edges[:, 7] = np.sqrt(ramp * h)
     np.maximum(edges, a1[:, None], out=edges)  # clip to [a₁, a₀] (np.clip costs more here)
     np.minimum(edges, a0[:, None], out=edges)
     edges.sort(axis=1)
     edges = np.arcsinh(edges / h_nodes[:, None])
     # Only panels of nonzero width cost nodes: most pairs never reach closest
-    # approach within the horizon, which empties four of the six panels. TSFM's force is
+    # approach within the horizon, which empties most panels. TSFM's force is
     # 0 once the pair recedes (a < 0, eq. 11), and no panel straddles a = 0 (it is an
     # edge), so its panels past closest approach get no nodes either.
     lo, hi = edges[:, :-1], edges[:, 1:]
@@ -129,27 +140,32 @@ def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
     pair, panel = np.nonzero(active)
     lo, hi = lo[pair, panel], hi[pair, panel]
 
+    # The integrand at u = mid + half·x on each active panel. Its miss distance is floored as
+    # the nodes' are (h_nodes): then |d(τ)| = h cosh u exactly, and the Jacobian dτ/du =
+    # h cosh(u)/w cancels the unit vector's 1/|d|, leaving f = (1/T) Σ half·wq·mag·(a, h)/w.
     x, wq = _gauss_legendre(params.quad_nodes)
     half = 0.5 * (hi - lo)
-    u = (0.5 * (hi + lo))[:, None] + half[:, None] * x  # (P, n) over active panels
-    exp_u = np.exp(u)
+    u = half[:, None] * x
+    u += (0.5 * (hi + lo))[:, None]
+    exp_u = np.exp(u)  # the substitution's one exp: sinh and cosh follow from e^{±u}
     inv_exp_u = 1.0 / exp_u
     hn = h_nodes[pair]
-    a = (0.5 * hn)[:, None] * (exp_u - inv_exp_u)  # h·sinh(u)
-    r2 = a * a + (h * h)[pair, None]
-    r = np.sqrt(r2)  # |d(τ)|
+    half_h = (0.5 * hn)[:, None]
+    a = half_h * (exp_u - inv_exp_u)  # h·sinh(u)
     if uses_pttc:
-        # t_c = |d|²/(d·v_j) = r²/(w a), approaching only while a > 0.
-        tc = np.divide(r2, w[pair, None] * a, out=np.full(r2.shape, np.inf), where=a > 0)
+        # t_c = |d|²/(d·v_j) = (a² + h²)/(w a), eq. (5); a ≥ 0 on these panels. A node within
+        # ~1e-16 of closest approach rounds a to 0: t_c = +inf there, where the force is 0.
+        with np.errstate(divide="ignore", over="ignore"):
+            tc = (a + (hn * hn)[:, None] / a) * (1.0 / w[pair])[:, None]
         mag = tsfm_magnitude(tc, params)
     else:
-        mag = sfm_magnitude(r, params)
-    # Quadrature weight × dτ/du = h cosh(u)/w × the time weight of eq. (13)/(14).
-    panel_coeff = half * hn / w[pair]
-    coeff = (0.5 * (exp_u + inv_exp_u)) * wq * (panel_coeff if decay else panel_coeff / horizon)[:, None]
+        mag = sfm_magnitude(half_h * (exp_u + inv_exp_u), params)  # |d(τ)| = h·cosh(u)
+    # Quadrature weight × the time weight of eq. (13)/(14) over w (the Jacobian's rest).
+    panel_coeff = half / w[pair]
+    g = (panel_coeff if decay else panel_coeff / horizon)[:, None] * wq
     if decay:
-        coeff *= np.exp(-(a0[pair, None] - a) / w[pair, None])  # e^{−τ}, eq. (14)
-    g = np.divide(coeff * mag, r, out=np.zeros(r.shape), where=r > 0)
+        g *= np.exp(-(a0[pair, None] - a) / w[pair, None])  # e^{−τ}, eq. (14)
+    g *= mag
     # Row sums, not a BLAS product (whose rounding can depend on where a row sits): a
     # pedestrian's force must not depend on the others, to the last bit.
     along = np.bincount(pair, weights=(g * a).sum(axis=1), minlength=m)  # ê component

@@ -140,3 +140,17 @@ def test_ptsfm_force_fades_before_closest_approach():
     peak = math.exp(-(2 * 1.0 / 1.5 - 2.5) / 0.2)  # PTTC minimum 2h/w at a = h
     assert ptsfm <= t_ca / 2.0 * peak
     assert ptsfm < 0.5 * tsfm
+
+
+@pytest.mark.parametrize("weighting", ["uniform", "decay"])
+@pytest.mark.parametrize("variant", [Variant.PSFM, Variant.PTSFM])
+@pytest.mark.parametrize("miss", [0.0, 1e-12, 1e-9])
+def test_exact_collision_course_is_within_the_miss_distance_floor(variant, weighting, miss):
+    # h = 0 (and h below the floor of 1e-7 L) is integrated at the floored miss distance:
+    # still within a few 1e-7 of the exact average, and finite.
+    params = Params(weighting=weighting)
+    for d0, speed in ((3.0, 2.0), (0.5, 1.0), (1.0, 0.5)):
+        d, v = np.array([d0, miss]), np.array([speed, 0.0])
+        got = social_forces(variant, d[None], v[None], params)[0]
+        ref = reference(variant, d, v, params)
+        assert np.linalg.norm(got - ref) < 5e-7 * np.linalg.norm(ref), (d, v, got, ref)
