@@ -170,7 +170,9 @@ def test_taubin_is_less_biased_than_kasa_on_short_noisy_arcs():
 def random_path(seed, n=300):
     rng = np.random.default_rng(seed)
     heading = np.cumsum(rng.normal(0, 0.08, n))
-    step = rng.uniform(0.0, 0.04, n)
+    # Steps of at least 1 mm: scaled by 0.1 they stay far above STILL_EPS (1 µm, a physical
+    # threshold that does not scale), which would otherwise drop a sample from one path only.
+    step = rng.uniform(0.001, 0.04, n)
     return np.cumsum(np.c_[step * np.cos(heading), step * np.sin(heading)], axis=0)
 
 
