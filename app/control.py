@@ -284,20 +284,21 @@ class ControlLoop:
         v = omega = 0.0
         latched_now = False
         with self._lock:
-            if health.estop and not self._estop:
-                self._estop, self._estop_reason = True, "robot E-STOP"
+            if health.estop and not self._estop:  # the robot's own (its link says which, if it can)
+                self._estop, self._estop_reason = True, "robot E-STOP" + (
+                    f": {health.estop_reason}" if health.estop_reason else "")
                 latched_now = True
             a = active = self._active
-            estop = self._estop
+            estop, estop_reason = self._estop, self._estop_reason
             teleop_on = self._deadman.held(self._clock())
             teleop_cmd = self._teleop_cmd
         if latched_now:
-            self._report.event("estop", a.plan.trial_id if a else 0, {"reason": "robot E-STOP"})
+            self._report.event("estop", a.plan.trial_id if a else 0, {"reason": estop_reason})
         t = obs.t
         if estop or not health.link_up:
             mode = "stopped"
-            if a is not None:
-                end = (a, "aborted", "E-STOP" if estop else
+            if a is not None:  # the trial says which E-STOP ended it: the base's, or ours (console)
+                end = (a, "aborted", (estop_reason or "E-STOP") if estop else
                        "link fault: " + ", ".join(health.reasons or ("link down",)))
                 a = None
         elif a is not None and a.phase in ("countdown", "running") and not health.ok:

@@ -105,7 +105,8 @@ def make_link(config: ServerConfig, scenario: str) -> RobotLink:
 
         cfg = link_config(config.robot_config, config.zenoh_config, mode=config.zenoh_mode,
                           connect=config.zenoh_connect, listen=config.zenoh_listen)
-        # The study's scenario gives the goal in the odom frame (start at its origin, heading +x).
+        # The study's scenario's goal in the odom frame until a trial is armed, which places
+        # it (robot.toml [trial] goal, app/trial_world.py).
         return zl.open_link(cfg, goal=make_scenario(scenario).robot_goal)
     if ":" in config.link:  # "package.module:factory", any RobotLink of your own
         return _factory(config.link)()
@@ -129,8 +130,10 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
         try:
             scenario = store.study()["settings"]["scenario"]
             link = (config.link_factory or make_link)(config, scenario)
+            # A link that says (ZenohLink: is `pedsafe emulate` at the other end?) is asked live,
+            # at each arm; one that does not is simulated unless it was chosen as the real robot.
             lab = Lab(store, link, time_scale=config.time_scale,
-                      simulated=bool(getattr(link, "simulated", config.link != "zenoh")))
+                      simulated=not hasattr(link, "simulated") and config.link != "zenoh")
             if config.sinks is not None:
                 lab.loop.sinks.extend(config.sinks(lab))
             if config.view:

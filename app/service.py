@@ -29,6 +29,7 @@ from app.series import SeriesRecorder, save_series
 from app.store import Store
 from app.study_settings import params_json
 from app.ticks import TickSink, TrialInfo
+from app.trial_world import arm_goal, reset_world
 from nav_core.params import Params, Variant
 from robot_link.base import RobotLink
 from robot_link.safety import Limits, SafetyConfig
@@ -51,13 +52,16 @@ def compute_metrics(series: dict[str, Any]) -> dict[str, Any]:
 
 
 class Lab:
-    """One study on one robot. ``open()`` recovers from a crash and starts the loop."""
+    """One study on one robot. ``open()`` recovers from a crash and starts the loop.
+
+    ``simulated``: every trial is simulated (the embedded simulator); a link's own live
+    ``simulated`` (ZenohLink: ``pedsafe emulate`` is on the other end) adds to it."""
 
     def __init__(self, store: Store, link: RobotLink, *, time_scale: float = 1.0,
                  sinks: Sequence[TickSink] = (), simulated: bool = True, rate_hz: float = 50.0) -> None:
         self.store = store
         self.link = link
-        self.simulated = simulated
+        self._simulated = simulated
         self.recorder = SeriesRecorder()
         # Folder of per-trial rerun recordings; set by the server when it records them.
         self.recordings_dir: Path | None = None
@@ -78,6 +82,18 @@ class Lab:
         self._jobs: queue.Queue = queue.Queue()
         self._worker: threading.Thread | None = None
         self.recovered: list[int] = []
+
+    @property
+    def simulated(self) -> bool:
+        """Whether a trial run now is simulated; read at each arm and start, as the emulator may
+        come up after the console, or give way to the real robot, while it runs."""
+        return self._simulated or bool(getattr(self.link, "simulated", False))
+
+    def _simulated_trial(self, participant_id: int) -> bool:
+        """A trial of this participant run now is simulated: on the simulator or the emulator,
+        or for a simulated participant (``pedsafe demo``). Not the trial's own flag: a trial
+        re-queued from one run on the emulator inherits it, and may now run on the real robot."""
+        return self.simulated or bool(self.store.participant(participant_id)["simulated"])
 
     # ------------------------------------------------------------------ lifecycle
     def open(self, run_loop: bool = True) -> None:
@@ -278,17 +294,20 @@ class Lab:
             study = self.store.study()
             settings = study["settings"]
             self.loop.teleop_release()
-            self.loop.call_in_loop(lambda: self._reset_world(settings["scenario"], tr["seed"],
-                                                             participant["seed"]))
+            self.loop.call_in_loop(lambda: reset_world(self.link, settings["scenario"], tr["seed"],
+                                                       participant["seed"]))
             self._check_link(f"arm trial {tid}")
+            goal = arm_goal(self.link, settings["scenario"])
             params_json = settings["params"][tr["variant"]]
             params = Params.from_mapping(params_json)
+            simulated = self._simulated_trial(tr["participant_id"])
             info = TrialInfo(trial_id=tid, participant_code=tr["participant_code"],
                              variant_code=tr["variant_code"],
                              variant=None if settings["blinded"] else tr["variant"],
-                             params=params_json, simulated=self.simulated or tr["simulated"])
+                             params=params_json, simulated=simulated)
             out = self.store.transition(tid, "arm", armed_at=time.time(), params=params_json,
-                                        simulated=self.simulated or tr["simulated"])
+                                        simulated=simulated,
+                                        detail=None if goal is None else {"goal": goal.tolist()})
             try:
                 self.loop.arm(TrialPlan(trial_id=tid, info=info, variant=Variant(tr["variant"]),
                                         params=params, timeout_s=float(settings["timeout_s"]),
@@ -305,18 +324,6 @@ class Lab:
         self.drain()
         if self.store.trial(tid)["state"] == "armed":
             self.store.transition(tid, "disarm", armed_at=None, detail={"reason": reason})
-
-    def _reset_world(self, scenario: str, seed: int, participant_seed: int) -> None:
-        reset = getattr(self.link, "reset", None)
-        if reset is None:
-            return  # a real robot: the experimenter drives it back to the start by teleop
-        from nav_core.pedestrian import draw_traits
-
-        traits = draw_traits(np.random.default_rng(participant_seed))
-        reset(scenario, seed, traits)
-        activate = getattr(self.link, "set_pedestrians_active", None)
-        if activate is not None:
-            activate(False)
 
     def disarm(self, tid: int) -> dict[str, Any]:
         with self.lock:
@@ -338,6 +345,10 @@ class Lab:
             if st["phase"] != "armed":
                 raise ProtocolError(f"cannot start trial {tid}: it is already {st['phase']}")
             self._check_link(f"start trial {tid}")
+            if self._simulated_trial(tr["participant_id"]) != bool(tr["simulated"]):
+                robot = "the emulator" if tr["simulated"] else "the real robot"
+                raise ProtocolError(f"cannot start trial {tid}: it was armed on {robot}, which has changed "
+                                    "since (pedsafe emulate came or went): disarm and arm it again")
             countdown = self.loop.begin_countdown(tid)
             self.store.log("countdown", tid, {"countdown_s": countdown})
             return self.trial(tid), countdown
@@ -376,7 +387,7 @@ class Lab:
                 tr = self.store.trial(tid)
                 if tr["state"] in ACTIVE_STATES:
                     path, _, save_error = self._save(tid)
-                    self._abort_transition(tid, "E-STOP", time.time(), path, save_error)
+                    self._abort_transition(tid, f"E-STOP ({source})", time.time(), path, save_error)
                     aborted = tid
             return {"estop": True, "aborted_trial": aborted}
 

@@ -37,7 +37,8 @@ class Observation:
 
 @dataclass(frozen=True)
 class Health:
-    """Link health: ``ok`` only if every source is fresh, the link is up and no E-STOP."""
+    """Link health: ``ok`` only if every source is fresh, the link is up and no E-STOP;
+    ``estop_reason`` which E-STOP latched first (e.g. the base's own, or the console's)."""
 
     ok: bool
     link_up: bool
@@ -46,6 +47,7 @@ class Health:
     perception_age: float
     reasons: tuple[str, ...] = field(default_factory=tuple)
     battery_voltage: float | None = None
+    estop_reason: str | None = None
 
 
 @runtime_checkable

@@ -43,8 +43,9 @@ them (queries; JSON replies):
 - ``pedsafe/emulator/state``: ground truth now, counters, cmd_vel-after-odom latencies;
 - ``pedsafe/emulator/truth``: the ground-truth trajectory since the pedestrians started;
 
-and a liveliness token ``pedsafe/emulator/alive``, so a console can tell (liveliness get)
-that the robot it drives is emulated and label its trials simulated.
+and a liveliness token ``pedsafe/emulator/alive``, so a console can tell that the robot it
+drives is emulated and label its trials simulated (``ZenohLink.simulated``, watched by
+robot_link.emulator_presence).
 """
 
 from __future__ import annotations

@@ -26,12 +26,11 @@ import numpy as np
 import zenoh
 
 from robot_link.emulator import CONTROL_PREFIX, EmulatorCore, EmulatorParams
+from robot_link.emulator_presence import ALIVE_KEY
 from robot_link.realtime import RealtimeReport, promote_current, promote_named
 from robot_link.topics import LinkConfig, load_config
 
 log = logging.getLogger("pedsafe.emulator")
-
-ALIVE_KEY = f"{CONTROL_PREFIX}/alive"
 
 
 def emulator_config(config: LinkConfig | None = None, listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",),
@@ -74,7 +73,7 @@ class Emulator:
             self._pubs = {key: self.session.declare_publisher(key, **(fast if name in ("odom", "scout_status") else {}))
                           for name, key in self.core.keys.items()}
             self._sub = self.session.declare_subscriber(self.core.cmd_key, self._on_cmd)
-            # Announces "this robot is emulated" to whoever asks (liveliness get on ALIVE_KEY).
+            # Announces "this robot is emulated": ZenohLink.simulated (robot_link.emulator_presence).
             self._alive = self.session.liveliness().declare_token(ALIVE_KEY)
             self._queryables = [self.session.declare_queryable(f"{CONTROL_PREFIX}/{name}",
                                                                self._control(fn))

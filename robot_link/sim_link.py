@@ -190,7 +190,7 @@ class SimLink:
         with self._lock:
             reasons = tuple(r for r in ("link closed" if self._closed else None, self._estop) if r)
             return Health(ok=not reasons, link_up=not self._closed, estop=self._estop is not None,
-                          odom_age=0.0, perception_age=0.0, reasons=reasons)
+                          odom_age=0.0, perception_age=0.0, reasons=reasons, estop_reason=self._estop)
 
     def close(self) -> None:
         """Stop the thread (idempotent); the world stays readable."""

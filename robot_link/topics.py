@@ -26,6 +26,7 @@ from robot_link.safety import Limits, SafetyConfig
 
 DEFAULT_CONFIG = Path(__file__).with_name("robot.toml")
 KEY_FORMATS = ("bridge", "rmw_zenoh")
+GOAL_MODES = ("arm", "odom")
 ZENOH_MODES = ("client", "peer", "router")
 _TOPIC_RE = re.compile(r"^/?[A-Za-z_~][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")
 _NS_RE = re.compile(r"^/?([A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*)?/?$")
@@ -167,6 +168,21 @@ class RealtimeSettings:
             raise ValueError(f"realtime.priority: expected an integer 0..99 (0: off), got {self.priority!r}")
 
 
+@dataclass(frozen=True)
+class TrialSettings:
+    """``goal``: where a trial's goal sits in the odom frame (``app.trial_world``): ``"arm"``
+    re-anchors it to the robot's pose at each arm, so odometry drift and imperfect
+    repositioning between trials do not carry over; ``"odom"`` keeps the scenario's goal
+    fixed in odom, for a lab that resets odometry at the start mark."""
+
+    goal: str = "arm"
+
+    def __post_init__(self) -> None:
+        if self.goal not in GOAL_MODES:
+            raise ValueError(f"trial.goal: expected \"arm\" (re-anchored at each arm) or \"odom\" "
+                             f"(fixed in the odom frame), got {self.goal!r}")
+
+
 def _default_cameras() -> tuple[CameraExtrinsics, ...]:
     return (
         CameraExtrinsics("zed_left", 0.20, 0.06, 0.80, math.radians(33.0)),
@@ -187,6 +203,7 @@ class LinkConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     perception: PerceptionSettings = field(default_factory=PerceptionSettings)
     realtime: RealtimeSettings = field(default_factory=RealtimeSettings)
+    trial: TrialSettings = field(default_factory=TrialSettings)
 
     def __post_init__(self) -> None:
         names = [c.name for c in self.cameras]
@@ -247,7 +264,7 @@ def _number(value: Any, where: str) -> float:
 
 def config_from_dict(data: Mapping[str, Any]) -> LinkConfig:
     """LinkConfig from parsed TOML; ValueError naming the offending key."""
-    top = {"zenoh", "ros", "topics", "cameras", "lidar", "limits", "safety", "perception", "realtime"}
+    top = {"zenoh", "ros", "topics", "cameras", "lidar", "limits", "safety", "perception", "realtime", "trial"}
     unknown = sorted(set(data) - top)
     if unknown:
         raise ValueError(f"{unknown[0]}: unknown section (known: {', '.join(sorted(top))})")
@@ -274,6 +291,7 @@ def config_from_dict(data: Mapping[str, Any]) -> LinkConfig:
         safety=_section(data, "safety", SafetyConfig),
         perception=_section(data, "perception", PerceptionSettings),
         realtime=_section(data, "realtime", RealtimeSettings),
+        trial=_section(data, "trial", TrialSettings),
     )
 
 

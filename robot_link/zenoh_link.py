@@ -29,6 +29,7 @@ import math
 import threading
 import time
 import uuid
+import warnings
 from typing import Callable
 
 import numpy as np
@@ -37,6 +38,7 @@ import zenoh
 from nav_core.state import RobotState
 from robot_link import msgs
 from robot_link.base import Health, Observation
+from robot_link.emulator_presence import EmulatorPresence
 from robot_link.perception_api import Perception
 from robot_link.latency import LatencyWindow
 from robot_link.perception_process import ProcessRunner
@@ -94,6 +96,7 @@ class ZenohLink:
                             if cfg.perception.process else
                             ThreadRunner(perception, cfg.lidar, self._on_outcome, queue_len))
             self._events = self._session.info.declare_transport_events_listener(self._on_transport, history=True)
+            self._emulator = EmulatorPresence(self._session)
             self._cmd_key = key_expr(t.cmd_vel, msgs.TWIST, ros)
             self._pub = self._session.declare_publisher(self._cmd_key, express=True, priority=zenoh.Priority.REAL_TIME)
 
@@ -281,7 +284,14 @@ class ZenohLink:
         since). RuntimeError with the reason if perception did not confirm it."""
         self._runner.reset()
 
+    @property
+    def simulated(self) -> bool:
+        """True while ``pedsafe emulate`` is on the other end (its liveliness token is alive):
+        the console reads it at each arm, to label the trial."""
+        return self._emulator.alive
+
     def set_goal(self, goal) -> None:
+        """Where the robot heads, in the odom frame (the console sets it at each arm)."""
         with self._lock:
             self._goal = np.asarray(goal, dtype=float).reshape(2)
 
@@ -330,7 +340,8 @@ class ZenohLink:
             s = self._watchdog.state(now)
             battery = self._battery
         return Health(ok=s.ok, link_up=s.link_up, estop=s.estop, odom_age=s.odom_age,
-                      perception_age=s.perception_age, reasons=s.reasons, battery_voltage=battery)
+                      perception_age=s.perception_age, reasons=s.reasons, battery_voltage=battery,
+                      estop_reason=s.estop_reason)
 
     def stats(self) -> dict:
         """Counters per input (``arrived`` on its key, ``received``: decoded, and for sensors taken
@@ -382,8 +393,14 @@ class ZenohLink:
             self._odom_arrived.notify_all()
         for _ in range(3):
             self._publish()
-        self._session.close()
-        self._runner.close()
+        try:
+            # With the peer gone silent (a cable pulled, not a process ended), zenoh may take
+            # its ~10 s timeout and raise: the robot already has its zero, perception must end.
+            self._session.close()
+        except zenoh.ZError as exc:
+            warnings.warn(f"zenoh session close: {exc}", RuntimeWarning, stacklevel=2)
+        finally:
+            self._runner.close()
 
     def __enter__(self) -> "ZenohLink":
         return self

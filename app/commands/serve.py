@@ -85,6 +85,8 @@ def run(args) -> int:
                 u = urls(args.host, port)
                 lab = app.state.lab
                 world = "SIMULATED robot" if lab.simulated else "REAL robot"
+                if hasattr(lab.link, "simulated"):  # ZenohLink: pedsafe emulate may come or go
+                    world += " (as of now: each trial is labelled when it is armed)"
                 print(f"pedsafe trial server: {world}, time scale {args.time_scale:g}, data {args.data}",
                       flush=True)
                 print(f"  console: {u['console']}\n  survey:  {u['survey']} (each participant's link "

@@ -19,6 +19,7 @@ export const state = {
   ws: null,
   wsTimes: [],
   lastTrialKey: "",
+  liveSimulated: null,  // the robot's own flag from telemetry (ZenohLink: pedsafe emulate there)
   teleop: null,      // the Teleop connection, once logged in (E-STOP releases it)
 };
 

@@ -6,6 +6,7 @@ import { el, fmt, getToken, wsUrl } from "./api.js";
 import { $, showLogin, state } from "./console_common.js";
 import { setEstop } from "./estop.js";
 import { loadTrials } from "./schedule.js";
+import { loadStudy } from "./study_settings.js";
 import { StripChart } from "./strip.js";
 import { TopView } from "./topview.js";
 
@@ -55,7 +56,11 @@ function onTick(msg) {
   const robotEstop = Boolean(msg.health && msg.health.estop);
   const latched = Boolean(msg.estop) || robotEstop;
   if (latched !== state.estop) setEstop(latched, robotEstop && !msg.estop);
-  if (msg.simulated) $("sim-badge").hidden = false;
+  if (msg.simulated !== state.liveSimulated) {  // pedsafe emulate came or went (the zenoh link)
+    state.liveSimulated = msg.simulated;
+    if (msg.simulated) $("sim-badge").hidden = false;
+    else loadStudy().catch(() => {});  // the study's own flag decides then (a demo's stays on)
+  }
   // A trial changing phase (armed → countdown → running → ended) refreshes the schedule.
   const key = msg.trial ? `${msg.trial.id}:${msg.trial.state}` : "";
   if (key !== state.lastTrialKey) {

@@ -86,7 +86,7 @@ class FakeLink:
                 reasons.append("robot e-stop")
             return Health(ok=not reasons, link_up=self.link_up, estop=self.estop_button,
                           odom_age=0.0, perception_age=5.0 if self.stale_perception else 0.0,
-                          reasons=tuple(reasons))
+                          reasons=tuple(reasons), estop_reason="robot e-stop" if self.estop_button else None)
 
     def reset_perception(self) -> None:
         """Counts the calls (the pedestrian is scripted: there is no track to forget)."""

@@ -324,7 +324,7 @@ def test_estop_stops_latches_and_blocks_until_cleared(s):
     r = s.c.post("/api/estop")  # no token needed
     assert r.status_code == 200 and r.json() == {"estop": True, "aborted_trial": tids[0]}
     t = s.trial(tids[0])
-    assert t["state"] == "aborted" and t["reason"] == "E-STOP" and t["replaced_by"]
+    assert t["state"] == "aborted" and t["reason"] == "E-STOP (console)" and t["replaced_by"]
     wait_for(lambda: s.get("/api/status").json()["mode"] == "stopped", what="stopped mode")
     n = len(s.link.commands)
     wait_for(lambda: len(s.link.commands) > n + 20, what="more ticks")

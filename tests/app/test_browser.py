@@ -390,6 +390,40 @@ def test_console_embeds_the_3d_view_when_the_server_has_one(tmp_path, chromium):
     assert not [e for e in errors if "WebGL" not in e], errors
 
 
+def test_the_simulated_badge_follows_the_robots_own_flag(tmp_path, chromium):
+    """A link that says whether it is simulated (ZenohLink: pedsafe emulate's liveliness
+    token) is asked live: the console's SIMULATED badge comes and goes with it, no reload.
+    The link is the simulator with that flag settable (the token itself is tested on real
+    zenoh in tests/robot_link/test_zenoh_arm.py)."""
+    from robot_link.sim_link import SimLink
+
+    class FlaggedSimLink(SimLink):
+        simulated = False
+
+    links: list[FlaggedSimLink] = []
+
+    def factory(config, scenario):
+        links.append(FlaggedSimLink(scenario_name=scenario, time_scale=TIME_SCALE))
+        return links[-1]
+
+    errors: list[str] = []
+    with live_server(tmp_path / "data", password=PASSWORD, time_scale=TIME_SCALE, link_factory=factory) as srv:
+        api = Api(srv.url)
+        page = new_page(chromium, 1280, 900, errors)
+        page.goto(srv.url + "/console.html")
+        page.fill("#password", PASSWORD)
+        page.click("#login-form button[type=submit]")
+        page.wait_for_selector("#h-robot[data-v]")  # telemetry flowing
+        assert page.is_hidden("#sim-badge") and api.get("/api/study")["simulated"] is False
+        links[0].simulated = True  # the emulator's token appeared
+        page.wait_for_selector("#sim-badge:not([hidden])", timeout=10_000)
+        assert api.get("/api/study")["simulated"] is True
+        links[0].simulated = False  # ... and went: the real robot's trials are not simulated
+        page.wait_for_selector("#sim-badge[hidden]", state="attached", timeout=10_000)
+        page.close()
+    assert not errors, errors
+
+
 def test_results_page_shows_the_statistics_of_a_simulated_campaign(tmp_path, chromium):
     """`pedsafe demo` data: the page's Table II, α and correlations equal GET /api/results."""
     import subprocess

@@ -121,11 +121,25 @@ def test_robot_estop_button_latches_until_cleared():
     link.estop_button = True
     assert loop.tick().mode == "stopped"
     assert [e[0] for e in events] == ["running", "estop", "ended"]
-    assert events[-1][2]["state"] == "aborted" and events[-1][2]["reason"] == "E-STOP"
+    # The trial and the loop's latch say which E-STOP: the base's, in the link's words.
+    assert events[1][2]["reason"] == loop.status()["estop_reason"] == "robot E-STOP: robot e-stop"
+    assert events[-1][2]["state"] == "aborted" and events[-1][2]["reason"] == "robot E-STOP: robot e-stop"
     link.estop_button = False
     assert loop.tick().mode == "stopped"  # still latched
     loop.clear_estop()
     assert loop.tick().mode == "idle"
+
+
+def test_a_tick_that_meets_our_estop_first_ends_the_trial_with_its_reason():
+    loop, link, rec, events = make()
+    loop.arm(plan())
+    loop.begin_countdown(1)
+    for _ in range(200):
+        loop.tick()
+    # What estop() flags before it waits for the lock: a tick in between ends the trial.
+    loop._estop, loop._estop_reason = True, "E-STOP (console)"
+    assert loop.tick().mode == "stopped"
+    assert events[-1][2]["state"] == "aborted" and events[-1][2]["reason"] == "E-STOP (console)"
 
 
 def test_perception_fault_aborts_running_trial():

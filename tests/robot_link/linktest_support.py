@@ -1,9 +1,12 @@
-"""Helpers the robot_link tests share: a free loopback port and a bounded wait."""
+"""Helpers the robot_link tests share: a free loopback port, a bounded wait and a
+stand-in control loop that keeps commanding a link."""
 
 from __future__ import annotations
 
 import socket
+import threading
 import time
+from contextlib import contextmanager
 
 
 def free_port() -> int:
@@ -23,3 +26,24 @@ def wait_for(pred, timeout: float = 3.0, step: float = 0.005):
             return value
         time.sleep(step)
     return pred()
+
+
+@contextmanager
+def commanding(link, v: float, omega: float = 0.0, rate: float = 50.0):
+    """Inside the block a thread asks ``link`` for (v, omega) at ``rate`` Hz, as a control loop
+    would: a zero seen on cmd_vel meanwhile is the link's doing (a watchdog, an E-STOP), never
+    the command timing out for want of a fresh one."""
+    stop = threading.Event()
+
+    def run() -> None:
+        while not stop.is_set():
+            link.command(v, omega)
+            stop.wait(1.0 / rate)
+
+    thread = threading.Thread(target=run, name="test-commanding", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()

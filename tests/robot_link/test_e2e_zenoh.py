@@ -7,18 +7,22 @@ zenoh-bridge-ros2dds would be); the server is a peer listening on S and connecti
 the server's cmd_vel after the emulator dies, as the base would if only the sensor
 computer crashed. The tests run in file order on one rig:
 
-1. a full trial finishes, with malformed payloads injected on every input topic meanwhile;
-   its ground truth (the emulator's) matches a SimLink trial of the same seed and variant
-   run through the same control loop, within the noise the sensors add;
+1. a full trial finishes, with malformed payloads injected on every input topic meanwhile,
+   and is stored as simulated (the console sees the emulator's liveliness token); its goal
+   was re-anchored at arm onto the emulator's start, and its ground truth (the emulator's)
+   matches a SimLink trial of the same seed, variant and goal run through the same control
+   loop, within the noise the sensors add;
 2. the emulator is SIGKILLed mid-trial: zero cmd_vel follows within the stale-odometry
    bound, the trial is aborted with the reason, and its series is kept;
 3. with the robot gone, malformed payloads are counted and rejected, health keeps saying
-   why it is not ok, and the link recovers when an emulator comes back; then the base's own
-   E-STOP button latches the console's E-STOP until released and cleared.
+   why it is not ok (and the robot is no longer taken for the emulator), and the link
+   recovers when an emulator comes back; then the base's own E-STOP button latches the
+   console's E-STOP until released and cleared.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import math
@@ -42,8 +46,10 @@ from app.control import ControlLoop, TrialPlan
 from app.series import SeriesRecorder
 from app.service import compute_metrics
 from app.ticks import TrialInfo
+from app.trial_world import anchored_goal
 from nav_core.metrics import trial_metrics
 from nav_core.params import Params, Variant
+from nav_core.scenarios import make_scenario
 from robot_link import msgs, msgs_sensors
 from robot_link.emulator_node import control
 from robot_link.sim_link import SimLink
@@ -181,11 +187,13 @@ def rig(tmp_path_factory):
     observer = None
     try:
         base = srv.wait_line(r"console: (http://[\d.]+:\d+)/console.html").group(1)
-        assert "REAL robot" in "".join(srv.output)
+        assert "robot (as of now: each trial is labelled when it is armed)" in "".join(srv.output)
         http = httpx.Client(base_url=base, timeout=30)
         token = http.post("/api/login", json={"password": PASSWORD}).json()["token"]
         observer = open_session([f"tcp/127.0.0.1:{s_port}", f"tcp/127.0.0.1:{e_port}"])
         rig = Rig(emu, srv, http, {"Authorization": f"Bearer {token}"}, observer, e_port)
+        # The emulator's liveliness token: its trials are simulated, not the real robot's.
+        wait_for(lambda: rig.status()["simulated"], 10, "the console to see pedsafe emulate")
         observer.declare_subscriber("odom", lambda s: rig.odom_arrivals.append(time.monotonic()))
 
         def on_cmd(sample) -> None:
@@ -268,10 +276,11 @@ def check_rejected(before: dict, after: dict, sent: dict) -> None:
 
 # ---------------------------------------------------------------- the SimLink reference
 
-def simlink_trial(variant: Variant, params: Params, timeout_s: float, goal_radius: float) -> dict:
+def simlink_trial(variant: Variant, params: Params, timeout_s: float, goal_radius: float, goal) -> dict:
     """The same trial on the embedded simulator through the same control loop (stepped in
-    lock-step, so deterministic): its metrics."""
+    lock-step, so deterministic), heading for ``goal``: its metrics."""
     link = SimLink("facing", seed=SEED, autostart=False)
+    link.reset(dataclasses.replace(link.scenario, robot_goal=goal), SEED)
     rec = SeriesRecorder()
     events = []
     loop = ControlLoop(link, [rec], on_event=lambda kind, tid, data: events.append((kind, data)))
@@ -343,8 +352,6 @@ def test_trial_over_zenoh_matches_a_simlink_trial_of_the_same_seed(rig):
         tid = entry["trial_id"]
         post_when_healthy(rig, f"/api/trials/{tid}/arm")
         variant = Variant(rig.trial(tid)["variant"])
-        reference = simlink_trial(variant, Params.from_mapping(study["params"][variant.value]),
-                                  study["timeout_s"], study["goal_radius"])
         done, before, sent = run_with_garbage(rig, tid)
         # A watchdog tripped by this machine's load (sensor frames or loop ticks late) is the
         # safety logic working, not the protocol failing: once, the next trial runs instead.
@@ -357,6 +364,7 @@ def test_trial_over_zenoh_matches_a_simlink_trial_of_the_same_seed(rig):
     time.sleep(0.3)
     st = rig.status()
     assert done["state"] == "finished" and done["end_reason"] == "goal", (done["state"], done["reason"])
+    assert done["simulated"] and st["simulated"]  # stored apart from a real robot's trials
     assert st["loop_alive"] and st["health"]["ok"], st["health"]
     check_rejected(before, st["link_stats"], sent)
     # The console's sensor-to-command figures: one per command the trial's ticks computed.
@@ -366,6 +374,13 @@ def test_trial_over_zenoh_matches_a_simlink_trial_of_the_same_seed(rig):
     assert st["link_stats"]["received"]["odom"] - before["received"]["odom"] > 40 * done["metrics"]["duration"]
 
     truth = control(rig.observer, "truth")
+    # The goal was re-anchored at arm onto the robot's pose, which on the emulator (odometry
+    # reset onto its world at its reset) is its scenario's start; the reference heads for it too.
+    series = np.load(io.BytesIO(rig.http.get(f"/api/trials/{tid}/series.npz", headers=rig.h).content))
+    start = np.array([*truth["start"], 0.0])
+    assert series["goal"] == pytest.approx(anchored_goal(make_scenario("facing").robot_goal, start), abs=1e-6)
+    reference = simlink_trial(variant, Params.from_mapping(study["params"][variant.value]),
+                              study["timeout_s"], study["goal_radius"], series["goal"])
     emulated = truth_metrics(truth, done["metrics"]["duration"])
     print(f"\nvariant {variant.value}, seed {SEED}")
     for key in ("passed", *TOL):
@@ -452,10 +467,12 @@ def test_malformed_payloads_without_a_robot_are_rejected_and_the_link_recovers(r
     assert st["link_stats"]["received"]["odom"] == before["link_stats"]["received"]["odom"]
     reasons = " ".join(st["health"]["reasons"])
     assert not st["health"]["ok"] and "odometry" in reasons and "lidar" in reasons, reasons
+    assert st["simulated"] is False  # its liveliness token went with it
     assert all(v == 0.0 and w == 0.0 for t, v, w in rig.cmds[-20:])
     # The robot comes back on the same endpoint: zenoh reconnects, the watchdogs clear.
     rig.emu = start_emulator(rig.emu_port)
     wait_for(lambda: healthy(rig), 30, "the link to recover")
+    wait_for(lambda: rig.status()["simulated"], 10, "the console to see the emulator again")
     assert rig.get("/api/health")["ok"]
 
     # The base's own E-STOP (scout_status vehicle_state 1): latched by the console, zero

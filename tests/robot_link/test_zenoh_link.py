@@ -23,7 +23,7 @@ from robot_link.topics import LidarExtrinsics, LinkConfig, PerceptionSettings, k
 from robot_link.zenoh_link import ZenohLink, open_link
 from robot_link.zenoh_session import rmw_attachment, zenoh_config
 
-from linktest_support import free_port, wait_for
+from linktest_support import commanding, free_port, wait_for
 
 DECLARE_WAIT = 0.3
 
@@ -193,6 +193,25 @@ def zero_arrived(robot) -> float:
     return got[0][0]
 
 
+# An E-STOP's zero is due on cmd_vel within 200 ms (the issue). Measured from just before the
+# E-STOP is given (the console's call, the base's scout_status put) to the zero's arrival in
+# the robot's own cmd_vel callback: the whole path, on one clock, so no margin is added for
+# measurement. The link puts the zero synchronously (estop(), the scout_status callback),
+# a few ms on this rig; a loaded machine's scheduling delays fit in the rest.
+ESTOP_BOUND = 0.2
+
+
+def zero_within(robot, t0: float, bound: float):
+    """The first zero cmd_vel that arrived after ``t0`` [s, monotonic], if it arrived within
+    ``bound`` [s] of it (waiting past the bound, so a late one is seen and fails)."""
+    wait_for(lambda: [c for c in robot.commands() if c[0] > t0 and c[1:3] == (0.0, 0.0)], timeout=bound + 1.0)
+    zeros = [c for c in robot.commands() if c[0] > t0 and c[1:3] == (0.0, 0.0)]
+    assert zeros, "no zero command arrived"
+    delay = zeros[0][0] - t0
+    assert delay < bound, f"zero arrived {delay * 1e3:.0f} ms after the E-STOP (bound {bound * 1e3:.0f} ms)"
+    return zeros[0]
+
+
 def only_zeros_after(robot, t0: float, link, duration=0.15) -> None:
     """Keep asking to move for ``duration``; every cmd_vel after t0 must be zero."""
     end = time.monotonic() + duration
@@ -308,10 +327,12 @@ def test_base_estop_zeroes_and_stays_latched(rig):
     robot, link, _ = rig
     robot.start_feeding()
     assert wait_for(lambda: healthy(link))
-    link.command(0.5, 0.0)
-    assert wait_for(lambda: any(c[1] == 0.5 for c in robot.commands()))
-    robot.status(msgs.VEHICLE_STATE_ESTOP)
-    assert wait_for(lambda: link.health().estop)
+    with commanding(link, 0.5):  # a control loop asking for 0.5 m/s throughout
+        assert wait_for(lambda: any(c[1] == 0.5 for c in robot.commands()))
+        t_estop = time.monotonic()
+        robot.status(msgs.VEHICLE_STATE_ESTOP)
+        assert zero_within(robot, t_estop, ESTOP_BOUND), "no zero within 200 ms of the base's E-STOP"
+        assert wait_for(lambda: link.health().estop)
     only_zeros_after(robot, zero_arrived(robot), link)
     assert not link.clear_estop()  # the base still reports it
     robot.status(msgs.VEHICLE_STATE_NORMAL)
@@ -330,8 +351,11 @@ def test_console_estop(rig):
     robot, link, _ = rig
     robot.start_feeding()
     assert wait_for(lambda: healthy(link))
-    link.command(0.5, 0.0)
-    link.estop("console")
+    with commanding(link, 0.5):
+        assert wait_for(lambda: any(c[1] == 0.5 for c in robot.commands()))
+        t_estop = time.monotonic()
+        link.estop("console")
+        assert zero_within(robot, t_estop, ESTOP_BOUND), "no zero within 200 ms of the console's E-STOP"
     only_zeros_after(robot, zero_arrived(robot), link)
     h = link.health()
     assert h.estop and "e-stop (console)" in h.reasons

@@ -1,0 +1,274 @@
+"""What arming a trial on the zenoh link decides, over real zenoh on loopback: whether the
+trial is simulated (``pedsafe emulate``'s liveliness token, ``ZenohLink.simulated``, read
+at each arm) and where its goal is (robot.toml ``[trial] goal``: re-anchored to the robot's
+pose at arm, or fixed in odom).
+
+The robot side is a peer session listening on a free port that publishes odometry at a
+pose the test sets, both cameras and the lidar (so the link is healthy and a trial can be
+armed); it declares the emulator's token when a test says so. The link connects to it in
+peer mode, multicast scouting off, perception in a thread.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import zenoh
+
+from app.protocol import ProtocolError
+from app.service import Lab
+from app.store import Store
+from app.trial_world import anchored_goal
+from nav_core.scenarios import SCENARIOS, make_scenario
+from robot_link import msgs, msgs_sensors
+from robot_link.emulator import CONTROL_PREFIX
+from robot_link.emulator_presence import ALIVE_KEY
+from robot_link.topics import PerceptionSettings, TrialSettings, input_keys, load_config
+from robot_link.zenoh_link import ZenohLink
+
+from linktest_support import free_port, wait_for
+
+PERSON = dict(code="P01", age=30, gender="female", experience="none", trust=4, consent=True)
+GONE_WITHIN = 5.0  # [s] bound on noticing the token gone (zenoh reports it at once on loopback)
+
+
+class Quiet:
+    """Perception that takes every frame and sees nobody (the link's health is what matters)."""
+
+    def update_cameras(self, *args) -> None:
+        pass
+
+    def update_lidar(self, *args) -> None:
+        pass
+
+    def reset(self) -> None:
+        pass
+
+    def pedestrians(self, now):
+        return np.zeros(0, dtype=np.int64), np.zeros((0, 2)), np.zeros((0, 2)), -math.inf
+
+    def walls(self, now):
+        return np.zeros((0, 2, 2)), -math.inf
+
+
+class Robot:
+    """The robot side: odometry at ``pose`` (50 Hz), cameras and lidar (10 Hz), and on
+    ``declare_token()`` the liveliness token ``pedsafe emulate`` declares."""
+
+    def __init__(self, port: int, cfg) -> None:
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"peer"')
+        conf.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+        conf.insert_json5("connect/endpoints", "[]")
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        self.session = zenoh.open(conf)
+        self.cfg = cfg
+        self.pubs = {name: self.session.declare_publisher(key)
+                     for name, key in input_keys(cfg, subscribe=False).items()}
+        self.pose = (0.0, 0.0, 0.0)
+        self.token = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def declare_token(self) -> None:
+        self.token = self.session.liveliness().declare_token(ALIVE_KEY)
+
+    def feed(self) -> "Robot":
+        def run() -> None:
+            k = 0
+            while not self._stop.is_set():
+                now = time.time()
+                self.pubs["odom"].put(msgs.encode_odometry(msgs.OdomSample(now, *self.pose, 0.0, 0.0)))
+                if k % 5 == 0:
+                    for cam in self.cfg.cameras:
+                        self.pubs[cam.name].put(msgs_sensors.encode_objects(
+                            msgs_sensors.make_camera_objects(now, f"{cam.name}_left_camera_frame", [])))
+                    self.pubs["lidar"].put(msgs_sensors.encode_pointcloud(now, "livox_frame", np.ones((10, 3))))
+                k += 1
+                self._stop.wait(0.02)
+        self._thread = threading.Thread(target=run, daemon=True)
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(2.0)
+        if not self.session.is_closed():
+            self.session.close()
+
+
+def link_config(port: int, goal: str = "arm"):
+    cfg = load_config().with_zenoh(mode="peer", connect=(f"tcp/127.0.0.1:{port}",), listen=(),
+                                   multicast_scouting=False)
+    return replace(cfg, perception=PerceptionSettings(process=False), trial=TrialSettings(goal=goal))
+
+
+@pytest.fixture
+def rig():
+    """(robot, open_link): the robot side listening; ``open_link(goal=...)`` connects a link to it."""
+    port = free_port()
+    robot = Robot(port, link_config(port))
+    links: list[ZenohLink] = []
+
+    def open_link(goal: str = "arm") -> ZenohLink:
+        links.append(ZenohLink(link_config(port, goal), perception=Quiet(), goal=(30.0, 0.0)))
+        return links[-1]
+    yield robot, open_link
+    for link in links:
+        link.close()
+    robot.close()
+
+
+@pytest.fixture
+def lab_on(tmp_path):
+    """``lab_on(link)``: a Lab on ``link`` (as ``pedsafe serve --link zenoh`` builds it) with one
+    participant; yields (lab, the participant's first trial id)."""
+    labs: list[Lab] = []
+
+    def make(link) -> tuple[Lab, int]:
+        lab = Lab(Store.open(tmp_path / "data"), link, simulated=False)
+        lab.open()
+        labs.append(lab)
+        p = lab.store.add_participant(PERSON)
+        return lab, lab.store.trials(p["id"])[0]["id"]
+    yield make
+    for lab in labs:
+        lab.close()
+
+
+def arm(lab: Lab, tid: int) -> dict:
+    """Arm once the link is healthy (a sensor frame late on a loaded machine refuses it)."""
+    def attempt():
+        wait_for(lambda: lab.link.health().ok, timeout=20)
+        try:
+            return lab.arm(tid)
+        except ProtocolError as exc:
+            if "not healthy" not in str(exc):
+                raise
+            return None
+    out = wait_for(attempt, timeout=30, step=0.05)
+    assert out, lab.link.health().reasons
+    return out
+
+
+# ---------------------------------------------------------------- the emulator's token
+
+def test_the_token_is_the_emulators_outside_the_ros_key_space():
+    assert ALIVE_KEY == f"{CONTROL_PREFIX}/alive"  # the key robot_link.emulator_node declares
+
+
+def test_a_token_declared_before_the_link_opened_means_simulated(rig):
+    robot, open_link = rig
+    robot.declare_token()
+    link = open_link()
+    assert wait_for(lambda: link.simulated, timeout=GONE_WITHIN)  # the subscriber's history
+
+
+def test_the_token_undeclared_means_real_again_within_a_bounded_time(rig):
+    robot, open_link = rig
+    robot.declare_token()
+    link = open_link()
+    assert wait_for(lambda: link.simulated, timeout=GONE_WITHIN)
+    robot.token.undeclare()  # the emulator gone, the robot's session (the real robot's) still there
+    t0 = time.monotonic()
+    assert wait_for(lambda: not link.simulated, timeout=GONE_WITHIN)
+    print(f"\ntoken undeclared -> simulated False after {(time.monotonic() - t0) * 1e3:.0f} ms")
+    assert link.health().link_up
+
+
+def test_a_token_declared_after_the_link_opened_means_simulated(rig):
+    robot, open_link = rig
+    link = open_link()
+    assert wait_for(lambda: link.health().link_up, timeout=GONE_WITHIN)
+    time.sleep(0.3)  # declarations propagated: no token, no emulator
+    assert not link.simulated
+    robot.declare_token()
+    assert wait_for(lambda: link.simulated, timeout=GONE_WITHIN)
+
+
+def test_the_emulators_session_gone_means_real(rig):
+    robot, open_link = rig
+    robot.declare_token()
+    link = open_link()
+    assert wait_for(lambda: link.simulated, timeout=GONE_WITHIN)
+    robot.close()  # as a killed `pedsafe emulate`: the session and its token go at once
+    assert wait_for(lambda: not link.simulated, timeout=GONE_WITHIN)
+
+
+# ---------------------------------------------------------------- labelled at each arm
+
+def test_trials_are_labelled_as_the_robot_is_at_arm_and_start_refuses_a_changed_robot(rig, lab_on):
+    robot, open_link = rig
+    robot.feed()
+    lab, tid = lab_on(open_link())
+    assert not lab.simulated and lab.status()["simulated"] is False
+    robot.declare_token()  # `pedsafe emulate` comes up after the console
+    assert wait_for(lambda: lab.status()["simulated"], timeout=GONE_WITHIN)
+    assert arm(lab, tid)["simulated"] is True
+    robot.token.undeclare()  # ... and gives way to the real robot before the trial starts
+    assert wait_for(lambda: not lab.status()["simulated"], timeout=GONE_WITHIN)
+    with pytest.raises(ProtocolError, match="armed on the emulator, which has changed"):
+        lab.start(tid)
+    lab.disarm(tid)
+    assert arm(lab, tid)["simulated"] is False  # armed again: a real robot's trial
+    lab.disarm(tid)
+
+
+# ---------------------------------------------------------------- the goal at arm
+
+def test_arm_reanchors_the_goal_to_the_robots_pose(rig, lab_on):
+    robot, open_link = rig
+    robot.pose = (2.0, -0.5, 0.3)  # drifted odometry, the robot put back roughly
+    robot.feed()
+    link = open_link()
+    lab, tid = lab_on(link)
+    arm(lab, tid)
+    s = make_scenario("facing")  # the study's scenario, as the link's first goal comes from it
+    dx, dy = s.robot_goal  # (30, 0) from the start mark: the origin, heading +x
+    c, sn = math.cos(0.3), math.sin(0.3)
+    expected = [2.0 + c * dx - sn * dy, -0.5 + sn * dx + c * dy]
+    assert link.observe().goal == pytest.approx(expected, abs=1e-9)
+    assert np.hypot(*(link.observe().goal - (2.0, -0.5))) == pytest.approx(np.hypot(dx, dy))
+    logged = [e["detail"] for e in lab.store.events(tid) if e["kind"] == "arm"]
+    assert logged[-1]["goal"] == pytest.approx(expected)  # in the audit log too
+    lab.disarm(tid)
+    robot.pose = (-1.0, 0.4, -0.2)  # the next trial: re-anchored again
+    time.sleep(0.1)
+    arm(lab, tid)
+    c, sn = math.cos(-0.2), math.sin(-0.2)
+    assert link.observe().goal == pytest.approx([-1.0 + c * dx - sn * dy, 0.4 + sn * dx + c * dy], abs=1e-9)
+    lab.disarm(tid)
+
+
+def test_odom_mode_keeps_the_goal_fixed_in_odom(rig, lab_on):
+    robot, open_link = rig
+    robot.pose = (2.0, -0.5, 0.3)
+    robot.feed()
+    link = open_link(goal="odom")
+    link.set_goal((5.0, 5.0))  # whatever it was: the study's scenario sets it at arm
+    lab, tid = lab_on(link)
+    arm(lab, tid)
+    assert link.observe().goal == pytest.approx(make_scenario("facing").robot_goal)
+    lab.disarm(tid)
+
+
+def test_anchored_goal_is_the_goal_seen_from_the_robot():
+    assert anchored_goal((10.0, 0.0), (1.0, 2.0, math.pi / 2)) == pytest.approx([1.0, 12.0])  # facing +y
+    assert anchored_goal((10.0, 0.0), (0.0, 0.0, 0.0)) == pytest.approx([10.0, 0.0])  # on the mark
+    assert anchored_goal((10.0, 0.0), (3.0, 4.0, math.pi)) == pytest.approx([-7.0, 4.0])  # turned back
+    assert anchored_goal((30.0, 0.5), (0.0, -0.1, 0.0)) == pytest.approx([30.0, 0.4])  # placed off the mark
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_every_scenario_starts_the_robot_on_the_origin_heading_x(name):
+    # anchored_goal takes the scenario's goal from this start mark; the jitter is the placement.
+    for seed in range(20):
+        x, y, theta = make_scenario(name, seed).robot_start
+        assert x == 0.0 and theta == 0.0 and abs(y) <= 0.1
