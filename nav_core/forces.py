@@ -14,6 +14,10 @@ import numpy as np
 
 from nav_core.params import Params, Variant
 
+# The smallest normal float: x / max(y, TINY) is x / y for y ≥ TINY and 0 where x = y = 0
+# (a zero vector over its length), without np.divide(where=)'s cost or a warning.
+TINY = np.finfo(float).tiny
+
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     # Spelled out for 2-vectors: einsum's dispatch costs more than the arithmetic at N ≤ 10.
@@ -23,8 +27,7 @@ def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def _unit(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(|d|, d/|d|); the unit vector is 0 where |d| = 0 (no defined direction)."""
     r = np.sqrt(_dot(d, d))
-    # divide(where=) leaves the zeros where |d| = 0 and, unlike np.where, raises no warning there.
-    return r, np.divide(d, r[..., None], out=np.zeros_like(d), where=r[..., None] > 0)
+    return r, d / np.maximum(r, TINY)[..., None]
 
 
 def pttc(d: np.ndarray, v_rel: np.ndarray) -> np.ndarray:
@@ -94,7 +97,7 @@ def boundary_forces(position: np.ndarray, walls: np.ndarray, params: Params) -> 
     d = wall_offsets(position, walls)
     r = np.abs(d)
     # d/r first: (α_b e^{−r/β_b}/r) would overflow for a centre within ~1e-306 m of a wall.
-    e = np.divide(d, r, out=np.zeros(d.shape, dtype=complex), where=r > 0)
+    e = d / np.maximum(r, TINY)
     f = params.alpha_b * np.exp(-r / params.beta_b) * e
     return f.view(float).reshape(*d.shape, 2)
 
@@ -113,7 +116,7 @@ def wall_offsets(position: np.ndarray, walls: np.ndarray) -> np.ndarray:
     ab_conj = ab.conj()
     len2 = (ab * ab_conj).real
     along = (ap * ab_conj).real  # (p − a) · (b − a)
-    s = np.divide(along, len2, out=np.zeros(along.shape), where=len2 > 0)  # 0: a point-like segment
+    s = along / np.maximum(len2, TINY)  # 0 for a point-like segment (along = 0 too)
     return ap - np.minimum(np.maximum(s, 0.0), 1.0) * ab
 
 

@@ -111,32 +111,31 @@ def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
     h_nodes = np.maximum(h, _H_FLOOR * scale)
 
     # Panels between the horizon's end (a₁ = a₀ − w·horizon) and start (a₀), split at
-    # closest approach (a = 0), at the PTTC minimum (a = h) and at |a| = L. TSFM also
-    # ramps up steeply inside a < h, where t_c ≈ h²/(w a): cut where that ramp turns on
-    # (a = h²/L, if below a = h) and halfway up it in log a. (The h²/a term's pole at
-    # a = 0 lies just before the ramp: over one panel, 24 nodes missed 3e-6 of a near
-    # miss's cross-track force, split 1e-13; tests/nav_core/test_prediction.py.) Found
-    # in a, then mapped to u = arcsinh(a/h) at once (monotonic, so the order and the
-    # clipping carry over).
+    # closest approach (a = 0), at the PTTC minimum (a = h) and at |a| = L. TSFM's force is
+    # 0 once the pair recedes (a < 0, eq. 11), so its panels start at a = 0 at the
+    # earliest; inside a < h it ramps up steeply, t_c ≈ h²/(w a): cut where that ramp
+    # turns on (a = h²/L, if below a = h) and halfway up it in log a. (The h²/a term's pole
+    # at a = 0 lies just before the ramp: over one panel, 24 nodes missed 3e-6 of a near
+    # miss's cross-track force, split 1e-13; tests/nav_core/test_prediction.py.) Found in
+    # a, then mapped to u = arcsinh(a/h) at once (monotonic, so the order and the clipping
+    # carry over).
     a1 = a0 - w * horizon
-    ramp = h * np.minimum(h / scale, 1.0)
-    edges = np.empty((m, 8 if uses_pttc else 7))  # filled column by column: np.column_stack costs more
-    edges[:, 0], edges[:, 1], edges[:, 2], edges[:, 3] = a1, -scale, 0.0, ramp
-    edges[:, 4], edges[:, 5], edges[:, 6] = h, scale, a0
+    edges = np.empty((m, 6))  # filled column by column: np.column_stack costs more here
     if uses_pttc:
-        edges[:, 7] = np.sqrt(ramp * h)
+        a1 = np.maximum(a1, 0.0)
+        ramp = h * np.minimum(h / scale, 1.0)
+        edges[:, 0], edges[:, 1], edges[:, 2] = a1, ramp, np.sqrt(ramp * h)
+    else:
+        edges[:, 0], edges[:, 1], edges[:, 2] = a1, -scale, 0.0
+    edges[:, 3], edges[:, 4], edges[:, 5] = h, scale, a0
     np.maximum(edges, a1[:, None], out=edges)  # clip to [a₁, a₀] (np.clip costs more here)
     np.minimum(edges, a0[:, None], out=edges)
     edges.sort(axis=1)
     edges = np.arcsinh(edges / h_nodes[:, None])
-    # Only panels of nonzero width cost nodes: most pairs never reach closest
-    # approach within the horizon, which empties most panels. TSFM's force is
-    # 0 once the pair recedes (a < 0, eq. 11), and no panel straddles a = 0 (it is an
-    # edge), so its panels past closest approach get no nodes either.
+    # Only panels of nonzero width cost nodes: most pairs never reach closest approach
+    # within the horizon, which empties most panels (and all of a receding pair's, TSFM).
     lo, hi = edges[:, :-1], edges[:, 1:]
     active = hi > lo
-    if uses_pttc:
-        active &= lo >= 0.0
     pair, panel = np.nonzero(active)
     lo, hi = lo[pair, panel], hi[pair, panel]
 
@@ -153,10 +152,11 @@ def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
     half_h = (0.5 * hn)[:, None]
     a = half_h * (exp_u - inv_exp_u)  # h·sinh(u)
     if uses_pttc:
-        # t_c = |d|²/(d·v_j) = (a² + h²)/(w a), eq. (5); a ≥ 0 on these panels. A node within
-        # ~1e-16 of closest approach rounds a to 0: t_c = +inf there, where the force is 0.
-        with np.errstate(divide="ignore", over="ignore"):
-            tc = (a + (hn * hn)[:, None] / a) * (1.0 / w[pair])[:, None]
+        # t_c = |d|²/(d·v_j) = (a² + h²)/(w a), eq. (5); a ≥ 0 on these panels. h²/a is
+        # capped at 1e290 (a pedestrian abreast now, a₀ ≈ 1e-300, or a node rounding a to 0
+        # would overflow it): any t_c that large gives a force of exactly 0, as it is there.
+        h2 = (hn * hn)[:, None]
+        tc = (a + h2 / np.maximum(a, 1e-290 * h2)) * (1.0 / w[pair])[:, None]
         mag = tsfm_magnitude(tc, params)
     else:
         mag = sfm_magnitude(half_h * (exp_u + inv_exp_u), params)  # |d(τ)| = h·cosh(u)

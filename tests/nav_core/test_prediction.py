@@ -1,6 +1,7 @@
 """The predictive average, eq. (13), and the decaying weight, eq. (14), vs scipy quad."""
 
 import math
+import warnings
 import zlib
 
 import numpy as np
@@ -154,3 +155,19 @@ def test_exact_collision_course_is_within_the_miss_distance_floor(variant, weigh
         got = social_forces(variant, d[None], v[None], params)[0]
         ref = reference(variant, d, v, params)
         assert np.linalg.norm(got - ref) < 5e-7 * np.linalg.norm(ref), (d, v, got, ref)
+
+
+@pytest.mark.parametrize("variant", [Variant.PSFM, Variant.PTSFM])
+def test_a_pedestrian_abreast_or_on_a_collision_course_gives_finite_forces_without_warnings(variant):
+    # a₀ ≈ 0 (abreast now), h = 0 (dead on), tiny relative speeds: no overflow, no NaN.
+    params = Params()
+    cases = [(a0, h, w) for a0 in (0.0, 1e-310, 1e-300, 1e-20, 1.0)
+             for h in (0.0, 1e-300, 1e-9, 1.0, 50.0) for w in (2e-9, 1e-3, 2.0)]
+    d = np.array([[a0, h] for a0, h, _ in cases])
+    v = np.array([[w, 0.0] for *_, w in cases])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        f = social_forces(variant, d, v, params)
+    assert np.isfinite(f).all()
+    ahead_on_course = (d[:, 0] >= 1.0) & (d[:, 1] <= 1e-9) & (v[:, 0] >= 2.0)
+    assert (np.abs(f[ahead_on_course, 0]) > 1.0).all()  # a closing pedestrian still pushes
