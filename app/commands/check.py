@@ -67,6 +67,7 @@ class CheckReport:
     commands_published: int = 0
     dropped: int = 0  # camera and lidar frames perception fell behind on, in the measured window
     dropped_warmup: int = 0  # the same before it, while the perception process started
+    emulated: bool = False  # pedsafe emulate at the other end (its liveliness token): trials stored as simulated
     problems: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)  # worth fixing, but the robot may run
 
@@ -160,6 +161,7 @@ def listen(link, seconds: float, stop: threading.Event, report: CheckReport) -> 
         report.health = {"ok": h.ok, "link_up": h.link_up, "estop": h.estop, "odom_age": h.odom_age,
                          "perception_age": h.perception_age, "reasons": list(h.reasons)}
         report.battery_voltage = h.battery_voltage
+        report.emulated = bool(getattr(link, "simulated", False))
         obs = last.get("obs")
         if obs is not None:
             report.pedestrians, report.walls = int(obs.ped_pos.shape[0]), int(obs.walls.shape[0])
@@ -309,6 +311,8 @@ def render(report: CheckReport) -> str:
     if report.connected:
         h = report.health or {}
         out.append(f"link health: {'ok' if h.get('ok') else 'NOT ok: ' + '; '.join(h.get('reasons', []))}")
+        if report.emulated:
+            out.append("robot: pedsafe emulate (not the real robot: its trials are stored as simulated)")
         v = report.battery_voltage
         out.append(f"battery: {'-' if v is None else f'{v:.1f} V'}")
         out.append(f"perception: {report.pedestrians if report.pedestrians is not None else '-'} pedestrians "

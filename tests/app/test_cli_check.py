@@ -138,6 +138,7 @@ def test_healthy_robot_json_report(robot, tmp_path):
     # starting, ~1.5 s) would add ~75 commands to the window's ~150.
     assert report["latency"]["latency_n"] <= 1.1 * 50 * report["seconds"] + 2, report["latency"]
     assert report["dropped"] >= 0 and report["dropped_warmup"] >= 0
+    assert report["emulated"] is True  # pedsafe emulate's liveliness token was seen
     cmds = robot.commands_since(before)
     assert_zero_only(cmds)
     # The check's commands reached the robot (close() adds its final zeros after the count).
@@ -155,6 +156,7 @@ def test_healthy_robot_table_lists_every_input_and_exits_0(robot, tmp_path):
                       ("zed_right", "zed_right/zed_node/body_trk/skeletons"), ("lidar", "livox/lidar")):
         assert any(line.split()[:2] == [name, key] for line in out.splitlines()), (name, out)
     assert "link health: ok" in out and "battery: " in out and "latency [ms] over" in out
+    assert "robot: pedsafe emulate (not the real robot" in out
     assert "problem:" not in out and out.rstrip().endswith("ready for a trial")
     # robot.toml's [realtime] priority 40: on, or (without CAP_SYS_NICE) a warning, never a problem.
     rt = [line for line in out.splitlines() if line.startswith(("real-time:", "warning: real-time"))]
