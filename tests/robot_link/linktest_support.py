@@ -1,12 +1,26 @@
-"""Helpers the robot_link tests share: a free loopback port, a bounded wait and a
-stand-in control loop that keeps commanding a link."""
+"""Helpers the robot_link tests share: a free loopback port, a listening peer session, a
+bounded wait and a stand-in control loop that keeps commanding a link."""
 
 from __future__ import annotations
 
+import json
 import socket
 import threading
 import time
 from contextlib import contextmanager
+
+import zenoh
+
+
+def listening_peer(port: int) -> zenoh.Session:
+    """A zenoh peer session listening on loopback ``port``, connecting nowhere, no scouting:
+    the robot's side of a rig, which the link under test connects to."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+    conf.insert_json5("connect/endpoints", "[]")
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return zenoh.open(conf)
 
 
 def free_port() -> int:

@@ -11,7 +11,6 @@ peer mode, multicast scouting off, perception in a thread.
 
 from __future__ import annotations
 
-import json
 import math
 import threading
 import time
@@ -32,7 +31,7 @@ from robot_link.emulator_presence import ALIVE_KEY
 from robot_link.topics import PerceptionSettings, TrialSettings, input_keys, load_config
 from robot_link.zenoh_link import ZenohLink
 
-from linktest_support import free_port, wait_for
+from linktest_support import free_port, listening_peer, wait_for
 
 PERSON = dict(code="P01", age=30, gender="female", experience="none", trust=4, consent=True)
 GONE_WITHIN = 5.0  # [s] bound on noticing the token gone (zenoh reports it at once on loopback)
@@ -62,12 +61,7 @@ class Robot:
     ``declare_token()`` the liveliness token ``pedsafe emulate`` declares."""
 
     def __init__(self, port: int, cfg) -> None:
-        conf = zenoh.Config()
-        conf.insert_json5("mode", '"peer"')
-        conf.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
-        conf.insert_json5("connect/endpoints", "[]")
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        self.session = zenoh.open(conf)
+        self.session = listening_peer(port)
         self.cfg = cfg
         self.pubs = {name: self.session.declare_publisher(key)
                      for name, key in input_keys(cfg, subscribe=False).items()}

@@ -23,7 +23,7 @@ from robot_link.topics import LidarExtrinsics, LinkConfig, PerceptionSettings, k
 from robot_link.zenoh_link import ZenohLink, open_link
 from robot_link.zenoh_session import rmw_attachment, zenoh_config
 
-from linktest_support import commanding, free_port, wait_for
+from linktest_support import commanding, free_port, listening_peer, wait_for
 
 DECLARE_WAIT = 0.3
 
@@ -76,12 +76,7 @@ class Robot:
     """The robot side: publishes sensor messages, records every cmd_vel it receives."""
 
     def __init__(self, port: int, cfg: LinkConfig) -> None:
-        conf = zenoh.Config()
-        conf.insert_json5("mode", '"peer"')
-        conf.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
-        conf.insert_json5("connect/endpoints", "[]")
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        self.session = zenoh.open(conf)
+        self.session = listening_peer(port)
         self.cfg = cfg
         ros, t = cfg.ros, cfg.topics
         self.cmds: list[tuple[float, float, float, bytes | None, str]] = []
