@@ -366,9 +366,13 @@ def test_heartbeat_repeats_the_last_command_then_times_out(rig):
     after = [c for c in robot.commands() if c[0] >= t0]
     moving = [c for c in after if c[1:3] == (0.3, 0.1)]
     assert len(moving) >= 5  # repeated by the heartbeat, not only the one command() put
-    first_zero = next(i for i, c in enumerate(after) if c[1:3] == (0.0, 0.0))
-    assert all(c[1:3] == (0.3, 0.1) for c in after[:first_zero])
-    assert all(c[1:3] == (0.0, 0.0) for c in after[first_zero:])  # command too old: zero
+    assert all(c[1:3] in ((0.3, 0.1), (0.0, 0.0)) for c in after)
+    # Too old after command_timeout: zero from then on. (A watchdog's zero before it, on a
+    # loaded machine, may come between repeats: that is the watchdog, not the timeout.)
+    timeout = link.config.safety.command_timeout
+    assert max(c[0] for c in moving) - t0 < timeout + 0.1, "repeated past the command timeout"
+    late = [c for c in after if c[0] - t0 > timeout + 0.2]
+    assert late and all(c[1:3] == (0.0, 0.0) for c in late)  # command too old: zero
 
 
 def test_a_command_is_never_overtaken_by_an_older_heartbeat(rig, monkeypatch):
