@@ -47,6 +47,8 @@ from nav_core.dynamics import step_pose
 from robot_link.msgs_sensors import (TRACKING_OK, TRACKING_SEARCHING, TRACKING_TERMINATE,
                                      CameraObjects, make_camera_objects)
 
+_ID_SPAN = 1 << 15  # ZED object ids go out as int16 (zed_msgs/Object label_id)
+
 
 def _rot(theta: float) -> np.ndarray:
     c, s = math.cos(theta), math.sin(theta)
@@ -185,8 +187,10 @@ class ZedCamera:
         # SDK-like lifecycle: born on detection; missed in view -> SEARCHING for a while;
         # out of view or searched too long -> TERMINATE once, then dropped.
         born = detected & ~tracked
-        self._id[born] = self._next_id + np.arange(int(born.sum()))
-        self._next_id += int(born.sum())
+        # label_id is an int16 on the wire: ids wrap there (after 32768 births, long before
+        # which the first holder is gone) instead of failing to encode.
+        self._id[born] = (self._next_id + np.arange(int(born.sum()))) % _ID_SPAN
+        self._next_id = (self._next_id + int(born.sum())) % _ID_SPAN
         self._lost[detected] = 0
         missed = tracked & ~detected
         self._lost[missed] += 1

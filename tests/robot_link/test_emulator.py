@@ -391,6 +391,20 @@ def test_camera_noise_confidence_and_lifecycle():
     assert len({int(o.label_id[0]) for o in seq if len(o)}) < 10  # ids survive short misses
 
 
+def test_object_ids_wrap_within_int16_as_the_wire_needs():
+    cam = ZedCamera(CameraExtrinsics("zed_left", 0.2, 0.06, 0.8, 0.0), 1, EXACT_ZED)
+    pose = (0.0, 0.0, 0.0)
+    cam._next_id = 32766  # a long-running emulator: 32766 people were born before
+    rng = np.random.default_rng(0)
+    ids = []
+    for k, xy in enumerate([(3.0, 0.0), (3.0, 10.0)] * 4):  # in view, out: a new id each time
+        o = cam.frame(k * 0.1, np.array([xy]), np.zeros((1, 2)), pose, rng)
+        if len(o) and o.tracking_state[0] == msgs_sensors.TRACKING_OK:
+            ids.append(int(o.label_id[0]))
+            assert msgs_sensors.decode_objects(msgs_sensors.encode_objects(o)).label_id[0] == ids[-1]
+    assert ids == [32766, 32767, 0, 1]
+
+
 def test_core_camera_payloads_track_the_pedestrian_in_their_own_frames():
     core = EmulatorCore(seed=4)
     frames = run_core(core, [(2.0, 0.0)] * 400)  # meets the pedestrian within the cameras' range

@@ -339,6 +339,170 @@ def test_objects_with_nan_position_rejected():
         msgs_sensors.decode_objects(msgs_sensors.encode_objects(bad))
 
 
+# Hand-built ObjectsStamped, field by field from robot_link/msg/zed_msgs__*.msg: Object is
+# label (string), label_id (int16), sublabel (string), confidence (float32), position
+# float32[3], position_covariance float32[6], velocity float32[3], tracking_available
+# (bool), tracking_state, action_state (int8), bounding_box_2d (4 Keypoint2Di of
+# uint32[2]), bounding_box_3d (8 Keypoint3D of float32[3]), dimensions_3d float32[3],
+# skeleton_available (bool), body_format (int8), head_bounding_box_2d (4 Keypoint2Df of
+# float32[2]), head_bounding_box_3d (8 Keypoint3D), head_position float32[3], skeleton_2d
+# (70 Keypoint2Df), skeleton_3d (70 Keypoint3D). Nested structs add no alignment of
+# their own: only their primitives align. The defaults are what encode_objects writes.
+def zed_object(c: Cdr, *, label, label_id, confidence, position, velocity, tracking_state, dimensions,
+               bbox_3d, keypoints, sublabel="", position_covariance=(0.0,) * 6, tracking_available=True,
+               action_state=0, bbox_2d=(0,) * 8, skeleton_available=True, body_format=1,
+               head_bbox_2d=(0.0,) * 8, head_bbox_3d=(0.0,) * 24, head_position=(0.0,) * 3,
+               skeleton_2d=(0.0,) * 140) -> None:
+    c.string(label).put("h", label_id).string(sublabel)
+    c.put("f", confidence, *position, *position_covariance, *velocity)
+    c.put("?", tracking_available).put("b", tracking_state, action_state)
+    c.put("I", *bbox_2d).put("f", *np.ravel(bbox_3d), *dimensions)
+    c.put("?", skeleton_available).put("b", body_format)
+    c.put("f", *head_bbox_2d, *head_bbox_3d, *head_position, *skeleton_2d, *np.ravel(keypoints))
+
+
+def objects_stamped_bytes(sec, nsec, frame, objects) -> bytes:
+    c = Cdr().put("i", sec).put("I", nsec).string(frame).put("I", len(objects))
+    for o in objects:
+        zed_object(c, **o)
+    return c.done()
+
+
+ZED_FRAME = "zed_left_left_camera_frame"  # 26 characters: 27 with the NUL, 1 padding byte before the count
+
+
+def _keypoints(base: float, n_valid: int) -> np.ndarray:
+    """(70, 3) skeleton of distinct float32-exact values, NaN from joint ``n_valid`` on."""
+    kps = base + 0.125 * np.arange(210.0).reshape(70, 3)
+    kps[n_valid:] = np.nan
+    return kps
+
+
+# Object 1 of the emulator-like message: position (1.5, -2.25, 3), dimensions (0.5, 1.75, 0.25);
+# its 3D box (encode_objects' corner order, position ± half dimensions) written out.
+BOX_1 = [(1.25, -3.125, 3.125), (1.25, -1.375, 3.125), (1.75, -1.375, 3.125), (1.75, -3.125, 3.125),
+         (1.25, -3.125, 2.875), (1.25, -1.375, 2.875), (1.75, -1.375, 2.875), (1.75, -3.125, 2.875)]
+# Object 2: position (-4, 0.5, -1), dimensions (1, 2, 0.5).
+BOX_2 = [(-4.5, -0.5, -0.75), (-4.5, 1.5, -0.75), (-3.5, 1.5, -0.75), (-3.5, -0.5, -0.75),
+         (-4.5, -0.5, -1.25), (-4.5, 1.5, -1.25), (-3.5, 1.5, -1.25), (-3.5, -0.5, -1.25)]
+
+
+def _emulated_objects(label_2="Body_7"):
+    """Two objects as the emulator's ZED camera makes them; the second has no skeleton."""
+    return msgs_sensors.make_camera_objects(
+        12.5, ZED_FRAME, [[1.5, -2.25, 3.0], [-4.0, 0.5, -1.0]], velocity=[[0.5, -0.75, 0.125], [-1.5, 2.0, 0.25]],
+        label_id=[291, 7], label=["Body_291", label_2], confidence=[87.5, 42.25], tracking_state=[2, 1],
+        dimensions=[[0.5, 1.75, 0.25], [1.0, 2.0, 0.5]],
+        keypoints=np.stack([_keypoints(0.5, 40), _keypoints(0.0, 0)]))
+
+
+def _expected_emulated(label_2="Body_7") -> list[dict]:
+    return [
+        dict(label="Body_291", label_id=291, confidence=87.5, position=(1.5, -2.25, 3.0),
+             velocity=(0.5, -0.75, 0.125), tracking_state=2, dimensions=(0.5, 1.75, 0.25), bbox_3d=BOX_1,
+             keypoints=_keypoints(0.5, 40)),
+        dict(label=label_2, label_id=7, confidence=42.25, position=(-4.0, 0.5, -1.0),
+             velocity=(-1.5, 2.0, 0.25), tracking_state=1, dimensions=(1.0, 2.0, 0.5), bbox_3d=BOX_2,
+             keypoints=_keypoints(0.0, 0), skeleton_available=False),
+    ]
+
+
+def test_objects_stamped_one_object_is_the_hand_built_cdr():
+    src = _emulated_objects()
+    one = msgs_sensors.make_camera_objects(
+        src.stamp, src.frame_id, src.position[:1], velocity=src.velocity[:1], label_id=src.label_id[:1],
+        label=src.label[:1], confidence=src.confidence[:1], tracking_state=src.tracking_state[:1],
+        dimensions=src.dimensions[:1], keypoints=src.keypoints[:1])
+    got = msgs_sensors.encode_objects(one)
+    assert got == objects_stamped_bytes(12, 500_000_000, ZED_FRAME, _expected_emulated()[:1])
+    # The same offsets spelled out (from the start of the payload, after the 4-byte header):
+    # frame_id ends at 39, 1 padding byte, count at 40, the object P = 44 on.
+    p = 44
+
+    def at(off: int) -> int:  # byte of the object's ``off`` in the whole payload
+        return 4 + p + off
+
+    assert struct.unpack_from("<I", got, 4 + 40)[0] == 1
+    assert struct.unpack_from("<I", got, at(0))[0] == 9 and got[at(4): at(13)] == b"Body_291\x00"
+    assert got[at(13)] == 0 and struct.unpack_from("<h", got, at(14))[0] == 291  # 1 pad, int16 at 2k
+    assert struct.unpack_from("<I", got, at(16))[0] == 1 and got[at(20): at(24)] == b"\x00" * 4  # "" + 3 pad
+    assert struct.unpack_from("<f", got, at(24))[0] == 87.5
+    assert struct.unpack_from("<3f", got, at(28)) == (1.5, -2.25, 3.0)
+    assert struct.unpack_from("<6f", got, at(40)) == (0.0,) * 6
+    assert struct.unpack_from("<3f", got, at(64)) == (0.5, -0.75, 0.125)
+    assert struct.unpack_from("<?bbx", got, at(76)) == (True, 2, 0)  # tracking_available, state, action, 1 pad
+    assert struct.unpack_from("<8I", got, at(80)) == (0,) * 8
+    assert struct.unpack_from("<3f", got, at(112)) == BOX_1[0] and struct.unpack_from("<3f", got, at(196)) == BOX_1[7]
+    assert struct.unpack_from("<3f", got, at(208)) == (0.5, 1.75, 0.25)
+    assert struct.unpack_from("<?bxx", got, at(220)) == (True, 1)  # skeleton_available, body_format, 2 pad
+    assert struct.unpack_from("<3f", got, at(924)) == (0.5, 0.625, 0.75)  # skeleton_3d joint 0
+    assert len(got) == at(1764)  # 70 joints of 12 bytes end the message
+
+
+@pytest.mark.parametrize("label_2", ["", "B", "Bo", "Bod", "Body_7"])
+def test_objects_stamped_two_objects_are_the_hand_built_cdr(label_2):
+    # Labels of 1-7 bytes with the NUL: every padding before label_id and sublabel of object 2.
+    got = msgs_sensors.encode_objects(_emulated_objects(label_2))
+    expected = objects_stamped_bytes(12, 500_000_000, ZED_FRAME, _expected_emulated(label_2))
+    assert got == expected
+    # Object 2 starts right after object 1 (it ends 4-aligned, on a float32).
+    p2 = 4 + 44 + 1764
+    n = len(label_2) + 1
+    assert struct.unpack_from("<I", got, p2)[0] == n and got[p2 + 4: p2 + 4 + n] == label_2.encode() + b"\x00"
+    lid = p2 + 4 + n + n % 2
+    assert struct.unpack_from("<h", got, lid)[0] == 7
+    conf = lid + 2 + (-(lid + 2 - 4) % 4) + 8  # sublabel "" (4 + 1 bytes, then 3 padding)
+    assert struct.unpack_from("<f3f", got, conf) == (42.25, -4.0, 0.5, -1.0)
+    assert len(got) == conf + 1764 - 24
+
+
+def test_objects_stamped_decode_of_hand_built_bytes():
+    # Every field distinct and non-zero (also those the decoder skips over), so a field read
+    # from the wrong place shows; labels/sublabels of odd lengths put padding everywhere.
+    vals = iter(0.25 * np.arange(1, 20000))
+
+    def take(n: int) -> tuple:
+        return tuple(float(next(vals)) for _ in range(n))
+
+    objects = []
+    for label, sublabel, label_id, state in (("Body_291", "adult", 291, 2), ("Pers", "", -7, 3)):
+        objects.append(dict(
+            label=label, label_id=label_id, sublabel=sublabel, confidence=take(1)[0], position=take(3),
+            position_covariance=take(6), velocity=take(3), tracking_available=True, tracking_state=state,
+            action_state=2, bbox_2d=tuple(int(4 * v) for v in take(8)), bbox_3d=np.reshape(take(24), (8, 3)),
+            dimensions=take(3), skeleton_available=True, body_format=2, head_bbox_2d=take(8),
+            head_bbox_3d=take(24), head_position=take(3), skeleton_2d=take(140),
+            keypoints=np.reshape(take(210), (70, 3))))
+    objects[1]["keypoints"][65:] = np.nan
+    payload = objects_stamped_bytes(1_700_000_000, 250_000_000, ZED_FRAME, objects)
+    got = msgs_sensors.decode_objects(payload)
+    assert got.stamp == pytest.approx(1_700_000_000.25, abs=1e-6) and got.frame_id == ZED_FRAME
+    assert got.label == ("Body_291", "Pers")
+    np.testing.assert_array_equal(got.label_id, [291, -7])
+    np.testing.assert_array_equal(got.tracking_state, [2, 3])
+    np.testing.assert_array_equal(got.tracking_ok, [False, False])
+    np.testing.assert_array_equal(got.is_person, [True, False])
+    for name, key in (("confidence", "confidence"), ("position", "position"), ("velocity", "velocity"),
+                      ("dimensions", "dimensions"), ("keypoints", "keypoints")):
+        np.testing.assert_array_equal(getattr(got, name), np.array([o[key] for o in objects], dtype=float),
+                                      err_msg=name)
+    # Third opinion: rosbags reads every field where it was put, and writes the same bytes.
+    msg = msgs.decode(payload, msgs.OBJECTS_STAMPED)
+    for o, m in zip(objects, msg.objects):
+        assert (m.sublabel, m.tracking_available, m.action_state, m.skeleton_available, m.body_format) == \
+            (o["sublabel"], True, 2, True, 2)
+        np.testing.assert_array_equal(m.position_covariance, o["position_covariance"])
+        np.testing.assert_array_equal([k.kp for k in m.bounding_box_2d.corners], np.reshape(o["bbox_2d"], (4, 2)))
+        np.testing.assert_array_equal([k.kp for k in m.bounding_box_3d.corners], o["bbox_3d"])
+        np.testing.assert_array_equal([k.kp for k in m.head_bounding_box_2d.corners],
+                                      np.reshape(o["head_bbox_2d"], (4, 2)))
+        np.testing.assert_array_equal([k.kp for k in m.head_bounding_box_3d.corners],
+                                      np.reshape(o["head_bbox_3d"], (8, 3)))
+        np.testing.assert_array_equal(m.head_position, o["head_position"])
+        np.testing.assert_array_equal([k.kp for k in m.skeleton_2d.keypoints], np.reshape(o["skeleton_2d"], (70, 2)))
+    assert msgs.encode(msg, msgs.OBJECTS_STAMPED) == payload
+
+
 # ------------------------------------------------------------------ PointCloud2
 
 def test_livox_pointcloud_layout():
@@ -384,6 +548,93 @@ def test_pointcloud_inconsistent_sizes_rejected():
         msgs_sensors.decode_pointcloud(_cloud(b"\x00" * 12, 1, 1, 12, 12, xyz[:2]))
     with pytest.raises(MessageError, match="offset"):
         msgs_sensors.decode_pointcloud(_cloud(b"\x00" * 12, 1, 1, 12, 12, [("x", 0, 7), ("y", 4, 7), ("z", 10, 7)]))
+
+
+# livox_ros_driver2's PointXYZRTLT fields (name, offset, datatype, count), written out.
+LIVOX_POINTFIELDS = [("x", 0, 7, 1), ("y", 4, 7, 1), ("z", 8, 7, 1), ("intensity", 12, 7, 1),
+                     ("tag", 16, 2, 1), ("line", 17, 2, 1), ("timestamp", 18, 8, 1)]
+
+
+def pointcloud_bytes(sec, nsec, frame, height, width, fields, bigendian, point_step, row_step, data,
+                     dense) -> bytes:
+    """sensor_msgs/PointCloud2: header, height, width (uint32), fields (PointField[]: name,
+    offset uint32, datatype uint8, count uint32), is_bigendian, point_step, row_step, data
+    (uint8[]), is_dense."""
+    c = Cdr().put("i", sec).put("I", nsec).string(frame).put("I", height, width, len(fields))
+    for name, offset, datatype, count in fields:
+        c.string(name).put("I", offset).put("B", datatype).put("I", count)
+    c.put("?", bigendian).put("I", point_step, row_step, len(data)).put("B", *data).put("?", dense)
+    return c.done()
+
+
+# Three points of x, y, z, intensity (float32), tag, line (uint8), timestamp (float64 [ns]),
+# packed in 26 bytes each, every value distinct and float32-exact.
+CLOUD_POINTS = [(1.5, -2.25, 0.125, 10.0, 16, 1, 1.7e18 + 1024.0),
+                (-4.0, 8.5, -0.375, 20.5, 0, 3, 1.7e18 + 2048.0),
+                (100.25, 0.75, 2.0, 255.0, 32, 5, 1.7e18 + 4096.0)]
+
+
+def _encode_livox(frame: str) -> bytes:
+    p = np.array(CLOUD_POINTS, dtype=float)
+    return msgs_sensors.encode_pointcloud(1_700_000_000.25, frame, p[:, :3], intensity=p[:, 3], tag=p[:, 4],
+                                          line=p[:, 5], timestamp=p[:, 6])
+
+
+@pytest.mark.parametrize("frame", ["", "l", "li", "lid", "livox_frame"])
+def test_livox_pointcloud_is_the_hand_built_cdr(frame):
+    # frame_id of 1-4 bytes with the NUL: 3, 2, 1 and 0 padding bytes before height ("livox_frame": 0).
+    data = b"".join(struct.pack("<4f2Bd", *p) for p in CLOUD_POINTS)
+    assert len(data) == 78
+    expected = pointcloud_bytes(1_700_000_000, 250_000_000, frame, 1, 3, LIVOX_POINTFIELDS, False, 26, 78, data, True)
+    assert _encode_livox(frame) == expected
+    cloud = msgs_sensors.decode_pointcloud(expected)
+    np.testing.assert_array_equal(cloud.points, [p[:3] for p in CLOUD_POINTS])
+    assert cloud.frame_id == frame and cloud.stamp == 1_700_000_000.25
+    # Third opinion: rosbags reads the hand-built message field by field.
+    msg = msgs.decode(expected, msgs.POINTCLOUD2)
+    assert (msg.height, msg.width, msg.is_bigendian, msg.point_step, msg.row_step, msg.is_dense) == \
+        (1, 3, False, 26, 78, True)
+    assert [(f.name, f.offset, f.datatype, f.count) for f in msg.fields] == LIVOX_POINTFIELDS
+    assert bytes(msg.data) == data
+
+
+def test_livox_pointcloud_bytes_spelled_out():
+    # The same message with frame "l", every padding byte written out (no CDR writer).
+    def u32(*v: int) -> bytes:
+        return struct.pack(f"<{len(v)}I", *v)
+
+    def pad(n: int) -> bytes:
+        return b"\x00" * n
+
+    data = b"".join(struct.pack("<4f2Bd", *p) for p in CLOUD_POINTS)
+    fields = b"".join([
+        u32(2) + b"x\x00" + pad(2) + u32(0) + b"\x07" + pad(3) + u32(1),
+        u32(2) + b"y\x00" + pad(2) + u32(4) + b"\x07" + pad(3) + u32(1),
+        u32(2) + b"z\x00" + pad(2) + u32(8) + b"\x07" + pad(3) + u32(1),
+        u32(10) + b"intensity\x00" + pad(2) + u32(12) + b"\x07" + pad(3) + u32(1),
+        u32(4) + b"tag\x00" + u32(16) + b"\x02" + pad(3) + u32(1),
+        u32(5) + b"line\x00" + pad(3) + u32(17) + b"\x02" + pad(3) + u32(1),
+        u32(10) + b"timestamp\x00" + pad(2) + u32(18) + b"\x08" + pad(3) + u32(1),
+    ])
+    expected = (HDR + struct.pack("<iI", 1_700_000_000, 250_000_000) + u32(2) + b"l\x00" + pad(2)
+                + u32(1, 3, 7) + fields + b"\x00" + pad(3) + u32(26, 78, 78) + data + b"\x01")
+    assert len(expected) == 4 + 28 + 160 + 4 + 12 + 78 + 1
+    assert _encode_livox("l") == expected
+    assert pointcloud_bytes(1_700_000_000, 250_000_000, "l", 1, 3, LIVOX_POINTFIELDS, False, 26, 78, data,
+                            True) == expected
+    np.testing.assert_array_equal(msgs_sensors.decode_pointcloud(expected).points, [p[:3] for p in CLOUD_POINTS])
+
+
+def test_hand_built_organised_cloud_decodes():
+    # A 2 x 2 cloud of another driver's layout (x, y, z float32 after a uint16 ring; 2 bytes of
+    # row padding), big-endian data, not dense: one NaN point is dropped.
+    fields = [("ring", 0, 4, 1), ("x", 4, 7, 1), ("y", 8, 7, 1), ("z", 12, 7, 1)]
+    pts = [(1.0, 2.0, 3.0), (-1.5, 0.5, 4.25), (math.nan, 1.0, 1.0), (7.0, -8.0, 9.5)]
+    rows = [b"".join(struct.pack(">H2x3f", 9, *p) for p in pts[r * 2: r * 2 + 2]) + b"\xee\xee" for r in range(2)]
+    payload = pointcloud_bytes(5, 0, "velodyne", 2, 2, fields, True, 16, 34, b"".join(rows), False)
+    cloud = msgs_sensors.decode_pointcloud(payload)
+    np.testing.assert_array_equal(cloud.points, [pts[0], pts[1], pts[3]])
+    assert (cloud.stamp, cloud.frame_id) == (5.0, "velodyne")
 
 
 # ------------------------------------------------------------------ malformed payloads
