@@ -162,7 +162,8 @@ LIVOX_POINT_STEP = 26
 
 def encode_pointcloud(stamp: float, frame_id: str, points, *, intensity=None, tag=None, line=None,
                       timestamp=None) -> bytes:
-    """A Livox-layout PointCloud2 (height 1, width M) of (M, 3) ``points`` [m]."""
+    """A Livox-layout PointCloud2 (height 1, width M) of (M, 3) ``points`` [m]; ``timestamp``
+    per point [ns] as the Livox driver's (default: ``stamp``'s)."""
     pts = np.asarray(points, dtype=float).reshape(-1, 3)
     m = pts.shape[0]
     dtype = np.dtype({"names": [f[0] for f in LIVOX_FIELDS],
@@ -173,13 +174,13 @@ def encode_pointcloud(stamp: float, frame_id: str, points, *, intensity=None, ta
     rec["intensity"] = 0.0 if intensity is None else intensity
     rec["tag"] = 0 if tag is None else tag
     rec["line"] = 0 if line is None else line
-    rec["timestamp"] = stamp if timestamp is None else timestamp
+    rec["timestamp"] = stamp * 1e9 if timestamp is None else timestamp
     field = T("sensor_msgs/msg/PointField")
     fields = [field(name=n, offset=o, datatype=d, count=1) for n, o, d in LIVOX_FIELDS]
     msg = T(POINTCLOUD2)(
         header=header(stamp, frame_id), height=1, width=m, fields=fields, is_bigendian=False,
         point_step=LIVOX_POINT_STEP, row_step=LIVOX_POINT_STEP * m,
-        data=np.frombuffer(rec.tobytes(), dtype=np.uint8), is_dense=True,
+        data=np.frombuffer(rec.tobytes(), dtype=np.uint8), is_dense=bool(np.isfinite(pts).all()),
     )
     return encode(msg, POINTCLOUD2)
 

@@ -766,3 +766,13 @@ def test_stamp_conversion_carries_nanoseconds():
 
 def test_dds_type_name():
     assert msgs.dds_type_name("geometry_msgs/msg/Twist") == "geometry_msgs::msg::dds_::Twist_"
+
+
+def test_pointcloud_is_dense_only_without_non_finite_points_and_stamps_points_in_ns():
+    pts = np.array([[1.0, 2.0, 0.5], [np.nan, 0.0, 0.0]])
+    msg = msgs.decode(msgs_sensors.encode_pointcloud(12.25, "livox_frame", pts), msgs.POINTCLOUD2)
+    assert msg.is_dense is False
+    assert msgs.decode(msgs_sensors.encode_pointcloud(12.25, "f", pts[:1]), msgs.POINTCLOUD2).is_dense is True
+    # Livox per-point timestamp: float64 at offset 18 of each 26-byte point, in nanoseconds.
+    t = np.frombuffer(bytes(msg.data[:26]), dtype="<f8", count=1, offset=18)[0]
+    assert t == 12.25e9
