@@ -26,7 +26,7 @@ def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _unit(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(|d|, d/|d|); the unit vector is 0 where |d| = 0 (no defined direction)."""
-    r = np.sqrt(_dot(d, d))
+    r = np.hypot(d[..., 0], d[..., 1])  # not sqrt(d·d): that underflows to 0 below |d| ~ 1e-162
     return r, d / np.maximum(r, TINY)[..., None]
 
 

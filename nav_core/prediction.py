@@ -12,15 +12,15 @@ e^{T_cr/β_T} ≈ 2.7·10⁵ N), where plain Gauss–Legendre in τ does not con
 the prediction in the pair's own frame: along-track offset a = d·ê (ê = v_j/|v_j|,
 a > 0 approaching) and miss distance h ⊥ ê, so a(τ) = a₀ − |v_j| τ. Substituting
 a = h·sinh(u) spreads nodes logarithmically away from closest approach (a = 0,
-u = 0) at the scale of the miss distance. Splitting at u = 0 (closest approach,
-where SFM has a cusp and TSFM switches off), at the PTTC minimum (a = h), where
-the TSFM ramp inside a < h begins (a = h²/L) and at |a| = ±L, the law's own length
-scale (β for SFM, |v_j|·β_T for TSFM), leaves six smooth panels (TSFM's ramp is
-split once more, at its middle in log a), each integrated
-with ``params.quad_nodes`` Gauss–Legendre nodes (24 give < 1e-6 relative error
-against ``scipy.integrate.quad``, ~1e-11 where quad itself is that exact; see
-tests/nav_core/test_prediction.py). Only panels the horizon reaches get nodes, TSFM's
-none past closest approach; all pairs are evaluated in one flat call. The miss
+u = 0) at the scale of the miss distance. The horizon is split into smooth panels at
+the law's features: SFM at closest approach (u = 0), at the PTTC minimum (a = h) and
+at |a| = L, the law's length scale (β for SFM, |v_j|·β_T for TSFM); TSFM, which is 0
+past closest approach, from a = 0 on, at a = h and a = L, where its steep ramp inside
+a < h begins (a = h²/L) and halfway up that ramp in log a; with eq. (14)'s decaying
+weight also at τ = 1, 4 and 16 s. Each panel gets ``params.quad_nodes`` Gauss–Legendre
+nodes (24 give < 1e-6 relative error against ``scipy.integrate.quad``, ~1e-11 where
+quad itself is that exact; see tests/nav_core/test_prediction.py); only panels the
+horizon reaches get nodes, and all pairs are evaluated in one flat call. The miss
 distance is floored at 1e-7 L (``_H_FLOOR``), which makes |d(τ)| = h cosh u exactly.
 """
 
@@ -120,7 +120,11 @@ def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
     # a, then mapped to u = arcsinh(a/h) at once (monotonic, so the order and the clipping
     # carry over).
     a1 = a0 - w * horizon
-    edges = np.empty((m, 6))  # filled column by column: np.column_stack costs more here
+    edges = np.empty((m, 9 if decay else 6))  # filled column by column: np.column_stack costs more
+    if decay:
+        # e^{−τ} of eq. (14) falls off over τ ~ 1 s, a length w in a, which no edge above
+        # follows for a slow pair (24 nodes missed 5e-3 at 4 cm/s): cut at τ = 1, 4, 16 s too.
+        edges[:, 6], edges[:, 7], edges[:, 8] = a0 - w, a0 - 4.0 * w, a0 - 16.0 * w
     if uses_pttc:
         a1 = np.maximum(a1, 0.0)
         ramp = h * np.minimum(h / scale, 1.0)

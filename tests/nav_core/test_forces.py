@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from nav_core import Params, Variant, boundary_forces, pttc, social_forces
-from nav_core.forces import tsfm_magnitude
+from nav_core.forces import sfm_force, tsfm_magnitude
 
 P = Params()
 coord = st.floats(-20, 20, allow_nan=False)
@@ -134,3 +134,10 @@ def test_receding_pedestrians_give_zero_tsfm_force(d, u):
     f = social_forces(Variant.TSFM, d, v_rel, P)
     assert np.all(f[receding] == 0.0)
     assert np.all(np.isinf(pttc(d, v_rel)[receding]))
+
+
+def test_a_vanishing_offset_still_gives_a_unit_direction():
+    # |d| ~ 1e-200: d·d underflows to 0, the direction must not blow up (the force stays α).
+    params = Params()
+    f = sfm_force(np.array([[1e-200, 0.0], [0.0, -1e-300], [0.0, 0.0]]), params)
+    np.testing.assert_allclose(f, [[params.alpha, 0.0], [0.0, -params.alpha], [0.0, 0.0]])

@@ -47,14 +47,14 @@ def reference(variant: Variant, d, v, params: Params) -> np.ndarray:
                           epsabs=1e-14, epsrel=1e-12)[0] for j in range(2)])
 
 
-def random_states(rng, n, near_collision):
+def random_states(rng, n, near_collision, speeds=(0.3, 4.0)):
     out = []
     for _ in range(n):
         if near_collision:
             # Heading almost straight at the robot: miss distance 1 µm … 1 m,
             # still 5 cm … 6 m apart along track.
             phi = rng.uniform(0, 2 * math.pi)
-            v = rng.uniform(0.3, 4.0) * np.array([math.cos(phi), math.sin(phi)])
+            v = rng.uniform(*speeds) * np.array([math.cos(phi), math.sin(phi)])
             e = v / np.linalg.norm(v)
             n_ = np.array([-e[1], e[0]]) * rng.choice([-1, 1])
             d = rng.uniform(0.05, 6.0) * e + 10 ** rng.uniform(-6, 0) * n_
@@ -84,6 +84,19 @@ def test_against_quad(variant, weighting, near_collision):
             continue
         worst = max(worst, np.linalg.norm(got[k] - ref) / norm)
     assert worst < 1e-6
+
+
+@pytest.mark.parametrize("weighting", ["uniform", "decay"])
+@pytest.mark.parametrize("variant", [Variant.PSFM, Variant.PTSFM])
+def test_slow_pairs_near_collision_against_quad(variant, weighting):
+    # 3 mm/s … 0.3 m/s: eq. (14)'s e^{−τ} then falls off within centimetres of a₀.
+    params = Params(weighting=weighting)
+    rng = np.random.default_rng(zlib.crc32(f"slow/{variant.value}/{weighting}".encode()))
+    states = random_states(rng, 60, True, speeds=(0.003, 0.3))
+    got = social_forces(variant, np.array([s[0] for s in states]), np.array([s[1] for s in states]), params)
+    for k, (dk, vk) in enumerate(states):
+        ref = reference(variant, dk, vk, params)
+        assert np.linalg.norm(got[k] - ref) <= 1e-6 * np.linalg.norm(ref) + 1e-9, (dk, vk, got[k], ref)
 
 
 def test_peak_near_collision_is_large_and_accurate():
