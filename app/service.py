@@ -297,7 +297,7 @@ class Lab:
             self.loop.call_in_loop(lambda: reset_world(self.link, settings["scenario"], tr["seed"],
                                                        participant["seed"]))
             self._check_link(f"arm trial {tid}")
-            goal = arm_goal(self.link, settings["scenario"])
+            placed = arm_goal(self.link, settings["scenario"])
             params_json = settings["params"][tr["variant"]]
             params = Params.from_mapping(params_json)
             simulated = self._simulated_trial(tr["participant_id"])
@@ -307,7 +307,7 @@ class Lab:
                              params=params_json, simulated=simulated)
             out = self.store.transition(tid, "arm", armed_at=time.time(), params=params_json,
                                         simulated=simulated,
-                                        detail=None if goal is None else {"goal": goal.tolist()})
+                                        detail=placed)
             try:
                 self.loop.arm(TrialPlan(trial_id=tid, info=info, variant=Variant(tr["variant"]),
                                         params=params, timeout_s=float(settings["timeout_s"]),

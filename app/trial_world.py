@@ -1,23 +1,22 @@
 """The world a trial is armed in: the simulator reset onto the scenario, or the real
-robot's goal placed where it now stands.
+robot's goal placed in its odom frame.
 
 A link with ``reset`` (SimLink) is put back on the scenario's start at each arm, so the
 scenario's goal is right as it stands. A real robot is driven back to the start by teleop
-between trials: wheel odometry drifts and the robot is never put back exactly, so over a
-study a goal fixed in the odom frame (30 m ahead in a 3.2 m corridor) slides sideways of
-the robot. robot.toml ``[trial] goal`` (``robot_link.topics.TrialSettings``) chooses:
+between trials. robot.toml ``[trial] goal`` (``robot_link.topics.TrialSettings``) chooses
+where its goal sits:
 
-- ``"arm"`` (default): the goal is re-anchored to the robot's pose at arm, where it stands
-  on the start mark: the scenario's goal from its start mark, turned by the robot's
-  heading;
-- ``"odom"``: the scenario's goal fixed in the odom frame, for a lab that resets the
-  odometry at the start mark before each trial.
+- ``"odom"`` (default): the scenario's goal fixed in the odom frame; the odometry is reset
+  with the robot on the start mark when a session begins, and its drift over the drives
+  back between trials (30 m ahead in a 3.2 m corridor) is the lab's to watch;
+- ``"arm"``: the goal re-anchored to the robot's pose at each arm: the scenario's goal from
+  its start mark, turned by the robot's heading. No drift carries over, but the heading the
+  robot was parked at does (1° is 0.5 m sideways at 30 m), so only a robot standing still
+  is armed.
 
 Every scenario puts the robot's start mark at the origin heading +x (nav_core.scenarios;
-its lateral jitter there models the placement, which on a real robot is whatever it is),
-so the goal taken relative to the robot is the scenario's goal as it stands.
-``pedsafe emulate`` resets its odometry onto its world's start at each of its resets: at
-arm the robot stands there, at its placement jitter (|y| ≤ 0.1 m), which the goal takes on.
+its lateral jitter there models the placement), so in the odom frame of a robot reset on
+the mark the scenario's goal is right as it stands.
 """
 
 from __future__ import annotations
@@ -26,6 +25,7 @@ import math
 
 import numpy as np
 
+from app.protocol import ProtocolError
 from nav_core.scenarios import make_scenario
 
 
@@ -54,22 +54,32 @@ def anchored_goal(goal, pose) -> np.ndarray:
 
 
 def goal_mode(link) -> str:
-    """robot.toml ``[trial] goal`` of the link's config (``"arm"`` for a link without one)."""
-    return getattr(getattr(getattr(link, "config", None), "trial", None), "goal", "arm")
+    """robot.toml ``[trial] goal`` of the link's config (``"odom"`` for a link without one)."""
+    return getattr(getattr(getattr(link, "config", None), "trial", None), "goal", "odom")
 
 
-def arm_goal(link, scenario_name: str) -> np.ndarray | None:
-    """Set the goal of a trial being armed on ``link`` (see the module doc) and return it;
-    None, leaving it alone, on a link that is reset onto the scenario (``reset``: SimLink)
-    or takes no goal. The link must have fresh odometry (the lab checks its health first)."""
+# A robot re-anchored at arm must stand still: its pose then is the one the goal assumes.
+STILL_V = 0.05  # [m/s]
+STILL_OMEGA = 0.05  # [rad/s]
+
+
+def arm_goal(link, scenario_name: str) -> dict | None:
+    """Set the goal of a trial being armed on ``link`` (see the module doc); returns what to
+    log (``goal`` in odom [m], with ``"arm"`` the ``pose`` it was anchored to). None, leaving
+    it alone, on a link that is reset onto the scenario (``reset``: SimLink) or takes no
+    goal. ProtocolError if ``"arm"`` finds the robot moving. The link must have fresh
+    odometry (the lab checks its health first)."""
     set_goal = getattr(link, "set_goal", None)
     if getattr(link, "reset", None) is not None or set_goal is None:
         return None
     scenario = make_scenario(scenario_name)  # at each arm: the study's scenario may have changed
     if goal_mode(link) == "odom":
-        goal = scenario.robot_goal.copy()
-    else:
-        r = link.observe().robot
-        goal = anchored_goal(scenario.robot_goal, (r.x, r.y, r.theta))
+        set_goal(scenario.robot_goal)
+        return {"goal": scenario.robot_goal.tolist()}
+    r = link.observe().robot
+    if abs(r.v) > STILL_V or abs(r.omega) > STILL_OMEGA:
+        raise ProtocolError(f"cannot arm: the robot is still moving (v {r.v:.2f} m/s, ω {r.omega:.2f} rad/s); "
+                            "its goal is placed from where it stands: let it stop first")
+    goal = anchored_goal(scenario.robot_goal, (r.x, r.y, r.theta))
     set_goal(goal)
-    return goal
+    return {"goal": goal.tolist(), "pose": [r.x, r.y, r.theta]}

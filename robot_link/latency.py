@@ -54,8 +54,8 @@ class LatencyWindow:
     def summary(self, since: float = -math.inf) -> dict:
         """``latency_n`` commands behind ``sample_to_cmd_p50_ms`` / ``_p99_ms`` and
         ``arrival_to_cmd_p50_ms`` / ``_p99_ms`` (no percentiles before the first), of those
-        in the window published at ``since`` or later (monotonic [s]; a preflight leaves out
-        its warm-up so)."""
+        in the window published at ``since`` or later (on the clock of the times given, [s]; a
+        preflight leaves out its warm-up so)."""
         with self._lock:
             values = [v[:2] for v in self._values if v[3] >= since]
         if not values:

@@ -170,12 +170,12 @@ class RealtimeSettings:
 
 @dataclass(frozen=True)
 class TrialSettings:
-    """``goal``: where a trial's goal sits in the odom frame (``app.trial_world``): ``"arm"``
-    re-anchors it to the robot's pose at each arm, so odometry drift and imperfect
-    repositioning between trials do not carry over; ``"odom"`` keeps the scenario's goal
-    fixed in odom, for a lab that resets odometry at the start mark."""
+    """``goal``: where a trial's goal sits in the odom frame (``app.trial_world``): ``"odom"``
+    keeps the scenario's goal fixed there (odometry reset at the start mark); ``"arm"``
+    re-anchors it to the robot's pose at each arm, odometry drift traded for the heading
+    the robot was parked at (1° is 0.5 m sideways at 30 m)."""
 
-    goal: str = "arm"
+    goal: str = "odom"
 
     def __post_init__(self) -> None:
         if self.goal not in GOAL_MODES:

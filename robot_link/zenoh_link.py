@@ -364,7 +364,7 @@ class ZenohLink:
 
     def latency(self, since: float = -math.inf) -> dict:
         """Sensor-to-command latency of the last ``LATENCY_WINDOW`` commands [ms], of those
-        published at ``since`` (monotonic [s]) or later (``robot_link.latency``;
+        published at ``since`` or later (the link's clock [s], ``time.monotonic`` by default) (``robot_link.latency``;
         ``stamp_lags`` the raw figures [s])."""
         return self._latencies.summary(since)
 
@@ -395,7 +395,8 @@ class ZenohLink:
             self._publish()
         try:
             # With the peer gone silent (a cable pulled, not a process ended), zenoh may take
-            # its ~10 s timeout and raise: the robot already has its zero, perception must end.
+            # its ~10 s timeout and raise. The zeros are put (a robot out of reach stops on
+            # its own command timeout); perception must end all the same.
             self._session.close()
         except zenoh.ZError as exc:
             warnings.warn(f"zenoh session close: {exc}", RuntimeWarning, stacklevel=2)

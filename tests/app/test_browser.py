@@ -420,6 +420,7 @@ def test_the_simulated_badge_follows_the_robots_own_flag(tmp_path, chromium):
         assert api.get("/api/study")["simulated"] is True
         links[0].simulated = False  # ... and went: the real robot's trials are not simulated
         page.wait_for_selector("#sim-badge[hidden]", state="attached", timeout=10_000)
+        assert api.get("/api/study")["simulated"] is False
         page.close()
     assert not errors, errors
 

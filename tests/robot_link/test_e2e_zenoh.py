@@ -8,10 +8,9 @@ the server's cmd_vel after the emulator dies, as the base would if only the sens
 computer crashed. The tests run in file order on one rig:
 
 1. a full trial finishes, with malformed payloads injected on every input topic meanwhile,
-   and is stored as simulated (the console sees the emulator's liveliness token); its goal
-   was re-anchored at arm onto the emulator's start, and its ground truth (the emulator's)
-   matches a SimLink trial of the same seed, variant and goal run through the same control
-   loop, within the noise the sensors add;
+   and is stored as simulated (the console sees the emulator's liveliness token); its ground
+   truth (the emulator's) matches a SimLink trial of the same seed, variant and goal run
+   through the same control loop, within the noise the sensors add;
 2. the emulator is SIGKILLed mid-trial: zero cmd_vel follows within the stale-odometry
    bound, the trial is aborted with the reason, and its series is kept;
 3. with the robot gone, malformed payloads are counted and rejected, health keeps saying
@@ -46,7 +45,6 @@ from app.control import ControlLoop, TrialPlan
 from app.series import SeriesRecorder
 from app.service import compute_metrics
 from app.ticks import TrialInfo
-from app.trial_world import anchored_goal
 from nav_core.metrics import trial_metrics
 from nav_core.params import Params, Variant
 from nav_core.scenarios import make_scenario
@@ -374,11 +372,10 @@ def test_trial_over_zenoh_matches_a_simlink_trial_of_the_same_seed(rig):
     assert st["link_stats"]["received"]["odom"] - before["received"]["odom"] > 40 * done["metrics"]["duration"]
 
     truth = control(rig.observer, "truth")
-    # The goal was re-anchored at arm onto the robot's pose, which on the emulator (odometry
-    # reset onto its world at its reset) is its scenario's start; the reference heads for it too.
+    # The goal stays fixed in odom (robot.toml's default), which on the emulator (odometry
+    # reset onto its world) is its world's frame: the scenario's goal, as on SimLink.
     series = np.load(io.BytesIO(rig.http.get(f"/api/trials/{tid}/series.npz", headers=rig.h).content))
-    start = np.array([*truth["start"], 0.0])
-    assert series["goal"] == pytest.approx(anchored_goal(make_scenario("facing").robot_goal, start), abs=1e-6)
+    assert series["goal"] == pytest.approx(make_scenario("facing").robot_goal, abs=1e-9)
     reference = simlink_trial(variant, Params.from_mapping(study["params"][variant.value]),
                               study["timeout_s"], study["goal_radius"], series["goal"])
     emulated = truth_metrics(truth, done["metrics"]["duration"])

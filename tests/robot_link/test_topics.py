@@ -25,7 +25,7 @@ def test_packaged_config_matches_the_design_defaults():
     assert (cfg.safety.odom_timeout, cfg.safety.perception_timeout, cfg.safety.heartbeat_hz) == (0.2, 0.3, 50.0)
     assert (cfg.limits.v_max, cfg.limits.omega_max) == (3.0, 2.52)
     assert cfg.perception.process is True  # perception off the control loop's GIL
-    assert cfg.trial.goal == "arm"  # re-anchored at each arm (app/trial_world.py)
+    assert cfg.trial.goal == "odom"  # fixed in odom unless asked (app/trial_world.py)
     assert cfg == LinkConfig()  # the file states the code defaults
 
 
@@ -35,13 +35,13 @@ def test_toml_overrides(tmp_path):
                  '[ros]\nkey_format = "rmw_zenoh"\ndomain_id = 3\n'
                  '[[cameras]]\nname = "front"\nyaw_deg = 10\nfov_deg = 90\n'
                  '[limits]\nv_max = 1.2\n[safety]\nodom_timeout = 0.1\n'
-                 '[perception]\nprocess = false\n[trial]\ngoal = "odom"\n')
+                 '[perception]\nprocess = false\n[trial]\ngoal = "arm"\n')
     cfg = load_config(p)
     assert cfg.zenoh.mode == "peer" and cfg.zenoh.listen == ("tcp/127.0.0.1:7001",)
     assert cfg.ros.key_format == "rmw_zenoh" and cfg.ros.domain_id == 3
     assert [c.name for c in cfg.cameras] == ["front"] and cfg.cameras[0].yaw == pytest.approx(math.radians(10))
     assert cfg.limits.v_max == 1.2 and cfg.limits.omega_max == 2.52 and cfg.safety.odom_timeout == 0.1
-    assert cfg.perception.process is False and cfg.trial.goal == "odom"
+    assert cfg.perception.process is False and cfg.trial.goal == "arm"
 
 
 @pytest.mark.parametrize("data, field", [

@@ -66,6 +66,7 @@ class Robot:
         self.pubs = {name: self.session.declare_publisher(key)
                      for name, key in input_keys(cfg, subscribe=False).items()}
         self.pose = (0.0, 0.0, 0.0)
+        self.twist = (0.0, 0.0)  # (v [m/s], ω [rad/s]) the odometry reports
         self.token = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -78,7 +79,7 @@ class Robot:
             k = 0
             while not self._stop.is_set():
                 now = time.time()
-                self.pubs["odom"].put(msgs.encode_odometry(msgs.OdomSample(now, *self.pose, 0.0, 0.0)))
+                self.pubs["odom"].put(msgs.encode_odometry(msgs.OdomSample(now, *self.pose, *self.twist)))
                 if k % 5 == 0:
                     for cam in self.cfg.cameras:
                         self.pubs[cam.name].put(msgs_sensors.encode_objects(
@@ -231,13 +232,33 @@ def test_arm_reanchors_the_goal_to_the_robots_pose(rig, lab_on):
     assert link.observe().goal == pytest.approx(expected, abs=1e-9)
     assert np.hypot(*(link.observe().goal - (2.0, -0.5))) == pytest.approx(np.hypot(dx, dy))
     logged = [e["detail"] for e in lab.store.events(tid) if e["kind"] == "arm"]
-    assert logged[-1]["goal"] == pytest.approx(expected)  # in the audit log too
+    assert logged[-1]["goal"] == pytest.approx(expected)  # in the audit log too, with the pose
+    assert logged[-1]["pose"] == pytest.approx([2.0, -0.5, 0.3])
     lab.disarm(tid)
     robot.pose = (-1.0, 0.4, -0.2)  # the next trial: re-anchored again
     time.sleep(0.1)
     arm(lab, tid)
     c, sn = math.cos(-0.2), math.sin(-0.2)
     assert link.observe().goal == pytest.approx([-1.0 + c * dx - sn * dy, 0.4 + sn * dx + c * dy], abs=1e-9)
+    lab.disarm(tid)
+
+
+def test_arm_mode_refuses_a_robot_still_moving(rig, lab_on):
+    robot, open_link = rig
+    robot.pose, robot.twist = (2.0, -0.5, 0.3), (0.0, 0.2)  # still turning after the teleop
+    robot.feed()
+    link = open_link()
+    link.set_goal((5.0, 5.0))
+    lab, tid = lab_on(link)
+    wait_for(lambda: link.health().ok, timeout=20)
+    with pytest.raises(ProtocolError, match="still moving"):
+        lab.arm(tid)
+    assert lab.store.trial(tid)["state"] == "scheduled"
+    assert link.observe().goal == pytest.approx([5.0, 5.0])  # left alone
+    robot.twist = (0.0, 0.0)  # stopped: armed, the goal placed from where it stands
+    time.sleep(0.1)
+    arm(lab, tid)
+    assert np.hypot(*(link.observe().goal - (2.0, -0.5))) == pytest.approx(30.0)
     lab.disarm(tid)
 
 
@@ -250,6 +271,8 @@ def test_odom_mode_keeps_the_goal_fixed_in_odom(rig, lab_on):
     lab, tid = lab_on(link)
     arm(lab, tid)
     assert link.observe().goal == pytest.approx(make_scenario("facing").robot_goal)
+    logged = [e["detail"] for e in lab.store.events(tid) if e["kind"] == "arm"]
+    assert logged[-1] == {"goal": pytest.approx([30.0, 0.0])}
     lab.disarm(tid)
 
 

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import zenoh
 
 import app.trial_run
 from app.control import ControlLoop, TrialPlan
@@ -320,6 +321,36 @@ def test_close_after_the_robot_went_silent_ends_perception_and_does_not_raise():
     finally:
         robot.kill()
         link.close()
+
+
+def test_close_reports_a_failing_session_close_as_a_warning_and_ends_perception(monkeypatch):
+    # The path above, made certain: zenoh's close raising its timeout error.
+    port = free_port()
+    robot = RobotProcess(port)
+    link = ZenohLink(client_of(port, "client"), perception=PassThrough(), goal=(8.0, 0.0))
+
+    class TimingOut:
+        """The link's session, whose close() closes it and then raises as zenoh's timeout does."""
+
+        def __init__(self, session) -> None:
+            self._session = session
+
+        def __getattr__(self, name):
+            return getattr(self._session, name)
+
+        def close(self) -> None:
+            self._session.close()
+            raise zenoh.ZError("close operation timed out!")
+
+    monkeypatch.setattr(link, "_session", TimingOut(link._session))
+    try:
+        assert wait_for(lambda: link.health().ok, timeout=10.0), link.health().reasons
+        with pytest.warns(RuntimeWarning, match="close operation timed out"):
+            link.close()
+        assert not link._runner.alive and not link.health().link_up
+        link.close()  # idempotent: no second warning, no error
+    finally:
+        robot.kill()
 
 
 # ---------------------------------------------------------------- 2. perception goes stale
