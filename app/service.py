@@ -306,8 +306,7 @@ class Lab:
                              variant=None if settings["blinded"] else tr["variant"],
                              params=params_json, simulated=simulated)
             out = self.store.transition(tid, "arm", armed_at=time.time(), params=params_json,
-                                        simulated=simulated,
-                                        detail=placed)
+                                        simulated=simulated, detail=placed)
             try:
                 self.loop.arm(TrialPlan(trial_id=tid, info=info, variant=Variant(tr["variant"]),
                                         params=params, timeout_s=float(settings["timeout_s"]),
