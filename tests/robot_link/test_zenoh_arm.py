@@ -18,7 +18,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-import zenoh
 
 from app.protocol import ProtocolError
 from app.service import Lab

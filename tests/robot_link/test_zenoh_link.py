@@ -14,7 +14,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-import zenoh
 
 from robot_link import msgs, msgs_sensors
 from robot_link.base import RobotLink
