@@ -11,7 +11,7 @@ import os
 import sys
 import time
 
-from app.campaign import plan_campaign, run_campaign
+from app.analysis.campaign import plan_campaign, run_campaign
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -5,7 +5,7 @@
 Stages: cameras (frames + FOV + duplicate merge), tracker (CV Kalman, world frame),
 LiDAR walls (RANSAC), LiDAR blind-spot clusters, the whole pipeline on a turning,
 driving robot with people crossing the overlap and passing behind it, and the wall map
-under wheel-odometry drift (robot_link.emulator_sensors.OdomDrift) on a drive 0.64 m
+under wheel-odometry drift (robot_link.emulator.sensors.OdomDrift) on a drive 0.64 m
 beside a wall, where the band above heads is out of view: the wall beside the robot as
 seen from its odom pose vs the truth, the map vs the newest scan only (lifetime 0). Sensors are
 simulated here: ZED detections with range-dependent noise, per-camera calibration bias,
@@ -26,7 +26,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from nav_core.dynamics import step_pose  # noqa: E402
-from robot_link.emulator_sensors import OdomDrift, odom_step  # noqa: E402
+from robot_link.emulator.sensors import OdomDrift, odom_step  # noqa: E402
 from robot_link.perception import (DEFAULT_CAMERAS, Perception, PerceptionParams,  # noqa: E402
                                    Tracker, detect_clusters, detections_in_robot, fit_walls,
                                    merge_duplicates, point_segment_distance, robot_to_world)

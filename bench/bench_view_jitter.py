@@ -1,7 +1,7 @@
 """Does the live view slow the control loop? 50 Hz period jitter with the viser view
 and the rerun recorder attached vs detached.
 
-The loop is timed like ``app.control.ControlLoop`` (sleep to a perf_counter deadline)
+The loop is timed like ``app.control.loop.ControlLoop`` (sleep to a perf_counter deadline)
 and runs ``nav_core.navigate`` on the facing scenario (robot and pedestrian walking at
 each other in the 3.2 m hall), handing every tick to the sinks. "attached" adds a
 started ``ViserView`` (field at 10 Hz, scene at 20 Hz) and a ``TrialRecorder``
@@ -28,9 +28,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from app.recorder import TrialRecorder  # noqa: E402
-from app.ticks import TickRecord, TrialInfo  # noqa: E402
-from app.view import ViserView  # noqa: E402
+from app.recording.writer import TrialRecorder  # noqa: E402
+from app.control.ticks import TickRecord, TrialInfo  # noqa: E402
+from app.view.viser_view import ViserView  # noqa: E402
 from nav_core import RobotState, navigate  # noqa: E402
 from nav_core.dynamics import step_pose  # noqa: E402
 from nav_core.params import Variant, params_for  # noqa: E402

@@ -61,14 +61,14 @@ import zenoh
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from app.control import ControlLoop, TrialPlan  # noqa: E402
-from app.ticks import TrialInfo  # noqa: E402
-from app.trial_run import COUNTDOWN_S  # noqa: E402
+from app.control.loop import ControlLoop, TrialPlan  # noqa: E402
+from app.control.ticks import TrialInfo  # noqa: E402
+from app.control.trial_run import COUNTDOWN_S  # noqa: E402
 from nav_core.params import Variant, params_for  # noqa: E402
-from robot_link.emulator_node import control  # noqa: E402
-from robot_link.realtime import promote  # noqa: E402
-from robot_link.topics import PerceptionSettings, RealtimeSettings, load_config  # noqa: E402
-from robot_link.zenoh_link import LATENCY_WINDOW, open_link  # noqa: E402
+from robot_link.emulator.node import control  # noqa: E402
+from robot_link.zenoh.realtime import promote  # noqa: E402
+from robot_link.config import PerceptionSettings, RealtimeSettings, load_config  # noqa: E402
+from robot_link.zenoh.link import LATENCY_WINDOW, open_link  # noqa: E402
 
 
 def free_port() -> int:

@@ -100,4 +100,4 @@ class RealtimeThreads(Protocol):
 
     def promote_thread(self, name: str | None = None) -> str | None:
         """Put the calling thread on the link's real-time priority; None if done (or off),
-        else why not (``robot_link.realtime.promote``)."""
+        else why not (``robot_link.zenoh.realtime.promote``)."""

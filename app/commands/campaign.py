@@ -10,7 +10,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from app.campaign import METRICS, ordered_variants, plan_campaign, run_campaign, summarize
+from app.analysis.campaign import METRICS, ordered_variants, plan_campaign, run_campaign, summarize
 from app.commands.common import add_params_option, int_in, load_params
 from nav_core.scenarios import SCENARIOS
 
@@ -69,7 +69,7 @@ def write_figure(out: Path, rows: list[dict]) -> None:
     """Box/violin plots of the five metrics per variant, like the paper's Fig. 4."""
     import numpy as np
 
-    from app.figures import figure_bytes, metric_boxplots
+    from app.analysis.figures import figure_bytes, metric_boxplots
 
     variants = ordered_variants(rows)
     table = {v: {k: np.array([r[k] for r in rows if r["variant"] == v], float) for k in METRICS}

@@ -1,8 +1,8 @@
 """``pedsafe check``: preflight of the real robot link, without driving the robot.
 
-Opens the link as ``pedsafe serve --link zenoh`` does (``app.server.make_link``, same
+Opens the link as ``pedsafe serve --link zenoh`` does (``app.web.server.make_link``, same
 ``--robot-config`` / ``--zenoh-config``), runs the serve loop's pacing (a tick per odometry
-sample, ``app.loop_thread``) with ``observe()`` then ``command(0, 0)`` - zero only, never
+sample, ``app.control.thread``) with ``observe()`` then ``command(0, 0)`` - zero only, never
 motion - and reports, per input, the zenoh key it subscribed to, what arrived, its rate
 against the expected one, malformed payloads, whether perception took the frames; then the
 link's health, battery, tracks, walls and the sensor-to-command latency.
@@ -84,8 +84,8 @@ def add_parser(sub) -> None:
 
 def inputs(cfg) -> list[tuple[str, str, tuple[float, float], str]]:
     """``(name, key, expected Hz, hint)`` per input, name as in ``ZenohLink.stats()``, key as
-    the link subscribes (``robot_link.topics.input_keys``)."""
-    from robot_link.topics import input_keys
+    the link subscribes (``robot_link.config.input_keys``)."""
+    from robot_link.config import input_keys
 
     key = input_keys(cfg, subscribe=True)
     rows = [("odom", key["odom"], EXPECTED["odom"],
@@ -103,7 +103,7 @@ def inputs(cfg) -> list[tuple[str, str, tuple[float, float], str]]:
 
 def _where(cfg) -> str:
     """The session's mode and endpoints as zenoh will use them (robot.toml's or the file's)."""
-    from robot_link.zenoh_session import zenoh_config
+    from robot_link.zenoh.session import zenoh_config
 
     conf = zenoh_config(cfg)
     mode = json.loads(conf.get_json("mode")) or "peer"
@@ -120,7 +120,7 @@ def _band(lo: float, hi: float) -> str:
 
 def _open(args):
     """The link exactly as serve opens it (its goal, from a scenario, is not used: zero only)."""
-    from app.server import ServerConfig, make_link
+    from app.web.server import ServerConfig, make_link
 
     return make_link(ServerConfig(link="zenoh", robot_config=args.robot_config, zenoh_config=args.zenoh_config,
                                   **{f"zenoh_{k}": v for k, v in zenoh_flags(args).items()}), "facing")
@@ -129,7 +129,7 @@ def _open(args):
 def listen(link, seconds: float, stop: threading.Event, report: CheckReport) -> tuple[dict, dict, float]:
     """Tick at the serve loop's pacing for the warm-up and ``seconds``; the stats() at the
     window's start and end and its length [s]."""
-    from app.loop_thread import LoopThread
+    from app.control.thread import LoopThread
 
     last: dict = {}
     errors: list[str] = []

@@ -90,8 +90,8 @@ def robot_link_config(args):
     """The ``LinkConfig`` the zenoh link will run with: robot.toml (``--robot-config`` or the
     packaged one) with ``--zenoh-config`` in place of its session settings, the zenoh config
     parsed too, so that a bad file is a one-line error before anything connects."""
-    from robot_link.topics import link_config
-    from robot_link.zenoh_session import zenoh_config
+    from robot_link.config import link_config
+    from robot_link.zenoh.session import zenoh_config
 
     robot_files(args)
     try:

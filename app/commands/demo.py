@@ -47,7 +47,7 @@ BATCH = 25
 
 def simulate(jobs: list[tuple[str, str, dict[str, Any], Any, int]]) -> list[dict[str, Any]]:
     """Trials of one variant and parameter set, run in lockstep in the simulator, as
-    series dicts in the live format (app/series.py)."""
+    series dicts in the live format (app/store/series.py)."""
     from nav_core.params import Params, Variant
     from nav_core.sim import TrialSpec, run_trials
 
@@ -94,10 +94,10 @@ def simulated_ratings(metrics: dict[str, Any] | None, leniency: float, rng: np.r
 def run(args) -> int:
     from tqdm import tqdm
 
-    from app.campaign import participant_traits, variant_batches
-    from app.series import save_series
-    from app.service import compute_metrics
-    from app.store import Store
+    from app.analysis.campaign import participant_traits, variant_batches
+    from app.store.series import save_series
+    from app.lab.service import compute_metrics
+    from app.store.repository import Store
 
     if args.data.exists() and not args.data.is_dir():
         raise ValueError(f"--data: {args.data} exists and is not a directory")

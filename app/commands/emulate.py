@@ -1,11 +1,11 @@
 """``pedsafe emulate``: the robot (Scout Mini, two ZED 2i, Livox Mid-360) emulated on zenoh.
 
 Listens where ``pedsafe serve --link zenoh`` connects (zenoh-bridge-ros2dds' place) and
-speaks the real topics and CDR messages; see robot_link/emulator.py. Runs until SIGTERM
+speaks the real topics and CDR messages; see robot_link/emulator/core.py. Runs until SIGTERM
 or SIGINT, then closes its session cleanly (exit 0).
 
 ``--odom-heading-bias`` / ``--odom-yaw-scale`` / ``--odom-scale`` make the published
-odometry drift as a skid-steer's wheel odometry does (robot_link.emulator_sensors.OdomDrift);
+odometry drift as a skid-steer's wheel odometry does (robot_link.emulator.sensors.OdomDrift);
 the sensors keep seeing the true world. E.g. ``--odom-heading-bias 2 --odom-scale 0.03``.
 """
 
@@ -65,10 +65,10 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from robot_link.emulator import EmulatorParams
-    from robot_link.emulator_node import Emulator
-    from robot_link.emulator_sensors import OdomDrift
-    from robot_link.topics import load_config
+    from robot_link.emulator.core import EmulatorParams
+    from robot_link.emulator.node import Emulator
+    from robot_link.emulator.sensors import OdomDrift
+    from robot_link.config import load_config
 
     config = load_config(args.config)
     params = EmulatorParams()

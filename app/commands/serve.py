@@ -9,7 +9,7 @@ import socket
 import sys
 from pathlib import Path
 
-from app.auth import PASSWORD_FILE, AuthConfigError, is_loopback, resolve_password
+from app.web.auth import PASSWORD_FILE, AuthConfigError, is_loopback, resolve_password
 from app.commands.common import (add_robot_options, int_in, positive_up_to, robot_files, robot_link_config,
                                  zenoh_flags)
 
@@ -48,7 +48,7 @@ def urls(host: str, port: int) -> dict[str, str]:
 def run(args) -> int:
     import uvicorn
 
-    from app.server import ServerConfig, check_link, create_app
+    from app.web.server import ServerConfig, check_link, create_app
 
     if args.data.exists() and not args.data.is_dir():
         raise ValueError(f"--data: {args.data} exists and is not a directory")

@@ -46,7 +46,7 @@ def run(args) -> int:
     if args.out:
         write_series_csv(result, args.out)
     if args.plot:
-        from app.trial_plot import trial_figure
+        from app.analysis.trial_plot import trial_figure
 
         trial_figure(result).savefig(args.plot, dpi=120)
     return 0

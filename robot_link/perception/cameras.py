@@ -78,7 +78,7 @@ DEFAULT_CAMERAS = (
 
 def as_extrinsics(camera) -> CameraExtrinsics:
     """A ``CameraExtrinsics`` from any object with ``name, yaw, x, y, z`` (and optionally
-    ``fov``, ``min_range``, ``max_range``) attributes, e.g. ``robot_link.topics``' config."""
+    ``fov``, ``min_range``, ``max_range``) attributes, e.g. ``robot_link.config``' config."""
     if isinstance(camera, CameraExtrinsics):
         return camera
     try:

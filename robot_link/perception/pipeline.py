@@ -77,7 +77,7 @@ class PerceptionParams:
 
 
 class Perception:
-    """Stateful perception pipeline (implements ``robot_link.perception_api.Perception``).
+    """Stateful perception pipeline (implements ``robot_link.perception.api.Perception``).
 
     ``cameras``: ``CameraExtrinsics`` or any objects with ``name, yaw, x, y, z[, fov]``
     (robot.toml's ``[[cameras]]``). ``lidar_mount``: an object with ``x, y, z, yaw`` (robot.toml's

@@ -6,7 +6,7 @@ import { api, ApiError, showStatus } from "./api.js";
 import { $, apiErr, state } from "./console_common.js";
 import { loadParticipants } from "./schedule.js";
 
-// Mirrors app/schemas.py (ParticipantIn); the server re-checks and its 422s are shown per field.
+// Mirrors app/web/schemas.py (ParticipantIn); the server re-checks and its 422s are shown per field.
 export const GENDERS = [["female", "Female"], ["male", "Male"], ["diverse", "Diverse"], ["undisclosed", "Prefer not to say"]];
 export const EXPERIENCE = [["none", "None"], ["some", "Some"], ["regular", "Regular"]];
 const CODE_RE = /^[A-Za-z0-9_-]+$/;

@@ -11,7 +11,7 @@ warnings.filterwarnings("ignore", message=".*httpx.*")
 
 from fastapi.testclient import TestClient  # noqa: E402
 
-from app.server import ServerConfig, create_app  # noqa: E402
+from app.web.server import ServerConfig, create_app  # noqa: E402
 from robot_link.base import Health  # noqa: E402
 from robot_link.sim_link import SimLink  # noqa: E402
 

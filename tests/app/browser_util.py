@@ -1,6 +1,6 @@
 """Live server + real chromium for the browser tests (imported explicitly; no conftest).
 
-``live_server`` runs the real app (``app.server.create_app``) under uvicorn in a
+``live_server`` runs the real app (``app.web.server.create_app``) under uvicorn in a
 thread (``Server.run``; ready once ``started``) on a free loopback port, with a
 temporary data dir. ``browser`` launches Debian's /usr/bin/chromium through
 playwright's sync API (no downloaded browser).
@@ -16,7 +16,7 @@ from typing import Any, Iterator
 
 import uvicorn
 
-from app.server import ServerConfig, create_app
+from app.web.server import ServerConfig, create_app
 from apptest_support import free_port
 
 CHROMIUM = "/usr/bin/chromium"

@@ -430,8 +430,8 @@ def test_telemetry_websocket_messages(s):
 
 
 def test_telemetry_sends_null_for_infinite_pttc():
-    from app.api.telemetry import telemetry_message
-    from app.ticks import TickRecord
+    from app.web.routes.telemetry import telemetry_message
+    from app.control.ticks import TickRecord
     from nav_core import Variant, navigate, params_for
     from robot_link.sim_link import SimLink
 
@@ -531,8 +531,8 @@ def test_viser_view_and_rerun_recorder_are_wired_as_sinks(tmp_path):
         assert got.status_code == 200 and got.content == rrd.read_bytes()
         assert s.get(f"/api/trials/{p['schedule'][1]['trial_id']}/recording.rrd").status_code == 404
         # The view replays any finished trial from its saved series.
-        from app.server import _replay_series
-        from app.series import load_series
+        from app.web.server import _replay_series
+        from app.store.series import load_series
         replay = _replay_series(s.lab.store, tid)
         saved = load_series(s.data_dir / s.lab.store.trial(tid)["series_path"])
         assert replay.trial_id == tid and len(replay.frames) == len(saved["t"])

@@ -236,7 +236,7 @@ def test_study_end_to_end(server, chromium):
     # The simulator senses at the tick: no sensor-to-command latency to show, and the console says so.
     assert "simulated" in page.text_content("#h-latency")
     assert "simulated" in page.text_content("#h-realtime")  # nor a real-time path
-    # What it shows for a robot link's robot.toml [realtime] report (app/api/telemetry.py).
+    # What it shows for a robot link's robot.toml [realtime] report (app/web/routes/telemetry.py).
     shown = page.evaluate("""async () => {
       const { realtimeStatus } = await import("./js/telemetry.js");
       return [{ priority: 40, threads: ["pedsafe-control", "rx-0"], refused: null },

@@ -5,7 +5,7 @@ from collections import Counter
 
 import numpy as np
 
-from app.campaign import plan_campaign, run_campaign, summarize
+from app.analysis.campaign import plan_campaign, run_campaign, summarize
 
 
 def test_plan_is_counterbalanced_and_seeded():

@@ -107,7 +107,7 @@ def test_robot_config_reaches_the_zenoh_link(tmp_path):
     # A lab's robot.toml (here: a namespace and a peer endpoint) is what the link uses.
     import socket
 
-    from app.server import ServerConfig, make_link
+    from app.web.server import ServerConfig, make_link
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from robot_link import msgs
+from robot_link.ros import msgs
 from apptest_support import free_port, wait_for
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -213,7 +213,7 @@ def _stats(received: int, dropped: int, published: int) -> dict:
 
 def test_frames_dropped_in_the_window_warn_and_the_warm_ups_do_not():
     from app.commands.check import CheckReport, assess, inputs, render
-    from robot_link.topics import link_config
+    from robot_link.config import link_config
 
     rows = inputs(link_config(None))  # the packaged robot.toml
     healthy = {"ok": True, "link_up": True, "estop": False, "odom_age": 0.01, "perception_age": 0.05,

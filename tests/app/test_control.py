@@ -8,11 +8,11 @@ import time
 import numpy as np
 import pytest
 
-from app.control import ControlLoop, TrialPlan
-from app.loopstats import LoopStats
-from app.series import SeriesRecorder, load_series, save_series
-from app.ticks import TrialInfo
-from app.trial_run import COUNTDOWN_S
+from app.control.loop import ControlLoop, TrialPlan
+from app.control.timing import LoopStats
+from app.store.series import SeriesRecorder, load_series, save_series
+from app.control.ticks import TrialInfo
+from app.control.trial_run import COUNTDOWN_S
 from app_fake_robot import FakeLink
 from nav_core.params import Variant, params_for
 
@@ -346,7 +346,7 @@ def running_on_sim(events):
 
 @pytest.mark.parametrize("action", ["estop", "abort"])
 def test_estop_or_abort_while_the_navigator_runs_wins_over_its_command(action, monkeypatch):
-    import app.control as control
+    import app.control.loop as control
 
     events = []
     loop, link = running_on_sim(events)
@@ -543,7 +543,7 @@ class Blocker:
 
 @pytest.mark.parametrize("where", ["sink", "navigate"])
 def test_stalled_loop_stops_the_robot_and_aborts_the_trial_keeping_its_data(where, monkeypatch):
-    import app.control as control
+    import app.control.loop as control
 
     events = []
     link = FakeLink()

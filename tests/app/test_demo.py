@@ -10,8 +10,8 @@ from hypothesis import given, settings, strategies as st
 
 from app.cli import main
 from app.commands.demo import simulated_ratings
-from app.series import load_series
-from app.store import Store
+from app.store.series import load_series
+from app.store.repository import Store
 from apptest_support import serve
 
 

@@ -1,4 +1,4 @@
-"""app.figures: valid files in every format, one axes per key, empty variants, labels."""
+"""app.analysis.figures: valid files in every format, one axes per key, empty variants, labels."""
 
 from __future__ import annotations
 
@@ -7,7 +7,9 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from app import figures, stats
+from app.analysis import figures
+
+from app.analysis import paper_stats as stats
 
 SVG_NS = "{http://www.w3.org/2000/svg}"
 

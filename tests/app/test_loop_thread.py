@@ -9,8 +9,8 @@ import time
 import numpy as np
 import pytest
 
-from app.control import ControlLoop
-from app.loop_thread import EARLY, LATE, PULL, LoopThread
+from app.control.loop import ControlLoop
+from app.control.thread import EARLY, LATE, PULL, LoopThread
 from app_fake_robot import FakeLink
 from robot_link.sim_link import SimLink
 from robot_link.base import OdometryTrigger

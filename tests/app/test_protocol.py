@@ -7,7 +7,7 @@ from collections import Counter
 import pytest
 from hypothesis import given, strategies as st
 
-from app.protocol import (STATES, TRANSITIONS, ProtocolError, assign_codes, counter, schedule_for,
+from app.study.protocol import (STATES, TRANSITIONS, ProtocolError, assign_codes, counter, schedule_for,
                           transition, williams_square)
 
 

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from app.recorder import FORCE_KINDS, SCALARS, TrialRecorder
-from app.recording_reader import read_columns, read_recording
-from app.ticks import TickRecord, TrialInfo
+from app.recording.writer import FORCE_KINDS, SCALARS, TrialRecorder
+from app.recording.reader import read_columns, read_recording
+from app.control.ticks import TickRecord, TrialInfo
 from nav_core import RobotState, navigate
 from nav_core.dynamics import step_pose
 from nav_core.params import Params, Variant, params_for

@@ -1,4 +1,4 @@
-"""app.stats against independent computations (brute force, hand arithmetic, numpy/scipy)."""
+"""app.analysis.paper_stats against independent computations (brute force, hand arithmetic, numpy/scipy)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from scipy import stats as sps
 from scipy.special import ndtr
 
-from app import stats
+from app.analysis import paper_stats as stats
 
 
 def brute_u(a, b):

@@ -19,8 +19,8 @@ from sqlalchemy import event
 from sqlalchemy.engine import Engine
 
 from apptest_support import serve
-from app.protocol import ProtocolError
-from app.store import Store
+from app.study.protocol import ProtocolError
+from app.store.repository import Store
 from pg_util import pg_cluster, pg_url  # noqa: F401 (fixtures)
 from test_store import PERSON
 from test_store import test_default_study_is_table_one_with_four_variants as test_pg_default_study  # noqa: F401

@@ -10,12 +10,12 @@ import httpx
 import numpy as np
 import pytest
 
-from app.recorder import TrialRecorder
-from app.recording_reader import read_recording
-from app.view import ViserView
-from app.view_demo import DemoWorld
-from app.view_gui import SLIDERS
-from app.view_scene import frame_from_tick
+from app.recording.writer import TrialRecorder
+from app.recording.reader import read_recording
+from app.view.viser_view import ViserView
+from app.view.demo import DemoWorld
+from app.view.gui import SLIDERS
+from app.view.scene import frame_from_tick
 from nav_core.field import force_field
 from nav_core.params import Params, Variant, params_for
 from apptest_support import free_port
@@ -245,9 +245,9 @@ def test_bad_rates():
 
 
 def test_replay_from_a_saved_series_file(tmp_path, view):
-    """The trial console's .npz series (app.series) as a replay source."""
-    from app.series import build_arrays, load_series, save_series
-    from app.view_scene import series_from_arrays
+    """The trial console's .npz series (app.store.series) as a replay source."""
+    from app.store.series import build_arrays, load_series, save_series
+    from app.view.scene import series_from_arrays
 
     world = DemoWorld(Variant.TSFM)
     world.trial_id = 21

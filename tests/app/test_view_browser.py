@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from app.ticks import TickRecord, TrialInfo
-from app.view import ViserView
+from app.control.ticks import TickRecord, TrialInfo
+from app.view.viser_view import ViserView
 from nav_core import RobotState, navigate
 from nav_core.dynamics import step_pose
 from nav_core.params import Variant, params_for

@@ -22,14 +22,18 @@ import numpy as np
 import pytest
 import zenoh
 
-from robot_link import emulator, msgs, msgs_sensors
-from robot_link.emulator import CONTROL_PREFIX, BaseParams, EmulatorCore, base_step
-from robot_link.emulator_node import ALIVE_KEY, Emulator, control
-from robot_link.emulator_sensors import (SURFACE_CEILING, SURFACE_FLOOR, SURFACE_PERSON, SURFACE_WALL,
+from robot_link.emulator import core as emulator
+
+from robot_link.ros import msgs
+
+from robot_link.ros import msgs_sensors
+from robot_link.emulator.core import CONTROL_PREFIX, BaseParams, EmulatorCore, base_step
+from robot_link.emulator.node import ALIVE_KEY, Emulator, control
+from robot_link.emulator.sensors import (SURFACE_CEILING, SURFACE_FLOOR, SURFACE_PERSON, SURFACE_WALL,
                                          LidarParams, ZedCamera, ZedParams, lidar_scan)
-from robot_link.realtime import policy
+from robot_link.zenoh.realtime import policy
 from robot_link.sim_link import SimLink
-from robot_link.topics import CameraExtrinsics, LidarExtrinsics, load_config
+from robot_link.config import CameraExtrinsics, LidarExtrinsics, load_config
 
 from linktest_support import free_port
 
@@ -651,7 +655,7 @@ def test_cli_emulate_rejects_bad_arguments(capsys):
 
 
 def test_keys_follow_the_link_config_namespace_and_rmw_zenoh_format():
-    from robot_link.topics import key_expr
+    from robot_link.config import key_expr
 
     for cfg in (load_config().with_ros(namespace="/lab/scout"),
                 load_config().with_ros(key_format="rmw_zenoh", domain_id=7)):

@@ -19,10 +19,12 @@ import numpy as np
 import pytest
 import zenoh
 
-from robot_link import msgs, msgs_sensors
-from robot_link.emulator import BaseParams, EmulatorCore, EmulatorParams
-from robot_link.emulator_node import control
-from robot_link.emulator_sensors import OdomDrift, wheel_odometry
+from robot_link.ros import msgs
+
+from robot_link.ros import msgs_sensors
+from robot_link.emulator.core import BaseParams, EmulatorCore, EmulatorParams
+from robot_link.emulator.node import control
+from robot_link.emulator.sensors import OdomDrift, wheel_odometry
 
 from linktest_support import free_port
 from test_emulator import DT, EXACT_ZED, ROOT, odoms, rot, run_core

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from robot_link.latency import LatencyWindow
+from robot_link.zenoh.latency import LatencyWindow
 
 OFFSET = 1.7e9  # the robot stamps epoch time; arrivals are monotonic (float resolution ~0.2 µs)
 

@@ -16,8 +16,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from robot_link import msgs, msgs_sensors
-from robot_link.msgs import MessageError
+from robot_link.ros import msgs
+
+from robot_link.ros import msgs_sensors
+from robot_link.ros.msgs import MessageError
 
 HDR = b"\x00\x01\x00\x00"
 

@@ -19,13 +19,15 @@ import time
 import numpy as np
 import pytest
 
-from robot_link import msgs_sensors, perception_process
-from robot_link.emulator_sensors import LidarParams as EmuLidar
-from robot_link.emulator_sensors import lidar_scan
+from robot_link.ros import msgs_sensors
+
+from robot_link.perception import process as perception_process
+from robot_link.emulator.sensors import LidarParams as EmuLidar
+from robot_link.emulator.sensors import lidar_scan
 from robot_link.perception import Perception
-from robot_link.perception_process import ProcessRunner
-from robot_link.perception_runner import PROCESS, ThreadRunner
-from robot_link.topics import LidarExtrinsics
+from robot_link.perception.process import ProcessRunner
+from robot_link.perception.runner import PROCESS, ThreadRunner
+from robot_link.config import LidarExtrinsics
 
 from linktest_support import wait_for
 
@@ -275,7 +277,7 @@ def test_the_perception_process_exits_when_its_parent_is_killed():
     parent = subprocess.Popen([sys.executable, "-c", textwrap.dedent("""
         import time
         from robot_link.perception import Perception
-        from robot_link.perception_process import ProcessRunner
+        from robot_link.perception.process import ProcessRunner
         r = ProcessRunner(Perception(), None, lambda o: None)
         print(r.process.pid, flush=True)
         time.sleep(60)

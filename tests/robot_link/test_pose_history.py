@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from robot_link.pose_history import ClockMap, PoseHistory
+from robot_link.perception.pose_history import ClockMap, PoseHistory
 
 
 def test_empty_history_gives_none():

@@ -178,7 +178,7 @@ def test_bad_safety_config_names_the_field(name):
 
 
 def test_default_timeouts_stop_a_dead_console_within_200_ms():
-    from robot_link.topics import load_config
+    from robot_link.config import load_config
 
     cfg = SafetyConfig()
     assert cfg.command_timeout <= 0.18 and cfg.command_timeout + 1.0 / cfg.heartbeat_hz <= 0.2

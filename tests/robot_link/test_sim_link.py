@@ -195,7 +195,7 @@ def test_a_slow_driver_slows_the_world_one_step_per_command_then_it_runs_on_alon
 
 
 def test_the_control_loop_ticks_once_per_step_at_a_high_time_scale():
-    from app.control import ControlLoop
+    from app.control.loop import ControlLoop
 
     with SimLink("facing", seed=0, time_scale=20.0) as lk:
         loop = ControlLoop(lk, time_scale=20.0)

@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from robot_link import msgs
-from robot_link.topics import (DEFAULT_CONFIG, LinkConfig, RosSettings, config_from_dict, key_expr,
+from robot_link.ros import msgs
+from robot_link.config import (DEFAULT_CONFIG, LinkConfig, RosSettings, config_from_dict, key_expr,
                                load_config, ros_name)
 
 
@@ -25,7 +25,7 @@ def test_packaged_config_matches_the_design_defaults():
     assert (cfg.safety.odom_timeout, cfg.safety.perception_timeout, cfg.safety.heartbeat_hz) == (0.2, 0.3, 50.0)
     assert (cfg.limits.v_max, cfg.limits.omega_max) == (3.0, 2.52)
     assert cfg.perception.process is True  # perception off the control loop's GIL
-    assert cfg.trial.goal == "odom"  # fixed in odom unless asked (app/trial_world.py)
+    assert cfg.trial.goal == "odom"  # fixed in odom unless asked (app/lab/trial_world.py)
     assert cfg == LinkConfig()  # the file states the code defaults
 
 
@@ -111,7 +111,7 @@ def test_key_expr_rejects_bad_topics():
 
 
 def test_link_config_layers_robot_toml_then_zenoh_file_then_flags(tmp_path):
-    from robot_link.topics import link_config
+    from robot_link.config import link_config
 
     toml = tmp_path / "robot.toml"
     toml.write_text('[zenoh]\nconnect = ["tcp/10.0.0.1:7447"]\n[topics]\nodom = "/wheel/odom"\n')

@@ -19,16 +19,17 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from app.protocol import ProtocolError
-from app.service import Lab
-from app.store import Store
-from app.trial_world import anchored_goal
+from app.study.protocol import ProtocolError
+from app.lab.service import Lab
+from app.store.repository import Store
+from app.lab.trial_world import anchored_goal
 from nav_core.scenarios import SCENARIOS, make_scenario
-from robot_link import msgs, msgs_sensors
-from robot_link.emulator import CONTROL_PREFIX
-from robot_link.emulator_presence import ALIVE_KEY
-from robot_link.topics import PerceptionSettings, TrialSettings, input_keys, load_config
-from robot_link.zenoh_link import ZenohLink
+from robot_link.ros import msgs
+from robot_link.ros import msgs_sensors
+from robot_link.emulator.core import CONTROL_PREFIX
+from robot_link.emulator.presence import ALIVE_KEY
+from robot_link.config import PerceptionSettings, TrialSettings, input_keys, load_config
+from robot_link.zenoh.link import ZenohLink
 
 from linktest_support import free_port, listening_peer, wait_for
 
@@ -155,7 +156,7 @@ def arm(lab: Lab, tid: int) -> dict:
 # ---------------------------------------------------------------- the emulator's token
 
 def test_the_token_is_the_emulators_outside_the_ros_key_space():
-    assert ALIVE_KEY == f"{CONTROL_PREFIX}/alive"  # the key robot_link.emulator_node declares
+    assert ALIVE_KEY == f"{CONTROL_PREFIX}/alive"  # the key robot_link.emulator.node declares
 
 
 def test_a_token_declared_before_the_link_opened_means_simulated(rig):

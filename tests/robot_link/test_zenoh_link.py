@@ -15,12 +15,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from robot_link import msgs, msgs_sensors
+from robot_link.ros import msgs
+
+from robot_link.ros import msgs_sensors
 from robot_link.base import RobotLink
-from robot_link.perception_api import Perception
-from robot_link.topics import LidarExtrinsics, LinkConfig, PerceptionSettings, key_expr, load_config
-from robot_link.zenoh_link import ZenohLink, open_link
-from robot_link.zenoh_session import rmw_attachment, zenoh_config
+from robot_link.perception.api import Perception
+from robot_link.config import LidarExtrinsics, LinkConfig, PerceptionSettings, key_expr, load_config
+from robot_link.zenoh.link import ZenohLink, open_link
+from robot_link.zenoh.session import rmw_attachment, zenoh_config
 
 from linktest_support import commanding, free_port, listening_peer, wait_for
 

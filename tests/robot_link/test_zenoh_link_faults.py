@@ -29,13 +29,13 @@ import numpy as np
 import pytest
 import zenoh
 
-import app.trial_run
-from app.control import ControlLoop, TrialPlan
-from app.series import SeriesRecorder
-from app.ticks import TrialInfo
+import app.control.trial_run
+from app.control.loop import ControlLoop, TrialPlan
+from app.store.series import SeriesRecorder
+from app.control.ticks import TrialInfo
 from nav_core.params import Variant, params_for
-from robot_link import msgs
-from robot_link.zenoh_link import ZenohLink
+from robot_link.ros import msgs
+from robot_link.zenoh.link import ZenohLink
 from test_zenoh_link import DECLARE_WAIT, PassThrough, Robot, link_config
 
 from linktest_support import commanding, free_port, wait_for
@@ -57,8 +57,9 @@ ROBOT_PROCESS = r"""
 import json, sys, threading, time
 import numpy as np
 import zenoh
-from robot_link import msgs, msgs_sensors
-from robot_link.topics import key_expr, load_config
+from robot_link.ros import msgs
+from robot_link.ros import msgs_sensors
+from robot_link.config import key_expr, load_config
 
 port, lease_ms = sys.argv[1], int(sys.argv[2])
 cfg = load_config()
@@ -196,7 +197,7 @@ def client_of(port: int, mode: str):
 
 @pytest.fixture
 def short_countdown(monkeypatch):
-    monkeypatch.setattr(app.trial_run, "COUNTDOWN_S", 0.2)  # the 3-2-1 is not what is tested here
+    monkeypatch.setattr(app.control.trial_run, "COUNTDOWN_S", 0.2)  # the 3-2-1 is not what is tested here
 
 
 def zero_run_start(cmds, after: float) -> float | None:
@@ -239,7 +240,7 @@ def test_robot_router_killed_link_down_zero_and_trial_aborted(short_countdown, m
         # ... before odometry could even go stale: the zero is the link-down path's.
         last_odom = link.stats()["last_odom_arrival"]
         assert zero_at < last_odom + ODOM_TIMEOUT, (zero_at - last_odom)
-        # The running trial aborted on link down (app/control.py's link-down branch).
+        # The running trial aborted on link down (app/control/loop.py's link-down branch).
         assert ended["state"] == "aborted" and ended["phase"] == "running", ended
         assert ended["reason"].startswith("link fault: link down"), ended["reason"]
         assert t_end - t_kill < 1.0

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from robot_link import perception_api
+from robot_link.perception import api as perception_api
 from robot_link.perception import DEFAULT_CAMERAS, Perception, PerceptionParams
 
 

@@ -1,5 +1,5 @@
 """Wall map under odometry drift: the recency window in closed form, and a corridor trial
-through the emulator's Mid-360 model (robot_link.emulator_sensors, in-process) with a
+through the emulator's Mid-360 model (robot_link.emulator.sensors, in-process) with a
 skid-steer's drifting wheel odometry, where the robot drives 8 s at 0.64 m from a wall -
 inside the ~1.1 m where the band above heads leaves the view.
 
@@ -16,10 +16,10 @@ import pytest
 
 from nav_core.dynamics import step_pose
 from nav_core.scenarios import HALL_WIDTH, hall
-from robot_link.emulator_sensors import OdomDrift, lidar_scan, odom_step
+from robot_link.emulator.sensors import OdomDrift, lidar_scan, odom_step
 from robot_link.perception import Perception, PerceptionParams, point_segment_distance
 from robot_link.perception.wall_map import WallMap, WallMapParams
-from robot_link.topics import LidarExtrinsics
+from robot_link.config import LidarExtrinsics
 
 DT, SCAN_EVERY = 0.02, 5  # 50 Hz odometry, 10 Hz scans, as the emulator
 V, W_VEER, T_TRIAL = 1.0, 0.7, 20.0

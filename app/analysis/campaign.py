@@ -1,0 +1,140 @@
+"""A simulated study: P participants × variants × R repeats, as the paper's design.
+
+Each simulated participant keeps one set of pedestrian traits (speed, reaction
+range, side preference …) for all their trials; their trial order comes from the
+same counterbalanced Williams schedule the live study uses (app.study.protocol). Trials
+run in a process pool over all cores; results come back in plan order, so a
+campaign is deterministic for a given seed whatever the worker count.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+
+from nav_core import Params, Variant, params_for
+from nav_core.pedestrian import draw_traits
+from nav_core.sim import TrialSpec, run_trials
+
+from app.study.protocol import schedule_for
+
+METRICS = ("T_p", "v_vic", "D_min", "D_lat", "rho_max")
+EXTRA = ("path_length", "duration", "min_wall_clearance", "time_in_personal_zone")
+
+
+@dataclass(frozen=True)
+class SimTrialPlan:
+    """One planned trial: participant index (0-based), 1-based order and round, seed."""
+
+    participant: int
+    order: int
+    round: int
+    variant: str
+    seed: int
+
+
+def plan_campaign(participants: int = 10, repeats: int = 5, seed: int = 0,
+                  variants: Sequence[str] = tuple(v.value for v in Variant)) -> list[SimTrialPlan]:
+    """Every trial of the campaign, participant by participant in schedule order."""
+    if participants < 1:
+        raise ValueError(f"participants: must be >= 1, got {participants}")
+    if repeats < 1:
+        raise ValueError(f"repeats: must be >= 1, got {repeats}")
+    plan = []
+    for p in range(participants):
+        for entry in schedule_for(p, list(variants), repeats):
+            # A seed per (campaign, participant, order): independent streams.
+            trial_seed = int(np.random.SeedSequence([seed, p, entry.index]).generate_state(1)[0])
+            plan.append(SimTrialPlan(p, entry.index, entry.round, entry.variant, trial_seed))
+    return plan
+
+
+def participant_traits(seed: int, participant: int):
+    """The simulated participant's pedestrian traits (fixed across their trials)."""
+    return draw_traits(np.random.default_rng([seed, participant, 0xBEEF]))
+
+
+def variant_batches(variants: Sequence[str], batch: int) -> list[list[int]]:
+    """Indices into ``variants`` grouped by variant, at most ``batch`` per group: the
+    lockstep batches of ``run_trials`` (one navigator and parameter set each)."""
+    by_variant: dict[str, list[int]] = {}
+    for index, variant in enumerate(variants):
+        by_variant.setdefault(variant, []).append(index)
+    return [ix[i:i + batch] for ix in by_variant.values() for i in range(0, len(ix), batch)]
+
+
+def simulate_batch(job: tuple[list[SimTrialPlan], str, Params, int]) -> list[dict]:
+    """Run planned trials of ONE variant in lockstep; flat, CSV-ready rows."""
+    plans, scenario, base, campaign_seed = job
+    variant = Variant(plans[0].variant)
+    specs = [TrialSpec(scenario, participant_traits(campaign_seed, p.participant), p.seed)
+             for p in plans]
+    rows = []
+    for plan, result in zip(plans, run_trials(specs, variant, params_for(variant, base))):
+        row = {"participant": f"S{plan.participant + 1:02d}", "order": plan.order,
+               "round": plan.round, "variant": variant.value, "seed": plan.seed,
+               "scenario": scenario, "collided": bool(result.collided),
+               "reached_goal": bool(result.reached_goal)}
+        metrics = result.metrics.as_dict()
+        for key in METRICS + EXTRA:
+            row[key] = float(metrics[key])
+        rows.append(row)
+    return rows
+
+
+def run_campaign(plan: Sequence[SimTrialPlan], scenario: str = "facing",
+                 params: Params | None = None, campaign_seed: int = 0,
+                 workers: int | None = None, progress: Callable[[int], object] | None = None,
+                 batch: int = 25) -> list[dict]:
+    """Simulate ``plan``; rows in plan order. ``workers`` defaults to all cores.
+
+    Trials of one variant run ``batch`` at a time in lockstep (one navigator call per
+    tick for the whole batch, nav_core.sim.run_trials); batches spread over the
+    process pool. ``progress(n)`` is called as each batch of n trials completes.
+    """
+    chunks = variant_batches([p.variant for p in plan], batch)
+    jobs = [([plan[i] for i in chunk], scenario, params or Params(), campaign_seed)
+            for chunk in chunks]
+    workers = min(workers or os.cpu_count() or 1, len(jobs))
+    rows: list[dict] = [{}] * len(plan)
+
+    def collect(chunk: list[int], chunk_rows: list[dict]) -> None:
+        for i, row in zip(chunk, chunk_rows):
+            rows[i] = row
+        if progress is not None:
+            progress(len(chunk))
+
+    if workers == 1:
+        for chunk, job in zip(chunks, jobs):
+            collect(chunk, simulate_batch(job))
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for chunk, chunk_rows in zip(chunks, pool.map(simulate_batch, jobs)):
+                collect(chunk, chunk_rows)
+    return rows
+
+
+def ordered_variants(rows: Sequence[dict]) -> list[str]:
+    """Variants present in ``rows``, in the paper's order (SFM, TSFM, PSFM, PTSFM)."""
+    present = {r["variant"] for r in rows}
+    return [v.value for v in Variant if v.value in present]
+
+
+def summarize(rows: Sequence[dict], keys: Sequence[str] = METRICS + EXTRA) -> list[dict]:
+    """Per variant and metric: n, median, quartiles and IQR over finite values."""
+    out = []
+    for variant in ordered_variants(rows):
+        for key in keys:
+            values = np.array([r[key] for r in rows if r["variant"] == variant], float)
+            finite = values[np.isfinite(values)]
+            q1, med, q3 = (np.percentile(finite, [25, 50, 75]) if len(finite)
+                           else (math.nan,) * 3)
+            out.append({"variant": variant, "metric": key, "n": int(len(finite)),
+                        "median": float(med), "q1": float(q1), "q3": float(q3),
+                        "iqr": float(q3 - q1)})
+    return out

@@ -1,1 +1,0 @@
-"""HTTP routers of the trial server (one module per resource); see app/server.py."""

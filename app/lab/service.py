@@ -1,0 +1,413 @@
+"""The lab: the store, the robot link and the control loop behind one set of operations.
+
+The HTTP routers and ``pedsafe demo`` call these methods; each checks the
+protocol (app.study.protocol), raises ``ProtocolError`` (HTTP 409) with the reason or
+``NotFound`` (404), and returns only after the change is committed to the store.
+
+Threads: API requests run the operations under ``self.lock`` (one at a time).
+What the control loop reports (a trial went running, a trial ended, the robot's
+E-STOP) is queued to one worker thread that writes the time series, computes the
+metrics and commits, so the loop never waits for the disk. Operations that must
+see the loop's reports committed first (abort, E-STOP) ``drain`` that queue.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from app.control.loop import ControlLoop, TrialPlan
+from app.control.link_status import health_dict, link_stats
+from app.study.protocol import ACTIVE_STATES, ProtocolError
+from app.store.series import SeriesRecorder, save_series
+from app.store.repository import Store
+from app.study.settings import params_json
+from app.control.ticks import TickSink, TrialInfo
+from app.lab.trial_world import arm_goal, reset_world
+from nav_core.params import Params, Variant
+from robot_link.base import RobotLink
+from robot_link.safety import Limits, SafetyConfig
+
+log = logging.getLogger("pedsafe.lab")
+
+
+def compute_metrics(series: dict[str, Any]) -> dict[str, Any]:
+    """Objective metrics (nav_core.metrics) of a recorded series."""
+    from nav_core.metrics import trial_metrics
+
+    walls = series["walls"] if np.size(series["walls"]) else None
+    m = trial_metrics(series["t"], series["robot_xy"], series["robot_theta"], series["robot_v"],
+                      series["ped_xy"], series["ped_vel"], start=series["start"], goal=series["goal"],
+                      walls=walls)
+    out = {}
+    for k, v in m.as_dict().items():
+        out[k] = bool(v) if isinstance(v, (bool, np.bool_)) else (None if v is None else float(v))
+    return out
+
+
+class Lab:
+    """One study on one robot. ``open()`` recovers from a crash and starts the loop.
+
+    ``simulated``: every trial is simulated (the embedded simulator); a link's own live
+    ``simulated`` (ZenohLink: ``pedsafe emulate`` is on the other end) adds to it."""
+
+    def __init__(self, store: Store, link: RobotLink, *, time_scale: float = 1.0,
+                 sinks: Sequence[TickSink] = (), simulated: bool = True, rate_hz: float = 50.0) -> None:
+        self.store = store
+        self.link = link
+        self._simulated = simulated
+        self.recorder = SeriesRecorder()
+        # Folder of per-trial rerun recordings; set by the server when it records them.
+        self.recordings_dir: Path | None = None
+        # Series that could not be written anywhere (disk full): kept here, never dropped.
+        self.unsaved_series: dict[int, dict[str, Any]] = {}
+        # The robot's config (ZenohLink.config: robot.toml) sets the limits and the deadman.
+        cfg = getattr(link, "config", None)
+        limits, safety = getattr(cfg, "limits", None), getattr(cfg, "safety", None)
+        extra: dict[str, Any] = {}
+        if isinstance(limits, Limits):
+            extra["limits"] = limits
+        if isinstance(safety, SafetyConfig):
+            extra["teleop_timeout_s"] = safety.deadman_timeout
+        # The series recorder is critical: a trial whose data it cannot keep is aborted.
+        self.loop = ControlLoop(link, [self.recorder, *sinks], rate_hz=rate_hz, time_scale=time_scale,
+                                critical_sinks=(self.recorder,), on_event=self._on_event, **extra)
+        self.lock = threading.RLock()
+        self._jobs: queue.Queue = queue.Queue()
+        self._worker: threading.Thread | None = None
+        self.recovered: list[int] = []
+
+    @property
+    def simulated(self) -> bool:
+        """Whether a trial run now is simulated; read at each arm and start, as the emulator may
+        come up after the console, or give way to the real robot, while it runs."""
+        return self._simulated or bool(getattr(self.link, "simulated", False))
+
+    def _simulated_trial(self, participant_id: int) -> bool:
+        """A trial of this participant run now is simulated: on the simulator or the emulator,
+        or for a simulated participant (``pedsafe demo``). Not the trial's own flag: a trial
+        re-queued from one run on the emulator inherits it, and may now run on the real robot."""
+        return self.simulated or bool(self.store.participant(participant_id)["simulated"])
+
+    # ------------------------------------------------------------------ lifecycle
+    def open(self, run_loop: bool = True) -> None:
+        self.recovered = self.store.recover()
+        if self.store.get_meta("estop", False):
+            self.loop.estop("E-STOP (latched before restart)")
+        self._worker = threading.Thread(target=self._work, name="pedsafe-lab-worker", daemon=True)
+        self._worker.start()
+        if run_loop:
+            self.loop.start()
+
+    def close(self) -> None:
+        """Stop the loop; a trial in progress is kept as ``interrupted`` (re-queued), an armed one disarmed."""
+        self.loop.stop()
+        st = self.loop.status()["trial"]
+        if st is not None:
+            self.loop.cancel(st["id"], "server shut down")
+        self.drain()
+        for tr in self.store.trials(states=ACTIVE_STATES):
+            try:
+                if tr["state"] == "running":
+                    path, _, error = self._save(tr["id"])
+                    self.store.transition(tr["id"], "interrupt", reason="server shut down during the trial",
+                                          ended_at=time.time(), series_path=path,
+                                          **({"metrics_error": error} if error else {}))
+                else:
+                    self.store.transition(tr["id"], "disarm", armed_at=None)
+            except Exception:
+                log.exception("could not close trial %s", tr["id"])
+        if self._worker is not None:
+            self._jobs.put(None)
+            self._worker.join(timeout=30)
+            self._worker = None
+
+    # ------------------------------------------------------------------ worker
+    def _on_event(self, kind: str, trial_id: int, data: dict[str, Any]) -> None:
+        self._jobs.put((kind, trial_id, data))
+
+    def drain(self, timeout: float = 30.0) -> None:
+        """Wait until everything the loop reported so far is committed."""
+        if self._worker is None or threading.current_thread() is self._worker:
+            return
+        done = threading.Event()
+        self._jobs.put(done)
+        done.wait(timeout)
+
+    def _work(self) -> None:
+        while True:
+            job = self._jobs.get()
+            if job is None:
+                return
+            if isinstance(job, threading.Event):
+                job.set()
+                continue
+            try:
+                self._handle(*job)
+            except Exception:
+                log.exception("could not record loop event %r", job[:2])
+
+    def _handle(self, kind: str, tid: int, data: dict[str, Any]) -> None:
+        if kind == "running":
+            self.store.transition(tid, "start", started_at=data["wall_time"])
+        elif kind == "estop":
+            self.store.set_meta("estop", True)
+            self.store.log("estop", None, {"reason": data.get("reason")})
+        elif kind == "ended":
+            if data["state"] == "finished":
+                self._finish(tid, data)
+            else:
+                self._record_abort(tid, data["reason"], data["wall_time"])
+
+    def _save(self, tid: int) -> tuple[str | None, dict[str, Any] | None, str | None]:
+        """Write the trial's series: (path relative to the data dir, arrays, what went wrong).
+
+        A write error must not lose the series (the recorder has handed it over) nor keep
+        the trial from ending: it is retried once at ``<data dir>/series-fallback-<id>.npz``,
+        and if that fails too the arrays stay in ``unsaved_series``."""
+        series = self.recorder.take(tid)
+        if series is None:
+            return None, None, None
+        data_dir = self.store.data_dir
+        target = self.store.series_dir / f"{tid}.npz"
+        try:
+            return str(save_series(target, series).relative_to(data_dir)), series, None
+        except Exception as exc:
+            error = f"series not written to {target.relative_to(data_dir)} ({type(exc).__name__}: {exc})"
+            log.exception("trial %s: %s", tid, error)
+        fallback = data_dir / f"series-fallback-{tid}.npz"
+        try:
+            path = str(save_series(fallback, series).relative_to(data_dir))
+            return path, series, f"{error}; saved to {path} instead"
+        except Exception as exc:
+            log.exception("trial %s: fallback series file failed too; kept in memory", tid)
+            self.unsaved_series[tid] = series
+            return None, series, f"{error}; fallback {fallback.name} failed too ({type(exc).__name__}: " \
+                                  f"{exc}); kept in memory only"
+
+    def _finish(self, tid: int, data: dict[str, Any]) -> None:
+        path, series, save_error = self._save(tid)
+        metrics, error = None, None
+        if series is None or series["t"].size < 2:
+            error = "too few samples recorded"
+        else:
+            try:
+                metrics = compute_metrics(series)
+            except Exception as exc:  # keep the trial; the reason is stored
+                error = f"{type(exc).__name__}: {exc}"
+        error = "; ".join(e for e in (error, save_error) if e) or None
+        self.store.transition(tid, "finish", ended_at=data["wall_time"], end_reason=data["reason"],
+                              series_path=path, metrics=metrics, metrics_error=error,
+                              detail={"end_reason": data["reason"], "elapsed": data["elapsed"],
+                                      **({"series_error": save_error} if save_error else {})})
+
+    def _record_abort(self, tid: int, reason: str, wall_time: float) -> None:
+        path, _, save_error = self._save(tid)
+        tr = self.store.trial(tid)
+        if tr["state"] in ACTIVE_STATES:
+            self._abort_transition(tid, reason, wall_time, path, save_error, detail={"reason": reason})
+
+    def _abort_transition(self, tid: int, reason: str, wall_time: float, path: str | None,
+                          save_error: str | None, detail: dict[str, Any] | None = None) -> dict[str, Any]:
+        extra = {"metrics_error": save_error} if save_error else {}
+        if save_error:
+            detail = {**(detail or {}), "series_error": save_error}
+        return self.store.transition(tid, "abort", reason=reason, ended_at=wall_time, series_path=path,
+                                     end_reason="aborted", detail=detail, **extra)
+
+    # ------------------------------------------------------------------ the viser view's hooks
+    def nav_source(self) -> tuple[Variant, Params] | None:
+        """The navigator the running/armed trial uses (None when idle)."""
+        plan = self.loop.active_plan
+        return None if plan is None else (plan.variant, plan.params)
+
+    def params_change(self, variant: Variant, params: Params) -> bool:
+        """A parameter edit from the view's GUI: accepted only while the study is not frozen."""
+        with self.lock:
+            if self.loop.active_plan is not None or self.store.study()["frozen"]:
+                return False
+            try:
+                self.store.update_study({"params": {Variant(variant).value: params_json(params)}})
+            except (ValueError, ProtocolError):
+                return False
+            return True
+
+    # ------------------------------------------------------------------ views
+    def trial(self, tid: int) -> dict[str, Any]:
+        tr = self.store.trial(tid)
+        st = self.loop.status()["trial"]
+        tr["live"] = st if st is not None and st["id"] == tid else None
+        return tr
+
+    def status(self) -> dict[str, Any]:
+        s = self.loop.status()
+        h = self.loop.last_health or self.link.health()
+        s["health"] = health_dict(h)
+        s["loop"] = self.loop.stats.snapshot()
+        s["time_scale"] = self.loop.time_scale
+        s["simulated"] = self.simulated
+        s["loop_alive"] = self.loop.alive
+        s["link_stats"] = link_stats(self.link)
+        return s
+
+    # ------------------------------------------------------------------ trial operations
+    def _busy(self) -> str | None:
+        st = self.loop.status()["trial"]
+        if st is not None:
+            return f"trial {st['id']} is {st['phase']}"
+        for tr in self.store.trials(states=ACTIVE_STATES):
+            return f"trial {tr['id']} (participant {tr['participant_code']}) is {tr['state']}"
+        return None
+
+    def _check_link(self, what: str) -> None:
+        if self.loop.estop_latched:
+            raise ProtocolError(f"cannot {what}: E-STOP is latched (clear it first)")
+        h = self.link.health()
+        if not h.ok:
+            raise ProtocolError(f"cannot {what}: robot link not healthy ({', '.join(h.reasons) or 'not ok'})")
+
+    def arm(self, tid: int) -> dict[str, Any]:
+        with self.lock:
+            tr = self.store.trial(tid)
+            if tr["state"] != "scheduled":
+                raise ProtocolError(f"cannot arm trial {tid}: it is {tr['state']} (must be scheduled)")
+            busy = self._busy()
+            if busy:
+                raise ProtocolError(f"cannot arm trial {tid}: {busy}")
+            nxt = self.store.next_trial(tr["participant_id"])
+            if nxt["id"] != tid:
+                raise ProtocolError(f"cannot arm trial {tid}: trial {nxt['id']} (#{nxt['index']}) "
+                                    "comes first in this participant's schedule")
+            unrated = self.store.trials(tr["participant_id"], states=("finished",))
+            if unrated:
+                raise ProtocolError(f"cannot arm trial {tid}: trial {unrated[0]['id']} awaits the "
+                                    "participant's rating (or mark it invalid)")
+            if self.loop.estop_latched:
+                raise ProtocolError(f"cannot arm trial {tid}: E-STOP is latched (clear it first)")
+            participant = self.store.participant(tr["participant_id"])
+            study = self.store.study()
+            settings = study["settings"]
+            self.loop.teleop_release()
+            self.loop.call_in_loop(lambda: reset_world(self.link, settings["scenario"], tr["seed"],
+                                                       participant["seed"]))
+            self._check_link(f"arm trial {tid}")
+            placed = arm_goal(self.link, settings["scenario"])
+            params_json = settings["params"][tr["variant"]]
+            params = Params.from_mapping(params_json)
+            simulated = self._simulated_trial(tr["participant_id"])
+            info = TrialInfo(trial_id=tid, participant_code=tr["participant_code"],
+                             variant_code=tr["variant_code"],
+                             variant=None if settings["blinded"] else tr["variant"],
+                             params=params_json, simulated=simulated)
+            out = self.store.transition(tid, "arm", armed_at=time.time(), params=params_json,
+                                        simulated=simulated, detail=placed)
+            try:
+                self.loop.arm(TrialPlan(trial_id=tid, info=info, variant=Variant(tr["variant"]),
+                                        params=params, timeout_s=float(settings["timeout_s"]),
+                                        goal_radius=float(settings["goal_radius"])))
+            except RuntimeError as exc:  # e.g. the link's perception reset failed: nothing armed
+                self._undo_arm(tid, str(exc))
+                raise ProtocolError(str(exc)) from exc
+            return out
+
+    def _undo_arm(self, tid: int, reason: str) -> None:
+        """Back to scheduled after the loop refused the arm (stored first, so a loop event for
+        the trial finds it armed); the audit log keeps why. Left alone if the loop already
+        ended it (a link fault while it was held armed)."""
+        self.drain()
+        if self.store.trial(tid)["state"] == "armed":
+            self.store.transition(tid, "disarm", armed_at=None, detail={"reason": reason})
+
+    def disarm(self, tid: int) -> dict[str, Any]:
+        with self.lock:
+            st = self.loop.status()["trial"]
+            if st is not None and st["id"] == tid and st["phase"] != "armed":
+                raise ProtocolError(f"cannot disarm trial {tid}: it is {st['phase']} (abort it instead)")
+            tr = self.store.trial(tid)
+            if tr["state"] != "armed":
+                raise ProtocolError(f"cannot disarm trial {tid}: it is {tr['state']} (must be armed)")
+            self.loop.cancel(tid, "disarmed")
+            return self.store.transition(tid, "disarm", armed_at=None)
+
+    def start(self, tid: int) -> tuple[dict[str, Any], float]:
+        with self.lock:
+            tr = self.store.trial(tid)
+            st = self.loop.status()["trial"]
+            if tr["state"] != "armed" or st is None or st["id"] != tid:
+                raise ProtocolError(f"cannot start trial {tid}: it is {tr['state']} (must be armed)")
+            if st["phase"] != "armed":
+                raise ProtocolError(f"cannot start trial {tid}: it is already {st['phase']}")
+            self._check_link(f"start trial {tid}")
+            if self._simulated_trial(tr["participant_id"]) != bool(tr["simulated"]):
+                robot = "the emulator" if tr["simulated"] else "the real robot"
+                raise ProtocolError(f"cannot start trial {tid}: it was armed on {robot}, which has changed "
+                                    "since (pedsafe emulate came or went): disarm and arm it again")
+            countdown = self.loop.begin_countdown(tid)
+            self.store.log("countdown", tid, {"countdown_s": countdown})
+            return self.trial(tid), countdown
+
+    def abort(self, tid: int, reason: str) -> dict[str, Any]:
+        with self.lock:
+            self.store.trial(tid)  # 404 first
+            self.loop.cancel(tid, reason)
+            self.drain()
+            tr = self.store.trial(tid)
+            if tr["state"] not in ACTIVE_STATES:
+                raise ProtocolError(f"cannot abort trial {tid}: it is {tr['state']} (must be armed or running)")
+            path, _, save_error = self._save(tid)
+            return self._abort_transition(tid, reason, time.time(), path, save_error,
+                                          detail={"reason": reason})
+
+    def invalid(self, tid: int, reason: str, requeue: bool = False) -> dict[str, Any]:
+        with self.lock:
+            return self.store.transition(tid, "invalid", reason=reason, requeue=requeue,
+                                         detail={"reason": reason, "requeue": requeue})
+
+    def rate(self, tid: int, ratings: dict[str, int], simulated: bool = False) -> dict[str, Any]:
+        with self.lock:
+            return self.store.rate(tid, ratings, simulated=simulated)
+
+    # ------------------------------------------------------------------ safety
+    def estop(self, source: str = "console") -> dict[str, Any]:
+        """Stop now (before any bookkeeping), latch, and abort the trial in progress."""
+        tid = self.loop.estop(f"E-STOP ({source})")
+        with self.lock:
+            self.store.set_meta("estop", True)
+            self.store.log("estop", tid, {"source": source})
+            self.drain()
+            aborted = None
+            if tid is not None:
+                tr = self.store.trial(tid)
+                if tr["state"] in ACTIVE_STATES:
+                    path, _, save_error = self._save(tid)
+                    self._abort_transition(tid, f"E-STOP ({source})", time.time(), path, save_error)
+                    aborted = tid
+            return {"estop": True, "aborted_trial": aborted}
+
+    def clear_estop(self) -> dict[str, Any]:
+        """Release the loop's and the link's latch (ZenohLink keeps the base's E-STOP latched
+        until told); 409 while the base still reports its own E-STOP."""
+        with self.lock:
+            if not self.loop.clear_estop():
+                raise ProtocolError("cannot clear: the robot's own E-STOP is still engaged")
+            self.store.set_meta("estop", False)
+            self.store.log("estop_clear")
+            return {"estop": False}
+
+    def teleop(self, v: float, omega: float, deadman: bool) -> str | None:
+        """Forward one teleop message; returns why it is refused (None when accepted)."""
+        if self.loop.estop_latched:
+            self.loop.teleop_release()
+            return "E-STOP is latched"
+        st = self.loop.status()["trial"]
+        if st is not None:
+            self.loop.teleop_release()
+            return f"trial {st['id']} is {st['phase']}: teleop is disabled"
+        self.loop.teleop(v, omega, deadman)
+        return None

@@ -1,0 +1,1 @@
+"""Rerun recordings of trials: the writer (a tick sink) and a reader without a viewer."""

@@ -1,0 +1,1 @@
+"""The study's rules, pure and at the bottom: trial states, the Williams schedule, settings validation."""

@@ -1,0 +1,37 @@
+"""POST/GET /api/participants, GET /api/participants/{id}."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, Request
+
+from app.web.routes.common import RowId, blinded, get_lab, participant_out, schedule
+from app.web.auth import require_experimenter
+from app.web.schemas import ParticipantCreated, ParticipantDetail, ParticipantIn, ParticipantOut
+from app.lab.service import Lab
+
+router = APIRouter(prefix="/api", tags=["participants"], dependencies=[Depends(require_experimenter)])
+
+
+@router.post("/participants", status_code=201, response_model=ParticipantCreated)
+def create(body: ParticipantIn, request: Request, lab: Lab = Depends(get_lab)) -> ParticipantCreated:
+    with lab.lock:
+        p = lab.store.add_participant(body.model_dump())
+    trials = lab.store.trials(p["id"])
+    out = participant_out(request, p, trials)
+    return ParticipantCreated(participant=out, schedule=schedule(trials, blinded(lab)),
+                              survey_token=p["survey_token"], survey_url=out.survey_url)
+
+
+@router.get("/participants", response_model=list[ParticipantOut])
+def list_all(request: Request, lab: Lab = Depends(get_lab)) -> list[ParticipantOut]:
+    trials = lab.store.trials()
+    return [participant_out(request, p, [t for t in trials if t["participant_id"] == p["id"]])
+            for p in lab.store.participants()]
+
+
+@router.get("/participants/{pid}", response_model=ParticipantDetail)
+def get_one(pid: RowId, request: Request, lab: Lab = Depends(get_lab)) -> ParticipantDetail:
+    p = lab.store.participant(pid)
+    trials = lab.store.trials(pid)
+    return ParticipantDetail(participant=participant_out(request, p, trials),
+                             schedule=schedule(trials, blinded(lab)))

@@ -1,0 +1,101 @@
+"""Results: GET /api/results (app.analysis.paper_stats), GET /api/results/figure.{svg|png|pdf}?keys=,
+GET /api/export/trials.csv (every trial: participant, order, variant, state, metrics, ratings)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from datetime import datetime, timezone
+from typing import Any
+
+from fastapi import APIRouter, Depends, HTTPException, Query
+from fastapi.responses import Response
+
+from app.web.routes.common import blinded, get_lab
+from app.web.auth import require_experimenter
+from app.lab.service import Lab
+
+router = APIRouter(prefix="/api", tags=["results"], dependencies=[Depends(require_experimenter)])
+
+METRIC_COLUMNS = ("T_p", "v_vic", "D_min", "D_lat", "rho_max", "path_length", "duration",
+                  "min_wall_clearance", "time_in_personal_zone", "passed", "t_pass")
+RATING_COLUMNS = ("comfort", "smoothness", "distance", "speed")
+MEDIA = {"svg": "image/svg+xml", "png": "image/png", "pdf": "application/pdf"}
+
+
+def stats_trials(lab: Lab) -> list[dict[str, Any]]:
+    """The trials as app.analysis.paper_stats / app.analysis.figures take them; only letter codes while blinded."""
+    b = blinded(lab)
+    sim_study = lab.store.study()["simulated"]
+    return [{"participant_code": t["participant_code"], "order": t["index"],
+             "variant": None if b else t["variant"], "variant_code": t["variant_code"],
+             "state": t["state"], "metrics": t["metrics"], "ratings": t["ratings"],
+             "simulated": bool(t["simulated"] or sim_study)} for t in lab.store.trials()]
+
+
+@router.get("/results")
+def results(lab: Lab = Depends(get_lab)) -> dict:
+    """Per-variant summaries, Table II (Mann–Whitney U, rank-biserial r), Cronbach's α,
+    item correlations; JSON-safe (see app.analysis.paper_stats)."""
+    from app.analysis.paper_stats import compute_results
+
+    return compute_results(stats_trials(lab))
+
+
+@router.get("/results/figure.{fmt}")
+def figure(fmt: str, keys: str = Query("metrics", description="metrics | ratings | all | k1,k2,..."),
+           lab: Lab = Depends(get_lab)) -> Response:
+    from app.analysis.figures import FORMATS, results_figure
+
+    if fmt not in FORMATS:
+        raise HTTPException(404, f"no figure format {fmt!r} (one of {', '.join(FORMATS)})")
+    sel: str | list[str] = keys if keys in ("metrics", "ratings", "all") else \
+        [k.strip() for k in keys.split(",") if k.strip()]
+    try:
+        data = results_figure(stats_trials(lab), sel, fmt=fmt)
+    except ValueError as exc:
+        raise HTTPException(422, f"keys: {exc}") from None
+    return Response(data, media_type=MEDIA[fmt],
+                    headers={"Content-Disposition": f'inline; filename="pedsafe-{keys}.{fmt}"'})
+
+
+def _iso(t: float | None) -> str:
+    return "" if t is None else datetime.fromtimestamp(t, timezone.utc).isoformat(timespec="seconds")
+
+
+def _cell(v: Any) -> Any:
+    if v is None:
+        return ""
+    if isinstance(v, bool):
+        return int(v)
+    if isinstance(v, float) and not math.isfinite(v):
+        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf")
+    return v
+
+
+@router.get("/export/trials.csv")
+def export_csv(lab: Lab = Depends(get_lab)) -> Response:
+    b = blinded(lab)
+    sim_study = lab.store.study()["simulated"]
+    people = {p["id"]: p for p in lab.store.participants()}
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["trial_id", "participant_code", "participant_index", "age", "gender", "experience",
+                "trust", "order", "round", "k", "n", "variant_code", "variant", "state", "reason",
+                "end_reason", "requeued_from", "replaced_by", "started_at", "ended_at", "simulated",
+                *METRIC_COLUMNS, *RATING_COLUMNS])
+    for t in lab.store.trials():
+        p = people[t["participant_id"]]
+        m = t["metrics"] or {}
+        r = t["ratings"] or {}
+        w.writerow([t["id"], t["participant_code"], p["index"], p["age"], p["gender"], p["experience"],
+                    p["trust"], t["index"], t["round"], t["counter"]["k"], t["counter"]["n"],
+                    t["variant_code"], "" if b else t["variant"], t["state"], _cell(t["reason"]),
+                    _cell(t["end_reason"]), _cell(t["requeued_from"]), _cell(t["replaced_by"]),
+                    _iso(t["started_at"]), _iso(t["ended_at"]),
+                    int(bool(t["simulated"] or p["simulated"] or sim_study)),
+                    *[_cell(m.get(k)) for k in METRIC_COLUMNS], *[_cell(r.get(k)) for k in RATING_COLUMNS]])
+    name = "pedsafe-trials-simulated.csv" if sim_study else "pedsafe-trials.csv"
+    return Response(buf.getvalue(), media_type="text/csv",
+                    headers={"Content-Disposition": f'attachment; filename="{name}"'})

@@ -1,0 +1,37 @@
+"""GET/PUT /api/study: variants, repeats, parameters per variant, blinding."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends
+
+from app.web.routes.common import get_lab
+from app.web.auth import require_experimenter
+from app.web.schemas import StudyIn, StudyOut
+from app.lab.service import Lab
+
+router = APIRouter(prefix="/api", tags=["study"], dependencies=[Depends(require_experimenter)])
+
+
+def study_out(lab: Lab) -> StudyOut:
+    st = lab.store.study()
+    s = st["settings"]
+    n_participants = len(lab.store.participants())
+    return StudyOut(variants=s["variants"], repeats=s["repeats"], params=s["params"],
+                    blinded=s["blinded"], scenario=s["scenario"], timeout_s=s["timeout_s"],
+                    goal_radius=s["goal_radius"], codes=None if s["blinded"] else st["codes"],
+                    letters=sorted(st["codes"].values()), frozen=st["frozen"],
+                    simulated=st["simulated"] or lab.simulated, participants=n_participants,
+                    trials_per_participant=len(s["variants"]) * s["repeats"])
+
+
+@router.get("/study", response_model=StudyOut)
+def get_study(lab: Lab = Depends(get_lab)) -> StudyOut:
+    return study_out(lab)
+
+
+@router.put("/study", response_model=StudyOut)
+def put_study(body: StudyIn, lab: Lab = Depends(get_lab)) -> StudyOut:
+    changes = body.model_dump(exclude_none=True, mode="json")
+    with lab.lock:
+        lab.store.update_study(changes)
+    return study_out(lab)

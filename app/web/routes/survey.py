@@ -1,0 +1,42 @@
+"""The participant's survey: GET /api/survey/current, POST /api/trials/{id}/survey.
+
+Both take the participant's survey token (``Authorization: Bearer`` or ``?token=``)
+and never reveal the variant or its code: only "Trial k of n".
+"""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, HTTPException
+
+from app.web.routes.common import RowId, get_lab
+from app.web.auth import require_participant
+from app.web.schemas import SurveyCurrent, SurveyDone, SurveyIn, SurveyTrial
+from app.lab.service import Lab
+
+router = APIRouter(prefix="/api", tags=["survey"])
+
+
+@router.get("/survey/current", response_model=SurveyCurrent)
+def current(participant: dict = Depends(require_participant), lab: Lab = Depends(get_lab)) -> SurveyCurrent:
+    trials = lab.store.trials(participant["id"])
+    pending = [t for t in trials if t["state"] == "finished"]
+    left = [t for t in trials if t["state"] in ("scheduled", "armed", "running")]
+    total = trials[0]["counter"]["n"] if trials else 0
+    rated = sum(1 for t in trials if t["state"] == "rated")
+    if pending:
+        t = pending[0]
+        return SurveyCurrent(participant_code=participant["code"], status="rate", rated=rated, total=total,
+                             trial=SurveyTrial(id=t["id"], k=t["counter"]["k"], n=t["counter"]["n"]))
+    return SurveyCurrent(participant_code=participant["code"], status="wait" if left else "done",
+                         trial=None, rated=rated, total=total)
+
+
+@router.post("/trials/{tid}/survey", response_model=SurveyDone, status_code=201)
+def submit(tid: RowId, body: SurveyIn, participant: dict = Depends(require_participant),
+           lab: Lab = Depends(get_lab)) -> SurveyDone:
+    """One submission per finished trial of this participant (409 when rated or not finished)."""
+    tr = lab.store.trial(tid)
+    if tr["participant_id"] != participant["id"]:
+        raise HTTPException(403, "this survey token belongs to another participant")
+    out = lab.rate(tid, body.model_dump(), simulated=False)
+    return SurveyDone(ok=True, trial_id=tid, k=out["counter"]["k"], n=out["counter"]["n"])

@@ -1,0 +1,88 @@
+"""Trials: GET /api/trials[?participant_id=], GET /api/trials/{id}, its series file, and
+POST /api/trials/{id}/arm | disarm | start | abort | invalid."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Body, Depends, HTTPException
+from fastapi.responses import FileResponse
+
+from app.web.routes.common import OptionalRowId, RowId, blinded, get_lab, trial_out
+from app.web.auth import require_experimenter
+from app.web.schemas import AbortIn, InvalidIn, StartOut, TrialOut
+from app.lab.service import Lab
+
+router = APIRouter(prefix="/api", tags=["trials"], dependencies=[Depends(require_experimenter)])
+
+
+@router.get("/trials", response_model=list[TrialOut])
+def list_trials(participant_id: OptionalRowId = None, lab: Lab = Depends(get_lab)) -> list[TrialOut]:
+    if participant_id is not None:
+        lab.store.participant(participant_id)  # 404 for an unknown participant
+    b = blinded(lab)
+    return [trial_out(t, b, lab.recordings_dir) for t in lab.store.trials(participant_id)]
+
+
+@router.get("/trials/{tid}", response_model=TrialOut)
+def get_trial(tid: RowId, lab: Lab = Depends(get_lab)) -> TrialOut:
+    return trial_out(lab.trial(tid), blinded(lab), lab.recordings_dir)
+
+
+@router.get("/trials/{tid}/series.npz", response_class=FileResponse)
+def get_series(tid: RowId, lab: Lab = Depends(get_lab)) -> FileResponse:
+    tr = lab.store.trial(tid)
+    if not tr["series_path"]:
+        raise HTTPException(404, f"trial {tid} has no recorded time series")
+    return FileResponse(lab.store.data_dir / tr["series_path"], media_type="application/octet-stream",
+                        filename=f"trial-{tid}.npz")
+
+
+@router.get("/trials/{tid}/recording.rrd", response_class=FileResponse)
+def get_recording(tid: RowId, lab: Lab = Depends(get_lab)) -> FileResponse:
+    """The trial's rerun recording (open with ``rerun FILE`` or ``pedsafe replay``)."""
+    lab.store.trial(tid)  # 404 for an unknown trial
+    path = lab.recordings_dir / f"{tid}.rrd" if lab.recordings_dir is not None else None
+    if path is None or not path.is_file():
+        raise HTTPException(404, f"trial {tid} has no rerun recording (the server records "
+                                 "them unless started with --no-rerun)")
+    return FileResponse(path, media_type="application/octet-stream", filename=f"trial-{tid}.rrd")
+
+
+@router.get("/trials/{tid}/events")
+def get_events(tid: RowId, lab: Lab = Depends(get_lab)) -> list[dict]:
+    """The trial's audit log: arm, start, running, finish/abort, rating, invalid ... with times."""
+    lab.store.trial(tid)
+    return lab.store.events(tid)
+
+
+@router.post("/trials/{tid}/arm", response_model=TrialOut)
+def arm(tid: RowId, lab: Lab = Depends(get_lab)) -> TrialOut:
+    """Reset the (simulated) world to the start, check the link, and hold the robot ready."""
+    lab.arm(tid)
+    return trial_out(lab.trial(tid), blinded(lab), lab.recordings_dir)
+
+
+@router.post("/trials/{tid}/disarm", response_model=TrialOut)
+def disarm(tid: RowId, lab: Lab = Depends(get_lab)) -> TrialOut:
+    lab.disarm(tid)
+    return trial_out(lab.trial(tid), blinded(lab), lab.recordings_dir)
+
+
+@router.post("/trials/{tid}/start", response_model=StartOut)
+def start(tid: RowId, lab: Lab = Depends(get_lab)) -> StartOut:
+    """Accept the start; the trial runs after the returned countdown (pedestrian released then)."""
+    tr, countdown = lab.start(tid)
+    return StartOut(trial=trial_out(tr, blinded(lab), lab.recordings_dir), countdown_s=countdown)
+
+
+@router.post("/trials/{tid}/abort", response_model=TrialOut)
+def abort(tid: RowId, body: AbortIn | None = Body(None), lab: Lab = Depends(get_lab)) -> TrialOut:
+    """Stop the trial now; it is kept as ``aborted`` and a replacement is appended."""
+    lab.abort(tid, (body or AbortIn()).reason)
+    return trial_out(lab.trial(tid), blinded(lab), lab.recordings_dir)
+
+
+@router.post("/trials/{tid}/invalid", response_model=TrialOut)
+def invalid(tid: RowId, body: InvalidIn, lab: Lab = Depends(get_lab)) -> TrialOut:
+    """Keep a finished/rated trial out of the statistics, with the reason (optionally re-queued)."""
+    lab.invalid(tid, body.reason, body.requeue)
+    return trial_out(lab.trial(tid), blinded(lab), lab.recordings_dir)

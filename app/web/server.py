@@ -1,0 +1,229 @@
+"""The trial server: ``create_app(config)`` builds the FastAPI app (no import-time globals).
+
+The lifespan owns the store (``<data>/pedsafe.db``), the robot link and the lab
+(control loop + worker); the routers in app/web/routes/ reach them via ``app.state``.
+``static/`` is served at ``/`` (console.html, survey.html, results.html); OpenAPI
+at ``/docs``.
+
+Errors: 422 names the field (pydantic's ``detail`` list with ``loc``, or a
+string "field: message"); 404 unknown id; 409 a state conflict with the reason;
+401 no/unknown token; 403 a survey token where the experimenter's is needed.
+"""
+
+from __future__ import annotations
+
+import logging
+from contextlib import asynccontextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse, RedirectResponse
+from fastapi.staticfiles import StaticFiles
+
+from app.web.routes import auth as auth_api
+from app.web.routes import estop, participants, results, study, survey, telemetry, teleop, trials
+from app.web.auth import Auth, resolve_password
+from app.study.protocol import ProtocolError
+from app.lab.service import Lab
+from app.store.repository import NotFound, Store
+from app.control.ticks import TickSink
+from robot_link.base import RobotLink
+
+log = logging.getLogger("pedsafe.server")
+
+STATIC_DIR = Path(__file__).resolve().parents[2] / "static"
+LINKS = ("sim", "zenoh")
+
+
+@dataclass
+class ServerConfig:
+    """``link_factory(config, scenario) -> RobotLink`` overrides ``link``; ``sinks(lab)``
+    returns extra tick sinks (viser view, rerun recorder) once the lab exists."""
+
+    data_dir: Path = Path("data")
+    host: str = "127.0.0.1"
+    port: int = 8000
+    link: str = "sim"
+    time_scale: float = 1.0
+    zenoh_config: Path | None = None  # --zenoh-config: a zenoh JSON5 file for --link zenoh
+    robot_config: Path | None = None  # --robot-config: the lab's robot.toml for --link zenoh
+    # --zenoh-mode / --zenoh-connect / --zenoh-listen: override both files (None: as they say)
+    zenoh_mode: str | None = None
+    zenoh_connect: tuple[str, ...] | None = None
+    zenoh_listen: tuple[str, ...] | None = None
+    password: str | None = None
+    database_url: str | None = None
+    link_factory: Callable[["ServerConfig", str], RobotLink] | None = None
+    sinks: Callable[[Lab], Sequence[TickSink]] | None = None
+    run_loop: bool = True
+    view: bool = False  # the viser 3D view (app/view/viser_view.py) as a tick sink
+    view_port: int = 8080
+    view_host: str = "127.0.0.1"
+    rerun: bool = False  # one rerun recording per trial in <data>/recordings (app/recording/writer.py)
+    static_dir: Path = STATIC_DIR
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def _factory(spec: str):
+    import importlib
+
+    mod, _, attr = spec.partition(":")
+    try:
+        return getattr(importlib.import_module(mod), attr)
+    except (ImportError, AttributeError) as exc:
+        raise ValueError(f"link: cannot load {spec!r} ({exc})") from None
+
+
+def check_link(config: ServerConfig) -> None:
+    """Fail early (ValueError naming ``link``) if the link cannot even be imported."""
+    if config.link_factory is not None:
+        return
+    if config.link == "sim":
+        _factory("robot_link.sim_link:SimLink")
+    elif config.link == "zenoh":
+        _factory("robot_link.zenoh.link:ZenohLink")
+    elif ":" in config.link:
+        _factory(config.link)
+    else:
+        raise ValueError(f"link: expected one of {', '.join(LINKS)} or module:factory, got {config.link!r}")
+
+
+def make_link(config: ServerConfig, scenario: str) -> RobotLink:
+    """The robot: the embedded simulator by default, or the real one over zenoh."""
+    if config.link == "sim":
+        from robot_link.sim_link import SimLink
+
+        return SimLink(scenario_name=scenario, seed=0, time_scale=config.time_scale)
+    if config.link == "zenoh":
+        import robot_link.zenoh.link as zl
+
+        from nav_core.scenarios import make_scenario
+        from robot_link.config import link_config
+
+        cfg = link_config(config.robot_config, config.zenoh_config, mode=config.zenoh_mode,
+                          connect=config.zenoh_connect, listen=config.zenoh_listen)
+        # The study's scenario's goal in the odom frame until a trial is armed, which places
+        # it (robot.toml [trial] goal, app/lab/trial_world.py).
+        return zl.open_link(cfg, goal=make_scenario(scenario).robot_goal)
+    if ":" in config.link:  # "package.module:factory", any RobotLink of your own
+        return _factory(config.link)()
+    raise ValueError(f"link: expected one of {', '.join(LINKS)} or module:factory, got {config.link!r}")
+
+
+def create_app(config: ServerConfig | None = None) -> FastAPI:
+    config = config or ServerConfig()
+    data_dir = Path(config.data_dir)
+    password = config.password
+    if password is None:
+        password, _ = resolve_password(data_dir, config.host)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        store = Store.open(data_dir, config.database_url)
+        link = None
+        lab = None
+        helpers: list[Any] = []
+        app.state.view = None
+        try:
+            scenario = store.study()["settings"]["scenario"]
+            link = (config.link_factory or make_link)(config, scenario)
+            # A link that says (ZenohLink: is `pedsafe emulate` at the other end?) is asked live,
+            # at each arm; one that does not is simulated unless it was chosen as the real robot.
+            lab = Lab(store, link, time_scale=config.time_scale,
+                      simulated=not hasattr(link, "simulated") and config.link != "zenoh")
+            if config.sinks is not None:
+                lab.loop.sinks.extend(config.sinks(lab))
+            if config.view:
+                from app.view.viser_view import ViserView
+
+                # The view has no login: it binds the loopback unless asked otherwise.
+                view = ViserView(host=config.view_host, port=config.view_port,
+                                 simulated=lab.simulated, nav_source=lab.nav_source,
+                                 blinded=lambda: bool(lab.store.study()["settings"]["blinded"]),
+                                 on_params_change=lab.params_change,
+                                 load_series=lambda tid: _replay_series(lab.store, tid)).start()
+                helpers.append(view)
+                lab.loop.sinks.append(view)
+                app.state.view = view
+            if config.rerun:
+                from app.recording.writer import TrialRecorder
+
+                recorder = TrialRecorder(data_dir / "recordings").start()
+                helpers.append(recorder)
+                lab.loop.sinks.append(recorder)
+                lab.recordings_dir = recorder.out_dir
+            lab.open(run_loop=config.run_loop)
+            if lab.recovered:
+                log.warning("trials interrupted by the last shutdown: %s (re-queued)", lab.recovered)
+            app.state.lab = lab
+            app.state.auth = Auth(password, store)
+            app.state.config = config
+            yield
+        finally:
+            if lab is not None:
+                lab.close()
+            for helper in reversed(helpers):
+                try:
+                    helper.stop()
+                except Exception:
+                    log.exception("could not stop %r", helper)
+            if link is not None:
+                link.close()
+            store.close()
+
+    app = FastAPI(title="pedsafe trial server", version="0.1.0", lifespan=lifespan,
+                  description="Human-robot passing trials: study, participants, trials, survey, "
+                              "E-STOP, teleop, telemetry, results.")
+
+    @app.exception_handler(ProtocolError)
+    async def _conflict(request: Request, exc: ProtocolError) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=409)
+
+    @app.exception_handler(NotFound)
+    async def _not_found(request: Request, exc: NotFound) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=404)
+
+    @app.exception_handler(RequestValidationError)
+    async def _unprocessable(request: Request, exc: RequestValidationError) -> JSONResponse:
+        # FastAPI echoes each bad input back; a NaN or inf there is not valid JSON, so
+        # send only where and what, which always names the field.
+        errors = [{"loc": list(e.get("loc", ())), "msg": e.get("msg", ""), "type": e.get("type", "")}
+                  for e in exc.errors()]
+        return JSONResponse({"detail": errors}, status_code=422)
+
+    @app.exception_handler(ValueError)
+    async def _invalid(request: Request, exc: ValueError) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=422)
+
+    for module in (auth_api, study, participants, trials, survey, estop, teleop, telemetry, results):
+        app.include_router(module.router)
+
+    @app.get("/api/view", tags=["safety"])
+    def view_url(request: Request) -> dict:
+        """Where the viser 3D view is served (``url`` null when the server runs without it)."""
+        view = getattr(request.app.state, "view", None)
+        if view is None:
+            return {"url": None}
+        return {"url": f"{request.url.scheme}://{request.url.hostname}:{view.port}/"}
+
+    @app.get("/", include_in_schema=False)
+    def index() -> RedirectResponse:
+        return RedirectResponse("/console.html")
+
+    if Path(config.static_dir).is_dir():
+        app.mount("/", StaticFiles(directory=config.static_dir, html=True), name="static")
+    return app
+
+
+def _replay_series(store: Store, trial_id: int):
+    """A finished trial's saved 50 Hz series as the 3D view's replay (None if it has none)."""
+    from app.store.series import load_series
+    from app.view.scene import series_from_arrays
+
+    tr = store.trial(trial_id)
+    if not tr["series_path"]:
+        return None
+    return series_from_arrays(load_series(store.data_dir / tr["series_path"]))

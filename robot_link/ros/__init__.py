@@ -1,0 +1,1 @@
+"""ROS 2 messages as CDR bytes (via rosbags): the types pedsafe speaks and their codecs."""

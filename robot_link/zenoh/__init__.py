@@ -1,0 +1,1 @@
+"""The real robot over eclipse-zenoh: the link, its session, latency and real-time scheduling."""
