@@ -10,6 +10,13 @@ One tick (``dt`` = 20 ms, 50 Hz), everything sampled at the same instant t:
 3. the pedestrians advance one step of ``nav_core.pedestrian`` seeing the robot's
    position and velocity at t.
 
+That is the default ``SimModel`` (nav_core.sensing). With another, step 1 sees what the
+trial's ``Observer`` makes of the world (ideal: the exact relative geometry; perception:
+robot_link.sim_sensing's tracks and walls), in the odom frame, from the odometry's pose
+and velocity; step 2 is the ``BaseResponse``'s lag, limits and odometry drift. The goal
+zone is then judged on the odometry's pose (what the robot knows), everything else on
+the truth.
+
 A trial stops when the robot is inside the goal zone and every pedestrian has been
 passed (along the start→goal axis) or walks beyond the goal, or at the scenario's
 time limit.  A collision is flagged whenever a centre distance drops below
@@ -29,13 +36,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from nav_core.actuation import odom_step
 from nav_core.dynamics import step_pose
 from nav_core.navigator import navigate_batch
 from nav_core.params import Params, Variant, params_for
 from nav_core.pedestrian import (DEFAULT_MODEL, PedModel, TraitArrays, draw_traits, stack_traits,
                                  step_arrays)
 from nav_core.scenarios import Scenario, make_scenario
+from nav_core.sensing import IdealObserver, Sensing, SimModel, Truth, match_tracks, world_to_odom
 from nav_core.state import RobotState
+
+# Where the padding rows of a lockstep batch sit [m]: pedestrians and walls this far away
+# exert exactly zero force (e^{-1e9/β} underflows), so a trial seeing fewer tracks or walls
+# than its batch-mates navigates as it would alone.
+_FAR = 1e9
 
 
 @dataclass(frozen=True, eq=False)
@@ -147,6 +161,12 @@ class TrialResult:
     ``force`` (T, 2) total; ``s`` (T,) eq. (8); ``v_des`` (T, 2) [m/s]; ``pttc`` (T, N) [s].
     ``metrics``: nav_core.metrics.TrialMetrics; ``collided`` (and ``collision_time`` [s],
     NaN if none); ``reached_goal``; ``min_distance`` [m] over the samples.
+    ``sim`` the SimModel run. With an observer (any but the exact default) the navigator's
+    vectors are in the odom frame, ``f_soc_ped`` / ``pttc`` are those of the track matched
+    to each pedestrian (0 / +inf when unseen) and ``f_soc`` sums every track's; then
+    ``odom_pose`` (T, 3) the odometry's x, y, θ; ``track_pos`` / ``track_vel`` (T, N, 2) the
+    matched track in the world frame (NaN when unseen); ``track_age`` (T,) [s] the age of
+    the newest sensor frame behind the tracks. None with the exact default.
     """
 
     scenario: str
@@ -179,6 +199,11 @@ class TrialResult:
     collision_time: float
     reached_goal: bool
     min_distance: float
+    sim: SimModel = SimModel()
+    odom_pose: np.ndarray | None = None
+    track_pos: np.ndarray | None = None
+    track_vel: np.ndarray | None = None
+    track_age: np.ndarray | None = None
 
     @property
     def robot_xy(self) -> np.ndarray:
@@ -201,18 +226,21 @@ class TrialSpec:
 
 def run_trial(scenario: Scenario | str, variant: Variant | str, params: Params | None = None,
               traits=None, seed: int = 0, dt: float = 0.02,
-              model: PedModel = DEFAULT_MODEL, metrics: bool = True) -> TrialResult:
+              model: PedModel = DEFAULT_MODEL, metrics: bool = True, *,
+              sim: SimModel = SimModel(), observers=None) -> TrialResult:
     """Simulate one trial of ``scenario`` (a Scenario, or a name built from ``seed``) with
     navigator ``variant``.  ``params`` default to Table I (``params_for`` zeroes T_h for the
     plain variants); ``traits`` as in ``scenario_traits`` (None: drawn from ``seed``);
-    ``dt`` [s] the control period.  ``metrics=False`` skips nav_core.metrics."""
+    ``dt`` [s] the control period.  ``metrics=False`` skips nav_core.metrics.  ``sim`` and
+    ``observers`` as in ``run_trials``."""
     (result,) = run_trials([TrialSpec(scenario, traits, seed)], variant, params, dt, model,
-                           metrics)
+                           metrics, sim=sim, observers=observers)
     return result
 
 
 def run_trials(specs, variant: Variant | str, params: Params | None = None, dt: float = 0.02,
-               model: PedModel = DEFAULT_MODEL, metrics: bool = True) -> list[TrialResult]:
+               model: PedModel = DEFAULT_MODEL, metrics: bool = True, *,
+               sim: SimModel = SimModel(), observers=None) -> list[TrialResult]:
     """Simulate several trials of one navigator in lockstep; each result equals what
     ``run_trial`` gives for its spec alone.
 
@@ -220,8 +248,17 @@ def run_trials(specs, variant: Variant | str, params: Params | None = None, dt: 
     same number of pedestrians and walls. The navigator runs once per tick for the
     whole batch (``navigate_batch``); a finished trial stops stepping its pedestrians
     and consuming its noise stream, so batching changes no trial's random draws.
+
+    ``sim`` (nav_core.sensing.SimModel) how the trials sense and move; ``observers`` a
+    factory ``(scenario, seed, dt) -> Observer`` for ``sensing = perception`` (e.g.
+    robot_link.sim_sensing.PerceptionObservers; nav_core has no sensors).
     """
     variant = Variant(variant)
+    if not isinstance(sim, SimModel):
+        raise ValueError(f"sim: expected a SimModel, got {type(sim).__name__}")
+    if sim.sensing is Sensing.PERCEPTION and observers is None:
+        raise ValueError("observers: sensing 'perception' needs an observer factory "
+                         "(robot_link.sim_sensing.PerceptionObservers)")
     if params is not None and not isinstance(params, Params):
         raise ValueError(f"params: expected a Params, got {type(params).__name__}")
     params = params_for(variant, params)
@@ -230,7 +267,7 @@ def run_trials(specs, variant: Variant | str, params: Params | None = None, dt: 
     specs = [s if isinstance(s, TrialSpec) else TrialSpec(*s) for s in specs]
     if not specs:
         raise ValueError("specs: at least one trial is required")
-    trials = [_TrialState(spec, dt, model) for spec in specs]
+    trials = [_TrialState(spec, dt, model, sim, observers) for spec in specs]
     shapes = {(t.n, len(t.walls)) for t in trials}
     if len(shapes) > 1:
         raise ValueError(f"specs: scenarios differ in pedestrian/wall counts {sorted(shapes)}")
@@ -239,10 +276,14 @@ def run_trials(specs, variant: Variant | str, params: Params | None = None, dt: 
     live = list(range(len(trials)))
     k = 0
     while live:
-        state = np.array([trials[i].robot for i in live])  # (B, 5): x, y, θ, v, ω
-        out = navigate_batch(*state.T, np.stack([trials[i].pos for i in live]),
-                             np.stack([trials[i].vel for i in live]), walls[live], goal[live],
-                             params, variant, dt)
+        state = np.array([trials[i].nav_state() for i in live])  # (B, 5): x, y, θ, v, ω
+        if sim.exact:
+            pos, vel = (np.stack([trials[i].pos for i in live]),
+                        np.stack([trials[i].vel for i in live]))
+            seen_walls = walls[live]
+        else:
+            pos, vel, seen_walls = _padded([trials[i].observe(k, dt) for i in live])
+        out = navigate_batch(*state.T, pos, vel, seen_walls, goal[live], params, variant, dt)
         still = []
         for b, i in enumerate(live):
             if trials[i].record_and_step(k, b, out, dt, model):
@@ -255,10 +296,27 @@ def run_trials(specs, variant: Variant | str, params: Params | None = None, dt: 
     return results
 
 
+def _padded(seen: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(B, M, 2) positions and velocities and (B, K, 2, 2) walls of a batch's ``Seen``s,
+    each padded to the batch's largest M and K with rows at ``_FAR`` (zero force)."""
+    b = len(seen)
+    m = max(len(s.ped_pos) for s in seen)
+    n_w = max(len(s.walls) for s in seen)
+    pos, vel = np.full((b, m, 2), _FAR), np.zeros((b, m, 2))
+    walls = np.full((b, n_w, 2, 2), _FAR)
+    walls[..., 1, 0] += 1.0
+    for i, s in enumerate(seen):
+        pos[i, :len(s.ped_pos)] = s.ped_pos
+        vel[i, :len(s.ped_vel)] = s.ped_vel
+        walls[i, :len(s.walls)] = s.walls
+    return pos, vel, walls
+
+
 class _TrialState:
     """One trial's running state and preallocated records inside ``run_trials``."""
 
-    def __init__(self, spec: TrialSpec, dt: float, model: PedModel) -> None:
+    def __init__(self, spec: TrialSpec, dt: float, model: PedModel, sim: SimModel = SimModel(),
+                 observers=None) -> None:
         trait_rng, self.noise_rng, scen_rng = trial_streams(spec.seed)
         scenario = spec.scenario
         if isinstance(scenario, str):
@@ -287,6 +345,38 @@ class _TrialState:
         self.robot = [float(c) for c in scenario.robot_start] + [0.0, 0.0]
         self.pos, self.vel = world.ped_pos, world.ped_vel
         self.length = 0
+        self.sim = sim
+        self.odom = tuple(self.robot[:3])  # the odom frame starts on the world
+        self.odom_vel = (0.0, 0.0)
+        self.observer = None
+        if not sim.exact:
+            self.observer = IdealObserver() if sim.sensing is Sensing.IDEAL \
+                else observers(scenario, self.seed, dt)
+            self.odom_rec = np.empty((n_max, 3))
+            self.track = np.full((n_max, 2, n, 2), np.nan)  # matched track: pos, vel (world)
+            self.track_age = np.full(n_max, np.nan)
+            self.f_soc_sum = np.empty((n_max, 2))
+            self.match = np.full(n, -1)
+
+    def nav_state(self) -> list:
+        """x, y, θ, v, ω as the navigator knows them: the odometry's (exact by default)."""
+        if self.sim.base is None:
+            return [*self.odom, *self.robot[3:]] if self.observer is not None else self.robot
+        return [*self.odom, *self.odom_vel]
+
+    def observe(self, k: int, dt: float):
+        """The observer's ``Seen`` at tick ``k``; records its track on each pedestrian."""
+        truth = Truth(k * dt, tuple(self.robot[:3]), self.pos, self.vel, self.walls, self.odom)
+        seen = self.observer.observe(truth)
+        rot, off = world_to_odom(truth)
+        track_pos = (seen.ped_pos - off) @ rot  # odom -> world: Rᵀ (p - o)
+        self.match = idx = match_tracks(track_pos, self.pos)
+        ok = idx >= 0
+        self.track[k, 0, ok] = track_pos[idx[ok]]
+        self.track[k, 1, ok] = seen.ped_vel[idx[ok]] @ rot
+        self.track_age[k] = k * dt - seen.stamp
+        self.odom_rec[k] = self.odom
+        return seen
 
     def record_and_step(self, k: int, b: int, out, dt: float, model: PedModel) -> bool:
         """Record tick ``k`` (row ``b`` of the batch output); advance; False once done."""
@@ -296,14 +386,20 @@ class _TrialState:
         self.vec[k, 0] = out.f_des[b]
         self.vec[k, 1] = out.force[b]
         self.vec[k, 2] = out.v_des[b]
-        self.f_bnd_wall[k] = out.f_bnd[b]
         self.ped_pos[k] = self.pos
         self.ped_vel[k] = self.vel
-        self.f_soc_ped[k] = out.f_soc[b]
-        self.pttc[k] = out.pttc[b]
+        if self.observer is None:
+            self.f_bnd_wall[k] = out.f_bnd[b]
+            self.f_soc_ped[k] = out.f_soc[b]
+            self.pttc[k] = out.pttc[b]
+            gx, gy = self.goal
+            in_goal = math.hypot(x - gx, y - gy) <= self.scenario.goal_radius
+        else:
+            self._record_seen(k, b, out)
+            gx, gy = self.goal
+            in_goal = math.hypot(self.odom[0] - gx, self.odom[1] - gy) <= self.scenario.goal_radius
         self.length = k + 1
-        gx, gy = self.goal
-        if math.hypot(x - gx, y - gy) <= self.scenario.goal_radius:
+        if in_goal:
             # Passing is only asked in the goal zone, from the history not yet scanned:
             # level with or behind the robot along the axis at some sample.
             along = (self.ped_pos[self.scanned:k + 1] - self.rec[self.scanned:k + 1, None, :2]) \
@@ -319,9 +415,35 @@ class _TrialState:
         self.pos, self.vel = _walk(self.pos, self.vel, self.ped_goal, self.traits, (x, y),
                                    (v * math.cos(theta), v * math.sin(theta)), self.walls, dt,
                                    self.noise_rng, model, waiting)
-        x, y, theta = step_pose(x, y, theta, v_cmd, omega_cmd, dt)
-        self.robot = [x, y, theta, v_cmd, omega_cmd]
+        base = self.sim.base
+        if base is None:
+            v, omega = v_cmd, omega_cmd
+        else:
+            v, omega = base.step(v, omega, v_cmd, omega_cmd, dt)
+        x, y, theta = step_pose(x, y, theta, v, omega, dt)
+        if base is None:
+            self.odom = (x, y, theta)
+        else:
+            self.odom, self.odom_vel = odom_step(self.odom, v, omega, dt, base.odom)
+        self.robot = [x, y, theta, v, omega]
         return True
+
+    def _record_seen(self, k: int, b: int, out) -> None:
+        """Tick ``k``'s forces with an observer: per pedestrian those of its matched track."""
+        idx = self.match
+        ok = idx >= 0
+        f_soc = out.f_soc[b]
+        self.f_soc_sum[k] = f_soc.sum(axis=0)  # padding rows add exact zeros
+        self.f_soc_ped[k] = 0.0
+        self.f_soc_ped[k, ok] = f_soc[idx[ok]]
+        self.pttc[k] = math.inf
+        self.pttc[k, ok] = out.pttc[b][idx[ok]]
+        f_bnd = out.f_bnd[b]
+        if len(f_bnd) == len(self.walls):
+            self.f_bnd_wall[k] = f_bnd
+        elif len(self.walls):  # walls mapped, not the scenario's: only their sum is kept
+            self.f_bnd_wall[k] = 0.0
+            self.f_bnd_wall[k, 0] = f_bnd.sum(axis=0)
 
     def result(self, params: Params, variant: Variant, dt: float,
                model: PedModel) -> TrialResult:
@@ -337,13 +459,22 @@ class _TrialState:
             params=params, walls=self.walls, goal=self.goal, t=t, robot_x=rec[:, 0].copy(),
             robot_y=rec[:, 1].copy(), robot_theta=rec[:, 2].copy(), robot_v=rec[:, 3].copy(),
             robot_omega=rec[:, 4].copy(), v_cmd=rec[:, 5].copy(), omega_cmd=rec[:, 6].copy(),
-            s=rec[:, 7].copy(), f_des=vec[:, 0].copy(), f_soc=f_soc_ped.sum(axis=1),
+            s=rec[:, 7].copy(), f_des=vec[:, 0].copy(),
+            f_soc=f_soc_ped.sum(axis=1) if self.observer is None else self.f_soc_sum[:T].copy(),
             f_bnd=self.f_bnd_wall[:T].sum(axis=1), force=vec[:, 1].copy(),
             v_des=vec[:, 2].copy(), ped_pos=ped_pos, ped_vel=self.ped_vel[:T].copy(),
             f_soc_ped=f_soc_ped, pttc=self.pttc[:T].copy(),
             collided=not math.isnan(collide_at), collision_time=collide_at,
             reached_goal=self.reached,
-            min_distance=float(dist.min()) if dist.size else math.inf, metrics=None)
+            min_distance=float(dist.min()) if dist.size else math.inf, metrics=None,
+            **self._seen_series(T))
+
+    def _seen_series(self, T: int) -> dict:
+        if self.observer is None:
+            return {}
+        return dict(sim=self.sim, odom_pose=self.odom_rec[:T].copy(),
+                    track_pos=self.track[:T, 0].copy(), track_vel=self.track[:T, 1].copy(),
+                    track_age=self.track_age[:T].copy())
 
 
 def _with_metrics(result: TrialResult, trial: _TrialState) -> TrialResult:

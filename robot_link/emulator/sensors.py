@@ -15,6 +15,8 @@ ZED (one ``ZedCamera`` per camera, it holds the SDK-like track state):
   reusing an id; a person missed in view is reported ``SEARCHING`` (at a predicted
   position) for up to ``max_search`` frames, one leaving the view ``TERMINATE`` once,
   then dropped; re-found while searching it keeps its id;
+- a person hidden behind another, nearer one (their bearings closer than the nearer
+  body's angular half-width ``body_half_width`` / range) is not detected (``occlusion``);
 - detections are missed more often near the image border and far away; position noise
   grows with range (stereo depth), mostly along the line of sight; confidence (0-99)
   falls with range and toward the border;
@@ -43,7 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nav_core.dynamics import step_pose
+from nav_core.actuation import OdomDrift, odom_step, wheel_odometry  # noqa: F401 (re-exported)
 from robot_link.ros.msgs_sensors import (TRACKING_OK, TRACKING_SEARCHING, TRACKING_TERMINATE,
                                      CameraObjects, make_camera_objects)
 
@@ -71,42 +73,8 @@ def camera_to_world(p_cam: np.ndarray, pose, cam) -> np.ndarray:
 
 
 # ---------------------------------------------------------------- wheel odometry
-
-@dataclass(frozen=True)
-class OdomDrift:
-    """Wheel-odometry errors: the base reports ``v·(1 + scale)`` [m/s] and
-    ``ω·(1 + yaw_scale) + heading_bias`` [rad/s] for the true ``v``, ``ω``; the bias acts
-    only while the wheels turn (``v`` or ``ω`` non-zero: at rest the encoders count
-    nothing). All 0 (the default): exact odometry."""
-
-    heading_bias: float = 0.0
-    yaw_scale: float = 0.0
-    scale: float = 0.0
-
-    def __post_init__(self) -> None:
-        for name in ("heading_bias", "yaw_scale", "scale"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"{name}: expected a finite number, got {value!r}")
-        for name in ("yaw_scale", "scale"):
-            if getattr(self, name) <= -1.0:
-                raise ValueError(f"{name}: must be > -1 (a factor 1 + {name} > 0), got {getattr(self, name)!r}")
-
-
-def wheel_odometry(v: float, omega: float, drift: OdomDrift = OdomDrift()) -> tuple[float, float]:
-    """The velocities [m/s], [rad/s] the base reports when it truly moves at ``v``, ``omega``."""
-    if v == 0.0 and omega == 0.0:
-        return 0.0, 0.0
-    return v * (1.0 + drift.scale), omega * (1.0 + drift.yaw_scale) + drift.heading_bias
-
-
-def odom_step(pose, v: float, omega: float, dt: float,
-              drift: OdomDrift = OdomDrift()) -> tuple[tuple[float, float, float], tuple[float, float]]:
-    """The base's odometry over one ``dt`` [s] of true motion at ``v``, ``omega`` from its
-    odom ``pose`` (x, y, θ): ``(new pose, reported (v, ω))``, integrated on the exact arc
-    as the truth is (so zero drift reproduces the true pose bit for bit)."""
-    v_o, w_o = wheel_odometry(v, omega, drift)
-    return step_pose(*(float(p) for p in pose), v_o, w_o, dt), (v_o, w_o)
+# OdomDrift, wheel_odometry and odom_step live in nav_core.actuation (the lockstep
+# simulator's base uses them too); imported above, so they are importable from here.
 
 
 # ---------------------------------------------------------------- ZED body tracking
@@ -123,7 +91,9 @@ class ZedParams:
     ``std_lateral_per_m`` x range across it, ``std_z`` vertically [m]; velocity noise
     ``std_velocity`` [m/s]. ``centroid_height`` [m] above the floor of the reported body
     centroid; ``dimensions`` (width, height, length) [m]. ``max_search`` frames a missed
-    person stays SEARCHING before TERMINATE.
+    person stays SEARCHING before TERMINATE. ``occlusion``: a person behind another
+    within the nearer one's half-width ``body_half_width`` [m] (seen from the camera) is
+    not detected.
     """
 
     min_range: float = 0.5
@@ -146,6 +116,8 @@ class ZedParams:
     confidence_per_m: float = 2.5
     confidence_edge: float = 15.0
     confidence_std: float = 3.0
+    occlusion: bool = True
+    body_half_width: float = 0.25
 
 
 class ZedCamera:
@@ -173,6 +145,17 @@ class ZedCamera:
         in_view = (np.abs(bearing) <= 0.5 * self.ext.fov) & (rng_h >= p.min_range) & (rng_h <= p.max_range)
         return pc, bearing, rng_h, in_view
 
+    def occluded(self, bearing: np.ndarray, rng_h: np.ndarray) -> np.ndarray:
+        """(N,) bool: a nearer person's body covers this one's centre, as the camera sees
+        them (bearing [rad] and horizontal range [m] per person)."""
+        n = len(bearing)
+        if not self.params.occlusion or n < 2:
+            return np.zeros(n, dtype=bool)
+        half = np.arctan2(self.params.body_half_width, np.maximum(rng_h, 1e-9))  # (N,) nearer's
+        sep = np.abs(np.angle(np.exp(1j * (bearing[:, None] - bearing[None, :]))))  # (N, N)
+        behind = rng_h[:, None] > rng_h[None, :]  # [j, i]: j farther than i
+        return (behind & (sep < half[None, :])).any(axis=1)
+
     def frame(self, stamp: float, ped_pos, ped_vel, pose, rng: np.random.Generator) -> CameraObjects:
         """The ObjectsStamped content at ``stamp`` for pedestrians at ``ped_pos`` / ``ped_vel``
         (N, 2) world [m], [m/s], the robot at ``pose`` = (x, y, θ)."""
@@ -182,7 +165,7 @@ class ZedCamera:
         n = len(pc)
         edge = np.clip((np.abs(bearing) - (0.5 * self.ext.fov - p.edge_band)) / p.edge_band, 0.0, 1.0)
         p_det = p.p_detect - p.edge_miss * edge - p.far_miss * np.maximum(rng_h - p.far_range, 0.0)
-        detected = in_view & (rng.random(n) < p_det)
+        detected = in_view & ~self.occluded(bearing, rng_h) & (rng.random(n) < p_det)
         tracked = self._id >= 0
         # SDK-like lifecycle: born on detection; missed in view -> SEARCHING for a while;
         # out of view or searched too long -> TERMINATE once, then dropped.
