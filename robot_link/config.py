@@ -355,7 +355,7 @@ def input_keys(cfg: LinkConfig, *, subscribe: bool) -> dict[str, str]:
     """The key expression of every robot-to-pedsafe input by its name (``odom``,
     ``scout_status``, ``lidar`` and each camera's name): as the link subscribes
     (``subscribe=True``) or as the robot publishes."""
-    from robot_link import msgs  # the ROS type names; msgs is heavy, this module is plain data
+    from robot_link.ros import msgs  # the ROS type names; msgs is heavy, this module is plain data
 
     ros, t = cfg.ros, cfg.topics
     return {"odom": key_expr(t.odom, msgs.ODOMETRY, ros, subscribe=subscribe),

@@ -2,7 +2,7 @@
 
 The robot speaks standard Humble types (geometry_msgs/Twist, nav_msgs/Odometry,
 sensor_msgs/PointCloud2) plus two vendor packages whose definitions are kept in
-``robot_link/msg/`` as ``<package>__<Type>.msg`` (flat, so they ship as package
+``robot_link/ros/msg/`` as ``<package>__<Type>.msg`` (flat, so they ship as package
 data): zed_msgs (Stereolabs ZED ROS 2 wrapper) and scout_msgs (Agilex scout_ros2).
 This module holds the typestore, the generic codec and the robot base's own messages
 (Twist, Odometry, ScoutStatus); the sensor messages (ZED ObjectsStamped, Livox
