@@ -15,12 +15,16 @@ move like the robot needs the base's response:
   The navigator sees the odometry's pose and velocity (as on the robot); the world, the
   pedestrians and the metrics see the true ones.
 
-The lag constants are assumptions, not measurements of the paper's robot (it published
-none): 0.05 s and 0.03 s, a fast velocity loop on the motor drivers. They cannot be much
-slower with this navigator: eq. (4) is integrated from the measured velocity (as the
-control loop does on the robot), and with 0.15 s / 0.10 s no facing trial of six reached
-its goal (the heading loop, damped only by the ``m b ω v`` term, oscillates and the robot
-spins in the hall; 0.10 s / 0.05 s: two of six; docs/model.md). The drift defaults (1 %
+The navigator integrates eq. (4) from a velocity (``feedback``): by default its own last
+command (``command``: the virtual robot of the paper's dynamics, which the base then
+tracks), or the odometry's measured velocity (``measured``, as app.control's loop does
+on the robot). The second closes the base's lag inside the heading loop, which eq. (4)
+damps only by its ``m b ω v`` term: in facing trials the heading then oscillates after
+the evasion and keeps slaloming down the hall (SFM, 30 ms lag in ω: every one of six
+trials took over 50 s instead of ~21 s; with odometry drift none reached its goal;
+docs/model.md). The lag constants are assumptions, not measurements of the paper's
+robot (it published none): 0.15 s and 0.10 s, a plain velocity loop on the motor
+drivers. The drift defaults (1 %
 speed, 3 % yaw rate, 0.1 °/s heading bias while the wheels turn) are likewise assumed, of
 the size wheel odometry on a hard floor commonly shows: 0.1 °/s alone puts a 25 s, 30 m
 run's odometry about 0.5 m sideways of the truth at its end; the emulator (robot_link.emulator) uses the same model
@@ -31,6 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 from nav_core.dynamics import step_pose
 from nav_core.params import Params
@@ -82,6 +87,13 @@ def odom_step(pose, v: float, omega: float, dt: float,
     return step_pose(*(float(p) for p in pose), v_o, w_o, dt), (v_o, w_o)
 
 
+class Feedback(StrEnum):
+    """The velocity eq. (4) is integrated from: the last command, or the odometry's."""
+
+    COMMAND = "command"
+    MEASURED = "measured"
+
+
 #: Measured-looking wheel-odometry drift of a skid-steer base (see the module docstring).
 SCOUT_DRIFT = OdomDrift(heading_bias=math.radians(0.1), yaw_scale=0.03, scale=0.01)
 
@@ -89,13 +101,15 @@ SCOUT_DRIFT = OdomDrift(heading_bias=math.radians(0.1), yaw_scale=0.03, scale=0.
 @dataclass(frozen=True)
 class BaseResponse:
     """The base's velocity loop: first-order lags ``tau_v`` [s], ``tau_omega`` [s] (0: none),
-    acceleration limits ``accel`` [m/s²], ``alpha`` [rad/s²], and its odometry ``odom``."""
+    acceleration limits ``accel`` [m/s²], ``alpha`` [rad/s²], its odometry ``odom``, and
+    the velocity the navigator integrates from (``feedback``, see the module docstring)."""
 
-    tau_v: float = 0.05
-    tau_omega: float = 0.03
+    tau_v: float = 0.15
+    tau_omega: float = 0.10
     accel: float = _P.accel_limit
     alpha: float = _P.alpha_limit
     odom: OdomDrift = field(default_factory=lambda: SCOUT_DRIFT)
+    feedback: Feedback = Feedback.COMMAND
 
     def __post_init__(self) -> None:
         for name in ("tau_v", "tau_omega", "accel", "alpha"):
@@ -107,6 +121,11 @@ class BaseResponse:
                 raise ValueError(f"{name}: must be > 0 (a base that cannot accelerate never moves)")
         if not isinstance(self.odom, OdomDrift):
             raise ValueError(f"odom: expected an OdomDrift, got {type(self.odom).__name__}")
+        try:
+            object.__setattr__(self, "feedback", Feedback(self.feedback))
+        except ValueError:
+            raise ValueError(f"feedback: expected one of {[f.value for f in Feedback]}, "
+                             f"got {self.feedback!r}") from None
 
     def step(self, v: float, omega: float, v_cmd: float, omega_cmd: float,
              dt: float) -> tuple[float, float]:

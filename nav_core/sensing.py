@@ -66,7 +66,7 @@ class SimModel:
             raise ValueError(f"base: expected a BaseResponse or None, got {type(self.base).__name__}")
 
     @classmethod
-    def named(cls, sensing: str = "ideal", base: str = "ideal") -> "SimModel":
+    def named(cls, sensing: str = "ideal", base: str = "ideal") -> SimModel:
         """From the CLI's / a sweep spec's names (``--sensing``, ``--base``)."""
         try:
             kind = BaseKind(base)
@@ -88,6 +88,10 @@ class SimModel:
 
     def label(self) -> str:
         return f"sensing={self.sensing.value}, base={self.base_name}"
+
+
+#: Today's exact simulation (the default everywhere).
+EXACT = SimModel()
 
 
 @dataclass(frozen=True, eq=False)

@@ -36,14 +36,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nav_core.actuation import odom_step
+from nav_core.actuation import Feedback, odom_step
 from nav_core.dynamics import step_pose
 from nav_core.navigator import navigate_batch
 from nav_core.params import Params, Variant, params_for
 from nav_core.pedestrian import (DEFAULT_MODEL, PedModel, TraitArrays, draw_traits, stack_traits,
                                  step_arrays)
 from nav_core.scenarios import Scenario, make_scenario
-from nav_core.sensing import IdealObserver, Sensing, SimModel, Truth, match_tracks, world_to_odom
+from nav_core.sensing import (EXACT, IdealObserver, Sensing, SimModel, Truth, match_tracks,
+                              world_to_odom)
 from nav_core.state import RobotState
 
 # Where the padding rows of a lockstep batch sit [m]: pedestrians and walls this far away
@@ -199,7 +200,7 @@ class TrialResult:
     collision_time: float
     reached_goal: bool
     min_distance: float
-    sim: SimModel = SimModel()
+    sim: SimModel = EXACT
     odom_pose: np.ndarray | None = None
     track_pos: np.ndarray | None = None
     track_vel: np.ndarray | None = None
@@ -227,7 +228,7 @@ class TrialSpec:
 def run_trial(scenario: Scenario | str, variant: Variant | str, params: Params | None = None,
               traits=None, seed: int = 0, dt: float = 0.02,
               model: PedModel = DEFAULT_MODEL, metrics: bool = True, *,
-              sim: SimModel = SimModel(), observers=None) -> TrialResult:
+              sim: SimModel = EXACT, observers=None) -> TrialResult:
     """Simulate one trial of ``scenario`` (a Scenario, or a name built from ``seed``) with
     navigator ``variant``.  ``params`` default to Table I (``params_for`` zeroes T_h for the
     plain variants); ``traits`` as in ``scenario_traits`` (None: drawn from ``seed``);
@@ -240,7 +241,7 @@ def run_trial(scenario: Scenario | str, variant: Variant | str, params: Params |
 
 def run_trials(specs, variant: Variant | str, params: Params | None = None, dt: float = 0.02,
                model: PedModel = DEFAULT_MODEL, metrics: bool = True, *,
-               sim: SimModel = SimModel(), observers=None) -> list[TrialResult]:
+               sim: SimModel = EXACT, observers=None) -> list[TrialResult]:
     """Simulate several trials of one navigator in lockstep; each result equals what
     ``run_trial`` gives for its spec alone.
 
@@ -315,7 +316,7 @@ def _padded(seen: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 class _TrialState:
     """One trial's running state and preallocated records inside ``run_trials``."""
 
-    def __init__(self, spec: TrialSpec, dt: float, model: PedModel, sim: SimModel = SimModel(),
+    def __init__(self, spec: TrialSpec, dt: float, model: PedModel, sim: SimModel = EXACT,
                  observers=None) -> None:
         trait_rng, self.noise_rng, scen_rng = trial_streams(spec.seed)
         scenario = spec.scenario
@@ -348,6 +349,7 @@ class _TrialState:
         self.sim = sim
         self.odom = tuple(self.robot[:3])  # the odom frame starts on the world
         self.odom_vel = (0.0, 0.0)
+        self.cmd = (0.0, 0.0)
         self.observer = None
         if not sim.exact:
             self.observer = IdealObserver() if sim.sensing is Sensing.IDEAL \
@@ -359,10 +361,14 @@ class _TrialState:
             self.match = np.full(n, -1)
 
     def nav_state(self) -> list:
-        """x, y, θ, v, ω as the navigator knows them: the odometry's (exact by default)."""
-        if self.sim.base is None:
+        """x, y, θ, v, ω as the navigator knows them: the odometry's pose (exact by default)
+        and the velocity it integrates from (the last command, or the odometry's)."""
+        base = self.sim.base
+        if base is None:
             return [*self.odom, *self.robot[3:]] if self.observer is not None else self.robot
-        return [*self.odom, *self.odom_vel]
+        if base.feedback is Feedback.MEASURED:
+            return [*self.odom, *self.odom_vel]
+        return [*self.odom, *self.cmd]
 
     def observe(self, k: int, dt: float):
         """The observer's ``Seen`` at tick ``k``; records its track on each pedestrian."""
@@ -416,6 +422,7 @@ class _TrialState:
                                    (v * math.cos(theta), v * math.sin(theta)), self.walls, dt,
                                    self.noise_rng, model, waiting)
         base = self.sim.base
+        self.cmd = (v_cmd, omega_cmd)
         if base is None:
             v, omega = v_cmd, omega_cmd
         else:
@@ -472,9 +479,9 @@ class _TrialState:
     def _seen_series(self, T: int) -> dict:
         if self.observer is None:
             return {}
-        return dict(sim=self.sim, odom_pose=self.odom_rec[:T].copy(),
-                    track_pos=self.track[:T, 0].copy(), track_vel=self.track[:T, 1].copy(),
-                    track_age=self.track_age[:T].copy())
+        return {"sim": self.sim, "odom_pose": self.odom_rec[:T].copy(),
+                "track_pos": self.track[:T, 0].copy(), "track_vel": self.track[:T, 1].copy(),
+                "track_age": self.track_age[:T].copy()}
 
 
 def _with_metrics(result: TrialResult, trial: _TrialState) -> TrialResult:

@@ -87,8 +87,8 @@ class SensingParams:
 
 def _ticks(period: float, offset: float, dt: float) -> tuple[int, int]:
     """A sensor period and phase in ticks of ``dt`` [s] (at least one tick a period)."""
-    every = max(int(round(period / dt)), 1)
-    return every, int(round(offset / dt)) % every
+    every = max(round(period / dt), 1)
+    return every, round(offset / dt) % every
 
 
 def _f32(a: np.ndarray) -> np.ndarray:

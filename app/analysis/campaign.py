@@ -4,7 +4,9 @@ Each simulated participant keeps one set of pedestrian traits (speed, reaction
 range, side preference …) for all their trials; their trial order comes from the
 same counterbalanced Williams schedule the live study uses (app.study.protocol). Trials
 run in a process pool over all cores; results come back in plan order, so a
-campaign is deterministic for a given seed whatever the worker count.
+campaign is deterministic for a given seed whatever the worker count. ``sim``
+(nav_core.sensing.SimModel) says how the trials sense and move; with perception each
+row also carries the tracks' error against the true pedestrian (nav_core.sensing).
 """
 
 from __future__ import annotations
@@ -19,12 +21,14 @@ import numpy as np
 
 from nav_core import Params, Variant, params_for
 from nav_core.pedestrian import draw_traits
+from nav_core.sensing import EXACT, Sensing, SimModel, tracking_error
 from nav_core.sim import TrialSpec, run_trials
 
 from app.study.protocol import schedule_for
 
 METRICS = ("T_p", "v_vic", "D_min", "D_lat", "rho_max")
 EXTRA = ("path_length", "duration", "min_wall_clearance", "time_in_personal_zone")
+TRACKING = ("position_rmse", "velocity_rmse", "data_age", "lag", "unseen_share")
 
 
 @dataclass(frozen=True)
@@ -68,21 +72,38 @@ def variant_batches(variants: Sequence[str], batch: int) -> list[list[int]]:
     return [ix[i:i + batch] for ix in by_variant.values() for i in range(0, len(ix), batch)]
 
 
-def simulate_batch(job: tuple[list[SimTrialPlan], str, Params, int]) -> list[dict]:
-    """Run planned trials of ONE variant in lockstep; flat, CSV-ready rows."""
-    plans, scenario, base, campaign_seed = job
+def observers_for(sim: SimModel, sensing=None):
+    """The observer factory ``sim`` needs (robot_link.sim_sensing for perception, its
+    ``SensingParams`` ``sensing`` or the defaults), None for ideal sensing."""
+    if sim.sensing is not Sensing.PERCEPTION:
+        return None
+    from robot_link.sim_sensing import PerceptionObservers, SensingParams
+
+    return PerceptionObservers(sensing if sensing is not None else SensingParams())
+
+
+def simulate_batch(job: tuple) -> list[dict]:
+    """Run planned trials of ONE variant in lockstep; flat, CSV-ready rows.
+    ``job``: (plans, scenario, params, campaign seed[, SimModel[, SensingParams]])."""
+    plans, scenario, base, campaign_seed, *rest = job
+    sim = rest[0] if rest else EXACT
+    observers = observers_for(sim, rest[1] if len(rest) > 1 else None)
     variant = Variant(plans[0].variant)
     specs = [TrialSpec(scenario, participant_traits(campaign_seed, p.participant), p.seed)
              for p in plans]
     rows = []
-    for plan, result in zip(plans, run_trials(specs, variant, params_for(variant, base))):
+    for plan, result in zip(plans, run_trials(specs, variant, params_for(variant, base), sim=sim,
+                                              observers=observers)):
         row = {"participant": f"S{plan.participant + 1:02d}", "order": plan.order,
                "round": plan.round, "variant": variant.value, "seed": plan.seed,
-               "scenario": scenario, "collided": bool(result.collided),
-               "reached_goal": bool(result.reached_goal)}
+               "scenario": scenario, "sensing": sim.sensing.value, "base": sim.base_name,
+               "collided": bool(result.collided), "reached_goal": bool(result.reached_goal)}
         metrics = result.metrics.as_dict()
         for key in METRICS + EXTRA:
             row[key] = float(metrics[key])
+        if observers is not None:
+            row.update({k: float(v) for k, v in tracking_error(result).as_dict().items()
+                        if k in TRACKING})
         rows.append(row)
     return rows
 
@@ -90,15 +111,16 @@ def simulate_batch(job: tuple[list[SimTrialPlan], str, Params, int]) -> list[dic
 def run_campaign(plan: Sequence[SimTrialPlan], scenario: str = "facing",
                  params: Params | None = None, campaign_seed: int = 0,
                  workers: int | None = None, progress: Callable[[int], object] | None = None,
-                 batch: int = 25) -> list[dict]:
+                 batch: int = 25, sim: SimModel = EXACT, sensing=None) -> list[dict]:
     """Simulate ``plan``; rows in plan order. ``workers`` defaults to all cores.
 
     Trials of one variant run ``batch`` at a time in lockstep (one navigator call per
     tick for the whole batch, nav_core.sim.run_trials); batches spread over the
     process pool. ``progress(n)`` is called as each batch of n trials completes.
+    ``sim`` / ``sensing``: the trials' SimModel and, for perception, SensingParams.
     """
     chunks = variant_batches([p.variant for p in plan], batch)
-    jobs = [([plan[i] for i in chunk], scenario, params or Params(), campaign_seed)
+    jobs = [([plan[i] for i in chunk], scenario, params or Params(), campaign_seed, sim, sensing)
             for chunk in chunks]
     workers = min(workers or os.cpu_count() or 1, len(jobs))
     rows: list[dict] = [{}] * len(plan)

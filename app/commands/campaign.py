@@ -11,7 +11,8 @@ from pathlib import Path
 from tqdm import tqdm
 
 from app.analysis.campaign import METRICS, ordered_variants, plan_campaign, run_campaign, summarize
-from app.commands.common import add_params_option, int_in, load_params
+from app.commands.common import (add_params_option, add_sim_model_options, int_in, load_params,
+                                 sim_model)
 from nav_core.scenarios import SCENARIOS
 
 
@@ -24,6 +25,7 @@ def add_parser(sub) -> None:
     p.add_argument("--workers", type=int_in(1), default=None, help="processes (default: all cores)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
     add_params_option(p)
+    add_sim_model_options(p)
     p.set_defaults(run=run)
 
 
@@ -31,12 +33,13 @@ def run(args) -> int:
     if args.out.exists() and not args.out.is_dir():
         raise ValueError(f"--out: {args.out} exists and is not a directory")
     params = load_params(args.params)
+    sim = sim_model(args)
     plan = plan_campaign(args.participants, args.repeats, args.seed)
     args.out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     with tqdm(total=len(plan), desc="trials", unit="trial", file=sys.stderr) as bar:
         rows = run_campaign(plan, args.scenario, params, args.seed, args.workers,
-                            progress=bar.update)
+                            progress=bar.update, sim=sim)
     elapsed = time.perf_counter() - started
 
     write_csv(args.out / "trials.csv", rows)
@@ -44,7 +47,8 @@ def run(args) -> int:
     write_csv(args.out / "summary.csv", summary)
     (args.out / "summary.json").write_text(json.dumps(
         {"participants": args.participants, "repeats": args.repeats, "seed": args.seed,
-         "scenario": args.scenario, "trials": len(rows), "wall_time_s": round(elapsed, 2),
+         "scenario": args.scenario, "sensing": sim.sensing.value, "base": sim.base_name,
+         "trials": len(rows), "wall_time_s": round(elapsed, 2),
          "collisions": sum(r["collided"] for r in rows), "summary": summary},
         indent=2, allow_nan=False, default=str).replace("NaN", "null"))
     write_figure(args.out, rows)

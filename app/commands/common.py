@@ -9,6 +9,7 @@ import tomllib
 from pathlib import Path
 
 from nav_core import Params, Variant, params_for
+from nav_core.sensing import BaseKind, Sensing, SimModel
 
 
 def int_in(lo: int, hi: int | None = None):
@@ -33,6 +34,22 @@ def variant_arg(text: str) -> Variant:
     except ValueError:
         names = ", ".join(v.value for v in Variant)
         raise argparse.ArgumentTypeError(f"unknown variant {text!r} (choose from {names})")
+
+
+def add_sim_model_options(parser: argparse.ArgumentParser) -> None:
+    """``--sensing`` and ``--base``: how a simulated trial senses and moves
+    (nav_core.sensing.SimModel; docs/model.md)."""
+    parser.add_argument("--sensing", choices=[s.value for s in Sensing], default="ideal",
+                        help="ideal: exact pedestrians and walls every tick (default); perception: "
+                             "rendered ZED and Livox frames through the robot's perception")
+    parser.add_argument("--base", choices=[b.value for b in BaseKind], default="ideal",
+                        help="ideal: the command realised exactly (default); scout: the Scout "
+                             "Mini's lag, acceleration limits and wheel-odometry drift")
+
+
+def sim_model(args) -> SimModel:
+    """The SimModel of ``--sensing`` / ``--base``."""
+    return SimModel.named(args.sensing, args.base)
 
 
 def positive_up_to(hi: float, what: str = "a number"):

@@ -12,7 +12,8 @@ import numpy as np
 from nav_core.scenarios import SCENARIOS
 from nav_core.sim import TrialResult, run_trial
 
-from app.commands.common import add_params_option, load_params, variant_arg
+from app.commands.common import (add_params_option, add_sim_model_options, load_params, sim_model,
+                                 variant_arg)
 
 METRIC_KEYS = ("T_p", "v_vic", "D_min", "D_lat", "rho_max")
 
@@ -26,22 +27,27 @@ def add_parser(sub) -> None:
     p.add_argument("--plot", type=Path, metavar="PNG", help="write a top view + time series")
     p.add_argument("--out", type=Path, metavar="CSV", help="write the 50 Hz time series")
     add_params_option(p)
+    add_sim_model_options(p)
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
     params = load_params(args.params, args.variant)
-    result = run_trial(args.scenario, args.variant, params, seed=args.seed)
+    from app.analysis.campaign import observers_for
+
+    sim = sim_model(args)
+    result = run_trial(args.scenario, args.variant, params, seed=args.seed, sim=sim,
+                       observers=observers_for(sim))
     summary = trial_summary(result)
     if args.json:
         print(json.dumps(summary))
     else:
-        print(f"{result.scenario} · {result.variant.value} · seed {result.seed}: "
+        print(f"{result.scenario} · {result.variant.value} · seed {result.seed} · {sim.label()}: "
               f"{len(result)} ticks, {'COLLISION' if result.collided else 'no collision'}, "
               f"{'reached goal' if result.reached_goal else 'did not reach goal'}")
         for key, value in summary.items():
             if key in METRIC_KEYS or key in ("path_length", "duration", "min_wall_clearance",
-                                             "time_in_personal_zone"):
+                                             "time_in_personal_zone") or key.startswith("track_"):
                 print(f"  {key:>22} = {value if value is not None else 'n/a'}")
     if args.out:
         write_series_csv(result, args.out)
@@ -62,7 +68,12 @@ def trial_summary(result: TrialResult) -> dict:
     metrics = result.metrics.as_dict()
     out = {k: (_finite(v) if not isinstance(v, bool) else v) for k, v in metrics.items()}
     out.update(scenario=result.scenario, variant=result.variant.value, seed=result.seed,
+               sensing=result.sim.sensing.value, base=result.sim.base_name,
                collided=bool(result.collided), reached_goal=bool(result.reached_goal))
+    if result.track_pos is not None:
+        from nav_core.sensing import tracking_error
+
+        out.update({f"track_{k}": _finite(v) for k, v in tracking_error(result).as_dict().items()})
     return out
 
 
