@@ -20,6 +20,14 @@ zero command ``command_timeout`` (0.5 s, simulated) after the last one.  ``stop(
 zeroes the command now; ``estop()`` latches a zero command (and reports it in
 ``health()``, as the real base's E-STOP does) until ``clear_estop()``.
 
+``sim`` (nav_core.sensing.SimModel) makes it sense and move like the paper's robot:
+``sensing = perception`` runs an observer per trial (``observers``, e.g.
+robot_link.sim_sensing.PerceptionObservers) on each step, and ``observe()`` returns its
+tracks and mapped walls instead of the truth (the truth stays in ``truth_ped_*``;
+``reset_perception`` forgets them); a ``BaseResponse`` replaces the ramp by its lag and
+acceleration limits. SimLink keeps exact odometry (its recordings pair the robot's pose
+with the true pedestrians); nav_core.sim's lockstep trials also drift.
+
 Trials: ``reset(scenario, seed, traits)`` puts the robot at rest at the start pose
 and the pedestrians at theirs, standing, until ``set_pedestrians_active(True)``
 (the trial starts; scenario start times count from then).  The scenario jitter,
@@ -39,6 +47,7 @@ import numpy as np
 from nav_core.params import Params
 from nav_core.pedestrian import DEFAULT_MODEL, PedModel
 from nav_core.scenarios import Scenario, make_scenario
+from nav_core.sensing import EXACT, Sensing, SimModel, Truth
 from nav_core.sim import World, make_world, trial_streams, world_step
 from robot_link.base import Health, Observation
 from robot_link.safety import Limits, clamp_command
@@ -56,7 +65,8 @@ class SimLink:
                  time_scale: float = 1.0, traits=None, *, dt: float = 0.02,
                  command_timeout: float = 0.5, limits: Limits | None = None,
                  params: Params | None = None, model: PedModel = DEFAULT_MODEL,
-                 n_peds: int | None = None, autostart: bool = True) -> None:
+                 n_peds: int | None = None, autostart: bool = True, sim: SimModel = EXACT,
+                 observers=None) -> None:
         if isinstance(time_scale, bool) or not isinstance(time_scale, (int, float)) \
                 or not (0 < time_scale < math.inf):
             raise ValueError(f"time_scale: must be a finite number > 0, got {time_scale!r}")
@@ -64,6 +74,13 @@ class SimLink:
             raise ValueError(f"dt: must lie in (0, 0.5] s, got {dt!r}")
         if not (isinstance(command_timeout, (int, float)) and command_timeout > 0):
             raise ValueError(f"command_timeout: must be > 0, got {command_timeout!r}")
+        if not isinstance(sim, SimModel):
+            raise ValueError(f"sim: expected a SimModel, got {type(sim).__name__}")
+        if sim.sensing is Sensing.PERCEPTION and observers is None:
+            raise ValueError("observers: sensing 'perception' needs an observer factory")
+        self.sim, self._observers = sim, observers
+        self._observer = None
+        self._seen = None
         params = params or Params()
         self.dt = float(dt)
         self.time_scale = float(time_scale)
@@ -108,10 +125,12 @@ class SimLink:
         elif not isinstance(scenario, Scenario):
             raise ValueError(f"scenario: expected a name or a Scenario, got {scenario!r}")
         world = make_world(scenario, traits, trait_rng, self.model, peds_active=False)
+        observer = None if self._observers is None else self._observers(scenario, seed, self.dt)
         with self._lock:
             self._scenario, self._seed, self._rng = scenario, seed, noise_rng
             self._world = world
             self._cmd, self._cmd_t = (0.0, 0.0), -math.inf
+            self._observer, self._seen = observer, None
 
     def set_pedestrians_active(self, active: bool) -> None:
         """Let the pedestrians walk (the trial starts; their start times count from now)."""
@@ -139,12 +158,23 @@ class SimLink:
 
     def observe(self) -> Observation:
         with self._lock:
-            w, t = self._world, self._clock
+            w, t, seen = self._world, self._clock, self._seen
         pos, vel = w.ped_pos.copy(), w.ped_vel.copy()
-        return Observation(t=t, robot=w.robot, ped_pos=pos, ped_vel=vel,
-                           ped_ids=np.arange(len(pos)), walls=w.walls.copy(), goal=w.goal.copy(),
-                           stamp_odom=t, stamp_peds=t, stamp_walls=t,
-                           truth_ped_pos=pos.copy(), truth_ped_vel=vel.copy())
+        if self._observer is None:
+            return Observation(t=t, robot=w.robot, ped_pos=pos, ped_vel=vel,
+                               ped_ids=np.arange(len(pos)), walls=w.walls.copy(),
+                               goal=w.goal.copy(), stamp_odom=t, stamp_peds=t, stamp_walls=t,
+                               truth_ped_pos=pos.copy(), truth_ped_vel=vel.copy())
+        if seen is None:  # no step since the reset: nothing sensed yet
+            seen_pos, seen_vel, walls, stamp = np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2, 2)), t
+        else:
+            seen_pos, seen_vel, walls, stamp = seen.ped_pos, seen.ped_vel, seen.walls, seen.stamp
+        # Stamps: perception's newest frame ages as on the robot, but the simulated sensors
+        # never fail, so the link's health reports them fresh (age 0).
+        return Observation(t=t, robot=w.robot, ped_pos=seen_pos, ped_vel=seen_vel,
+                           ped_ids=np.arange(len(seen_pos)), walls=walls, goal=w.goal.copy(),
+                           stamp_odom=t, stamp_peds=min(stamp, t) if math.isfinite(stamp) else t,
+                           stamp_walls=t, truth_ped_pos=pos, truth_ped_vel=vel)
 
     def command(self, v: float, omega: float) -> None:
         """Set the base's target velocity (clamped; NaN/inf become zero)."""
@@ -183,8 +213,12 @@ class SimLink:
         return True
 
     def reset_perception(self) -> None:
-        """Nothing to forget: the simulator's observations are its ground truth, recomputed
-        from the world every ``observe()`` (no tracker, no wall map carried over)."""
+        """With ideal sensing nothing to forget: the observations are the ground truth,
+        recomputed every ``observe()``. With perception its tracks and wall map go."""
+        with self._lock:
+            if self._observer is not None:
+                self._observer.perception.reset()
+                self._seen = None
 
     def health(self) -> Health:
         with self._lock:
@@ -229,11 +263,19 @@ class SimLink:
         fresh = self._clock - self._cmd_t <= self.command_timeout + 1e-9
         target_v, target_w = self._cmd if fresh and self._estop is None else (0.0, 0.0)
         v, omega = w.robot.v, w.robot.omega
-        dv, dw = self.accel_limit * dt, self.alpha_limit * dt
-        v += min(max(target_v - v, -dv), dv)
-        omega += min(max(target_w - omega, -dw), dw)
-        self._world = world_step(w, v, omega, dt, self._rng)
+        if self.sim.base is not None:
+            v, omega = self.sim.base.step(v, omega, target_v, target_w, dt)
+        else:
+            dv, dw = self.accel_limit * dt, self.alpha_limit * dt
+            v += min(max(target_v - v, -dv), dv)
+            omega += min(max(target_w - omega, -dw), dw)
+        self._world = w = world_step(w, v, omega, dt, self._rng)
         self._clock = round(self._clock + dt, 12)
+        if self._observer is not None:
+            r = w.robot
+            pose = (r.x, r.y, r.theta)
+            self._seen = self._observer.observe(Truth(self._clock, pose, w.ped_pos, w.ped_vel,
+                                                      w.walls, pose))
         self._ticks += 1
         self._step_wall = time.monotonic()
         self._stepped.notify_all()

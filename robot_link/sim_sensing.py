@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from nav_core.sensing import Seen, Truth
+from nav_core.sensing import Seen, Sensing, SimModel, Truth
 from robot_link.config import LidarExtrinsics, load_config
 from robot_link.emulator.sensors import LidarParams, ZedCamera, ZedParams, lidar_scan
 from robot_link.perception import Perception, PerceptionParams
@@ -156,3 +156,11 @@ class PerceptionObservers:
 
     def __call__(self, scenario, seed: int, dt: float) -> PerceptionObserver:
         return PerceptionObserver(scenario.n_peds, seed, dt, self.params)
+
+
+def observers_for(sim: SimModel, params: SensingParams | None = None) -> PerceptionObservers | None:
+    """The observer factory ``sim`` needs: perception's (with ``params``, default
+    ``SensingParams()``), or None for ideal sensing (the simulator's own)."""
+    if sim.sensing is not Sensing.PERCEPTION:
+        return None
+    return PerceptionObservers(params if params is not None else SensingParams())

@@ -21,8 +21,9 @@ import numpy as np
 
 from nav_core import Params, Variant, params_for
 from nav_core.pedestrian import draw_traits
-from nav_core.sensing import EXACT, Sensing, SimModel, tracking_error
+from nav_core.sensing import EXACT, SimModel, tracking_error
 from nav_core.sim import TrialSpec, run_trials
+from robot_link.sim_sensing import observers_for
 
 from app.study.protocol import schedule_for
 
@@ -70,16 +71,6 @@ def variant_batches(variants: Sequence[str], batch: int) -> list[list[int]]:
     for index, variant in enumerate(variants):
         by_variant.setdefault(variant, []).append(index)
     return [ix[i:i + batch] for ix in by_variant.values() for i in range(0, len(ix), batch)]
-
-
-def observers_for(sim: SimModel, sensing=None):
-    """The observer factory ``sim`` needs (robot_link.sim_sensing for perception, its
-    ``SensingParams`` ``sensing`` or the defaults), None for ideal sensing."""
-    if sim.sensing is not Sensing.PERCEPTION:
-        return None
-    from robot_link.sim_sensing import PerceptionObservers, SensingParams
-
-    return PerceptionObservers(sensing if sensing is not None else SensingParams())
 
 
 def simulate_batch(job: tuple) -> list[dict]:

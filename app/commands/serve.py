@@ -10,8 +10,8 @@ import sys
 from pathlib import Path
 
 from app.web.auth import PASSWORD_FILE, AuthConfigError, is_loopback, resolve_password
-from app.commands.common import (add_robot_options, int_in, positive_up_to, robot_files, robot_link_config,
-                                 zenoh_flags)
+from app.commands.common import (add_robot_options, add_sim_model_options, int_in, positive_up_to,
+                                 robot_files, robot_link_config, zenoh_flags)
 
 
 def add_parser(sub) -> None:
@@ -26,6 +26,7 @@ def add_parser(sub) -> None:
     add_robot_options(p, when="with --link zenoh: ")
     p.add_argument("--time-scale", type=positive_up_to(1000), default=1.0,
                    help="run the simulated world this many times faster than real time")
+    add_sim_model_options(p)
     p.add_argument("--view", action=argparse.BooleanOptionalAction, default=True,
                    help="serve the viser 3D view of the forces (default on)")
     p.add_argument("--view-port", type=int_in(0, 65535), default=8080, help="port of the 3D view (next free if busy)")
@@ -60,12 +61,16 @@ def run(args) -> int:
     for flag in robot_files(args):
         if args.link != "zenoh":
             raise ValueError(f"{flag}: only applies with --link zenoh")
+    for flag, value in (("--sensing", args.sensing), ("--base", args.base)):
+        if value != "ideal" and args.link != "sim":
+            raise ValueError(f"{flag}: only applies with --link sim")
     if args.link == "zenoh" and args.time_scale != 1.0:
         raise ValueError("--time-scale: a real robot (or the emulator) runs in real time; use 1")
     if args.link == "zenoh":
         robot_link_config(args)  # a bad robot.toml or zenoh config: one line now, not at startup
     config = ServerConfig(data_dir=args.data, host=args.host, port=args.port, link=args.link,
-                          time_scale=args.time_scale, password=password, view=args.view,
+                          time_scale=args.time_scale, sensing=args.sensing, base=args.base,
+                          password=password, view=args.view,
                           view_port=args.view_port, view_host=args.view_host, rerun=args.rerun,
                           zenoh_config=args.zenoh_config, robot_config=args.robot_config,
                           **{f"zenoh_{k}": v for k, v in zenoh_flags(args).items()})

@@ -33,7 +33,7 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     params = load_params(args.params, args.variant)
-    from app.analysis.campaign import observers_for
+    from robot_link.sim_sensing import observers_for
 
     sim = sim_model(args)
     result = run_trial(args.scenario, args.variant, params, seed=args.seed, sim=sim,

@@ -48,6 +48,10 @@ class ServerConfig:
     port: int = 8000
     link: str = "sim"
     time_scale: float = 1.0
+    # --sensing / --base with --link sim: how the simulated robot senses and moves
+    # (nav_core.sensing.SimModel; "ideal" both: today's exact simulation)
+    sensing: str = "ideal"
+    base: str = "ideal"
     zenoh_config: Path | None = None  # --zenoh-config: a zenoh JSON5 file for --link zenoh
     robot_config: Path | None = None  # --robot-config: the lab's robot.toml for --link zenoh
     # --zenoh-mode / --zenoh-connect / --zenoh-listen: override both files (None: as they say)
@@ -94,9 +98,13 @@ def check_link(config: ServerConfig) -> None:
 def make_link(config: ServerConfig, scenario: str) -> RobotLink:
     """The robot: the embedded simulator by default, or the real one over zenoh."""
     if config.link == "sim":
+        from nav_core.sensing import SimModel
         from robot_link.sim_link import SimLink
+        from robot_link.sim_sensing import observers_for
 
-        return SimLink(scenario_name=scenario, seed=0, time_scale=config.time_scale)
+        sim = SimModel.named(config.sensing, config.base)
+        return SimLink(scenario_name=scenario, seed=0, time_scale=config.time_scale, sim=sim,
+                       observers=observers_for(sim))
     if config.link == "zenoh":
         import robot_link.zenoh.link as zl
 
