@@ -65,7 +65,9 @@ class SensingParams:
     lidar_offset: float = 0.08
     lidar_latency: float = 0.02
     zed: ZedParams = field(default_factory=ZedParams)
-    lidar: LidarParams = field(default_factory=LidarParams)
+    # 1000 rays a scan, not the emulator's 4000: the ray cast and wall fit then cost about
+    # half as much per trial (measured, docs/model.md); walls and people are still found.
+    lidar: LidarParams = field(default_factory=lambda: LidarParams(n_rays=1000))
     cameras: tuple = field(default_factory=_robot_cameras)
     lidar_mount: LidarExtrinsics = field(default_factory=LidarExtrinsics)
     perception: PerceptionParams = field(default_factory=PerceptionParams)
