@@ -21,6 +21,11 @@ router = APIRouter(prefix="/api", tags=["results"], dependencies=[Depends(requir
 METRIC_COLUMNS = ("T_p", "v_vic", "D_min", "D_lat", "rho_max", "path_length", "duration",
                   "min_wall_clearance", "time_in_personal_zone", "passed", "t_pass")
 RATING_COLUMNS = ("comfort", "smoothness", "distance", "speed")
+# The columns of GET /api/export/trials.csv, one row per trial (`pedsafe score` writes them too).
+CSV_COLUMNS = ("trial_id", "participant_code", "participant_index", "age", "gender", "experience",
+               "trust", "order", "round", "k", "n", "variant_code", "variant", "state", "reason",
+               "end_reason", "requeued_from", "replaced_by", "started_at", "ended_at", "simulated",
+               *METRIC_COLUMNS, *RATING_COLUMNS)
 MEDIA = {"svg": "image/svg+xml", "png": "image/png", "pdf": "application/pdf"}
 
 
@@ -60,11 +65,12 @@ def figure(fmt: str, keys: str = Query("metrics", description="metrics | ratings
                     headers={"Content-Disposition": f'inline; filename="pedsafe-{keys}.{fmt}"'})
 
 
-def _iso(t: float | None) -> str:
+def iso_time(t: float | None) -> str:
     return "" if t is None else datetime.fromtimestamp(t, timezone.utc).isoformat(timespec="seconds")
 
 
-def _cell(v: Any) -> Any:
+def csv_cell(v: Any) -> Any:
+    """A value as the CSV export writes it: "" for None, 0/1 for bools, nan/inf spelled out."""
     if v is None:
         return ""
     if isinstance(v, bool):
@@ -81,21 +87,18 @@ def export_csv(lab: Lab = Depends(get_lab)) -> Response:
     people = {p["id"]: p for p in lab.store.participants()}
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["trial_id", "participant_code", "participant_index", "age", "gender", "experience",
-                "trust", "order", "round", "k", "n", "variant_code", "variant", "state", "reason",
-                "end_reason", "requeued_from", "replaced_by", "started_at", "ended_at", "simulated",
-                *METRIC_COLUMNS, *RATING_COLUMNS])
+    w.writerow(CSV_COLUMNS)
     for t in lab.store.trials():
         p = people[t["participant_id"]]
         m = t["metrics"] or {}
         r = t["ratings"] or {}
         w.writerow([t["id"], t["participant_code"], p["index"], p["age"], p["gender"], p["experience"],
                     p["trust"], t["index"], t["round"], t["counter"]["k"], t["counter"]["n"],
-                    t["variant_code"], "" if b else t["variant"], t["state"], _cell(t["reason"]),
-                    _cell(t["end_reason"]), _cell(t["requeued_from"]), _cell(t["replaced_by"]),
-                    _iso(t["started_at"]), _iso(t["ended_at"]),
+                    t["variant_code"], "" if b else t["variant"], t["state"], csv_cell(t["reason"]),
+                    csv_cell(t["end_reason"]), csv_cell(t["requeued_from"]), csv_cell(t["replaced_by"]),
+                    iso_time(t["started_at"]), iso_time(t["ended_at"]),
                     int(bool(t["simulated"] or p["simulated"] or sim_study)),
-                    *[_cell(m.get(k)) for k in METRIC_COLUMNS], *[_cell(r.get(k)) for k in RATING_COLUMNS]])
+                    *[csv_cell(m.get(k)) for k in METRIC_COLUMNS], *[csv_cell(r.get(k)) for k in RATING_COLUMNS]])
     name = "pedsafe-trials-simulated.csv" if sim_study else "pedsafe-trials.csv"
     return Response(buf.getvalue(), media_type="text/csv",
                     headers={"Content-Disposition": f'attachment; filename="{name}"'})
