@@ -4,7 +4,7 @@ POST /api/trials/{id}/arm | disarm | start | abort | invalid."""
 from __future__ import annotations
 
 from fastapi import APIRouter, Body, Depends, HTTPException
-from fastapi.responses import FileResponse
+from fastapi.responses import FileResponse, Response
 
 from app.web.routes.common import OptionalRowId, RowId, blinded, get_lab, trial_out
 from app.web.auth import require_experimenter
@@ -34,6 +34,19 @@ def get_series(tid: RowId, lab: Lab = Depends(get_lab)) -> FileResponse:
         raise HTTPException(404, f"trial {tid} has no recorded time series")
     return FileResponse(lab.store.data_dir / tr["series_path"], media_type="application/octet-stream",
                         filename=f"trial-{tid}.npz")
+
+
+@router.get("/trials/{tid}/trial.mcap", response_class=Response,
+            responses={200: {"content": {"application/x-mcap": {}}}, 404: {"description": "no recorded series"}})
+def get_mcap(tid: RowId, lab: Lab = Depends(get_lab)) -> Response:
+    """The trial as ROS 2 messages in MCAP (robot_link.bags.mcap_export), for Foxglove."""
+    from app.lab.mcap import trial_mcap
+
+    data = trial_mcap(lab.store, tid, blinded(lab))
+    if data is None:
+        raise HTTPException(404, f"trial {tid} has no recorded time series")
+    return Response(data, media_type="application/x-mcap",
+                    headers={"Content-Disposition": f'attachment; filename="trial-{tid}.mcap"'})
 
 
 @router.get("/trials/{tid}/recording.rrd", response_class=FileResponse)
