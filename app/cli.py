@@ -11,7 +11,8 @@ import importlib
 import sys
 
 # Order = order in ``pedsafe --help``.
-COMMANDS = ("serve", "check", "emulate", "demo", "sim", "campaign", "params", "replay", "score", "export")
+COMMANDS = ("serve", "check", "emulate", "demo", "sim", "campaign", "params", "replay",
+            "score", "import_bag", "export")
 
 
 class UsageError(Exception):

@@ -17,7 +17,7 @@ import io
 import json
 import math
 import sys
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 from app.commands.common import variant_arg
@@ -116,7 +116,7 @@ def _json(scores) -> str:
             return [clean(x) for x in v]
         return v
 
-    return json.dumps([clean(asdict(s)) for s in scores], indent=2)
+    return json.dumps([clean(asdict(replace(s, replayed=None))) for s in scores], indent=2)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -285,6 +285,29 @@ class Store:
         s.flush()
         t.replaced_by = new.id
 
+    def import_trials(self, trials: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        """Scheduled trials filled from recordings, in one transaction (all or none): each
+        item has ``id`` (a scheduled trial), ``metrics``, ``series_path``, ``started_at``,
+        ``ended_at``, ``ratings`` (the four items, or None) and ``detail`` (the audit log's:
+        the bag's name and hash). The trial ends ``finished`` (``rated`` with ratings) with
+        ``end_reason`` ``"imported"``."""
+        with self.write() as s:
+            for item in trials:
+                t = s.get(Trial, item["id"])
+                if t is None:
+                    raise NotFound(f"trial {item['id']} not found")
+                t.state = transition(t.state, "import", t.id)
+                t.end_reason, t.metrics = "imported", encode_numbers(item["metrics"])
+                t.series_path, t.started_at, t.ended_at = item["series_path"], item["started_at"], item["ended_at"]
+                t.simulated = False
+                s.add(Event(at=time.time(), kind="import", trial_id=t.id, detail=item["detail"]))
+                if item.get("ratings") is not None:
+                    t.state = transition(t.state, "rate", t.id)
+                    s.add(Rating(trial_id=t.id, submitted_at=time.time(), simulated=False,
+                                 **{i: int(item["ratings"][i]) for i in RATING_ITEMS}))
+                    s.add(Event(at=time.time(), kind="rate", trial_id=t.id, detail={"imported": True}))
+        return [self.trial(item["id"]) for item in trials]
+
     def rate(self, tid: int, ratings: dict[str, int], simulated: bool = False) -> dict[str, Any]:
         """Store the participant's four ratings; the trial must be finished and unrated."""
         with self.write() as s:

@@ -42,6 +42,8 @@ TRANSITIONS: dict[str, tuple[tuple[str, ...], str]] = {
     "abort": (("armed", "running"), "aborted"),
     "invalid": (("finished", "rated"), "invalid"),
     "interrupt": (("running",), "interrupted"),
+    # A trial scored from a recording (`pedsafe import-bag`) takes a scheduled slot's place.
+    "import": (("scheduled",), "finished"),
 }
 
 

@@ -59,6 +59,7 @@ class BagScore:
     truncated: str
     missing: tuple[str, ...]
     trials: list[ScoredTrial]
+    replayed: Samples | None = field(default=None, repr=False, compare=False)  # every sample, for import
 
 
 def _topic_report(times: list[float], w: Window, diag: Diagnostics, name: str) -> TopicReport:
@@ -106,4 +107,4 @@ def score_bag(path: str | Path, cfg: LinkConfig, *, explicit: list[tuple[float, 
     samples, diag = replay(bag, cfg)
     found = windows(bag, explicit=explicit, markers=bool(markers))
     trials = [score_window(samples, w, diag, bag, goal) for w in found]
-    return BagScore(str(bag.path), bag.sha256, bag.start_ns, bag.truncated, bag.missing, trials)
+    return BagScore(str(bag.path), bag.sha256, bag.start_ns, bag.truncated, bag.missing, trials, samples)

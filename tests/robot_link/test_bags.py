@@ -209,3 +209,63 @@ def test_bad_windows_and_goals_are_usage_errors(recorded, capsys):
         assert main(["score", str(d / "trial_db3"), *args]) == 2
         assert len(capsys.readouterr().err.strip().splitlines()) == 1
     assert not math.isnan(0.0)
+
+
+# ---------------------------------------------------------------- pedsafe import-bag
+
+
+def _study(tmp_path):
+    from app.store.repository import Store
+
+    store = Store.open(tmp_path)
+    store.add_participant({"code": "P-07", "age": 30, "gender": "female", "experience": "none", "trust": 3,
+                           "consent": True})
+    return store
+
+
+def test_import_bag_fills_a_scheduled_trial_as_an_imported_real_trial(recorded, tmp_path, capsys):
+    from app.lab.service import compute_metrics
+    from app.store.series import load_series
+
+    d, _ = recorded
+    store = _study(tmp_path)
+    before = {t["id"]: t["state"] for t in store.trials()}
+    ratings = tmp_path / "ratings.csv"
+    ratings.write_text("comfort,smoothness,distance,speed\n4,5,3,4\n")
+    assert main(["import-bag", str(d / "trial_mcap"), "--data", str(tmp_path), "--participant", "p-07",
+                 "--variant", "TSFM", "--ratings", str(ratings)]) == 0
+    assert "imported trial" in capsys.readouterr().out
+    changed = [t for t in store.trials() if t["state"] != before[t["id"]]]
+    assert len(changed) == 1
+    t = changed[0]
+    want = score_bag(d / "trial_mcap", load_config()).trials[0].metrics
+    assert t["variant"] == "TSFM" and t["state"] == "rated" and t["end_reason"] == "imported"
+    assert not t["simulated"]
+    assert t["ratings"] == {"comfort": 4, "smoothness": 5, "distance": 3, "speed": 4}
+    assert t["metrics"] == pytest.approx(want, rel=1e-12, nan_ok=True)
+    # The series file is the console's format: the console's own metrics agree.
+    series = load_series(tmp_path / t["series_path"])
+    assert compute_metrics(series) == pytest.approx(want, rel=1e-9, nan_ok=True)
+    ev = [e for e in store.events(t["id"]) if e["kind"] == "import"]
+    from robot_link.bags.reader import file_hash
+    assert ev and ev[0]["detail"]["bag"] == "trial_mcap" and ev[0]["detail"]["sha256"] == file_hash(d / "trial_mcap")
+    store.close()
+
+
+def test_import_bag_refuses_bad_input_and_writes_nothing(recorded, tmp_path, capsys):
+    d, _ = recorded
+    store = _study(tmp_path)
+    before = store.trials()
+    bad = tmp_path / "bad.csv"
+    bad.write_text("comfort,smoothness,distance,speed\n4,9,3,4\n")
+    cases = [(["--participant", "NOBODY"], "no participant 'NOBODY'"),
+             (["--participant", "P-07", "--ratings", str(bad)], "row 2 column smoothness"),
+             (["--participant", "P-07", "--ratings", str(tmp_path / "none.csv")], "not a readable file")]
+    for extra, message in cases:
+        assert main(["import-bag", str(d / "trial_db3"), "--data", str(tmp_path), *extra]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0], err
+    assert store.trials() == before
+    assert main(["import-bag", str(d / "trial_db3"), "--data", str(tmp_path / "empty"), "--participant", "P-07"]) == 2
+    assert not (tmp_path / "empty" / "pedsafe.db").exists()
+    store.close()
