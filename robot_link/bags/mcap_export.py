@@ -68,7 +68,8 @@ def _marker(stamp: float, ns: str, mid: int, kind: int, *, pose=None, scale=(0.1
             x=float(scale[0]), y=float(scale[1]), z=float(scale[2])),
         color=_color(rgb, alpha), lifetime=_t("builtin_interfaces/msg/Duration")(sec=0, nanosec=0),
         frame_locked=False, points=list(points), colors=[], texture_resource="",
-        texture=_t("sensor_msgs/msg/CompressedImage")(header=msgs.header(stamp, ""), format="", data=np.zeros(0, np.uint8)),
+        texture=_t("sensor_msgs/msg/CompressedImage")(header=msgs.header(stamp, ""), format="",
+                                                      data=np.zeros(0, np.uint8)),
         uv_coordinates=[], text="", mesh_resource="",
         mesh_file=_t("visualization_msgs/msg/MeshFile")(filename="", data=np.zeros(0, np.uint8)),
         mesh_use_embedded_materials=False)
@@ -131,8 +132,9 @@ def trial_messages(series: dict[str, Any], t0: float) -> list[tuple[str, float, 
         arrows = [_delete_all(stamp)]
         for k, (name, f) in enumerate((("total", force[i]), ("desired", f_des[i]))):
             if np.isfinite(f).all():
+                tip = _point(x + NEWTON_TO_M * f[0], y + NEWTON_TO_M * f[1], 0.3)
                 arrows.append(_marker(stamp, name, k, 0, scale=(0.04, 0.08, 0.1), rgb=COLORS[name],
-                                      points=[_point(x, y, 0.3), _point(x + NEWTON_TO_M * f[0], y + NEWTON_TO_M * f[1], 0.3)]))
+                                      points=[_point(x, y, 0.3), tip]))
         out.append(("/pedsafe/forces", stamp, _array(arrows)))
     return out
 
