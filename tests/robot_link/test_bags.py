@@ -269,3 +269,38 @@ def test_import_bag_refuses_bad_input_and_writes_nothing(recorded, tmp_path, cap
     assert main(["import-bag", str(d / "trial_db3"), "--data", str(tmp_path / "empty"), "--participant", "P-07"]) == 2
     assert not (tmp_path / "empty" / "pedsafe.db").exists()
     store.close()
+
+
+def test_a_recorded_tracks_topic_replaces_perception(recorded, tmp_path):
+    """Tracks already in the odom frame (the ZED wrapper's world-frame objects): the true
+    pedestrian written as such scores the true pedestrian's metrics."""
+    from rosbags.rosbag2 import Reader, Writer
+
+    from robot_link.ros import msgs_sensors
+
+    d, live = recorded
+    cfg = load_config()
+    dt = 0.02
+    truth_vel = np.gradient(live.truth_ped, dt, axis=0)
+    keep = {cfg.topics.odom, cfg.topics.cmd_vel}
+    with Reader(d / "trial_db3") as r, Writer(tmp_path / "tracks", version=8) as w:
+        conns = {c.id: w.add_connection(c.topic, c.msgtype, typestore=msgs.typestore())
+                 for c in r.connections if c.topic in keep}
+        tracks = w.add_connection("/people", msgs.OBJECTS_STAMPED, typestore=msgs.typestore())
+        start_ns = None
+        for c, stamp, data in r.messages():
+            start_ns = stamp if start_ns is None else start_ns
+            if c.id in conns:
+                w.write(conns[c.id], stamp, data)
+            if c.topic == cfg.topics.odom:
+                k = int(round((stamp - start_ns) * 1e-9 / dt - live.t0 / dt))
+                if 0 <= k < live.t.size:
+                    pos = np.c_[live.truth_ped[k], np.zeros(len(live.truth_ped[k]))]
+                    vel = np.c_[truth_vel[k], np.zeros(len(truth_vel[k]))]
+                    objs = msgs_sensors.make_camera_objects(0.0, "odom", pos, velocity=vel)
+                    w.write(tracks, stamp, msgs_sensors.encode_objects(objs))
+    m = score_bag(tmp_path / "tracks", cfg, tracks="/people").trials[0].metrics
+    true = trial_metrics(live.t, live.robot[:, :2], live.robot[:, 2], live.robot[:, 3], live.truth_ped,
+                         truth_vel, start=live.robot[0, :2], goal=live.robot[-1, :2]).as_dict()
+    for k in ("D_min", "T_p", "D_lat", "time_in_personal_zone"):
+        assert m[k] == pytest.approx(true[k], rel=1e-6), k
