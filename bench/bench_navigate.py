@@ -22,7 +22,10 @@ def time_tick(variant: Variant, n: int, repeats: int = 7) -> float:
     ped_vel = np.column_stack([rng.uniform(-1.5, 0.5, n), rng.uniform(-0.3, 0.3, n)])
     state = RobotState(5.0, 0.1, 0.05, 1.5, 0.1)
     params = params_for(variant)
-    call = lambda: navigate(state, ped_pos, ped_vel, WALLS, [30.0, 0.0], params, variant)
+
+    def call():
+        return navigate(state, ped_pos, ped_vel, WALLS, [30.0, 0.0], params, variant)
+
     number = max(5, int(2000 / max(n, 10)))
     return min(timeit.repeat(call, number=number, repeat=repeats)) / number
 

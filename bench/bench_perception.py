@@ -27,9 +27,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from nav_core.dynamics import step_pose  # noqa: E402
 from robot_link.emulator.sensors import OdomDrift, odom_step  # noqa: E402
-from robot_link.perception import (DEFAULT_CAMERAS, Perception, PerceptionParams,  # noqa: E402
-                                   Tracker, detect_clusters, detections_in_robot, fit_walls,
-                                   merge_duplicates, point_segment_distance, robot_to_world)
+from robot_link.perception import (  # noqa: E402
+    DEFAULT_CAMERAS,
+    Perception,
+    PerceptionParams,
+    Tracker,
+    detect_clusters,
+    detections_in_robot,
+    fit_walls,
+    merge_duplicates,
+    point_segment_distance,
+    robot_to_world,
+)
 from robot_link.perception.wall_map import WallMapParams  # noqa: E402
 
 HALF_WIDTH, CEILING, LIDAR_H = 1.6, 2.8, 0.45
@@ -143,7 +152,7 @@ def bench_cameras(rng, n_frames):
             seen_by[seen[accepted]] += 1
             frames.append((ext, pos, vel, conf, ok, person))
 
-        def stage():
+        def stage(frames=frames, pose=pose):
             xy, w, src = [], [], []
             for c, (ext, pos, vel, conf, ok, person) in enumerate(frames):
                 det = detections_in_robot(ext, pos, vel, conf, ok, person)

@@ -28,8 +28,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from app.recording.writer import TrialRecorder  # noqa: E402
 from app.control.ticks import TickRecord, TrialInfo  # noqa: E402
+from app.recording.writer import TrialRecorder  # noqa: E402
 from app.view.viser_view import ViserView  # noqa: E402
 from nav_core import RobotState, navigate  # noqa: E402
 from nav_core.dynamics import step_pose  # noqa: E402

@@ -65,10 +65,10 @@ from app.control.loop import ControlLoop, TrialPlan  # noqa: E402
 from app.control.ticks import TrialInfo  # noqa: E402
 from app.control.trial_run import COUNTDOWN_S  # noqa: E402
 from nav_core.params import Variant, params_for  # noqa: E402
-from robot_link.emulator.node import control  # noqa: E402
-from robot_link.zenoh.realtime import promote  # noqa: E402
 from robot_link.config import PerceptionSettings, RealtimeSettings, load_config  # noqa: E402
+from robot_link.emulator.node import control  # noqa: E402
 from robot_link.zenoh.link import LATENCY_WINDOW, open_link  # noqa: E402
+from robot_link.zenoh.realtime import promote  # noqa: E402
 
 
 def free_port() -> int:
@@ -136,7 +136,8 @@ def run_phase(link, sess, variant: Variant, tid: int, ticks: int, sync: bool) ->
     finally:
         loop.stop()
     # header stamp = the emulator's monotonic sample time + its epoch offset
-    return {"link": link_stats, "exact": lags + robot["epoch_offset"], "robot_sample": robot["cmd_sample_latency"][-ticks:],
+    return {"link": link_stats, "exact": lags + robot["epoch_offset"],
+            "robot_sample": robot["cmd_sample_latency"][-ticks:],
             "robot_publish": robot["cmd_latency"][-ticks:], "loop": loop_stats, "emulator": robot["loop"],
             "ended": early[0] if early else None}
 
@@ -224,7 +225,7 @@ def main() -> int:
             e = r["ended"]
             print(f"  THE TRIAL ENDED {e['elapsed']:.1f} s in ({e['state']}: {e['reason']}): "
                   "the figures above are partly of a robot standing still")
-    print(f"{f'machine: 1 ms sleep, wake-up lateness (idle, ' + (f'SCHED_FIFO {rt})' if rt else 'ordinary)'):64s} "
+    print(f"{'machine: 1 ms sleep, wake-up lateness (idle, ' + (f'SCHED_FIFO {rt})' if rt else 'ordinary)'):64s} "
           f"{pct(idle_wake, 50):8.3f} {pct(idle_wake, 99):8.3f}")
     emu_loop = phases[-1][1]["emulator"]
     if emu_loop:

@@ -17,6 +17,7 @@ import numpy as np
 
 from nav_core.params import Params
 
+
 def accelerations(v: float, omega: float, f_m: float, f_n: float,
                   params: Params) -> tuple[float, float]:
     """(v̇ [m/s²], ω̇ [rad/s²]) of eq. (4) before saturation."""

@@ -9,11 +9,13 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
-from typing import Any, Mapping
+from typing import Any
 
 
-class Variant(str, enum.Enum):
+# str + Enum, not StrEnum: f"{variant}" reads "Variant.SFM" today and callers rely on .value.
+class Variant(str, enum.Enum):  # noqa: UP042
     """The four navigators of the paper (§III)."""
 
     SFM = "SFM"  # distance-based social force, eq. (10)
@@ -107,14 +109,14 @@ class Params:
                 or not 2 <= self.quad_nodes <= 512:
             raise ValueError(f"quad_nodes: must be an integer in [2, 512], got {self.quad_nodes!r}")
 
-    def replace(self, **changes: Any) -> "Params":
+    def replace(self, **changes: Any) -> Params:
         return dataclasses.replace(self, **changes)
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_mapping(cls, values: Mapping[str, Any], base: "Params | None" = None) -> "Params":
+    def from_mapping(cls, values: Mapping[str, Any], base: Params | None = None) -> Params:
         """Build from a flat mapping (e.g. parsed TOML); unknown keys raise ValueError."""
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(values) - known)

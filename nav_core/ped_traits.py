@@ -55,7 +55,7 @@ class PedestrianTraits:
                 raise ValueError(f"{f.name}: must be a finite number > 0, got {value!r}")
             object.__setattr__(self, f.name, float(value))
 
-    def replace(self, **changes) -> "PedestrianTraits":
+    def replace(self, **changes) -> PedestrianTraits:
         return dataclasses.replace(self, **changes)
 
 
@@ -73,7 +73,7 @@ class TraitArrays:
     def __len__(self) -> int:
         return len(self.desired_speed)
 
-    def replace(self, **changes) -> "TraitArrays":
+    def replace(self, **changes) -> TraitArrays:
         return dataclasses.replace(self, **{k: np.asarray(v, float) for k, v in changes.items()})
 
     def row(self, i: int) -> PedestrianTraits:

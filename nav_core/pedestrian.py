@@ -73,8 +73,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from nav_core.ped_one import accel_one
-from nav_core.ped_traits import (P_RIGHT, TRAIT_RANGES, PedestrianTraits, TraitArrays,
-                                 draw_traits, stack_traits)
+from nav_core.ped_traits import P_RIGHT, TRAIT_RANGES, PedestrianTraits, TraitArrays, draw_traits, stack_traits
 
 __all__ = ["DEFAULT_MODEL", "P_RIGHT", "PLAIN_HELBING", "PedModel", "PedestrianTraits",
            "TRAIT_RANGES", "TraitArrays", "draw_traits", "pedestrian_accel", "pedestrian_step",

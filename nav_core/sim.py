@@ -32,8 +32,7 @@ import numpy as np
 from nav_core.dynamics import step_pose
 from nav_core.navigator import navigate_batch
 from nav_core.params import Params, Variant, params_for
-from nav_core.pedestrian import (DEFAULT_MODEL, PedModel, TraitArrays, draw_traits, stack_traits,
-                                 step_arrays)
+from nav_core.pedestrian import DEFAULT_MODEL, PedModel, TraitArrays, draw_traits, stack_traits, step_arrays
 from nav_core.scenarios import Scenario, make_scenario
 from nav_core.state import RobotState
 

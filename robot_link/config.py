@@ -18,9 +18,10 @@ from __future__ import annotations
 import math
 import re
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from robot_link.safety import Limits, SafetyConfig
 
@@ -214,11 +215,11 @@ class LinkConfig:
         name = camera if isinstance(camera, str) else camera.name
         return f"/{name}{self.topics.camera_suffix}"
 
-    def with_zenoh(self, **changes: Any) -> "LinkConfig":
+    def with_zenoh(self, **changes: Any) -> LinkConfig:
         """Copy with some zenoh settings replaced (e.g. ``mode="peer", listen=(...)``)."""
         return replace(self, zenoh=replace(self.zenoh, **changes))
 
-    def with_zenoh_file(self, path: str | Path) -> "LinkConfig":
+    def with_zenoh_file(self, path: str | Path) -> LinkConfig:
         """Use a zenoh JSON5 config file as is (``--zenoh-config FILE``): its mode and
         endpoints win over robot.toml's."""
         p = Path(path)
@@ -227,7 +228,7 @@ class LinkConfig:
         return replace(self, zenoh=ZenohSettings(mode=None, connect=None, listen=None, multicast_scouting=None,
                                                  config_file=str(p)))
 
-    def with_ros(self, **changes: Any) -> "LinkConfig":
+    def with_ros(self, **changes: Any) -> LinkConfig:
         return replace(self, ros=replace(self.ros, **changes))
 
 

@@ -204,7 +204,7 @@ class SimLink:
             if self._thread is not threading.current_thread():
                 self._thread.join(timeout=2.0)
 
-    def __enter__(self) -> "SimLink":
+    def __enter__(self) -> SimLink:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -264,6 +264,6 @@ class SimLink:
                 self._stop_event.wait(delay)
             with self._lock:  # driven: the next step waits for the driver's next command
                 if self._driven_locked():
-                    self._commanded.wait_for(lambda: self._commands != stepped or self._closed, LOCK_GRACE)
+                    self._commanded.wait_for(lambda s=stepped: self._commands != s or self._closed, LOCK_GRACE)
             if deadline - time.monotonic() < -_MAX_LAG:
                 deadline = time.monotonic()  # overloaded: run slower rather than burst

@@ -11,17 +11,16 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from typing import Callable, Sequence
 
 import numpy as np
 
+from app.study.protocol import schedule_for
 from nav_core import Params, Variant, params_for
 from nav_core.pedestrian import draw_traits
 from nav_core.sim import TrialSpec, run_trials
-
-from app.study.protocol import schedule_for
 
 METRICS = ("T_p", "v_vic", "D_min", "D_lat", "rho_max")
 EXTRA = ("path_length", "duration", "min_wall_clearance", "time_in_personal_zone")

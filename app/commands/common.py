@@ -32,7 +32,7 @@ def variant_arg(text: str) -> Variant:
         return Variant(text.upper())
     except ValueError:
         names = ", ".join(v.value for v in Variant)
-        raise argparse.ArgumentTypeError(f"unknown variant {text!r} (choose from {names})")
+        raise argparse.ArgumentTypeError(f"unknown variant {text!r} (choose from {names})") from None
 
 
 def positive_up_to(hi: float, what: str = "a number"):

@@ -95,9 +95,9 @@ def run(args) -> int:
     from tqdm import tqdm
 
     from app.analysis.campaign import participant_traits, variant_batches
-    from app.store.series import save_series
     from app.lab.service import compute_metrics
     from app.store.repository import Store
+    from app.store.series import save_series
 
     if args.data.exists() and not args.data.is_dir():
         raise ValueError(f"--data: {args.data} exists and is not a directory")

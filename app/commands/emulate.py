@@ -12,6 +12,7 @@ the sensors keep seeing the true world. E.g. ``--odom-heading-bias 2 --odom-scal
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import math
 import signal
@@ -38,9 +39,11 @@ def _finite(lo: float | None = None):
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("emulate", help="emulate the robot and its sensors on zenoh (for `serve --link zenoh`)")
+    p = sub.add_parser("emulate",
+                       help="emulate the robot and its sensors on zenoh (for `serve --link zenoh`)")
     p.add_argument("--scenario", choices=SCENARIOS, default="facing", help="world to emulate (default facing)")
-    p.add_argument("--seed", type=int_in(0), default=0, help="scenario jitter, traits and pedestrian noise (as SimLink)")
+    p.add_argument("--seed", type=int_in(0), default=0,
+                   help="scenario jitter, traits and pedestrian noise (as SimLink)")
     p.add_argument("--config", type=Path, metavar="FILE",
                    help="robot.toml (topics, namespace, key format, sensor extrinsics); default: the packaged one")
     p.add_argument("--listen", action="append", metavar="ENDPOINT",
@@ -54,7 +57,8 @@ def add_parser(sub) -> None:
                         "(default), on a pedsafe/emulator/start query, or at once")
     p.add_argument("--realtime", type=int_in(0, 99), default=0, metavar="PRIORITY",
                    help="SCHED_FIFO priority of the emulated base's tick and zenoh threads (default 0: off)")
-    p.add_argument("--lidar-rays", type=int_in(1, 200_000), default=None, metavar="N", help="rays per lidar scan (default 4000)")
+    p.add_argument("--lidar-rays", type=int_in(1, 200_000), default=None, metavar="N",
+                   help="rays per lidar scan (default 4000)")
     p.add_argument("--odom-heading-bias", type=_finite(), default=0.0, metavar="DEG_PER_S",
                    help="odometry drift: yaw-rate bias while the wheels turn [deg/s] (default 0; a skid-steer: ~1-3)")
     p.add_argument("--odom-yaw-scale", type=_finite(-1.0), default=0.0, metavar="F",
@@ -65,10 +69,10 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from robot_link.config import load_config
     from robot_link.emulator.core import EmulatorParams
     from robot_link.emulator.node import Emulator
     from robot_link.emulator.sensors import OdomDrift
-    from robot_link.config import load_config
 
     config = load_config(args.config)
     params = EmulatorParams()
@@ -106,8 +110,6 @@ def run(args) -> int:
         emu.close()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    try:
+    with contextlib.suppress(OSError):  # whoever started us stopped reading
         print("pedsafe emulator: stopped", flush=True)
-    except OSError:  # whoever started us stopped reading
-        pass
     return 0

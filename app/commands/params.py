@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-from nav_core import params_to_toml
-
 from app.commands.common import add_params_option, load_params, variant_arg
+from nav_core import params_to_toml
 
 
 def add_parser(sub) -> None:

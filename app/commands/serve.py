@@ -9,9 +9,8 @@ import socket
 import sys
 from pathlib import Path
 
+from app.commands.common import add_robot_options, int_in, positive_up_to, robot_files, robot_link_config, zenoh_flags
 from app.web.auth import PASSWORD_FILE, AuthConfigError, is_loopback, resolve_password
-from app.commands.common import (add_robot_options, int_in, positive_up_to, robot_files, robot_link_config,
-                                 zenoh_flags)
 
 
 def add_parser(sub) -> None:

@@ -9,10 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
+from app.commands.common import add_params_option, load_params, variant_arg
 from nav_core.scenarios import SCENARIOS
 from nav_core.sim import TrialResult, run_trial
-
-from app.commands.common import add_params_option, load_params, variant_arg
 
 METRIC_KEYS = ("T_p", "v_vic", "D_min", "D_lat", "rho_max")
 

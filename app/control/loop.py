@@ -50,12 +50,13 @@ import logging
 import math
 import threading
 import time
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 from app.control.report import LoopReport
 from app.control.thread import LoopThread
-from app.control.timing import LoopStats, StallWatch
 from app.control.ticks import TickRecord, TickSink
+from app.control.timing import LoopStats, StallWatch
 from app.control.trial_run import COUNTDOWN_S, ActiveTrial, TrialPlan
 from nav_core import navigate
 from robot_link.base import Health, Observation, OdometryTrigger, RealtimeThreads, RobotLink, SteppedWorld

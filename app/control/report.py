@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import logging
 import time
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 from app.control.ticks import TickRecord, TickSink, TrialInfo
 from app.control.trial_run import ActiveTrial

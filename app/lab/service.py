@@ -17,19 +17,20 @@ import logging
 import queue
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
-from app.control.loop import ControlLoop, TrialPlan
 from app.control.link_status import health_dict, link_stats
-from app.study.protocol import ACTIVE_STATES, ProtocolError
-from app.store.series import SeriesRecorder, save_series
-from app.store.repository import Store
-from app.study.settings import params_json
+from app.control.loop import ControlLoop, TrialPlan
 from app.control.ticks import TickSink, TrialInfo
 from app.lab.trial_world import arm_goal, reset_world
+from app.store.repository import Store
+from app.store.series import SeriesRecorder, save_series
+from app.study.protocol import ACTIVE_STATES, ProtocolError
+from app.study.settings import params_json
 from nav_core.params import Params, Variant
 from robot_link.base import RobotLink
 from robot_link.safety import Limits, SafetyConfig

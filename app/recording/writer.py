@@ -42,8 +42,8 @@ from typing import Any
 import numpy as np
 import rerun as rr
 
-from app.view.scene import FORCE_COLORS, PED_RADIUS, ROBOT_SIZE, Frame, frame_from_tick, prediction_horizon
 from app.control.ticks import TickRecord, TrialInfo
+from app.view.scene import FORCE_COLORS, PED_RADIUS, ROBOT_SIZE, Frame, frame_from_tick, prediction_horizon
 from nav_core.field import display_vectors
 
 log = logging.getLogger("pedsafe.recorder")
@@ -99,7 +99,7 @@ class TrialRecorder:
         self._lock = threading.Lock()
 
     # ---- lifecycle -------------------------------------------------------------
-    def start(self) -> "TrialRecorder":
+    def start(self) -> TrialRecorder:
         with self._lock:
             if self._thread is None or not self._thread.is_alive():
                 self.out_dir.mkdir(parents=True, exist_ok=True)

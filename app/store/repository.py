@@ -22,17 +22,25 @@ import os
 import secrets
 import threading
 import time
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 from sqlalchemy import create_engine, event, func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.study.protocol import (ACTIVE_STATES, REPLACED_STATES, ProtocolError, assign_codes, counter,
-                          schedule_for, transition)
 from app.store.models import RATING_ITEMS, AuthToken, Base, Event, Meta, Participant, Rating, Study, Trial
+from app.study.protocol import (
+    ACTIVE_STATES,
+    REPLACED_STATES,
+    ProtocolError,
+    assign_codes,
+    counter,
+    schedule_for,
+    transition,
+)
 from app.study.settings import decode_numbers, default_settings, encode_numbers, validate_settings
 
 
@@ -79,7 +87,7 @@ class Store:
                 s.add(Study(id=1, created_at=time.time(), settings=st, codes=assign_codes(st["variants"])))
 
     @classmethod
-    def open(cls, data_dir: str | os.PathLike, url: str | None = None) -> "Store":
+    def open(cls, data_dir: str | os.PathLike, url: str | None = None) -> Store:
         data_dir = Path(data_dir)
         data_dir.mkdir(parents=True, exist_ok=True)
         url = url or os.environ.get("DATABASE_URL") or f"sqlite:///{data_dir / 'pedsafe.db'}"

@@ -22,8 +22,8 @@ from __future__ import annotations
 
 import secrets
 import string
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 STATES = ("scheduled", "armed", "running", "finished", "rated",
           "aborted", "invalid", "interrupted")

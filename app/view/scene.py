@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -36,10 +37,7 @@ PED_RADIUS, PED_HEIGHT = 0.25, 1.7  # [m]
 
 def prediction_horizon(params: Mapping[str, Any] | Params | None) -> float:
     """T_h [s] to draw pedestrian predictions over (the variant's, else 2 s)."""
-    if isinstance(params, Params):
-        t_h = params.t_h
-    else:
-        t_h = (params or {}).get("t_h", 0.0)
+    t_h = params.t_h if isinstance(params, Params) else (params or {}).get("t_h", 0.0)
     try:
         t_h = float(t_h)
     except (TypeError, ValueError):

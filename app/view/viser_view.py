@@ -31,7 +31,7 @@ import functools
 import logging
 import threading
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import viser
 
@@ -105,7 +105,7 @@ class ViserView(ViewGui):
         self.drawer: SceneDrawer | None = None
 
     # ---- lifecycle ---------------------------------------------------------------
-    def start(self) -> "ViserView":
+    def start(self) -> ViserView:
         if self.server is not None:
             return self
         self.server = viser.ViserServer(host=self.host, port=self._requested_port,

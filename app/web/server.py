@@ -13,23 +13,24 @@ string "field: message"); 404 unknown id; 409 a state conflict with the reason;
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable, Sequence
 from contextlib import asynccontextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 
-from app.web.routes import auth as auth_api
-from app.web.routes import estop, participants, results, study, survey, telemetry, teleop, trials
-from app.web.auth import Auth, resolve_password
-from app.study.protocol import ProtocolError
+from app.control.ticks import TickSink
 from app.lab.service import Lab
 from app.store.repository import NotFound, Store
-from app.control.ticks import TickSink
+from app.study.protocol import ProtocolError
+from app.web.auth import Auth, resolve_password
+from app.web.routes import auth as auth_api
+from app.web.routes import estop, participants, results, study, survey, telemetry, teleop, trials
 from robot_link.base import RobotLink
 
 log = logging.getLogger("pedsafe.server")
@@ -56,7 +57,7 @@ class ServerConfig:
     zenoh_listen: tuple[str, ...] | None = None
     password: str | None = None
     database_url: str | None = None
-    link_factory: Callable[["ServerConfig", str], RobotLink] | None = None
+    link_factory: Callable[[ServerConfig, str], RobotLink] | None = None
     sinks: Callable[[Lab], Sequence[TickSink]] | None = None
     run_loop: bool = True
     view: bool = False  # the viser 3D view (app/view/viser_view.py) as a tick sink
@@ -99,7 +100,6 @@ def make_link(config: ServerConfig, scenario: str) -> RobotLink:
         return SimLink(scenario_name=scenario, seed=0, time_scale=config.time_scale)
     if config.link == "zenoh":
         import robot_link.zenoh.link as zl
-
         from nav_core.scenarios import make_scenario
         from robot_link.config import link_config
 

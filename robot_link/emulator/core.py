@@ -61,11 +61,9 @@ import numpy as np
 from nav_core.params import Params
 from nav_core.scenarios import make_scenario
 from nav_core.sim import make_world, trial_streams, world_step
-from robot_link.ros import msgs
-from robot_link.ros import msgs_sensors
-from robot_link.emulator.sensors import (LidarParams, OdomDrift, ZedCamera, ZedParams, lidar_scan,
-                                         odom_step)
 from robot_link.config import LinkConfig, input_keys, key_expr, load_config
+from robot_link.emulator.sensors import LidarParams, OdomDrift, ZedCamera, ZedParams, lidar_scan, odom_step
+from robot_link.ros import msgs, msgs_sensors
 
 CONTROL_PREFIX = "pedsafe/emulator"
 START_MODES = ("motion", "query", "immediately")

@@ -25,10 +25,10 @@ import time
 import numpy as np
 import zenoh
 
+from robot_link.config import LinkConfig, load_config
 from robot_link.emulator.core import CONTROL_PREFIX, EmulatorCore, EmulatorParams
 from robot_link.emulator.presence import ALIVE_KEY
 from robot_link.zenoh.realtime import RealtimeReport, promote_current, promote_named
-from robot_link.config import LinkConfig, load_config
 
 log = logging.getLogger("pedsafe.emulator")
 
@@ -214,7 +214,7 @@ class Emulator:
         if not self.session.is_closed():
             self.session.close()
 
-    def __enter__(self) -> "Emulator":
+    def __enter__(self) -> Emulator:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -44,8 +44,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from nav_core.dynamics import step_pose
-from robot_link.ros.msgs_sensors import (TRACKING_OK, TRACKING_SEARCHING, TRACKING_TERMINATE,
-                                     CameraObjects, make_camera_objects)
+from robot_link.ros.msgs_sensors import (
+    TRACKING_OK,
+    TRACKING_SEARCHING,
+    TRACKING_TERMINATE,
+    CameraObjects,
+    make_camera_objects,
+)
 
 _ID_SPAN = 1 << 15  # ZED object ids go out as int16 (zed_msgs/Object label_id)
 

@@ -6,11 +6,22 @@ person clusters) and ``pipeline.Perception`` which ties them together. Arrays in
 out; only the tracker and the pipeline keep state.
 """
 
-from .cameras import (DEFAULT_CAMERAS, CameraDetections, CameraExtrinsics, CameraParams,
-                      Merged, camera_to_robot, covered, detections_in_robot, in_fov,
-                      merge_duplicates, person_mask, robot_to_camera, robot_to_world)
-from .lidar import (Clusters, LidarParams, WallFit, detect_clusters, estimate_ceiling,
-                    fit_walls, point_segment_distance)
+from .cameras import (
+                      DEFAULT_CAMERAS,
+                      CameraDetections,
+                      CameraExtrinsics,
+                      CameraParams,
+                      Merged,
+                      camera_to_robot,
+                      covered,
+                      detections_in_robot,
+                      in_fov,
+                      merge_duplicates,
+                      person_mask,
+                      robot_to_camera,
+                      robot_to_world,
+)
+from .lidar import Clusters, LidarParams, WallFit, detect_clusters, estimate_ceiling, fit_walls, point_segment_distance
 from .pipeline import Perception, PerceptionParams
 from .tracking import Tracker, TrackerParams
 

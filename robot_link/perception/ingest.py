@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot_link.ros import msgs_sensors
 from robot_link.perception.api import Perception
 from robot_link.perception.pose_history import PoseHistory
+from robot_link.ros import msgs_sensors
 
 LIDAR = "lidar"  # the lidar's source name; every other source is a camera name
 

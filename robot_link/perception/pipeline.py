@@ -38,9 +38,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .cameras import (DEFAULT_CAMERAS, CameraParams, as_pose, as_extrinsics,
-                      covered, detections_in_robot, merge_duplicates, robot_to_world,
-                      rotation_2d)
+from .cameras import (
+    DEFAULT_CAMERAS,
+    CameraParams,
+    as_extrinsics,
+    as_pose,
+    covered,
+    detections_in_robot,
+    merge_duplicates,
+    robot_to_world,
+    rotation_2d,
+)
 from .lidar import Clusters, LidarParams, WallFit, as_points3, detect_clusters, fit_walls
 from .tracking import Tracker, TrackerParams
 from .wall_map import WallMap, WallMapParams, near_walls

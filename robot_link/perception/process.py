@@ -29,15 +29,15 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
-from typing import Callable
 
 import numpy as np
 
 from robot_link.perception.api import Perception
-from robot_link.perception.runner import PROCESS, Report, offer
 from robot_link.perception.ingest import Outcome, SensorIngest
+from robot_link.perception.runner import PROCESS, Report, offer
 
 NICE = 5  # the child's default niceness increment: perception can lag a frame, a command cannot
 RESET_TIMEOUT = 2.0  # [s] for a running child to confirm a reset

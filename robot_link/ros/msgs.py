@@ -29,7 +29,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 MSG_DIR = Path(__file__).with_name("msg")
 CDR_LE_HEADER = b"\x00\x01\x00\x00"

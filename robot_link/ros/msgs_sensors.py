@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot_link.ros.msgs import OBJECTS_STAMPED, POINTCLOUD2, T, MessageError, decode, encode, header, stamp_to_sec
+from robot_link.ros.msgs import OBJECTS_STAMPED, POINTCLOUD2, MessageError, T, decode, encode, header, stamp_to_sec
 
 # ZED tracking_state values (zed_msgs/Object).
 TRACKING_OFF, TRACKING_OK, TRACKING_SEARCHING, TRACKING_TERMINATE = 0, 1, 2, 3

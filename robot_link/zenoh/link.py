@@ -30,23 +30,23 @@ import threading
 import time
 import uuid
 import warnings
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 import zenoh
 
 from nav_core.state import RobotState
-from robot_link.ros import msgs
 from robot_link.base import Health, Observation
+from robot_link.config import LinkConfig, input_keys, key_expr, load_config
 from robot_link.emulator.presence import EmulatorPresence
 from robot_link.perception.api import Perception
-from robot_link.zenoh.latency import LatencyWindow
+from robot_link.perception.ingest import LIDAR, Outcome
 from robot_link.perception.process import ProcessRunner
 from robot_link.perception.runner import PerceptionRunner, ThreadRunner
-from robot_link.zenoh.realtime import RealtimeReport, promote_current, promote_named
+from robot_link.ros import msgs
 from robot_link.safety import Watchdog, clamp_command
-from robot_link.perception.ingest import LIDAR, Outcome
-from robot_link.config import LinkConfig, input_keys, key_expr, load_config
+from robot_link.zenoh.latency import LatencyWindow
+from robot_link.zenoh.realtime import RealtimeReport, promote_current, promote_named
 from robot_link.zenoh.session import open_session, rmw_attachment
 
 LATENCY_WINDOW = 500  # commands (10 s at 50 Hz) behind the latency percentiles in stats()
@@ -364,8 +364,8 @@ class ZenohLink:
 
     def latency(self, since: float = -math.inf) -> dict:
         """Sensor-to-command latency of the last ``LATENCY_WINDOW`` commands [ms], of those
-        published at ``since`` or later (the link's clock [s], ``time.monotonic`` by default) (``robot_link.zenoh.latency``;
-        ``stamp_lags`` the raw figures [s])."""
+        published at ``since`` or later (the link's clock [s], ``time.monotonic`` by default)
+        (``robot_link.zenoh.latency``; ``stamp_lags`` the raw figures [s])."""
         return self._latencies.summary(since)
 
     def stamp_lags(self) -> np.ndarray:
@@ -403,7 +403,7 @@ class ZenohLink:
         finally:
             self._runner.close()
 
-    def __enter__(self) -> "ZenohLink":
+    def __enter__(self) -> ZenohLink:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -62,7 +62,8 @@ def promote(priority: int, tid: int = 0) -> str | None:
                 "(e.g. '@robot - rtprio 50' in /etc/security/limits.conf)")
     except OSError as exc:  # e.g. EINVAL for a priority the kernel does not offer
         lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
-        return f"{errno.errorcode.get(exc.errno, exc.errno)}: {exc.strerror} (priority {priority}; SCHED_FIFO offers {lo}..{hi})"
+        return (f"{errno.errorcode.get(exc.errno, exc.errno)}: {exc.strerror} "
+                f"(priority {priority}; SCHED_FIFO offers {lo}..{hi})")
     return None
 
 

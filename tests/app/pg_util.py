@@ -100,12 +100,11 @@ class Cluster:
     def start(self) -> None:
         import psycopg
 
-        log = open(self.root / "server.log", "ab")
-        self.proc = subprocess.Popen(
-            self._as_user(str(self.bindir / "postgres"), "-D", str(self.data), "-p", str(self.port),
-                          "-k", str(self.root / "sock"), "-c", "listen_addresses=127.0.0.1"),
-            stdout=log, stderr=subprocess.STDOUT)
-        log.close()
+        with open(self.root / "server.log", "ab") as log:  # the server keeps its own copy of the fd
+            self.proc = subprocess.Popen(
+                self._as_user(str(self.bindir / "postgres"), "-D", str(self.data), "-p", str(self.port),
+                              "-k", str(self.root / "sock"), "-c", "listen_addresses=127.0.0.1"),
+                stdout=log, stderr=subprocess.STDOUT)
         deadline = time.monotonic() + START_TIMEOUT_S
         while True:
             if self.proc.poll() is not None:

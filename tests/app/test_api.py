@@ -9,9 +9,8 @@ import math
 
 import numpy as np
 import pytest
-from starlette.websockets import WebSocketDisconnect
-
 from apptest_support import PASSWORD, PERSON, serve, wait_for
+from starlette.websockets import WebSocketDisconnect
 
 
 @pytest.fixture
@@ -420,7 +419,8 @@ def test_telemetry_websocket_messages(s):
         m = seen_running
         assert m["trial"]["id"] == tid and m["trial"]["state"] == "running" and m["trial"]["elapsed"] >= 0
         f = m["forces"]
-        assert len(f["des"]) == 2 and len(f["soc"]) == 1 and len(f["bnd"]) == len(s.link.world.walls) and len(f["total"]) == 2
+        assert len(f["des"]) == 2 and len(f["soc"]) == 1 and len(f["total"]) == 2
+        assert len(f["bnd"]) == len(s.link.world.walls)
         assert len(m["peds"]) == 1 and len(m["peds"][0]) == 4 and len(m["pttc"]) == 1
         rx, ry = m["robot"]["x"], m["robot"]["y"]
         px, py = m["peds"][0][:2]
@@ -430,8 +430,8 @@ def test_telemetry_websocket_messages(s):
 
 
 def test_telemetry_sends_null_for_infinite_pttc():
-    from app.web.routes.telemetry import telemetry_message
     from app.control.ticks import TickRecord
+    from app.web.routes.telemetry import telemetry_message
     from nav_core import Variant, navigate, params_for
     from robot_link.sim_link import SimLink
 
@@ -531,8 +531,8 @@ def test_viser_view_and_rerun_recorder_are_wired_as_sinks(tmp_path):
         assert got.status_code == 200 and got.content == rrd.read_bytes()
         assert s.get(f"/api/trials/{p['schedule'][1]['trial_id']}/recording.rrd").status_code == 404
         # The view replays any finished trial from its saved series.
-        from app.web.server import _replay_series
         from app.store.series import load_series
+        from app.web.server import _replay_series
         replay = _replay_series(s.lab.store, tid)
         saved = load_series(s.data_dir / s.lab.store.trial(tid)["series_path"])
         assert replay.trial_id == tid and len(replay.frames) == len(saved["t"])

@@ -100,7 +100,8 @@ def test_study_end_to_end(server, chromium):
 
     # ---------------------------------------------------------------- registration
     posts = []
-    page.on("request", lambda r: posts.append(r) if r.method == "POST" and r.url.endswith("/api/participants") else None)
+    page.on("request",
+            lambda r: posts.append(r) if r.method == "POST" and r.url.endswith("/api/participants") else None)
     page.click("#reg-form button[type=submit]")  # empty form: the browser's own checks
     for f in ("code", "age", "gender", "experience", "trust", "consent"):
         assert page.inner_text(f"[data-error-for={f}]").strip(), f
@@ -176,7 +177,7 @@ def test_study_end_to_end(server, chromium):
             page.wait_for_function("document.getElementById('h-mode').textContent.startsWith('trial')")
             page.wait_for_timeout(1200)
             shot(page, "03-console-running", full_page=False)
-        wait_until(lambda: api.trial(tid)["state"] == "finished", 120, f"trial {tid} to finish")
+        wait_until(lambda tid=tid: api.trial(tid)["state"] == "finished", 120, f"trial {tid} to finish")
         page.wait_for_selector("#trial-state.finished")
         tr = api.trial(tid)
         assert tr["end_reason"] in ("goal", "timeout") and tr["metrics"]
@@ -205,7 +206,7 @@ def test_study_end_to_end(server, chromium):
         assert "saved" in tablet.inner_text("#message")
         if i == 0:
             shot(tablet, "08-survey-thanks")
-        wait_until(lambda: api.trial(tid)["state"] == "rated", 30, "the rating to be stored")
+        wait_until(lambda tid=tid: api.trial(tid)["state"] == "rated", 30, "the rating to be stored")
         assert api.trial(tid)["ratings"] == ratings
         # One submission per trial: the server refuses a second one.
         tok = survey_url.split("token=")[1]
@@ -446,8 +447,8 @@ def test_results_page_shows_the_statistics_of_a_simulated_campaign(tmp_path, chr
         page.fill("#password", PASSWORD)
         page.click("#login-form button[type=submit]")
         page.wait_for_selector("#results:not([hidden])")
-        page.wait_for_function("['fig-metrics', 'fig-ratings'].every(id => document.getElementById(id).naturalWidth > 0)",
-                               timeout=120000)
+        page.wait_for_function(
+            "['fig-metrics', 'fig-ratings'].every(id => document.getElementById(id).naturalWidth > 0)", timeout=120000)
         assert page.is_visible("#sim-note") and page.is_visible("#sim-badge")
 
         rows = page.locator("#table2 tbody tr:has(th[scope=row])")

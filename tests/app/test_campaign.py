@@ -54,5 +54,8 @@ def test_full_campaign_reproduces_the_papers_direction():
     assert med["TSFM", "v_vic"] < med["SFM", "v_vic"]
     assert med["PTSFM", "v_vic"] < med["PSFM", "v_vic"]
     assert med["TSFM", "T_p"] > med["SFM", "T_p"]
-    pooled = lambda names, key: np.median([r[key] for r in rows if r["variant"] in names])
+
+    def pooled(names, key):
+        return np.median([r[key] for r in rows if r["variant"] in names])
+
     assert pooled(("TSFM", "PTSFM"), "v_vic") < pooled(("SFM", "PSFM"), "v_vic")

@@ -7,13 +7,13 @@ import time
 
 import numpy as np
 import pytest
+from app_fake_robot import FakeLink
 
 from app.control.loop import ControlLoop, TrialPlan
-from app.control.timing import LoopStats
-from app.store.series import SeriesRecorder, load_series, save_series
 from app.control.ticks import TrialInfo
+from app.control.timing import LoopStats
 from app.control.trial_run import COUNTDOWN_S
-from app_fake_robot import FakeLink
+from app.store.series import SeriesRecorder, load_series, save_series
 from nav_core.params import Variant, params_for
 
 

@@ -8,12 +8,12 @@ import threading
 
 import numpy as np
 import pytest
-
-from app.control.loop import ControlLoop, TrialPlan
-from app.store.series import SeriesRecorder
-from app.control.ticks import TrialInfo
 from app_fake_robot import FakeLink
 from apptest_support import ProbedSimLink, serve
+
+from app.control.loop import ControlLoop, TrialPlan
+from app.control.ticks import TrialInfo
+from app.store.series import SeriesRecorder
 from nav_core.params import Variant, params_for
 
 

@@ -6,13 +6,14 @@ import csv
 import io
 
 import numpy as np
-from hypothesis import given, settings, strategies as st
+from apptest_support import serve
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from app.cli import main
 from app.commands.demo import simulated_ratings
-from app.store.series import load_series
 from app.store.repository import Store
-from apptest_support import serve
+from app.store.series import load_series
 
 
 def test_demo_fills_a_simulated_study(tmp_path, capsys):

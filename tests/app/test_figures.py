@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from app.analysis import figures
-
 from app.analysis import paper_stats as stats
 
 SVG_NS = "{http://www.w3.org/2000/svg}"

@@ -8,12 +8,12 @@ import time
 
 import numpy as np
 import pytest
+from app_fake_robot import FakeLink
 
 from app.control.loop import ControlLoop
 from app.control.thread import EARLY, LATE, PULL, LoopThread
-from app_fake_robot import FakeLink
-from robot_link.sim_link import SimLink
 from robot_link.base import OdometryTrigger
+from robot_link.sim_link import SimLink
 
 PERIOD = 0.02
 
@@ -80,7 +80,7 @@ class FakeTime:
         self.cost = cost
 
     @classmethod
-    def periodic(cls, period: float, phase: float = 0.0, n: int = 2000) -> "FakeTime":
+    def periodic(cls, period: float, phase: float = 0.0, n: int = 2000) -> FakeTime:
         return cls(phase + period * np.arange(n))
 
     def sleep(self, d: float) -> None:

@@ -5,10 +5,19 @@ from __future__ import annotations
 from collections import Counter
 
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
-from app.study.protocol import (STATES, TRANSITIONS, ProtocolError, assign_codes, counter, schedule_for,
-                          transition, williams_square)
+from app.study.protocol import (
+    STATES,
+    TRANSITIONS,
+    ProtocolError,
+    assign_codes,
+    counter,
+    schedule_for,
+    transition,
+    williams_square,
+)
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 4, 5, 6, 7, 8])

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from app.recording.writer import FORCE_KINDS, SCALARS, TrialRecorder
-from app.recording.reader import read_columns, read_recording
 from app.control.ticks import TickRecord, TrialInfo
+from app.recording.reader import read_columns, read_recording
+from app.recording.writer import FORCE_KINDS, SCALARS, TrialRecorder
 from nav_core import RobotState, navigate
 from nav_core.dynamics import step_pose
 from nav_core.params import Params, Variant, params_for
@@ -283,8 +283,8 @@ def test_bad_arguments():
 
 # ---- pedsafe replay --------------------------------------------------------------------
 def test_replay_command_finds_the_recording_and_the_viewer(tmp_path, capsys):
-    from pathlib import Path
     import sys
+    from pathlib import Path
 
     from app.cli import main
 

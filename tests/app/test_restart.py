@@ -15,7 +15,6 @@ from pathlib import Path
 
 import httpx
 import numpy as np
-
 from apptest_support import PERSON, wait_for
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -40,7 +39,7 @@ class ServerProcess:
                 line = self.lines.get(timeout=60)
             except queue.Empty:
                 self.kill()
-                raise AssertionError("server did not start:\n" + "".join(self.output))
+                raise AssertionError("server did not start:\n" + "".join(self.output)) from None
             if line is None:
                 raise AssertionError("server exited:\n" + "".join(self.output))
             m = re.search(r"console: (http://[\d.]+:\d+)/console.html", line)

@@ -11,17 +11,16 @@ from dataclasses import replace
 
 import pytest
 import zenoh
+from apptest_support import ProbedSimLink, free_port, serve, wait_for
 
-from app.study.protocol import ProtocolError
-from app.store.series import load_series
 from app.lab.service import Lab
 from app.store.repository import Store
-from apptest_support import ProbedSimLink, free_port, serve, wait_for
+from app.store.series import load_series
+from app.study.protocol import ProtocolError
+from robot_link.config import key_expr, load_config
 from robot_link.ros import msgs
 from robot_link.safety import Limits, SafetyConfig
-from robot_link.config import key_expr, load_config
 from robot_link.zenoh.link import ZenohLink
-
 
 # ----------------------------------------------------------------------------- the base's E-STOP
 

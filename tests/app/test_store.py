@@ -7,8 +7,8 @@ import sqlite3
 
 import pytest
 
-from app.study.protocol import ProtocolError
 from app.store.repository import NotFound, Store
+from app.study.protocol import ProtocolError
 
 PERSON = dict(code="P01", age=30, gender="female", experience="none", trust=4, consent=True)
 

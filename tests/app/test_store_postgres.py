@@ -15,13 +15,10 @@ from contextlib import contextmanager
 
 import psycopg
 import pytest
+from apptest_support import serve
+from pg_util import pg_cluster, pg_url  # noqa: F401 (fixtures)
 from sqlalchemy import event
 from sqlalchemy.engine import Engine
-
-from apptest_support import serve
-from app.study.protocol import ProtocolError
-from app.store.repository import Store
-from pg_util import pg_cluster, pg_url  # noqa: F401 (fixtures)
 from test_store import PERSON
 from test_store import test_default_study_is_table_one_with_four_variants as test_pg_default_study  # noqa: F401
 from test_store import test_lifecycle_requeue_rating_and_freeze as test_pg_lifecycle_requeue_rating  # noqa: F401
@@ -29,6 +26,9 @@ from test_store import test_participant_gets_a_counterbalanced_schedule as test_
 from test_store import test_participant_validation as test_pg_participant_validation  # noqa: F401
 from test_store import test_settings_changes_before_first_trial_rebuild_schedules as test_pg_settings  # noqa: F401
 from test_store import test_tokens_expire as test_pg_tokens_expire  # noqa: F401
+
+from app.store.repository import Store
+from app.study.protocol import ProtocolError
 
 RATING = dict(comfort=5, smoothness=4, distance=3, speed=2)
 

@@ -9,16 +9,16 @@ import time
 import httpx
 import numpy as np
 import pytest
+from apptest_support import free_port
 
-from app.recording.writer import TrialRecorder
 from app.recording.reader import read_recording
-from app.view.viser_view import ViserView
+from app.recording.writer import TrialRecorder
 from app.view.demo import DemoWorld
 from app.view.gui import SLIDERS
 from app.view.scene import frame_from_tick
+from app.view.viser_view import ViserView
 from nav_core.field import force_field
 from nav_core.params import Params, Variant, params_for
-from apptest_support import free_port
 
 
 def wait_for(cond, timeout=15.0, what="condition"):

@@ -8,7 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from apptest_support import free_port
 from PIL import Image
+from playwright import sync_api as playwright_api  # noqa: E402
 
 from app.control.ticks import TickRecord, TrialInfo
 from app.view.viser_view import ViserView
@@ -17,9 +19,6 @@ from nav_core.dynamics import step_pose
 from nav_core.params import Variant, params_for
 from nav_core.scenarios import hall
 from robot_link.base import Health, Observation
-from apptest_support import free_port
-
-from playwright import sync_api as playwright_api  # noqa: E402
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",

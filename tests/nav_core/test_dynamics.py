@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from nav_core import Params, step_pose, step_velocity, wrap_angle
 
 P = Params()
-M, B, I = P.mass, P.torque_arm, P.inertia
+M, B, I = P.mass, P.torque_arm, P.inertia  # noqa: E741 (the paper's I)
 free = P.replace(accel_limit=1e9, alpha_limit=1e9, v_limit=1e9, v_min=-1e9, omega_limit=1e9,
                  v_max=1.0)
 
@@ -32,7 +32,9 @@ def test_pure_rotation_matches_closed_form():
 
 
 def test_energy_conserved_without_force_and_follows_power_with_force():
-    energy = lambda v, w: 0.5 * M * v * v + 0.5 * (I + M * B * B) * w * w
+    def energy(v, w):
+        return 0.5 * M * v * v + 0.5 * (I + M * B * B) * w * w
+
     v, w, dt = 1.0, 0.8, 1e-5
     e0 = energy(v, w)
     for _ in range(20000):  # 0.2 s

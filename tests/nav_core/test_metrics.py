@@ -1,5 +1,6 @@
 """Objective trial metrics (paper §V-B) against closed forms and hand computations."""
 
+import dataclasses
 import json
 import math
 
@@ -402,7 +403,7 @@ def test_as_dict_is_json_friendly():
     assert all(type(v) is float for k, v in d.items() if k != "passed")
     back = json.loads(json.dumps(d))
     assert math.isnan(back["D_lat"]) and back["passed"] is False
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         trial_metrics(**head_on()).T_p = 1.0  # frozen
 
 

@@ -11,10 +11,20 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats
 
-from nav_core.pedestrian import _accel  # noqa: E402  (the vectorized core)
-from nav_core.pedestrian import (DEFAULT_MODEL, P_RIGHT, PLAIN_HELBING, TRAIT_RANGES, PedModel,
-                                 PedestrianTraits, draw_traits, neighbour_pairs, pedestrian_accel,
-                                 pedestrian_step, stack_traits)
+from nav_core.pedestrian import (
+    DEFAULT_MODEL,
+    P_RIGHT,
+    PLAIN_HELBING,
+    TRAIT_RANGES,
+    PedestrianTraits,
+    PedModel,
+    _accel,  # noqa: E402  (the vectorized core)
+    draw_traits,
+    neighbour_pairs,
+    pedestrian_accel,
+    pedestrian_step,
+    stack_traits,
+)
 
 HALL = np.array([[[-5.0, -1.6], [35.0, -1.6]], [[-5.0, 1.6], [35.0, 1.6]]])
 NO_WALLS = np.zeros((0, 2, 2))
@@ -74,7 +84,7 @@ def test_plain_helbing_walker_passes_much_closer(passes, v_robot):
 
 def test_side_preference_decides_head_on_passes(passes):
     # Walking toward -x, a pedestrian's right is +y.
-    for d, y, traits in passes["bicycle", 1.0]:
+    for _d, y, traits in passes["bicycle", 1.0]:
         assert np.sign(y) == -traits.side, (y, traits.side)
 
 

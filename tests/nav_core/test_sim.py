@@ -11,8 +11,7 @@ import pytest
 from nav_core import Params, Variant, navigate
 from nav_core.pedestrian import DEFAULT_MODEL, PedestrianTraits
 from nav_core.scenarios import make_scenario
-from nav_core.sim import (TrialResult, centre_distances, make_world, observe, run_trial,
-                          world_step)
+from nav_core.sim import TrialResult, centre_distances, make_world, observe, run_trial, world_step
 
 QUIET = dataclasses.replace(DEFAULT_MODEL, noise=0.0)
 

@@ -37,25 +37,23 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import httpx
+import linktest_support
 import numpy as np
 import pytest
 import zenoh
+from linktest_support import free_port
 
 from app.control.loop import ControlLoop, TrialPlan
-from app.store.series import SeriesRecorder
-from app.lab.service import compute_metrics
 from app.control.ticks import TrialInfo
+from app.lab.service import compute_metrics
+from app.store.series import SeriesRecorder
 from nav_core.metrics import trial_metrics
 from nav_core.params import Params, Variant
 from nav_core.scenarios import make_scenario
-from robot_link.ros import msgs
-from robot_link.ros import msgs_sensors
 from robot_link.emulator.node import control
+from robot_link.ros import msgs, msgs_sensors
 from robot_link.sim_link import SimLink
 from robot_link.zenoh.link import LATENCY_WINDOW
-
-import linktest_support
-from linktest_support import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 PASSWORD = "e2e-zenoh-password"

@@ -21,21 +21,25 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
+from linktest_support import free_port
 
+from robot_link.config import CameraExtrinsics, LidarExtrinsics, load_config
 from robot_link.emulator import core as emulator
-
-from robot_link.ros import msgs
-
-from robot_link.ros import msgs_sensors
 from robot_link.emulator.core import CONTROL_PREFIX, BaseParams, EmulatorCore, base_step
 from robot_link.emulator.node import ALIVE_KEY, Emulator, control
-from robot_link.emulator.sensors import (SURFACE_CEILING, SURFACE_FLOOR, SURFACE_PERSON, SURFACE_WALL,
-                                         LidarParams, ZedCamera, ZedParams, lidar_scan)
-from robot_link.zenoh.realtime import policy
+from robot_link.emulator.sensors import (
+    SURFACE_CEILING,
+    SURFACE_FLOOR,
+    SURFACE_PERSON,
+    SURFACE_WALL,
+    LidarParams,
+    ZedCamera,
+    ZedParams,
+    lidar_scan,
+)
+from robot_link.ros import msgs, msgs_sensors
 from robot_link.sim_link import SimLink
-from robot_link.config import CameraExtrinsics, LidarExtrinsics, load_config
-
-from linktest_support import free_port
+from robot_link.zenoh.realtime import policy
 
 ROOT = Path(__file__).resolve().parents[2]
 DT = 0.02
@@ -135,7 +139,8 @@ def test_the_odometry_goes_out_before_the_world_moves():
     odom = msgs.decode_odometry(out[core.keys["odom"]])
     core.advance()
     r = core.world.robot
-    assert (odom.x, odom.y, odom.theta, odom.v, odom.omega) == pytest.approx((r.x, r.y, r.theta, r.v, r.omega), abs=1e-6)
+    assert (odom.x, odom.y, odom.theta, odom.v, odom.omega) == pytest.approx(
+        (r.x, r.y, r.theta, r.v, r.omega), abs=1e-6)
     assert math.hypot(r.x - world.robot.x, r.y - world.robot.y) > 0.005  # it did move (v ≈ 0.44 m/s)
     moved = core.world
     core.advance()  # no step since: the world stays
@@ -322,7 +327,8 @@ def test_camera_frame_positions_transform_back_to_the_world_and_respect_the_fov(
     seen_by = []
     for cam_cfg in cfg.cameras:
         cam = ZedCamera(cam_cfg, len(people), EXACT_ZED)
-        objs = msgs_sensors.decode_objects(msgs_sensors.encode_objects(cam.frame(5.0, people, vel, pose, np.random.default_rng(0))))
+        frame = cam.frame(5.0, people, vel, pose, np.random.default_rng(0))
+        objs = msgs_sensors.decode_objects(msgs_sensors.encode_objects(frame))
         assert objs.frame_id == f"{cam_cfg.name}_left_camera_frame"
         assert np.all(objs.tracking_ok) and np.all(objs.is_person)
         # Independent inverse transform: camera -> base_link -> odom.

@@ -21,7 +21,8 @@ def test_only_commands_computed_from_an_observation_count():
     s = w.summary()
     assert s["latency_n"] == 1
     # The smallest transport seen so far is this sample's own: sample time = its arrival.
-    assert s["sample_to_cmd_p50_ms"] == pytest.approx(3.0, abs=1e-3) and s["arrival_to_cmd_p50_ms"] == pytest.approx(3.0, abs=1e-3)
+    assert s["sample_to_cmd_p50_ms"] == pytest.approx(3.0, abs=1e-3)
+    assert s["arrival_to_cmd_p50_ms"] == pytest.approx(3.0, abs=1e-3)
 
 
 def test_the_sample_time_is_the_header_plus_the_smallest_offset_seen():

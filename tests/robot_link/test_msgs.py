@@ -7,6 +7,7 @@ encapsulation header), independent of rosbags.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import struct
@@ -16,9 +17,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from robot_link.ros import msgs
-
-from robot_link.ros import msgs_sensors
+from robot_link.ros import msgs, msgs_sensors
 from robot_link.ros.msgs import MessageError
 
 HDR = b"\x00\x01\x00\x00"
@@ -33,14 +32,14 @@ class Cdr:
     def _align(self, n: int) -> None:
         self.buf += b"\x00" * (-len(self.buf) % n)
 
-    def put(self, fmt: str, *values) -> "Cdr":
+    def put(self, fmt: str, *values) -> Cdr:
         size = struct.calcsize("<" + fmt[0])
         for v in values:
             self._align(size)
             self.buf += struct.pack("<" + fmt, v)
         return self
 
-    def string(self, s: str) -> "Cdr":
+    def string(self, s: str) -> Cdr:
         raw = s.encode() + b"\x00"
         self.put("I", len(raw))
         self.buf += raw
@@ -667,10 +666,8 @@ def test_malformed_variants_raise_message_error(name):
 def test_random_corruption_never_raises_anything_but_message_error(name, noise, cut):
     decode, good = DECODERS[name]
     corrupted = HDR + bytes(a ^ b for a, b in zip(good[4:], noise + bytes(len(good))))[:cut]
-    try:
+    with contextlib.suppress(MessageError):
         decode(corrupted)
-    except MessageError:
-        pass
 
 
 # ------------------------------------------------------------------ XTypes padding (Cyclone DDS)

@@ -228,6 +228,5 @@ def test_bad_arguments_raise():
         SimLink(time_scale=0.0, autostart=False)
     with pytest.raises(ValueError, match="nowhere"):
         SimLink("nowhere", autostart=False)
-    with SimLink(autostart=False) as lk:
-        with pytest.raises(ValueError, match="scenario"):
-            lk.reset(42)
+    with SimLink(autostart=False) as lk, pytest.raises(ValueError, match="scenario"):
+        lk.reset(42)

@@ -6,9 +6,8 @@ import math
 
 import pytest
 
+from robot_link.config import DEFAULT_CONFIG, LinkConfig, RosSettings, config_from_dict, key_expr, load_config, ros_name
 from robot_link.ros import msgs
-from robot_link.config import (DEFAULT_CONFIG, LinkConfig, RosSettings, config_from_dict, key_expr,
-                               load_config, ros_name)
 
 
 def test_packaged_config_matches_the_design_defaults():

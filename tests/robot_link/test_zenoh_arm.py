@@ -18,20 +18,18 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from linktest_support import free_port, listening_peer, wait_for
 
-from app.study.protocol import ProtocolError
 from app.lab.service import Lab
-from app.store.repository import Store
 from app.lab.trial_world import anchored_goal
+from app.store.repository import Store
+from app.study.protocol import ProtocolError
 from nav_core.scenarios import SCENARIOS, make_scenario
-from robot_link.ros import msgs
-from robot_link.ros import msgs_sensors
+from robot_link.config import PerceptionSettings, TrialSettings, input_keys, load_config
 from robot_link.emulator.core import CONTROL_PREFIX
 from robot_link.emulator.presence import ALIVE_KEY
-from robot_link.config import PerceptionSettings, TrialSettings, input_keys, load_config
+from robot_link.ros import msgs, msgs_sensors
 from robot_link.zenoh.link import ZenohLink
-
-from linktest_support import free_port, listening_peer, wait_for
 
 PERSON = dict(code="P01", age=30, gender="female", experience="none", trust=4, consent=True)
 GONE_WITHIN = 5.0  # [s] bound on noticing the token gone (zenoh reports it at once on loopback)
@@ -74,7 +72,7 @@ class Robot:
     def declare_token(self) -> None:
         self.token = self.session.liveliness().declare_token(ALIVE_KEY)
 
-    def feed(self) -> "Robot":
+    def feed(self) -> Robot:
         def run() -> None:
             k = 0
             while not self._stop.is_set():
@@ -156,7 +154,7 @@ def arm(lab: Lab, tid: int) -> dict:
 # ---------------------------------------------------------------- the emulator's token
 
 def test_the_token_is_the_emulators_outside_the_ros_key_space():
-    assert ALIVE_KEY == f"{CONTROL_PREFIX}/alive"  # the key robot_link.emulator.node declares
+    assert f"{CONTROL_PREFIX}/alive" == ALIVE_KEY  # the key robot_link.emulator.node declares
 
 
 def test_a_token_declared_before_the_link_opened_means_simulated(rig):

@@ -9,9 +9,9 @@ from typing import Annotated, Any
 from fastapi import Path as PathParam
 from fastapi import Query, Request
 
+from app.lab.service import Lab
 from app.web.auth import is_loopback
 from app.web.schemas import ParticipantOut, ScheduleItem, TrialOut, finite
-from app.lab.service import Lab
 
 # Database ids are SQL BIGINTs: a larger path id is a 422 naming it, not a 500.
 RowId = Annotated[int, PathParam(ge=1, le=2**63 - 1)]

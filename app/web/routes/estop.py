@@ -5,10 +5,10 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends
 
-from app.web.routes.common import get_lab
-from app.web.auth import require_experimenter
-from app.web.schemas import EstopOut, HealthOut
 from app.lab.service import Lab
+from app.web.auth import require_experimenter
+from app.web.routes.common import get_lab
+from app.web.schemas import EstopOut, HealthOut
 
 router = APIRouter(prefix="/api", tags=["safety"])
 

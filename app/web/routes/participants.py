@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Request
 
-from app.web.routes.common import RowId, blinded, get_lab, participant_out, schedule
-from app.web.auth import require_experimenter
-from app.web.schemas import ParticipantCreated, ParticipantDetail, ParticipantIn, ParticipantOut
 from app.lab.service import Lab
+from app.web.auth import require_experimenter
+from app.web.routes.common import RowId, blinded, get_lab, participant_out, schedule
+from app.web.schemas import ParticipantCreated, ParticipantDetail, ParticipantIn, ParticipantOut
 
 router = APIRouter(prefix="/api", tags=["participants"], dependencies=[Depends(require_experimenter)])
 

@@ -6,15 +6,15 @@ from __future__ import annotations
 import csv
 import io
 import math
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from typing import Any
 
 from fastapi import APIRouter, Depends, HTTPException, Query
 from fastapi.responses import Response
 
-from app.web.routes.common import blinded, get_lab
-from app.web.auth import require_experimenter
 from app.lab.service import Lab
+from app.web.auth import require_experimenter
+from app.web.routes.common import blinded, get_lab
 
 router = APIRouter(prefix="/api", tags=["results"], dependencies=[Depends(require_experimenter)])
 
@@ -61,7 +61,7 @@ def figure(fmt: str, keys: str = Query("metrics", description="metrics | ratings
 
 
 def _iso(t: float | None) -> str:
-    return "" if t is None else datetime.fromtimestamp(t, timezone.utc).isoformat(timespec="seconds")
+    return "" if t is None else datetime.fromtimestamp(t, UTC).isoformat(timespec="seconds")
 
 
 def _cell(v: Any) -> Any:

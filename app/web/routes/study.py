@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends
 
-from app.web.routes.common import get_lab
-from app.web.auth import require_experimenter
-from app.web.schemas import StudyIn, StudyOut
 from app.lab.service import Lab
+from app.web.auth import require_experimenter
+from app.web.routes.common import get_lab
+from app.web.schemas import StudyIn, StudyOut
 
 router = APIRouter(prefix="/api", tags=["study"], dependencies=[Depends(require_experimenter)])
 

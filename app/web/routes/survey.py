@@ -8,10 +8,10 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends, HTTPException
 
-from app.web.routes.common import RowId, get_lab
-from app.web.auth import require_participant
-from app.web.schemas import SurveyCurrent, SurveyDone, SurveyIn, SurveyTrial
 from app.lab.service import Lab
+from app.web.auth import require_participant
+from app.web.routes.common import RowId, get_lab
+from app.web.schemas import SurveyCurrent, SurveyDone, SurveyIn, SurveyTrial
 
 router = APIRouter(prefix="/api", tags=["survey"])
 

@@ -54,8 +54,8 @@ import numpy as np
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from app.control.link_status import health_dict, link_latency, link_realtime
-from app.lab.service import Lab
 from app.control.ticks import TickRecord
+from app.lab.service import Lab
 
 router = APIRouter(tags=["telemetry"])
 

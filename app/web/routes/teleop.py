@@ -8,10 +8,10 @@ import math
 
 from fastapi import APIRouter, Depends, WebSocket, WebSocketDisconnect
 
+from app.lab.service import Lab
+from app.web.auth import require_experimenter
 from app.web.routes.common import get_lab
 from app.web.routes.telemetry import ws_auth
-from app.web.auth import require_experimenter
-from app.lab.service import Lab
 
 router = APIRouter(tags=["teleop"])
 

@@ -6,10 +6,10 @@ from __future__ import annotations
 from fastapi import APIRouter, Body, Depends, HTTPException
 from fastapi.responses import FileResponse
 
-from app.web.routes.common import OptionalRowId, RowId, blinded, get_lab, trial_out
-from app.web.auth import require_experimenter
-from app.web.schemas import AbortIn, InvalidIn, StartOut, TrialOut
 from app.lab.service import Lab
+from app.web.auth import require_experimenter
+from app.web.routes.common import OptionalRowId, RowId, blinded, get_lab, trial_out
+from app.web.schemas import AbortIn, InvalidIn, StartOut, TrialOut
 
 router = APIRouter(prefix="/api", tags=["trials"], dependencies=[Depends(require_experimenter)])
 

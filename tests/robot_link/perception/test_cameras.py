@@ -9,10 +9,19 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from robot_link.perception.cameras import (DEFAULT_CAMERAS, CameraExtrinsics, CameraParams,
-                                           camera_to_robot, covered, detections_in_robot,
-                                           in_fov, merge_duplicates, person_mask,
-                                           robot_to_camera, robot_to_world)
+from robot_link.perception.cameras import (
+    DEFAULT_CAMERAS,
+    CameraExtrinsics,
+    CameraParams,
+    camera_to_robot,
+    covered,
+    detections_in_robot,
+    in_fov,
+    merge_duplicates,
+    person_mask,
+    robot_to_camera,
+    robot_to_world,
+)
 
 finite = st.floats(-20, 20, allow_nan=False)
 angle = st.floats(-math.pi, math.pi, allow_nan=False)

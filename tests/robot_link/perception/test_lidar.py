@@ -9,8 +9,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from robot_link.perception.lidar import (LidarParams, detect_clusters, estimate_ceiling,
-                                         fit_walls, point_segment_distance, wall_band)
+from robot_link.perception.lidar import (
+    LidarParams,
+    detect_clusters,
+    estimate_ceiling,
+    fit_walls,
+    point_segment_distance,
+    wall_band,
+)
 
 
 def long_walls(fit, min_length=3.0):

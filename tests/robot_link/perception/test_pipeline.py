@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from robot_link.perception import api as perception_api
 from robot_link.perception import DEFAULT_CAMERAS, Perception, PerceptionParams
+from robot_link.perception import api as perception_api
 
 
 def feed_cameras(perc, synth, rng, t, world, world_vel, pose, bias=None, noise=0.03,

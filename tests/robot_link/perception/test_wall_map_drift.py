@@ -16,10 +16,10 @@ import pytest
 
 from nav_core.dynamics import step_pose
 from nav_core.scenarios import HALL_WIDTH, hall
+from robot_link.config import LidarExtrinsics
 from robot_link.emulator.sensors import OdomDrift, lidar_scan, odom_step
 from robot_link.perception import Perception, PerceptionParams, point_segment_distance
 from robot_link.perception.wall_map import WallMap, WallMapParams
-from robot_link.config import LidarExtrinsics
 
 DT, SCAN_EVERY = 0.02, 5  # 50 Hz odometry, 10 Hz scans, as the emulator
 V, W_VEER, T_TRIAL = 1.0, 0.7, 20.0
