@@ -18,7 +18,10 @@ venv: $(STAMP)
 run: $(STAMP)
 	$(VENV)/bin/pedsafe serve
 
+# Lint and types first (config in pyproject.toml): a style or type error fails fast.
 test: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy app
 	$(PY) -m pytest
 
 bench: $(STAMP)

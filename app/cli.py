@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from typing import NoReturn
 
 # Order = order in ``pedsafe --help``.
 COMMANDS = ("serve", "check", "emulate", "demo", "sim", "campaign", "params", "replay")
@@ -19,7 +20,7 @@ class UsageError(Exception):
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # argparse would print the whole usage
+    def error(self, message: str) -> NoReturn:  # argparse would print the whole usage
         raise UsageError(f"{self.prog}: error: {message}")
 
 

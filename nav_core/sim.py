@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nav_core.dynamics import step_pose
+from nav_core.metrics import TrialMetrics
 from nav_core.navigator import navigate_batch
 from nav_core.params import Params, Variant, params_for
 from nav_core.pedestrian import DEFAULT_MODEL, PedModel, TraitArrays, draw_traits, stack_traits, step_arrays
@@ -173,7 +174,7 @@ class TrialResult:
     s: np.ndarray
     v_des: np.ndarray
     pttc: np.ndarray
-    metrics: object
+    metrics: TrialMetrics | None
     collided: bool
     collision_time: float
     reached_goal: bool

@@ -37,8 +37,11 @@ class SimTrialPlan:
     seed: int
 
 
+ALL_VARIANTS = tuple(v.value for v in Variant)
+
+
 def plan_campaign(participants: int = 10, repeats: int = 5, seed: int = 0,
-                  variants: Sequence[str] = tuple(v.value for v in Variant)) -> list[SimTrialPlan]:
+                  variants: Sequence[str] = ALL_VARIANTS) -> list[SimTrialPlan]:
     """Every trial of the campaign, participant by participant in schedule order."""
     if participants < 1:
         raise ValueError(f"participants: must be >= 1, got {participants}")
@@ -79,6 +82,7 @@ def simulate_batch(job: tuple[list[SimTrialPlan], str, Params, int]) -> list[dic
                "round": plan.round, "variant": variant.value, "seed": plan.seed,
                "scenario": scenario, "collided": bool(result.collided),
                "reached_goal": bool(result.reached_goal)}
+        assert result.metrics is not None  # run_trials computes them by default
         metrics = result.metrics.as_dict()
         for key in METRICS + EXTRA:
             row[key] = float(metrics[key])

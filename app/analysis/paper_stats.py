@@ -108,7 +108,7 @@ def _clean(values: Iterable[Any], name: str = "values") -> np.ndarray:
 # ----------------------------------------------------------------------------- tests
 
 
-def mann_whitney(a: Sequence[float], b: Sequence[float]) -> tuple[float, float, float]:
+def mann_whitney(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray) -> tuple[float, float, float]:
     """Two-sided Mann–Whitney U test of ``a`` against ``b``.
 
     Returns ``(U, p, r_rb)`` with U the statistic of ``a`` (pairs a > b, ties ½),

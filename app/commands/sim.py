@@ -58,6 +58,7 @@ def _finite(value):
 
 def trial_summary(result: TrialResult) -> dict:
     """JSON-friendly metrics and outcome (non-finite numbers become null)."""
+    assert result.metrics is not None  # run_trial computes them by default
     metrics = result.metrics.as_dict()
     out = {k: (_finite(v) if not isinstance(v, bool) else v) for k, v in metrics.items()}
     out.update(scenario=result.scenario, variant=result.variant.value, seed=result.seed,

@@ -104,9 +104,9 @@ class ControlLoop:
         promote = link.promote_thread if isinstance(link, RealtimeThreads) else None
         self.watch = StallWatch(max(stall_timeout_s, 3.0 * self.wall_period), self._on_stall, on_start=promote)
         # In real time on a link that offers it, tick on each odometry sample (app/control/thread.py).
-        sync = sync_to_odometry and isinstance(link, OdometryTrigger)
+        trigger = link.wait_for_odometry if sync_to_odometry and isinstance(link, OdometryTrigger) else None
         self._thread = LoopThread(self.tick, self.wall_period, "pedsafe-control",
-                                  trigger=link.wait_for_odometry if sync else None, clock=clock,
+                                  trigger=trigger, clock=clock,
                                   on_start=promote, grid=not (isinstance(link, SteppedWorld) and link.lockstep))
 
     @property

@@ -49,7 +49,7 @@ class LoopReport:
         self.event("running", a.plan.trial_id, {"wall_time": time.time()})
         return failed
 
-    def trial_ended(self, a: ActiveTrial, state: str, reason: str) -> None:
+    def trial_ended(self, a: ActiveTrial, state: str, reason: str | None) -> None:
         """The loop let go of ``a``: the sinks hear it (only a running trial has sink data), then
         the ``ended`` event, with the abort a critical sink's failure made of it."""
         if a.phase == "running":

@@ -41,7 +41,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
 
 log = logging.getLogger("pedsafe.control")
 
@@ -152,6 +152,7 @@ class LoopThread:
         ``newer_than``; a failing trigger waits out the time (the tick still runs then, and
         its watchdogs judge the link)."""
         try:
+            assert self.trigger is not None  # only a triggered loop waits on it
             return self.trigger(newer_than, max(0.0, until - self.clock()))
         except Exception:
             log.exception("control loop trigger failed")
@@ -162,7 +163,7 @@ class LoopThread:
         """Run ``fn`` on the loop thread between ticks and return its result (or raise its error)."""
         if not self.alive:
             return fn()
-        done, box = threading.Event(), []
+        done, box = threading.Event(), cast(list[tuple[bool, Any]], [])
         entry = (fn, done, box)
         with self._lock:
             self._pending.append(entry)

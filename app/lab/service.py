@@ -117,9 +117,9 @@ class Lab:
             try:
                 if tr["state"] == "running":
                     path, _, error = self._save(tr["id"])
+                    extra: dict[str, Any] = {"metrics_error": error} if error else {}
                     self.store.transition(tr["id"], "interrupt", reason="server shut down during the trial",
-                                          ended_at=time.time(), series_path=path,
-                                          **({"metrics_error": error} if error else {}))
+                                          ended_at=time.time(), series_path=path, **extra)
                 else:
                     self.store.transition(tr["id"], "disarm", armed_at=None)
             except Exception:
@@ -216,7 +216,7 @@ class Lab:
 
     def _abort_transition(self, tid: int, reason: str, wall_time: float, path: str | None,
                           save_error: str | None, detail: dict[str, Any] | None = None) -> dict[str, Any]:
-        extra = {"metrics_error": save_error} if save_error else {}
+        extra: dict[str, Any] = {"metrics_error": save_error} if save_error else {}
         if save_error:
             detail = {**(detail or {}), "series_error": save_error}
         return self.store.transition(tid, "abort", reason=reason, ended_at=wall_time, series_path=path,
@@ -282,6 +282,7 @@ class Lab:
             if busy:
                 raise ProtocolError(f"cannot arm trial {tid}: {busy}")
             nxt = self.store.next_trial(tr["participant_id"])
+            assert nxt is not None  # tid itself is scheduled
             if nxt["id"] != tid:
                 raise ProtocolError(f"cannot arm trial {tid}: trial {nxt['id']} (#{nxt['index']}) "
                                     "comes first in this participant's schedule")

@@ -53,7 +53,13 @@ TIMELINE = "trial_time"
 SCALARS = ("pttc", "speed", "omega", "distance", "v_cmd", "omega_cmd", "s", "force")
 FORCE_KINDS = ("desired", "social", "boundary", "total")
 # Recorded force arrows: log scale, 1 m at 10⁴ N (see nav_core.field.display_vectors).
-ARROW_SCALE = dict(max_len=1.0, mode="log", ref=1.0, saturation=1e4)
+ARROW_SCALE: dict[str, Any] = dict(max_len=1.0, mode="log", ref=1.0, saturation=1e4)
+
+
+def _ran(forces: np.ndarray | None) -> np.ndarray:
+    """A force of a frame whose navigator ran (all of them are set then)."""
+    assert forces is not None
+    return forces
 
 
 @dataclass
@@ -226,9 +232,8 @@ class TrialRecorder:
                                            dropped_ticks=self.dropped)
             if reason:
                 outcome["reason"] = reason
-            variant = end_info.variant if end_info is not None else None
-            if variant is not None:
-                outcome["variant"] = str(variant)
+            if end_info is not None and end_info.variant is not None:
+                outcome["variant"] = str(end_info.variant)
                 if not cur.params_sent and end_info.params:
                     cur.stream.send_property("params", rr.AnyValues(**_plain(end_info.params)))
             cur.stream.send_property("outcome", rr.AnyValues(**outcome))
@@ -312,10 +317,10 @@ class TrialRecorder:
             return
         idx = [rr.TimeColumn(TIMELINE, duration=np.array([f.t for f in nav]))]
         per_kind = {
-            "desired": [f.f_des[None] for f in nav],
-            "social": [f.f_soc for f in nav],
-            "boundary": [f.f_bnd for f in nav],
-            "total": [f.force[None] for f in nav],
+            "desired": [_ran(f.f_des)[None] for f in nav],
+            "social": [_ran(f.f_soc) for f in nav],
+            "boundary": [_ran(f.f_bnd) for f in nav],
+            "total": [_ran(f.force)[None] for f in nav],
         }
         for kind, rows in per_kind.items():
             counts = [len(r) for r in rows]

@@ -112,20 +112,19 @@ class Store:
     # ------------------------------------------------------------------ study
     def study(self) -> dict[str, Any]:
         with self.read() as s:
-            st = s.get(Study, 1)
+            st = s.get_one(Study, 1)
             return {"settings": dict(st.settings), "codes": dict(st.codes),
                     "simulated": st.simulated, "frozen": self._frozen(s),
                     "created_at": st.created_at}
 
     @staticmethod
     def _frozen(s: Session) -> bool:
-        return s.scalar(select(func.count()).select_from(Trial)
-                        .where(Trial.state != "scheduled")) > 0
+        return s.scalar(select(func.count()).select_from(Trial).where(Trial.state != "scheduled")) != 0
 
     def update_study(self, changes: dict[str, Any]) -> dict[str, Any]:
         """Apply setting changes. Once a trial has left ``scheduled``, only ``blinded`` may change."""
         with self.write() as s:
-            st = s.get(Study, 1)
+            st = s.get_one(Study, 1)
             current = dict(st.settings)
             new = {**current, **{k: v for k, v in changes.items() if v is not None}}
             if "params" in changes and changes["params"] is not None:
@@ -157,7 +156,7 @@ class Store:
 
     def set_simulated(self, simulated: bool) -> None:
         with self.write() as s:
-            s.get(Study, 1).simulated = simulated
+            s.get_one(Study, 1).simulated = simulated
 
     # ------------------------------------------------------------------ participants
     def add_participant(self, fields: dict[str, Any], simulated: bool = False) -> dict[str, Any]:
@@ -172,7 +171,7 @@ class Store:
                             created_at=time.time(), **fields)
             s.add(p)
             s.flush()
-            self._add_schedule(s, p, s.get(Study, 1).settings)
+            self._add_schedule(s, p, s.get_one(Study, 1).settings)
             s.add(Event(at=time.time(), kind="participant", detail={"id": p.id, "code": p.code}))
             pid = p.id
         return self.participant(pid)
@@ -180,7 +179,7 @@ class Store:
     def _add_schedule(self, s: Session, p: Participant, settings: dict[str, Any]) -> None:
         # The Williams rows are public, so they index the variants in the order of their
         # secret letter codes: a schedule shows the letter pattern, never the mapping.
-        codes = s.get(Study, 1).codes
+        codes = s.get_one(Study, 1).codes
         variants = sorted(settings["variants"], key=lambda v: codes.get(v, v))
         for planned in schedule_for(p.index, variants, settings["repeats"]):
             s.add(Trial(participant_id=p.id, index=planned.index, round=planned.round,
@@ -217,7 +216,7 @@ class Store:
     def _trial_dicts(self, s: Session, trials: list[Trial]) -> list[dict[str, Any]]:
         if not trials:
             return []
-        codes = s.get(Study, 1).codes
+        codes = s.get_one(Study, 1).codes
         pids = sorted({t.participant_id for t in trials})
         pcode = dict(s.execute(select(Participant.id, Participant.code).where(Participant.id.in_(pids))).all())
         siblings: dict[int, list[tuple[int, bool]]] = {}
@@ -286,7 +285,7 @@ class Store:
 
     def _requeue(self, s: Session, t: Trial) -> None:
         last = s.scalar(select(func.max(Trial.index)).where(Trial.participant_id == t.participant_id))
-        new = Trial(participant_id=t.participant_id, index=last + 1, round=t.round, variant=t.variant,
+        new = Trial(participant_id=t.participant_id, index=(last or 0) + 1, round=t.round, variant=t.variant,
                     state="scheduled", seed=secrets.randbelow(2**31), requeued_from=t.id,
                     created_at=time.time(), simulated=t.simulated)
         s.add(new)

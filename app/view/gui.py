@@ -1,3 +1,4 @@
+# mypy: disable-error-code="attr-defined"
 """The viser GUI panel of the live view: its controls and the navigator changes they make.
 
 ``ViewGui`` is the part of ``app.view.viser_view.ViserView`` that builds the panel (status line,

@@ -245,6 +245,7 @@ class ViserView(ViewGui):
                     last_field, field_of = now, frame
                     self.fields_computed += 1
                 path = self._replay.path_until(frame.t) if self._replay is not None else None
+                assert self.drawer is not None  # start() made it before this thread
                 self.drawer.draw(frame, variant, params, field=field_due, path_xy=path)
                 self.frames_drawn += 1
                 drawn = frame
@@ -298,6 +299,7 @@ class ViserView(ViewGui):
         if ev[0] == "start":
             info: TrialInfo = ev[1]
             self._replay = None
+            assert self.drawer is not None  # start() made it before this thread
             self.drawer.clear_path()
             self._lock_controls(True)
             self._status_replay(f"Trial {info.trial_id} running (code {info.variant_code}).")

@@ -21,6 +21,7 @@ import ipaddress
 import os
 import secrets
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -44,10 +45,9 @@ def is_loopback(host: str) -> bool:
 
 
 def resolve_password(data_dir: str | os.PathLike, host: str,
-                     env: dict[str, str] | None = None) -> tuple[str, bool]:
+                     env: Mapping[str, str] | None = None) -> tuple[str, bool]:
     """The experimenter password and whether it was generated just now."""
-    env = os.environ if env is None else env
-    pw = env.get("PEDSAFE_PASSWORD")
+    pw = (os.environ if env is None else env).get("PEDSAFE_PASSWORD")
     if pw:
         if len(pw) < 8:
             raise AuthConfigError("PEDSAFE_PASSWORD: must be at least 8 characters")

@@ -117,7 +117,7 @@ def telemetry_message(rec: TickRecord | None, status: dict[str, Any], loop_stats
     }
 
 
-def ws_auth(websocket: WebSocket) -> str | None:
+def ws_auth(websocket: WebSocket) -> str:
     """"experimenter", or the close code to refuse with (as a str)."""
     who = websocket.app.state.auth.who(websocket.query_params.get("token"))
     if who is None:
