@@ -4,8 +4,8 @@ Every function broadcasts over leading axes: ``d`` of shape (N, 2) gives (N,)
 or (N, 2) results, (G, N, 2) gives (G, N) / (G, N, 2), so a whole grid of robot
 positions is one call.
 
-Sign conventions (DESIGN.md): ``d = p_robot − p_ped`` points from the pedestrian to
-the robot, ``v_rel = u_ped − v_robot``; ``d · v_rel > 0`` means approaching.
+Sign conventions (docs/model.md, "Navigators"): ``d = p_robot − p_ped`` points from the
+pedestrian to the robot, ``v_rel = u_ped − v_robot``; ``d · v_rel > 0`` means approaching.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Objective safety metrics of one passing trial (paper §V-B; definitions in DESIGN.md).
+"""Objective safety metrics of one passing trial (paper §V-B; definitions in docs/model.md, "Objective metrics").
 
 Between samples every relative position (robot minus pedestrian) and the robot's position are
 taken to vary linearly, so distances, zone crossings and the passing moment are interpolated

@@ -20,8 +20,8 @@ per unit mass, as in Helbing & Molnár 1995), integrated with semi-implicit Eule
 * **Walls** (segments): ``f_ik = A_w e^{(r − d_ik)/B_w} n_ik``, ``d_ik`` the distance to
   the segment, ``A_w = 10``, ``B_w = 0.2 m``.
 * **The robot, short range**: the same Helbing law (``A = 2.1``, ``B = 0.3 m``, both
-  body radii added).  A walker with only this term is DESIGN.md's "plain Helbing
-  pedestrian", ``PedModel(anticipation=False)``: it barely notices the robot beyond
+  body radii added).  A walker with only this term is the "plain Helbing walker" of
+  docs/model.md ("The simulated pedestrian"), ``PedModel(anticipation=False)``: it barely notices the robot beyond
   ~1.5 m and passes it far closer than people do.
 * **Anticipation** (the "bicycle" reaction; in the spirit of the time-to-collision
   models of Karamouzas, Skinner & Guy 2014, Phys. Rev. Lett. 113, 238701): for another

@@ -1,8 +1,8 @@
 """Social force of each variant, including the predictive average (paper eq. 12–14).
 
 PSFM and PTSFM replace f_soc,j by its average along the constant-velocity
-prediction d_j(τ) = d_j(0) − v_j τ (DESIGN.md: the physical sign; the relative
-velocity stays constant over the horizon):
+prediction d_j(τ) = d_j(0) − v_j τ (docs/model.md, "Prediction sign": the physical sign;
+the relative velocity stays constant over the horizon):
 
     uniform, eq. (13):  f_pred = (1/T_h) ∫₀^{T_h} f_soc(d_j(τ)) dτ
     decay,   eq. (14):  f_pred = ∫₀^∞ e^{−τ} f_soc(d_j(τ)) dτ

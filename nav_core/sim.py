@@ -4,7 +4,7 @@ One tick (``dt`` = 20 ms, 50 Hz), everything sampled at the same instant t:
 
 1. ``navigate`` (nav_core.navigator) turns the robot state and the pedestrians'
    positions/velocities into forces and the saturated command ``(v_cmd, ω_cmd)``
-   (eq. 4 with the base's velocity and acceleration limits, DESIGN.md "Limits");
+   (eq. 4 with the base's velocity and acceleration limits, docs/model.md "Saturation");
 2. the base realises the command exactly: the pose follows the unicycle arc
    (``step_pose``) and the robot's velocity becomes the command;
 3. the pedestrians advance one step of ``nav_core.pedestrian`` seeing the robot's

@@ -2,7 +2,7 @@
 
 Pure logic, no threads and no clock: every method takes the monotonic time ``now`` [s]
 it should act at, so tests drive it deterministically and SimLink and ZenohLink get
-the same behaviour.  The rules (DESIGN.md, "Robot link"):
+the same behaviour.  The rules (docs/architecture.md, "Safety rules"):
 
 - odometry older than ``odom_timeout`` (0.2 s), any perception source older than
   ``perception_timeout`` (0.3 s), a link that is down, or an active E-STOP makes the

@@ -15,7 +15,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable, Sequence
 from contextlib import asynccontextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -65,7 +65,6 @@ class ServerConfig:
     view_host: str = "127.0.0.1"
     rerun: bool = False  # one rerun recording per trial in <data>/recordings (app/recording/writer.py)
     static_dir: Path = STATIC_DIR
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
 def _factory(spec: str):

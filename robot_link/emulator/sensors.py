@@ -68,13 +68,6 @@ def world_to_camera(ped_pos: np.ndarray, pose, cam) -> np.ndarray:
     return (p_r - (cam.x, cam.y)) @ _rot(cam.yaw)
 
 
-def camera_to_world(p_cam: np.ndarray, pose, cam) -> np.ndarray:
-    """Inverse of ``world_to_camera`` for (N, 2) camera-frame points."""
-    x, y, theta = (float(v) for v in pose)
-    p_r = np.asarray(p_cam, float).reshape(-1, 2) @ _rot(cam.yaw).T + (cam.x, cam.y)
-    return p_r @ _rot(theta).T + (x, y)
-
-
 # ---------------------------------------------------------------- wheel odometry
 
 @dataclass(frozen=True)

@@ -114,9 +114,6 @@ function setupTeleop() {
 async function loadView() {
   let url = null;
   try { url = (await api("GET", "/api/view"))?.url || null; } catch { /* no viewer configured */ }
-  if (!url) {
-    try { const h = await api("GET", "/api/health"); url = h.view_url || null; } catch { /* ignore */ }
-  }
   if (url) {
     $("view-frame").src = url;
     $("view-panel").hidden = false;

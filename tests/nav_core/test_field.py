@@ -67,7 +67,7 @@ def test_psfm_field_matches_quad():
     v = u - robot_vel
     for g, f in zip(grid, field):
         def comp(tau, k, g=g):
-            d = (g - ped) - v * tau  # physical sign (DESIGN.md)
+            d = (g - ped) - v * tau  # physical sign (docs/model.md "Prediction sign")
             r = math.hypot(*d)
             return p.alpha * math.exp(-r / p.beta) * d[k] / r
         expected = [integrate.quad(comp, 0.0, p.t_h, args=(k,), epsabs=1e-12, limit=200)[0] / p.t_h

@@ -76,7 +76,8 @@ def test_pedestrian_passes_a_straight_robot_with_plausible_clearance(passes, v_r
 def test_plain_helbing_walker_passes_much_closer(passes, v_robot):
     anticipating = np.array([p[0] for p in passes["bicycle", v_robot]])
     plain = np.array([p[0] for p in passes["helbing", v_robot]])
-    # DESIGN.md: a plain Helbing pedestrian comes closer than 0.6 m in every trial.
+    # docs/model.md ("The simulated pedestrian"): a plain Helbing walker passes at 0.1-0.3 m,
+    # closer than 0.6 m in every trial.
     assert plain.max() < 0.6, plain
     assert anticipating.min() > plain.max()
     assert np.median(anticipating) - np.median(plain) > 0.5

@@ -435,7 +435,7 @@ def test_emulator_killed_mid_trial_zero_command_and_abort_with_data_kept(rig):
     delay = zero_at - last_odom
     print(f"\nlast odometry -> zero cmd_vel: {delay * 1e3:.0f} ms "
           f"(odometry stale after 200 ms, then {max(0.0, delay - 0.2) * 1e3:.0f} ms)")
-    # The rule (DESIGN.md): odometry older than 200 ms -> zero command; the reaction is due
+    # The rule (docs/architecture.md, "Safety rules"): odometry older than 200 ms -> zero command; the reaction is due
     # within 200 ms of the odometry going stale.
     assert delay <= 0.4, delay
 
