@@ -353,5 +353,5 @@ def _with_metrics(result: TrialResult, trial: _TrialState) -> TrialResult:
 
     metrics = trial_metrics(result.t, result.robot_xy, result.robot_theta, result.robot_v,
                             result.ped_pos, result.ped_vel, start=trial.start, goal=trial.goal,
-                            walls=trial.walls if len(trial.walls) else None)
+                            walls=trial.walls)
     return dataclasses.replace(result, metrics=metrics)

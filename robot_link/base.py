@@ -1,13 +1,34 @@
-"""The one interface the control loop uses for every world: simulated or real."""
+"""The one interface the control loop uses for every world: simulated or real.
+
+``RobotLink`` is what every link does. What only some links can do is declared as a
+capability Protocol here and checked with ``isinstance`` by the layers above, so a link
+says what it offers by having the methods and nobody probes for names: ``LatchingEstop``
+(both links), ``ResettableWorld`` and ``PedestrianGate`` (SimLink), ``SettableGoal``,
+``SimulatedFlag``, ``Configured`` and ``Diagnostics`` (ZenohLink), ``OdometryTrigger``,
+``SteppedWorld`` and ``RealtimeThreads`` (how the control loop's thread may run).
+"""
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from nav_core.state import RobotState
+
+if TYPE_CHECKING:
+    from robot_link.config import LinkConfig
+
+
+class EstopSource(enum.StrEnum):
+    """Who latched an E-STOP from this side of the link (the base's own button is reported
+    back through ``Health.estop_reason`` instead). The value is the wording of the reason:
+    the control loop aborts a trial with ``"E-STOP (<value>)"``."""
+
+    CONSOLE = "console"  # POST /api/estop: the console's button, or anyone who can reach it
+    RESTART = "latched before restart"  # the store's latch, from before the server restarted
 
 
 @dataclass(frozen=True)
@@ -101,3 +122,76 @@ class RealtimeThreads(Protocol):
     def promote_thread(self, name: str | None = None) -> str | None:
         """Put the calling thread on the link's real-time priority; None if done (or off),
         else why not (``robot_link.zenoh.realtime.promote``)."""
+
+
+@runtime_checkable
+class LatchingEstop(Protocol):
+    """A link with an E-STOP latch of its own, which zeroes a command already on its way
+    and holds until cleared (SimLink, ZenohLink)."""
+
+    def estop(self, reason: str = "console") -> None:
+        """Latch and send zero now; ``reason`` names the source (an ``EstopSource``)."""
+
+    def clear_estop(self) -> bool:
+        """Release the latch; False while the robot still reports its own E-STOP."""
+
+
+@runtime_checkable
+class ResettableWorld(Protocol):
+    """A simulated world that is put back on a scenario's start at each arm (SimLink); a
+    real robot is driven back by teleop instead."""
+
+    def reset(self, scenario: Any = None, seed: int | None = None, traits: Any = None) -> None:
+        """Robot and pedestrians at the start of ``scenario`` (a name; seed ``seed``, the
+        participant's pedestrian ``traits``), pedestrians standing, base at rest."""
+
+
+@runtime_checkable
+class PedestrianGate(Protocol):
+    """Simulated pedestrians that stand until the trial starts (SimLink)."""
+
+    def set_pedestrians_active(self, active: bool) -> None:
+        """Let the pedestrians walk (True: the countdown ended) or hold them."""
+
+
+@runtime_checkable
+class SettableGoal(Protocol):
+    """A link that takes the robot's goal from the console (ZenohLink)."""
+
+    def set_goal(self, goal: Any) -> None:
+        """Where the robot heads, (2,) [m] in the odom frame."""
+
+
+@runtime_checkable
+class SimulatedFlag(Protocol):
+    """A link that knows, live, whether a simulator is at the other end (ZenohLink: the
+    liveliness token of ``pedsafe emulate``). A link without it is simulated or not by
+    how it was chosen."""
+
+    @property
+    def simulated(self) -> bool: ...
+
+
+@runtime_checkable
+class Configured(Protocol):
+    """A link set up from robot.toml (``robot_link.config.LinkConfig``): its command
+    limits, its safety timeouts and its ``[trial]`` settings apply to the control loop too."""
+
+    config: LinkConfig
+
+
+class RealtimeStatus(Protocol):
+    def as_dict(self) -> dict[str, Any]: ...
+
+
+@runtime_checkable
+class Diagnostics(Protocol):
+    """A link that reports on itself for the console and ``pedsafe check`` (ZenohLink)."""
+
+    realtime: RealtimeStatus  # robot.toml [realtime]: the priority, the threads at it, refusals
+
+    def stats(self) -> dict[str, Any]:
+        """Counters per input (received, rejected, ...), latency and the real-time report."""
+
+    def latency(self, since: float = ...) -> dict[str, Any]:
+        """Sensor-to-command latency percentiles [ms] of the commands since ``since`` [s]."""

@@ -23,6 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 LAYERS = [
     "nav_core",
     "robot_link",
+    "app.common",
     "app.study",
     "app.control",
     "app.store",

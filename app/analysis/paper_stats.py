@@ -47,6 +47,8 @@ from typing import Any
 import numpy as np
 from scipy import stats as sps
 
+from app.common.finite import finite_or_none
+
 METRICS: tuple[str, ...] = ("T_p", "v_vic", "D_min", "D_lat", "rho_max")
 RATINGS: tuple[str, ...] = ("comfort", "smoothness", "distance", "speed")
 VARIANTS: tuple[str, ...] = ("SFM", "PSFM", "TSFM", "PTSFM")
@@ -84,11 +86,6 @@ class Undefined(ValueError):
 # ----------------------------------------------------------------------------- helpers
 
 
-def _finite_or_none(x: Any) -> float | None:
-    if x is None:
-        return None
-    x = float(x)
-    return x if math.isfinite(x) else None
 
 
 def _clean(values: Iterable[Any], name: str = "values") -> np.ndarray:
@@ -147,7 +144,7 @@ def compare(a: Sequence[float], b: Sequence[float]) -> dict[str, Any]:
         cell["reason"] = f"needs at least {MIN_N} values per group (n_a={x.size}, n_b={y.size})"
         return cell
     u, p, r = mann_whitney(x, y)
-    cell.update(U=_finite_or_none(u), p=_finite_or_none(p), r_rb=_finite_or_none(r),
+    cell.update(U=finite_or_none(u), p=finite_or_none(p), r_rb=finite_or_none(r),
                 method=mw_method(x, y))
     return cell
 
@@ -216,8 +213,8 @@ def item_correlations(items: Any, names: Sequence[str] | None = None) -> dict[st
         else:
             pr = sps.pearsonr(x, y)
             sr = sps.spearmanr(x, y)
-            pair.update(pearson=_finite_or_none(pr.statistic), pearson_p=_finite_or_none(pr.pvalue),
-                        spearman=_finite_or_none(sr.statistic), spearman_p=_finite_or_none(sr.pvalue))
+            pair.update(pearson=finite_or_none(pr.statistic), pearson_p=finite_or_none(pr.pvalue),
+                        spearman=finite_or_none(sr.statistic), spearman_p=finite_or_none(sr.pvalue))
         pear[i][j] = pear[j][i] = pair["pearson"]
         spear[i][j] = spear[j][i] = pair["spearman"]
         pairs.append(pair)
@@ -247,9 +244,9 @@ def summarize(values: Iterable[Any]) -> dict[str, Any]:
     with np.errstate(invalid="ignore"):
         q1, med, q3 = (float(_quantile_sorted(xs, q)) for q in (0.25, 0.5, 0.75))
         out.update(
-            median=_finite_or_none(med), q1=_finite_or_none(q1), q3=_finite_or_none(q3),
-            iqr=_finite_or_none(q3 - q1), min=_finite_or_none(xs[0]),
-            max=_finite_or_none(xs[-1]), mean=_finite_or_none(xs.mean()),
+            median=finite_or_none(med), q1=finite_or_none(q1), q3=finite_or_none(q3),
+            iqr=finite_or_none(q3 - q1), min=finite_or_none(xs[0]),
+            max=finite_or_none(xs[-1]), mean=finite_or_none(xs.mean()),
         )
     return out
 
@@ -354,7 +351,7 @@ def compute_results(trials: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     items = np.asarray(vals["items"], dtype=float).reshape(-1, len(RATINGS))
     alpha: dict[str, Any] = {"value": None, "n": int(items.shape[0]), "k": len(RATINGS), "reason": None}
     try:
-        alpha["value"] = _finite_or_none(cronbach_alpha(items))
+        alpha["value"] = finite_or_none(cronbach_alpha(items))
     except Undefined as exc:
         alpha["reason"] = str(exc)
 

@@ -9,10 +9,12 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from app.common.palette import FORCE_HEX  # noqa: E402
 from nav_core.sim import TrialResult  # noqa: E402
 
-# One colour per force kind, shared with the console's legend.
-FORCE_COLOURS = {"f_des": "#2e7d32", "f_soc": "#c62828", "f_bnd": "#1565c0", "force": "#212121"}
+# TrialResult's force field -> its colour (app.common.palette: the view's and the console's).
+FORCE_COLOURS = {"f_des": FORCE_HEX["desired"], "f_soc": FORCE_HEX["social"],
+                 "f_bnd": FORCE_HEX["boundary"], "force": FORCE_HEX["total"]}
 
 
 def trial_figure(result: TrialResult, arrows_every: float = 0.5) -> Figure:

@@ -16,13 +16,14 @@ starts meanwhile) precedes the ``--seconds`` window the rates are measured over,
 from __future__ import annotations
 
 import json
-import math
 import signal
 import threading
 import time
 from dataclasses import asdict, dataclass, field
 
 from app.commands.common import add_robot_options, one_line, positive_up_to, robot_link_config, zenoh_flags
+from app.common.finite import json_safe
+from robot_link.base import SimulatedFlag
 
 RATE_HZ = 50.0  # the serve loop's rate: the latency figures are those of serve's loop
 WARMUP = 5.0  # [s] at most, waiting for every input before the measured window
@@ -161,7 +162,7 @@ def listen(link, seconds: float, stop: threading.Event, report: CheckReport) -> 
         report.health = {"ok": h.ok, "link_up": h.link_up, "estop": h.estop, "odom_age": h.odom_age,
                          "perception_age": h.perception_age, "reasons": list(h.reasons)}
         report.battery_voltage = h.battery_voltage
-        report.emulated = bool(getattr(link, "simulated", False))
+        report.emulated = isinstance(link, SimulatedFlag) and link.simulated
         obs = last.get("obs")
         if obs is not None:
             report.pedestrians, report.walls = int(obs.ped_pos.shape[0]), int(obs.walls.shape[0])
@@ -277,18 +278,8 @@ class _Interrupts:
             signal.signal(s, handler)
 
 
-def _finite(value):
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
-    return value
-
-
 def as_json(report: CheckReport) -> str:
-    return json.dumps(_finite(asdict(report)), allow_nan=False)
+    return json.dumps(json_safe(asdict(report)), allow_nan=False)
 
 
 def render(report: CheckReport) -> str:

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from app.commands.common import add_robot_options, int_in, positive_up_to, robot_files, robot_link_config, zenoh_flags
 from app.web.auth import PASSWORD_FILE, AuthConfigError, is_loopback, resolve_password
+from robot_link.base import SimulatedFlag
 
 
 def add_parser(sub) -> None:
@@ -84,7 +85,7 @@ def run(args) -> int:
                 u = urls(args.host, port)
                 lab = app.state.lab
                 world = "SIMULATED robot" if lab.simulated else "REAL robot"
-                if hasattr(lab.link, "simulated"):  # ZenohLink: pedsafe emulate may come or go
+                if isinstance(lab.link, SimulatedFlag):  # ZenohLink: pedsafe emulate may come or go
                     world += " (as of now: each trial is labelled when it is armed)"
                 print(f"pedsafe trial server: {world}, time scale {args.time_scale:g}, data {args.data}",
                       flush=True)

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from app.commands.common import add_params_option, load_params, variant_arg
+from app.common.finite import finite_or_none
 from nav_core.scenarios import SCENARIOS
 from nav_core.sim import TrialResult, run_trial
 
@@ -51,16 +52,11 @@ def run(args) -> int:
     return 0
 
 
-def _finite(value):
-    value = float(value)
-    return value if math.isfinite(value) else None
-
-
 def trial_summary(result: TrialResult) -> dict:
     """JSON-friendly metrics and outcome (non-finite numbers become null)."""
     assert result.metrics is not None  # run_trial computes them by default
     metrics = result.metrics.as_dict()
-    out = {k: (_finite(v) if not isinstance(v, bool) else v) for k, v in metrics.items()}
+    out: dict[str, Any] = {k: (finite_or_none(v) if not isinstance(v, bool) else v) for k, v in metrics.items()}
     out.update(scenario=result.scenario, variant=result.variant.value, seed=result.seed,
                collided=bool(result.collided), reached_goal=bool(result.reached_goal))
     return out

@@ -59,7 +59,17 @@ from app.control.ticks import TickRecord, TickSink
 from app.control.timing import LoopStats, StallWatch
 from app.control.trial_run import COUNTDOWN_S, ActiveTrial, TrialPlan
 from nav_core import navigate
-from robot_link.base import Health, Observation, OdometryTrigger, RealtimeThreads, RobotLink, SteppedWorld
+from robot_link.base import (
+    EstopSource,
+    Health,
+    LatchingEstop,
+    Observation,
+    OdometryTrigger,
+    PedestrianGate,
+    RealtimeThreads,
+    RobotLink,
+    SteppedWorld,
+)
 from robot_link.safety import Deadman, Limits, clamp_command
 
 log = logging.getLogger("pedsafe.control")
@@ -67,6 +77,11 @@ log = logging.getLogger("pedsafe.control")
 TELEOP_TIMEOUT_S = 0.15  # wall time without a teleop message before the robot stops
 STALL_TIMEOUT_S = 0.5  # wall time without a completed tick before the watch stops the robot
 STALLED = "control loop stalled"
+
+
+def estop_reason(source: EstopSource) -> str:
+    """How a trial an E-STOP from ``source`` aborted gives its reason, e.g. "E-STOP (console)"."""
+    return f"E-STOP ({source})"
 
 
 class ControlLoop:
@@ -133,14 +148,15 @@ class ControlLoop:
         return self._thread.call_in_loop(fn, timeout)
 
     # ------------------------------------------------------------------ requests
-    def estop(self, reason: str = "E-STOP") -> int | None:
-        """Latch the E-STOP (ours and the link's) and stop now; returns the id of a trial it aborted."""
+    def estop(self, source: EstopSource = EstopSource.CONSOLE) -> int | None:
+        """Latch the E-STOP (ours and the link's) and stop now; returns the id of a trial it aborted
+        (whose reason is ``estop_reason(source)``)."""
+        reason = estop_reason(source)
         # Flag and stop before waiting for the lock: a tick holds it briefly, a stop must not wait.
         self._estop, self._estop_reason = True, reason
-        latch = getattr(self.link, "estop", None)
-        if latch is not None:
+        if isinstance(self.link, LatchingEstop):
             try:  # the link words it "e-stop (<source>)" itself
-                latch(reason[8:-1] if reason.startswith("E-STOP (") and reason.endswith(")") else reason)
+                self.link.estop(source)
             except Exception:
                 log.exception("link.estop failed")
         self._safe_stop()
@@ -155,8 +171,7 @@ class ControlLoop:
     def clear_estop(self) -> bool:
         """Unlatch the link's E-STOP, then ours; False (still latched) while the robot's own
         E-STOP is engaged. Teleop needs a fresh deadman press afterwards."""
-        unlatch = getattr(self.link, "clear_estop", None)
-        if unlatch is not None and unlatch() is False:
+        if isinstance(self.link, LatchingEstop) and self.link.clear_estop() is False:
             return False
         if self.link.health().estop:
             return False
@@ -353,9 +368,8 @@ class ControlLoop:
         with self._lock:  # a cancel or E-STOP that took the trial away must not be undone here
             if self._active is not a or self._estop or not a.count_down(obs):
                 return None
-            activate = getattr(self.link, "set_pedestrians_active", None)
-            if activate is not None:
-                activate(True)
+            if isinstance(self.link, PedestrianGate):
+                self.link.set_pedestrians_active(True)
             return self._report.trial_started(a)
 
     def _take_and_end(self, a: ActiveTrial, state: str, reason: str) -> None:

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from app.control.link_status import health_dict, link_stats
-from app.control.loop import ControlLoop, TrialPlan
+from app.control.loop import ControlLoop, TrialPlan, estop_reason
 from app.control.ticks import TickSink, TrialInfo
 from app.lab.trial_world import arm_goal, reset_world
 from app.store.repository import Store
@@ -32,8 +32,7 @@ from app.store.series import SeriesRecorder, save_series
 from app.study.protocol import ACTIVE_STATES, ProtocolError
 from app.study.settings import params_json
 from nav_core.params import Params, Variant
-from robot_link.base import RobotLink
-from robot_link.safety import Limits, SafetyConfig
+from robot_link.base import Configured, EstopSource, RobotLink, SimulatedFlag
 
 log = logging.getLogger("pedsafe.lab")
 
@@ -42,10 +41,9 @@ def compute_metrics(series: dict[str, Any]) -> dict[str, Any]:
     """Objective metrics (nav_core.metrics) of a recorded series."""
     from nav_core.metrics import trial_metrics
 
-    walls = series["walls"] if np.size(series["walls"]) else None
     m = trial_metrics(series["t"], series["robot_xy"], series["robot_theta"], series["robot_v"],
                       series["ped_xy"], series["ped_vel"], start=series["start"], goal=series["goal"],
-                      walls=walls)
+                      walls=series["walls"])  # none seen: an empty (0, 2, 2), as trial_metrics takes it
     out = {}
     for k, v in m.as_dict().items():
         out[k] = bool(v) if isinstance(v, (bool, np.bool_)) else (None if v is None else float(v))
@@ -69,13 +67,10 @@ class Lab:
         # Series that could not be written anywhere (disk full): kept here, never dropped.
         self.unsaved_series: dict[int, dict[str, Any]] = {}
         # The robot's config (ZenohLink.config: robot.toml) sets the limits and the deadman.
-        cfg = getattr(link, "config", None)
-        limits, safety = getattr(cfg, "limits", None), getattr(cfg, "safety", None)
         extra: dict[str, Any] = {}
-        if isinstance(limits, Limits):
-            extra["limits"] = limits
-        if isinstance(safety, SafetyConfig):
-            extra["teleop_timeout_s"] = safety.deadman_timeout
+        if isinstance(link, Configured):
+            extra["limits"] = link.config.limits
+            extra["teleop_timeout_s"] = link.config.safety.deadman_timeout
         # The series recorder is critical: a trial whose data it cannot keep is aborted.
         self.loop = ControlLoop(link, [self.recorder, *sinks], rate_hz=rate_hz, time_scale=time_scale,
                                 critical_sinks=(self.recorder,), on_event=self._on_event, **extra)
@@ -88,7 +83,7 @@ class Lab:
     def simulated(self) -> bool:
         """Whether a trial run now is simulated; read at each arm and start, as the emulator may
         come up after the console, or give way to the real robot, while it runs."""
-        return self._simulated or bool(getattr(self.link, "simulated", False))
+        return self._simulated or (isinstance(self.link, SimulatedFlag) and self.link.simulated)
 
     def _simulated_trial(self, participant_id: int) -> bool:
         """A trial of this participant run now is simulated: on the simulator or the emulator,
@@ -100,7 +95,7 @@ class Lab:
     def open(self, run_loop: bool = True) -> None:
         self.recovered = self.store.recover()
         if self.store.get_meta("estop", False):
-            self.loop.estop("E-STOP (latched before restart)")
+            self.loop.estop(EstopSource.RESTART)
         self._worker = threading.Thread(target=self._work, name="pedsafe-lab-worker", daemon=True)
         self._worker.start()
         if run_loop:
@@ -376,9 +371,9 @@ class Lab:
             return self.store.rate(tid, ratings, simulated=simulated)
 
     # ------------------------------------------------------------------ safety
-    def estop(self, source: str = "console") -> dict[str, Any]:
+    def estop(self, source: EstopSource = EstopSource.CONSOLE) -> dict[str, Any]:
         """Stop now (before any bookkeeping), latch, and abort the trial in progress."""
-        tid = self.loop.estop(f"E-STOP ({source})")
+        tid = self.loop.estop(source)
         with self.lock:
             self.store.set_meta("estop", True)
             self.store.log("estop", tid, {"source": source})
@@ -388,7 +383,7 @@ class Lab:
                 tr = self.store.trial(tid)
                 if tr["state"] in ACTIVE_STATES:
                     path, _, save_error = self._save(tid)
-                    self._abort_transition(tid, f"E-STOP ({source})", time.time(), path, save_error)
+                    self._abort_transition(tid, estop_reason(source), time.time(), path, save_error)
                     aborted = tid
             return {"estop": True, "aborted_trial": aborted}
 

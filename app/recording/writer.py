@@ -42,8 +42,9 @@ from typing import Any
 import numpy as np
 import rerun as rr
 
+from app.common.palette import FORCE_COLORS
 from app.control.ticks import TickRecord, TrialInfo
-from app.view.scene import FORCE_COLORS, PED_RADIUS, ROBOT_SIZE, Frame, frame_from_tick, prediction_horizon
+from app.view.scene import PED_RADIUS, ROBOT_SIZE, Frame, frame_from_tick, prediction_horizon
 from nav_core.field import display_vectors
 
 log = logging.getLogger("pedsafe.recorder")

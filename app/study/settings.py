@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from app.common.finite import json_safe
 from nav_core.params import Params, Variant, params_for
 
 DEFAULT_VARIANTS = ("SFM", "TSFM", "PSFM", "PTSFM")
@@ -32,8 +33,7 @@ def decode_numbers(d: dict[str, Any] | None) -> dict[str, Any] | None:
 
 def params_json(p: Params) -> dict[str, Any]:
     """Params as JSON-safe dict (an infinite force_cap becomes None = off)."""
-    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-            for k, v in p.as_dict().items()}
+    return json_safe(p.as_dict())
 
 
 def default_settings(variants=DEFAULT_VARIANTS) -> dict[str, Any]:

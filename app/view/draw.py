@@ -14,7 +14,8 @@ import time
 
 import numpy as np
 
-from app.view.scene import FORCE_COLORS, PED_HEIGHT, PED_RADIUS, ROBOT_SIZE, Frame, prediction_horizon
+from app.common.palette import FORCE_COLORS
+from app.view.scene import PED_HEIGHT, PED_RADIUS, ROBOT_SIZE, Frame, prediction_horizon
 from nav_core.params import Params, Variant
 
 FIELD_LOW = (150, 150, 150)    # grey: weak field

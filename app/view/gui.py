@@ -18,8 +18,9 @@ import time
 
 import numpy as np
 
+from app.common.palette import FORCE_COLORS
 from app.view.draw import FIELD_HIGH, LAYERS
-from app.view.scene import FORCE_COLORS, Frame
+from app.view.scene import Frame
 from nav_core.field import SCALINGS
 from nav_core.params import Params, Variant
 

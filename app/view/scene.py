@@ -20,13 +20,6 @@ from app.control.ticks import TickRecord
 from nav_core.params import Params, Variant
 from nav_core.state import RobotState
 
-# One colour per force kind, shared by the viser view, its legend and the recordings.
-FORCE_COLORS: dict[str, tuple[int, int, int]] = {
-    "desired": (46, 160, 67),     # green: towards the goal, eq. (6)
-    "social": (214, 39, 40),      # red: from each pedestrian, eq. (10)/(11)/(13)
-    "boundary": (31, 119, 180),   # blue: from each wall, eq. (9)
-    "total": (20, 20, 20),        # black: F, the sum, eq. (1)
-}
 # Display horizon for pedestrian predictions when the variant's own T_h is 0 (SFM,
 # TSFM): Table I's T_h of the predictive variants, so every trial looks alike.
 DEFAULT_PREDICTION_S = 2.0

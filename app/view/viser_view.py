@@ -9,7 +9,7 @@ so the control loop never waits for the browser.
 Scene (world frame ``odom``, z up): corridor walls, the robot as an oriented box
 with a heading arrow, pedestrians as cylinders with velocity arrows and
 constant-velocity predictions over T_h, the force arrows on the robot (desired,
-each social, each boundary, total F; colours in ``FORCE_COLORS`` and the legend),
+each social, each boundary, total F; colours from ``app.common.palette``, as in the legend),
 the robot's path, and a grid of field arrows. Arrow lengths are log-scaled (or
 normalized per frame) so SFM's ~10² N and TSFM's ~10⁵ N fields both stay readable.
 The drawing itself is ``app.view.draw.SceneDrawer``.

@@ -7,11 +7,11 @@ pedestrian ever approached).
 
 from __future__ import annotations
 
-import math
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StrictFloat, StrictInt, StrictStr, field_validator
 
+from app.common.finite import json_safe
 from nav_core.params import Variant
 
 Rating = Annotated[int, Field(ge=1, le=5, strict=True)]
@@ -22,9 +22,8 @@ ParamValue = StrictFloat | StrictInt | StrictStr | None
 
 
 def finite(d: dict[str, Any] | None) -> dict[str, Any] | None:
-    if d is None:
-        return None
-    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
+    """A dict of numbers for JSON (app.common.finite)."""
+    return json_safe(d)
 
 
 class Strict(BaseModel):

@@ -21,9 +21,10 @@ from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse, RedirectResponse
+from fastapi.responses import JSONResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 
+from app.common.palette import palette_js
 from app.control.ticks import TickSink
 from app.lab.service import Lab
 from app.store.repository import NotFound, Store
@@ -31,7 +32,7 @@ from app.study.protocol import ProtocolError
 from app.web.auth import Auth, resolve_password
 from app.web.routes import auth as auth_api
 from app.web.routes import estop, participants, results, study, survey, telemetry, teleop, trials
-from robot_link.base import RobotLink
+from robot_link.base import RobotLink, SimulatedFlag
 
 log = logging.getLogger("pedsafe.server")
 
@@ -132,7 +133,7 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
             # A link that says (ZenohLink: is `pedsafe emulate` at the other end?) is asked live,
             # at each arm; one that does not is simulated unless it was chosen as the real robot.
             lab = Lab(store, link, time_scale=config.time_scale,
-                      simulated=not hasattr(link, "simulated") and config.link != "zenoh")
+                      simulated=not isinstance(link, SimulatedFlag) and config.link != "zenoh")
             if config.sinks is not None:
                 lab.loop.sinks.extend(config.sinks(lab))
             if config.view:
@@ -211,6 +212,11 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
     @app.get("/", include_in_schema=False)
     def index() -> RedirectResponse:
         return RedirectResponse("/console.html")
+
+    @app.get("/js/palette.js", include_in_schema=False)
+    def palette() -> Response:
+        """The force colours (app.common.palette) as the ES module the console imports."""
+        return Response(palette_js(), media_type="text/javascript")
 
     if Path(config.static_dir).is_dir():
         app.mount("/", StaticFiles(directory=config.static_dir, html=True), name="static")

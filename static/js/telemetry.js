@@ -8,12 +8,13 @@ import { setEstop } from "./estop.js";
 import { loadTrials } from "./schedule.js";
 import { loadStudy } from "./study_settings.js";
 import { StripChart } from "./strip.js";
-import { TopView } from "./topview.js";
+import { paintLegend, TopView } from "./topview.js";
 
 let topview, strips;
 
 export function setupTelemetry() {
   topview = new TopView($("topview"));
+  paintLegend(document);
   strips = {
     v: new StripChart($("strip-v"), { label: "speed v", unit: "m/s", color: "#0b5cad", min: 0, max: 1 }),
     w: new StripChart($("strip-w"), { label: "ω", unit: "rad/s", color: "#7b3fb5", min: -0.5, max: 0.5 }),

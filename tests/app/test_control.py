@@ -15,6 +15,7 @@ from app.control.timing import LoopStats
 from app.control.trial_run import COUNTDOWN_S
 from app.store.series import SeriesRecorder, load_series, save_series
 from nav_core.params import Variant, params_for
+from robot_link.base import EstopSource
 
 
 def plan(tid=1, variant=Variant.SFM, **kw):
@@ -364,7 +365,7 @@ def test_estop_or_abort_while_the_navigator_runs_wins_over_its_command(action, m
     th.start()
     assert inside.wait(10)
     if action == "estop":
-        assert loop.estop("E-STOP (console)") == 1
+        assert loop.estop(EstopSource.CONSOLE) == 1
     else:
         assert loop.cancel(1, "aborted by the experimenter") == "running"
     n = len(link.log)
@@ -458,7 +459,7 @@ def test_estop_latches_and_clear_releases_the_links_own_latch():
 
     link = SimLink("facing", autostart=False)
     loop = ControlLoop(link)
-    loop.estop("E-STOP (console)")
+    loop.estop(EstopSource.CONSOLE)
     h = link.health()
     assert h.estop and h.reasons == ("e-stop (console)",)
     assert loop.tick().mode == "stopped"

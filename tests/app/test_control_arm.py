@@ -15,6 +15,7 @@ from app.control.loop import ControlLoop, TrialPlan
 from app.control.ticks import TrialInfo
 from app.store.series import SeriesRecorder
 from nav_core.params import Variant, params_for
+from robot_link.base import EstopSource
 
 
 def plan(tid=1):
@@ -140,7 +141,7 @@ def test_estop_during_a_failing_reset_stays_latched_and_nothing_is_armed():
     loop, _, events = make(link)
 
     def during(lk):
-        assert loop.estop("E-STOP (console)") == 1  # the trial held armed is dropped at once
+        assert loop.estop(EstopSource.CONSOLE) == 1  # the trial held armed is dropped at once
         raise TimeoutError("tracker busy")
 
     link.during = during

@@ -9,6 +9,7 @@ from app.lab.service import Lab
 from app.web.auth import require_experimenter
 from app.web.routes.common import get_lab
 from app.web.schemas import EstopOut, HealthOut
+from robot_link.base import EstopSource
 
 router = APIRouter(prefix="/api", tags=["safety"])
 
@@ -17,7 +18,7 @@ router = APIRouter(prefix="/api", tags=["safety"])
 def estop(lab: Lab = Depends(get_lab)) -> EstopOut:
     """Stop the robot now and latch; aborts a trial in progress. Open to anyone who can reach
     the server: refusing a stop for want of a token would be the wrong failure."""
-    return EstopOut(**lab.estop("console"))
+    return EstopOut(**lab.estop(EstopSource.CONSOLE))
 
 
 @router.post("/estop/clear", response_model=EstopOut, dependencies=[Depends(require_experimenter)])

@@ -47,12 +47,12 @@ from __future__ import annotations
 
 import asyncio
 import json
-import math
 from typing import Any
 
 import numpy as np
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
+from app.common.finite import finite_or_none
 from app.control.link_status import health_dict, link_latency, link_realtime
 from app.control.ticks import TickRecord
 from app.lab.service import Lab
@@ -61,8 +61,8 @@ router = APIRouter(tags=["telemetry"])
 
 
 def _num(x: Any, nd: int = 4) -> float | None:
-    x = float(x)
-    return round(x, nd) if math.isfinite(x) else None
+    v = finite_or_none(x)
+    return None if v is None else round(v, nd)
 
 
 def _vec(a: Any) -> Any:
