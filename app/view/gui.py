@@ -1,26 +1,32 @@
-# mypy: disable-error-code="attr-defined"
-"""The viser GUI panel of the live view: its controls and the navigator changes they make.
+"""The viser GUI panel of the live view: its controls, typed, and the lock that guards them.
 
-``ViewGui`` is the part of ``app.view.viser_view.ViserView`` that builds the panel (status line,
-legend, layer toggles, field scaling; in simulation the variant selector and the
-``SLIDERS``; the replay controls) and keeps it in step with the navigator:
-``request_change`` applies a change through ``on_params_change`` and reverts the
-controls when it is refused, logging every attempt in ``param_log``. It is a mixin:
-the state it reads (``server``, ``drawer``, ``gui``, ``variant``, ``params``,
-``_trial``, ``_replay``, ``_events``, ``_gui_lock``, ``_applying`` ...) belongs to
-``ViserView``.
+``ViewGui`` is a component of ``app.view.viser_view.ViserView`` (``view.gui``), built at
+``start()`` on the viser server's ``GuiApi``. It builds the panel (status line, legend,
+layer toggles, field scaling; in simulation the variant selector and the ``SLIDERS``; the
+replay controls), keeps the handles in ``GuiHandles`` and updates them for the view. What
+the controls mean stays with the view, which passes callbacks in: ``on_nav_change`` (a
+variant or slider moved), ``on_load`` (a trial id to replay), ``on_redraw`` (the scrubber
+moved) and ``on_live`` (back to live). The view then decides and calls back ``show_nav``,
+``lock_controls``, ``open_replay`` ... Why the lock and ``applying``: viser runs a handle's
+update callbacks when the server itself sets its value, so every programmatic update runs
+under ``lock`` with ``applying`` set, and the callbacks ignore what they see then.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
-import time
+import threading
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+import viser
 
 from app.common.palette import FORCE_COLORS
-from app.view.draw import FIELD_HIGH, LAYERS
-from app.view.scene import Frame
+from app.view.draw import FIELD_HIGH, LAYERS, SceneDrawer
+from app.view.scene import ReplaySeries
 from nav_core.field import SCALINGS
 from nav_core.params import Params, Variant
 
@@ -37,137 +43,160 @@ SLIDERS = {
 }
 
 
+@dataclass(frozen=True)
+class NavControls:
+    """The navigator's controls (simulation only): variant, one slider per ``SLIDERS`` entry."""
+
+    variant: viser.GuiDropdownHandle[str]
+    sliders: Mapping[str, viser.GuiSliderHandle[float]]
+    status: viser.GuiMarkdownHandle
+
+
+@dataclass(frozen=True)
+class ReplayControls:
+    trial_id: viser.GuiNumberHandle[int]
+    load: viser.GuiButtonHandle
+    scrub: viser.GuiSliderHandle[float]  # trial time [s]
+    play: viser.GuiCheckboxHandle
+    live: viser.GuiButtonHandle
+    status: viser.GuiMarkdownHandle
+
+
+@dataclass(frozen=True)
+class GuiHandles:
+    status: viser.GuiMarkdownHandle
+    legend: viser.GuiHtmlHandle
+    layers: Mapping[str, viser.GuiCheckboxHandle]  # one per app.view.draw.LAYERS
+    follow: viser.GuiCheckboxHandle
+    scaling: viser.GuiDropdownHandle[str]
+    nav: NavControls | None  # None: a real robot's navigator is not changed from the view
+    replay: ReplayControls
+
+
 class ViewGui:
-    """GUI construction and control sync of ``ViserView`` (see the module docstring)."""
+    """The panel on ``api`` (see the module docstring); ``handles`` are its controls."""
 
-    def _build_gui(self) -> None:
-        gui, g = self.server.gui, self.gui
-        gui.configure_theme(control_width="medium",
-                            show_share_button=False, dark_mode=False)
-        g["status"] = gui.add_markdown("Waiting for the control loop ...")
-        g["legend"] = gui.add_html(legend_html())
-        with gui.add_folder("Layers"):
+    def __init__(self, api: viser.GuiApi, drawer: SceneDrawer, *, simulated: bool,
+                 variant: Variant, params: Params, on_nav_change: Callable[[Any], None],
+                 on_load: Callable[[int], None], on_redraw: Callable[[], None],
+                 on_live: Callable[[], None]) -> None:
+        self.lock = threading.RLock()
+        self.applying = False
+        api.configure_theme(control_width="medium", show_share_button=False, dark_mode=False)
+        status = api.add_markdown("Waiting for the control loop ...")
+        legend = api.add_html(legend_html())
+        with api.add_folder("Layers"):
+            layers = {}
             for name in LAYERS:
-                box = gui.add_checkbox(name.capitalize(), initial_value=True)
-                box.on_update(lambda ev, name=name: self.drawer.set_layer(name, ev.target.value))
-                g[f"layer_{name}"] = box
-            g["follow"] = gui.add_checkbox("Follow robot", initial_value=True,
-                                           hint="keep the robot at the centre of the view")
-            g["follow"].on_update(lambda ev: setattr(self.drawer, "follow", ev.target.value))
-            g["scaling"] = gui.add_dropdown("Field scale", SCALINGS, initial_value="log",
-                                            hint="log: length ~ log(1+|f|/1 N), saturating at "
-                                                 "10⁴ N; normalized: per-frame max")
-            g["scaling"].on_update(lambda ev: setattr(self.drawer, "field_scaling", ev.target.value))
-        if self.simulated:
-            with gui.add_folder("Navigator (simulation)"):
-                g["variant"] = gui.add_dropdown("Variant", [v.value for v in Variant],
-                                                initial_value=self.variant.value)
-                g["variant"].on_update(self._on_gui_change)
+                box = api.add_checkbox(name.capitalize(), initial_value=True)
+                box.on_update(lambda ev, name=name: drawer.set_layer(name, ev.target.value))
+                layers[name] = box
+            follow = api.add_checkbox("Follow robot", initial_value=True,
+                                      hint="keep the robot at the centre of the view")
+            follow.on_update(lambda ev: setattr(drawer, "follow", ev.target.value))
+            scaling = api.add_dropdown("Field scale", SCALINGS, initial_value="log",
+                                       hint="log: length ~ log(1+|f|/1 N), saturating at "
+                                            "10⁴ N; normalized: per-frame max")
+            scaling.on_update(lambda ev: setattr(drawer, "field_scaling", ev.target.value))
+        nav = None
+        if simulated:
+            with api.add_folder("Navigator (simulation)"):
+                chooser = api.add_dropdown("Variant", [v.value for v in Variant], initial_value=variant.value)
+                chooser.on_update(on_nav_change)
+                sliders = {}
                 for name, (label, lo, hi, step) in SLIDERS.items():
-                    value = float(np.clip(getattr(self.params, name), lo, hi))
-                    g[name] = gui.add_slider(label, min=lo, max=hi, step=step, initial_value=value)
-                    g[name].on_update(self._on_gui_change)
-                g["nav_status"] = gui.add_markdown("Changes apply live; locked during trials.")
-        with gui.add_folder("Replay"):
-            g["trial_id"] = gui.add_number("Trial", initial_value=0, min=0, step=1)
-            g["load"] = gui.add_button("Load trial")
-            g["load"].on_click(lambda ev: self._events.append(("load", int(g["trial_id"].value))))
-            g["scrub"] = gui.add_slider("Time [s]", min=0.0, max=1.0, step=0.02,
-                                        initial_value=0.0, disabled=True)
-            g["scrub"].on_update(lambda ev: None if self._applying else self._events.append(("redraw",)))
-            g["play"] = gui.add_checkbox("Play", initial_value=False, disabled=True)
-            g["live"] = gui.add_button("Back to live")
-            g["live"].on_click(lambda ev: self.leave_replay())
-            g["replay_status"] = gui.add_markdown("Live.")
+                    value = float(np.clip(getattr(params, name), lo, hi))
+                    sliders[name] = api.add_slider(label, min=lo, max=hi, step=step, initial_value=value)
+                    sliders[name].on_update(on_nav_change)
+                nav = NavControls(chooser, sliders, api.add_markdown("Changes apply live; locked during trials."))
+        with api.add_folder("Replay"):
+            trial_id = api.add_number("Trial", initial_value=0, min=0, step=1)
+            load = api.add_button("Load trial")
+            load.on_click(lambda ev: on_load(int(trial_id.value)))
+            scrub = api.add_slider("Time [s]", min=0.0, max=1.0, step=0.02, initial_value=0.0, disabled=True)
+            scrub.on_update(lambda ev: None if self.applying else on_redraw())
+            play = api.add_checkbox("Play", initial_value=False, disabled=True)
+            live = api.add_button("Back to live")
+            live.on_click(lambda ev: on_live())
+            replay = ReplayControls(trial_id, load, scrub, play, live, api.add_markdown("Live."))
+        self.handles = GuiHandles(status, legend, layers, follow, scaling, nav, replay)
 
-    def _on_gui_change(self, event) -> None:
-        if self._applying:
-            return
-        g = self.gui
-        try:
-            variant = Variant(g["variant"].value)
-            params = self.params.replace(**{n: float(g[n].value) for n in SLIDERS})
-        except ValueError as exc:
-            self.param_log.append({"time": time.time(), "accepted": False, "reason": str(exc),
-                                   "source": "gui"})
-            log.info("navigator change refused: %s", exc)
-            self._sync_controls()
-            g["nav_status"].content = f"Last change: **refused** — {exc}"
-            return
-        self.request_change(variant, params, source="gui")
-
-    def _status_replay(self, text: str) -> None:
-        if "replay_status" in self.gui:
-            self.gui["replay_status"].content = text
-
-    def _update_status(self, frame: Frame, variant: Variant | None) -> None:
-        pttc = frame.scalar("pttc")
-        dist = frame.scalar("distance")
-        if self._replay is not None:
-            head = f"**Replay** trial {self._replay.trial_id}"
-        elif self._trial is not None:
-            head = f"**Trial {self._trial.trial_id}** (code {self._trial.variant_code})"
-        else:
-            head = f"**{frame.mode}**"
-        if self._trial is not None:
-            hide = self._trial.variant is None
-        else:  # armed or counting down: the trial's info (and its blinding) is not in yet
-            hide = self._nav_source is not None and self._nav_source() is not None \
-                and self._blinded is not None and self._blinded()
-        shown = variant.value if variant is not None and not hide else "hidden"
-        self.gui["status"].content = (
-            f"{head} · t = {frame.t:5.1f} s · navigator {shown}  \n"
-            f"v = {frame.v:4.2f} m/s · ω = {frame.omega:+4.2f} rad/s · "
-            f"PTTC = {'–' if pttc != pttc else f'{pttc:4.1f} s'} · "
-            f"d = {'–' if dist != dist else f'{dist:4.2f} m'}  \n"
-            f"field max {self.drawer.last_field_max:,.0f} N · {self.drawer.last_field_ms:4.1f} ms")
-
-    def _lock_controls(self, locked: bool) -> None:
-        for name in ("variant", *SLIDERS):
-            if name in self.gui:
-                self.gui[name].disabled = locked
-        for name in ("load", "trial_id"):
-            self.gui[name].disabled = locked
-
-    def _sync_controls(self) -> None:
-        if not self.gui or "variant" not in self.gui:
-            return
-        with self._gui_lock:
-            self._applying = True
+    @contextlib.contextmanager
+    def quietly(self) -> Iterator[None]:
+        """Set controls from here without their callbacks taking it for a user's change."""
+        with self.lock:
+            self.applying = True
             try:
-                self.gui["variant"].value = self.variant.value
-                for name in SLIDERS:
-                    self.gui[name].value = float(getattr(self.params, name))
+                yield
             finally:
-                self._applying = False
+                self.applying = False
 
-    def request_change(self, variant: Variant | str, params: Params, source: str = "gui") -> bool:
-        """Apply a navigator change through ``on_params_change``; revert the GUI if refused."""
-        variant = Variant(variant)
-        with self._gui_lock:
-            accepted, reason = True, None
-            if self._trial is not None:
-                accepted, reason = False, "a trial is running"
-            elif self._on_params_change is not None:
-                try:
-                    accepted = bool(self._on_params_change(variant, params))
-                    reason = None if accepted else "refused by the server"
-                except Exception as exc:
-                    accepted, reason = False, str(exc) or type(exc).__name__
-            entry = {"time": time.time(), "variant": variant.value, "params": params.as_dict(),
-                     "accepted": accepted, "reason": reason, "source": source}
-            self.param_log.append(entry)
-            log.info("navigator change %s %s: %s%s", variant.value,
-                     {k: getattr(params, k) for k in SLIDERS},
-                     "accepted" if accepted else "refused", f" ({reason})" if reason else "")
-            if accepted:
-                self.variant, self.params = variant, params
-            self._sync_controls()  # on refusal this puts the old values back
-            if "nav_status" in self.gui:
-                self.gui["nav_status"].content = (
-                    f"Last change: **{'applied' if accepted else 'refused'}**"
-                    f"{' — ' + reason if reason else ''}")
-            return accepted
+    # ---- the navigator's controls ------------------------------------------------------
+    def chosen(self, params: Params) -> tuple[Variant, Params]:
+        """The variant and ``params`` with the sliders' values; ValueError if invalid."""
+        nav = self.handles.nav
+        assert nav is not None  # only their own callbacks ask
+        return Variant(nav.variant.value), params.replace(**{n: float(s.value) for n, s in nav.sliders.items()})
+
+    def show_nav(self, variant: Variant, params: Params) -> None:
+        """Put the navigator's controls on ``variant`` and ``params``."""
+        nav = self.handles.nav
+        if nav is None:
+            return
+        with self.quietly():
+            nav.variant.value = variant.value
+            for name, slider in nav.sliders.items():
+                slider.value = float(getattr(params, name))
+
+    def nav_status(self, text: str) -> None:
+        if self.handles.nav is not None:
+            self.handles.nav.status.content = text
+
+    def lock_controls(self, locked: bool) -> None:
+        """Disable what must not change while a trial runs (navigator, replay loading)."""
+        nav, replay = self.handles.nav, self.handles.replay
+        if nav is not None:
+            for handle in (nav.variant, *nav.sliders.values()):
+                handle.disabled = locked
+        replay.load.disabled = locked
+        replay.trial_id.disabled = locked
+
+    # ---- status and replay ---------------------------------------------------------------
+    def status(self, text: str) -> None:
+        self.handles.status.content = text
+
+    def replay_status(self, text: str) -> None:
+        self.handles.replay.status.content = text
+
+    def open_replay(self, series: ReplaySeries) -> None:
+        """The scrubber over ``series``' time, at its start; play enabled."""
+        r = self.handles.replay
+        with self.quietly():
+            r.scrub.max = max(series.duration, 1e-3)
+            r.scrub.min = series.frames[0].t
+            r.scrub.value = series.frames[0].t
+            r.scrub.disabled = False
+            r.play.disabled = False
+
+    def close_replay(self) -> None:
+        r = self.handles.replay
+        r.play.value = False
+        r.scrub.disabled = True
+        self.replay_status("Live.")
+
+    def replay_time(self, series: ReplaySeries, period: float) -> float:
+        """The scrubber's time [s]; while playing, first advanced by ``period`` [s] (looping)."""
+        scrub = self.handles.replay.scrub
+        if self.handles.replay.play.value:
+            t = scrub.value + period
+            if t > series.frames[-1].t:
+                t = series.frames[0].t
+            with self.quietly():
+                scrub.value = t
+        return scrub.value
+
+    def offer_replay(self, trial_id: int) -> None:
+        self.handles.replay.trial_id.value = int(trial_id)
 
 
 def legend_html() -> str:

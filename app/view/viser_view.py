@@ -14,7 +14,8 @@ the robot's path, and a grid of field arrows. Arrow lengths are log-scaled (or
 normalized per frame) so SFM's ~10² N and TSFM's ~10⁵ N fields both stay readable.
 The drawing itself is ``app.view.draw.SceneDrawer``.
 
-GUI (``app.view.gui``): layer toggles, field scaling; in simulation a variant selector
+GUI (``view.gui``, an ``app.view.gui.ViewGui`` made at ``start()``; its controls typed in
+``view.gui.handles``): layer toggles, field scaling; in simulation a variant selector
 and sliders (α, β, T_cr, β_T, T_h, σ) that call ``on_params_change(variant, params) ->
 bool`` — False or an exception refuses the change and the controls revert; every
 change is logged (``param_log``). Controls are disabled while a trial runs. Replay:
@@ -37,7 +38,7 @@ import viser
 
 from app.control.ticks import TickRecord, TrialInfo
 from app.view.draw import SceneDrawer
-from app.view.gui import ViewGui
+from app.view.gui import SLIDERS, ViewGui
 from app.view.scene import Frame, ReplaySeries, frame_from_tick, params_from_mapping, series_from_ticks
 from nav_core.params import Params, Variant, params_for
 
@@ -51,7 +52,7 @@ MAX_TICKS_KEPT = 50 * 600  # 10 min of one trial at 50 Hz, for replay
 TRIALS_KEPT = 5
 
 
-class ViserView(ViewGui):
+class ViserView:
     """The viser server plus everything drawn in it; a ``TickSink``.
 
     ``host``/``port``: where to serve (viser takes the next free port if busy: read
@@ -99,9 +100,8 @@ class ViserView(ViewGui):
         self._replay: ReplaySeries | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._gui_lock = threading.RLock()
-        self._applying = False
-        self.gui: dict = {}
+        self._nav_lock = threading.RLock()  # one navigator change at a time
+        self.gui: ViewGui | None = None
         self.drawer: SceneDrawer | None = None
 
     # ---- lifecycle ---------------------------------------------------------------
@@ -114,7 +114,10 @@ class ViserView(ViewGui):
         source = self._nav_source() if self._nav_source is not None else None
         if source is not None:
             self.variant, self.params = Variant(source[0]), source[1]
-        self._build_gui()
+        self.gui = ViewGui(self.server.gui, self.drawer, simulated=self.simulated, variant=self.variant,
+                           params=self.params, on_nav_change=self._on_gui_change,
+                           on_load=lambda tid: self._events.append(("load", tid)),
+                           on_redraw=lambda: self._events.append(("redraw",)), on_live=self.leave_replay)
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="pedsafe-view", daemon=True)
         self._thread.start()
@@ -154,7 +157,77 @@ class ViserView(ViewGui):
     def set_nav(self, variant: Variant | str, params: Params) -> None:
         """Show what the navigator now runs (changed elsewhere); calls no callback."""
         self.variant, self.params = Variant(variant), params
-        self._sync_controls()
+        if self.gui is not None:
+            self.gui.show_nav(self.variant, self.params)
+
+    def request_change(self, variant: Variant | str, params: Params, source: str = "gui") -> bool:
+        """Apply a navigator change through ``on_params_change``; revert the GUI if refused."""
+        variant = Variant(variant)
+        with self._nav_lock:
+            accepted, reason = True, None
+            if self._trial is not None:
+                accepted, reason = False, "a trial is running"
+            elif self._on_params_change is not None:
+                try:
+                    accepted = bool(self._on_params_change(variant, params))
+                    reason = None if accepted else "refused by the server"
+                except Exception as exc:
+                    accepted, reason = False, str(exc) or type(exc).__name__
+            entry = {"time": time.time(), "variant": variant.value, "params": params.as_dict(),
+                     "accepted": accepted, "reason": reason, "source": source}
+            self.param_log.append(entry)
+            log.info("navigator change %s %s: %s%s", variant.value,
+                     {k: getattr(params, k) for k in SLIDERS},
+                     "accepted" if accepted else "refused", f" ({reason})" if reason else "")
+            if accepted:
+                self.variant, self.params = variant, params
+            if self.gui is not None:
+                self.gui.show_nav(self.variant, self.params)  # on refusal this puts the old values back
+                self.gui.nav_status(f"Last change: **{'applied' if accepted else 'refused'}**"
+                                    f"{' — ' + reason if reason else ''}")
+            return accepted
+
+    def _on_gui_change(self, _event: object) -> None:
+        gui = self.gui
+        if gui is None or gui.applying:
+            return
+        try:
+            variant, params = gui.chosen(self.params)
+        except ValueError as exc:
+            self.param_log.append({"time": time.time(), "accepted": False, "reason": str(exc),
+                                   "source": "gui"})
+            log.info("navigator change refused: %s", exc)
+            gui.show_nav(self.variant, self.params)
+            gui.nav_status(f"Last change: **refused** — {exc}")
+            return
+        self.request_change(variant, params, source="gui")
+
+    def _status_replay(self, text: str) -> None:
+        if self.gui is not None:
+            self.gui.replay_status(text)
+
+    def _update_status(self, frame: Frame, variant: Variant | None) -> None:
+        pttc = frame.scalar("pttc")
+        dist = frame.scalar("distance")
+        if self._replay is not None:
+            head = f"**Replay** trial {self._replay.trial_id}"
+        elif self._trial is not None:
+            head = f"**Trial {self._trial.trial_id}** (code {self._trial.variant_code})"
+        else:
+            head = f"**{frame.mode}**"
+        if self._trial is not None:
+            hide = self._trial.variant is None
+        else:  # armed or counting down: the trial's info (and its blinding) is not in yet
+            hide = self._nav_source is not None and self._nav_source() is not None \
+                and self._blinded is not None and self._blinded()
+        shown = variant.value if variant is not None and not hide else "hidden"
+        assert self.gui is not None and self.drawer is not None  # the view thread runs after start()
+        self.gui.status(
+            f"{head} · t = {frame.t:5.1f} s · navigator {shown}  \n"
+            f"v = {frame.v:4.2f} m/s · ω = {frame.omega:+4.2f} rad/s · "
+            f"PTTC = {'–' if pttc != pttc else f'{pttc:4.1f} s'} · "
+            f"d = {'–' if dist != dist else f'{dist:4.2f} m'}  \n"
+            f"field max {self.drawer.last_field_max:,.0f} N · {self.drawer.last_field_ms:4.1f} ms")
 
     # ---- TickSink (control thread: O(1)) -------------------------------------------------
     def on_trial_start(self, info: TrialInfo) -> None:
@@ -194,17 +267,8 @@ class ViserView(ViewGui):
             self._status_replay("A trial is running; replay is available once it ends.")
             return
         self._replay = series
-        g = self.gui
-        with self._gui_lock:
-            self._applying = True
-            try:
-                g["scrub"].max = max(series.duration, 1e-3)
-                g["scrub"].min = series.frames[0].t
-                g["scrub"].value = series.frames[0].t
-                g["scrub"].disabled = False
-                g["play"].disabled = False
-            finally:
-                self._applying = False
+        if self.gui is not None:
+            self.gui.open_replay(series)
         shown = series.variant.value if series.variant is not None else "hidden"
         self._status_replay(f"Replaying trial {series.trial_id} ({len(series.frames)} frames, "
                             f"{series.duration:.1f} s, variant {shown}).")
@@ -212,9 +276,8 @@ class ViserView(ViewGui):
 
     def leave_replay(self) -> None:
         self._replay = None
-        self.gui["play"].value = False
-        self.gui["scrub"].disabled = True
-        self._status_replay("Live.")
+        if self.gui is not None:
+            self.gui.close_replay()
 
     # ---- view thread ---------------------------------------------------------------------
     def _run(self) -> None:
@@ -259,19 +322,8 @@ class ViserView(ViewGui):
     def _current(self, now: float, period: float):
         """(frame, variant, params) to draw now: the replay's, or the latest tick's."""
         series = self._replay
-        if series is not None:
-            g = self.gui
-            if g["play"].value:
-                t = g["scrub"].value + period
-                if t > series.frames[-1].t:
-                    t = series.frames[0].t
-                with self._gui_lock:
-                    self._applying = True
-                    try:
-                        g["scrub"].value = t
-                    finally:
-                        self._applying = False
-            return series.at(g["scrub"].value), series.variant, series.params
+        if series is not None and self.gui is not None:
+            return series.at(self.gui.replay_time(series, period)), series.variant, series.params
         rec = self._latest
         if rec is None:
             return None, None, None
@@ -301,7 +353,8 @@ class ViserView(ViewGui):
             self._replay = None
             assert self.drawer is not None  # start() made it before this thread
             self.drawer.clear_path()
-            self._lock_controls(True)
+            if self.gui is not None:
+                self.gui.lock_controls(True)
             self._status_replay(f"Trial {info.trial_id} running (code {info.variant_code}).")
         elif ev[0] == "load":
             self.load_replay(ev[1])
@@ -309,7 +362,8 @@ class ViserView(ViewGui):
             pass
         elif ev[0] == "end":
             info, state, reason, ticks = ev[1], ev[2], ev[3], ev[4]
-            self._lock_controls(False)
+            if self.gui is not None:
+                self.gui.lock_controls(False)
             if ticks:
                 meta = {"participant_code": info.participant_code,
                         "variant_code": info.variant_code, "state": state, "reason": reason}
@@ -318,7 +372,8 @@ class ViserView(ViewGui):
                     params=params_from_mapping(info.params), info=meta)
                 while len(self._finished) > TRIALS_KEPT:
                     self._finished.popitem(last=False)
-            self.gui["trial_id"].value = int(info.trial_id)
+            if self.gui is not None:
+                self.gui.offer_replay(info.trial_id)
             self._status_replay(f"Trial {info.trial_id} {state}"
                                 f"{' (' + reason + ')' if reason else ''}; load it to replay.")
 

@@ -112,10 +112,10 @@ def test_draws_the_robot_and_the_field_nav_core_computes(view):
 def test_slider_change_calls_the_params_callback(view):
     calls = []
     view.set_variant_control(lambda variant, params: calls.append((variant, params)) or True)
-    view.gui["alpha"].value = 250.0
+    view.gui.handles.nav.sliders["alpha"].value = 250.0
     assert calls and calls[-1][0] == Variant.SFM and calls[-1][1].alpha == 250.0
     assert view.params.alpha == 250.0
-    view.gui["variant"].value = "PTSFM"
+    view.gui.handles.nav.variant.value = "PTSFM"
     assert calls[-1][0] == Variant.PTSFM and calls[-1][1].alpha == 250.0
     assert view.variant == Variant.PTSFM
     assert [e["accepted"] for e in view.param_log] == [True, True]
@@ -131,14 +131,14 @@ def test_refused_change_reverts_the_slider(view, refuse):
 
     view.set_variant_control(callback)
     before = view.params
-    view.gui["beta"].value = 3.3
-    assert view.gui["beta"].value == pytest.approx(before.beta)
+    view.gui.handles.nav.sliders["beta"].value = 3.3
+    assert view.gui.handles.nav.sliders["beta"].value == pytest.approx(before.beta)
     assert view.params == before
     entry = view.param_log[-1]
     assert entry["accepted"] is False and entry["params"]["beta"] == 3.3
     if refuse == "raise":
         assert "study trial" in entry["reason"]
-    assert "refused" in view.gui["nav_status"].content
+    assert "refused" in view.gui.handles.nav.status.content
 
 
 def test_controls_lock_during_a_trial_and_changes_are_refused(view):
@@ -147,14 +147,15 @@ def test_controls_lock_during_a_trial_and_changes_are_refused(view):
     world = DemoWorld(Variant.SFM)
     run_trial(view, world, n=20, end=False)
     # (the view locks them one by one, from its own thread)
-    wait_for(lambda: all(view.gui[n].disabled for n in SLIDERS) and view.gui["variant"].disabled,
+    nav = view.gui.handles.nav
+    wait_for(lambda: all(nav.sliders[n].disabled for n in SLIDERS) and nav.variant.disabled,
              what="controls locked")
     old = view.params.alpha
     assert view.request_change(Variant.SFM, view.params.replace(alpha=10.0)) is False
     assert calls == [] and view.params.alpha == old
-    assert view.gui["alpha"].value == pytest.approx(old)
+    assert view.gui.handles.nav.sliders["alpha"].value == pytest.approx(old)
     view.on_trial_end(world.info(), "aborted", "test")
-    wait_for(lambda: not view.gui["alpha"].disabled, what="controls unlocked")
+    wait_for(lambda: not view.gui.handles.nav.sliders["alpha"].disabled, what="controls unlocked")
     assert view.request_change(Variant.SFM, view.params.replace(alpha=10.0)) is True
     assert calls[-1].alpha == 10.0
 
@@ -163,9 +164,9 @@ def test_blinded_trial_hides_the_variant_but_draws_the_field(view):
     world = DemoWorld(Variant.PTSFM)
     view.set_nav_source(world.nav)  # the server knows what the navigator runs
     run_trial(view, world, n=40, blinded=True, end=False)
-    wait_for(lambda: "Trial 1" in view.gui["status"].content, what="status")
+    wait_for(lambda: "Trial 1" in view.gui.handles.status.content, what="status")
     wait_for(lambda: view.fields_computed > 0, what="field")
-    text = view.gui["status"].content
+    text = view.gui.handles.status.content
     assert "hidden" in text and "PTSFM" not in text
     assert view.drawer._field_handle is not None and view.drawer._field_handle.visible
 
@@ -175,10 +176,10 @@ def test_replay_of_the_last_trial_with_the_scrubber(view):
     ticks = run_trial(view, world, n=100, trial_id=5)
     wait_for(lambda: 5 in view._finished, what="trial kept for replay")
     assert view.load_replay(5)
-    g = view.gui
-    assert g["scrub"].max == pytest.approx(ticks[-1].t - ticks[0].t)
-    assert not g["scrub"].disabled
-    g["scrub"].value = 1.0
+    g = view.gui.handles.replay
+    assert g.scrub.max == pytest.approx(ticks[-1].t - ticks[0].t)
+    assert not g.scrub.disabled
+    g.scrub.value = 1.0
     target = frame_from_tick(ticks[50])  # t = 1.0 s
     wait_for(lambda: view.drawer._last is not None and view.drawer._last.t == pytest.approx(1.0),
              what="scrubbed frame drawn")
@@ -191,7 +192,7 @@ def test_replay_of_the_last_trial_with_the_scrubber(view):
                                atol=1e-5)
     # "Follow robot" keeps the robot at the view's origin.
     assert tuple(view.drawer.root.position[:2]) == pytest.approx((-target.x, -target.y))
-    assert "Replaying trial 5" in g["replay_status"].content
+    assert "Replaying trial 5" in g.status.content
     view.leave_replay()
     assert view._replay is None
     assert view.load_replay(99) is False  # unknown and no loader
@@ -210,7 +211,7 @@ def test_replay_loads_a_recording_through_the_loader(tmp_path, view):
     view.set_replay_loader(lambda tid: read_recording(rec.path_for(tid)))
     assert view.load_replay(12)
     assert view._replay.variant == Variant.PSFM and len(view._replay.frames) == 50
-    view.gui["scrub"].value = 0.5
+    view.gui.handles.replay.scrub.value = 0.5
     wait_for(lambda: view.drawer._last is not None and view.drawer._last.t == pytest.approx(0.5),
              what="recorded frame drawn")
     wait_for(lambda: view.drawer._field_handle is not None and view.drawer._field_handle.visible,
@@ -218,13 +219,13 @@ def test_replay_loads_a_recording_through_the_loader(tmp_path, view):
     # A loader that fails is reported, not raised.
     view.set_replay_loader(lambda tid: read_recording(tmp_path / "missing.rrd"))
     assert view.load_replay(13) is False
-    assert "No saved time series" in view.gui["replay_status"].content
+    assert "No saved time series" in view.gui.handles.replay.status.content
 
 
 def test_layer_toggle_hides_the_group(view):
-    view.gui["layer_field"].value = False
+    view.gui.handles.layers["field"].value = False
     assert view.drawer.groups["field"].visible is False
-    view.gui["layer_field"].value = True
+    view.gui.handles.layers["field"].value = True
     assert view.drawer.groups["field"].visible is True
 
 
@@ -262,7 +263,7 @@ def test_replay_from_a_saved_series_file(tmp_path, view):
     np.testing.assert_allclose(f.ped_pos, t.obs.ped_pos)
     view.set_replay_loader(lambda tid: series_from_arrays(load_series(tmp_path / f"{tid}.npz")))
     assert view.load_replay(21)
-    view.gui["scrub"].value = 0.6
+    view.gui.handles.replay.scrub.value = 0.6
     wait_for(lambda: view.drawer._last is not None and view.drawer._last.t == pytest.approx(0.6),
              what="series frame drawn")
     assert view.drawer.forces["total"].visible and not view.drawer.forces["social"].visible
@@ -283,8 +284,8 @@ def test_armed_trial_of_a_blinded_study_does_not_name_the_variant(blinded):
         world.reset()
         for _ in range(20):
             view.on_tick(world.tick(trial_id=None))
-        wait_for(lambda: "navigator" in view.gui["status"].content, what="status")
-        text = view.gui["status"].content
+        wait_for(lambda: "navigator" in view.gui.handles.status.content, what="status")
+        text = view.gui.handles.status.content
         assert ("PTSFM" not in text and "hidden" in text) if blinded else "PTSFM" in text
     finally:
         view.stop()

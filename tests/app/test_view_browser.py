@@ -173,7 +173,7 @@ def test_view_in_chromium_during_a_simulated_run(browser):
         # Replay the trial that just ended, scrubbed to 3 s.
         page.get_by_role("button", name="Load trial").click()
         wait_for(lambda: view._replay is not None, what="replay loaded")
-        view.gui["scrub"].value = 3.0
+        view.gui.handles.replay.scrub.value = 3.0
         wait_for(lambda: view.drawer._last is not None and abs(view.drawer._last.t - 3.0) < 0.05,
                  what="replay frame")
         page.get_by_text("Replaying trial 1").first.wait_for(timeout=60_000)
