@@ -35,6 +35,7 @@ from app.store.models import RATING_ITEMS, AuthToken, Base, Event, Meta, Partici
 from app.study.protocol import (
     ACTIVE_STATES,
     REPLACED_STATES,
+    InvalidInput,
     ProtocolError,
     assign_codes,
     counter,
@@ -161,7 +162,7 @@ class Store:
     # ------------------------------------------------------------------ participants
     def add_participant(self, fields: dict[str, Any], simulated: bool = False) -> dict[str, Any]:
         if fields.get("consent") is not True:
-            raise ValueError("consent: the participant's consent must be confirmed")
+            raise InvalidInput("consent: the participant's consent must be confirmed")
         with self.write() as s:
             if s.scalar(select(Participant.id).where(Participant.code == fields["code"])):
                 raise ProtocolError(f"participant code {fields['code']!r} already exists")

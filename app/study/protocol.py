@@ -49,6 +49,13 @@ class ProtocolError(Exception):
     """A request that conflicts with the trial's state (HTTP 409); ``str`` is the reason."""
 
 
+class InvalidInput(ValueError):
+    """Input the study's own rules refuse (HTTP 422); ``str`` starts with the field's name.
+
+    A ValueError, so callers that catch those keep working; but only this one is the
+    client's fault: any other ValueError reaching the server is a bug (HTTP 500, logged)."""
+
+
 def transition(state: str, action: str, trial_id: int | None = None) -> str:
     """Target state of ``action`` from ``state``; ProtocolError says why not."""
     if action not in TRANSITIONS:

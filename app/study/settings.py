@@ -12,6 +12,7 @@ import math
 from typing import Any
 
 from app.common.finite import json_safe
+from app.study.protocol import InvalidInput
 from nav_core.params import Params, Variant, params_for
 
 DEFAULT_VARIANTS = ("SFM", "TSFM", "PSFM", "PTSFM")
@@ -49,23 +50,23 @@ def default_settings(variants=DEFAULT_VARIANTS) -> dict[str, Any]:
 
 
 def validate_settings(settings: dict[str, Any]) -> dict[str, Any]:
-    """Check and normalise study settings; ValueError names the offending field."""
+    """Check and normalise study settings; InvalidInput names the offending field."""
     out = dict(settings)
     variants = out.get("variants")
     if not isinstance(variants, list) or not variants:
-        raise ValueError("variants: expected a non-empty list")
+        raise InvalidInput("variants: expected a non-empty list")
     for i, v in enumerate(variants):
         try:
             Variant(v)
         except ValueError:
-            raise ValueError(f"variants.{i}: unknown variant {v!r} "
+            raise InvalidInput(f"variants.{i}: unknown variant {v!r} "
                              f"(one of {', '.join(x.value for x in Variant)})") from None
     if len(set(variants)) != len(variants):
-        raise ValueError("variants: duplicates are not allowed")
+        raise InvalidInput("variants: duplicates are not allowed")
     from nav_core.scenarios import SCENARIOS
 
     if out.get("scenario") not in SCENARIOS:
-        raise ValueError(f"scenario: unknown scenario {out.get('scenario')!r} (one of {', '.join(SCENARIOS)})")
+        raise InvalidInput(f"scenario: unknown scenario {out.get('scenario')!r} (one of {', '.join(SCENARIOS)})")
     params = dict(out.get("params") or {})
     normalised = {}
     for v in variants:
@@ -76,10 +77,10 @@ def validate_settings(settings: dict[str, Any]) -> dict[str, Any]:
         except (ValueError, TypeError) as exc:
             msg = str(exc)
             sep = ": " if msg.startswith("unknown") else "."
-            raise ValueError(f"params.{v}{sep}{msg}") from None
+            raise InvalidInput(f"params.{v}{sep}{msg}") from None
         normalised[v] = params_json(p)
     extra = sorted(set(params) - set(variants))
     if extra:
-        raise ValueError(f"params.{extra[0]}: not one of the study's variants")
+        raise InvalidInput(f"params.{extra[0]}: not one of the study's variants")
     out["params"] = normalised
     return out

@@ -28,7 +28,7 @@ from app.common.palette import palette_js
 from app.control.ticks import TickSink
 from app.lab.service import Lab
 from app.store.repository import NotFound, Store
-from app.study.protocol import ProtocolError
+from app.study.protocol import InvalidInput, ProtocolError
 from app.web.auth import Auth, resolve_password
 from app.web.routes import auth as auth_api
 from app.web.routes import estop, participants, results, study, survey, telemetry, teleop, trials
@@ -194,9 +194,15 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
                   for e in exc.errors()]
         return JSONResponse({"detail": errors}, status_code=422)
 
-    @app.exception_handler(ValueError)
-    async def _invalid(request: Request, exc: ValueError) -> JSONResponse:
+    @app.exception_handler(InvalidInput)
+    async def _invalid(request: Request, exc: InvalidInput) -> JSONResponse:
         return JSONResponse({"detail": str(exc)}, status_code=422)
+
+    @app.exception_handler(ValueError)
+    async def _internal(request: Request, exc: ValueError) -> JSONResponse:
+        # Not the client's input (that is InvalidInput or pydantic's 422): a bug, said as one.
+        log.error("%s %s failed", request.method, request.url.path, exc_info=exc)
+        return JSONResponse({"detail": "internal error"}, status_code=500)
 
     for module in (auth_api, study, participants, trials, survey, estop, teleop, telemetry, results):
         app.include_router(module.router)
