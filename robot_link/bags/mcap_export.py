@@ -145,7 +145,7 @@ def write_trial_mcap(dest: str | Path | IO[bytes], series: dict[str, Any], t0: f
     from mcap.writer import CompressionType, Writer
 
     store = msgs.typestore()
-    fh = open(dest, "wb") if isinstance(dest, (str, Path)) else dest
+    fh = open(dest, "wb") if isinstance(dest, (str, Path)) else dest  # noqa: SIM115 (closed below if ours)
     counts = {topic: 0 for topic in TOPICS}
     try:
         writer = Writer(fh, compression=CompressionType.ZSTD)

@@ -36,7 +36,7 @@ def _mcap(f: Path):
     from mcap.records import Channel, Message, Schema
     from mcap.stream_reader import StreamReader
 
-    fh = open(f, "rb")
+    fh = open(f, "rb")  # noqa: SIM115 (the generator below closes it when read to the end)
     reader = StreamReader(fh, record_size_limit=1 << 30).records
     schemas: dict[int, str] = {}
     channels: dict[int, str] = {}
