@@ -11,8 +11,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from app.analysis.campaign import METRICS, ordered_variants, plan_campaign, run_campaign, summarize
-from app.commands.common import (add_params_option, add_sim_model_options, int_in, load_params,
-                                 sim_model)
+from app.commands.common import add_params_option, add_sim_model_options, int_in, load_params, sim_model
 from nav_core.scenarios import SCENARIOS
 
 

@@ -46,8 +46,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from nav_core.actuation import OdomDrift, odom_step, wheel_odometry  # noqa: F401 (re-exported)
-from robot_link.ros.msgs_sensors import (TRACKING_OK, TRACKING_SEARCHING, TRACKING_TERMINATE,
-                                     CameraObjects, make_camera_objects)
+from robot_link.ros.msgs_sensors import (
+    TRACKING_OK,
+    TRACKING_SEARCHING,
+    TRACKING_TERMINATE,
+    CameraObjects,
+    make_camera_objects,
+)
 
 _ID_SPAN = 1 << 15  # ZED object ids go out as int16 (zed_msgs/Object label_id)
 
@@ -63,13 +68,6 @@ def world_to_camera(ped_pos: np.ndarray, pose, cam) -> np.ndarray:
     x, y, theta = (float(v) for v in pose)
     p_r = (np.asarray(ped_pos, float).reshape(-1, 2) - (x, y)) @ _rot(theta)
     return (p_r - (cam.x, cam.y)) @ _rot(cam.yaw)
-
-
-def camera_to_world(p_cam: np.ndarray, pose, cam) -> np.ndarray:
-    """Inverse of ``world_to_camera`` for (N, 2) camera-frame points."""
-    x, y, theta = (float(v) for v in pose)
-    p_r = np.asarray(p_cam, float).reshape(-1, 2) @ _rot(cam.yaw).T + (cam.x, cam.y)
-    return p_r @ _rot(theta).T + (x, y)
 
 
 # ---------------------------------------------------------------- wheel odometry

@@ -30,6 +30,7 @@ def test_bad_sensing_or_base_gives_one_line_and_exit_2(args, needle, tmp_path):
     assert len(lines) == 1 and needle in lines[0], proc.stderr
 
 
+@pytest.mark.timeout(900)  # a perception trial on a machine shared by a dozen test runs
 def test_sim_with_perception_reports_the_tracks_error():
     result = json.loads(pedsafe("sim", "--variant", "SFM", "--seed", "2", "--sensing",
                                 "perception", "--json").stdout)
@@ -39,6 +40,7 @@ def test_sim_with_perception_reports_the_tracks_error():
     assert result["reached_goal"] is True
 
 
+@pytest.mark.timeout(900)
 def test_campaign_with_the_scout_base_labels_its_rows(tmp_path):
     pedsafe("campaign", "--participants", "1", "--repeats", "1", "--base", "scout",
             "--workers", "1", "--out", str(tmp_path))

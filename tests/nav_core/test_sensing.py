@@ -12,8 +12,7 @@ import pytest
 from nav_core import Params, Variant
 from nav_core.actuation import BaseResponse, OdomDrift, odom_step
 from nav_core.navigator import navigate_batch
-from nav_core.sensing import (IdealObserver, SimModel, Truth, match_tracks, tracking_error,
-                              world_to_odom)
+from nav_core.sensing import IdealObserver, SimModel, Truth, match_tracks, tracking_error, world_to_odom
 from nav_core.sim import _FAR, TrialResult, run_trial
 
 EXACT_BASE = BaseResponse(tau_v=0.0, tau_omega=0.0, accel=100.0, alpha=100.0, odom=OdomDrift())
