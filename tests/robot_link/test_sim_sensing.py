@@ -34,7 +34,8 @@ def test_the_same_seed_gives_the_same_perception_trial_twice(facing_pair):
         if isinstance(x, np.ndarray):
             np.testing.assert_array_equal(x, getattr(b, f.name), err_msg=f.name)
     assert a.metrics.as_dict() == b.metrics.as_dict()
-    assert not np.array_equal(a.track_pos[:200], c.track_pos[:200], equal_nan=True)
+    n = min(len(a), len(c))  # another seed: other noise, other tracks
+    assert not np.array_equal(a.track_pos[:n], c.track_pos[:n], equal_nan=True)
 
 
 def test_facing_tracks_stay_close_to_the_true_pedestrian(facing_pair):
