@@ -44,7 +44,8 @@ from robot_link.zenoh.realtime import policy
 ROOT = Path(__file__).resolve().parents[2]
 DT = 0.02
 EXACT_ZED = ZedParams(p_detect=1.0, edge_miss=0.0, far_miss=0.0, std_range0=0.0, std_range_per_m=0.0,
-                      std_lateral0=0.0, std_lateral_per_m=0.0, std_z=0.0, std_velocity=0.0, confidence_std=0.0)
+                      std_lateral0=0.0, std_lateral_per_m=0.0, std_z=0.0, std_velocity=0.0, confidence_std=0.0,
+                      occlusion=False)  # every person in view is reported (occlusion: test_sim_sensing)
 
 
 def rot(a: float) -> np.ndarray:
