@@ -85,24 +85,45 @@ def alpha_with_ci(table: TidyTable, seed: int, n_resamples: int = N_RESAMPLES) -
     except Undefined as exc:
         out["reason"] = str(exc)
         return out
-    groups = [g[list(RATINGS)].to_numpy() for _, g in df.groupby("participant")]
-    if len(groups) < MIN_CLUSTERS:
-        out["reason"] = f"CI needs at least {MIN_CLUSTERS} participants, got {len(groups)}"
+    sums = _alpha_sums(df)
+    if sums.shape[0] < MIN_CLUSTERS:
+        out["reason"] = f"CI needs at least {MIN_CLUSTERS} participants, got {sums.shape[0]}"
         return out
 
-    def stat(ix: np.ndarray) -> float:
-        try:
-            return cronbach_alpha(np.concatenate([groups[int(i)] for i in ix]))
-        except Undefined:
-            return np.nan
+    def stat(ix: np.ndarray, axis: int = -1) -> np.ndarray:
+        # ix: resampled participant indices (..., P); the pooled moments of the drawn
+        # participants give α without concatenating their trials.
+        ix = np.moveaxis(ix, axis, -1).astype(int)
+        return _alpha_from_sums(sums[ix].sum(axis=-2))
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = sps.bootstrap((np.arange(len(groups)),), stat, n_resamples=n_resamples,
-                            vectorized=False, method="percentile", confidence_level=LEVEL,
+        res = sps.bootstrap((np.arange(sums.shape[0]),), stat, n_resamples=n_resamples,
+                            vectorized=True, method="percentile", confidence_level=LEVEL,
                             rng=np.random.default_rng(seed))
     out["ci"] = list(_interval(res))
     return out
+
+
+def _alpha_sums(df) -> np.ndarray:
+    """Per participant: [n, Σx_i (k), Σx_i² (k), Σtotal, Σtotal²] of the rated trials."""
+    rows = []
+    for _, g in df.groupby("participant"):
+        x = g[list(RATINGS)].to_numpy(float)
+        tot = x.sum(axis=1)
+        rows.append(np.concatenate([[len(x)], x.sum(0), (x ** 2).sum(0), [tot.sum(), (tot ** 2).sum()]]))
+    return np.asarray(rows)
+
+
+def _alpha_from_sums(m: np.ndarray) -> np.ndarray:
+    """Cronbach's α from pooled moments (as ``_alpha_sums``), along the last axis."""
+    k = len(RATINGS)
+    n, s, q = m[..., 0], m[..., 1:1 + k], m[..., 1 + k:1 + 2 * k]
+    st, qt = m[..., 1 + 2 * k], m[..., 2 + 2 * k]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        item_var = ((q - s ** 2 / n[..., None]) / (n[..., None] - 1)).sum(axis=-1)
+        total_var = (qt - st ** 2 / n) / (n - 1)
+        return k / (k - 1) * (1.0 - item_var / total_var)
 
 
 def icc(table: TidyTable, key: str) -> dict[str, Any]:

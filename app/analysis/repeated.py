@@ -5,9 +5,9 @@ participants, not the trials. Each participant's repeats of a variant are reduce
 their median; the tests compare those medians paired by participant:
 
 * ``paired_test``: Wilcoxon signed-rank (``scipy.stats.wilcoxon``, two-sided, zeros
-  dropped as Wilcoxon did, p-value by scipy's ``method="auto"``: exact for ≤ 50 pairs
-  without ties or zeros, exhaustive permutation for ≤ 13 pairs with them, normal
-  approximation otherwise) with the matched-pairs rank-biserial correlation
+  dropped as Wilcoxon did; p exact for ≤ 50 pairs without ties or zeros, by every sign
+  flip for ≤ 13 non-zero pairs with ties or zeros, normal approximation with tie
+  correction otherwise) with the matched-pairs rank-biserial correlation
   ``r = (T+ − T−) / (T+ + T−)`` over the non-zero differences ``d = b − a`` — so, as in
   the paper's Table II, **r > 0 means the second variant's values tend to be larger**.
 * ``friedman``: Friedman's χ² across all variants (``scipy.stats.friedmanchisquare``,
@@ -97,13 +97,37 @@ def rank_biserial_paired(d: np.ndarray) -> float:
     return float((t_plus - t_minus) / (t_plus + t_minus))
 
 
+EXACT_MAX, FLIP_MAX = 50, 13
+
+
 def wilcoxon_method(d: np.ndarray) -> str:
-    """The p-value method scipy's ``method="auto"`` uses for differences ``d``."""
+    """How ``paired_test`` gets p for differences ``d``: "exact" (scipy's exact null,
+    no ties or zeros), "sign-flip" (every sign assignment, with ties or zeros) or
+    "asymptotic"."""
     nz = d[d != 0]
     ties = np.unique(np.abs(nz)).size < nz.size
     if nz.size < d.size or ties:
-        return "permutation (exhaustive)" if d.size <= 13 else "asymptotic"
-    return "exact" if d.size <= 50 else "asymptotic"
+        return "sign-flip" if nz.size <= FLIP_MAX else "asymptotic"
+    return "exact" if d.size <= EXACT_MAX else "asymptotic"
+
+
+def signflip_p(d: np.ndarray) -> float:
+    """Two-sided p of the signed-rank sum T+ over all 2^m sign flips of the m non-zero
+    differences (average ranks for ties).
+
+    Equals ``scipy.stats.wilcoxon(d, method=PermutationMethod())`` (exhaustive for
+    m ≤ 13; checked in the tests) but enumerates the flips as one matrix product,
+    ~1000× faster than scipy's generic permutation_test, which the results page
+    would otherwise wait on once per comparison.
+    """
+    d = np.asarray(d, float)
+    d = d[d != 0]
+    r = sps.rankdata(np.abs(d))
+    bits = (np.arange(2 ** d.size)[:, None] >> np.arange(d.size)) & 1
+    t = bits @ r
+    obs = r[d > 0].sum()
+    eps = 1e-12 * max(1.0, float(r.sum()))  # ranks are multiples of ½: exact ties compare equal
+    return float(min(1.0, 2.0 * min((t >= obs - eps).mean(), (t <= obs + eps).mean())))
 
 
 def paired_test(a: Sequence[float], b: Sequence[float], names: tuple[str, str] = ("a", "b")) -> PairedTest:
@@ -121,9 +145,12 @@ def paired_test(a: Sequence[float], b: Sequence[float], names: tuple[str, str] =
     if not np.isfinite(d).all():
         return PairedTest(**base, median_diff=med, W=None, p=None, r_rb=None, method=None,
                           reason="a participant's median is infinite in one variant only")
-    res = sps.wilcoxon(d, zero_method="wilcox", alternative="two-sided", method="auto")
-    return PairedTest(**base, median_diff=med, W=fin(res.statistic), p=fin(res.pvalue),
-                      r_rb=fin(rank_biserial_paired(d)), method=wilcoxon_method(d))
+    method = wilcoxon_method(d)
+    res = sps.wilcoxon(d, zero_method="wilcox", alternative="two-sided",
+                       method="exact" if method == "exact" else "asymptotic")
+    p = signflip_p(d) if method == "sign-flip" else res.pvalue
+    return PairedTest(**base, median_diff=med, W=fin(res.statistic), p=fin(p),
+                      r_rb=fin(rank_biserial_paired(d)), method=method)
 
 
 def friedman(wide: pd.DataFrame) -> dict[str, Any]:
