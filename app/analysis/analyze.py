@@ -41,6 +41,7 @@ class Analysis:
     factorial: dict[str, dict[str, Any]]
     order: dict[str, dict[str, Any]]
     reliability: dict[str, Any]
+    likert: dict[str, dict[str, list[int]]]
     settings: dict[str, Any]
     notes: list[str] = field(default_factory=list)
 
@@ -100,10 +101,18 @@ def analyze(table: TidyTable, *, pairs: Sequence[tuple[str, str]] = (), seed: in
                    "kind": "rating" if k in RATINGS else "metric"} for k in keys],
         medians=medians, aggregates=aggregates, paired=paired, friedman=fried,
         factorial=factorial, order=order, reliability=reliability,
+        likert={k: likert_counts(table, k) for k in rated},
         settings={"seed": seed, "n_resamples": n_resamples, "ci_level": bootstrap.LEVEL,
                   "alpha": 0.05, "power": 0.8, "aggregate": "median of a participant's repeats",
                   "metrics": [k for k in METRICS if k in keys], "ratings": rated},
         notes=notes)
+
+
+def likert_counts(table: TidyTable, key: str) -> dict[str, list[int]]:
+    """Per variant: how many rated trials answered 1, 2, 3, 4, 5 for ``key``."""
+    df = table.frame
+    return {v: np.bincount(df.loc[df["variant"] == v, key].dropna().astype(int) - 1,
+                           minlength=5)[:5].astype(int).tolist() for v in table.variants}
 
 
 def _median_value(x: float) -> float | None:

@@ -66,8 +66,9 @@ def fit_mixed(df: pd.DataFrame, key: str, formula_rhs: str = "pttc * prediction 
     """The fitted MixedLM (REML, random intercept per participant) of ``key``."""
     model = smf.mixedlm(f"{key} ~ {formula_rhs}", df, groups=df["participant"])
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        warnings.simplefilter("ignore", RuntimeWarning)
+        # A participant variance at the boundary (0) warns; the fit is still the REML
+        # estimate, and ``converged`` is reported beside it.
+        warnings.simplefilter("ignore")
         return model.fit(reml=True)
 
 

@@ -227,3 +227,19 @@ def _build(rows: list[dict[str, Any]], naming: Naming) -> TidyTable:
 def label(key: str) -> str:
     """The measure's label with its unit (ratings: the 1–5 scale)."""
     return LABELS.get(key, key)
+
+
+def paper_trials(table: TidyTable) -> list[dict[str, Any]]:
+    """The table's trials as ``app.analysis.paper_stats.compute_results`` takes them
+    (for the paper's pooled Table II beside the per-participant analysis)."""
+    out = []
+    for row in table.frame.itertuples(index=False):
+        rec = row._asdict()
+        ratings = {k: rec[k] for k in RATINGS}
+        out.append({"participant_code": rec["participant"], "order": rec["order"],
+                    "variant": None if table.blinded else rec["variant"],
+                    "variant_code": rec["variant"] if table.blinded else None,
+                    "state": rec["state"], "simulated": table.simulated,
+                    "metrics": {k: rec[k] for k in METRICS if not math.isnan(rec[k])},
+                    "ratings": ratings if not any(math.isnan(v) for v in ratings.values()) else None})
+    return out
