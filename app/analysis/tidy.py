@@ -21,6 +21,7 @@ import numpy as np
 import pandas as pd
 
 from app.analysis.paper_stats import LABELS, METRIC_STATES, METRICS, RATED_STATE, RATINGS, VARIANTS
+from app.study.protocol import STATES
 
 MEASURES: tuple[str, ...] = METRICS + RATINGS
 UNITS: dict[str, str] = {"T_p": "s", "v_vic": "m/s", "D_min": "m", "D_lat": "m", "rho_max": "1/m",
@@ -30,7 +31,6 @@ UNITS: dict[str, str] = {"T_p": "s", "v_vic": "m/s", "D_min": "m", "D_lat": "m",
 FACTORS: dict[str, tuple[float, float]] = {"SFM": (-0.5, -0.5), "TSFM": (0.5, -0.5),
                                            "PSFM": (-0.5, 0.5), "PTSFM": (0.5, 0.5)}
 LETTERS = tuple("ABCDEFGH")
-STATES = frozenset({"scheduled", "running", "finished", "rated", "aborted", "invalid", "interrupted"})
 
 
 class TableError(ValueError):

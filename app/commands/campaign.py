@@ -48,14 +48,26 @@ def run(args) -> int:
          "collisions": sum(r["collided"] for r in rows), "summary": summary},
         indent=2, allow_nan=False, default=str).replace("NaN", "null"))
     write_figure(args.out, rows)
+    report = write_analysis(args.out, rows, args.seed)
 
     print(f"{len(rows)} trials in {elapsed:.1f} s, {sum(r['collided'] for r in rows)} collisions"
-          f" → {args.out}/trials.csv, summary.csv, fig4.png, fig4.svg")
+          f" → {args.out}/trials.csv, summary.csv, fig4.png, fig4.svg, {report.name}")
     print(f"{'metric':>8} " + " ".join(f"{v:>18}" for v in ordered_variants(rows)))
     for key in METRICS:
         cells = [s for s in summary if s["metric"] == key]
         print(f"{key:>8} " + " ".join(f"{c['median']:>8.3f} (IQR {c['iqr']:.2f})" for c in cells))
     return 0
+
+
+def write_analysis(out: Path, rows: list[dict], seed: int) -> Path:
+    """The repeated-measures analysis of the campaign (as ``pedsafe analyze`` writes it)."""
+    from app.analysis.analyze import analyze
+    from app.analysis.tidy import from_records
+    from app.commands.analyze import write_report
+
+    table = from_records([{**r, "simulated": 1} for r in rows])
+    result = analyze(table, seed=seed).as_dict()
+    return write_report(out, table, result, source="pedsafe campaign")[0]
 
 
 def write_csv(path: Path, rows: list[dict]) -> None:

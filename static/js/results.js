@@ -1,8 +1,10 @@
-// Results page: figures (server-rendered SVG), Table II, Cronbach's α, item correlations,
-// per-variant summaries, CSV/PNG/PDF downloads. All endpoints need the experimenter token,
-// so images and files are fetched with it and shown through object URLs.
+// Results page. Default view: the per-participant analysis (results_repeated.js) with its
+// figures; one click away, the paper's pooled Table II, figures, α, item correlations and
+// per-variant summaries. CSV/PNG/PDF/analysis downloads. All endpoints need the
+// experimenter token, so images and files are fetched with it and shown through object URLs.
 
 import { api, ApiError, el, fmt, getToken, setToken, showStatus } from "./api.js";
+import { pfmt, renderRepeated } from "./results_repeated.js";
 
 const $ = (id) => document.getElementById(id);
 const urls = [];
@@ -11,11 +13,23 @@ document.addEventListener("DOMContentLoaded", async () => {
   $("login-form").addEventListener("submit", onLogin);
   $("reload").addEventListener("click", load);
   $("dl-csv").addEventListener("click", () => download("/api/export/trials.csv", "pedsafe-trials.csv"));
+  for (const b of document.querySelectorAll("[data-export]")) {
+    b.addEventListener("click", () => download(`/api/export/analysis.${b.dataset.export}`, `pedsafe-analysis.${b.dataset.export}`));
+  }
+  $("tab-repeated").addEventListener("click", () => selectView("repeated"));
+  $("tab-paper").addEventListener("click", () => selectView("paper"));
   for (const b of document.querySelectorAll("[data-dl]")) {
     b.addEventListener("click", () => download(`/api/results/figure.${b.dataset.fmt}?keys=${b.dataset.dl}`, `pedsafe-${b.dataset.dl}.${b.dataset.fmt}`));
   }
   if (getToken()) await load(); else showLogin();
 });
+
+function selectView(name) {
+  for (const v of ["repeated", "paper"]) {
+    $(`view-${v}`).hidden = v !== name;
+    $(`tab-${v}`).setAttribute("aria-selected", String(v === name));
+  }
+}
 
 function showLogin(msg) {
   $("results").hidden = true;
@@ -68,21 +82,24 @@ async function load() {
   const c = res.counts;
   const states = Object.entries(c.by_state).map(([s, n]) => `${n} ${s}`).join(", ") || "none";
   $("counts").textContent = `${c.trials} trials (${states}); ${c.rated_complete} rated trials with all four items.` +
-    (res.blinded ? " The study is blinded: results are grouped by letter code and Table II needs unblinding." : "");
+    (res.blinded ? " The study is blinded: results are grouped by letter code; the 2×2 model and Table II need unblinding." : "");
+  renderRepeated(res.analysis);
   renderTable2(res);
   renderAlpha(res);
   renderCorr(res);
   renderSummaries(res);
-  await Promise.all([showFigure("fig-metrics", "metrics"), showFigure("fig-ratings", "ratings")]);
+  await Promise.all([showFigure("fig-metrics", "/api/results/figure.svg?keys=metrics"),
+    showFigure("fig-ratings", "/api/results/figure.svg?keys=ratings"),
+    ...["participants", "interaction", "likert"].map((k) => showFigure(`fig-${k}`, `/api/results/figure/${k}.svg`))]);
   showStatus($("status"), `Updated ${new Date().toLocaleTimeString()}.`, "ok");
 }
 
-async function showFigure(id, keys) {
+async function showFigure(id, path) {
   const img = $(id);
   const note = $(`${id}-note`);
   if (!img.dataset.url) note.textContent = "Rendering the figure…";
   try {
-    const url = URL.createObjectURL(await fetchBlob(`/api/results/figure.svg?keys=${keys}`));
+    const url = URL.createObjectURL(await fetchBlob(path));
     urls.push(url);
     const old = img.dataset.url;
     await new Promise((resolve) => { img.onload = resolve; img.onerror = resolve; img.src = url; });
@@ -95,16 +112,11 @@ async function showFigure(id, keys) {
   }
 }
 
-function pfmt(p) {
-  if (p === null || p === undefined) return "—";
-  return p < 0.001 ? "< 0.001" : p.toFixed(3);
-}
-
 function renderTable2(res) {
   const t2 = res.table2;
   const head1 = el("tr", {}, el("th", { scope: "col", rowspan: 2 }, "Measure"),
-    ...t2.comparisons.map((c) => el("th", { scope: "colgroup", colspan: 4, style: "text-align:center" }, c)));
-  const head2 = el("tr", {}, ...t2.comparisons.flatMap(() => [
+    ...t2.comparisons.map((c) => el("th", { scope: "colgroup", colspan: 5, style: "text-align:center" }, c)));
+  const head2 = el("tr", {}, ...t2.comparisons.flatMap(() => [el("th", { scope: "col", class: "num" }, "medians"),
     el("th", { scope: "col", class: "num" }, "r", el("sub", {}, "rb")), el("th", { scope: "col", class: "num" }, "p"),
     el("th", { scope: "col", class: "num" }, "U"), el("th", { scope: "col", class: "num" }, "n")]));
   const rows = [];
@@ -112,13 +124,16 @@ function renderTable2(res) {
   for (const r of t2.rows) {
     if (r.kind !== lastKind) {
       lastKind = r.kind;
-      rows.push(el("tr", {}, el("th", { scope: "rowgroup", colspan: 1 + 4 * t2.comparisons.length },
+      rows.push(el("tr", {}, el("th", { scope: "rowgroup", colspan: 1 + 5 * t2.comparisons.length },
         r.kind === "rating" ? "Subjective ratings (1–5)" : "Objective metrics")));
     }
     const cells = t2.comparisons.flatMap((c) => {
       const x = r.cells[c];
-      if (x.p === null) return [el("td", { colspan: 4, class: "reason" }, x.reason || "—")];
-      return [
+      const [va, vb] = c.split(" vs ");
+      const med = (v) => { const s = (res.summaries[v] || {})[r.key]; return s && s.median !== null ? fmt(s.median) : "—"; };
+      const medians = el("td", { class: "num", style: "white-space:nowrap" }, `${med(va)} / ${med(vb)}`);
+      if (x.p === null) return [medians, el("td", { colspan: 4, class: "reason" }, x.reason || "—")];
+      return [medians,
         el("td", { class: "num" }, fmt(x.r_rb, 2)),
         el("td", { class: `num${x.p < 0.05 ? " sig" : ""}`, title: x.method }, pfmt(x.p)),
         el("td", { class: "num" }, fmt(x.U, 1)),
@@ -128,7 +143,7 @@ function renderTable2(res) {
   }
   $("table2").replaceChildren(el("caption", { class: "visually-hidden" }, "Mann–Whitney comparisons SFM vs PSFM and TSFM vs PTSFM"),
     el("thead", {}, head1, head2), el("tbody", {}, ...rows));
-  $("convention").textContent = `${t2.convention} Bold: p < 0.05.`;
+  $("convention").textContent = `${t2.label ? `Trials pooled, ${t2.label}. ` : ""}${t2.convention} Medians: first / second variant, all trials pooled. Bold: p < 0.05 (unadjusted, as in the paper).`;
 }
 
 function renderAlpha(res) {

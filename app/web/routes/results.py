@@ -1,15 +1,24 @@
-"""Results: GET /api/results (app.analysis.paper_stats), GET /api/results/figure.{svg|png|pdf}?keys=,
-GET /api/export/trials.csv (every trial: participant, order, variant, state, metrics, ratings)."""
+"""Results: GET /api/results (the repeated-measures analysis, app.analysis.analyze, under
+``analysis``; the paper's pooled Table II and the rest of app.analysis.paper_stats beside it),
+GET /api/results/figure.{svg|png|pdf}?keys=, GET /api/results/figure/{kind}.{fmt} (participant
+lines, interaction plot, Likert bars), GET /api/export/analysis.{json|csv|tex},
+GET /api/export/trials.csv (every trial: participant, order, variant, state, metrics, ratings).
+
+The analysis fits a dozen models, so it is kept per app for as long as the trials it
+was computed from are unchanged (``AnalysisCache``)."""
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
+import json
 import math
+import threading
 from datetime import datetime, timezone
 from typing import Any
 
-from fastapi import APIRouter, Depends, HTTPException, Query
+from fastapi import APIRouter, Depends, HTTPException, Query, Request
 from fastapi.responses import Response
 
 from app.web.routes.common import blinded, get_lab
@@ -29,18 +38,87 @@ def stats_trials(lab: Lab) -> list[dict[str, Any]]:
     b = blinded(lab)
     sim_study = lab.store.study()["simulated"]
     return [{"participant_code": t["participant_code"], "order": t["index"],
-             "variant": None if b else t["variant"], "variant_code": t["variant_code"],
+             "round": t["round"], "variant": None if b else t["variant"],
+             "variant_code": t["variant_code"],
              "state": t["state"], "metrics": t["metrics"], "ratings": t["ratings"],
              "simulated": bool(t["simulated"] or sim_study)} for t in lab.store.trials()]
 
 
+PAPER_LABEL = "as in the paper (trials pooled)"
+ANALYSIS_FORMATS = {"json": "application/json", "csv": "text/csv", "tex": "application/x-tex"}
+
+
+class AnalysisCache:
+    """The last analysis, keyed by a digest of the trials it was computed from. One lock:
+    two page loads at once compute it once."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._key: str | None = None
+        self._value: dict[str, Any] | None = None
+
+    def get(self, trials: list[dict[str, Any]]) -> dict[str, Any]:
+        from app.analysis.analyze import analyze
+        from app.analysis.tidy import from_trials
+
+        key = hashlib.sha256(json.dumps(trials, sort_keys=True, default=str).encode()).hexdigest()
+        with self._lock:
+            if key != self._key or self._value is None:
+                self._value = analyze(from_trials(trials)).as_dict()
+                self._key = key
+            return self._value
+
+
+def analysis_of(request: Request, trials: list[dict[str, Any]]) -> dict[str, Any]:
+    state = request.app.state
+    if getattr(state, "analysis_cache", None) is None:
+        state.analysis_cache = AnalysisCache()
+    return state.analysis_cache.get(trials)
+
+
 @router.get("/results")
-def results(lab: Lab = Depends(get_lab)) -> dict:
-    """Per-variant summaries, Table II (Mann–Whitney U, rank-biserial r), Cronbach's α,
-    item correlations; JSON-safe (see app.analysis.paper_stats)."""
+def results(request: Request, lab: Lab = Depends(get_lab)) -> dict:
+    """The repeated-measures analysis (``analysis``: per-participant tests, factorial
+    model, bootstrap CIs, order effects, MDE; see app.analysis.analyze) and, as before,
+    per-variant summaries, Table II (Mann–Whitney U, rank-biserial r; labelled
+    ``table2.label`` = "as in the paper (trials pooled)"), Cronbach's α, item
+    correlations; JSON-safe."""
     from app.analysis.paper_stats import compute_results
 
-    return compute_results(stats_trials(lab))
+    trials = stats_trials(lab)
+    out = compute_results(trials)
+    out["table2"]["label"] = PAPER_LABEL
+    out["analysis"] = analysis_of(request, trials)
+    return out
+
+
+@router.get("/results/figure/{kind}.{fmt}")
+def analysis_figure(kind: str, fmt: str, request: Request, lab: Lab = Depends(get_lab)) -> Response:
+    """participants | interaction | likert, from the repeated-measures analysis."""
+    from app.analysis.figures import FORMATS
+    from app.analysis.repeated_figures import KINDS, render
+
+    if fmt not in FORMATS or kind not in KINDS:
+        raise HTTPException(404, f"no figure {kind}.{fmt} (kinds: {', '.join(KINDS)}; "
+                                 f"formats: {', '.join(FORMATS)})")
+    data = render(kind, analysis_of(request, stats_trials(lab)), fmt)
+    return Response(data, media_type=MEDIA[fmt],
+                    headers={"Content-Disposition": f'inline; filename="pedsafe-{kind}.{fmt}"'})
+
+
+@router.get("/export/analysis.{fmt}")
+def export_analysis(fmt: str, request: Request, lab: Lab = Depends(get_lab)) -> Response:
+    """The repeated-measures analysis as JSON, a long CSV or LaTeX tables."""
+    from app.analysis import report
+
+    if fmt not in ANALYSIS_FORMATS:
+        raise HTTPException(404, f"no analysis format {fmt!r} (one of {', '.join(ANALYSIS_FORMATS)})")
+    a = analysis_of(request, stats_trials(lab))
+    body = {"json": lambda: json.dumps(a, indent=1, allow_nan=False), "csv": lambda: report.to_csv(a),
+            "tex": lambda: report.to_tex(a)}[fmt]()
+    sim = "-simulated" if a["simulated"] else ""
+    return Response(body, media_type=ANALYSIS_FORMATS[fmt],
+                    headers={"Content-Disposition": f'attachment; filename="pedsafe-analysis{sim}.{fmt}"'})
 
 
 @router.get("/results/figure.{fmt}")
