@@ -18,9 +18,9 @@ import warnings
 from typing import Any
 
 import numpy as np
-import statsmodels.formula.api as smf
 from scipy import stats as sps
 
+from app.analysis.models import fit_mixed
 from app.analysis.paper_stats import RATINGS, Undefined, cronbach_alpha
 from app.analysis.repeated import fin
 from app.analysis.tidy import TidyTable
@@ -138,9 +138,7 @@ def icc(table: TidyTable, key: str) -> dict[str, Any]:
     if df[key].nunique() < 2:
         out["reason"] = "every value is the same"
         return out
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        res = smf.mixedlm(f"{key} ~ 1", df, groups=df["participant"]).fit(reml=True)
+    res = fit_mixed(df, key, "1")
     u, e = float(res.cov_re.iloc[0, 0]), float(res.scale)
     out.update(icc=fin(u / (u + e)) if u + e > 0 else None, participant_var=fin(u), residual_var=fin(e))
     return out

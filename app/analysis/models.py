@@ -65,11 +65,24 @@ def _terms(params: pd.Series, bse: pd.Series, ci: pd.DataFrame, pvalues: pd.Seri
 def fit_mixed(df: pd.DataFrame, key: str, formula_rhs: str = "pttc * prediction + round"):
     """The fitted MixedLM (REML, random intercept per participant) of ``key``."""
     model = smf.mixedlm(f"{key} ~ {formula_rhs}", df, groups=df["participant"])
+    best = None
     with warnings.catch_warnings():
-        # A participant variance at the boundary (0) warns; the fit is still the REML
-        # estimate, and ``converged`` is reported beside it.
+        # A participant variance near the boundary (0) warns, and statsmodels' default
+        # gradient optimiser can stop short there (a test caught an ICC 2.4× too large);
+        # then derivative-free Powell, then Nelder–Mead, and the best REML fit is kept.
         warnings.simplefilter("ignore")
-        return model.fit(reml=True)
+        for method in (None, "powell", "nm"):
+            try:
+                res = model.fit(reml=True) if method is None else model.fit(reml=True, method=method)
+            except (ValueError, np.linalg.LinAlgError):
+                continue
+            if best is None or (res.converged and (not best.converged or res.llf > best.llf)):
+                best = res
+            if best.converged:
+                break
+    if best is None:
+        raise ValueError("no optimiser could fit the mixed model")
+    return best
 
 
 def mixed_model(table: TidyTable, key: str) -> dict[str, Any]:

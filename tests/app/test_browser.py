@@ -289,6 +289,7 @@ def test_study_end_to_end(server, chromium):
 
     page.click("header a[href='results.html']")
     page.wait_for_selector("#results:not([hidden])")
+    page.click("#tab-paper")  # the paper's pooled view, one click from the per-participant default
     page.wait_for_function("['fig-metrics', 'fig-ratings'].every(id => document.getElementById(id).naturalWidth > 0)",
                            timeout=120000)
     res = api.get("/api/results")
@@ -446,6 +447,7 @@ def test_results_page_shows_the_statistics_of_a_simulated_campaign(tmp_path, chr
         page.fill("#password", PASSWORD)
         page.click("#login-form button[type=submit]")
         page.wait_for_selector("#results:not([hidden])")
+        page.click("#tab-paper")
         page.wait_for_function("['fig-metrics', 'fig-ratings'].every(id => document.getElementById(id).naturalWidth > 0)",
                                timeout=120000)
         assert page.is_visible("#sim-note") and page.is_visible("#sim-badge")
@@ -457,6 +459,9 @@ def test_results_page_shows_the_statistics_of_a_simulated_campaign(tmp_path, chr
             assert rows.nth(i).locator("th").inner_text() == row["label"]
             for comp in res["table2"]["comparisons"]:
                 c = row["cells"][comp]
+                a_name, b_name = comp.split(" vs ")
+                med = [res["summaries"][v][row["key"]]["median"] for v in (a_name, b_name)]
+                assert cells.pop(0) == " / ".join("—" if m is None else f"{m:.2f}" for m in med)
                 if c["p"] is None:
                     assert cells.pop(0) == c["reason"], row["key"]
                     continue
