@@ -26,12 +26,14 @@ def main() -> None:
     print(f"planted effects (units of sd_trial): Wilcoxon MDE {effects['wilcoxon']:.3f}, "
           f"mixed-model MDE {effects['mixed']:.3f}")
     print(f"{'truth':>22} {'test':>10} {'studies':>8} {'rejected':>9} {'predicted':>10} {'time s':>7}")
-    for name, effect, seed in (("no effect", 0.0, args.seed), ("PTTC = Wilcoxon MDE", effects["wilcoxon"], args.seed + 1),
-                               ("PTTC = mixed MDE", effects["mixed"], args.seed + 2)):
+    cases = (("no effect", 0.0, args.seed), ("PTTC = Wilcoxon MDE", effects["wilcoxon"], args.seed + 1),
+             ("PTTC = mixed MDE", effects["mixed"], args.seed + 2))
+    for name, effect, seed in cases:
         t0 = time.perf_counter()
         r = simulate_power(effect=effect, studies=args.studies, seed=seed)
         dt = time.perf_counter() - t0
-        print(f"{name:>22} {'Wilcoxon':>10} {r.studies:>8} {r.wilcoxon_rate:>9.3f} {r.wilcoxon_predicted:>10.3f} {dt:>7.1f}")
+        print(f"{name:>22} {'Wilcoxon':>10} {r.studies:>8} {r.wilcoxon_rate:>9.3f} "
+              f"{r.wilcoxon_predicted:>10.3f} {dt:>7.1f}")
         print(f"{'':>22} {'mixed':>10} {r.mixed_studies:>8} {r.mixed_rate:>9.3f} {r.mixed_predicted:>10.3f}")
 
 

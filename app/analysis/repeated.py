@@ -20,8 +20,9 @@ A statistic that the data cannot support comes back with ``reason`` set, never r
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import pandas as pd

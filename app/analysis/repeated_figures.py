@@ -14,7 +14,8 @@ data is labelled on the figure.
 
 from __future__ import annotations
 
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -51,7 +52,7 @@ def participant_figure(analysis: Mapping[str, Any], keys: Sequence[str] | None =
     x = np.arange(len(variants))
     for ax, key in zip(axes, keys):
         per = analysis["medians"][key]
-        for p, vals in per.items():
+        for vals in per.values():
             y = np.array([np.nan if vals.get(v) is None else vals[v] for v in variants], float)
             ax.plot(x, y, "-", color="#999999", alpha=0.6, linewidth=0.9, zorder=1)
             ax.scatter(x, y, s=14, c=[_color(v, i) for i, v in enumerate(variants)], zorder=2,

@@ -11,7 +11,8 @@ from __future__ import annotations
 import csv
 import html
 import io
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 CSV_COLUMNS = ("section", "key", "a", "b", "factor", "term", "n", "estimate", "ci_low", "ci_high",
                "statistic", "p", "p_holm", "effect", "effect_ci_low", "effect_ci_high", "mde",
@@ -97,7 +98,8 @@ def to_tex(a: Mapping[str, Any]) -> str:
     labels = {m["key"]: m["label"] for m in a["measures"]}
     out = [r"% pedsafe repeated-measures analysis" + (" -- SIMULATED DATA" if a["simulated"] else ""),
            r"\begin{tabular}{llrrrrrr}", r"\toprule",
-           r"Measure & Pair & $n$ & $\tilde\Delta$ [95\% CI] & $W$ & $p$ & $p_\mathrm{Holm}$ & $r_\mathrm{rb}$ [95\% CI] \\",
+           r"Measure & Pair & $n$ & $\tilde\Delta$ [95\% CI] & $W$ & $p$ & $p_\mathrm{Holm}$"
+           r" & $r_\mathrm{rb}$ [95\% CI] \\",
            r"\midrule"]
     for t in a["paired"]:
         out.append(" & ".join(_tex(x) for x in (

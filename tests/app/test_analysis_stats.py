@@ -10,13 +10,13 @@ import numpy as np
 import pandas as pd
 import pytest
 import statsmodels.formula.api as smf
+from analysis_support import RATING_KEYS, VARIANTS, medians_by_hand, records
 from scipy import stats as sps
 from statsmodels.miscmodels.ordinal_model import OrderedModel
 from statsmodels.stats.multitest import multipletests
 from statsmodels.stats.power import TTestPower
 
-from analysis_support import RATING_KEYS, VARIANTS, medians_by_hand, records
-from app.analysis import bootstrap, models, power, repeated
+from app.analysis import bootstrap, power, repeated
 from app.analysis.analyze import analyze
 from app.analysis.paper_stats import cronbach_alpha
 from app.analysis.tidy import from_records
@@ -62,7 +62,7 @@ def test_tied_ratings_use_the_exhaustive_sign_flip_p_that_scipy_gives():
         ref = sps.wilcoxon(d, method=sps.PermutationMethod())
         assert t.method == "sign-flip"
         assert t.p == pytest.approx(ref.pvalue, rel=1e-12)
-        assert t.W == pytest.approx(ref.statistic)
+        assert pytest.approx(ref.statistic) == t.W
 
 
 def test_rank_biserial_with_zeros_and_ties_matches_its_definition():

@@ -8,8 +8,8 @@ import io
 import json
 
 import pytest
-
 from analysis_support import records, write_csv
+
 from app.analysis.tidy import TableError, from_records
 from app.cli import main
 

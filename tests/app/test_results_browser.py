@@ -43,9 +43,9 @@ def fill_study(data: Path, participants: int = 6, repeats: int = 2) -> None:
                 store.transition(tr["id"], "arm", armed_at=now, params={}, simulated=True)
                 store.transition(tr["id"], "start", started_at=now)
                 store.transition(tr["id"], "finish", ended_at=now + 10, end_reason="goal", metrics=metrics)
-                score = lambda: int(np.clip(round(3 + 0.5 * u + pttc + rng.normal(0, 0.8)), 1, 5))  # noqa: E731
-                store.rate(tr["id"], {k: score() for k in ("comfort", "smoothness", "distance", "speed")},
-                           simulated=True)
+                mean = 3 + 0.5 * u + pttc
+                store.rate(tr["id"], {k: int(np.clip(round(mean + rng.normal(0, 0.8)), 1, 5))
+                                      for k in ("comfort", "smoothness", "distance", "speed")}, simulated=True)
     finally:
         store.close()
 
@@ -127,8 +127,8 @@ def test_results_page_per_participant_view_blinded_and_unblinded(tmp_path, chrom
         s = res["summaries"]
         want = f"{s['SFM'][row['key']]['median']:.2f} / {s['PSFM'][row['key']]['median']:.2f}"
         assert first[0] == want  # medians beside U, p and r_rb
-        page.wait_for_function("['fig-metrics', 'fig-ratings'].every(id => document.getElementById(id).naturalWidth > 0)",
-                               timeout=300_000)
+        page.wait_for_function("['fig-metrics', 'fig-ratings']"
+                               ".every(id => document.getElementById(id).naturalWidth > 0)", timeout=300_000)
         shot(page, "19-results-paper-view")
         with page.expect_download() as dl:
             page.click("[data-export=tex]")
