@@ -172,7 +172,7 @@ def from_records(records: Sequence[Mapping[str, Any]]) -> TidyTable:
         for key in RATINGS:
             v = _number(rec.get(key), key, i) if key in columns else math.nan
             if not math.isnan(v) and (v != int(v) or not 1 <= v <= 5):
-                raise TableError(f"row {i}, column {key}: rating {rec.get(key)!r} is not a whole number in 1–5")
+                raise TableError(f"row {i}, column {key}: rating {v:g} is not a whole number in 1–5")
             row[key] = v
         out.append(row)
     return _build(out, naming)

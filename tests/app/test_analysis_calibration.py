@@ -37,5 +37,5 @@ def test_mixed_model_rejects_at_its_level_without_an_effect_and_finds_the_mde():
     assert max(lo, 0.0) <= null.mixed_rate <= hi, null
     effect = planted_effects()["mixed"]
     hit = simulate_power(effect=effect, studies=n, mixed_studies=n, seed=22)
-    assert abs(hit.mixed_predicted - 0.8) < 1e-6
+    assert abs(hit.mixed_predicted - 0.8) < 1e-5
     assert abs(hit.mixed_rate - 0.8) <= 0.10, hit

@@ -215,7 +215,8 @@ def test_mde_gives_80_percent_power_by_the_noncentral_t_closed_form():
     assert math.isnan(power.mde_paired(2))
     se = 0.1
     assert power.mde_coefficient(se) == pytest.approx((sps.norm.ppf(0.975) + sps.norm.ppf(0.8)) * se)
-    assert power.power_coefficient(power.mde_coefficient(se), se) == pytest.approx(0.8, abs=1e-9)
+    # Power counts both tails; the far one adds ~1e-6 at the MDE.
+    assert power.power_coefficient(power.mde_coefficient(se), se) == pytest.approx(0.8, abs=1e-5)
 
 
 def test_blinded_study_shows_letters_and_gives_reasons_instead_of_the_model():

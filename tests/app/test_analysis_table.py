@@ -29,7 +29,7 @@ def one_error(capsys) -> str:
     (lambda rows: [{**r, "comfort": 6} if i == 2 else r for i, r in enumerate(rows)],
      "row 3, column comfort: rating 6"),
     (lambda rows: [{**r, "speed": "2.5"} if i == 0 else r for i, r in enumerate(rows)],
-     "row 1, column speed: rating '2.5'"),
+     "row 1, column speed: rating 2.5 is not a whole number in 1–5"),
     (lambda rows: [{**r, "T_p": "fast"} if i == 7 else r for i, r in enumerate(rows)],
      "row 8, column T_p: not a number"),
     (lambda rows: [{**r, "variant": "B"} if i == 1 else r for i, r in enumerate(rows)],

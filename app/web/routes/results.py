@@ -57,27 +57,44 @@ class AnalysisCache:
         self._key: str | None = None
         self._value: dict[str, Any] | None = None
 
-    def get(self, trials: list[dict[str, Any]]) -> dict[str, Any]:
+    def get(self, trials: list[dict[str, Any]], pairs: tuple[tuple[str, str], ...] = ()) -> dict[str, Any]:
         from app.analysis.analyze import analyze
         from app.analysis.tidy import from_trials
 
-        key = hashlib.sha256(json.dumps(trials, sort_keys=True, default=str).encode()).hexdigest()
+        key = hashlib.sha256(json.dumps([trials, pairs], sort_keys=True, default=str).encode()).hexdigest()
         with self._lock:
             if key != self._key or self._value is None:
-                self._value = analyze(from_trials(trials)).as_dict()
+                self._value = analyze(from_trials(trials), pairs=pairs).as_dict()
                 self._key = key
             return self._value
 
 
-def analysis_of(request: Request, trials: list[dict[str, Any]]) -> dict[str, Any]:
+def parse_pairs(text: str) -> tuple[tuple[str, str], ...]:
+    """``"SFM:PTSFM,A:C"`` → pairs; HTTP 422 naming ``pairs`` when malformed."""
+    out = []
+    for item in (x.strip() for x in text.split(",") if x.strip()):
+        a, sep, b = item.partition(":")
+        if not sep or not a.strip() or not b.strip():
+            raise HTTPException(422, f"pairs: expected A:B[,C:D...], got {item!r}")
+        out.append((a.strip().upper(), b.strip().upper()))
+    return tuple(out)
+
+
+def analysis_of(request: Request, trials: list[dict[str, Any]], pairs: str = "") -> dict[str, Any]:
     state = request.app.state
     if getattr(state, "analysis_cache", None) is None:
         state.analysis_cache = AnalysisCache()
-    return state.analysis_cache.get(trials)
+    try:
+        return state.analysis_cache.get(trials, parse_pairs(pairs))
+    except ValueError as exc:  # a pair naming a variant not in the study
+        raise HTTPException(422, str(exc)) from None
+
+
+PAIRS_QUERY = Query("", description="extra comparisons, e.g. SFM:PTSFM (letters when blinded)")
 
 
 @router.get("/results")
-def results(request: Request, lab: Lab = Depends(get_lab)) -> dict:
+def results(request: Request, pairs: str = PAIRS_QUERY, lab: Lab = Depends(get_lab)) -> dict:
     """The repeated-measures analysis (``analysis``: per-participant tests, factorial
     model, bootstrap CIs, order effects, MDE; see app.analysis.analyze) and, as before,
     per-variant summaries, Table II (Mann–Whitney U, rank-biserial r; labelled
@@ -88,7 +105,7 @@ def results(request: Request, lab: Lab = Depends(get_lab)) -> dict:
     trials = stats_trials(lab)
     out = compute_results(trials)
     out["table2"]["label"] = PAPER_LABEL
-    out["analysis"] = analysis_of(request, trials)
+    out["analysis"] = analysis_of(request, trials, pairs)
     return out
 
 
@@ -107,13 +124,14 @@ def analysis_figure(kind: str, fmt: str, request: Request, lab: Lab = Depends(ge
 
 
 @router.get("/export/analysis.{fmt}")
-def export_analysis(fmt: str, request: Request, lab: Lab = Depends(get_lab)) -> Response:
+def export_analysis(fmt: str, request: Request, pairs: str = PAIRS_QUERY,
+                    lab: Lab = Depends(get_lab)) -> Response:
     """The repeated-measures analysis as JSON, a long CSV or LaTeX tables."""
     from app.analysis import report
 
     if fmt not in ANALYSIS_FORMATS:
         raise HTTPException(404, f"no analysis format {fmt!r} (one of {', '.join(ANALYSIS_FORMATS)})")
-    a = analysis_of(request, stats_trials(lab))
+    a = analysis_of(request, stats_trials(lab), pairs)
     body = {"json": lambda: json.dumps(a, indent=1, allow_nan=False), "csv": lambda: report.to_csv(a),
             "tex": lambda: report.to_tex(a)}[fmt]()
     sim = "-simulated" if a["simulated"] else ""
