@@ -24,7 +24,6 @@ import numpy as np
 import pandas as pd
 import statsmodels.formula.api as smf
 from statsmodels.miscmodels.ordinal_model import OrderedModel
-from statsmodels.tools.sm_exceptions import ConvergenceWarning
 
 from app.analysis.paper_stats import RATINGS
 from app.analysis.repeated import fin
@@ -116,8 +115,8 @@ def fit_ordinal(df: pd.DataFrame, key: str):
     groups = pd.factorize(df["participant"])[0]
     model = OrderedModel(df[key].astype(int), ordinal_design(df), distr="logit")
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        warnings.simplefilter("ignore", RuntimeWarning)
+        # Convergence and Hessian warnings: ``converged`` and undefined SEs (None) say it.
+        warnings.simplefilter("ignore")
         return model.fit(method="bfgs", disp=False, maxiter=500, cov_type="cluster",
                          cov_kwds={"groups": groups})
 
