@@ -75,6 +75,12 @@ def interaction_figure(analysis: Mapping[str, Any], keys: Sequence[str] | None =
     """PTTC (off → on) × prediction interaction plot of the participant medians."""
     keys = list(keys or analysis["medians"])
     labels = _labels(analysis)
+    if analysis["blinded"]:  # one note, not a grid of empty axes
+        fig = Figure(figsize=(6.0, 1.6), layout="constrained")
+        fig.text(0.5, 0.4, "The study is blinded: which letter has PTTC or prediction is unknown.",
+                 ha="center", va="center", color="gray")
+        _mark_simulated(fig, "Interaction: PTTC × prediction", analysis["simulated"])
+        return fig
     rows, cols = _grid(max(len(keys), 1))
     fig = Figure(figsize=(3.2 * cols + 0.4, 2.8 * rows + 0.7), layout="constrained")
     axes = fig.subplots(rows, cols, squeeze=False).ravel()
@@ -82,11 +88,6 @@ def interaction_figure(analysis: Mapping[str, Any], keys: Sequence[str] | None =
         fig.delaxes(ax)
     for ax, key in zip(axes, keys):
         ax.set_title(labels.get(key, key), fontsize=9)
-        if analysis["blinded"]:
-            ax.text(0.5, 0.5, "blinded:\nfactors unknown", ha="center", va="center",
-                    transform=ax.transAxes, color="gray")
-            ax.set_xticks([])
-            continue
         agg = analysis["aggregates"][key]
         for off, on, name, color in (("SFM", "TSFM", "no prediction", "#0072B2"),
                                      ("PSFM", "PTSFM", "prediction", "#E69F00")):
@@ -95,7 +96,7 @@ def interaction_figure(analysis: Mapping[str, Any], keys: Sequence[str] | None =
         ax.set_xticks([0, 1], ["PTTC off", "PTTC on"], fontsize=8)
         ax.set_xlim(-0.3, 1.3)
         ax.grid(alpha=0.3)
-    if keys and not analysis["blinded"]:
+    if keys:
         axes[0].legend(fontsize=7, loc="best")
     _mark_simulated(fig, "Interaction: PTTC × prediction (median of participant medians)",
                     analysis["simulated"])
