@@ -135,7 +135,7 @@ def paired_test(a: Sequence[float], b: Sequence[float], names: tuple[str, str] =
     """Wilcoxon signed-rank test of ``b − a`` (arrays aligned by participant, NaN = missing)."""
     d = paired_differences(np.asarray(a, float), np.asarray(b, float))
     n, nz = int(d.size), int((d != 0).sum())
-    base = {"a": names[0], "b": names[1], "n": n, "n_nonzero": nz}
+    base: dict[str, Any] = {"a": names[0], "b": names[1], "n": n, "n_nonzero": nz}
     if n < MIN_PAIRS:
         return PairedTest(**base, median_diff=None, W=None, p=None, r_rb=None, method=None,
                           reason=f"needs at least {MIN_PAIRS} participants with both variants, got {n}")
@@ -206,7 +206,7 @@ def pairs_for(table: TidyTable, extra: Sequence[tuple[str, str]] = ()) -> list[t
 
 def aggregate_summary(wide: pd.DataFrame) -> dict[str, Any]:
     """Per variant: the median, quartiles and count of the participants' medians."""
-    out = {}
+    out: dict[str, dict[str, Any]] = {}
     for v in wide.columns:
         x = wide[v].dropna().to_numpy()
         if x.size == 0:

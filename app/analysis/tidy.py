@@ -152,7 +152,7 @@ def from_records(records: Sequence[Mapping[str, Any]]) -> TidyTable:
             raise TableError(f"column {name}: missing (columns are {', '.join(sorted(columns)) or 'none'})")
     if not any(k in columns for k in MEASURES):
         raise TableError(f"no measure columns: expected some of {', '.join(MEASURES)}")
-    pcol, ocol = _pick(columns, "participant"), _pick(columns, "order")
+    pcol, ocol = _pick(columns, "participant") or "participant", _pick(columns, "order") or "order"
     variants, naming = _variant_column(records, columns)
     out = []
     for i, (rec, variant) in enumerate(zip(records, variants), 1):
