@@ -22,6 +22,8 @@ from app.analysis.paper_stats import METRICS, RATINGS
 from app.analysis.repeated import fin
 from app.analysis.tidy import MEASURES, UNITS, TidyTable, label
 
+__all__ = ["Analysis", "analyze", "likert_counts"]
+
 FAMILY_NOTE = ("Holm-adjusted p (p_holm) is over every paired test shown (all measures × all pairs); "
                "Friedman tests are adjusted as their own family; model and order-effect p are unadjusted.")
 

@@ -32,6 +32,9 @@ from app.analysis.campaign import plan_campaign
 from app.analysis.models import fit_mixed
 from app.analysis.tidy import FACTORS
 
+__all__ = ["PowerResult", "mde_coefficient", "mde_paired", "planted_effects", "power_coefficient",
+           "power_paired", "simulate_power", "simulate_studies", "wilcoxon_rejections"]
+
 ARE_WILCOXON = 3.0 / math.pi  # Wilcoxon signed-rank vs t-test, normal differences
 VARIANTS_2X2 = ("SFM", "TSFM", "PSFM", "PTSFM")
 
