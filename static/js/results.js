@@ -67,6 +67,8 @@ async function download(path, name) {
 
 async function load() {
   let res;
+  // The models take seconds on a study's worth of trials; say so instead of looking stuck.
+  showStatus($("status"), "Computing the analysis…", "info");
   try {
     res = await api("GET", "/api/results");
   } catch (err) {
