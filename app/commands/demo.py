@@ -159,7 +159,7 @@ def _record(store, tr, series, leniency, rng, compute_metrics, save_series) -> N
     now = time.time()
     store.transition(tid, "arm", armed_at=now, params=params, simulated=True)
     store.transition(tid, "start", started_at=now)
-    path = save_series(store.series_dir / f"{tid}.npz", series)
+    path = save_series(store.series_dir / f"{store.file_stem(tid)}.npz", series)
     try:
         metrics, error = compute_metrics(series), None
     except Exception as exc:  # kept, with the reason, like a live trial

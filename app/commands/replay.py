@@ -1,7 +1,7 @@
 """``pedsafe replay TRIAL``: open a trial's rerun recording in the viewer rerun-sdk ships.
 
-The recording is ``<data>/recordings/<TRIAL>.rrd`` (where ``pedsafe serve`` writes
-it), or TRIAL may be a path to an .rrd file.
+The recording is ``<data>/recordings/<study id>-<TRIAL>.rrd`` (where ``pedsafe serve``
+writes it; the study id is in ``<data>/study-id``), or TRIAL may be a path to an .rrd file.
 The viewer is the ``rerun`` executable installed next to this Python; it is started
 detached, so the command returns at once.
 """
@@ -13,6 +13,8 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
+
+from app.store.data_dir import read_marker
 
 RECORDING_DIRS = ("recordings",)
 
@@ -41,11 +43,14 @@ def find_recording(trial: str, data: Path) -> Path:
         raise ValueError(f"TRIAL: expected a trial id or an .rrd file, got {trial!r}") from None
     if trial_id < 0:
         raise ValueError(f"TRIAL: trial ids are >= 0, got {trial_id}")
-    for sub in RECORDING_DIRS:
-        path = Path(data) / sub / f"{trial_id}.rrd"
+    # The server names a recording <study id>-<trial>.rrd; a study older than study ids, <trial>.rrd.
+    uid = read_marker(Path(data))
+    names = ([f"{uid}-{trial_id}.rrd"] if uid else []) + [f"{trial_id}.rrd"]
+    candidates = [Path(data) / sub / name for sub in RECORDING_DIRS for name in names]
+    for path in candidates:
         if path.is_file():
             return path
-    looked = " or ".join(str(Path(data) / sub / f"{trial_id}.rrd") for sub in RECORDING_DIRS)
+    looked = " or ".join(str(p) for p in candidates)
     raise FileNotFoundError(f"TRIAL: no recording of trial {trial_id} ({looked}; "
                             "record trials with `pedsafe serve --rerun`)")
 

@@ -32,7 +32,7 @@ def add_parser(sub) -> None:
     p.add_argument("--view-host", default="127.0.0.1",
                    help="address the 3D view binds (it has no login: loopback by default)")
     p.add_argument("--rerun", action=argparse.BooleanOptionalAction, default=True,
-                   help="record every trial as <data>/recordings/<id>.rrd (default on)")
+                   help="record every trial as <data>/recordings/<study id>-<trial id>.rrd (default on)")
     p.set_defaults(run=run)
 
 
@@ -64,6 +64,11 @@ def run(args) -> int:
         raise ValueError("--time-scale: a real robot (or the emulator) runs in real time; use 1")
     if args.link == "zenoh":
         robot_link_config(args)  # a bad robot.toml or zenoh config: one line now, not at startup
+    # A database that is corrupted, or not this data folder's (app/store/data_dir.py): one line
+    # (a ValueError, exit 2) now, rather than a traceback from the server's startup.
+    from app.store.repository import Store
+
+    Store.open(args.data).close()
     config = ServerConfig(data_dir=args.data, host=args.host, port=args.port, link=args.link,
                           time_scale=args.time_scale, password=password, view=args.view,
                           view_port=args.view_port, view_host=args.view_host, rerun=args.rerun,

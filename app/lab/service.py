@@ -175,13 +175,14 @@ class Lab:
         if series is None:
             return None, None, None
         data_dir = self.store.data_dir
-        target = self.store.series_dir / f"{tid}.npz"
+        stem = self.store.file_stem(tid)
+        target = self.store.series_dir / f"{stem}.npz"
         try:
             return str(save_series(target, series).relative_to(data_dir)), series, None
         except Exception as exc:
             error = f"series not written to {target.relative_to(data_dir)} ({type(exc).__name__}: {exc})"
             log.exception("trial %s: %s", tid, error)
-        fallback = data_dir / f"series-fallback-{tid}.npz"
+        fallback = data_dir / f"series-fallback-{stem}.npz"
         try:
             path = str(save_series(fallback, series).relative_to(data_dir))
             return path, series, f"{error}; saved to {path} instead"

@@ -1,4 +1,5 @@
-"""One rerun recording (``<trial_id>.rrd``) per trial, written off the control thread.
+"""One rerun recording (``<trial_id>.rrd``, or the server's ``<study id>-<trial_id>.rrd``) per trial,
+written off the control thread.
 
 ``TrialRecorder`` is a ``TickSink``: ``on_tick`` only appends the record to a queue;
 the recorder's own thread turns ticks into columns and sends them with
@@ -37,7 +38,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import rerun as rr
@@ -75,17 +76,20 @@ class _Open:
 
 
 class TrialRecorder:
-    """Writes ``<out_dir>/<trial_id>.rrd`` for every trial; a ``TickSink``.
+    """Writes ``<out_dir>/<stem(trial_id)>.rrd`` for every trial; a ``TickSink``.
 
     ``batch_s`` [s] wall time between ``send_columns`` batches; ``max_pending`` ticks
     may wait in the queue before new ones are dropped (counted in ``dropped``).
     """
 
     def __init__(self, out_dir: str | Path, *, app_id: str = APP_ID, batch_s: float = 0.5,
-                 max_pending: int = 30_000, path_every: int = 5) -> None:
+                 max_pending: int = 30_000, path_every: int = 5,
+                 stem: Callable[[int], str] = str) -> None:
         if not batch_s > 0:
             raise ValueError(f"batch_s: must be > 0, got {batch_s!r}")
         self.out_dir = Path(out_dir)
+        # The file name of a trial (the server's: ``Store.file_stem``, with the study id).
+        self.stem = stem
         self.app_id = app_id
         self.batch_s = float(batch_s)
         self.max_pending = int(max_pending)
@@ -118,7 +122,7 @@ class TrialRecorder:
         self._thread = None
 
     def path_for(self, trial_id: int) -> Path:
-        return self.out_dir / f"{int(trial_id)}.rrd"
+        return self.out_dir / f"{self.stem(int(trial_id))}.rrd"
 
     # ---- TickSink (called on the control thread: O(1), never blocks) -------------
     def on_trial_start(self, info: TrialInfo) -> None:

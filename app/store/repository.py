@@ -26,18 +26,23 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterator
 
-from sqlalchemy import create_engine, event, func, select
-from sqlalchemy.exc import IntegrityError
+from sqlalchemy import create_engine, event, func, make_url, select
+from sqlalchemy.exc import DatabaseError, IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.study.protocol import (ACTIVE_STATES, REPLACED_STATES, ProtocolError, assign_codes, counter,
                           schedule_for, transition)
+from app.store import data_dir as study_files
 from app.store.models import RATING_ITEMS, AuthToken, Base, Event, Meta, Participant, Rating, Study, Trial
 from app.study.settings import decode_numbers, default_settings, encode_numbers, validate_settings
 
 
 class NotFound(Exception):
     """Unknown id (HTTP 404)."""
+
+
+class StoreUnreadable(ValueError):
+    """The database cannot be opened (corrupted, not a database, unreachable): one line, exit 2."""
 
 
 # pg_advisory_xact_lock key (bigint) of the study's writers; advisory locks are per database.
@@ -65,28 +70,62 @@ class Store:
         self._pg = self.engine.dialect.name == "postgresql"
         if self.engine.dialect.name == "sqlite":
             event.listen(self.engine, "connect", _sqlite_pragmas)
+        self._sessions = sessionmaker(self.engine, expire_on_commit=False)
+        self._write_lock = threading.RLock()
+        try:
+            self._set_up()
+        except BaseException:
+            self.engine.dispose()  # a refused or unreadable database stays closed
+            raise
+
+    def _set_up(self) -> None:
         if self._pg:  # transactional DDL: a second server starting at once waits, then finds the tables
             with self.engine.begin() as conn:
                 conn.execute(select(func.pg_advisory_xact_lock(_PG_WRITER_LOCK)))
                 Base.metadata.create_all(conn)
         else:
             Base.metadata.create_all(self.engine)
-        self._sessions = sessionmaker(self.engine, expire_on_commit=False)
-        self._write_lock = threading.RLock()
         with self.write() as s:
-            if s.scalar(select(func.count()).select_from(Study)) == 0:
+            # Checked before anything is written, in the transaction that creates the study: a
+            # refused start leaves the database as it was (still fresh, still refused).
+            fresh = s.scalar(select(func.count()).select_from(Study)) == 0
+            uid_row = s.get(Meta, "study_uid")
+            uid = None if uid_row is None else (uid_row.value or {}).get("v")
+            recorded = s.scalar(select(func.count()).select_from(Trial).where(Trial.series_path.is_not(None)))
+            study_files.check(self.data_dir, self.engine.url.render_as_string(hide_password=True),
+                              fresh=fresh, uid=uid, recorded=recorded)
+            if fresh:
                 st = default_settings()
                 s.add(Study(id=1, created_at=time.time(), settings=st, codes=assign_codes(st["variants"])))
+            if uid is None:
+                # A study made before study ids keeps its files' plain names (<trial>.npz).
+                uid = study_files.new_study_uid()
+                s.add(Meta(key="study_uid", value={"v": uid}))
+                s.add(Meta(key="file_prefix", value={"v": f"{uid}-" if fresh else ""}))
+        self.study_uid: str = uid
+        self.file_prefix: str = self.get_meta("file_prefix", "")
+        if study_files.read_marker(self.data_dir) is None:
+            study_files.write_marker(self.data_dir, uid)
 
     @classmethod
     def open(cls, data_dir: str | os.PathLike, url: str | None = None) -> "Store":
         data_dir = Path(data_dir)
         data_dir.mkdir(parents=True, exist_ok=True)
         url = url or os.environ.get("DATABASE_URL") or f"sqlite:///{data_dir / 'pedsafe.db'}"
-        return cls(url, data_dir)
+        try:
+            return cls(url, data_dir)
+        except DatabaseError as exc:
+            shown = make_url(url).render_as_string(hide_password=True)
+            reason = str(getattr(exc, "orig", None) or exc).strip().splitlines()[0]
+            raise StoreUnreadable(f"database {shown} cannot be opened ({reason}): restore it from a "
+                                  "backup, or start a new study in a new --data folder") from None
 
     def close(self) -> None:
         self.engine.dispose()
+
+    def file_stem(self, trial_id: int) -> str:
+        """The name (without suffix) of trial ``trial_id``'s files: ``<study id>-<trial id>``."""
+        return f"{self.file_prefix}{int(trial_id)}"
 
     @contextmanager
     def read(self) -> Iterator[Session]:
@@ -225,6 +264,7 @@ class Store:
             k, n = counter(siblings[t.participant_id], t.index)
             r = ratings.get(t.id)
             d.update(participant_code=pcode[t.participant_id], variant_code=codes.get(t.variant, "?"),
+                     file_stem=self.file_stem(t.id),
                      counter={"k": k, "n": n}, metrics=decode_numbers(t.metrics),
                      ratings=None if r is None else {i: getattr(r, i) for i in RATING_ITEMS})
             out.append(d)

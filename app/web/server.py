@@ -151,7 +151,7 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
             if config.rerun:
                 from app.recording.writer import TrialRecorder
 
-                recorder = TrialRecorder(data_dir / "recordings").start()
+                recorder = TrialRecorder(data_dir / "recordings", stem=store.file_stem).start()
                 helpers.append(recorder)
                 lab.loop.sinks.append(recorder)
                 lab.recordings_dir = recorder.out_dir

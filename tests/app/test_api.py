@@ -524,7 +524,7 @@ def test_viser_view_and_rerun_recorder_are_wired_as_sinks(tmp_path):
         tid = p["schedule"][0]["trial_id"]
         s.run(tid)
         assert view.ticks_seen > 0
-        rrd = s.data_dir / "recordings" / f"{tid}.rrd"
+        rrd = s.data_dir / "recordings" / f"{s.lab.store.study_uid}-{tid}.rrd"  # the study id in the name
         wait_for(rrd.exists, timeout=30, what="rerun recording")
         wait_for(lambda: s.trial(tid)["has_recording"], timeout=30, what="has_recording")
         got = s.get(f"/api/trials/{tid}/recording.rrd")

@@ -111,7 +111,7 @@ def test_sigkill_mid_trial_loses_nothing_confirmed(tmp_path):
         first = http.get(f"/api/trials/{t1}", headers=h).json()
         assert first["state"] == "rated" and first["ratings"] == dict(comfort=5, smoothness=4, distance=3, speed=2)
         assert first["metrics"] == done["metrics"] and first["has_series"]
-        series = np.load(data / "trials" / f"{t1}.npz")
+        series = np.load(data / "trials" / f"{(data / 'study-id').read_text().strip()}-{t1}.npz")
         assert series["t"].size > 10 and np.all(np.diff(series["t"]) > 0)
         second = http.get(f"/api/trials/{t2}", headers=h).json()
         assert second["state"] == "interrupted" and "server stopped" in second["reason"]

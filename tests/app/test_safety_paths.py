@@ -176,7 +176,8 @@ def test_series_write_error_still_finishes_the_trial_and_keeps_the_series(tmp_pa
         t = s.run(tids[0])
         assert t["state"] == "finished" and t["end_reason"] == "goal"
         path = s.lab.store.trial(tids[0])["series_path"]
-        assert path == f"series-fallback-{tids[0]}.npz" and t["has_series"]
+        uid = s.lab.store.study_uid
+        assert path == f"series-fallback-{uid}-{tids[0]}.npz" and t["has_series"]
         back = load_series(s.data_dir / path)
         assert back["t"].size > 50 and back["meta"]["trial_id"] == tids[0]
         assert t["metrics"]["D_min"] > 0  # the metrics are computed all the same
@@ -184,7 +185,7 @@ def test_series_write_error_still_finishes_the_trial_and_keeps_the_series(tmp_pa
         assert s.get(f"/api/trials/{tids[0]}/series.npz").status_code == 200
         s.rate(tids[0], p["survey_token"])
         # the fallback spot taken too (a folder where the file would go): kept in memory
-        (s.data_dir / f"series-fallback-{tids[1]}.npz").mkdir()
+        (s.data_dir / f"series-fallback-{uid}-{tids[1]}.npz").mkdir()
         t = s.run(tids[1])
         assert t["state"] == "finished" and not t["has_series"]
         assert "kept in memory only" in t["metrics_error"] and t["metrics"]["D_min"] > 0

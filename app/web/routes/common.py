@@ -37,7 +37,7 @@ def trial_out(tr: dict[str, Any], is_blinded: bool, recordings: Path | None = No
         started_at=tr["started_at"], ended_at=tr["ended_at"], metrics=finite(tr["metrics"]),
         metrics_error=tr["metrics_error"], ratings=tr["ratings"],
         has_series=bool(tr["series_path"]),
-        has_recording=recordings is not None and (recordings / f"{tr['id']}.rrd").is_file(),
+        has_recording=recordings is not None and (recordings / f"{tr['file_stem']}.rrd").is_file(),
         simulated=bool(tr["simulated"]), live=tr.get("live"))
 
 

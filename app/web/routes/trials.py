@@ -39,8 +39,8 @@ def get_series(tid: RowId, lab: Lab = Depends(get_lab)) -> FileResponse:
 @router.get("/trials/{tid}/recording.rrd", response_class=FileResponse)
 def get_recording(tid: RowId, lab: Lab = Depends(get_lab)) -> FileResponse:
     """The trial's rerun recording (open with ``rerun FILE`` or ``pedsafe replay``)."""
-    lab.store.trial(tid)  # 404 for an unknown trial
-    path = lab.recordings_dir / f"{tid}.rrd" if lab.recordings_dir is not None else None
+    stem = lab.store.trial(tid)["file_stem"]  # 404 for an unknown trial
+    path = lab.recordings_dir / f"{stem}.rrd" if lab.recordings_dir is not None else None
     if path is None or not path.is_file():
         raise HTTPException(404, f"trial {tid} has no rerun recording (the server records "
                                  "them unless started with --no-rerun)")
