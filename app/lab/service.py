@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import queue
+import shutil
 import threading
 import time
 from pathlib import Path
@@ -29,12 +30,19 @@ from app.store.series import SeriesRecorder, save_series
 from app.store.repository import Store
 from app.study.settings import params_json
 from app.control.ticks import TickSink, TrialInfo
+from app.lab.commits import STORAGE_ERRORS, CommitBacklog, PendingCommit, describe
 from app.lab.trial_world import arm_goal, reset_world
 from nav_core.params import Params, Variant
 from robot_link.base import RobotLink
 from robot_link.safety import Limits, SafetyConfig
 
 log = logging.getLogger("pedsafe.lab")
+
+# A trial's series as written: (path relative to the data dir, the arrays, what went wrong).
+Saved = tuple[str | None, dict[str, Any] | None, str | None]
+# Below this much free space in the data folder no trial is armed (ServerConfig.min_free_mb):
+# a trial's series and recording take a few MB; the database's journal needs room too.
+MIN_FREE_BYTES = 100 * 2**20
 
 
 def compute_metrics(series: dict[str, Any]) -> dict[str, Any]:
@@ -58,8 +66,12 @@ class Lab:
     ``simulated`` (ZenohLink: ``pedsafe emulate`` is on the other end) adds to it."""
 
     def __init__(self, store: Store, link: RobotLink, *, time_scale: float = 1.0,
-                 sinks: Sequence[TickSink] = (), simulated: bool = True, rate_hz: float = 50.0) -> None:
+                 sinks: Sequence[TickSink] = (), simulated: bool = True, rate_hz: float = 50.0,
+                 min_free_bytes: int = MIN_FREE_BYTES, storage_retry_s: float = 2.0) -> None:
         self.store = store
+        self.min_free_bytes = int(min_free_bytes)
+        # Commits the storage refused, retried in order (app/lab/commits.py).
+        self.storage = CommitBacklog(storage_retry_s)
         self.link = link
         self._simulated = simulated
         self.recorder = SeriesRecorder()
@@ -112,6 +124,10 @@ class Lab:
         if st is not None:
             self.loop.cancel(st["id"], "server shut down")
         self.drain()
+        if not self.storage.flush():
+            for item in self.storage.pending():
+                log.error("trial %s: its %s could not be saved before shutdown (%s); the next start "
+                          "recovers it as interrupted", item.trial_id, item.what, self.storage.error)
         for tr in self.store.trials(states=ACTIVE_STATES):
             try:
                 if tr["state"] == "running":
@@ -121,12 +137,27 @@ class Lab:
                                           **({"metrics_error": error} if error else {}))
                 else:
                     self.store.transition(tr["id"], "disarm", armed_at=None)
+            except STORAGE_ERRORS as exc:  # named above; one line, not a traceback
+                log.error("could not close trial %s: %s", tr["id"], describe(exc))
             except Exception:
                 log.exception("could not close trial %s", tr["id"])
         if self._worker is not None:
             self._jobs.put(None)
             self._worker.join(timeout=30)
             self._worker = None
+        self._write_aside_unsaved()
+
+    def _write_aside_unsaved(self) -> None:
+        """At shutdown, a series kept in memory (no disk space when its trial ended) gets one
+        more try at its own name, else is named lost in the log, never dropped silently."""
+        for tid in list(self.unsaved_series):
+            target = self.store.data_dir / f"series-fallback-{self.store.file_stem(tid)}.npz"
+            try:
+                save_series(target, self.unsaved_series.pop(tid))
+                log.warning("trial %s: series kept in memory written to %s at shutdown", tid, target)
+            except Exception as exc:
+                log.error("trial %s: series LOST at shutdown: no room for %s (%s)", tid, target,
+                          describe(exc))
 
     # ------------------------------------------------------------------ worker
     def _on_event(self, kind: str, trial_id: int, data: dict[str, Any]) -> None:
@@ -141,31 +172,63 @@ class Lab:
         done.wait(timeout)
 
     def _work(self) -> None:
+        # While storage fails, the backlog holds the loop's reports and is retried every
+        # retry_s; a report that comes meanwhile queues behind them (app/lab/commits.py).
         while True:
-            job = self._jobs.get()
+            try:
+                job = self._jobs.get(timeout=self.storage.retry_s if len(self.storage) else None)
+            except queue.Empty:
+                self.storage.flush()
+                continue
             if job is None:
+                self.storage.flush()
                 return
             if isinstance(job, threading.Event):
                 job.set()
                 continue
-            try:
-                self._handle(*job)
-            except Exception:
-                log.exception("could not record loop event %r", job[:2])
-
-    def _handle(self, kind: str, tid: int, data: dict[str, Any]) -> None:
-        if kind == "running":
-            self.store.transition(tid, "start", started_at=data["wall_time"])
-        elif kind == "estop":
-            self.store.set_meta("estop", True)
-            self.store.log("estop", None, {"reason": data.get("reason")})
-        elif kind == "ended":
-            if data["state"] == "finished":
-                self._finish(tid, data)
+            if isinstance(job, PendingCommit):
+                self.storage.add(job)
             else:
-                self._record_abort(tid, data["reason"], data["wall_time"])
+                try:
+                    self.storage.add(self._prepare(*job))
+                except Exception:
+                    log.exception("could not record loop event %r", job[:2])
+            self.storage.flush()
 
-    def _save(self, tid: int) -> tuple[str | None, dict[str, Any] | None, str | None]:
+    def _prepare(self, kind: str, tid: int, data: dict[str, Any]) -> PendingCommit:
+        """What the loop reported as the commit it needs; the series is written (or kept) now,
+        so a retried commit does not depend on the recorder."""
+        if kind == "running":
+            return PendingCommit(tid, "start", lambda: self.store.transition(tid, "start",
+                                                                            started_at=data["wall_time"]))
+        if kind == "estop":
+            def latch() -> None:
+                self.store.set_meta("estop", True)
+                self.store.log("estop", None, {"reason": data.get("reason")})
+            return PendingCommit(None, "estop", latch)
+        if kind == "ended":
+            saved = self._save(tid)
+            if data["state"] == "finished":
+                return PendingCommit(tid, "finish", lambda: self._finish(tid, data, saved))
+            return PendingCommit(tid, "abort", lambda: self._record_abort(tid, data["reason"],
+                                                                          data["wall_time"], saved))
+        raise ValueError(f"unknown loop event {kind!r}")
+
+    def _resaved(self, tid: int, saved: Saved) -> Saved:
+        """``saved`` again, with the series written now if it was kept in memory (disk full then)."""
+        path, series, error = saved
+        if path is not None or tid not in self.unsaved_series:
+            return saved
+        target = self.store.series_dir / f"{self.store.file_stem(tid)}.npz"
+        try:
+            path = str(save_series(target, self.unsaved_series[tid]).relative_to(self.store.data_dir))
+        except OSError:
+            return saved
+        del self.unsaved_series[tid]
+        log.warning("trial %s: series written to %s once storage recovered", tid, path)
+        return path, series, f"{error}; written to {path} once storage recovered"
+
+    def _save(self, tid: int) -> Saved:
         """Write the trial's series: (path relative to the data dir, arrays, what went wrong).
 
         A write error must not lose the series (the recorder has handed it over) nor keep
@@ -192,8 +255,8 @@ class Lab:
             return None, series, f"{error}; fallback {fallback.name} failed too ({type(exc).__name__}: " \
                                   f"{exc}); kept in memory only"
 
-    def _finish(self, tid: int, data: dict[str, Any]) -> None:
-        path, series, save_error = self._save(tid)
+    def _finish(self, tid: int, data: dict[str, Any], saved: Saved) -> None:
+        path, series, save_error = self._resaved(tid, saved)
         metrics, error = None, None
         if series is None or series["t"].size < 2:
             error = "too few samples recorded"
@@ -208,8 +271,8 @@ class Lab:
                               detail={"end_reason": data["reason"], "elapsed": data["elapsed"],
                                       **({"series_error": save_error} if save_error else {})})
 
-    def _record_abort(self, tid: int, reason: str, wall_time: float) -> None:
-        path, _, save_error = self._save(tid)
+    def _record_abort(self, tid: int, reason: str, wall_time: float, saved: Saved) -> None:
+        path, _, save_error = self._resaved(tid, saved)
         tr = self.store.trial(tid)
         if tr["state"] in ACTIVE_STATES:
             self._abort_transition(tid, reason, wall_time, path, save_error, detail={"reason": reason})
@@ -244,6 +307,7 @@ class Lab:
         tr = self.store.trial(tid)
         st = self.loop.status()["trial"]
         tr["live"] = st if st is not None and st["id"] == tid else None
+        tr["storage_error"] = self.storage.pending_for(tid)
         return tr
 
     def status(self) -> dict[str, Any]:
@@ -255,10 +319,27 @@ class Lab:
         s["simulated"] = self.simulated
         s["loop_alive"] = self.loop.alive
         s["link_stats"] = link_stats(self.link)
+        s["storage"] = self.storage_status()
         return s
+
+    def storage_status(self) -> dict[str, Any]:
+        """What the console shows of storage: a fault and what waits for it, the free space."""
+        return {**self.storage.snapshot(), "unsaved_series": sorted(self.unsaved_series),
+                "free_bytes": self.free_bytes(), "min_free_bytes": self.min_free_bytes}
+
+    def free_bytes(self) -> int | None:
+        """Free space in the data folder [bytes] (None if it cannot be read)."""
+        try:
+            return shutil.disk_usage(self.store.data_dir).free
+        except OSError:
+            return None
 
     # ------------------------------------------------------------------ trial operations
     def _busy(self) -> str | None:
+        pending = self.storage.failing()
+        if pending:
+            return (f"storage is failing ({self.storage.error}): the {pending[0].what} of trial "
+                    f"{pending[0].trial_id} is not saved yet (retried every {self.storage.retry_s:g} s)")
         st = self.loop.status()["trial"]
         if st is not None:
             return f"trial {st['id']} is {st['phase']}"
@@ -291,6 +372,11 @@ class Lab:
                                     "participant's rating (or mark it invalid)")
             if self.loop.estop_latched:
                 raise ProtocolError(f"cannot arm trial {tid}: E-STOP is latched (clear it first)")
+            free = self.free_bytes()
+            if free is not None and free < self.min_free_bytes:
+                raise ProtocolError(f"cannot arm trial {tid}: only {free / 2**20:.0f} MB free in "
+                                    f"{self.store.data_dir} (a trial needs {self.min_free_bytes / 2**20:.0f} MB "
+                                    "for its series, recording and database): free some space")
             participant = self.store.participant(tr["participant_id"])
             study = self.store.study()
             settings = study["settings"]
@@ -378,18 +464,42 @@ class Lab:
     def estop(self, source: str = "console") -> dict[str, Any]:
         """Stop now (before any bookkeeping), latch, and abort the trial in progress."""
         tid = self.loop.estop(f"E-STOP ({source})")
-        with self.lock:
+        # The robot is stopped and latched now; what follows is bookkeeping. A storage fault
+        # there must not hide that: the answer says the stop holds and what is not saved yet,
+        # and the rest is retried, in order behind what else waits (app/lab/commits.py).
+        ended_at = time.time()
+
+        def latch() -> None:
             self.store.set_meta("estop", True)
             self.store.log("estop", tid, {"source": source})
+
+        def abort(saved: Saved) -> int | None:
+            if tid is None or self.store.trial(tid)["state"] not in ACTIVE_STATES:
+                return None
+            path, _, save_error = self._resaved(tid, saved)
+            self._abort_transition(tid, f"E-STOP ({source})", ended_at, path, save_error)
+            return tid
+
+        with self.lock:
+            error = self.storage.error if len(self.storage) else None
+            if error is None:
+                try:
+                    latch()
+                except STORAGE_ERRORS as exc:
+                    error = describe(exc)
             self.drain()
-            aborted = None
-            if tid is not None:
-                tr = self.store.trial(tid)
-                if tr["state"] in ACTIVE_STATES:
-                    path, _, save_error = self._save(tid)
-                    self._abort_transition(tid, f"E-STOP ({source})", time.time(), path, save_error)
-                    aborted = tid
-            return {"estop": True, "aborted_trial": aborted}
+            saved: Saved = self._save(tid) if tid is not None else (None, None, None)
+            if error is None:
+                try:
+                    return {"estop": True, "aborted_trial": abort(saved), "saved": True}
+                except STORAGE_ERRORS as exc:
+                    error, rest = describe(exc), (lambda: abort(saved))
+            else:
+                rest = (lambda: (latch(), abort(saved)))
+            self._jobs.put(PendingCommit(tid, "estop", rest))
+            return {"estop": True, "aborted_trial": tid, "saved": False,
+                    "detail": f"E-STOP latched: the robot is stopped. Not saved yet ({error}); retried "
+                              f"every {self.storage.retry_s:g} s until storage recovers"}
 
     def clear_estop(self) -> dict[str, Any]:
         """Release the loop's and the link's latch (ZenohLink keeps the base's E-STOP latched

@@ -162,6 +162,8 @@ class TrialOut(BaseModel):
     has_recording: bool = False
     simulated: bool
     live: dict[str, Any] | None = Field(description="control-loop view while armed/running")
+    storage_error: str | None = Field(None, description="the trial ended but storage failed: what is "
+                                                        "not saved yet (retried until it is)")
 
 
 class StartOut(BaseModel):
@@ -211,6 +213,9 @@ class SurveyDone(BaseModel):
 class EstopOut(BaseModel):
     estop: bool
     aborted_trial: int | None = None
+    saved: bool = Field(True, description="false: the E-STOP holds but storage failed; it is saved "
+                                          "(and the trial aborted in the store) once storage recovers")
+    detail: str | None = Field(None, description="what was not saved, and why")
 
 
 class HealthOut(BaseModel):

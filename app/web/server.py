@@ -7,7 +7,8 @@ at ``/docs``.
 
 Errors: 422 names the field (pydantic's ``detail`` list with ``loc``, or a
 string "field: message"); 404 unknown id; 409 a state conflict with the reason;
-401 no/unknown token; 403 a survey token where the experimenter's is needed.
+401 no/unknown token; 403 a survey token where the experimenter's is needed; 503 storage
+failed (a full disk, a lost database: nothing was saved, retry later).
 """
 
 from __future__ import annotations
@@ -22,12 +23,14 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
+from sqlalchemy.exc import OperationalError
 
 from app.web.routes import auth as auth_api
 from app.web.routes import estop, participants, results, study, survey, telemetry, teleop, trials
 from app.web.auth import Auth, resolve_password
 from app.study.protocol import ProtocolError
-from app.lab.service import Lab
+from app.lab.commits import describe
+from app.lab.service import MIN_FREE_BYTES, Lab
 from app.store.repository import NotFound, Store
 from app.control.ticks import TickSink
 from robot_link.base import RobotLink
@@ -63,6 +66,7 @@ class ServerConfig:
     view_port: int = 8080
     view_host: str = "127.0.0.1"
     rerun: bool = False  # one rerun recording per trial in <data>/recordings (app/recording/writer.py)
+    min_free_mb: float = MIN_FREE_BYTES / 2**20  # --min-free-mb: no trial is armed with less free
     static_dir: Path = STATIC_DIR
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -133,7 +137,8 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
             # A link that says (ZenohLink: is `pedsafe emulate` at the other end?) is asked live,
             # at each arm; one that does not is simulated unless it was chosen as the real robot.
             lab = Lab(store, link, time_scale=config.time_scale,
-                      simulated=not hasattr(link, "simulated") and config.link != "zenoh")
+                      simulated=not hasattr(link, "simulated") and config.link != "zenoh",
+                      min_free_bytes=int(config.min_free_mb * 2**20))
             if config.sinks is not None:
                 lab.loop.sinks.extend(config.sinks(lab))
             if config.view:
@@ -193,6 +198,13 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
         errors = [{"loc": list(e.get("loc", ())), "msg": e.get("msg", ""), "type": e.get("type", "")}
                   for e in exc.errors()]
         return JSONResponse({"detail": errors}, status_code=422)
+
+    @app.exception_handler(OperationalError)
+    async def _storage_failed(request: Request, exc: OperationalError) -> JSONResponse:
+        # A full disk or a lost database: say so (503, retry later), never a bare 500.
+        return JSONResponse({"detail": f"storage failed ({describe(exc)}): nothing was saved; "
+                                       "try again once the disk has space or the database is back"},
+                            status_code=503, headers={"Retry-After": "5"})
 
     @app.exception_handler(ValueError)
     async def _invalid(request: Request, exc: ValueError) -> JSONResponse:

@@ -33,7 +33,9 @@ async function triggerEstop() {
   if (state.teleop) state.teleop.releaseAll();
   try {
     const out = await api("POST", "/api/estop", undefined, { auth: false });
-    showStatus($("global-status"), out.aborted_trial ? `E-STOP: trial ${out.aborted_trial} aborted and re-queued.` : "E-STOP latched: the robot is stopped.", "error");
+    // saved false: the stop holds, storage failed (a full disk); the server retries the rest.
+    showStatus($("global-status"), out.saved === false ? out.detail
+      : out.aborted_trial ? `E-STOP: trial ${out.aborted_trial} aborted and re-queued.` : "E-STOP latched: the robot is stopped.", "error");
   } catch (err) {
     showStatus($("global-status"), `E-STOP request failed (${err.message}) — use the robot's physical stop!`, "error");
   }

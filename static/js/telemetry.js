@@ -96,6 +96,25 @@ function renderHealth(msg) {
   $("h-realtime").replaceChildren(...(rt.chip ? [el("span", { class: `chip ${rt.chip === "on" ? "ok" : "bad"}` },
     rt.chip), " "] : []), rt.text);
   $("h-reasons").textContent = (h.reasons || []).join("; ") || "none";
+  const st = storageStatus(msg.storage);
+  $("h-storage").replaceChildren(...(st.chip ? [el("span", { class: `chip ${st.chip === "ok" ? "ok" : "bad"}` },
+    st.chip), " "] : []), st.text);
+}
+
+// The lab's storage as {chip, text}: a refused commit names the trials whose results wait
+// for it (retried until they are saved), and a data folder short of space says so before arm.
+export function storageStatus(s) {
+  if (!s) return { chip: null, text: "—" };
+  const free = s.free_bytes === null || s.free_bytes === undefined ? "" : `${(s.free_bytes / 2 ** 20).toFixed(0)} MB free`;
+  if (!s.ok) {
+    const waiting = s.pending.map((p) => p.trial_id === null ? p.what : `trial ${p.trial_id} ${p.what}`).join(", ");
+    const unsaved = s.unsaved_series.length ? ` · series in memory only: trial ${s.unsaved_series.join(", ")}` : "";
+    return { chip: "failing", text: `${s.error} · not saved yet: ${waiting || "—"} (retrying)${unsaved}${free ? ` · ${free}` : ""}` };
+  }
+  if (s.free_bytes !== null && s.free_bytes < s.min_free_bytes) {
+    return { chip: "low", text: `${free}: arming needs ${(s.min_free_bytes / 2 ** 20).toFixed(0)} MB` };
+  }
+  return { chip: "ok", text: free };
 }
 
 // The link's [realtime] report as {chip, text}: chip null where it does not apply (the

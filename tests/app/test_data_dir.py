@@ -16,10 +16,10 @@ import sys
 from pathlib import Path
 
 import pytest
+from apptest_support import serve
 
 from app.store.data_dir import DataDirMismatch, data_files
 from app.store.repository import Store, StoreUnreadable
-from apptest_support import serve
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def pedsafe_serve(data: Path, **env: str) -> subprocess.CompletedProcess:
     """``pedsafe serve`` on ``data`` (port 0); a refused start exits at once."""
     return subprocess.run([sys.executable, "-m", "app.cli", "serve", "--data", str(data), "--port", "0",
-                           "--no-view", "--no-rerun"], cwd=ROOT, capture_output=True, text=True, timeout=300,
+                           "--no-view", "--no-rerun"], check=False, cwd=ROOT, capture_output=True, text=True, timeout=300,
                           env=dict(os.environ, PEDSAFE_PASSWORD="data-dir-password", PYTHONPATH=str(ROOT), **env))
 
 

@@ -38,7 +38,7 @@ def trial_out(tr: dict[str, Any], is_blinded: bool, recordings: Path | None = No
         metrics_error=tr["metrics_error"], ratings=tr["ratings"],
         has_series=bool(tr["series_path"]),
         has_recording=recordings is not None and (recordings / f"{tr['file_stem']}.rrd").is_file(),
-        simulated=bool(tr["simulated"]), live=tr.get("live"))
+        simulated=bool(tr["simulated"]), live=tr.get("live"), storage_error=tr.get("storage_error"))
 
 
 def schedule(trials: list[dict[str, Any]], is_blinded: bool) -> list[ScheduleItem]:

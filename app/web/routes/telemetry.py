@@ -26,7 +26,10 @@ throttled from the 50 Hz loop; the latest tick each time)::
      "latency": {"latency_n", "sample_to_cmd_p50_ms", "sample_to_cmd_p99_ms",   # real robot only:
                  "arrival_to_cmd_p50_ms", "arrival_to_cmd_p99_ms"} | null,      # ZenohLink.latency()
      "realtime": {"priority": int, "threads": [str],      # real robot only: robot.toml [realtime],
-                  "refused": str | null} | null}          # priority 0 = off (robot_link/zenoh/realtime.py)
+                  "refused": str | null} | null,          # priority 0 = off (robot_link/zenoh/realtime.py)
+     "storage": {"ok": bool, "error": str | null,          # a refused commit (app/lab/commits.py)
+                 "pending": [{"trial_id", "what"}], "unsaved_series": [int],
+                 "free_bytes": int | null, "min_free_bytes": int} | null}
 
 JSON has no inf/NaN: every non-finite number is sent as null. Before the first
 tick the server sends {"type": "waiting"}. A bad token gets the socket closed with
@@ -75,7 +78,8 @@ def _vec(a: Any) -> Any:
 
 def telemetry_message(rec: TickRecord | None, status: dict[str, Any], loop_stats: dict[str, Any],
                       simulated: bool, latency: dict[str, Any] | None = None,
-                      realtime: dict[str, Any] | None = None) -> dict[str, Any]:
+                      realtime: dict[str, Any] | None = None,
+                      storage: dict[str, Any] | None = None) -> dict[str, Any]:
     """The JSON-safe tick message (format in the module docstring)."""
     if rec is None:
         return {"type": "waiting"}
@@ -114,6 +118,7 @@ def telemetry_message(rec: TickRecord | None, status: dict[str, Any], loop_stats
         "loop": loop_stats,
         "latency": latency,
         "realtime": realtime,
+        "storage": storage,
     }
 
 
@@ -142,7 +147,8 @@ async def telemetry(websocket: WebSocket) -> None:
     try:
         while True:
             msg = telemetry_message(lab.loop.latest, lab.loop.status(), lab.loop.stats.snapshot(),
-                                    lab.simulated, link_latency(lab.link), link_realtime(lab.link))
+                                    lab.simulated, link_latency(lab.link), link_realtime(lab.link),
+                                    lab.storage_status())
             await websocket.send_text(json.dumps(msg, allow_nan=False))
             await asyncio.sleep(1.0 / hz)
     except (WebSocketDisconnect, RuntimeError):
