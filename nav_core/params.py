@@ -89,6 +89,10 @@ class Params:
                     raise ValueError(f"{name.name}: expected a number, got {value!r}")
                 if math.isnan(value):
                     raise ValueError(f"{name.name}: must not be NaN")
+                # Only the cap may be infinite (= off); an infinite mass or limit would pass
+                # "> 0" and then break every formula (and cannot be stored as JSON).
+                if math.isinf(value) and name.name != "force_cap":
+                    raise ValueError(f"{name.name}: must be finite, got {value!r}")
                 object.__setattr__(self, name.name, float(value))
         for name in positive:
             if not getattr(self, name) > 0:

@@ -41,7 +41,9 @@ def resolve_keys(keys: str | Sequence[str]) -> tuple[str, ...]:
         if keys in GROUPS:
             return GROUPS[keys]
         keys = [k.strip() for k in keys.split(",") if k.strip()]
-    keys = tuple(keys)
+    # Each key once, in the order given: the work is bounded by the known keys, however many
+    # times a request repeats one (5,000 repeats once took the server to 6.6 GB).
+    keys = tuple(dict.fromkeys(keys))
     if not keys:
         raise ValueError("keys: at least one key is required")
     return keys

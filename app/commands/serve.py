@@ -33,6 +33,9 @@ def add_parser(sub) -> None:
                    help="address the 3D view binds (it has no login: loopback by default)")
     p.add_argument("--rerun", action=argparse.BooleanOptionalAction, default=True,
                    help="record every trial as <data>/recordings/<study id>-<trial id>.rrd (default on)")
+    p.add_argument("--allowed-host", action="append", default=[], metavar="NAME",
+                   help="another DNS name clients reach the server by (repeatable); the loopback "
+                        "names, --host, this machine's names and IP addresses always work")
     p.add_argument("--min-free-mb", type=positive_up_to(10**7), default=100.0, metavar="MB",
                    help="refuse to arm a trial with less free space in --data (default 100 MB)")
     p.set_defaults(run=run)
@@ -74,7 +77,7 @@ def run(args) -> int:
     config = ServerConfig(data_dir=args.data, host=args.host, port=args.port, link=args.link,
                           time_scale=args.time_scale, password=password, view=args.view,
                           view_port=args.view_port, view_host=args.view_host, rerun=args.rerun,
-                          min_free_mb=args.min_free_mb,
+                          min_free_mb=args.min_free_mb, allowed_hosts=tuple(args.allowed_host),
                           zenoh_config=args.zenoh_config, robot_config=args.robot_config,
                           **{f"zenoh_{k}": v for k, v in zenoh_flags(args).items()})
     check_link(config)

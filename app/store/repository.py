@@ -160,7 +160,10 @@ class Store:
             current = dict(st.settings)
             new = {**current, **{k: v for k, v in changes.items() if v is not None}}
             if "params" in changes and changes["params"] is not None:
-                new["params"] = {**current["params"], **changes["params"]}
+                # A partial update merges into the variant's current parameters (a value not
+                # given keeps its value, not Table I's).
+                new["params"] = {**current["params"], **{
+                    v: {**current["params"].get(v, {}), **(given or {})} for v, given in changes["params"].items()}}
             if "variants" in changes and changes["variants"] is not None and "params" not in changes:
                 new["params"] = {v: current["params"][v] for v in new["variants"] if v in current["params"]}
             new = validate_settings(new)

@@ -28,6 +28,7 @@ from sqlalchemy.exc import OperationalError
 from app.web.routes import auth as auth_api
 from app.web.routes import estop, participants, results, study, survey, telemetry, teleop, trials
 from app.web.auth import Auth, resolve_password
+from app.web.guards import HostGuard, SecurityHeaders, allowed_host_names
 from app.study.protocol import ProtocolError
 from app.lab.commits import describe
 from app.lab.service import MIN_FREE_BYTES, Lab
@@ -67,6 +68,7 @@ class ServerConfig:
     view_host: str = "127.0.0.1"
     rerun: bool = False  # one rerun recording per trial in <data>/recordings (app/recording/writer.py)
     min_free_mb: float = MIN_FREE_BYTES / 2**20  # --min-free-mb: no trial is armed with less free
+    allowed_hosts: tuple[str, ...] = ()  # --allowed-host: more Host names to answer (app/web/guards.py)
     static_dir: Path = STATIC_DIR
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -212,6 +214,13 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
 
     for module in (auth_api, study, participants, trials, survey, estop, teleop, telemetry, results):
         app.include_router(module.router)
+
+    def view_port() -> int | None:
+        view = getattr(app.state, "view", None)
+        return None if view is None else view.port
+
+    app.add_middleware(SecurityHeaders, view_port=view_port)
+    app.add_middleware(HostGuard, allowed=allowed_host_names(config.host, config.allowed_hosts))
 
     @app.get("/api/view", tags=["safety"])
     def view_url(request: Request) -> dict:

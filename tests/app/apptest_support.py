@@ -117,6 +117,8 @@ class Server:
 @contextmanager
 def serve(tmp_path, time_scale=20.0, link=None, **kw):
     link = link or ProbedSimLink("facing", seed=0, time_scale=time_scale)
+    # TestClient's requests name the host "testserver" (app/web/guards.py refuses unknown names).
+    kw.setdefault("allowed_hosts", ("testserver",))
     cfg = ServerConfig(data_dir=tmp_path / "data", password=PASSWORD, time_scale=time_scale,
                        link_factory=lambda c, s: link, **kw)
     with TestClient(create_app(cfg)) as client:

@@ -322,7 +322,7 @@ def test_estop_stops_latches_and_blocks_until_cleared(s):
     s.post(f"/api/trials/{tids[0]}/start")
     wait_for(lambda: s.link.robot.v > 0.2, what="robot moving")
     r = s.c.post("/api/estop")  # no token needed
-    assert r.status_code == 200 and r.json() == {"estop": True, "aborted_trial": tids[0]}
+    assert r.status_code == 200 and r.json() == {"estop": True, "aborted_trial": tids[0], "saved": True, "detail": None}
     t = s.trial(tids[0])
     assert t["state"] == "aborted" and t["reason"] == "E-STOP (console)" and t["replaced_by"]
     wait_for(lambda: s.get("/api/status").json()["mode"] == "stopped", what="stopped mode")
@@ -337,7 +337,8 @@ def test_estop_stops_latches_and_blocks_until_cleared(s):
     assert s.c.post("/api/estop/clear").status_code == 401
     assert s.link.health().estop  # the console's E-STOP latched the link's own too
     # (a base that still reports its E-STOP refuses the clear: tests/app/test_safety_paths.py)
-    assert s.post("/api/estop/clear").json() == {"estop": False, "aborted_trial": None}
+    assert s.post("/api/estop/clear").json() == {"estop": False, "aborted_trial": None, "saved": True,
+                                                  "detail": None}
     assert not s.link.health().estop
     assert s.c.get("/api/health").json()["estop"] is False
     assert s.post(f"/api/trials/{tids[1]}/arm").status_code == 200
@@ -397,7 +398,7 @@ def _strict_json(text):
 
 def test_telemetry_websocket_messages(s):
     keys = {"type", "t", "mode", "estop", "teleop", "simulated", "trial", "robot", "goal", "peds", "walls",
-            "forces", "s", "pttc", "dist", "cmd", "health", "loop", "latency", "realtime"}
+            "forces", "s", "pttc", "dist", "cmd", "health", "loop", "latency", "realtime", "storage"}
     with s.c.websocket_connect(f"/ws/telemetry?token={s.token}&hz=50") as ws:
         m = _strict_json(ws.receive_text())
         assert set(m) == keys and m["type"] == "tick" and m["trial"] is None and m["forces"] is None
@@ -406,6 +407,7 @@ def test_telemetry_websocket_messages(s):
         assert set(m["loop"]) >= {"period_p50_ms", "period_p99_ms", "compute_p50_ms", "compute_p99_ms",
                                   "jitter_p99_ms"}
         assert set(m["health"]) >= {"ok", "link_up", "estop", "odom_age", "perception_age", "reasons"}
+        assert m["storage"]["ok"] is True and m["storage"]["pending"] == [] and m["storage"]["free_bytes"] > 0
         p = s.register()
         tid = p["schedule"][0]["trial_id"]
         s.post(f"/api/trials/{tid}/arm")

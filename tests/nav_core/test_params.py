@@ -32,6 +32,7 @@ def test_variant_from_string():
 @pytest.mark.parametrize("field,value", [
     ("mass", 0.0), ("beta", -1.0), ("sigma", float("nan")), ("t_h", -0.5),
     ("weighting", "cubic"), ("quad_nodes", 1), ("v_max", 5.0), ("tau_d", "fast"),
+    ("v_limit", float("inf")), ("mass", float("inf")), ("alpha", float("-inf")), ("force_cap", float("-inf")),
 ])
 def test_invalid_values_name_the_field(field, value):
     with pytest.raises(ValueError, match=field):

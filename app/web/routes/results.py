@@ -9,7 +9,9 @@ import math
 from datetime import datetime, timezone
 from typing import Any
 
-from fastapi import APIRouter, Depends, HTTPException, Query
+import anyio
+import anyio.to_thread
+from fastapi import APIRouter, Depends, HTTPException, Query, Request
 from fastapi.responses import Response
 
 from app.web.routes.common import blinded, get_lab
@@ -22,6 +24,8 @@ METRIC_COLUMNS = ("T_p", "v_vic", "D_min", "D_lat", "rho_max", "path_length", "d
                   "min_wall_clearance", "time_in_personal_zone", "passed", "t_pass")
 RATING_COLUMNS = ("comfort", "smoothness", "distance", "speed")
 MEDIA = {"svg": "image/svg+xml", "png": "image/png", "pdf": "application/pdf"}
+# Every known key once, comma-separated, is under 200 characters; a longer ``keys`` is a 422.
+MAX_KEYS_LENGTH = 1000
 
 
 def stats_trials(lab: Lab) -> list[dict[str, Any]]:
@@ -34,18 +38,35 @@ def stats_trials(lab: Lab) -> list[dict[str, Any]]:
              "simulated": bool(t["simulated"] or sim_study)} for t in lab.store.trials()]
 
 
+# Statistics and figures take a second or more of CPU: they run in worker threads, at most
+# HEAVY_AT_ONCE at a time, and a request waiting for its turn holds no thread (it awaits the
+# limiter), so a burst of figure requests cannot take the threads other endpoints need.
+HEAVY_AT_ONCE = 2
+
+
+def _heavy(request: Request) -> anyio.CapacityLimiter:
+    limiter = getattr(request.app.state, "heavy_limiter", None)
+    if limiter is None:
+        limiter = request.app.state.heavy_limiter = anyio.CapacityLimiter(HEAVY_AT_ONCE)
+    return limiter
+
+
 @router.get("/results")
-def results(lab: Lab = Depends(get_lab)) -> dict:
+async def results(request: Request, lab: Lab = Depends(get_lab)) -> dict:
     """Per-variant summaries, Table II (Mann–Whitney U, rank-biserial r), Cronbach's α,
     item correlations; JSON-safe (see app.analysis.paper_stats)."""
     from app.analysis.paper_stats import compute_results
 
-    return compute_results(stats_trials(lab))
+    return await anyio.to_thread.run_sync(lambda: compute_results(stats_trials(lab)),
+                                          limiter=_heavy(request))
 
 
-@router.get("/results/figure.{fmt}")
-def figure(fmt: str, keys: str = Query("metrics", description="metrics | ratings | all | k1,k2,..."),
-           lab: Lab = Depends(get_lab)) -> Response:
+@router.get("/results/figure.{fmt}", responses={404: {"description": "unknown format"},
+                                                 422: {"description": "unknown or too many keys"}})
+async def figure(request: Request, fmt: str,
+                 keys: str = Query("metrics", max_length=MAX_KEYS_LENGTH,
+                                   description="metrics | ratings | all | k1,k2,... (each key once)"),
+                 lab: Lab = Depends(get_lab)) -> Response:
     from app.analysis.figures import FORMATS, results_figure
 
     if fmt not in FORMATS:
@@ -53,11 +74,14 @@ def figure(fmt: str, keys: str = Query("metrics", description="metrics | ratings
     sel: str | list[str] = keys if keys in ("metrics", "ratings", "all") else \
         [k.strip() for k in keys.split(",") if k.strip()]
     try:
-        data = results_figure(stats_trials(lab), sel, fmt=fmt)
+        data = await anyio.to_thread.run_sync(lambda: results_figure(stats_trials(lab), sel, fmt=fmt),
+                                              limiter=_heavy(request))
     except ValueError as exc:
         raise HTTPException(422, f"keys: {exc}") from None
+    # The file name from the request's own words only when it is a group name (no header injection).
+    name = keys if keys in ("metrics", "ratings", "all") else "selection"
     return Response(data, media_type=MEDIA[fmt],
-                    headers={"Content-Disposition": f'inline; filename="pedsafe-{keys}.{fmt}"'})
+                    headers={"Content-Disposition": f'inline; filename="pedsafe-{name}.{fmt}"'})
 
 
 def _iso(t: float | None) -> str:
