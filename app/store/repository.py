@@ -159,13 +159,13 @@ class Store:
             st = s.get(Study, 1)
             current = dict(st.settings)
             new = {**current, **{k: v for k, v in changes.items() if v is not None}}
-            if "params" in changes and changes["params"] is not None:
-                # A partial update merges into the variant's current parameters (a value not
-                # given keeps its value, not Table I's).
-                new["params"] = {**current["params"], **{
-                    v: {**current["params"].get(v, {}), **(given or {})} for v, given in changes["params"].items()}}
-            if "variants" in changes and changes["variants"] is not None and "params" not in changes:
-                new["params"] = {v: current["params"][v] for v in new["variants"] if v in current["params"]}
+            # The kept variants keep their parameters; a partial update merges into a variant's
+            # current ones (a value not given keeps its value, not Table I's). Parameters given
+            # for a variant the study does not have stay, to be refused by name.
+            kept = {v: p for v, p in current["params"].items() if v in new["variants"]}
+            given = changes.get("params") or {}
+            new["params"] = {**kept, **{v: {**current["params"].get(v, {}), **(p or {})}
+                                        for v, p in given.items()}}
             new = validate_settings(new)
             frozen_keys = [k for k in new if k != "blinded" and new[k] != current.get(k)]
             if frozen_keys and self._frozen(s):

@@ -14,6 +14,7 @@ from pydantic import (BaseModel, ConfigDict, Field, StrictFloat, StrictInt, Stri
                       field_validator)
 
 from nav_core.params import Variant
+from nav_core.scenarios import SCENARIOS
 
 Rating = Annotated[int, Field(ge=1, le=5, strict=True)]
 Gender = Literal["female", "male", "diverse", "undisclosed"]
@@ -57,7 +58,9 @@ class StudyIn(Strict):
     repeats: int | None = Field(None, ge=1, le=50)
     params: dict[Variant, dict[str, ParamValue]] | None = None
     blinded: bool | None = None
-    scenario: str | None = Field(None, min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")
+    # The schema lists the scenarios (nav_core.scenarios); the check stays validate_settings'.
+    scenario: str | None = Field(None, min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$",
+                                 json_schema_extra={"enum": sorted(SCENARIOS)})
     timeout_s: float | None = Field(None, gt=0, le=600)
     goal_radius: float | None = Field(None, gt=0, le=5)
 
@@ -85,7 +88,8 @@ class ParticipantIn(Strict):
     gender: Gender
     experience: Experience = Field(description="prior experience with robots")
     trust: int = Field(ge=1, le=5, description="trust in robots, 1-5")
-    consent: bool
+    # The schema says true only (a false consent is refused, so it is no valid input).
+    consent: bool = Field(json_schema_extra={"const": True})
 
     @field_validator("consent")
     @classmethod

@@ -14,6 +14,7 @@ failed (a full disk, a lost database: nothing was saved, retry later).
 from __future__ import annotations
 
 import logging
+import re
 from contextlib import asynccontextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,10 +25,12 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy.exc import OperationalError
+from starlette.routing import compile_path
 
 from app.web.routes import auth as auth_api
 from app.web.routes import estop, participants, results, study, survey, telemetry, teleop, trials
 from app.web.auth import Auth, resolve_password
+from app.web.responses import EVERYWHERE
 from app.web.guards import HostGuard, SecurityHeaders, allowed_host_names
 from app.study.protocol import ProtocolError
 from app.lab.commits import describe
@@ -181,7 +184,7 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
                 link.close()
             store.close()
 
-    app = FastAPI(title="pedsafe trial server", version="0.1.0", lifespan=lifespan,
+    app = FastAPI(title="pedsafe trial server", version="0.1.0", lifespan=lifespan, responses=EVERYWHERE,
                   description="Human-robot passing trials: study, participants, trials, survey, "
                               "E-STOP, teleop, telemetry, results.")
 
@@ -235,8 +238,41 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
         return RedirectResponse("/console.html")
 
     if Path(config.static_dir).is_dir():
-        app.mount("/", StaticFiles(directory=config.static_dir, html=True), name="static")
+        app.mount("/", _Static(app, directory=config.static_dir, html=True), name="static")
     return app
+
+
+class _Static(StaticFiles):
+    """The pages at ``/``; a method no route takes answers 405 with the ``Allow`` header HTTP
+    requires (the mount at ``/`` catches what the API's routes refuse, and StaticFiles' own 405
+    has none): the methods the OpenAPI document gives that path, else GET and HEAD."""
+
+    def __init__(self, app: FastAPI, **kw: Any) -> None:
+        super().__init__(**kw)
+        self._app = app
+        self._paths: list[tuple[re.Pattern[str], list[str]]] | None = None
+
+    def _api_methods(self, path: str) -> list[str] | None:
+        """The methods of the API path ``path`` is (None: not an API path)."""
+        if self._paths is None:
+            self._paths = [(compile_path(template)[0], sorted(m.upper() for m in ops))
+                           for template, ops in self._app.openapi()["paths"].items()]
+        for regex, methods in self._paths:
+            if regex.match(path):
+                return methods
+        return None
+
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] != "http":
+            await super().__call__(scope, receive, send)
+            return
+        api = self._api_methods(scope["path"])
+        allow = api if api is not None else ["GET", "HEAD"]
+        if scope["method"] not in allow:
+            await JSONResponse({"detail": "Method Not Allowed"}, status_code=405,
+                               headers={"Allow": ", ".join(allow)})(scope, receive, send)
+            return
+        await super().__call__(scope, receive, send)
 
 
 def _replay_series(store: Store, trial_id: int):

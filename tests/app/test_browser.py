@@ -96,7 +96,7 @@ def test_study_end_to_end(server, chromium):
     page.fill("#password", PASSWORD)
     page.click("#login-form button[type=submit]")
     page.wait_for_selector("#app:not([hidden])")
-    page.wait_for_function("document.getElementById('tele-rate').textContent.startsWith('live')")
+    page.wait_for_function("() => document.getElementById('tele-rate').textContent.startsWith('live')")
 
     # ---------------------------------------------------------------- registration
     posts = []
@@ -115,7 +115,7 @@ def test_study_end_to_end(server, chromium):
     page.select_option("#reg-experience", "some")
     page.check("input[name=trust][value='4']")
     page.click("#reg-form button[type=submit]")
-    page.wait_for_function("document.querySelector('[data-error-for=age]').textContent.length > 0")
+    page.wait_for_function("() => document.querySelector('[data-error-for=age]').textContent.length > 0")
     assert len(posts) == 1
     assert "18" in page.inner_text("[data-error-for=age]")  # pydantic: >= 18
     assert page.inner_text("[data-error-for=code]").strip()
@@ -128,7 +128,7 @@ def test_study_end_to_end(server, chromium):
     page.check("#reg-consent")
     page.click("#reg-form button[type=submit]")
     page.wait_for_selector("#reg-status.ok")
-    page.wait_for_function("document.querySelectorAll('#schedule-table tbody tr').length === 20")
+    page.wait_for_function("() => document.querySelectorAll('#schedule-table tbody tr').length === 20")
     assert page.inner_text("#trial-counter") == "Trial 1 of 20"
     people = api.get("/api/participants")
     assert [p["code"] for p in people] == ["P01"] and people[0]["age"] == 29
@@ -140,7 +140,7 @@ def test_study_end_to_end(server, chromium):
     page.check("input[name=trust][value='2']")
     page.check("#reg-consent")
     page.click("#reg-form button[type=submit]")
-    page.wait_for_function("document.querySelector('[data-error-for=code]').textContent.includes('already exists')")
+    page.wait_for_function("() => document.querySelector('[data-error-for=code]').textContent.includes('already exists')")
     page.fill("#reg-code", "P02")  # editing the field clears its error
     assert page.inner_text("[data-error-for=code]") == ""
     page.evaluate("document.getElementById('reg-form').reset()")
@@ -157,7 +157,7 @@ def test_study_end_to_end(server, chromium):
     for i, ratings in enumerate(({"comfort": 4, "smoothness": 3, "distance": 5, "speed": 2},
                                  {"comfort": 2, "smoothness": 4, "distance": 3, "speed": 3})):
         tid = schedule[i]["trial_id"]
-        page.wait_for_function(f"document.getElementById('trial-counter').textContent === 'Trial {i + 1} of 20'")
+        page.wait_for_function(f"() => document.getElementById('trial-counter').textContent === 'Trial {i + 1} of 20'")
         page.click("#btn-arm")
         page.wait_for_selector("#trial-state.armed")
         assert api.trial(tid)["state"] == "armed"
@@ -173,7 +173,7 @@ def test_study_end_to_end(server, chromium):
             shot(page, "02-console-countdown", full_page=False)
         page.wait_for_selector("#trial-state.running", timeout=30000)
         if i == 0:
-            page.wait_for_function("document.getElementById('h-mode').textContent.startsWith('trial')")
+            page.wait_for_function("() => document.getElementById('h-mode').textContent.startsWith('trial')")
             page.wait_for_timeout(1200)
             shot(page, "03-console-running", full_page=False)
         wait_until(lambda: api.trial(tid)["state"] == "finished", 120, f"trial {tid} to finish")
@@ -214,7 +214,7 @@ def test_study_end_to_end(server, chromium):
         assert again.status_code == 409
 
     # After the confirmation the tablet goes back to waiting for the next finished trial.
-    tablet.wait_for_function("document.getElementById('trial-title').textContent === '2 of 20 trials rated'")
+    tablet.wait_for_function("() => document.getElementById('trial-title').textContent === '2 of 20 trials rated'")
     assert "next trial" in tablet.inner_text("#message")
     # The console lists each trial's files: the 50 Hz series and the rerun recording.
     link = page.wait_for_selector(f'tr[data-trial="{tid}"] a[href="/api/trials/{tid}/recording.rrd"]')
@@ -222,7 +222,7 @@ def test_study_end_to_end(server, chromium):
     assert api.c.get(f"/api/trials/{tid}/recording.rrd", headers=api.h).content[:4] == b"RRF2"
 
     # ---------------------------------------------------------------- teleop with the deadman
-    page.wait_for_function("document.getElementById('trial-counter').textContent === 'Trial 3 of 20'")
+    page.wait_for_function("() => document.getElementById('trial-counter').textContent === 'Trial 3 of 20'")
     page.click("#tele-title")  # focus out of any text field
     page.keyboard.down("KeyW")  # no deadman: the robot must not move
     page.wait_for_timeout(600)
@@ -259,7 +259,7 @@ def test_study_end_to_end(server, chromium):
     wait_until(lambda: (robot_v(page) or 0.0) > 0.1, 60, "the robot to drive in trial 3")
     page.click("#tele-title")
     page.keyboard.press("Space")
-    page.wait_for_function("document.getElementById('estop-text').textContent.includes('LATCHED')")
+    page.wait_for_function("() => document.getElementById('estop-text').textContent.includes('LATCHED')")
     wait_until(lambda: stopped(page), 30, "telemetry speed 0 after E-STOP")
     page.wait_for_timeout(500)
     assert abs(robot_v(page)) < 0.005  # still stopped: latched
@@ -270,17 +270,17 @@ def test_study_end_to_end(server, chromium):
     assert page.is_visible("#estop-clear")
     shot(page, "10-console-estop", full_page=False)
     page.click("#estop-clear")
-    page.wait_for_function("document.getElementById('estop-text').textContent === 'E-STOP released'")
+    page.wait_for_function("() => document.getElementById('estop-text').textContent === 'E-STOP released'")
     assert api.get("/api/health")["estop"] is False
     # The aborted trial was re-queued at the end: still 20 planned, one extra row.
-    page.wait_for_function("document.querySelectorAll('#schedule-table tbody tr').length === 21")
+    page.wait_for_function("() => document.querySelectorAll('#schedule-table tbody tr').length === 21")
 
     # ---------------------------------------------------------------- unblind, results
     page.click("#study-details summary")
     page.uncheck("#study-blinded")
     page.click("#study-form button[type=submit]")
     page.wait_for_selector("#study-status.ok")
-    page.wait_for_function("document.querySelector('#schedule-table tbody tr td.mono').textContent.includes('·')")
+    page.wait_for_function("() => document.querySelector('#schedule-table tbody tr td.mono').textContent.includes('·')")
     shot(page, "11-console-schedule")
     page.set_viewport_size({"width": 768, "height": 1024})
     page.wait_for_timeout(400)
@@ -289,7 +289,7 @@ def test_study_end_to_end(server, chromium):
 
     page.click("header a[href='results.html']")
     page.wait_for_selector("#results:not([hidden])")
-    page.wait_for_function("['fig-metrics', 'fig-ratings'].every(id => document.getElementById(id).naturalWidth > 0)",
+    page.wait_for_function("() => ['fig-metrics', 'fig-ratings'].every(id => document.getElementById(id).naturalWidth > 0)",
                            timeout=120000)
     res = api.get("/api/results")
     assert res["counts"]["rated_complete"] == 2
@@ -334,13 +334,13 @@ def test_estop_space_bar_never_clicks_a_focused_button(server, chromium):
     page.fill("#password", PASSWORD)
     page.click("#login-form button[type=submit]")
     page.wait_for_selector("#app:not([hidden])")
-    page.wait_for_function("document.getElementById('tele-rate').textContent.startsWith('live')")
+    page.wait_for_function("() => document.getElementById('tele-rate').textContent.startsWith('live')")
     clicks = page.evaluate_handle("""() => { const n = {count: 0};
         document.getElementById('btn-abort').addEventListener('click', () => n.count++); return n; }""")
     page.focus("#logout")
     page.evaluate("document.getElementById('btn-abort').disabled = false; document.getElementById('btn-abort').focus()")
     page.keyboard.press("Space")
-    page.wait_for_function("document.getElementById('estop-text').textContent.includes('LATCHED')")
+    page.wait_for_function("() => document.getElementById('estop-text').textContent.includes('LATCHED')")
     assert clicks.evaluate("n => n.count") == 0
     # Typing a space in a text field is just a space.
     page.click("#reg-code")
@@ -349,7 +349,7 @@ def test_estop_space_bar_never_clicks_a_focused_button(server, chromium):
     # Keyboard-only clear: Tab to the button, Enter.
     page.focus("#estop-clear")
     page.keyboard.press("Enter")
-    page.wait_for_function("document.getElementById('estop-text').textContent === 'E-STOP released'")
+    page.wait_for_function("() => document.getElementById('estop-text').textContent === 'E-STOP released'")
     assert not errors, errors
 
 
@@ -446,7 +446,7 @@ def test_results_page_shows_the_statistics_of_a_simulated_campaign(tmp_path, chr
         page.fill("#password", PASSWORD)
         page.click("#login-form button[type=submit]")
         page.wait_for_selector("#results:not([hidden])")
-        page.wait_for_function("['fig-metrics', 'fig-ratings'].every(id => document.getElementById(id).naturalWidth > 0)",
+        page.wait_for_function("() => ['fig-metrics', 'fig-ratings'].every(id => document.getElementById(id).naturalWidth > 0)",
                                timeout=120000)
         assert page.is_visible("#sim-note") and page.is_visible("#sim-badge")
 

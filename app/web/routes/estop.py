@@ -7,6 +7,7 @@ from fastapi import APIRouter, Depends
 
 from app.web.routes.common import get_lab
 from app.web.auth import require_experimenter
+from app.web.responses import CONFLICT, EXPERIMENTER
 from app.web.schemas import EstopOut, HealthOut
 from app.lab.service import Lab
 
@@ -20,7 +21,8 @@ def estop(lab: Lab = Depends(get_lab)) -> EstopOut:
     return EstopOut(**lab.estop("console"))
 
 
-@router.post("/estop/clear", response_model=EstopOut, dependencies=[Depends(require_experimenter)])
+@router.post("/estop/clear", response_model=EstopOut, dependencies=[Depends(require_experimenter)],
+             responses={**EXPERIMENTER, **CONFLICT})
 def clear(lab: Lab = Depends(get_lab)) -> EstopOut:
     return EstopOut(**lab.clear_estop())
 
@@ -36,7 +38,7 @@ def health(lab: Lab = Depends(get_lab)) -> HealthOut:
                                                             "phase": s["trial"]["phase"]})
 
 
-@router.get("/status", dependencies=[Depends(require_experimenter)])
+@router.get("/status", dependencies=[Depends(require_experimenter)], responses=EXPERIMENTER)
 def status(lab: Lab = Depends(get_lab)) -> dict:
     """Everything the console header shows: mode, E-STOP, teleop, the active trial with its
     countdown, link health, loop timing."""

@@ -6,13 +6,15 @@ from fastapi import APIRouter, Depends, Request
 
 from app.web.routes.common import RowId, blinded, get_lab, participant_out, schedule
 from app.web.auth import require_experimenter
+from app.web.responses import CONFLICT, EXPERIMENTER, NOT_FOUND
 from app.web.schemas import ParticipantCreated, ParticipantDetail, ParticipantIn, ParticipantOut
 from app.lab.service import Lab
 
-router = APIRouter(prefix="/api", tags=["participants"], dependencies=[Depends(require_experimenter)])
+router = APIRouter(prefix="/api", tags=["participants"], dependencies=[Depends(require_experimenter)],
+                   responses=EXPERIMENTER)
 
 
-@router.post("/participants", status_code=201, response_model=ParticipantCreated)
+@router.post("/participants", status_code=201, response_model=ParticipantCreated, responses=CONFLICT)
 def create(body: ParticipantIn, request: Request, lab: Lab = Depends(get_lab)) -> ParticipantCreated:
     with lab.lock:
         p = lab.store.add_participant(body.model_dump())
@@ -29,7 +31,7 @@ def list_all(request: Request, lab: Lab = Depends(get_lab)) -> list[ParticipantO
             for p in lab.store.participants()]
 
 
-@router.get("/participants/{pid}", response_model=ParticipantDetail)
+@router.get("/participants/{pid}", response_model=ParticipantDetail, responses=NOT_FOUND)
 def get_one(pid: RowId, request: Request, lab: Lab = Depends(get_lab)) -> ParticipantDetail:
     p = lab.store.participant(pid)
     trials = lab.store.trials(pid)

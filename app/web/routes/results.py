@@ -17,8 +17,10 @@ from fastapi.responses import Response
 from app.web.routes.common import blinded, get_lab
 from app.web.auth import require_experimenter
 from app.lab.service import Lab
+from app.web.responses import EXPERIMENTER, NOT_FOUND
 
-router = APIRouter(prefix="/api", tags=["results"], dependencies=[Depends(require_experimenter)])
+router = APIRouter(prefix="/api", tags=["results"], dependencies=[Depends(require_experimenter)],
+                   responses=EXPERIMENTER)
 
 METRIC_COLUMNS = ("T_p", "v_vic", "D_min", "D_lat", "rho_max", "path_length", "duration",
                   "min_wall_clearance", "time_in_personal_zone", "passed", "t_pass")
@@ -61,8 +63,8 @@ async def results(request: Request, lab: Lab = Depends(get_lab)) -> dict:
                                           limiter=_heavy(request))
 
 
-@router.get("/results/figure.{fmt}", responses={404: {"description": "unknown format"},
-                                                 422: {"description": "unknown or too many keys"}})
+@router.get("/results/figure.{fmt}", response_class=Response, responses={
+    **NOT_FOUND, 200: {"content": {m: {} for m in MEDIA.values()}, "description": "the figure"}})
 async def figure(request: Request, fmt: str,
                  keys: str = Query("metrics", max_length=MAX_KEYS_LENGTH,
                                    description="metrics | ratings | all | k1,k2,... (each key once)"),
@@ -98,7 +100,8 @@ def _cell(v: Any) -> Any:
     return v
 
 
-@router.get("/export/trials.csv")
+@router.get("/export/trials.csv", response_class=Response,
+            responses={200: {"content": {"text/csv": {}}, "description": "one row per trial"}})
 def export_csv(lab: Lab = Depends(get_lab)) -> Response:
     b = blinded(lab)
     sim_study = lab.store.study()["simulated"]

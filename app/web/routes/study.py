@@ -6,10 +6,12 @@ from fastapi import APIRouter, Depends
 
 from app.web.routes.common import get_lab
 from app.web.auth import require_experimenter
+from app.web.responses import CONFLICT, EXPERIMENTER
 from app.web.schemas import StudyIn, StudyOut
 from app.lab.service import Lab
 
-router = APIRouter(prefix="/api", tags=["study"], dependencies=[Depends(require_experimenter)])
+router = APIRouter(prefix="/api", tags=["study"], dependencies=[Depends(require_experimenter)],
+                   responses=EXPERIMENTER)
 
 
 def study_out(lab: Lab) -> StudyOut:
@@ -29,7 +31,7 @@ def get_study(lab: Lab = Depends(get_lab)) -> StudyOut:
     return study_out(lab)
 
 
-@router.put("/study", response_model=StudyOut)
+@router.put("/study", response_model=StudyOut, responses=CONFLICT)
 def put_study(body: StudyIn, lab: Lab = Depends(get_lab)) -> StudyOut:
     changes = body.model_dump(exclude_none=True, mode="json")
     with lab.lock:

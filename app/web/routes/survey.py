@@ -10,10 +10,11 @@ from fastapi import APIRouter, Depends, HTTPException
 
 from app.web.routes.common import RowId, get_lab
 from app.web.auth import require_participant
+from app.web.responses import CONFLICT, NOT_FOUND, PARTICIPANT
 from app.web.schemas import SurveyCurrent, SurveyDone, SurveyIn, SurveyTrial
 from app.lab.service import Lab
 
-router = APIRouter(prefix="/api", tags=["survey"])
+router = APIRouter(prefix="/api", tags=["survey"], responses=PARTICIPANT)
 
 
 @router.get("/survey/current", response_model=SurveyCurrent)
@@ -31,7 +32,8 @@ def current(participant: dict = Depends(require_participant), lab: Lab = Depends
                          trial=None, rated=rated, total=total)
 
 
-@router.post("/trials/{tid}/survey", response_model=SurveyDone, status_code=201)
+@router.post("/trials/{tid}/survey", response_model=SurveyDone, status_code=201,
+             responses={**NOT_FOUND, **CONFLICT})
 def submit(tid: RowId, body: SurveyIn, participant: dict = Depends(require_participant),
            lab: Lab = Depends(get_lab)) -> SurveyDone:
     """One submission per finished trial of this participant (409 when rated or not finished)."""

@@ -12,6 +12,7 @@ from app.web.routes.common import get_lab
 from app.web.routes.telemetry import ws_auth
 from app.web.auth import require_experimenter
 from app.lab.service import Lab
+from app.web.responses import EXPERIMENTER
 
 router = APIRouter(tags=["teleop"])
 
@@ -64,7 +65,7 @@ async def teleop_ws(websocket: WebSocket) -> None:
         lab.loop.teleop_release()  # a lost connection stops the robot at once
 
 
-@router.post("/api/teleop/stop", dependencies=[Depends(require_experimenter)])
+@router.post("/api/teleop/stop", dependencies=[Depends(require_experimenter)], responses=EXPERIMENTER)
 def teleop_stop(lab: Lab = Depends(get_lab)) -> dict:
     lab.loop.teleop_release()
     return {"teleop": False}

@@ -8,10 +8,12 @@ from fastapi.responses import FileResponse
 
 from app.web.routes.common import OptionalRowId, RowId, blinded, get_lab, trial_out
 from app.web.auth import require_experimenter
+from app.web.responses import BINARY, CONFLICT, EXPERIMENTER, NOT_FOUND
 from app.web.schemas import AbortIn, InvalidIn, StartOut, TrialOut
 from app.lab.service import Lab
 
-router = APIRouter(prefix="/api", tags=["trials"], dependencies=[Depends(require_experimenter)])
+router = APIRouter(prefix="/api", tags=["trials"], dependencies=[Depends(require_experimenter)],
+                   responses={**EXPERIMENTER, **NOT_FOUND})
 
 
 @router.get("/trials", response_model=list[TrialOut])
@@ -27,7 +29,7 @@ def get_trial(tid: RowId, lab: Lab = Depends(get_lab)) -> TrialOut:
     return trial_out(lab.trial(tid), blinded(lab), lab.recordings_dir)
 
 
-@router.get("/trials/{tid}/series.npz", response_class=FileResponse)
+@router.get("/trials/{tid}/series.npz", response_class=FileResponse, responses=BINARY)
 def get_series(tid: RowId, lab: Lab = Depends(get_lab)) -> FileResponse:
     tr = lab.store.trial(tid)
     if not tr["series_path"]:
@@ -36,7 +38,7 @@ def get_series(tid: RowId, lab: Lab = Depends(get_lab)) -> FileResponse:
                         filename=f"trial-{tid}.npz")
 
 
-@router.get("/trials/{tid}/recording.rrd", response_class=FileResponse)
+@router.get("/trials/{tid}/recording.rrd", response_class=FileResponse, responses=BINARY)
 def get_recording(tid: RowId, lab: Lab = Depends(get_lab)) -> FileResponse:
     """The trial's rerun recording (open with ``rerun FILE`` or ``pedsafe replay``)."""
     stem = lab.store.trial(tid)["file_stem"]  # 404 for an unknown trial
@@ -54,34 +56,34 @@ def get_events(tid: RowId, lab: Lab = Depends(get_lab)) -> list[dict]:
     return lab.store.events(tid)
 
 
-@router.post("/trials/{tid}/arm", response_model=TrialOut)
+@router.post("/trials/{tid}/arm", response_model=TrialOut, responses=CONFLICT)
 def arm(tid: RowId, lab: Lab = Depends(get_lab)) -> TrialOut:
     """Reset the (simulated) world to the start, check the link, and hold the robot ready."""
     lab.arm(tid)
     return trial_out(lab.trial(tid), blinded(lab), lab.recordings_dir)
 
 
-@router.post("/trials/{tid}/disarm", response_model=TrialOut)
+@router.post("/trials/{tid}/disarm", response_model=TrialOut, responses=CONFLICT)
 def disarm(tid: RowId, lab: Lab = Depends(get_lab)) -> TrialOut:
     lab.disarm(tid)
     return trial_out(lab.trial(tid), blinded(lab), lab.recordings_dir)
 
 
-@router.post("/trials/{tid}/start", response_model=StartOut)
+@router.post("/trials/{tid}/start", response_model=StartOut, responses=CONFLICT)
 def start(tid: RowId, lab: Lab = Depends(get_lab)) -> StartOut:
     """Accept the start; the trial runs after the returned countdown (pedestrian released then)."""
     tr, countdown = lab.start(tid)
     return StartOut(trial=trial_out(tr, blinded(lab), lab.recordings_dir), countdown_s=countdown)
 
 
-@router.post("/trials/{tid}/abort", response_model=TrialOut)
+@router.post("/trials/{tid}/abort", response_model=TrialOut, responses=CONFLICT)
 def abort(tid: RowId, body: AbortIn | None = Body(None), lab: Lab = Depends(get_lab)) -> TrialOut:
     """Stop the trial now; it is kept as ``aborted`` and a replacement is appended."""
     lab.abort(tid, (body or AbortIn()).reason)
     return trial_out(lab.trial(tid), blinded(lab), lab.recordings_dir)
 
 
-@router.post("/trials/{tid}/invalid", response_model=TrialOut)
+@router.post("/trials/{tid}/invalid", response_model=TrialOut, responses=CONFLICT)
 def invalid(tid: RowId, body: InvalidIn, lab: Lab = Depends(get_lab)) -> TrialOut:
     """Keep a finished/rated trial out of the statistics, with the reason (optionally re-queued)."""
     lab.invalid(tid, body.reason, body.requeue)
