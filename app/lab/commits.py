@@ -14,8 +14,9 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from sqlalchemy.exc import OperationalError
 
@@ -32,6 +33,10 @@ def describe(exc: BaseException) -> str:
     orig = getattr(exc, "orig", None)
     text = str(orig if orig is not None else exc).strip().splitlines()
     return f"{type(orig or exc).__name__}: {text[0] if text else '?'}"
+
+
+class CommitDeferred(Exception):
+    """What was asked happened (the robot stopped), but storing it waits for storage (HTTP 503)."""
 
 
 @dataclass(frozen=True)

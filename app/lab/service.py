@@ -30,7 +30,7 @@ from app.store.series import SeriesRecorder, save_series
 from app.store.repository import Store
 from app.study.settings import params_json
 from app.control.ticks import TickSink, TrialInfo
-from app.lab.commits import STORAGE_ERRORS, CommitBacklog, PendingCommit, describe
+from app.lab.commits import STORAGE_ERRORS, CommitBacklog, CommitDeferred, PendingCommit, describe
 from app.lab.trial_world import arm_goal, reset_world
 from nav_core.params import Params, Variant
 from robot_link.base import RobotLink
@@ -436,7 +436,11 @@ class Lab:
                 raise ProtocolError(f"cannot start trial {tid}: it was armed on {robot}, which has changed "
                                     "since (pedsafe emulate came or went): disarm and arm it again")
             countdown = self.loop.begin_countdown(tid)
-            self.store.log("countdown", tid, {"countdown_s": countdown})
+            try:
+                self.store.log("countdown", tid, {"countdown_s": countdown})
+            except STORAGE_ERRORS:  # the countdown runs: its audit line is saved when storage is back
+                self._jobs.put(PendingCommit(tid, "countdown", lambda: self.store.log(
+                    "countdown", tid, {"countdown_s": countdown})))
             return self.trial(tid), countdown
 
     def abort(self, tid: int, reason: str) -> dict[str, Any]:
@@ -447,9 +451,15 @@ class Lab:
             tr = self.store.trial(tid)
             if tr["state"] not in ACTIVE_STATES:
                 raise ProtocolError(f"cannot abort trial {tid}: it is {tr['state']} (must be armed or running)")
-            path, _, save_error = self._save(tid)
-            return self._abort_transition(tid, reason, time.time(), path, save_error,
-                                          detail={"reason": reason})
+            saved, ended_at = self._save(tid), time.time()
+            try:
+                return self._abort_transition(tid, reason, ended_at, saved[0], saved[2],
+                                              detail={"reason": reason})
+            except STORAGE_ERRORS as exc:  # stopped all the same; the abort is saved later
+                self._jobs.put(PendingCommit(tid, "abort", lambda: self._record_abort(tid, reason, ended_at,
+                                                                                      saved)))
+                raise CommitDeferred(f"trial {tid} is stopped, but its abort is not saved yet ({describe(exc)}): "
+                                     f"retried every {self.storage.retry_s:g} s until storage recovers") from None
 
     def invalid(self, tid: int, reason: str, requeue: bool = False) -> dict[str, Any]:
         with self.lock:

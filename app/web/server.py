@@ -33,7 +33,7 @@ from app.web.auth import Auth, resolve_password
 from app.web.responses import EVERYWHERE
 from app.web.guards import HostGuard, SecurityHeaders, allowed_host_names
 from app.study.protocol import ProtocolError
-from app.lab.commits import describe
+from app.lab.commits import CommitDeferred, describe
 from app.lab.service import MIN_FREE_BYTES, Lab
 from app.store.repository import NotFound, Store
 from app.control.ticks import TickSink
@@ -210,6 +210,10 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
         return JSONResponse({"detail": f"storage failed ({describe(exc)}): nothing was saved; "
                                        "try again once the disk has space or the database is back"},
                             status_code=503, headers={"Retry-After": "5"})
+
+    @app.exception_handler(CommitDeferred)
+    async def _commit_deferred(request: Request, exc: CommitDeferred) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=503, headers={"Retry-After": "5"})
 
     @app.exception_handler(ValueError)
     async def _invalid(request: Request, exc: ValueError) -> JSONResponse:

@@ -72,9 +72,9 @@ def test_a_foreign_host_header_is_refused_over_http_and_websocket(s, host):
     r = s.c.get("/api/health", headers={"host": host})
     assert r.status_code == 400 and "is not this server" in r.text
     assert s.c.post("/api/login", json={"password": "x"}, headers={"host": host}).status_code == 400
-    with pytest.raises(WebSocketDisconnect):
-        with s.c.websocket_connect(f"/ws/telemetry?token={s.token}", headers={"host": host}) as ws:
-            ws.receive_text()
+    with pytest.raises(WebSocketDisconnect), \
+            s.c.websocket_connect(f"/ws/telemetry?token={s.token}", headers={"host": host}) as ws:
+        ws.receive_text()
 
 
 @pytest.mark.parametrize("host", ["127.0.0.1:8000", "localhost", "[::1]:8000", "192.168.1.20:8000",

@@ -110,6 +110,20 @@ def test_the_estop_still_latches_and_says_what_is_unsaved_when_storage_fails(s):
     assert t["reason"] == "E-STOP (console)" and t["replaced_by"] and t["has_series"]
 
 
+def test_an_abort_while_storage_fails_stops_the_robot_and_is_saved_later(s):
+    tid = s.register()["schedule"][0]["trial_id"]
+    run_until_the_loop_ends_it(s, tid)
+    s.switch.failing = True
+    r = s.post(f"/api/trials/{tid}/abort", {"reason": "participant hesitated"})
+    assert r.status_code == 503, r.text
+    assert r.json()["detail"].startswith(f"trial {tid} is stopped, but its abort is not saved yet (")
+    assert s.lab.loop.status()["trial"] is None
+    wait_for(lambda: s.link.robot.v == 0.0, what="the base braked to a halt")
+    s.switch.failing = False
+    t = wait_for(lambda: (t := s.trial(tid))["state"] == "aborted" and t, what="the abort saved")
+    assert t["reason"] == "participant hesitated" and t["replaced_by"] and t["has_series"]
+
+
 def test_a_series_no_disk_could_take_is_named_in_the_log_at_shutdown(tmp_path, caplog):
     caplog.set_level(logging.WARNING, logger="pedsafe.lab")
     with serve(tmp_path) as s:
