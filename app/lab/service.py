@@ -21,16 +21,15 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-import numpy as np
-
 from app.control.loop import ControlLoop, TrialPlan
 from app.control.link_status import health_dict, link_stats
 from app.study.protocol import ACTIVE_STATES, ProtocolError
-from app.store.series import SeriesRecorder, save_series
+from app.store.series import SeriesRecorder
 from app.store.repository import Store
 from app.study.settings import params_json
 from app.control.ticks import TickSink, TrialInfo
 from app.lab.commits import STORAGE_ERRORS, CommitBacklog, CommitDeferred, PendingCommit, describe
+from app.lab.series_keeper import Saved, SeriesKeeper, compute_metrics
 from app.lab.trial_world import arm_goal, reset_world
 from nav_core.params import Params, Variant
 from robot_link.base import RobotLink
@@ -38,25 +37,9 @@ from robot_link.safety import Limits, SafetyConfig
 
 log = logging.getLogger("pedsafe.lab")
 
-# A trial's series as written: (path relative to the data dir, the arrays, what went wrong).
-Saved = tuple[str | None, dict[str, Any] | None, str | None]
 # Below this much free space in the data folder no trial is armed (ServerConfig.min_free_mb):
 # a trial's series and recording take a few MB; the database's journal needs room too.
 MIN_FREE_BYTES = 100 * 2**20
-
-
-def compute_metrics(series: dict[str, Any]) -> dict[str, Any]:
-    """Objective metrics (nav_core.metrics) of a recorded series."""
-    from nav_core.metrics import trial_metrics
-
-    walls = series["walls"] if np.size(series["walls"]) else None
-    m = trial_metrics(series["t"], series["robot_xy"], series["robot_theta"], series["robot_v"],
-                      series["ped_xy"], series["ped_vel"], start=series["start"], goal=series["goal"],
-                      walls=walls)
-    out = {}
-    for k, v in m.as_dict().items():
-        out[k] = bool(v) if isinstance(v, (bool, np.bool_)) else (None if v is None else float(v))
-    return out
 
 
 class Lab:
@@ -75,10 +58,10 @@ class Lab:
         self.link = link
         self._simulated = simulated
         self.recorder = SeriesRecorder()
+        # Where each trial's series goes, also when the disk fails (app/lab/series_keeper.py).
+        self.series = SeriesKeeper(store, self.recorder)
         # Folder of per-trial rerun recordings; set by the server when it records them.
         self.recordings_dir: Path | None = None
-        # Series that could not be written anywhere (disk full): kept here, never dropped.
-        self.unsaved_series: dict[int, dict[str, Any]] = {}
         # The robot's config (ZenohLink.config: robot.toml) sets the limits and the deadman.
         cfg = getattr(link, "config", None)
         limits, safety = getattr(cfg, "limits", None), getattr(cfg, "safety", None)
@@ -94,6 +77,11 @@ class Lab:
         self._jobs: queue.Queue = queue.Queue()
         self._worker: threading.Thread | None = None
         self.recovered: list[int] = []
+
+    @property
+    def unsaved_series(self) -> dict[int, dict[str, Any]]:
+        """Series no disk took (kept in memory until one does)."""
+        return self.series.unsaved
 
     @property
     def simulated(self) -> bool:
@@ -131,7 +119,7 @@ class Lab:
         for tr in self.store.trials(states=ACTIVE_STATES):
             try:
                 if tr["state"] == "running":
-                    path, _, error = self._save(tr["id"])
+                    path, _, error = self.series.save(tr["id"])
                     self.store.transition(tr["id"], "interrupt", reason="server shut down during the trial",
                                           ended_at=time.time(), series_path=path,
                                           **({"metrics_error": error} if error else {}))
@@ -145,19 +133,7 @@ class Lab:
             self._jobs.put(None)
             self._worker.join(timeout=30)
             self._worker = None
-        self._write_aside_unsaved()
-
-    def _write_aside_unsaved(self) -> None:
-        """At shutdown, a series kept in memory (no disk space when its trial ended) gets one
-        more try at its own name, else is named lost in the log, never dropped silently."""
-        for tid in list(self.unsaved_series):
-            target = self.store.data_dir / f"series-fallback-{self.store.file_stem(tid)}.npz"
-            try:
-                save_series(target, self.unsaved_series.pop(tid))
-                log.warning("trial %s: series kept in memory written to %s at shutdown", tid, target)
-            except Exception as exc:
-                log.error("trial %s: series LOST at shutdown: no room for %s (%s)", tid, target,
-                          describe(exc))
+        self.series.write_aside_unsaved()
 
     # ------------------------------------------------------------------ worker
     def _on_event(self, kind: str, trial_id: int, data: dict[str, Any]) -> None:
@@ -207,56 +183,15 @@ class Lab:
                 self.store.log("estop", None, {"reason": data.get("reason")})
             return PendingCommit(None, "estop", latch)
         if kind == "ended":
-            saved = self._save(tid)
+            saved = self.series.save(tid)
             if data["state"] == "finished":
                 return PendingCommit(tid, "finish", lambda: self._finish(tid, data, saved))
             return PendingCommit(tid, "abort", lambda: self._record_abort(tid, data["reason"],
                                                                           data["wall_time"], saved))
         raise ValueError(f"unknown loop event {kind!r}")
 
-    def _resaved(self, tid: int, saved: Saved) -> Saved:
-        """``saved`` again, with the series written now if it was kept in memory (disk full then)."""
-        path, series, error = saved
-        if path is not None or tid not in self.unsaved_series:
-            return saved
-        target = self.store.series_dir / f"{self.store.file_stem(tid)}.npz"
-        try:
-            path = str(save_series(target, self.unsaved_series[tid]).relative_to(self.store.data_dir))
-        except OSError:
-            return saved
-        del self.unsaved_series[tid]
-        log.warning("trial %s: series written to %s once storage recovered", tid, path)
-        return path, series, f"{error}; written to {path} once storage recovered"
-
-    def _save(self, tid: int) -> Saved:
-        """Write the trial's series: (path relative to the data dir, arrays, what went wrong).
-
-        A write error must not lose the series (the recorder has handed it over) nor keep
-        the trial from ending: it is retried once at ``<data dir>/series-fallback-<id>.npz``,
-        and if that fails too the arrays stay in ``unsaved_series``."""
-        series = self.recorder.take(tid)
-        if series is None:
-            return None, None, None
-        data_dir = self.store.data_dir
-        stem = self.store.file_stem(tid)
-        target = self.store.series_dir / f"{stem}.npz"
-        try:
-            return str(save_series(target, series).relative_to(data_dir)), series, None
-        except Exception as exc:
-            error = f"series not written to {target.relative_to(data_dir)} ({type(exc).__name__}: {exc})"
-            log.exception("trial %s: %s", tid, error)
-        fallback = data_dir / f"series-fallback-{stem}.npz"
-        try:
-            path = str(save_series(fallback, series).relative_to(data_dir))
-            return path, series, f"{error}; saved to {path} instead"
-        except Exception as exc:
-            log.exception("trial %s: fallback series file failed too; kept in memory", tid)
-            self.unsaved_series[tid] = series
-            return None, series, f"{error}; fallback {fallback.name} failed too ({type(exc).__name__}: " \
-                                  f"{exc}); kept in memory only"
-
     def _finish(self, tid: int, data: dict[str, Any], saved: Saved) -> None:
-        path, series, save_error = self._resaved(tid, saved)
+        path, series, save_error = self.series.resaved(tid, saved)
         metrics, error = None, None
         if series is None or series["t"].size < 2:
             error = "too few samples recorded"
@@ -272,7 +207,7 @@ class Lab:
                                       **({"series_error": save_error} if save_error else {})})
 
     def _record_abort(self, tid: int, reason: str, wall_time: float, saved: Saved) -> None:
-        path, _, save_error = self._resaved(tid, saved)
+        path, _, save_error = self.series.resaved(tid, saved)
         tr = self.store.trial(tid)
         if tr["state"] in ACTIVE_STATES:
             self._abort_transition(tid, reason, wall_time, path, save_error, detail={"reason": reason})
@@ -451,7 +386,7 @@ class Lab:
             tr = self.store.trial(tid)
             if tr["state"] not in ACTIVE_STATES:
                 raise ProtocolError(f"cannot abort trial {tid}: it is {tr['state']} (must be armed or running)")
-            saved, ended_at = self._save(tid), time.time()
+            saved, ended_at = self.series.save(tid), time.time()
             try:
                 return self._abort_transition(tid, reason, ended_at, saved[0], saved[2],
                                               detail={"reason": reason})
@@ -486,7 +421,7 @@ class Lab:
         def abort(saved: Saved) -> int | None:
             if tid is None or self.store.trial(tid)["state"] not in ACTIVE_STATES:
                 return None
-            path, _, save_error = self._resaved(tid, saved)
+            path, _, save_error = self.series.resaved(tid, saved)
             self._abort_transition(tid, f"E-STOP ({source})", ended_at, path, save_error)
             return tid
 
@@ -498,7 +433,7 @@ class Lab:
                 except STORAGE_ERRORS as exc:
                     error = describe(exc)
             self.drain()
-            saved: Saved = self._save(tid) if tid is not None else (None, None, None)
+            saved: Saved = self.series.save(tid) if tid is not None else (None, None, None)
             if error is None:
                 try:
                     return {"estop": True, "aborted_trial": abort(saved), "saved": True}
