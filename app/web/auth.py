@@ -24,7 +24,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from fastapi import HTTPException, Request
+from fastapi import HTTPException, Request, Security
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 TOKEN_TTL_S = 12 * 3600.0
 PASSWORD_FILE = "password"
@@ -107,7 +108,16 @@ def bearer(request: Request) -> str | None:
     return None
 
 
-def require_experimenter(request: Request) -> None:
+# Declares the bearer scheme in the OpenAPI document (so /docs can send a token and schemathesis
+# checks that each route refuses a missing or wrong one); the check itself is ``who`` below.
+EXPERIMENTER_TOKEN = HTTPBearer(auto_error=False, scheme_name="experimenter",
+                                description="the token from POST /api/login")
+SURVEY_TOKEN = HTTPBearer(auto_error=False, scheme_name="survey",
+                          description="the participant's survey token (or ?token=)")
+
+
+def require_experimenter(request: Request,
+                         _: HTTPAuthorizationCredentials | None = Security(EXPERIMENTER_TOKEN)) -> None:
     """FastAPI dependency: a valid experimenter bearer token (401 / 403 otherwise)."""
     who = request.app.state.auth.who(bearer(request))
     if who is None:
@@ -117,7 +127,8 @@ def require_experimenter(request: Request) -> None:
         raise HTTPException(403, "a survey token cannot use this endpoint")
 
 
-def require_participant(request: Request) -> dict[str, Any]:
+def require_participant(request: Request,
+                        _: HTTPAuthorizationCredentials | None = Security(SURVEY_TOKEN)) -> dict[str, Any]:
     """FastAPI dependency: the participant whose survey token came as bearer or ``?token=``."""
     token = bearer(request) or request.query_params.get("token")
     who = request.app.state.auth.who(token)

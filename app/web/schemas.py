@@ -55,14 +55,15 @@ class StudyIn(Strict):
     """Partial update; omitted fields keep their value. Frozen after the first trial except ``blinded``."""
 
     variants: list[Variant] | None = Field(None, min_length=1, max_length=4)
-    repeats: int | None = Field(None, ge=1, le=50)
+    # strict: a JSON 0.0 must not become blinded = false, nor "5" become 5 (found by schemathesis).
+    repeats: int | None = Field(None, ge=1, le=50, strict=True)
     params: dict[Variant, dict[str, ParamValue]] | None = None
-    blinded: bool | None = None
+    blinded: bool | None = Field(None, strict=True)
     # The schema lists the scenarios (nav_core.scenarios); the check stays validate_settings'.
     scenario: str | None = Field(None, min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$",
                                  json_schema_extra={"enum": sorted(SCENARIOS)})
-    timeout_s: float | None = Field(None, gt=0, le=600)
-    goal_radius: float | None = Field(None, gt=0, le=5)
+    timeout_s: float | None = Field(None, gt=0, le=600, strict=True)
+    goal_radius: float | None = Field(None, gt=0, le=5, strict=True)
 
 
 class StudyOut(BaseModel):
@@ -84,12 +85,12 @@ class StudyOut(BaseModel):
 class ParticipantIn(Strict):
     code: str = Field(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_\-]+$",
                       description="pseudonymous code, e.g. P07 (no names)")
-    age: int = Field(ge=18, le=120, description="adults only (consent)")
+    age: int = Field(ge=18, le=120, strict=True, description="adults only (consent)")
     gender: Gender
     experience: Experience = Field(description="prior experience with robots")
-    trust: int = Field(ge=1, le=5, description="trust in robots, 1-5")
+    trust: int = Field(ge=1, le=5, strict=True, description="trust in robots, 1-5")
     # The schema says true only (a false consent is refused, so it is no valid input).
-    consent: bool = Field(json_schema_extra={"const": True})
+    consent: bool = Field(strict=True, json_schema_extra={"const": True})
 
     @field_validator("consent")
     @classmethod
@@ -181,7 +182,7 @@ class AbortIn(Strict):
 
 class InvalidIn(Strict):
     reason: str = Field(min_length=1, max_length=500)
-    requeue: bool = False
+    requeue: bool = Field(False, strict=True)
 
 
 class SurveyIn(Strict):

@@ -81,3 +81,18 @@ def test_a_foreign_host_header_is_refused_over_http_and_websocket(s, host):
                                   "LOCALHOST:8000"])
 def test_loopback_names_and_ip_addresses_are_answered(s, host):
     assert s.c.get("/api/health", headers={"host": host}).status_code == 200
+
+
+@pytest.mark.parametrize("path,body,field", [
+    ("/api/study", {"blinded": 0.0}, "blinded"),  # found by schemathesis: was stored as false
+    ("/api/study", {"repeats": "3"}, "repeats"),
+    ("/api/participants", {"code": "P77", "age": "30", "gender": "female", "experience": "none",
+                           "trust": 4, "consent": True}, "age"),
+    ("/api/participants", {"code": "P78", "age": 30, "gender": "female", "experience": "none",
+                           "trust": 4, "consent": 1}, "consent"),
+])
+def test_numbers_and_booleans_are_not_coerced_from_other_types(s, path, body, field):
+    before = s.get("/api/study").json()
+    r = getattr(s, "put" if path == "/api/study" else "post")(path, body)
+    assert r.status_code == 422 and ["body", field] in [e["loc"] for e in r.json()["detail"]], r.text
+    assert s.get("/api/study").json() == before
