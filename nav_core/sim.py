@@ -4,7 +4,7 @@ One tick (``dt`` = 20 ms, 50 Hz), everything sampled at the same instant t:
 
 1. ``navigate`` (nav_core.navigator) turns the robot state and the pedestrians'
    positions/velocities into forces and the saturated command ``(v_cmd, ω_cmd)``
-   (eq. 4 with the base's velocity and acceleration limits, DESIGN.md "Limits");
+   (eq. 4 with the base's velocity and acceleration limits, docs/model.md "Saturation");
 2. the base realises the command exactly: the pose follows the unicycle arc
    (``step_pose``) and the robot's velocity becomes the command;
 3. the pedestrians advance one step of ``nav_core.pedestrian`` seeing the robot's
@@ -30,10 +30,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from nav_core.dynamics import step_pose
+from nav_core.metrics import TrialMetrics
 from nav_core.navigator import navigate_batch
 from nav_core.params import Params, Variant, params_for
-from nav_core.pedestrian import (DEFAULT_MODEL, PedModel, TraitArrays, draw_traits, stack_traits,
-                                 step_arrays)
+from nav_core.pedestrian import DEFAULT_MODEL, PedModel, TraitArrays, draw_traits, stack_traits, step_arrays
 from nav_core.scenarios import Scenario, make_scenario
 from nav_core.state import RobotState
 
@@ -174,7 +174,7 @@ class TrialResult:
     s: np.ndarray
     v_des: np.ndarray
     pttc: np.ndarray
-    metrics: object
+    metrics: TrialMetrics | None
     collided: bool
     collision_time: float
     reached_goal: bool
@@ -353,5 +353,5 @@ def _with_metrics(result: TrialResult, trial: _TrialState) -> TrialResult:
 
     metrics = trial_metrics(result.t, result.robot_xy, result.robot_theta, result.robot_v,
                             result.ped_pos, result.ped_vel, start=trial.start, goal=trial.goal,
-                            walls=trial.walls if len(trial.walls) else None)
+                            walls=trial.walls)
     return dataclasses.replace(result, metrics=metrics)

@@ -29,10 +29,9 @@ def compute_metrics(series: dict[str, Any]) -> dict[str, Any]:
     """Objective metrics (nav_core.metrics) of a recorded series."""
     from nav_core.metrics import trial_metrics
 
-    walls = series["walls"] if np.size(series["walls"]) else None
     m = trial_metrics(series["t"], series["robot_xy"], series["robot_theta"], series["robot_v"],
                       series["ped_xy"], series["ped_vel"], start=series["start"], goal=series["goal"],
-                      walls=walls)
+                      walls=series["walls"])  # none seen: an empty (0, 2, 2), as trial_metrics takes it
     out = {}
     for k, v in m.as_dict().items():
         out[k] = bool(v) if isinstance(v, (bool, np.bool_)) else (None if v is None else float(v))

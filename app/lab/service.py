@@ -18,22 +18,22 @@ import queue
 import shutil
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
-from app.control.loop import ControlLoop, TrialPlan
 from app.control.link_status import health_dict, link_stats
-from app.study.protocol import ACTIVE_STATES, ProtocolError
-from app.store.series import SeriesRecorder
-from app.store.repository import Store
-from app.study.settings import params_json
+from app.control.loop import ControlLoop, TrialPlan, estop_reason
 from app.control.ticks import TickSink, TrialInfo
 from app.lab.commits import STORAGE_ERRORS, CommitBacklog, CommitDeferred, PendingCommit, describe
 from app.lab.series_keeper import Saved, SeriesKeeper, compute_metrics
 from app.lab.trial_world import arm_goal, reset_world
+from app.store.repository import Store
+from app.store.series import SeriesRecorder
+from app.study.protocol import ACTIVE_STATES, ProtocolError
+from app.study.settings import params_json
 from nav_core.params import Params, Variant
-from robot_link.base import RobotLink
-from robot_link.safety import Limits, SafetyConfig
+from robot_link.base import Configured, EstopSource, RobotLink, SimulatedFlag
 
 log = logging.getLogger("pedsafe.lab")
 
@@ -63,13 +63,10 @@ class Lab:
         # Folder of per-trial rerun recordings; set by the server when it records them.
         self.recordings_dir: Path | None = None
         # The robot's config (ZenohLink.config: robot.toml) sets the limits and the deadman.
-        cfg = getattr(link, "config", None)
-        limits, safety = getattr(cfg, "limits", None), getattr(cfg, "safety", None)
         extra: dict[str, Any] = {}
-        if isinstance(limits, Limits):
-            extra["limits"] = limits
-        if isinstance(safety, SafetyConfig):
-            extra["teleop_timeout_s"] = safety.deadman_timeout
+        if isinstance(link, Configured):
+            extra["limits"] = link.config.limits
+            extra["teleop_timeout_s"] = link.config.safety.deadman_timeout
         # The series recorder is critical: a trial whose data it cannot keep is aborted.
         self.loop = ControlLoop(link, [self.recorder, *sinks], rate_hz=rate_hz, time_scale=time_scale,
                                 critical_sinks=(self.recorder,), on_event=self._on_event, **extra)
@@ -87,7 +84,7 @@ class Lab:
     def simulated(self) -> bool:
         """Whether a trial run now is simulated; read at each arm and start, as the emulator may
         come up after the console, or give way to the real robot, while it runs."""
-        return self._simulated or bool(getattr(self.link, "simulated", False))
+        return self._simulated or (isinstance(self.link, SimulatedFlag) and self.link.simulated)
 
     def _simulated_trial(self, participant_id: int) -> bool:
         """A trial of this participant run now is simulated: on the simulator or the emulator,
@@ -99,7 +96,7 @@ class Lab:
     def open(self, run_loop: bool = True) -> None:
         self.recovered = self.store.recover()
         if self.store.get_meta("estop", False):
-            self.loop.estop("E-STOP (latched before restart)")
+            self.loop.estop(EstopSource.RESTART)
         self._worker = threading.Thread(target=self._work, name="pedsafe-lab-worker", daemon=True)
         self._worker.start()
         if run_loop:
@@ -120,9 +117,9 @@ class Lab:
             try:
                 if tr["state"] == "running":
                     path, _, error = self.series.save(tr["id"])
+                    extra: dict[str, Any] = {"metrics_error": error} if error else {}
                     self.store.transition(tr["id"], "interrupt", reason="server shut down during the trial",
-                                          ended_at=time.time(), series_path=path,
-                                          **({"metrics_error": error} if error else {}))
+                                          ended_at=time.time(), series_path=path, **extra)
                 else:
                     self.store.transition(tr["id"], "disarm", armed_at=None)
             except STORAGE_ERRORS as exc:  # named above; one line, not a traceback
@@ -214,7 +211,7 @@ class Lab:
 
     def _abort_transition(self, tid: int, reason: str, wall_time: float, path: str | None,
                           save_error: str | None, detail: dict[str, Any] | None = None) -> dict[str, Any]:
-        extra = {"metrics_error": save_error} if save_error else {}
+        extra: dict[str, Any] = {"metrics_error": save_error} if save_error else {}
         if save_error:
             detail = {**(detail or {}), "series_error": save_error}
         return self.store.transition(tid, "abort", reason=reason, ended_at=wall_time, series_path=path,
@@ -298,6 +295,7 @@ class Lab:
             if busy:
                 raise ProtocolError(f"cannot arm trial {tid}: {busy}")
             nxt = self.store.next_trial(tr["participant_id"])
+            assert nxt is not None  # tid itself is scheduled
             if nxt["id"] != tid:
                 raise ProtocolError(f"cannot arm trial {tid}: trial {nxt['id']} (#{nxt['index']}) "
                                     "comes first in this participant's schedule")
@@ -406,9 +404,9 @@ class Lab:
             return self.store.rate(tid, ratings, simulated=simulated)
 
     # ------------------------------------------------------------------ safety
-    def estop(self, source: str = "console") -> dict[str, Any]:
+    def estop(self, source: EstopSource = EstopSource.CONSOLE) -> dict[str, Any]:
         """Stop now (before any bookkeeping), latch, and abort the trial in progress."""
-        tid = self.loop.estop(f"E-STOP ({source})")
+        tid = self.loop.estop(source)
         # The robot is stopped and latched now; what follows is bookkeeping. A storage fault
         # there must not hide that: the answer says the stop holds and what is not saved yet,
         # and the rest is retried, in order behind what else waits (app/lab/commits.py).
@@ -422,7 +420,7 @@ class Lab:
             if tid is None or self.store.trial(tid)["state"] not in ACTIVE_STATES:
                 return None
             path, _, save_error = self.series.resaved(tid, saved)
-            self._abort_transition(tid, f"E-STOP ({source})", ended_at, path, save_error)
+            self._abort_transition(tid, estop_reason(source), ended_at, path, save_error)
             return tid
 
         with self.lock:
@@ -434,13 +432,17 @@ class Lab:
                     error = describe(exc)
             self.drain()
             saved: Saved = self.series.save(tid) if tid is not None else (None, None, None)
-            if error is None:
+            latched = error is None  # the latch is saved; what is left is the abort
+            if latched:
                 try:
                     return {"estop": True, "aborted_trial": abort(saved), "saved": True}
                 except STORAGE_ERRORS as exc:
-                    error, rest = describe(exc), (lambda: abort(saved))
-            else:
-                rest = (lambda: (latch(), abort(saved)))
+                    error = describe(exc)
+
+            def rest() -> None:
+                if not latched:
+                    latch()
+                abort(saved)
             self._jobs.put(PendingCommit(tid, "estop", rest))
             return {"estop": True, "aborted_trial": tid, "saved": False,
                     "detail": f"E-STOP latched: the robot is stopped. Not saved yet ({error}); retried "

@@ -25,22 +25,26 @@ class ErrorOut(BaseModel):
     detail: str | list[ErrorItem] = Field(description="why; a string names the field first (\"field: ...\")")
 
 
+# FastAPI's type of ``responses=``: status code (or "default") -> OpenAPI response object.
+Responses = dict[int | str, dict[str, Any]]
+
+
 def _error(description: str) -> dict[str, Any]:
     return {"model": ErrorOut, "description": description}
 
 
 # On every operation (the Host guard and the storage are in front of all of them).
-EVERYWHERE: dict[int | str, dict[str, Any]] = {
+EVERYWHERE: Responses = {
     400: {"description": "the Host header is not this server's (DNS rebinding guard), or the body "
                          "is not JSON", "content": {"text/plain": {}, "application/json": {"schema": {
                              "$ref": "#/components/schemas/ErrorOut"}}}},
     422: _error("a field is invalid; the answer names it"),
     503: _error("storage failed (a full disk, a lost database): nothing was saved; retry later"),
 }
-EXPERIMENTER = {401: _error("no or unknown token: log in"),
+EXPERIMENTER: Responses = {401: _error("no or unknown token: log in"),
                 403: _error("a participant's survey token cannot use this")}
-PARTICIPANT = {401: _error("no or unknown survey token"),
+PARTICIPANT: Responses = {401: _error("no or unknown survey token"),
                403: _error("this survey token belongs to another participant")}
-NOT_FOUND = {404: _error("no such id")}
-CONFLICT = {409: _error("the study's protocol refuses it now; the answer says why")}
-BINARY = {200: {"content": {"application/octet-stream": {}}, "description": "the file"}}
+NOT_FOUND: Responses = {404: _error("no such id")}
+CONFLICT: Responses = {409: _error("the study's protocol refuses it now; the answer says why")}
+BINARY: Responses = {200: {"content": {"application/octet-stream": {}}, "description": "the file"}}

@@ -7,12 +7,11 @@ pedestrian ever approached).
 
 from __future__ import annotations
 
-import math
 from typing import Annotated, Any, Literal
 
-from pydantic import (BaseModel, ConfigDict, Field, StrictFloat, StrictInt, StrictStr,
-                      field_validator)
+from pydantic import BaseModel, ConfigDict, Field, JsonValue, StrictFloat, StrictInt, StrictStr, field_validator
 
+from app.common.finite import json_safe
 from nav_core.params import Variant
 from nav_core.scenarios import SCENARIOS
 
@@ -24,9 +23,8 @@ ParamValue = StrictFloat | StrictInt | StrictStr | None
 
 
 def finite(d: dict[str, Any] | None) -> dict[str, Any] | None:
-    if d is None:
-        return None
-    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
+    """A dict of numbers for JSON (app.common.finite)."""
+    return json_safe(d)
 
 
 class Strict(BaseModel):
@@ -61,7 +59,7 @@ class StudyIn(Strict):
     blinded: bool | None = Field(None, strict=True)
     # The schema lists the scenarios (nav_core.scenarios); the check stays validate_settings'.
     scenario: str | None = Field(None, min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$",
-                                 json_schema_extra={"enum": sorted(SCENARIOS)})
+                                 json_schema_extra={"enum": list[JsonValue](sorted(SCENARIOS))})
     timeout_s: float | None = Field(None, gt=0, le=600, strict=True)
     goal_radius: float | None = Field(None, gt=0, le=5, strict=True)
 

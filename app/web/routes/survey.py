@@ -8,11 +8,11 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends, HTTPException
 
-from app.web.routes.common import RowId, get_lab
+from app.lab.service import Lab
 from app.web.auth import require_participant
 from app.web.responses import CONFLICT, NOT_FOUND, PARTICIPANT
+from app.web.routes.common import RowId, get_lab
 from app.web.schemas import SurveyCurrent, SurveyDone, SurveyIn, SurveyTrial
-from app.lab.service import Lab
 
 router = APIRouter(prefix="/api", tags=["survey"], responses=PARTICIPANT)
 
