@@ -7,12 +7,14 @@ at ``/docs``.
 
 Errors: 422 names the field (pydantic's ``detail`` list with ``loc``, or a
 string "field: message"); 404 unknown id; 409 a state conflict with the reason;
-401 no/unknown token; 403 a survey token where the experimenter's is needed.
+401 no/unknown token; 403 a survey token where the experimenter's is needed; 503 storage
+failed (a full disk, a lost database: nothing was saved, retry later).
 """
 
 from __future__ import annotations
 
 import logging
+import re
 from collections.abc import Callable, Sequence
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
@@ -23,13 +25,18 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
+from sqlalchemy.exc import OperationalError
+from starlette.routing import compile_path
 
 from app.common.palette import palette_js
 from app.control.ticks import TickSink
-from app.lab.service import Lab
+from app.lab.commits import CommitDeferred, describe
+from app.lab.service import MIN_FREE_BYTES, Lab
 from app.store.repository import NotFound, Store
 from app.study.protocol import InvalidInput, ProtocolError
 from app.web.auth import Auth, resolve_password
+from app.web.guards import HostGuard, SecurityHeaders, allowed_host_names
+from app.web.responses import EVERYWHERE
 from app.web.routes import auth as auth_api
 from app.web.routes import estop, participants, results, study, survey, telemetry, teleop, trials
 from robot_link.base import RobotLink, SimulatedFlag
@@ -65,6 +72,8 @@ class ServerConfig:
     view_port: int = 8080
     view_host: str = "127.0.0.1"
     rerun: bool = False  # one rerun recording per trial in <data>/recordings (app/recording/writer.py)
+    min_free_mb: float = MIN_FREE_BYTES / 2**20  # --min-free-mb: no trial is armed with less free
+    allowed_hosts: tuple[str, ...] = ()  # --allowed-host: more Host names to answer (app/web/guards.py)
     static_dir: Path = STATIC_DIR
 
 
@@ -133,7 +142,8 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
             # A link that says (ZenohLink: is `pedsafe emulate` at the other end?) is asked live,
             # at each arm; one that does not is simulated unless it was chosen as the real robot.
             lab = Lab(store, link, time_scale=config.time_scale,
-                      simulated=not isinstance(link, SimulatedFlag) and config.link != "zenoh")
+                      simulated=not isinstance(link, SimulatedFlag) and config.link != "zenoh",
+                      min_free_bytes=int(config.min_free_mb * 2**20))
             if config.sinks is not None:
                 lab.loop.sinks.extend(config.sinks(lab))
             if config.view:
@@ -151,7 +161,7 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
             if config.rerun:
                 from app.recording.writer import TrialRecorder
 
-                recorder = TrialRecorder(data_dir / "recordings").start()
+                recorder = TrialRecorder(data_dir / "recordings", stem=store.file_stem).start()
                 helpers.append(recorder)
                 lab.loop.sinks.append(recorder)
                 lab.recordings_dir = recorder.out_dir
@@ -174,7 +184,7 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
                 link.close()
             store.close()
 
-    app = FastAPI(title="pedsafe trial server", version="0.1.0", lifespan=lifespan,
+    app = FastAPI(title="pedsafe trial server", version="0.1.0", lifespan=lifespan, responses=EVERYWHERE,
                   description="Human-robot passing trials: study, participants, trials, survey, "
                               "E-STOP, teleop, telemetry, results.")
 
@@ -194,6 +204,17 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
                   for e in exc.errors()]
         return JSONResponse({"detail": errors}, status_code=422)
 
+    @app.exception_handler(OperationalError)
+    async def _storage_failed(request: Request, exc: OperationalError) -> JSONResponse:
+        # A full disk or a lost database: say so (503, retry later), never a bare 500.
+        return JSONResponse({"detail": f"storage failed ({describe(exc)}): nothing was saved; "
+                                       "try again once the disk has space or the database is back"},
+                            status_code=503, headers={"Retry-After": "5"})
+
+    @app.exception_handler(CommitDeferred)
+    async def _commit_deferred(request: Request, exc: CommitDeferred) -> JSONResponse:
+        return JSONResponse({"detail": str(exc)}, status_code=503, headers={"Retry-After": "5"})
+
     @app.exception_handler(InvalidInput)
     async def _invalid(request: Request, exc: InvalidInput) -> JSONResponse:
         return JSONResponse({"detail": str(exc)}, status_code=422)
@@ -206,6 +227,13 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
 
     for module in (auth_api, study, participants, trials, survey, estop, teleop, telemetry, results):
         app.include_router(module.router)
+
+    def view_port() -> int | None:
+        view = getattr(app.state, "view", None)
+        return None if view is None else view.port
+
+    app.add_middleware(SecurityHeaders, view_port=view_port)
+    app.add_middleware(HostGuard, allowed=allowed_host_names(config.host, config.allowed_hosts))
 
     @app.get("/api/view", tags=["safety"])
     def view_url(request: Request) -> dict:
@@ -225,8 +253,41 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
         return Response(palette_js(), media_type="text/javascript")
 
     if Path(config.static_dir).is_dir():
-        app.mount("/", StaticFiles(directory=config.static_dir, html=True), name="static")
+        app.mount("/", _Static(app, directory=config.static_dir, html=True), name="static")
     return app
+
+
+class _Static(StaticFiles):
+    """The pages at ``/``; a method no route takes answers 405 with the ``Allow`` header HTTP
+    requires (the mount at ``/`` catches what the API's routes refuse, and StaticFiles' own 405
+    has none): the methods the OpenAPI document gives that path, else GET and HEAD."""
+
+    def __init__(self, app: FastAPI, **kw: Any) -> None:
+        super().__init__(**kw)
+        self._app = app
+        self._paths: list[tuple[re.Pattern[str], list[str]]] | None = None
+
+    def _api_methods(self, path: str) -> list[str] | None:
+        """The methods of the API path ``path`` is (None: not an API path)."""
+        if self._paths is None:
+            self._paths = [(compile_path(template)[0], sorted(m.upper() for m in ops))
+                           for template, ops in self._app.openapi()["paths"].items()]
+        for regex, methods in self._paths:
+            if regex.match(path):
+                return methods
+        return None
+
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] != "http":
+            await super().__call__(scope, receive, send)
+            return
+        api = self._api_methods(scope["path"])
+        allow = api if api is not None else ["GET", "HEAD"]
+        if scope["method"] not in allow:
+            await JSONResponse({"detail": "Method Not Allowed"}, status_code=405,
+                               headers={"Allow": ", ".join(allow)})(scope, receive, send)
+            return
+        await super().__call__(scope, receive, send)
 
 
 def _replay_series(store: Store, trial_id: int):
