@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, fields
+from typing import Mapping
 
 import numpy as np
 
@@ -106,19 +107,41 @@ def stack_traits(traits, n: int) -> TraitArrays:
                           for k in _NAMES})
 
 
-def draw_traits(rng: np.random.Generator, n: int | None = None):
-    """Draw one participant's traits (or a list of ``n``) from ``rng``; see ``TRAIT_RANGES``."""
+def trait_centre(name: str) -> float:
+    """The centre [unit of the trait] of ``name``'s documented distribution."""
+    if name not in TRAIT_RANGES or name == "side":
+        raise ValueError(f"trait: unknown trait {name!r}; expected one of "
+                         f"{[k for k in TRAIT_RANGES if k != 'side']}")
+    lo, hi = TRAIT_RANGES[name]
+    return 1.30 if name == "desired_speed" else 0.5 * (lo + hi)
+
+
+def draw_traits(rng: np.random.Generator, n: int | None = None,
+                centre: Mapping[str, float] | None = None, p_right: float = P_RIGHT):
+    """Draw one participant's traits (or a list of ``n``) from ``rng``; see ``TRAIT_RANGES``.
+
+    ``centre`` moves a trait's distribution (same shape and width) to a new centre, e.g.
+    ``{"desired_speed": 1.1}`` draws v0 ~ N(1.10, 0.12) clipped to [0.9, 1.3] m/s;
+    ``p_right`` is the share keeping right.  The defaults draw exactly as before, and
+    the draws happen in the same order whatever the arguments (a sweep over a centre
+    keeps every participant's random numbers).
+    """
     if not isinstance(rng, np.random.Generator):
         raise ValueError(f"rng: expected a numpy Generator, got {type(rng).__name__}")
+    shift = {name: float(value) - trait_centre(name) for name, value in (centre or {}).items()}
+    if not 0.0 <= p_right <= 1.0:
+        raise ValueError(f"p_right: must lie in [0, 1], got {p_right!r}")
     if n is not None:
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
             raise ValueError(f"n: must be an integer >= 0, got {n!r}")
-        return [draw_traits(rng) for _ in range(int(n))]
+        return [draw_traits(rng, None, centre, p_right) for _ in range(int(n))]
     lo, hi = TRAIT_RANGES["desired_speed"]
-    speed = float(np.clip(rng.normal(1.30, 0.12), lo, hi))
+    ds = shift.get("desired_speed", 0.0)
+    speed = float(np.clip(rng.normal(1.30 + ds, 0.12), lo + ds, hi + ds))
 
     def uniform(name: str) -> float:
-        return float(rng.uniform(*TRAIT_RANGES[name]))
+        lo, hi = TRAIT_RANGES[name]
+        return float(rng.uniform(lo, hi)) + shift.get(name, 0.0)
 
     return PedestrianTraits(
         desired_speed=speed,
@@ -126,5 +149,5 @@ def draw_traits(rng: np.random.Generator, n: int | None = None):
         reaction_range=uniform("reaction_range"),
         reaction_time=uniform("reaction_time"),
         clearance=uniform("clearance"),
-        side=-1 if rng.random() < P_RIGHT else 1,
+        side=-1 if rng.random() < p_right else 1,
     )
