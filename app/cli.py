@@ -11,7 +11,8 @@ import importlib
 import sys
 
 # Order = order in ``pedsafe --help``.
-COMMANDS = ("serve", "check", "emulate", "demo", "sim", "campaign", "params", "replay")
+COMMANDS = ("serve", "check", "emulate", "demo", "sim", "campaign", "sweep",
+            "params", "replay")
 
 
 class UsageError(Exception):
