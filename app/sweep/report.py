@@ -91,24 +91,31 @@ def sobol_table(points: list[dict], spec: SweepSpec) -> dict[int, tuple[np.ndarr
         return {}
     d, n = len(spec.dimensions), spec.points
     by_block = {(p["block"], p["base"]): p for p in points}
-    out = {}
+    numbers, f_a, f_b, f_ab = [], [], [], []
     for claim in CLAIMS:
         key = f"claim{claim.number}_margin"
 
         def col(block: str) -> np.ndarray:
             return np.array([by_block[(block, j)][key] for j in range(n)], float)
 
-        f_a, f_b = col("A"), col("B")
-        f_ab = np.stack([col(f"AB{i}") for i in range(d)])
-        if not (np.isfinite(f_a).all() and np.isfinite(f_b).all() and np.isfinite(f_ab).all()):
-            continue
-        if np.var(np.concatenate([f_a, f_b])) == 0:
-            continue
-        res = stats.sobol_indices(func={"f_A": f_a[None], "f_B": f_b[None],
-                                        "f_AB": f_ab[:, None, :]}, n=n)
-        out[claim.number] = (np.asarray(res.first_order).ravel(),
-                             np.asarray(res.total_order).ravel())
-    return out
+        a, b = col("A"), col("B")
+        ab = np.stack([col(f"AB{i}") for i in range(d)])
+        if np.isfinite(a).all() and np.isfinite(b).all() and np.isfinite(ab).all() \
+                and np.var(np.concatenate([a, b])) > 0:
+            numbers.append(claim.number)
+            f_a.append(a)
+            f_b.append(b)
+            f_ab.append(ab)
+    if not numbers:
+        return {}
+    # All claims at once: outputs (s, n), AB (d, s, n).  (scipy 1.17 fails on s = 1, so a
+    # lone claim is passed twice.)
+    twice = 2 if len(numbers) == 1 else 1
+    res = stats.sobol_indices(func={"f_A": np.array(f_a * twice), "f_B": np.array(f_b * twice),
+                                    "f_AB": np.stack(f_ab * twice, axis=1)}, n=n)
+    s1 = np.asarray(res.first_order).reshape(-1, d)  # scipy squeezes d = 1
+    st = np.asarray(res.total_order).reshape(-1, d)
+    return {number: (s1[k], st[k]) for k, number in enumerate(numbers)}
 
 
 def pareto_front(cost: np.ndarray, benefit: np.ndarray) -> np.ndarray:

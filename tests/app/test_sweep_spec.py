@@ -157,3 +157,24 @@ def test_a_claim_needing_a_variant_not_run_is_not_evaluable():
              "D_lat": 1.0}]
     m = evaluate(rows)
     assert math.isnan(m[1]) and math.isnan(m[8])
+
+
+def test_sobol_indices_from_the_design_match_the_closed_form_of_a_linear_function():
+    from app.sweep.report import per_point, sobol_table
+
+    spec = parse_spec({"sweep": {"design": "sobol", "points": 1024}, "dimensions": {
+        "alpha": {"range": [0.0, 1.0]}, "beta": {"range": [1.0, 2.0]}}})
+    rows = []
+    for p in build_design(spec):
+        x = p.as_dict()
+        y = x["alpha"] + 2.0 * (x["beta"] - 1.0)  # Var: 1/12 and 4/12 → S = 0.2, 0.8
+        row = {"point": p.index, "block": p.block, "base": p.base, **x}
+        for c in CLAIMS:
+            row[f"claim{c.number}_margin"] = y if c.number == 1 else float("nan")
+            row[f"claim{c.number}"] = None
+        rows.append(row)
+    table = sobol_table(per_point(rows, spec), spec)
+    assert list(table) == [1]
+    s1, st = table[1]
+    assert s1 == pytest.approx([0.2, 0.8], abs=0.05)
+    assert st == pytest.approx([0.2, 0.8], abs=0.05)
