@@ -11,7 +11,7 @@ import importlib
 import sys
 
 # Order = order in ``pedsafe --help``.
-COMMANDS = ("serve", "check", "emulate", "demo", "sim", "campaign", "sweep", "calibrate",
+COMMANDS = ("serve", "check", "emulate", "demo", "sim", "campaign", "sweep", "calibrate", "power",
             "params", "replay")
 
 
