@@ -10,11 +10,10 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from nav_core import params_to_toml
-from nav_core.scenarios import SCENARIOS
-
 from app.commands.common import add_params_option, int_in, load_params, variant_arg
 from app.commands.sweep import add_executor_options, executor_of
+from nav_core import params_to_toml
+from nav_core.scenarios import SCENARIOS
 
 
 def add_parser(sub) -> None:

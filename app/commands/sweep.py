@@ -47,7 +47,7 @@ def run(args) -> int:
     spec = load_spec(args.spec)
     if args.out.exists() and not args.out.is_dir():
         raise ValueError(f"--out: {args.out} exists and is not a directory")
-    n_points, tasks = plan(spec)  # every design point resolved: a bad spec fails here
+    plan(spec)  # every design point resolved: a bad spec fails here
     executor = executor_of(args)
     bar = None
 

@@ -17,17 +17,17 @@ from __future__ import annotations
 import math
 import operator
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
-
-from nav_core.params import Params, Variant, params_for
 
 from app.analysis.campaign import EXTRA, METRICS
 from app.sweep.executors import Executor
 from app.sweep.spec import Pedestrian, parse_spec
 from app.sweep.tasks import Task, plan_tasks
+from nav_core.params import Params, Variant, params_for
 
 KEYS = METRICS + EXTRA + ("contacts",)
 DEFAULT_SPACE: dict[str, dict[str, tuple[float, float]]] = {
@@ -47,7 +47,7 @@ class Objective:
     maximize: bool
 
     @classmethod
-    def parse(cls, text: str) -> "Objective":
+    def parse(cls, text: str) -> Objective:
         m = re.fullmatch(r"(max|min):(\w+)", text.strip())
         if not m or m.group(2) not in KEYS:
             raise ValueError(f"--objective: expected max:KEY or min:KEY with KEY one of {KEYS}, "
@@ -65,7 +65,7 @@ class Constraint:
     bound: float
 
     @classmethod
-    def parse(cls, text: str) -> "Constraint":
+    def parse(cls, text: str) -> Constraint:
         m = re.fullmatch(r"(\w+)\s*(>=|<=)\s*([-+0-9.eE]+)", text.strip())
         if not m or m.group(1) not in KEYS:
             raise ValueError(f"--constraint: expected KEY>=NUMBER or KEY<=NUMBER with KEY one of "
@@ -174,8 +174,8 @@ def calibrate(variant: str, objective: Objective, constraints: Sequence[Constrai
     study = optuna.create_study(direction="maximize" if objective.maximize else "minimize",
                                 sampler=sampler)
     history = []
-    shape = dict(participants=participants, repeats=repeats, pedestrian=pedestrian,
-                 scenario=scenario)
+    shape = {"participants": participants, "repeats": repeats, "pedestrian": pedestrian,
+             "scenario": scenario}
     while len(history) < trials:
         asked = [study.ask() for _ in range(min(executor.workers, trials - len(history)))]
         values = [{name: t.suggest_float(name, lo, hi) for name, (lo, hi) in space.items()}

@@ -19,9 +19,9 @@ The list is also in docs/sweeps.md.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import Mapping, Sequence
 
 import numpy as np
 from scipy import stats

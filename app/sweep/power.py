@@ -21,8 +21,9 @@ each block seeded from (seed, P, block), so the numbers do not depend on the exe
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from scipy import stats

@@ -11,9 +11,11 @@ is small however many trials the sweep ran.
 
 from __future__ import annotations
 
+import itertools
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -22,7 +24,7 @@ from scipy import stats
 
 from app.analysis.figures import VARIANT_COLORS, figure_bytes
 from app.sweep.claims import CLAIMS, CORRELATED
-from app.sweep.spec import Dimension, DesignKind, SweepSpec
+from app.sweep.spec import DesignKind, Dimension, SweepSpec
 
 BINS = 4  # numeric dimensions are cut into this many quantile bins for main effects
 
@@ -74,7 +76,7 @@ def main_effects(points: list[dict], dim: Dimension) -> tuple[list[str], np.ndar
         if len(edges) < 2:
             edges = np.array([x.min(), x.max() + 1e-12])
         index = list(np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 2))
-        labels = [f"{_fmt(float(a))}–{_fmt(float(b))}" for a, b in zip(edges[:-1], edges[1:])]
+        labels = [f"{_fmt(float(a))}–{_fmt(float(b))}" for a, b in itertools.pairwise(edges)]
     share = np.full((len(CLAIMS), len(labels)), np.nan)
     for c, claim in enumerate(CLAIMS):
         for b in range(len(labels)):
@@ -95,7 +97,7 @@ def sobol_table(points: list[dict], spec: SweepSpec) -> dict[int, tuple[np.ndarr
     for claim in CLAIMS:
         key = f"claim{claim.number}_margin"
 
-        def col(block: str) -> np.ndarray:
+        def col(block: str, key: str = key) -> np.ndarray:
             return np.array([by_block[(block, j)][key] for j in range(n)], float)
 
         a, b = col("A"), col("B")

@@ -6,9 +6,9 @@ same path with any executor.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 from app.sweep.design import build_design
 from app.sweep.executors import Executor

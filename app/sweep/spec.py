@@ -16,10 +16,11 @@ import hashlib
 import json
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from enum import StrEnum
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 from nav_core.params import Params, Variant
 from nav_core.ped_traits import TRAIT_RANGES, trait_centre
@@ -91,7 +92,7 @@ class Dimension:
             value = math.exp(math.log(self.low) + u * (math.log(self.high) - math.log(self.low)))
         else:
             value = self.low + u * (self.high - self.low)
-        return int(round(value)) if self.integer else float(value)
+        return round(value) if self.integer else float(value)
 
     def levels(self, n: int) -> tuple:
         """``n`` evenly spaced levels for a grid (the discrete values as they are)."""
@@ -246,7 +247,7 @@ def resolve(spec: SweepSpec, values: Mapping[str, Any]) -> RunConfig:
     params = tuple((v, Params.from_mapping({**common, **per_variant.get(v, {})}))
                    for v in spec.variants)
     for name, c in centre.items():
-        lo, hi = TRAIT_RANGES[name]
+        lo = TRAIT_RANGES[name][0]
         if c - trait_centre(name) + lo <= 0:
             raise ValueError(f"traits.{name}: centre {c} puts the range below 0")
     if p_right is not None and not 0.0 <= p_right <= 1.0:
@@ -328,7 +329,7 @@ def _params(table: Mapping[str, Any]):
         try:
             Params.from_mapping(values)
         except (ValueError, TypeError) as exc:
-            raise SpecError(f"{label}.{str(exc)}" if ":" in str(exc) else f"{label}: {exc}") \
+            raise SpecError(f"{label}.{exc!s}" if ":" in str(exc) else f"{label}: {exc}") \
                 from None
     return (tuple(sorted(common.items())),
             tuple(sorted((v, tuple(sorted(p.items()))) for v, p in per_variant.items())))

@@ -17,19 +17,19 @@ their parameters, not by their participants' draws).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
-
-from nav_core.params import Variant, params_for
-from nav_core.ped_traits import draw_traits
-from nav_core.sim import TrialSpec, run_trials
 
 from app.analysis.campaign import EXTRA, METRICS, plan_campaign, variant_batches
 from app.sweep.claims import CLAIMS, evaluate, medians
 from app.sweep.design import DesignPoint
 from app.sweep.spec import RunConfig, SweepSpec, resolve
+from nav_core.params import Variant, params_for
+from nav_core.ped_traits import draw_traits
+from nav_core.sim import TrialSpec, run_trials
 
 SUMMARY_KEYS = METRICS + ("duration",)
 

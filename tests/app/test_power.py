@@ -10,8 +10,14 @@ from scipy import stats
 
 from app.cli import main
 from app.sweep.executors import LocalPool
-from app.sweep.power import (EffectModel, estimate_model, plan_power, power_curve,
-                             simulate_study, trial_mann_whitney)
+from app.sweep.power import (
+    EffectModel,
+    estimate_model,
+    plan_power,
+    power_curve,
+    simulate_study,
+    trial_mann_whitney,
+)
 
 
 def test_no_effect_rejects_at_about_alpha_and_a_large_effect_almost_always():
@@ -69,7 +75,8 @@ def test_the_power_cli_writes_a_table_and_a_plot_and_refuses_bad_input(tmp_path,
     assert main(["power", "--effect", "0.5", "--sd-participant", "1", "--sd-residual", "0.5",
                  "--participants", "4,8", "--studies", "40", "--repeats", "2",
                  "--workers", "1", "--out", str(out)]) == 0
-    rows = list(csv.DictReader(open(out / "power.csv")))
+    with open(out / "power.csv") as fh:
+        rows = list(csv.DictReader(fh))
     assert [int(r["participants"]) for r in rows] == [4, 8]
     assert (out / "power.png").read_bytes()[:4] == b"\x89PNG"
     assert main(["power", "--effect", "0.5", "--out", str(tmp_path / "x")]) == 2

@@ -11,7 +11,7 @@ import pytest
 
 ray = pytest.importorskip("ray")
 
-from app.cli import main  # noqa: E402
+from app.cli import main
 
 SPEC = """
 [sweep]

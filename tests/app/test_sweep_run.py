@@ -53,7 +53,7 @@ def reference(tmp_path_factory):
 
 
 def test_a_small_sweep_writes_tidy_tables_and_a_report(reference):
-    spec, out = reference
+    _, out = reference
     trials = pq.read_table(out / "trials.parquet")
     points = pq.read_table(out / "points.parquet")
     assert trials.num_rows == EXPECTED_TRIALS and points.num_rows == 6
@@ -108,8 +108,8 @@ def test_a_sweep_killed_mid_way_and_resumed_has_exactly_the_full_design(referenc
     done = len(list((out / "parts").glob("trials-*.parquet")))
     assert 1 <= done < 6 and not (out / "trials.parquet").exists()
 
-    resumed = subprocess.run(sweep_cmd(spec, out, "--no-report"), env=env, capture_output=True,
-                             text=True, timeout=900)
+    resumed = subprocess.run(sweep_cmd(spec, out, "--no-report"), env=env, check=False,
+                             capture_output=True, text=True, timeout=900)
     assert resumed.returncode == 0, resumed.stderr
     assert f"{done} tasks resumed, {6 - done} run" in resumed.stdout
     mine, ref = pq.read_table(out / "trials.parquet"), pq.read_table(ref_out / "trials.parquet")
@@ -119,9 +119,9 @@ def test_a_sweep_killed_mid_way_and_resumed_has_exactly_the_full_design(referenc
 
 
 def test_resuming_with_a_changed_spec_is_refused(reference, tmp_path):
-    spec, ref_out = reference
+    _, ref_out = reference
     other = tmp_path / "other.toml"
     other.write_text(SPEC.replace("[1.5, 3.5]", "[1.5, 3.0]"))
-    proc = subprocess.run(sweep_cmd(other, ref_out), capture_output=True, text=True,
+    proc = subprocess.run(sweep_cmd(other, ref_out), check=False, capture_output=True, text=True,
                           timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert proc.returncode == 2 and "different sweep" in proc.stderr

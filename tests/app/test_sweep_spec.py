@@ -53,7 +53,7 @@ def test_the_cli_refuses_a_bad_spec_in_one_line_before_creating_anything(tmp_pat
     spec.write_text("[dimensions]\nalpha = { range = [300.0, 100.0] }\n")
     out = tmp_path / "out"
     proc = subprocess.run([sys.executable, "-m", "app.cli", "sweep", str(spec), "--out", str(out)],
-                          capture_output=True, text=True, timeout=300)
+                          check=False, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and "dimensions.alpha.range" in proc.stderr
     assert not out.exists()
