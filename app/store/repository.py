@@ -22,17 +22,26 @@ import os
 import secrets
 import threading
 import time
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 from sqlalchemy import create_engine, event, func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.study.protocol import (ACTIVE_STATES, REPLACED_STATES, ProtocolError, assign_codes, counter,
-                          schedule_for, transition)
 from app.store.models import RATING_ITEMS, AuthToken, Base, Event, Meta, Participant, Rating, Study, Trial
+from app.study.protocol import (
+    ACTIVE_STATES,
+    REPLACED_STATES,
+    InvalidInput,
+    ProtocolError,
+    assign_codes,
+    counter,
+    schedule_for,
+    transition,
+)
 from app.study.settings import decode_numbers, default_settings, encode_numbers, validate_settings
 
 
@@ -79,7 +88,7 @@ class Store:
                 s.add(Study(id=1, created_at=time.time(), settings=st, codes=assign_codes(st["variants"])))
 
     @classmethod
-    def open(cls, data_dir: str | os.PathLike, url: str | None = None) -> "Store":
+    def open(cls, data_dir: str | os.PathLike, url: str | None = None) -> Store:
         data_dir = Path(data_dir)
         data_dir.mkdir(parents=True, exist_ok=True)
         url = url or os.environ.get("DATABASE_URL") or f"sqlite:///{data_dir / 'pedsafe.db'}"
@@ -104,20 +113,19 @@ class Store:
     # ------------------------------------------------------------------ study
     def study(self) -> dict[str, Any]:
         with self.read() as s:
-            st = s.get(Study, 1)
+            st = s.get_one(Study, 1)
             return {"settings": dict(st.settings), "codes": dict(st.codes),
                     "simulated": st.simulated, "frozen": self._frozen(s),
                     "created_at": st.created_at}
 
     @staticmethod
     def _frozen(s: Session) -> bool:
-        return s.scalar(select(func.count()).select_from(Trial)
-                        .where(Trial.state != "scheduled")) > 0
+        return s.scalar(select(func.count()).select_from(Trial).where(Trial.state != "scheduled")) != 0
 
     def update_study(self, changes: dict[str, Any]) -> dict[str, Any]:
         """Apply setting changes. Once a trial has left ``scheduled``, only ``blinded`` may change."""
         with self.write() as s:
-            st = s.get(Study, 1)
+            st = s.get_one(Study, 1)
             current = dict(st.settings)
             new = {**current, **{k: v for k, v in changes.items() if v is not None}}
             if "params" in changes and changes["params"] is not None:
@@ -149,12 +157,12 @@ class Store:
 
     def set_simulated(self, simulated: bool) -> None:
         with self.write() as s:
-            s.get(Study, 1).simulated = simulated
+            s.get_one(Study, 1).simulated = simulated
 
     # ------------------------------------------------------------------ participants
     def add_participant(self, fields: dict[str, Any], simulated: bool = False) -> dict[str, Any]:
         if fields.get("consent") is not True:
-            raise ValueError("consent: the participant's consent must be confirmed")
+            raise InvalidInput("consent: the participant's consent must be confirmed")
         with self.write() as s:
             if s.scalar(select(Participant.id).where(Participant.code == fields["code"])):
                 raise ProtocolError(f"participant code {fields['code']!r} already exists")
@@ -164,7 +172,7 @@ class Store:
                             created_at=time.time(), **fields)
             s.add(p)
             s.flush()
-            self._add_schedule(s, p, s.get(Study, 1).settings)
+            self._add_schedule(s, p, s.get_one(Study, 1).settings)
             s.add(Event(at=time.time(), kind="participant", detail={"id": p.id, "code": p.code}))
             pid = p.id
         return self.participant(pid)
@@ -172,7 +180,7 @@ class Store:
     def _add_schedule(self, s: Session, p: Participant, settings: dict[str, Any]) -> None:
         # The Williams rows are public, so they index the variants in the order of their
         # secret letter codes: a schedule shows the letter pattern, never the mapping.
-        codes = s.get(Study, 1).codes
+        codes = s.get_one(Study, 1).codes
         variants = sorted(settings["variants"], key=lambda v: codes.get(v, v))
         for planned in schedule_for(p.index, variants, settings["repeats"]):
             s.add(Trial(participant_id=p.id, index=planned.index, round=planned.round,
@@ -209,7 +217,7 @@ class Store:
     def _trial_dicts(self, s: Session, trials: list[Trial]) -> list[dict[str, Any]]:
         if not trials:
             return []
-        codes = s.get(Study, 1).codes
+        codes = s.get_one(Study, 1).codes
         pids = sorted({t.participant_id for t in trials})
         pcode = dict(s.execute(select(Participant.id, Participant.code).where(Participant.id.in_(pids))).all())
         siblings: dict[int, list[tuple[int, bool]]] = {}
@@ -278,12 +286,35 @@ class Store:
 
     def _requeue(self, s: Session, t: Trial) -> None:
         last = s.scalar(select(func.max(Trial.index)).where(Trial.participant_id == t.participant_id))
-        new = Trial(participant_id=t.participant_id, index=last + 1, round=t.round, variant=t.variant,
+        new = Trial(participant_id=t.participant_id, index=(last or 0) + 1, round=t.round, variant=t.variant,
                     state="scheduled", seed=secrets.randbelow(2**31), requeued_from=t.id,
                     created_at=time.time(), simulated=t.simulated)
         s.add(new)
         s.flush()
         t.replaced_by = new.id
+
+    def import_trials(self, trials: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        """Scheduled trials filled from recordings, in one transaction (all or none): each
+        item has ``id`` (a scheduled trial), ``metrics``, ``series_path``, ``started_at``,
+        ``ended_at``, ``ratings`` (the four items, or None) and ``detail`` (the audit log's:
+        the bag's name and hash). The trial ends ``finished`` (``rated`` with ratings) with
+        ``end_reason`` ``"imported"``."""
+        with self.write() as s:
+            for item in trials:
+                t = s.get(Trial, item["id"])
+                if t is None:
+                    raise NotFound(f"trial {item['id']} not found")
+                t.state = transition(t.state, "import", t.id)
+                t.end_reason, t.metrics = "imported", encode_numbers(item["metrics"])
+                t.series_path, t.started_at, t.ended_at = item["series_path"], item["started_at"], item["ended_at"]
+                t.simulated = False
+                s.add(Event(at=time.time(), kind="import", trial_id=t.id, detail=item["detail"]))
+                if item.get("ratings") is not None:
+                    t.state = transition(t.state, "rate", t.id)
+                    s.add(Rating(trial_id=t.id, submitted_at=time.time(), simulated=False,
+                                 **{i: int(item["ratings"][i]) for i in RATING_ITEMS}))
+                    s.add(Event(at=time.time(), kind="rate", trial_id=t.id, detail={"imported": True}))
+        return [self.trial(item["id"]) for item in trials]
 
     def rate(self, tid: int, ratings: dict[str, int], simulated: bool = False) -> dict[str, Any]:
         """Store the participant's four ratings; the trial must be finished and unrated."""
