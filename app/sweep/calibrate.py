@@ -173,14 +173,17 @@ def calibrate(variant: str, objective: Objective, constraints: Sequence[Constrai
     sampler = optuna.samplers.TPESampler(seed=seed)  # reads Trial.set_constraint values
     study = optuna.create_study(direction="maximize" if objective.maximize else "minimize",
                                 sampler=sampler)
-    history = []
-    shape = {"participants": participants, "repeats": repeats, "pedestrian": pedestrian,
-             "scenario": scenario}
+    history: list[tuple[dict[str, float], dict[str, float], bool]] = []
+
+    def tasks_for(values: dict[str, float], seeds: Sequence[int], first: int) -> list[Task]:
+        return _tasks(variant, values, base, participants, repeats, seeds, pedestrian, scenario,
+                      first)
+
     while len(history) < trials:
         asked = [study.ask() for _ in range(min(executor.workers, trials - len(history)))]
         values = [{name: t.suggest_float(name, lo, hi) for name, (lo, hi) in space.items()}
                   for t in asked]
-        tasks = [_tasks(variant, v, base, seeds=[seed], first=i, **shape)[0]
+        tasks = [tasks_for(v, [seed], i)[0]
                  for i, v in enumerate(values)]
         results = _run(executor, tasks)
         for i, (t, v) in enumerate(zip(asked, values)):  # told in ask order: deterministic
@@ -200,8 +203,7 @@ def calibrate(variant: str, objective: Objective, constraints: Sequence[Constrai
     best_values, train, ok = pick
     best = params_for(Variant(variant), base.replace(**best_values))
     held_seeds = [seed + 1000 + k for k in range(holdout)]
-    tasks = _tasks(variant, best_values, base, seeds=held_seeds, first=0, **shape) \
-        + _tasks(variant, {}, base, seeds=held_seeds, first=holdout, **shape)
+    tasks = tasks_for(best_values, held_seeds, 0) + tasks_for({}, held_seeds, holdout)
     results = _run(executor, tasks)
     scores = [campaign_score(results[i]) for i in range(2 * holdout)]
     default = params_for(Variant(variant), base)

@@ -15,6 +15,7 @@ it once), it is used as it is and left running.
 
 from __future__ import annotations
 
+import logging
 import os
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
@@ -74,9 +75,9 @@ class RayExecutor:
         if self._owned:
             if address is None:
                 ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False,
-                         logging_level="warning", log_to_driver=False)
+                         logging_level=logging.WARNING, log_to_driver=False)
             else:
-                ray.init(address=address, logging_level="warning")
+                ray.init(address=address, logging_level=logging.WARNING)
         cpus = int(ray.cluster_resources().get("CPU", 1))
         self.workers = max(1, min(workers, cpus) if workers else cpus)
         self._remote: dict[Callable, Any] = {}
@@ -112,4 +113,4 @@ def make_executor(ray: str | None | bool = False, workers: int | None = None) ->
     if ray is not None and not (ray == "auto" or str(ray).startswith("ray://")
                                 or ":" in str(ray)):
         raise ValueError(f"--ray: expected auto, ray://HOST:PORT or HOST:PORT, got {ray!r}")
-    return RayExecutor(ray, workers)
+    return RayExecutor(None if ray is None else str(ray), workers)

@@ -124,7 +124,7 @@ def run_power_task(task: PowerTask) -> tuple[int, list[float]]:
 def plan_power(model: EffectModel, participants: Sequence[int], studies: int, repeats: int,
                analysis: str, key: str, a: str, b: str, seed: int,
                block: int = 50) -> list[PowerTask]:
-    tasks = []
+    tasks: list[PowerTask] = []
     for n in participants:
         for k, start in enumerate(range(0, studies, block)):
             tasks.append(PowerTask(len(tasks), n, k, min(block, studies - start), repeats, model,

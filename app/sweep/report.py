@@ -42,7 +42,7 @@ def per_point(rows: list[dict], spec: SweepSpec) -> list[dict]:
     for r in rows:
         by_point.setdefault(r["point"], []).append(r)
     out = []
-    for point, runs in sorted(by_point.items()):
+    for _, runs in sorted(by_point.items()):
         merged = dict(runs[0])
         for key, value in runs[0].items():
             if key.endswith("_margin") or "." in key and isinstance(value, float) \

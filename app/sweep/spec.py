@@ -52,8 +52,10 @@ class Pedestrian(StrEnum):
     OBLIVIOUS = "oblivious"
 
     def model(self, **changes: Any) -> PedModel:
-        base = {Pedestrian.ANTICIPATING: {}, Pedestrian.HELBING: {"anticipation": False},
-                Pedestrian.OBLIVIOUS: {"anticipation": False, "a_robot": 0.0}}[self]
+        bases: dict[Pedestrian, dict[str, Any]] = {
+            Pedestrian.ANTICIPATING: {}, Pedestrian.HELBING: {"anticipation": False},
+            Pedestrian.OBLIVIOUS: {"anticipation": False, "a_robot": 0.0}}
+        base = bases[self]
         return PedModel(**{**base, **changes})
 
 
@@ -104,6 +106,7 @@ class Dimension:
                                    for i in range(n)))
 
     def _top(self) -> Any:
+        assert self.high is not None
         return int(self.high) if self.integer else float(self.high)
 
 
@@ -316,7 +319,8 @@ def _field_type(key: str, tail: str) -> tuple[str, Any]:
 
 
 def _params(table: Mapping[str, Any]):
-    common, per_variant = {}, {}
+    common: dict[str, Any] = {}
+    per_variant: dict[str, dict[str, Any]] = {}
     for key, value in table.items():
         if key in VARIANTS and isinstance(value, Mapping):
             for name, v in value.items():
