@@ -2,7 +2,8 @@
 driver's memory for a 100,000-trial design.
 
 Prints simulated trials per second for (a) ``run_campaign`` (the campaign command's
-engine) and (b) the sweep with 1 and 2 local workers on the same trials, the ratio
+engine) and (b) the sweep with 1 and 2 local workers on the same trials (``--campaigns``
+campaigns in two tasks, their trials batched across campaigns), the ratio
 2 workers / 1 worker, and the load average while it ran (the machine is shared: the
 numbers are what this run measured, not what an idle machine gives).  ``--memory``
 also plans a 100,000-trial design and streams 500 parts of 200 synthetic rows
@@ -77,7 +78,8 @@ def main(argv: list[str] | None = None) -> int:
         run_campaign(plan, workers=workers)
         rows.append(("pedsafe campaign", workers, len(plan), time.perf_counter() - started))
     spec = parse_spec({"sweep": {"participants": args.participants, "repeats": args.repeats,
-                                 "seeds": list(range(args.campaigns)), "chunk": 1}})
+                                 "seeds": list(range(args.campaigns)),
+                                 "chunk": max(1, args.campaigns // 2)}})
     for workers in (1, 2):
         n, wall = sweep_rate(spec, workers)
         rows.append(("pedsafe sweep", workers, n, wall))

@@ -74,8 +74,7 @@ class RayExecutor:
         self._owned = not ray.is_initialized()
         if self._owned:
             if address is None:
-                ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False,
-                         logging_level=logging.WARNING, log_to_driver=False)
+                _start_local(ray, workers or os.cpu_count() or 1)
             else:
                 ray.init(address=address, logging_level=logging.WARNING)
         cpus = int(ray.cluster_resources().get("CPU", 1))
@@ -103,6 +102,20 @@ class RayExecutor:
     def close(self) -> None:
         if self._owned:
             self._ray.shutdown()
+
+
+def _start_local(ray, cpus: int, attempts: int = 3) -> None:
+    """A local Ray instance.  Ray gives its raylet a fixed 30 s to register, which a loaded
+    machine can miss; start-up is tried ``attempts`` times."""
+    for attempt in range(attempts):
+        try:
+            ray.init(num_cpus=cpus, include_dashboard=False, logging_level=logging.WARNING,
+                     log_to_driver=False)
+            return
+        except Exception:
+            ray.shutdown()
+            if attempt == attempts - 1:
+                raise
 
 
 def make_executor(ray: str | None | bool = False, workers: int | None = None) -> Executor:

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from app.analysis.campaign import EXTRA, METRICS, plan_campaign, variant_batches
+from app.analysis.campaign import EXTRA, METRICS, plan_campaign
 from app.sweep.claims import CLAIMS, evaluate, medians
 from app.sweep.design import DesignPoint
 from app.sweep.spec import RunConfig, SweepSpec, resolve
@@ -76,30 +76,51 @@ def participant(config: RunConfig, seed: int, index: int):
                        dict(config.centre), config.p_right)
 
 
-def simulate_run(run: Run, task: Task) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    """The run's trial rows (in plan order) and its one summary row."""
+def _head(run: Run) -> dict[str, Any]:
     cfg = run.config
-    plan = plan_campaign(task.participants, task.repeats, run.seed, task.variants)
-    traits = [participant(cfg, run.seed, p) for p in range(task.participants)]
     design = {k: v for k, v in run.point.values if k not in ("scenario", "pedestrian")}
-    head = {"point": run.point.index, "run": run.index, "campaign_seed": run.seed, **design,
+    return {"point": run.point.index, "run": run.index, "campaign_seed": run.seed, **design,
             "scenario": cfg.scenario, "pedestrian": cfg.pedestrian.value}
-    rows: list[dict[str, Any]] = [{}] * len(plan)
-    for chunk in variant_batches([p.variant for p in plan], task.batch):
-        variant = Variant(plan[chunk[0]].variant)
-        specs = [TrialSpec(cfg.scenario, traits[plan[i].participant], plan[i].seed)
-                 for i in chunk]
-        results = run_trials(specs, variant, params_for(variant, cfg.params_of(variant.value)),
-                             model=cfg.model)
-        for i, result in zip(chunk, results):
-            p = plan[i]
-            metrics = result.metrics.as_dict() if result.metrics is not None else {}
-            rows[i] = {**head, "participant": f"S{p.participant + 1:02d}", "order": p.order,
-                       "round": p.round, "variant": variant.value, "seed": p.seed,
-                       "collided": bool(result.collided),
-                       "reached_goal": bool(result.reached_goal),
-                       **{k: float(metrics.get(k, math.nan)) for k in METRICS + EXTRA}}
-    return rows, summary_row(head, run, rows)
+
+
+def simulate_runs(runs: Sequence[Run], task: Task) -> list[list[dict[str, Any]]]:
+    """Each run's trial rows, in plan order.
+
+    Trials of different runs share a lockstep batch whenever their navigator sees the same
+    thing — variant, its parameters, the pedestrian model and the scenario — e.g. the
+    same point under several campaign seeds, or SFM's trials at points that differ only
+    in a PTTC constant.  Larger batches amortise the navigator's per-tick cost;
+    ``run_trials`` guarantees each trial's result is what it gives alone, so the grouping
+    changes no row.
+    """
+    plans = [plan_campaign(task.participants, task.repeats, run.seed, task.variants)
+             for run in runs]
+    traits = [[participant(run.config, run.seed, p) for p in range(task.participants)]
+              for run in runs]
+    groups: dict[tuple, list[tuple[int, int]]] = {}
+    for r, (run, plan) in enumerate(zip(runs, plans)):
+        cfg = run.config
+        for i, trial in enumerate(plan):
+            key = (trial.variant, cfg.params_of(trial.variant), cfg.model, cfg.scenario)
+            groups.setdefault(key, []).append((r, i))
+    rows: list[list[dict[str, Any]]] = [[{}] * len(plan) for plan in plans]
+    heads = [_head(run) for run in runs]
+    for (name, params, model, scenario), members in groups.items():
+        variant = Variant(name)
+        for start in range(0, len(members), task.batch):
+            batch = members[start:start + task.batch]
+            specs = [TrialSpec(scenario, traits[r][plans[r][i].participant], plans[r][i].seed)
+                     for r, i in batch]
+            results = run_trials(specs, variant, params_for(variant, params), model=model)
+            for (r, i), result in zip(batch, results):
+                p = plans[r][i]
+                metrics = result.metrics.as_dict() if result.metrics is not None else {}
+                rows[r][i] = {**heads[r], "participant": f"S{p.participant + 1:02d}",
+                              "order": p.order, "round": p.round, "variant": variant.value,
+                              "seed": p.seed, "collided": bool(result.collided),
+                              "reached_goal": bool(result.reached_goal),
+                              **{k: float(metrics.get(k, math.nan)) for k in METRICS + EXTRA}}
+    return rows
 
 
 def summary_row(head: dict[str, Any], run: Run, rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -123,8 +144,7 @@ def run_task(task: Task) -> tuple[int, list[dict[str, Any]], list[dict[str, Any]
     """A task's trial rows and summary rows (runs in order): what a worker returns."""
     trials: list[dict[str, Any]] = []
     points: list[dict[str, Any]] = []
-    for run in task.runs:
-        rows, summary = simulate_run(run, task)
+    for run, rows in zip(task.runs, simulate_runs(task.runs, task)):
         trials += rows
-        points.append(summary)
+        points.append(summary_row(_head(run), run, rows))
     return task.index, trials, points

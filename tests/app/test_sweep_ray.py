@@ -28,8 +28,17 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.fixture(scope="module")
 def local_ray():
     os.environ.setdefault("PYTHONPATH", str(ROOT))
-    ray.init(num_cpus=2, include_dashboard=False, logging_level="warning", log_to_driver=False,
-             runtime_env={"env_vars": {"PYTHONPATH": str(ROOT)}})
+    # Ray waits a fixed 30 s for its raylet to register; on a machine loaded by other
+    # people's work that can run out, so start-up is tried up to three times.
+    for attempt in range(3):
+        try:
+            ray.init(num_cpus=2, include_dashboard=False, logging_level="warning",
+                     log_to_driver=False, runtime_env={"env_vars": {"PYTHONPATH": str(ROOT)}})
+            break
+        except Exception:
+            ray.shutdown()
+            if attempt == 2:
+                raise
     yield
     ray.shutdown()
 
