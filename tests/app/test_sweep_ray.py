@@ -8,8 +8,7 @@ import os
 from pathlib import Path
 
 import pytest
-
-ray = pytest.importorskip("ray")
+import ray
 
 from app.cli import main
 
