@@ -297,7 +297,7 @@ def _effects_figure(dims: Sequence[Dimension], effects) -> Figure:
 
 def _sobol_figure(spec: SweepSpec, sob) -> Figure:
     keys = [d.key for d in spec.dimensions]
-    fig = Figure(figsize=(max(5, 0.9 * len(sob) * len(keys)), 3.4), layout="constrained")
+    fig = Figure(figsize=(min(12, max(5, 0.3 * len(sob) * len(keys))), 3.6), layout="constrained")
     ax = fig.add_subplot()
     numbers = list(sob)
     width = 0.8 / len(keys)
