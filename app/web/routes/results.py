@@ -18,14 +18,18 @@ import threading
 from datetime import UTC, datetime
 from typing import Any
 
+import anyio
+import anyio.to_thread
 from fastapi import APIRouter, Depends, HTTPException, Query, Request
 from fastapi.responses import Response
 
 from app.lab.service import Lab
 from app.web.auth import require_experimenter
+from app.web.responses import EXPERIMENTER, NOT_FOUND
 from app.web.routes.common import blinded, get_lab
 
-router = APIRouter(prefix="/api", tags=["results"], dependencies=[Depends(require_experimenter)])
+router = APIRouter(prefix="/api", tags=["results"], dependencies=[Depends(require_experimenter)],
+                   responses=EXPERIMENTER)
 
 METRIC_COLUMNS = ("T_p", "v_vic", "D_min", "D_lat", "rho_max", "path_length", "duration",
                   "min_wall_clearance", "time_in_personal_zone", "passed", "t_pass")
@@ -36,6 +40,8 @@ CSV_COLUMNS = ("trial_id", "participant_code", "participant_index", "age", "gend
                "end_reason", "requeued_from", "replaced_by", "started_at", "ended_at", "simulated",
                *METRIC_COLUMNS, *RATING_COLUMNS)
 MEDIA = {"svg": "image/svg+xml", "png": "image/png", "pdf": "application/pdf"}
+# Every known key once, comma-separated, is under 200 characters; a longer ``keys`` is a 422.
+MAX_KEYS_LENGTH = 1000
 
 
 def stats_trials(lab: Lab) -> list[dict[str, Any]]:
@@ -47,6 +53,19 @@ def stats_trials(lab: Lab) -> list[dict[str, Any]]:
              "variant_code": t["variant_code"],
              "state": t["state"], "metrics": t["metrics"], "ratings": t["ratings"],
              "simulated": bool(t["simulated"] or sim_study)} for t in lab.store.trials()]
+
+
+# Statistics and figures take a second or more of CPU: they run in worker threads, at most
+# HEAVY_AT_ONCE at a time, and a request waiting for its turn holds no thread (it awaits the
+# limiter), so a burst of figure requests cannot take the threads other endpoints need.
+HEAVY_AT_ONCE = 2
+
+
+def _heavy(request: Request) -> anyio.CapacityLimiter:
+    limiter = getattr(request.app.state, "heavy_limiter", None)
+    if limiter is None:
+        limiter = request.app.state.heavy_limiter = anyio.CapacityLimiter(HEAVY_AT_ONCE)
+    return limiter
 
 
 PAPER_LABEL = "as in the paper (trials pooled)"
@@ -95,11 +114,11 @@ def analysis_of(request: Request, trials: list[dict[str, Any]], pairs: str = "")
         raise HTTPException(422, str(exc)) from None
 
 
-PAIRS_QUERY = Query("", description="extra comparisons, e.g. SFM:PTSFM (letters when blinded)")
+PAIRS_QUERY = Query("", max_length=200, description="extra comparisons, e.g. SFM:PTSFM (letters when blinded)")
 
 
 @router.get("/results")
-def results(request: Request, pairs: str = PAIRS_QUERY, lab: Lab = Depends(get_lab)) -> dict:
+async def results(request: Request, pairs: str = PAIRS_QUERY, lab: Lab = Depends(get_lab)) -> dict:
     """The repeated-measures analysis (``analysis``: per-participant tests, factorial
     model, bootstrap CIs, order effects, MDE; see app.analysis.analyze) and, as before,
     per-variant summaries, Table II (Mann–Whitney U, rank-biserial r; labelled
@@ -107,46 +126,60 @@ def results(request: Request, pairs: str = PAIRS_QUERY, lab: Lab = Depends(get_l
     correlations; JSON-safe."""
     from app.analysis.paper_stats import compute_results
 
-    trials = stats_trials(lab)
-    out = compute_results(trials)
-    out["table2"]["label"] = PAPER_LABEL
-    out["analysis"] = analysis_of(request, trials, pairs)
-    return out
+    def work() -> dict:
+        trials = stats_trials(lab)
+        out = compute_results(trials)
+        out["table2"]["label"] = PAPER_LABEL
+        out["analysis"] = analysis_of(request, trials, pairs)
+        return out
+
+    return await anyio.to_thread.run_sync(work, limiter=_heavy(request))
 
 
-@router.get("/results/figure/{kind}.{fmt}")
-def analysis_figure(kind: str, fmt: str, request: Request, lab: Lab = Depends(get_lab)) -> Response:
+@router.get("/results/figure/{kind}.{fmt}", response_class=Response, responses={
+    **NOT_FOUND, 200: {"content": {m: {} for m in MEDIA.values()}, "description": "the figure"}})
+async def analysis_figure(kind: str, fmt: str, request: Request, lab: Lab = Depends(get_lab)) -> Response:
     """participants | interaction | likert, from the repeated-measures analysis."""
     from app.analysis.figures import FORMATS
     from app.analysis.repeated_figures import KINDS, render
 
     if fmt not in FORMATS or kind not in KINDS:
-        raise HTTPException(404, f"no figure {kind}.{fmt} (kinds: {', '.join(KINDS)}; "
+        raise HTTPException(404, f"no figure {kind!r}.{fmt!r} (kinds: {', '.join(KINDS)}; "
                                  f"formats: {', '.join(FORMATS)})")
-    data = render(kind, analysis_of(request, stats_trials(lab)), fmt)
+    data = await anyio.to_thread.run_sync(lambda: render(kind, analysis_of(request, stats_trials(lab)), fmt),
+                                          limiter=_heavy(request))
     return Response(data, media_type=MEDIA[fmt],
                     headers={"Content-Disposition": f'inline; filename="pedsafe-{kind}.{fmt}"'})
 
 
-@router.get("/export/analysis.{fmt}")
-def export_analysis(fmt: str, request: Request, pairs: str = PAIRS_QUERY,
-                    lab: Lab = Depends(get_lab)) -> Response:
+@router.get("/export/analysis.{fmt}", response_class=Response, responses={
+    **NOT_FOUND, 200: {"content": {m: {} for m in ANALYSIS_FORMATS.values()}, "description": "the analysis"}})
+async def export_analysis(fmt: str, request: Request, pairs: str = PAIRS_QUERY,
+                          lab: Lab = Depends(get_lab)) -> Response:
     """The repeated-measures analysis as JSON, a long CSV or LaTeX tables."""
     from app.analysis import report
 
     if fmt not in ANALYSIS_FORMATS:
         raise HTTPException(404, f"no analysis format {fmt!r} (one of {', '.join(ANALYSIS_FORMATS)})")
-    a = analysis_of(request, stats_trials(lab), pairs)
-    body = {"json": lambda: json.dumps(a, indent=1, allow_nan=False), "csv": lambda: report.to_csv(a),
-            "tex": lambda: report.to_tex(a)}[fmt]()
-    sim = "-simulated" if a["simulated"] else ""
+
+    def work() -> tuple[str, bool]:
+        a = analysis_of(request, stats_trials(lab), pairs)
+        body = {"json": lambda: json.dumps(a, indent=1, allow_nan=False), "csv": lambda: report.to_csv(a),
+                "tex": lambda: report.to_tex(a)}[fmt]()
+        return body, a["simulated"]
+
+    body, simulated = await anyio.to_thread.run_sync(work, limiter=_heavy(request))
+    sim = "-simulated" if simulated else ""
     return Response(body, media_type=ANALYSIS_FORMATS[fmt],
                     headers={"Content-Disposition": f'attachment; filename="pedsafe-analysis{sim}.{fmt}"'})
 
 
-@router.get("/results/figure.{fmt}")
-def figure(fmt: str, keys: str = Query("metrics", description="metrics | ratings | all | k1,k2,..."),
-           lab: Lab = Depends(get_lab)) -> Response:
+@router.get("/results/figure.{fmt}", response_class=Response, responses={
+    **NOT_FOUND, 200: {"content": {m: {} for m in MEDIA.values()}, "description": "the figure"}})
+async def figure(request: Request, fmt: str,
+                 keys: str = Query("metrics", max_length=MAX_KEYS_LENGTH,
+                                   description="metrics | ratings | all | k1,k2,... (each key once)"),
+                 lab: Lab = Depends(get_lab)) -> Response:
     from app.analysis.figures import FORMATS, results_figure
 
     if fmt not in FORMATS:
@@ -154,11 +187,14 @@ def figure(fmt: str, keys: str = Query("metrics", description="metrics | ratings
     sel: str | list[str] = keys if keys in ("metrics", "ratings", "all") else \
         [k.strip() for k in keys.split(",") if k.strip()]
     try:
-        data = results_figure(stats_trials(lab), sel, fmt=fmt)
+        data = await anyio.to_thread.run_sync(lambda: results_figure(stats_trials(lab), sel, fmt=fmt),
+                                              limiter=_heavy(request))
     except ValueError as exc:
         raise HTTPException(422, f"keys: {exc}") from None
+    # The file name from the request's own words only when it is a group name (no header injection).
+    name = keys if keys in ("metrics", "ratings", "all") else "selection"
     return Response(data, media_type=MEDIA[fmt],
-                    headers={"Content-Disposition": f'inline; filename="pedsafe-{keys}.{fmt}"'})
+                    headers={"Content-Disposition": f'inline; filename="pedsafe-{name}.{fmt}"'})
 
 
 def iso_time(t: float | None) -> str:
@@ -176,7 +212,8 @@ def csv_cell(v: Any) -> Any:
     return v
 
 
-@router.get("/export/trials.csv")
+@router.get("/export/trials.csv", response_class=Response,
+            responses={200: {"content": {"text/csv": {}}, "description": "one row per trial"}})
 def export_csv(lab: Lab = Depends(get_lab)) -> Response:
     b = blinded(lab)
     sim_study = lab.store.study()["simulated"]
