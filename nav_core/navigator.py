@@ -21,9 +21,10 @@ import numpy as np
 
 from nav_core.dynamics import step_velocity
 from nav_core.forces import boundary_forces, pttc
+from nav_core.inputs import checked_batch, checked_pedestrians, checked_walls_goal, expand_rows
 from nav_core.params import Params, Variant
 from nav_core.prediction import social_forces
-from nav_core.state import RobotState, as_points, as_segments
+from nav_core.state import RobotState
 
 # Below this distance to the goal [m] the goal direction e_des of eq. (7) shrinks
 # linearly to 0: it has no direction at the goal itself.
@@ -57,22 +58,19 @@ class NavOutput:
 
 
 def navigate(state: RobotState, ped_pos, ped_vel, walls, goal, params: Params,
-             variant: Variant, dt: float = 0.02) -> NavOutput:
+             variant: Variant, dt: float = 0.02, *, ped_seen=None) -> NavOutput:
     """Run the navigator once.
 
     ``state`` the robot (its ``v``/``omega`` are what eq. (4) integrates from:
     the last command, or the measured velocity); ``ped_pos``/``ped_vel`` (N, 2)
     pedestrians [m], [m/s]; ``walls`` (K, 2, 2) segments [m]; ``goal`` (2,) [m];
-    ``dt`` the control period [s].
+    ``dt`` the control period [s]; ``ped_seen`` (N,) bools, False for a pedestrian not
+    seen now (its row is ignored: the command is that of leaving it out; its ``f_soc``
+    row is 0 and its ``pttc`` +inf). Any other non-finite input is a ValueError naming
+    the argument and the row (nav_core.inputs).
     """
-    ped_pos = as_points(ped_pos, "ped_pos")
-    ped_vel = as_points(ped_vel, "ped_vel")
-    if ped_vel.shape != ped_pos.shape:
-        raise ValueError(f"ped_vel: shape {ped_vel.shape} does not match ped_pos {ped_pos.shape}")
-    walls = as_segments(walls)
-    goal = np.asarray(goal, dtype=float)
-    if goal.shape != (2,):
-        raise ValueError(f"goal: expected shape (2,), got {goal.shape}")
+    ped_pos, ped_vel, seen = checked_pedestrians(ped_pos, ped_vel, ped_seen)
+    walls, goal = checked_walls_goal(walls, goal)
     x, y, theta, v, omega = _finite_state(state)
     cos, sin = math.cos(theta), math.sin(theta)
     position = np.array((x, y))
@@ -84,18 +82,24 @@ def navigate(state: RobotState, ped_pos, ped_vel, walls, goal, params: Params,
     s, (fx, fy) = _crowding_and_sum(f_soc, f_bnd)
     gx, gy = goal.tolist()
     law = _robot_law(x, y, cos, sin, v, omega, float(fx), float(fy), float(s), gx, gy, params, dt, _FLOATS)
-    return NavOutput(force=np.array(law.force), f_des=np.array(law.f_des), f_soc=f_soc, f_bnd=f_bnd,
-                     s=float(s), v_des=np.array(law.v_des), pttc=pttc(d, v_rel), f_m=law.f_m,
-                     f_n=law.f_n, v_cmd=law.v_cmd, omega_cmd=law.omega_cmd)
+    return NavOutput(force=np.array(law.force), f_des=np.array(law.f_des),
+                     f_soc=expand_rows(f_soc, seen, 0.0), f_bnd=f_bnd, s=float(s),
+                     v_des=np.array(law.v_des), pttc=expand_rows(pttc(d, v_rel), seen, math.inf),
+                     f_m=law.f_m, f_n=law.f_n, v_cmd=law.v_cmd, omega_cmd=law.omega_cmd)
 
 
 def navigate_batch(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, params: Params,
-                   variant: Variant, dt: float = 0.02) -> NavOutput:
-    """``navigate`` for B robots sharing ``params`` and ``variant``; no input checks.
+                   variant: Variant, dt: float = 0.02, *, ped_seen=None) -> NavOutput:
+    """``navigate`` for B robots sharing ``params`` and ``variant``.
 
     ``x, y, theta, v, omega`` (B,); ``ped_pos``/``ped_vel`` (B, N, 2) each robot's
-    pedestrians; ``walls`` (K, 2, 2) shared or (B, K, 2, 2); ``goal`` (B, 2).
+    pedestrians; ``walls`` (K, 2, 2) shared or (B, K, 2, 2); ``goal`` (B, 2);
+    ``ped_seen`` (B, N) bools as in ``navigate`` (the same command as leaving those
+    rows out, to rounding). Shapes are not checked (the simulator's inner loop); a
+    non-finite input is a ValueError naming it, e.g. ``ped_pos[3, 0]`` or ``x[3]``.
     """
+    (x, y, theta, v, omega), ped_pos, ped_vel, walls, goal, seen = checked_batch(
+        (x, y, theta, v, omega), ped_pos, ped_vel, walls, goal, ped_seen)
     cos, sin = np.cos(theta), np.sin(theta)
     # (B, 2) as views of (2, B): np.stack's dispatch costs more than a tick's arithmetic.
     position = np.array((x, y)).T
@@ -103,12 +107,16 @@ def navigate_batch(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, params:
     v_rel = ped_vel - np.array((v * cos, v * sin)).T[:, None, :]
 
     f_soc = social_forces(variant, d, v_rel, params)  # (B, N, 2)
+    tc = pttc(d, v_rel)
+    if seen is not None:  # the stand-ins give exactly 0 already; say so regardless
+        f_soc = np.where(seen[..., None], f_soc, 0.0)
+        tc = np.where(seen, tc, np.inf)
     f_bnd = boundary_forces(position, walls, params)  # (B, K, 2)
     s, total = _crowding_and_sum(f_soc, f_bnd)
     law = _robot_law(x, y, cos, sin, v, omega, total[:, 0], total[:, 1], s, goal[:, 0], goal[:, 1],
                      params, dt, np)
     return NavOutput(force=_rows(law.force), f_des=_rows(law.f_des), f_soc=f_soc, f_bnd=f_bnd, s=s,
-                     v_des=_rows(law.v_des), pttc=pttc(d, v_rel), f_m=law.f_m, f_n=law.f_n,
+                     v_des=_rows(law.v_des), pttc=tc, f_m=law.f_m, f_n=law.f_n,
                      v_cmd=law.v_cmd, omega_cmd=law.omega_cmd)
 
 
