@@ -30,8 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from nav_core.dynamics import step_pose
-from nav_core.navigator import navigate_batch
-from nav_core.params import Params, Variant, params_for
+from nav_core.navigators import Navigator, SocialForce, navigator_for, navigator_name, step_batch
+from nav_core.params import Params, Variant
 from nav_core.pedestrian import (DEFAULT_MODEL, PedModel, TraitArrays, draw_traits, stack_traits,
                                  step_arrays)
 from nav_core.scenarios import Scenario, make_scenario
@@ -150,7 +150,7 @@ class TrialResult:
     """
 
     scenario: str
-    variant: Variant
+    variant: Variant | str
     seed: int
     dt: float
     params: Params
@@ -199,11 +199,12 @@ class TrialSpec:
     seed: int = 0
 
 
-def run_trial(scenario: Scenario | str, variant: Variant | str, params: Params | None = None,
+def run_trial(scenario: Scenario | str, variant: Variant | str | Navigator, params: Params | None = None,
               traits=None, seed: int = 0, dt: float = 0.02,
               model: PedModel = DEFAULT_MODEL, metrics: bool = True) -> TrialResult:
     """Simulate one trial of ``scenario`` (a Scenario, or a name built from ``seed``) with
-    navigator ``variant``.  ``params`` default to Table I (``params_for`` zeroes T_h for the
+    navigator ``variant`` (a paper variant, a ``Navigator`` or a ``"package.module:Name"``
+    spec, nav_core.navigators).  ``params`` default to Table I (``params_for`` zeroes T_h for the
     plain variants); ``traits`` as in ``scenario_traits`` (None: drawn from ``seed``);
     ``dt`` [s] the control period.  ``metrics=False`` skips nav_core.metrics."""
     (result,) = run_trials([TrialSpec(scenario, traits, seed)], variant, params, dt, model,
@@ -211,7 +212,7 @@ def run_trial(scenario: Scenario | str, variant: Variant | str, params: Params |
     return result
 
 
-def run_trials(specs, variant: Variant | str, params: Params | None = None, dt: float = 0.02,
+def run_trials(specs, variant: Variant | str | Navigator, params: Params | None = None, dt: float = 0.02,
                model: PedModel = DEFAULT_MODEL, metrics: bool = True) -> list[TrialResult]:
     """Simulate several trials of one navigator in lockstep; each result equals what
     ``run_trial`` gives for its spec alone.
@@ -220,11 +221,16 @@ def run_trials(specs, variant: Variant | str, params: Params | None = None, dt: 
     same number of pedestrians and walls. The navigator runs once per tick for the
     whole batch (``navigate_batch``); a finished trial stops stepping its pedestrians
     and consuming its noise stream, so batching changes no trial's random draws.
+    A custom navigator (nav_core.navigators) runs through ``step_batch``; its trials carry
+    its ``navigator_name`` as ``variant`` and ``params`` as given (Table I if None).
     """
-    variant = Variant(variant)
     if params is not None and not isinstance(params, Params):
         raise ValueError(f"params: expected a Params, got {type(params).__name__}")
-    params = params_for(variant, params)
+    navigator = navigator_for(variant, params)
+    if isinstance(navigator, SocialForce):
+        variant, params = navigator.variant, navigator.params
+    else:
+        variant, params = navigator_name(navigator), params or Params()
     if not (isinstance(dt, (int, float)) and 0 < dt <= 0.5):
         raise ValueError(f"dt: must lie in (0, 0.5] s, got {dt!r}")
     specs = [s if isinstance(s, TrialSpec) else TrialSpec(*s) for s in specs]
@@ -240,9 +246,8 @@ def run_trials(specs, variant: Variant | str, params: Params | None = None, dt: 
     k = 0
     while live:
         state = np.array([trials[i].robot for i in live])  # (B, 5): x, y, θ, v, ω
-        out = navigate_batch(*state.T, np.stack([trials[i].pos for i in live]),
-                             np.stack([trials[i].vel for i in live]), walls[live], goal[live],
-                             params, variant, dt)
+        out = step_batch(navigator, *state.T, np.stack([trials[i].pos for i in live]),
+                         np.stack([trials[i].vel for i in live]), walls[live], goal[live], dt)
         still = []
         for b, i in enumerate(live):
             if trials[i].record_and_step(k, b, out, dt, model):
