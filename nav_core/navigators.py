@@ -93,6 +93,11 @@ def navigator_name(nav: Navigator) -> str:
     return str(name) if name else type(nav).__name__
 
 
+def variant_label(variant: Variant | str) -> str:
+    """A trial's variant as text: the paper's name (``"PTSFM"``) or a custom navigator's label."""
+    return variant.value if isinstance(variant, Variant) else str(variant)
+
+
 def load_navigator(spec: str) -> Navigator:
     """The navigator named ``"package.module:Name"`` (a class is instantiated without
     arguments; an object with ``step`` is used as it is). ValueError, one line, saying what

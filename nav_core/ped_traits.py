@@ -6,13 +6,20 @@ struct-of-arrays ``TraitArrays``.  ``draw_traits`` samples from the documented
 relaxation time τ ~ U(0.4, 0.6) s; reaction range ~ U(8, 14) m; reaction time
 (look-ahead horizon) ~ U(3, 5) s; comfortable clearance (centre to centre) ~
 U(0.9, 1.3) m; keeps right with probability ``P_RIGHT`` = 0.75, else left.
+
+Updates merge: ``PedestrianTraits.replace``, ``TraitArrays.replace`` and ``merge_traits``
+change the traits named and keep every other one (drawn or given), so setting one trait
+never resets the rest to defaults. ``check_overrides`` validates such a partial mapping
+(e.g. the ``[traits]`` table of ``--ped-params``).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 
@@ -74,7 +81,10 @@ class TraitArrays:
         return len(self.desired_speed)
 
     def replace(self, **changes) -> "TraitArrays":
-        return dataclasses.replace(self, **{k: np.asarray(v, float) for k, v in changes.items()})
+        """The named traits changed (a scalar applies to every pedestrian), the rest kept."""
+        n = len(self)
+        return dataclasses.replace(self, **{k: np.broadcast_to(np.asarray(v, float), (n,)).copy()
+                                            for k, v in changes.items()})
 
     def row(self, i: int) -> PedestrianTraits:
         return PedestrianTraits(**{f.name: (int(getattr(self, f.name)[i]) if f.name == "side"
@@ -104,6 +114,24 @@ def stack_traits(traits, n: int) -> TraitArrays:
         raise ValueError("traits: expected PedestrianTraits items")
     return TraitArrays(**{k: np.array([getattr(t, k) for t in traits], float).reshape(n)
                           for k in _NAMES})
+
+
+def check_overrides(overrides: Mapping[str, Any]) -> dict[str, float | int]:
+    """A partial mapping of trait values, checked as ``PedestrianTraits`` checks them;
+    ValueError naming an unknown or invalid trait."""
+    if not isinstance(overrides, Mapping):
+        raise ValueError(f"traits: expected a mapping of trait values, got {type(overrides).__name__}")
+    unknown = sorted(set(overrides) - set(_NAMES))
+    if unknown:
+        raise ValueError(f"unknown trait(s): {', '.join(unknown)} (known: {', '.join(_NAMES)})")
+    checked = PedestrianTraits().replace(**overrides)  # raises naming the field
+    return {k: getattr(checked, k) for k in overrides}
+
+
+def merge_traits(traits, overrides: Mapping[str, Any], n: int) -> TraitArrays:
+    """``traits`` (as ``stack_traits`` takes them) for N pedestrians with ``overrides`` set
+    on every one of them; the traits not named keep their values."""
+    return stack_traits(traits, n).replace(**check_overrides(overrides))
 
 
 def draw_traits(rng: np.random.Generator, n: int | None = None):

@@ -67,18 +67,22 @@ exactly head-on with opposite side preferences and no noise mirror each other.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 
 from nav_core.ped_one import accel_one
-from nav_core.ped_traits import (P_RIGHT, TRAIT_RANGES, PedestrianTraits, TraitArrays,
-                                 draw_traits, stack_traits)
+from nav_core.ped_traits import (P_RIGHT, TRAIT_RANGES, PedestrianTraits, TraitArrays, check_overrides,
+                                 draw_traits, merge_traits, stack_traits)
 
 __all__ = ["DEFAULT_MODEL", "P_RIGHT", "PLAIN_HELBING", "PedModel", "PedestrianTraits",
-           "TRAIT_RANGES", "TraitArrays", "draw_traits", "pedestrian_accel", "pedestrian_step",
-           "neighbour_pairs", "stack_traits", "step_arrays", "wall_geometry"]
+           "TRAIT_RANGES", "TraitArrays", "check_overrides", "draw_traits", "merge_traits",
+           "pedestrian_accel", "pedestrian_step", "neighbour_pairs", "stack_traits", "step_arrays",
+           "wall_geometry"]
 
 
 @dataclass(frozen=True)
@@ -132,6 +136,20 @@ class PedModel:
         for name in ("anisotropy", "ped_share"):
             if getattr(self, name) > 1:
                 raise ValueError(f"{name}: must lie in [0, 1], got {getattr(self, name)!r}")
+
+    def replace(self, **changes) -> "PedModel":
+        """The named constants changed, every other one kept."""
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any], base: "PedModel | None" = None) -> "PedModel":
+        """``base`` (default: ``DEFAULT_MODEL``'s values) with ``values`` merged in, e.g. the
+        ``[model]`` table of ``--ped-params``; ValueError naming an unknown or invalid key."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown model constant(s): {', '.join(unknown)}")
+        return dataclasses.replace(base or cls(), **values)
 
 
 DEFAULT_MODEL = PedModel()

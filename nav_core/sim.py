@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,8 +33,8 @@ import numpy as np
 from nav_core.dynamics import step_pose
 from nav_core.navigators import Navigator, SocialForce, navigator_for, navigator_name, step_batch
 from nav_core.params import Params, Variant
-from nav_core.pedestrian import (DEFAULT_MODEL, PedModel, TraitArrays, draw_traits, stack_traits,
-                                 step_arrays)
+from nav_core.pedestrian import (DEFAULT_MODEL, PedModel, TraitArrays, draw_traits, merge_traits,
+                                 stack_traits, step_arrays)
 from nav_core.scenarios import Scenario, make_scenario
 from nav_core.state import RobotState
 
@@ -69,12 +70,17 @@ def trial_streams(seed) -> tuple[np.random.Generator, np.random.Generator, np.ra
 
 def scenario_traits(scenario: Scenario, traits, rng: np.random.Generator) -> TraitArrays:
     """Traits for the scenario's pedestrians: ``traits`` (one, a sequence or arrays) or,
-    if None, drawn from ``rng``; the scenario's ``ped_speed`` overrides desired speeds."""
+    if None, drawn from ``rng``; the scenario's ``ped_speed`` overrides desired speeds.
+    A mapping, e.g. ``{"desired_speed": 1.0}``, sets those traits on the drawn ones and
+    keeps the rest (merged after the scenario's ``ped_speed``: what you set wins)."""
     n = scenario.n_peds
+    overrides = traits if isinstance(traits, Mapping) else None
+    if overrides is not None:
+        traits = None
     arrays = stack_traits(draw_traits(rng, n) if traits is None else traits, n)
     if scenario.ped_speed is not None:
         arrays = arrays.replace(desired_speed=scenario.ped_speed)
-    return arrays
+    return arrays if overrides is None else merge_traits(arrays, overrides, n)
 
 
 def make_world(scenario: Scenario, traits=None, rng=None, model: PedModel = DEFAULT_MODEL,
@@ -192,7 +198,8 @@ class TrialResult:
 @dataclass(frozen=True)
 class TrialSpec:
     """One trial of a lockstep batch: its ``scenario`` (a Scenario, or a name built from
-    ``seed``), its pedestrians' ``traits`` (None: drawn from ``seed``) and ``seed``."""
+    ``seed``), its pedestrians' ``traits`` (None: drawn from ``seed``; a mapping: drawn, then
+    those traits set) and ``seed``."""
 
     scenario: Scenario | str
     traits: object = None

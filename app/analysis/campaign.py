@@ -12,12 +12,14 @@ from __future__ import annotations
 import math
 import os
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
-from typing import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from nav_core import Params, Variant, params_for
+from nav_core.navigators import PAPER_VARIANTS, load_navigator
+from nav_core.ped_settings import PedSettings
 from nav_core.pedestrian import draw_traits
 from nav_core.sim import TrialSpec, run_trials
 
@@ -68,16 +70,36 @@ def variant_batches(variants: Sequence[str], batch: int) -> list[list[int]]:
     return [ix[i:i + batch] for ix in by_variant.values() for i in range(0, len(ix), batch)]
 
 
-def simulate_batch(job: tuple[list[SimTrialPlan], str, Params, int]) -> list[dict]:
+@dataclass(frozen=True)
+class CampaignJob:
+    """One lockstep batch for a worker process: planned trials of ONE variant, the scenario,
+    the navigator parameters, the campaign seed, the custom navigators ``{label: spec}``
+    (loaded again in the worker: a spec pickles, a navigator object need not) and the
+    simulated pedestrians."""
+
+    plans: list[SimTrialPlan]
+    scenario: str
+    params: Params
+    campaign_seed: int
+    navigators: dict[str, str] = field(default_factory=dict)
+    ped: PedSettings = PedSettings()
+
+
+def simulate_batch(job: CampaignJob) -> list[dict]:
     """Run planned trials of ONE variant in lockstep; flat, CSV-ready rows."""
-    plans, scenario, base, campaign_seed = job
-    variant = Variant(plans[0].variant)
-    specs = [TrialSpec(scenario, participant_traits(campaign_seed, p.participant), p.seed)
+    plans, scenario, campaign_seed, ped = job.plans, job.scenario, job.campaign_seed, job.ped
+    label = plans[0].variant
+    if label in job.navigators:
+        navigator, params = load_navigator(job.navigators[label]), job.params
+    else:
+        navigator = Variant(label)
+        params = params_for(navigator, job.params)
+    specs = [TrialSpec(scenario, ped.trial_traits(participant_traits(campaign_seed, p.participant)), p.seed)
              for p in plans]
     rows = []
-    for plan, result in zip(plans, run_trials(specs, variant, params_for(variant, base))):
+    for plan, result in zip(plans, run_trials(specs, navigator, params, model=ped.model)):
         row = {"participant": f"S{plan.participant + 1:02d}", "order": plan.order,
-               "round": plan.round, "variant": variant.value, "seed": plan.seed,
+               "round": plan.round, "variant": label, "seed": plan.seed,
                "scenario": scenario, "collided": bool(result.collided),
                "reached_goal": bool(result.reached_goal)}
         metrics = result.metrics.as_dict()
@@ -90,15 +112,19 @@ def simulate_batch(job: tuple[list[SimTrialPlan], str, Params, int]) -> list[dic
 def run_campaign(plan: Sequence[SimTrialPlan], scenario: str = "facing",
                  params: Params | None = None, campaign_seed: int = 0,
                  workers: int | None = None, progress: Callable[[int], object] | None = None,
-                 batch: int = 25) -> list[dict]:
+                 batch: int = 25, navigators: Mapping[str, str] | None = None,
+                 ped: PedSettings | None = None) -> list[dict]:
     """Simulate ``plan``; rows in plan order. ``workers`` defaults to all cores.
 
     Trials of one variant run ``batch`` at a time in lockstep (one navigator call per
     tick for the whole batch, nav_core.sim.run_trials); batches spread over the
     process pool. ``progress(n)`` is called as each batch of n trials completes.
+    ``navigators`` ``{label: "package.module:Name"}``: the plan's variants that are custom
+    navigators (nav_core.navigators); ``ped`` the simulated pedestrians (default model).
     """
     chunks = variant_batches([p.variant for p in plan], batch)
-    jobs = [([plan[i] for i in chunk], scenario, params or Params(), campaign_seed)
+    jobs = [CampaignJob([plan[i] for i in chunk], scenario, params or Params(), campaign_seed,
+                        dict(navigators or {}), ped or PedSettings())
             for chunk in chunks]
     workers = min(workers or os.cpu_count() or 1, len(jobs))
     rows: list[dict] = [{}] * len(plan)
@@ -120,9 +146,10 @@ def run_campaign(plan: Sequence[SimTrialPlan], scenario: str = "facing",
 
 
 def ordered_variants(rows: Sequence[dict]) -> list[str]:
-    """Variants present in ``rows``, in the paper's order (SFM, TSFM, PSFM, PTSFM)."""
-    present = {r["variant"] for r in rows}
-    return [v.value for v in Variant if v.value in present]
+    """Variants present in ``rows``, in the paper's order (SFM, TSFM, PSFM, PTSFM), then
+    any custom navigator in order of first appearance."""
+    present = list(dict.fromkeys(r["variant"] for r in rows))
+    return [v.value for v in Variant if v.value in present] + [v for v in present if v not in PAPER_VARIANTS]
 
 
 def summarize(rows: Sequence[dict], keys: Sequence[str] = METRICS + EXTRA) -> list[dict]:

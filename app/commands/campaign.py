@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import sys
 import time
@@ -11,7 +12,9 @@ from pathlib import Path
 from tqdm import tqdm
 
 from app.analysis.campaign import METRICS, ordered_variants, plan_campaign, run_campaign, summarize
-from app.commands.common import add_params_option, int_in, load_params
+from app.commands.common import (add_navigator_option, add_params_option, add_ped_params_option, int_in,
+                                 load_navigator_arg, load_params, load_ped_params)
+from nav_core.params import Variant
 from nav_core.scenarios import SCENARIOS
 
 
@@ -24,19 +27,40 @@ def add_parser(sub) -> None:
     p.add_argument("--workers", type=int_in(1), default=None, help="processes (default: all cores)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
     add_params_option(p)
+    add_ped_params_option(p)
+    add_navigator_option(p, repeat=True)
     p.set_defaults(run=run)
+
+
+def custom_navigators(specs: list[str] | None) -> dict[str, str]:
+    """``{label: spec}`` of the ``--navigator`` options: each loads (a bad one is a one-line
+    error before any trial runs) and its label (nav_core.navigators.navigator_name) is unique
+    and not one of the paper's four."""
+    from nav_core.navigators import PAPER_VARIANTS, navigator_name
+
+    out: dict[str, str] = {}
+    for spec in specs or ():
+        label = navigator_name(load_navigator_arg(spec))
+        if label in PAPER_VARIANTS or label in out:
+            raise ValueError(f"--navigator: {spec} is labelled {label!r}, which is already a variant "
+                             "(give the navigator another name attribute)")
+        out[label] = spec
+    return out
 
 
 def run(args) -> int:
     if args.out.exists() and not args.out.is_dir():
         raise ValueError(f"--out: {args.out} exists and is not a directory")
     params = load_params(args.params)
-    plan = plan_campaign(args.participants, args.repeats, args.seed)
+    ped = load_ped_params(args.ped_params)
+    navigators = custom_navigators(args.navigator)
+    plan = plan_campaign(args.participants, args.repeats, args.seed,
+                         variants=[v.value for v in Variant] + list(navigators))
     args.out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     with tqdm(total=len(plan), desc="trials", unit="trial", file=sys.stderr) as bar:
         rows = run_campaign(plan, args.scenario, params, args.seed, args.workers,
-                            progress=bar.update)
+                            progress=bar.update, navigators=navigators, ped=ped)
     elapsed = time.perf_counter() - started
 
     write_csv(args.out / "trials.csv", rows)
@@ -44,7 +68,8 @@ def run(args) -> int:
     write_csv(args.out / "summary.csv", summary)
     (args.out / "summary.json").write_text(json.dumps(
         {"participants": args.participants, "repeats": args.repeats, "seed": args.seed,
-         "scenario": args.scenario, "trials": len(rows), "wall_time_s": round(elapsed, 2),
+         "scenario": args.scenario, "navigators": navigators,
+         "ped_params": {"model": dataclasses.asdict(ped.model), "traits": dict(ped.traits)}, "trials": len(rows), "wall_time_s": round(elapsed, 2),
          "collisions": sum(r["collided"] for r in rows), "summary": summary},
         indent=2, allow_nan=False, default=str).replace("NaN", "null"))
     write_figure(args.out, rows)

@@ -133,3 +133,44 @@ def load_params(path: Path | None, variant: Variant | None = None) -> Params:
         except (ValueError, TypeError) as exc:
             raise ValueError(f"{path}: {exc}") from None
     return params_for(variant, base) if variant is not None else base
+
+
+def add_ped_params_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--ped-params", metavar="FILE", type=Path,
+                        help="TOML file of the simulated pedestrians: [model] constants and [traits] set on "
+                             "every participant, merged onto the defaults (as printed by `pedsafe params --ped`)")
+
+
+def load_ped_params(path: Path | None):
+    """The simulated pedestrians in force: the defaults, with ``path``'s [model] and [traits]
+    merged in (nav_core.ped_settings). ValueError naming the file and the key."""
+    from nav_core.ped_settings import PedSettings
+
+    if path is None:
+        return PedSettings()
+    try:
+        values = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: not valid TOML ({exc})") from None
+    try:
+        return PedSettings.from_mapping(values)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+
+
+def add_navigator_option(parser: argparse.ArgumentParser, repeat: bool = False) -> None:
+    more = (" (repeatable: each is one more variant beside the paper's four)" if repeat
+            else " instead of --variant")
+    parser.add_argument("--navigator", metavar="MODULE:NAME", action="append" if repeat else "store",
+                        help="your own navigator, e.g. nav_core.examples.velocity_obstacle:VelocityObstacle"
+                             f" (nav_core.navigators.Navigator){more}")
+
+
+def load_navigator_arg(spec: str):
+    """The navigator ``--navigator`` names; ValueError naming the option, one line."""
+    from nav_core.navigators import load_navigator
+
+    try:
+        return load_navigator(spec)
+    except ValueError as exc:
+        raise ValueError(f"--{exc}") from None

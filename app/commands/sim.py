@@ -9,40 +9,56 @@ from pathlib import Path
 
 import numpy as np
 
+from nav_core.navigators import variant_label
 from nav_core.scenarios import SCENARIOS
 from nav_core.sim import TrialResult, run_trial
 
-from app.commands.common import add_params_option, load_params, variant_arg
+from app.commands.common import (add_navigator_option, add_params_option, add_ped_params_option,
+                                 load_navigator_arg, load_params, load_ped_params, variant_arg)
 
 METRIC_KEYS = ("T_p", "v_vic", "D_min", "D_lat", "rho_max")
+# Printed metrics: unit and decimals. The decimals follow what a 50 Hz trial resolves: times
+# to the 20 ms tick (2 decimals of s), distances to the millimetre the interpolation between
+# samples gives, speeds to 1 cm/s, curvature to 0.01 1/m (Taubin fits over 20 cm windows).
+PRINTED = {"T_p": ("s", 2), "v_vic": ("m/s", 2), "D_min": ("m", 3), "D_lat": ("m", 3),
+           "rho_max": ("1/m", 2), "path_length": ("m", 2), "duration": ("s", 2),
+           "min_wall_clearance": ("m", 3), "time_in_personal_zone": ("s", 2)}
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("sim", help="simulate one trial and print its metrics")
     p.add_argument("--scenario", default="facing", choices=SCENARIOS)
-    p.add_argument("--variant", type=variant_arg, default="PTSFM")
+    p.add_argument("--variant", type=variant_arg, default=None, help="SFM, TSFM, PSFM or PTSFM (default PTSFM)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", type=Path, metavar="PNG", help="write a top view + time series")
     p.add_argument("--out", type=Path, metavar="CSV", help="write the 50 Hz time series")
     add_params_option(p)
+    add_ped_params_option(p)
+    add_navigator_option(p)
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
-    params = load_params(args.params, args.variant)
-    result = run_trial(args.scenario, args.variant, params, seed=args.seed)
+    if args.navigator is not None and args.variant is not None:
+        raise ValueError("--navigator: give either --variant or --navigator, not both")
+    ped = load_ped_params(args.ped_params)
+    if args.navigator is not None:
+        navigator, params = load_navigator_arg(args.navigator), load_params(args.params)
+    else:
+        navigator = args.variant or variant_arg("PTSFM")
+        params = load_params(args.params, navigator)
+    result = run_trial(args.scenario, navigator, params, traits=ped.trial_traits(), seed=args.seed,
+                       model=ped.model)
     summary = trial_summary(result)
     if args.json:
         print(json.dumps(summary))
     else:
-        print(f"{result.scenario} · {result.variant.value} · seed {result.seed}: "
-              f"{len(result)} ticks, {'COLLISION' if result.collided else 'no collision'}, "
+        print(f"{result.scenario} · {variant_label(result.variant)} · seed {result.seed}: "
+              f"{len(result)} ticks of {result.dt * 1e3:g} ms, "
+              f"{'COLLISION' if result.collided else 'no collision'}, "
               f"{'reached goal' if result.reached_goal else 'did not reach goal'}")
-        for key, value in summary.items():
-            if key in METRIC_KEYS or key in ("path_length", "duration", "min_wall_clearance",
-                                             "time_in_personal_zone"):
-                print(f"  {key:>22} = {value if value is not None else 'n/a'}")
+        print(metrics_table(summary))
     if args.out:
         write_series_csv(result, args.out)
     if args.plot:
@@ -50,6 +66,17 @@ def run(args) -> int:
 
         trial_figure(result).savefig(args.plot, dpi=120)
     return 0
+
+
+def metrics_table(summary: dict) -> str:
+    """The metrics as a two-column table, units in the header, each value rounded to the
+    metric's resolution (``PRINTED``); n/a where the metric is undefined (e.g. no pass)."""
+    rows = [f"  {'metric [unit]':<28}{'value':>10}"]
+    for key, (unit, decimals) in PRINTED.items():
+        value = summary.get(key)
+        text = "n/a" if value is None else f"{value:.{decimals}f}"
+        rows.append(f"  {f'{key} [{unit}]':<28}{text:>10}")
+    return "\n".join(rows)
 
 
 def _finite(value):
@@ -61,7 +88,7 @@ def trial_summary(result: TrialResult) -> dict:
     """JSON-friendly metrics and outcome (non-finite numbers become null)."""
     metrics = result.metrics.as_dict()
     out = {k: (_finite(v) if not isinstance(v, bool) else v) for k, v in metrics.items()}
-    out.update(scenario=result.scenario, variant=result.variant.value, seed=result.seed,
+    out.update(scenario=result.scenario, variant=variant_label(result.variant), seed=result.seed,
                collided=bool(result.collided), reached_goal=bool(result.reached_goal))
     return out
 

@@ -8,8 +8,15 @@ import pytest
 
 from nav_core import RobotState, Variant, navigate, params_for
 from nav_core.examples.velocity_obstacle import VelocityObstacle
-from nav_core.navigators import (BatchNavigator, Navigator, SocialForce, load_navigator, navigator_for,
-                                 step_batch, step_navigator)
+from nav_core.navigators import (
+    BatchNavigator,
+    Navigator,
+    SocialForce,
+    load_navigator,
+    navigator_for,
+    step_batch,
+    step_navigator,
+)
 from nav_core.sim import run_trial, run_trials
 
 WALLS = np.array([[[-50.0, -1.6], [50.0, -1.6]], [[-50.0, 1.6], [50.0, 1.6]]])
