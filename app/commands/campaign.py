@@ -69,7 +69,8 @@ def run(args) -> int:
     (args.out / "summary.json").write_text(json.dumps(
         {"participants": args.participants, "repeats": args.repeats, "seed": args.seed,
          "scenario": args.scenario, "navigators": navigators,
-         "ped_params": {"model": dataclasses.asdict(ped.model), "traits": dict(ped.traits)}, "trials": len(rows), "wall_time_s": round(elapsed, 2),
+         "ped_params": {"model": dataclasses.asdict(ped.model),
+                        "traits": dict(ped.traits)}, "trials": len(rows), "wall_time_s": round(elapsed, 2),
          "collisions": sum(r["collided"] for r in rows), "summary": summary},
         indent=2, allow_nan=False, default=str).replace("NaN", "null"))
     write_figure(args.out, rows)

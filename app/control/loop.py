@@ -7,7 +7,8 @@ command, send it, hand a ``TickRecord`` to every sink (app/control/ticks.py). Mo
   the link is down: zero command. A trial in progress is aborted. Our E-STOP also
   latches the link's own (``link.estop()``, where it has one), so a command already
   on its way is zeroed by the link too.
-* ``trial``: a trial is running: ``nav_core.navigate`` on the observation. A
+* ``trial``: a trial is running: its navigator (``nav_core.navigate`` for the paper's four,
+  or the study's own, nav_core.navigators) on the observation. A
   link fault (stale odometry/perception, link down) stops the robot and aborts
   the trial; the trial ends by itself at the goal or the timeout (app/control/trial_run.py).
 * ``teleop``: no trial armed, deadman held and re-sent within ``teleop_timeout_s``
@@ -57,7 +58,7 @@ from app.control.thread import LoopThread
 from app.control.timing import LoopStats, StallWatch
 from app.control.ticks import TickRecord, TickSink
 from app.control.trial_run import COUNTDOWN_S, ActiveTrial, TrialPlan
-from nav_core import navigate
+from nav_core.navigators import step_navigator
 from robot_link.base import Health, Observation, OdometryTrigger, RealtimeThreads, RobotLink, SteppedWorld
 from robot_link.safety import Deadman, Limits, clamp_command
 
@@ -310,8 +311,10 @@ class ControlLoop:
             a.elapsed = obs.t - a.t0
             t = a.elapsed
             p = a.plan
-            nav = navigate(obs.robot, obs.ped_pos, obs.ped_vel, obs.walls, obs.goal,
-                           p.params, p.variant, dt=self.dt)
+            # The paper's four or a study's own navigator; a non-finite input raises here (the
+            # links drop unseen tracks; nav_core.inputs), which stops the robot (tick()).
+            nav = step_navigator(p.navigator, obs.robot, obs.ped_pos, obs.ped_vel, obs.walls, obs.goal,
+                                 dt=self.dt)
             v, omega = clamp_command(nav.v_cmd, nav.omega_cmd, self.limits)
         elif a is not None:
             mode = "idle"

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from app.control.ticks import TrialInfo
+from nav_core.navigators import Navigator, SocialForce
 from nav_core.params import Params, Variant
 from robot_link.base import Observation
 
@@ -28,14 +29,23 @@ COUNTDOWN_S = 3.0  # the audible 3-2-1 before the pedestrian and the robot start
 
 @dataclass(frozen=True)
 class TrialPlan:
-    """What the loop needs to run one trial. ``timeout_s`` and ``goal_radius`` [s], [m]."""
+    """What the loop needs to run one trial. ``timeout_s`` and ``goal_radius`` [s], [m].
+
+    ``variant`` the paper's (a Variant) or a study navigator's name; ``navigator`` what
+    the loop steps (nav_core.navigators): by default the paper's ``variant`` with ``params``.
+    """
 
     trial_id: int
     info: TrialInfo
-    variant: Variant
+    variant: Variant | str
     params: Params
     timeout_s: float = 30.0
     goal_radius: float = 0.5
+    navigator: Navigator | None = None
+
+    def __post_init__(self) -> None:
+        if self.navigator is None:
+            object.__setattr__(self, "navigator", SocialForce(Variant(self.variant), self.params))
 
 
 @dataclass

@@ -30,11 +30,24 @@ from app.store.repository import Store
 from app.study.settings import params_json
 from app.control.ticks import TickSink, TrialInfo
 from app.lab.trial_world import arm_goal, reset_world
+from nav_core.navigators import PAPER_VARIANTS, Navigator, SocialForce, load_navigator
 from nav_core.params import Params, Variant
 from robot_link.base import RobotLink
 from robot_link.safety import Limits, SafetyConfig
 
 log = logging.getLogger("pedsafe.lab")
+
+
+def trial_navigator(settings: dict[str, Any], variant: str, params: Params) -> Navigator:
+    """What a trial of ``variant`` steps: the paper's navigator with ``params``, or the study's
+    own (settings ``navigators``; ProtocolError if it no longer loads, so the arm fails)."""
+    if variant in PAPER_VARIANTS:
+        return SocialForce(Variant(variant), params)
+    spec = (settings.get("navigators") or {}).get(variant)
+    try:
+        return load_navigator(spec)
+    except ValueError as exc:
+        raise ProtocolError(f"variant {variant}: {exc}") from None
 
 
 def compute_metrics(series: dict[str, Any]) -> dict[str, Any]:
@@ -223,9 +236,12 @@ class Lab:
 
     # ------------------------------------------------------------------ the viser view's hooks
     def nav_source(self) -> tuple[Variant, Params] | None:
-        """The navigator the running/armed trial uses (None when idle)."""
+        """The paper navigator the running/armed trial uses, for the view's force field (None
+        when idle or when the trial runs a study's own navigator, which has no such field)."""
         plan = self.loop.active_plan
-        return None if plan is None else (plan.variant, plan.params)
+        if plan is None or plan.variant not in PAPER_VARIANTS:
+            return None
+        return Variant(plan.variant), plan.params
 
     def params_change(self, variant: Variant, params: Params) -> bool:
         """A parameter edit from the view's GUI: accepted only while the study is not frozen."""
@@ -298,8 +314,10 @@ class Lab:
                                                        participant["seed"]))
             self._check_link(f"arm trial {tid}")
             placed = arm_goal(self.link, settings["scenario"])
-            params_json = settings["params"][tr["variant"]]
+            # A study's own navigator has no params; it is loaded afresh for each trial.
+            params_json = settings["params"].get(tr["variant"], {})
             params = Params.from_mapping(params_json)
+            navigator = trial_navigator(settings, tr["variant"], params)
             simulated = self._simulated_trial(tr["participant_id"])
             info = TrialInfo(trial_id=tid, participant_code=tr["participant_code"],
                              variant_code=tr["variant_code"],
@@ -308,9 +326,9 @@ class Lab:
             out = self.store.transition(tid, "arm", armed_at=time.time(), params=params_json,
                                         simulated=simulated, detail=placed)
             try:
-                self.loop.arm(TrialPlan(trial_id=tid, info=info, variant=Variant(tr["variant"]),
+                self.loop.arm(TrialPlan(trial_id=tid, info=info, variant=tr["variant"],
                                         params=params, timeout_s=float(settings["timeout_s"]),
-                                        goal_radius=float(settings["goal_radius"])))
+                                        goal_radius=float(settings["goal_radius"]), navigator=navigator))
             except RuntimeError as exc:  # e.g. the link's perception reset failed: nothing armed
                 self._undo_arm(tid, str(exc))
                 raise ProtocolError(str(exc)) from exc

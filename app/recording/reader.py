@@ -18,6 +18,7 @@ import pyarrow as pa
 
 from app.recording.writer import FORCE_KINDS, SCALARS, TIMELINE
 from app.view.scene import Frame, ReplaySeries, params_from_mapping
+from nav_core.navigators import PAPER_VARIANTS
 from nav_core.params import Variant
 
 
@@ -100,7 +101,7 @@ def read_recording(path: str | Path) -> ReplaySeries:
             force=f["total"].reshape(2) if has_nav else None,
             pttc=None, s=scal["s"][i], v_cmd=scal["v_cmd"][i], omega_cmd=scal["omega_cmd"][i]))
     return ReplaySeries(trial_id=int(trial.get("trial_id", 0)), frames=tuple(frames),
-                        variant=None if variant is None else Variant(variant), params=params,
+                        variant=None if variant not in PAPER_VARIANTS else Variant(variant), params=params,
                         info={**trial, **{f"outcome_{k}": v for k, v in props.get("outcome", {}).items()}})
 
 

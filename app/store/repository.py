@@ -118,7 +118,7 @@ class Store:
         """Apply setting changes. Once a trial has left ``scheduled``, only ``blinded`` may change."""
         with self.write() as s:
             st = s.get(Study, 1)
-            current = dict(st.settings)
+            current = {"navigators": {}, **st.settings}  # a study stored before navigators existed
             new = {**current, **{k: v for k, v in changes.items() if v is not None}}
             if "params" in changes and changes["params"] is not None:
                 new["params"] = {**current["params"], **changes["params"]}

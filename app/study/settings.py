@@ -2,18 +2,24 @@
 
 Settings are one JSON document in the study row: ``variants`` (default the four),
 ``repeats`` per variant (5), ``params`` per variant (Table I, T_h = 0 for SFM/TSFM),
-``blinded`` (True), ``scenario`` ("facing"), ``timeout_s`` (60 s of trial time) and
-``goal_radius`` (0.5 m). Errors are ValueError naming the field (HTTP 422).
+``blinded`` (True), ``scenario`` ("facing"), ``timeout_s`` (60 s of trial time),
+``goal_radius`` (0.5 m) and ``navigators`` (``{name: "package.module:Name"}``, default none):
+researchers' own navigators (nav_core.navigators), each usable in ``variants`` by its name
+as one more variant, blinded and scored like the paper's four. A custom navigator takes no
+``params`` (it carries its own). Errors are ValueError naming the field (HTTP 422).
 """
 
 from __future__ import annotations
 
 import math
+import re
 from typing import Any
 
 from nav_core.params import Params, Variant, params_for
 
 DEFAULT_VARIANTS = ("SFM", "TSFM", "PSFM", "PTSFM")
+# A custom navigator's name: stored in the trial's 16-character variant column.
+NAVIGATOR_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,15}$")
 
 
 def encode_numbers(d: dict[str, Any] | None) -> dict[str, Any] | None:
@@ -45,21 +51,46 @@ def default_settings(variants=DEFAULT_VARIANTS) -> dict[str, Any]:
         "scenario": "facing",
         "timeout_s": 60.0,
         "goal_radius": 0.5,
+        "navigators": {},
     }
+
+
+def validate_navigators(navigators: Any) -> dict[str, str]:
+    """``{name: spec}``: names as ``NAVIGATOR_NAME``, none of the paper's four, and each spec
+    loads as a Navigator (nav_core.navigators.load_navigator: only modules already on the
+    server's Python path can be named)."""
+    from nav_core.navigators import load_navigator
+
+    if not isinstance(navigators, dict):
+        raise ValueError("navigators: expected an object {name: 'package.module:Name'}")
+    for name, spec in navigators.items():
+        if not isinstance(name, str) or not NAVIGATOR_NAME.match(name) or name in DEFAULT_VARIANTS:
+            raise ValueError(f"navigators.{name}: a name of 1-16 letters, digits, _ or -, starting with a letter, "
+                             f"and not one of {', '.join(DEFAULT_VARIANTS)}")
+        try:
+            load_navigator(spec)
+        except ValueError as exc:
+            raise ValueError(f"navigators.{name}: {str(exc).removeprefix('navigator: ')}") from None
+    return dict(navigators)
+
+
+def is_custom(settings: dict[str, Any], variant: str) -> bool:
+    """Whether ``variant`` is one of the study's own navigators rather than the paper's."""
+    return variant in (settings.get("navigators") or {})
 
 
 def validate_settings(settings: dict[str, Any]) -> dict[str, Any]:
     """Check and normalise study settings; ValueError names the offending field."""
     out = dict(settings)
+    out["navigators"] = navigators = validate_navigators(out.get("navigators") or {})
     variants = out.get("variants")
     if not isinstance(variants, list) or not variants:
         raise ValueError("variants: expected a non-empty list")
     for i, v in enumerate(variants):
-        try:
-            Variant(v)
-        except ValueError:
-            raise ValueError(f"variants.{i}: unknown variant {v!r} "
-                             f"(one of {', '.join(x.value for x in Variant)})") from None
+        if v not in DEFAULT_VARIANTS and v not in navigators:
+            known = ", ".join([x.value for x in Variant] + list(navigators))
+            raise ValueError(f"variants.{i}: unknown variant {v!r} (one of {known}; "
+                             "a navigator of your own is named in navigators first)")
     if len(set(variants)) != len(variants):
         raise ValueError("variants: duplicates are not allowed")
     from nav_core.scenarios import SCENARIOS
@@ -69,6 +100,10 @@ def validate_settings(settings: dict[str, Any]) -> dict[str, Any]:
     params = dict(out.get("params") or {})
     normalised = {}
     for v in variants:
+        if v in navigators:
+            if params.get(v):
+                raise ValueError(f"params.{v}: a navigator of your own takes no parameters here")
+            continue
         given = params.get(v)
         try:
             # params_for: T_h is 0 for the plain variants, as Table I prints it.

@@ -16,6 +16,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from app.control.ticks import TickRecord
+from nav_core.navigators import PAPER_VARIANTS
 from nav_core.params import Params, Variant
 from nav_core.state import RobotState
 
@@ -182,13 +183,19 @@ class ReplaySeries:
         return self.frames[max(i, 0)]
 
 
+def _paper_variant(variant) -> Variant | None:
+    """The paper's variant, or None (unknown while blinded, or a study's own navigator,
+    which has no force field to redraw)."""
+    return Variant(variant) if variant in PAPER_VARIANTS else None
+
+
 def series_from_ticks(trial_id: int, ticks: Sequence[TickRecord], *,
                       variant: Variant | str | None = None, params: Params | None = None,
                       info: Mapping[str, Any] | None = None) -> ReplaySeries:
     """A replay from the ticks of one trial (e.g. those the view kept in memory)."""
     frames = tuple(frame_from_tick(r) for r in ticks)
     return ReplaySeries(trial_id=int(trial_id), frames=frames,
-                        variant=None if variant is None else Variant(variant),
+                        variant=_paper_variant(variant),
                         params=params, info=info)
 
 
@@ -232,6 +239,6 @@ def series_from_arrays(arrays: Mapping[str, Any]) -> ReplaySeries:
             v_cmd=float(v_cmd[i]), omega_cmd=float(w_cmd[i])))
     variant = meta.get("variant")
     return ReplaySeries(trial_id=int(meta.get("trial_id", 0)), frames=tuple(frames),
-                        variant=None if variant is None else Variant(variant),
+                        variant=_paper_variant(variant),
                         params=params_from_mapping(meta.get("params")), info=meta)
 

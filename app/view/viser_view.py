@@ -39,6 +39,7 @@ from app.control.ticks import TickRecord, TrialInfo
 from app.view.draw import SceneDrawer
 from app.view.gui import ViewGui
 from app.view.scene import Frame, ReplaySeries, frame_from_tick, params_from_mapping, series_from_ticks
+from nav_core.navigators import PAPER_VARIANTS
 from nav_core.params import Params, Variant, params_for
 
 log = logging.getLogger("pedsafe.view")
@@ -287,8 +288,9 @@ class ViserView(ViewGui):
         source = self._nav_source() if self._nav_source is not None else None
         if trial is not None:
             params = params_from_mapping(trial.params) or (source[1] if source else None)
-            variant = Variant(trial.variant) if trial.variant is not None else (
-                source[0] if source else None)
+            # A study's own navigator has no force field to draw (None: the field is off).
+            variant = (Variant(trial.variant) if trial.variant in PAPER_VARIANTS else None) \
+                if trial.variant is not None else (source[0] if source else None)
             return variant, params or self.params
         if source is not None:
             return source

@@ -13,11 +13,14 @@ from typing import Annotated, Any, Literal
 from pydantic import (BaseModel, ConfigDict, Field, StrictFloat, StrictInt, StrictStr,
                       field_validator)
 
-from nav_core.params import Variant
 
 Rating = Annotated[int, Field(ge=1, le=5, strict=True)]
 Gender = Literal["female", "male", "diverse", "undisclosed"]
 Experience = Literal["none", "some", "regular"]
+# A variant: the paper's four or a study navigator's name (16 characters: the trial column).
+VariantName = Annotated[str, Field(min_length=1, max_length=16, pattern=r"^[A-Za-z][A-Za-z0-9_\-]*$")]
+NavigatorSpec = Annotated[str, Field(min_length=3, max_length=200,
+                                     pattern=r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*:[A-Za-z_][A-Za-z0-9_]*$")]
 # Strict: JSON true must not become alpha = 1.0.
 ParamValue = StrictFloat | StrictInt | StrictStr | None
 
@@ -53,9 +56,13 @@ class LoginOut(BaseModel):
 class StudyIn(Strict):
     """Partial update; omitted fields keep their value. Frozen after the first trial except ``blinded``."""
 
-    variants: list[Variant] | None = Field(None, min_length=1, max_length=4)
+    # The paper's four or a name from ``navigators`` (checked against the study's settings).
+    variants: list[VariantName] | None = Field(None, min_length=1, max_length=8)
     repeats: int | None = Field(None, ge=1, le=50)
-    params: dict[Variant, dict[str, ParamValue]] | None = None
+    params: dict[VariantName, dict[str, ParamValue]] | None = None
+    navigators: dict[VariantName, NavigatorSpec] | None = Field(
+        None, max_length=4, description="your own navigators: {name: 'package.module:Name'} "
+                                        "(nav_core.navigators), each one more variant by its name")
     blinded: bool | None = None
     scenario: str | None = Field(None, min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")
     timeout_s: float | None = Field(None, gt=0, le=600)
@@ -70,6 +77,7 @@ class StudyOut(BaseModel):
     scenario: str
     timeout_s: float
     goal_radius: float
+    navigators: dict[str, str] = Field(default_factory=dict, description="the study's own navigators")
     codes: dict[str, str] | None = Field(description="variant -> letter; null while blinded")
     letters: list[str]
     frozen: bool

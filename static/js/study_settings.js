@@ -22,7 +22,9 @@ export function setupStudyForm() {
 export function renderStudy() {
   const s = state.study;
   const box = $("study-variants");
-  box.replaceChildren(...ALL_VARIANTS.map((v) => el("label", { class: "check" },
+  // The paper's four, then the study's own navigators (settings "navigators", by name).
+  const all = [...ALL_VARIANTS, ...Object.keys(s.navigators || {})];
+  box.replaceChildren(...all.map((v) => el("label", { class: "check", title: (s.navigators || {})[v] || null },
     el("input", { type: "checkbox", name: "variant", value: v, checked: s.variants.includes(v), disabled: s.frozen }), v)));
   $("study-repeats").value = s.repeats;
   $("study-repeats").disabled = s.frozen;

@@ -84,11 +84,14 @@ def test_study_defaults_update_validation_and_freeze(s):
     r = s.put("/api/study", {"repeats": 2})
     assert r.status_code == 200 and r.json()["trials_per_participant"] == 8
     assert len(s.get(f"/api/participants/{p['participant']['id']}").json()["schedule"]) == 8
-    for body, field in [({"repeats": 0}, ("body", "repeats")), ({"variants": ["XSFM"]}, ("body", "variants", 0)),
+    for body, field in [({"repeats": 0}, ("body", "repeats")), ({"variants": ["X SFM"]}, ("body", "variants", 0)),
                         ({"colour": "red"}, ("body", "colour")), ({"timeout_s": -1}, ("body", "timeout_s")),
                         ({"scenario": "a b"}, ("body", "scenario"))]:
         r = s.put("/api/study", body)
         assert r.status_code == 422 and field in loc_fields(r), (body, r.json())
+    # A well-formed name that is neither the paper's nor one of the study's navigators.
+    r = s.put("/api/study", {"variants": ["XSFM"]})
+    assert r.status_code == 422 and r.json()["detail"].startswith("variants.0: unknown variant 'XSFM'")
     r = s.put("/api/study", {"scenario": "moon"})
     assert r.status_code == 422 and r.json()["detail"].startswith("scenario: unknown scenario 'moon'")
     r = s.put("/api/study", {"params": {"SFM": {"beta": -2}}})
