@@ -31,7 +31,8 @@ def add_parser(sub) -> None:
     p.add_argument("--variant", type=variant_arg, default=None, help="SFM, TSFM, PSFM or PTSFM (default PTSFM)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--plot", type=Path, metavar="PNG", help="write a top view + time series")
+    p.add_argument("--plot", type=Path, metavar="FILE",
+                   help="write the publication figure: .pdf or .svg (vector) or .png")
     p.add_argument("--out", type=Path, metavar="CSV", help="write the 50 Hz time series")
     add_params_option(p)
     add_ped_params_option(p)
@@ -40,6 +41,8 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    if args.plot and args.plot.suffix.lower() not in (".pdf", ".svg", ".png"):
+        raise ValueError(f"--plot: expected a .pdf, .svg or .png file, got {args.plot}")
     if args.navigator is not None and args.variant is not None:
         raise ValueError("--navigator: give either --variant or --navigator, not both")
     ped = load_ped_params(args.ped_params)
@@ -64,7 +67,7 @@ def run(args) -> int:
     if args.plot:
         from app.analysis.trial_plot import trial_figure
 
-        trial_figure(result).savefig(args.plot, dpi=120)
+        trial_figure(result).savefig(args.plot, dpi=200)  # PDF/SVG by the suffix: vector
     return 0
 
 

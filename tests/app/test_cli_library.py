@@ -31,8 +31,10 @@ def test_sim_runs_your_own_navigator_and_the_ped_params_file(tmp_path):
     assert abs(result["D_min"] - expected.metrics.D_min) < 1e-12
 
 
-def test_sim_prints_a_table_with_units_rounded_to_each_metrics_resolution():
-    out = pedsafe("sim", "--variant", "SFM", "--seed", "2").stdout.splitlines()
+def test_sim_prints_a_table_with_units_rounded_to_each_metrics_resolution_and_plots_a_pdf(tmp_path):
+    pdf = tmp_path / "trial.pdf"
+    out = pedsafe("sim", "--variant", "SFM", "--seed", "2", "--plot", str(pdf)).stdout.splitlines()
+    assert pdf.read_bytes()[:5] == b"%PDF-"
     assert out[1].split() == ["metric", "[unit]", "value"]
     rows = {line.split()[0]: line.split() for line in out[2:]}
     assert rows["D_min"][1] == "[m]" and re.fullmatch(r"\d+\.\d{3}", rows["D_min"][2])
@@ -54,6 +56,8 @@ def test_bad_ped_params_and_navigators_are_one_line_exit_2(tmp_path):
             lines = proc.stderr.strip().splitlines()
             assert proc.returncode == 2 and len(lines) == 1, proc.stderr
             assert needle in lines[0] and str(bad) in lines[0], lines[0]
+    proc = pedsafe("sim", "--plot", str(tmp_path / "x.jpg"), check=False)
+    assert proc.returncode == 2 and "--plot: expected a .pdf, .svg or .png" in proc.stderr
     for spec, needle in (("nope", "expected 'package.module:Name'"), ("nav_core.params:Params", "not a Navigator")):
         proc = pedsafe("sim", "--navigator", spec, check=False)
         assert proc.returncode == 2 and needle in proc.stderr and len(proc.stderr.strip().splitlines()) == 1

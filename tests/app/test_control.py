@@ -351,14 +351,14 @@ def test_estop_or_abort_while_the_navigator_runs_wins_over_its_command(action, m
     events = []
     loop, link = running_on_sim(events)
     inside, hold = threading.Event(), threading.Event()
-    real = control.navigate
+    real = control.step_navigator  # what the loop calls for the trial's navigator
 
     def slow_navigate(*a, **kw):
         inside.set()
         assert hold.wait(10)
         return real(*a, **kw)
 
-    monkeypatch.setattr(control, "navigate", slow_navigate)
+    monkeypatch.setattr(control, "step_navigator", slow_navigate)
     link.log.clear()
     th = threading.Thread(target=loop.tick)
     th.start()
@@ -552,13 +552,13 @@ def test_stalled_loop_stops_the_robot_and_aborts_the_trial_keeping_its_data(wher
     loop = ControlLoop(link, [rec, blocker] if where == "sink" else [rec], time_scale=10.0,
                        on_event=lambda k, tid, d: events.append((k, tid, d)))
     if where == "navigate":
-        real = control.navigate
+        real = control.step_navigator
 
         def navigate(*a, **kw):
             blocker.hang()
             return real(*a, **kw)
 
-        monkeypatch.setattr(control, "navigate", navigate)
+        monkeypatch.setattr(control, "step_navigator", navigate)
     loop.arm(plan())
     loop.begin_countdown(1)
     loop.start()
