@@ -137,12 +137,12 @@ class PedModel:
             if getattr(self, name) > 1:
                 raise ValueError(f"{name}: must lie in [0, 1], got {getattr(self, name)!r}")
 
-    def replace(self, **changes) -> "PedModel":
+    def replace(self, **changes) -> PedModel:
         """The named constants changed, every other one kept."""
         return dataclasses.replace(self, **changes)
 
     @classmethod
-    def from_mapping(cls, values: Mapping[str, Any], base: "PedModel | None" = None) -> "PedModel":
+    def from_mapping(cls, values: Mapping[str, Any], base: PedModel | None = None) -> PedModel:
         """``base`` (default: ``DEFAULT_MODEL``'s values) with ``values`` merged in, e.g. the
         ``[model]`` table of ``--ped-params``; ValueError naming an unknown or invalid key."""
         known = {f.name for f in fields(cls)}

@@ -8,7 +8,6 @@ import json
 
 import numpy as np
 import pytest
-
 from apptest_support import serve
 
 SPEC = "nav_core.examples.velocity_obstacle:VelocityObstacle"
@@ -21,7 +20,8 @@ def s(tmp_path):
 
 
 def test_a_study_navigator_is_validated_by_name_and_spec(s):
-    cases = [({"navigators": {"VO": "nav_core.params:Params"}}, "navigators.VO: nav_core.params:Params is not a Navigator"),
+    cases = [({"navigators": {"VO": "nav_core.params:Params"}},
+              "navigators.VO: nav_core.params:Params is not a Navigator"),
              ({"navigators": {"VO": "nav_core.nope:X"}}, "navigators.VO: cannot import 'nav_core.nope'"),
              ({"navigators": {"SFM": SPEC}}, "navigators.SFM: a name of 1-16"),
              ({"navigators": {"VO": SPEC}, "variants": ["SFM", "VO"], "params": {"VO": {"alpha": 1.0}}},

@@ -18,7 +18,8 @@ def study_out(lab: Lab) -> StudyOut:
     n_participants = len(lab.store.participants())
     return StudyOut(variants=s["variants"], repeats=s["repeats"], params=s["params"],
                     blinded=s["blinded"], scenario=s["scenario"], timeout_s=s["timeout_s"],
-                    goal_radius=s["goal_radius"], navigators=s.get("navigators") or {}, codes=None if s["blinded"] else st["codes"],
+                    goal_radius=s["goal_radius"], navigators=s.get("navigators") or {},
+                    codes=None if s["blinded"] else st["codes"],
                     letters=sorted(st["codes"].values()), frozen=st["frozen"],
                     simulated=st["simulated"] or lab.simulated, participants=n_participants,
                     trials_per_participant=len(s["variants"]) * s["repeats"])
