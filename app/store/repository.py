@@ -124,6 +124,11 @@ class Store:
                 new["params"] = {**current["params"], **changes["params"]}
             if "variants" in changes and changes["variants"] is not None and "params" not in changes:
                 new["params"] = {v: current["params"][v] for v in new["variants"] if v in current["params"]}
+            # A variant taken out of the study takes its stored parameters with it (the console
+            # sends the remaining variants' params with the new list); params given for a
+            # variant the study does not have are still refused by validate_settings.
+            kept = set(new["variants"]) | set(changes.get("params") or {})
+            new["params"] = {v: p for v, p in new["params"].items() if v in kept}
             new = validate_settings(new)
             frozen_keys = [k for k in new if k != "blinded" and new[k] != current.get(k)]
             if frozen_keys and self._frozen(s):

@@ -35,6 +35,12 @@ export function renderStudy() {
   const params = $("study-params");
   params.replaceChildren();
   for (const v of s.variants) {
+    const spec = (s.navigators || {})[v];
+    if (spec) {  // a navigator of the study's own: it carries its parameters itself
+      params.append(el("details", {}, el("summary", {}, `Navigator · ${v}`),
+        el("p", { class: "hint" }, "Your own navigator ", el("code", {}, spec), " (no parameters here).")));
+      continue;
+    }
     const grid = el("div", { class: "form-grid" });
     for (const [k, val] of Object.entries(s.params[v] || {})) {
       const id = `param-${v}-${k}`;

@@ -34,6 +34,15 @@ def test_a_study_navigator_is_validated_by_name_and_spec(s):
     assert s.get("/api/study").json()["navigators"] == {}  # nothing saved by a refused update
 
 
+def test_taking_a_variant_out_with_the_others_params_saves_as_the_console_form_sends_it(s):
+    params = s.get("/api/study").json()["params"]
+    body = {"variants": ["SFM", "TSFM", "PTSFM"], "params": {v: params[v] for v in ("SFM", "TSFM", "PTSFM")}}
+    r = s.put("/api/study", body)  # was 422 "params.PSFM: not one of the study's variants"
+    assert r.status_code == 200 and sorted(r.json()["params"]) == ["PTSFM", "SFM", "TSFM"]
+    r = s.put("/api/study", {"params": {"PSFM": {"alpha": 1.0}}})
+    assert r.status_code == 422 and r.json()["detail"].startswith("params.PSFM: not one of the study's variants")
+
+
 def test_your_navigator_runs_blinded_and_scored_in_a_console_study(s):
     r = s.put("/api/study", {"navigators": {"VO": SPEC}, "variants": ["SFM", "VO"], "repeats": 1})
     assert r.status_code == 200, r.text
