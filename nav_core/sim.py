@@ -27,6 +27,7 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -37,6 +38,9 @@ from nav_core.pedestrian import (DEFAULT_MODEL, PedModel, TraitArrays, draw_trai
                                  stack_traits, step_arrays)
 from nav_core.scenarios import Scenario, make_scenario
 from nav_core.state import RobotState
+
+if TYPE_CHECKING:
+    from nav_core.metrics import TrialMetrics
 
 
 @dataclass(frozen=True, eq=False)
@@ -180,7 +184,7 @@ class TrialResult:
     s: np.ndarray
     v_des: np.ndarray
     pttc: np.ndarray
-    metrics: object
+    metrics: TrialMetrics | None
     collided: bool
     collision_time: float
     reached_goal: bool

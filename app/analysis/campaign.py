@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from nav_core import Params, Variant, params_for
-from nav_core.navigators import PAPER_VARIANTS, load_navigator
+from nav_core.navigators import PAPER_VARIANTS, Navigator, load_navigator
 from nav_core.ped_settings import PedSettings
 from nav_core.pedestrian import draw_traits
 from nav_core.sim import TrialSpec, run_trials
@@ -89,11 +89,12 @@ def simulate_batch(job: CampaignJob) -> list[dict]:
     """Run planned trials of ONE variant in lockstep; flat, CSV-ready rows."""
     plans, scenario, campaign_seed, ped = job.plans, job.scenario, job.campaign_seed, job.ped
     label = plans[0].variant
+    navigator: Navigator | Variant
     if label in job.navigators:
         navigator, params = load_navigator(job.navigators[label]), job.params
     else:
         navigator = Variant(label)
-        params = params_for(navigator, job.params)
+        params = params_for(Variant(label), job.params)
     specs = [TrialSpec(scenario, ped.trial_traits(participant_traits(campaign_seed, p.participant)), p.seed)
              for p in plans]
     rows = []
@@ -102,6 +103,7 @@ def simulate_batch(job: CampaignJob) -> list[dict]:
                "round": plan.round, "variant": label, "seed": plan.seed,
                "scenario": scenario, "collided": bool(result.collided),
                "reached_goal": bool(result.reached_goal)}
+        assert result.metrics is not None  # run_trials computes them (every trial has >= 2 samples)
         metrics = result.metrics.as_dict()
         for key in METRICS + EXTRA:
             row[key] = float(metrics[key])

@@ -111,11 +111,11 @@ def trial_figure(result: TrialResult, *, tick_every: float = 1.0, window: float 
         _ticks(top, result.t, result.ped_pos[:, j], PED, tick_every, 5)
     _ticks(top, result.t, result.robot_xy, ROBOT, tick_every, 5)
     # The bodies to scale at the closest approach, and D_min between their centres.
-    top.add_patch(Circle(robot_cpa, DEFAULT_MODEL.robot_radius, fc="none", ec=ROBOT, lw=0.8, ls=":"))
-    top.add_patch(Circle(ped_cpa, DEFAULT_MODEL.radius, fc="none", ec=PED, lw=0.8, ls=":"))
+    top.add_patch(Circle((robot_cpa[0], robot_cpa[1]), DEFAULT_MODEL.robot_radius, fc="none", ec=ROBOT, lw=0.8, ls=":"))
+    top.add_patch(Circle((ped_cpa[0], ped_cpa[1]), DEFAULT_MODEL.radius, fc="none", ec=PED, lw=0.8, ls=":"))
     top.plot(*np.stack([robot_cpa, ped_cpa]).T, color=MOMENTS["dmin"], lw=1.4,
              label=f"D_min = {np.hypot(*(robot_cpa - ped_cpa)):.2f} m (t = {t_cpa:.1f} s)")
-    if math.isfinite(t_pass):
+    if metrics is not None and math.isfinite(t_pass):
         k = min(int(np.searchsorted(result.t, t_pass)), len(result) - 1)
         pair = np.stack([result.robot_xy[k], result.ped_pos[k, 0]])
         top.plot(*pair.T, color=MOMENTS["pass"], lw=1.0, ls="--", marker="s", ms=3,

@@ -89,7 +89,7 @@ def _finite(value):
 
 def trial_summary(result: TrialResult) -> dict:
     """JSON-friendly metrics and outcome (non-finite numbers become null)."""
-    metrics = result.metrics.as_dict()
+    metrics = result.metrics.as_dict() if result.metrics is not None else {}
     out = {k: (_finite(v) if not isinstance(v, bool) else v) for k, v in metrics.items()}
     out.update(scenario=result.scenario, variant=variant_label(result.variant), seed=result.seed,
                collided=bool(result.collided), reached_goal=bool(result.reached_goal))

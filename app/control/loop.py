@@ -313,6 +313,7 @@ class ControlLoop:
             p = a.plan
             # The paper's four or a study's own navigator; a non-finite input raises here (the
             # links drop unseen tracks; nav_core.inputs), which stops the robot (tick()).
+            assert p.navigator is not None  # TrialPlan.__post_init__ fills it
             nav = step_navigator(p.navigator, obs.robot, obs.ped_pos, obs.ped_vel, obs.walls, obs.goal,
                                  dt=self.dt)
             v, omega = clamp_command(nav.v_cmd, nav.omega_cmd, self.limits)

@@ -44,6 +44,8 @@ def trial_navigator(settings: dict[str, Any], variant: str, params: Params) -> N
     if variant in PAPER_VARIANTS:
         return SocialForce(Variant(variant), params)
     spec = (settings.get("navigators") or {}).get(variant)
+    if spec is None:
+        raise ProtocolError(f"variant {variant}: neither the paper's nor one of the study's navigators")
     try:
         return load_navigator(spec)
     except ValueError as exc:
