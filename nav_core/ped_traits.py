@@ -62,7 +62,7 @@ class PedestrianTraits:
                 raise ValueError(f"{f.name}: must be a finite number > 0, got {value!r}")
             object.__setattr__(self, f.name, float(value))
 
-    def replace(self, **changes) -> "PedestrianTraits":
+    def replace(self, **changes) -> PedestrianTraits:
         return dataclasses.replace(self, **changes)
 
 
@@ -80,7 +80,7 @@ class TraitArrays:
     def __len__(self) -> int:
         return len(self.desired_speed)
 
-    def replace(self, **changes) -> "TraitArrays":
+    def replace(self, **changes) -> TraitArrays:
         """The named traits changed (a scalar applies to every pedestrian), the rest kept."""
         n = len(self)
         return dataclasses.replace(self, **{k: np.broadcast_to(np.asarray(v, float), (n,)).copy()

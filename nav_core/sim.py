@@ -4,7 +4,7 @@ One tick (``dt`` = 20 ms, 50 Hz), everything sampled at the same instant t:
 
 1. ``navigate`` (nav_core.navigator) turns the robot state and the pedestrians'
    positions/velocities into forces and the saturated command ``(v_cmd, ω_cmd)``
-   (eq. 4 with the base's velocity and acceleration limits, DESIGN.md "Limits");
+   (eq. 4 with the base's velocity and acceleration limits, docs/model.md "Saturation");
 2. the base realises the command exactly: the pose follows the unicycle arc
    (``step_pose``) and the robot's velocity becomes the command;
 3. the pedestrians advance one step of ``nav_core.pedestrian`` seeing the robot's
@@ -27,20 +27,24 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from nav_core.dynamics import step_pose
+from nav_core.metrics import TrialMetrics
 from nav_core.navigators import Navigator, SocialForce, navigator_for, navigator_name, step_batch
 from nav_core.params import Params, Variant
-from nav_core.pedestrian import (DEFAULT_MODEL, PedModel, TraitArrays, draw_traits, merge_traits,
-                                 stack_traits, step_arrays)
+from nav_core.pedestrian import (
+    DEFAULT_MODEL,
+    PedModel,
+    TraitArrays,
+    draw_traits,
+    merge_traits,
+    stack_traits,
+    step_arrays,
+)
 from nav_core.scenarios import Scenario, make_scenario
 from nav_core.state import RobotState
-
-if TYPE_CHECKING:
-    from nav_core.metrics import TrialMetrics
 
 
 @dataclass(frozen=True, eq=False)
@@ -369,5 +373,5 @@ def _with_metrics(result: TrialResult, trial: _TrialState) -> TrialResult:
 
     metrics = trial_metrics(result.t, result.robot_xy, result.robot_theta, result.robot_v,
                             result.ped_pos, result.ped_vel, start=trial.start, goal=trial.goal,
-                            walls=trial.walls if len(trial.walls) else None)
+                            walls=trial.walls)
     return dataclasses.replace(result, metrics=metrics)

@@ -26,12 +26,16 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Circle  # noqa: E402
 
+from app.common.palette import FORCE_HEX  # noqa: E402
 from nav_core.forces import pttc  # noqa: E402
 from nav_core.navigators import variant_label  # noqa: E402
 from nav_core.params import Variant  # noqa: E402
 from nav_core.pedestrian import DEFAULT_MODEL  # noqa: E402
 from nav_core.sim import TrialResult  # noqa: E402
 
+# TrialResult's force field -> its colour (app.common.palette: the view's and the console's).
+FORCE_COLOURS = {"f_des": FORCE_HEX["desired"], "f_soc": FORCE_HEX["social"],
+                 "f_bnd": FORCE_HEX["boundary"], "force": FORCE_HEX["total"]}
 ROBOT, PED = "#212121", "#e65100"
 MOMENTS = {"pass": "#1565c0", "dmin": "#2e7d32", "tp": "#c62828"}
 _PTTC_TOP = 10.0  # [s] the PTTC axis shows 0..10 s: beyond, no navigator reacts (T_cr = 2.5 s)

@@ -12,8 +12,15 @@ from pathlib import Path
 from tqdm import tqdm
 
 from app.analysis.campaign import METRICS, ordered_variants, plan_campaign, run_campaign, summarize
-from app.commands.common import (add_navigator_option, add_params_option, add_ped_params_option, int_in,
-                                 load_navigator_arg, load_params, load_ped_params)
+from app.commands.common import (
+    add_navigator_option,
+    add_params_option,
+    add_ped_params_option,
+    int_in,
+    load_navigator_arg,
+    load_params,
+    load_ped_params,
+)
 from nav_core.params import Variant
 from nav_core.scenarios import SCENARIOS
 

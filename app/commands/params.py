@@ -3,9 +3,8 @@
 
 from __future__ import annotations
 
-from nav_core import params_to_toml
-
 from app.commands.common import add_params_option, add_ped_params_option, load_params, load_ped_params, variant_arg
+from nav_core import params_to_toml
 
 
 def add_parser(sub) -> None:

@@ -6,7 +6,7 @@ Settings are one JSON document in the study row: ``variants`` (default the four)
 ``goal_radius`` (0.5 m) and ``navigators`` (``{name: "package.module:Name"}``, default none):
 researchers' own navigators (nav_core.navigators), each usable in ``variants`` by its name
 as one more variant, blinded and scored like the paper's four. A custom navigator takes no
-``params`` (it carries its own). Errors are ValueError naming the field (HTTP 422).
+``params`` (it carries its own). Errors are InvalidInput naming the field (HTTP 422).
 """
 
 from __future__ import annotations
@@ -15,6 +15,8 @@ import math
 import re
 from typing import Any
 
+from app.common.finite import json_safe
+from app.study.protocol import InvalidInput
 from nav_core.params import Params, Variant, params_for
 
 DEFAULT_VARIANTS = ("SFM", "TSFM", "PSFM", "PTSFM")
@@ -38,8 +40,7 @@ def decode_numbers(d: dict[str, Any] | None) -> dict[str, Any] | None:
 
 def params_json(p: Params) -> dict[str, Any]:
     """Params as JSON-safe dict (an infinite force_cap becomes None = off)."""
-    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-            for k, v in p.as_dict().items()}
+    return json_safe(p.as_dict())
 
 
 def default_settings(variants=DEFAULT_VARIANTS) -> dict[str, Any]:
@@ -62,15 +63,15 @@ def validate_navigators(navigators: Any) -> dict[str, str]:
     from nav_core.navigators import load_navigator
 
     if not isinstance(navigators, dict):
-        raise ValueError("navigators: expected an object {name: 'package.module:Name'}")
+        raise InvalidInput("navigators: expected an object {name: 'package.module:Name'}")
     for name, spec in navigators.items():
         if not isinstance(name, str) or not NAVIGATOR_NAME.match(name) or name in DEFAULT_VARIANTS:
-            raise ValueError(f"navigators.{name}: a name of 1-16 letters, digits, _ or -, starting with a letter, "
+            raise InvalidInput(f"navigators.{name}: a name of 1-16 letters, digits, _ or -, starting with a letter, "
                              f"and not one of {', '.join(DEFAULT_VARIANTS)}")
         try:
             load_navigator(spec)
         except ValueError as exc:
-            raise ValueError(f"navigators.{name}: {str(exc).removeprefix('navigator: ')}") from None
+            raise InvalidInput(f"navigators.{name}: {str(exc).removeprefix('navigator: ')}") from None
     return dict(navigators)
 
 
@@ -80,29 +81,29 @@ def is_custom(settings: dict[str, Any], variant: str) -> bool:
 
 
 def validate_settings(settings: dict[str, Any]) -> dict[str, Any]:
-    """Check and normalise study settings; ValueError names the offending field."""
+    """Check and normalise study settings; InvalidInput names the offending field."""
     out = dict(settings)
     out["navigators"] = navigators = validate_navigators(out.get("navigators") or {})
     variants = out.get("variants")
     if not isinstance(variants, list) or not variants:
-        raise ValueError("variants: expected a non-empty list")
+        raise InvalidInput("variants: expected a non-empty list")
     for i, v in enumerate(variants):
         if v not in DEFAULT_VARIANTS and v not in navigators:
             known = ", ".join([x.value for x in Variant] + list(navigators))
-            raise ValueError(f"variants.{i}: unknown variant {v!r} (one of {known}; "
-                             "a navigator of your own is named in navigators first)")
+            raise InvalidInput(f"variants.{i}: unknown variant {v!r} (one of {known}; "
+                               "a navigator of your own is named in navigators first)")
     if len(set(variants)) != len(variants):
-        raise ValueError("variants: duplicates are not allowed")
+        raise InvalidInput("variants: duplicates are not allowed")
     from nav_core.scenarios import SCENARIOS
 
     if out.get("scenario") not in SCENARIOS:
-        raise ValueError(f"scenario: unknown scenario {out.get('scenario')!r} (one of {', '.join(SCENARIOS)})")
+        raise InvalidInput(f"scenario: unknown scenario {out.get('scenario')!r} (one of {', '.join(SCENARIOS)})")
     params = dict(out.get("params") or {})
     normalised = {}
     for v in variants:
         if v in navigators:
             if params.get(v):
-                raise ValueError(f"params.{v}: a navigator of your own takes no parameters here")
+                raise InvalidInput(f"params.{v}: a navigator of your own takes no parameters here")
             continue
         given = params.get(v)
         try:
@@ -111,10 +112,10 @@ def validate_settings(settings: dict[str, Any]) -> dict[str, Any]:
         except (ValueError, TypeError) as exc:
             msg = str(exc)
             sep = ": " if msg.startswith("unknown") else "."
-            raise ValueError(f"params.{v}{sep}{msg}") from None
+            raise InvalidInput(f"params.{v}{sep}{msg}") from None
         normalised[v] = params_json(p)
     extra = sorted(set(params) - set(variants))
     if extra:
-        raise ValueError(f"params.{extra[0]}: not one of the study's variants")
+        raise InvalidInput(f"params.{extra[0]}: not one of the study's variants")
     out["params"] = normalised
     return out

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -20,13 +21,6 @@ from nav_core.navigators import PAPER_VARIANTS
 from nav_core.params import Params, Variant
 from nav_core.state import RobotState
 
-# One colour per force kind, shared by the viser view, its legend and the recordings.
-FORCE_COLORS: dict[str, tuple[int, int, int]] = {
-    "desired": (46, 160, 67),     # green: towards the goal, eq. (6)
-    "social": (214, 39, 40),      # red: from each pedestrian, eq. (10)/(11)/(13)
-    "boundary": (31, 119, 180),   # blue: from each wall, eq. (9)
-    "total": (20, 20, 20),        # black: F, the sum, eq. (1)
-}
 # Display horizon for pedestrian predictions when the variant's own T_h is 0 (SFM,
 # TSFM): Table I's T_h of the predictive variants, so every trial looks alike.
 DEFAULT_PREDICTION_S = 2.0
@@ -37,10 +31,7 @@ PED_RADIUS, PED_HEIGHT = 0.25, 1.7  # [m]
 
 def prediction_horizon(params: Mapping[str, Any] | Params | None) -> float:
     """T_h [s] to draw pedestrian predictions over (the variant's, else 2 s)."""
-    if isinstance(params, Params):
-        t_h = params.t_h
-    else:
-        t_h = (params or {}).get("t_h", 0.0)
+    t_h = params.t_h if isinstance(params, Params) else (params or {}).get("t_h", 0.0)
     try:
         t_h = float(t_h)
     except (TypeError, ValueError):

@@ -13,24 +13,26 @@ string "field: message"); 404 unknown id; 409 a state conflict with the reason;
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable, Sequence
 from contextlib import asynccontextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse, RedirectResponse
+from fastapi.responses import JSONResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 
-from app.web.routes import auth as auth_api
-from app.web.routes import estop, participants, results, study, survey, telemetry, teleop, trials
-from app.web.auth import Auth, resolve_password
-from app.study.protocol import ProtocolError
+from app.common.palette import palette_js
+from app.control.ticks import TickSink
 from app.lab.service import Lab
 from app.store.repository import NotFound, Store
-from app.control.ticks import TickSink
-from robot_link.base import RobotLink
+from app.study.protocol import InvalidInput, ProtocolError
+from app.web.auth import Auth, resolve_password
+from app.web.routes import auth as auth_api
+from app.web.routes import estop, participants, results, study, survey, telemetry, teleop, trials
+from robot_link.base import RobotLink, SimulatedFlag
 
 log = logging.getLogger("pedsafe.server")
 
@@ -56,7 +58,7 @@ class ServerConfig:
     zenoh_listen: tuple[str, ...] | None = None
     password: str | None = None
     database_url: str | None = None
-    link_factory: Callable[["ServerConfig", str], RobotLink] | None = None
+    link_factory: Callable[[ServerConfig, str], RobotLink] | None = None
     sinks: Callable[[Lab], Sequence[TickSink]] | None = None
     run_loop: bool = True
     view: bool = False  # the viser 3D view (app/view/viser_view.py) as a tick sink
@@ -64,7 +66,6 @@ class ServerConfig:
     view_host: str = "127.0.0.1"
     rerun: bool = False  # one rerun recording per trial in <data>/recordings (app/recording/writer.py)
     static_dir: Path = STATIC_DIR
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
 def _factory(spec: str):
@@ -99,7 +100,6 @@ def make_link(config: ServerConfig, scenario: str) -> RobotLink:
         return SimLink(scenario_name=scenario, seed=0, time_scale=config.time_scale)
     if config.link == "zenoh":
         import robot_link.zenoh.link as zl
-
         from nav_core.scenarios import make_scenario
         from robot_link.config import link_config
 
@@ -133,7 +133,7 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
             # A link that says (ZenohLink: is `pedsafe emulate` at the other end?) is asked live,
             # at each arm; one that does not is simulated unless it was chosen as the real robot.
             lab = Lab(store, link, time_scale=config.time_scale,
-                      simulated=not hasattr(link, "simulated") and config.link != "zenoh")
+                      simulated=not isinstance(link, SimulatedFlag) and config.link != "zenoh")
             if config.sinks is not None:
                 lab.loop.sinks.extend(config.sinks(lab))
             if config.view:
@@ -194,9 +194,15 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
                   for e in exc.errors()]
         return JSONResponse({"detail": errors}, status_code=422)
 
-    @app.exception_handler(ValueError)
-    async def _invalid(request: Request, exc: ValueError) -> JSONResponse:
+    @app.exception_handler(InvalidInput)
+    async def _invalid(request: Request, exc: InvalidInput) -> JSONResponse:
         return JSONResponse({"detail": str(exc)}, status_code=422)
+
+    @app.exception_handler(ValueError)
+    async def _internal(request: Request, exc: ValueError) -> JSONResponse:
+        # Not the client's input (that is InvalidInput or pydantic's 422): a bug, said as one.
+        log.error("%s %s failed", request.method, request.url.path, exc_info=exc)
+        return JSONResponse({"detail": "internal error"}, status_code=500)
 
     for module in (auth_api, study, participants, trials, survey, estop, teleop, telemetry, results):
         app.include_router(module.router)
@@ -212,6 +218,11 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
     @app.get("/", include_in_schema=False)
     def index() -> RedirectResponse:
         return RedirectResponse("/console.html")
+
+    @app.get("/js/palette.js", include_in_schema=False)
+    def palette() -> Response:
+        """The force colours (app.common.palette) as the ES module the console imports."""
+        return Response(palette_js(), media_type="text/javascript")
 
     if Path(config.static_dir).is_dir():
         app.mount("/", StaticFiles(directory=config.static_dir, html=True), name="static")

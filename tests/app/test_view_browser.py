@@ -8,7 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from apptest_support import free_port
 from PIL import Image
+from playwright import sync_api as playwright_api  # noqa: E402
 
 from app.control.ticks import TickRecord, TrialInfo
 from app.view.viser_view import ViserView
@@ -17,9 +19,6 @@ from nav_core.dynamics import step_pose
 from nav_core.params import Variant, params_for
 from nav_core.scenarios import hall
 from robot_link.base import Health, Observation
-from apptest_support import free_port
-
-from playwright import sync_api as playwright_api  # noqa: E402
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -174,7 +173,7 @@ def test_view_in_chromium_during_a_simulated_run(browser):
         # Replay the trial that just ended, scrubbed to 3 s.
         page.get_by_role("button", name="Load trial").click()
         wait_for(lambda: view._replay is not None, what="replay loaded")
-        view.gui["scrub"].value = 3.0
+        view.gui.handles.replay.scrub.value = 3.0
         wait_for(lambda: view.drawer._last is not None and abs(view.drawer._last.t - 3.0) < 0.05,
                  what="replay frame")
         page.get_by_text("Replaying trial 1").first.wait_for(timeout=60_000)
