@@ -30,6 +30,7 @@ LAYERS = [
     "app.view",
     "app.recording",
     "app.analysis",
+    "app.sweep",
     "app.lab",
     "app.web",
     "app.commands",

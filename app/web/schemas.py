@@ -9,9 +9,10 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, StrictFloat, StrictInt, StrictStr, field_validator
+from pydantic import BaseModel, ConfigDict, Field, JsonValue, StrictFloat, StrictInt, StrictStr, field_validator
 
 from app.common.finite import json_safe
+from nav_core.scenarios import SCENARIOS
 
 Rating = Annotated[int, Field(ge=1, le=5, strict=True)]
 Gender = Literal["female", "male", "diverse", "undisclosed"]
@@ -56,15 +57,18 @@ class StudyIn(Strict):
 
     # The paper's four or a name from ``navigators`` (checked against the study's settings).
     variants: list[VariantName] | None = Field(None, min_length=1, max_length=8)
-    repeats: int | None = Field(None, ge=1, le=50)
+    # strict: a JSON 0.0 must not become blinded = false, nor "5" become 5 (found by schemathesis).
+    repeats: int | None = Field(None, ge=1, le=50, strict=True)
     params: dict[VariantName, dict[str, ParamValue]] | None = None
     navigators: dict[VariantName, NavigatorSpec] | None = Field(
         None, max_length=4, description="your own navigators: {name: 'package.module:Name'} "
                                         "(nav_core.navigators), each one more variant by its name")
-    blinded: bool | None = None
-    scenario: str | None = Field(None, min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")
-    timeout_s: float | None = Field(None, gt=0, le=600)
-    goal_radius: float | None = Field(None, gt=0, le=5)
+    blinded: bool | None = Field(None, strict=True)
+    # The schema lists the scenarios (nav_core.scenarios); the check stays validate_settings'.
+    scenario: str | None = Field(None, min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$",
+                                 json_schema_extra={"enum": list[JsonValue](sorted(SCENARIOS))})
+    timeout_s: float | None = Field(None, gt=0, le=600, strict=True)
+    goal_radius: float | None = Field(None, gt=0, le=5, strict=True)
 
 
 class StudyOut(BaseModel):
@@ -87,11 +91,12 @@ class StudyOut(BaseModel):
 class ParticipantIn(Strict):
     code: str = Field(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_\-]+$",
                       description="pseudonymous code, e.g. P07 (no names)")
-    age: int = Field(ge=18, le=120, description="adults only (consent)")
+    age: int = Field(ge=18, le=120, strict=True, description="adults only (consent)")
     gender: Gender
     experience: Experience = Field(description="prior experience with robots")
-    trust: int = Field(ge=1, le=5, description="trust in robots, 1-5")
-    consent: bool
+    trust: int = Field(ge=1, le=5, strict=True, description="trust in robots, 1-5")
+    # The schema says true only (a false consent is refused, so it is no valid input).
+    consent: bool = Field(strict=True, json_schema_extra={"const": True})
 
     @field_validator("consent")
     @classmethod
@@ -168,6 +173,8 @@ class TrialOut(BaseModel):
     has_recording: bool = False
     simulated: bool
     live: dict[str, Any] | None = Field(description="control-loop view while armed/running")
+    storage_error: str | None = Field(None, description="the trial ended but storage failed: what is "
+                                                        "not saved yet (retried until it is)")
 
 
 class StartOut(BaseModel):
@@ -181,7 +188,7 @@ class AbortIn(Strict):
 
 class InvalidIn(Strict):
     reason: str = Field(min_length=1, max_length=500)
-    requeue: bool = False
+    requeue: bool = Field(False, strict=True)
 
 
 class SurveyIn(Strict):
@@ -217,6 +224,9 @@ class SurveyDone(BaseModel):
 class EstopOut(BaseModel):
     estop: bool
     aborted_trial: int | None = None
+    saved: bool = Field(True, description="false: the E-STOP holds but storage failed; it is saved "
+                                          "(and the trial aborted in the store) once storage recovers")
+    detail: str | None = Field(None, description="what was not saved, and why")
 
 
 class HealthOut(BaseModel):

@@ -7,6 +7,7 @@ from fastapi import APIRouter, Depends
 
 from app.lab.service import Lab
 from app.web.auth import require_experimenter
+from app.web.responses import CONFLICT, EXPERIMENTER
 from app.web.routes.common import get_lab
 from app.web.schemas import EstopOut, HealthOut
 from robot_link.base import EstopSource
@@ -21,7 +22,8 @@ def estop(lab: Lab = Depends(get_lab)) -> EstopOut:
     return EstopOut(**lab.estop(EstopSource.CONSOLE))
 
 
-@router.post("/estop/clear", response_model=EstopOut, dependencies=[Depends(require_experimenter)])
+@router.post("/estop/clear", response_model=EstopOut, dependencies=[Depends(require_experimenter)],
+             responses={**EXPERIMENTER, **CONFLICT})
 def clear(lab: Lab = Depends(get_lab)) -> EstopOut:
     return EstopOut(**lab.clear_estop())
 
@@ -37,7 +39,7 @@ def health(lab: Lab = Depends(get_lab)) -> HealthOut:
                                                             "phase": s["trial"]["phase"]})
 
 
-@router.get("/status", dependencies=[Depends(require_experimenter)])
+@router.get("/status", dependencies=[Depends(require_experimenter)], responses=EXPERIMENTER)
 def status(lab: Lab = Depends(get_lab)) -> dict:
     """Everything the console header shows: mode, E-STOP, teleop, the active trial with its
     countdown, link health, loop timing."""
