@@ -178,6 +178,15 @@ def from_records(records: Sequence[Mapping[str, Any]]) -> TidyTable:
     return _build(out, naming)
 
 
+def paper_design(rows: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
+    """The rows of the paper's 2×2 design (PTTC term × prediction): a trial of a navigator
+    of one's own (a variant named, but not one of the paper's four; nav_core.navigators)
+    is left out of the repeated-measures analysis, whose model needs those two factors.
+    The per-variant summaries (app.analysis.paper_stats, a campaign's summary) keep it.
+    Blinded rows (no variant name) are all kept: their letters say nothing of the design."""
+    return [r for r in rows if not (r.get("variant") and str(r["variant"]).upper() not in VARIANTS)]
+
+
 def from_trials(trials: Sequence[Mapping[str, Any]]) -> TidyTable:
     """A ``TidyTable`` from the console's trial dicts (as ``app.analysis.paper_stats`` takes
     them, with ``round``): participant_code, order, round, variant or variant_code, state,

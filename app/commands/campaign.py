@@ -95,10 +95,11 @@ def run(args) -> int:
 def write_analysis(out: Path, rows: list[dict], seed: int) -> Path:
     """The repeated-measures analysis of the campaign (as ``pedsafe analyze`` writes it)."""
     from app.analysis.analyze import analyze
-    from app.analysis.tidy import from_records
+    from app.analysis.tidy import from_records, paper_design
     from app.commands.analyze import write_report
 
-    table = from_records([{**r, "simulated": 1} for r in rows])
+    # The report's model is the paper's 2×2; a --navigator variant is in summary.csv and fig4.
+    table = from_records([{**r, "simulated": 1} for r in paper_design(rows)])
     result = analyze(table, seed=seed).as_dict()
     return write_report(out, table, result, source="pedsafe campaign")[0]
 

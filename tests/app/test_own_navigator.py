@@ -74,6 +74,10 @@ def test_your_navigator_runs_blinded_and_scored_in_a_console_study(s):
     # The loop really stepped the velocity obstacle: it reports no desired force, SFM does.
     assert np.all(done[by_variant["VO"]]["f_des"] == 0.0)
     assert np.abs(done[by_variant["SFM"]]["f_des"]).max() > 1.0
-    res = s.get("/api/results").json()
+    r = s.get("/api/results")
+    assert r.status_code == 200, r.text
+    res = r.json()
     assert set(res["variants"]) == {"SFM", "VO"}
     assert res["counts"]["by_variant"]["VO"] == {"trials": 1, "with_metrics": 1, "rated": 1}
+    # The repeated-measures model is the paper's 2×2: the VO is in the summaries, not in it.
+    assert "VO" not in json.dumps(res["analysis"])

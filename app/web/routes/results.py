@@ -105,11 +105,15 @@ def parse_pairs(text: str) -> tuple[tuple[str, str], ...]:
 
 
 def analysis_of(request: Request, trials: list[dict[str, Any]], pairs: str = "") -> dict[str, Any]:
+    from app.analysis.tidy import paper_design
+
     state = request.app.state
     if getattr(state, "analysis_cache", None) is None:
         state.analysis_cache = AnalysisCache()
     try:
-        return state.analysis_cache.get(trials, parse_pairs(pairs))
+        # The repeated-measures model is the paper's 2×2: a study's own navigator is left out
+        # of it (its trials stay in the per-variant summaries).
+        return state.analysis_cache.get(paper_design(trials), parse_pairs(pairs))
     except ValueError as exc:  # a pair naming a variant not in the study
         raise HTTPException(422, str(exc)) from None
 
