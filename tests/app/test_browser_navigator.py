@@ -40,9 +40,8 @@ def test_the_study_form_offers_and_saves_a_navigator_of_ones_own(tmp_path):
         vo.check()  # a real click on the checkbox
         page.locator("#study-variants input[value=PSFM]").uncheck()
         page.click("#study-form button[type=submit]")
-        page.wait_for_function("document.getElementById('study-status').textContent !== ''"
-                               " && !document.getElementById('study-status').textContent.includes('participant')")
-        assert "Settings saved" in page.inner_text("#study-status"), page.inner_text("#study-status")
+        # A selector, not a script: the console's Content-Security-Policy forbids eval.
+        page.wait_for_selector("#study-status.ok:has-text('Settings saved')")
         page.click("#study-params summary:text('Navigator · VO')")
         assert SPEC in page.inner_text("#study-params")  # what runs, instead of a parameter grid
         shot(page, "navigator-study-settings", full_page=False)
