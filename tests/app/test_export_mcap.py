@@ -91,7 +91,7 @@ def test_the_console_serves_the_same_file(study, tmp_path):
 
     data, trial, series = study
     app = create_app(ServerConfig(data_dir=data, password="pw-for-tests", view=False, rerun=False))
-    with TestClient(app) as client:
+    with TestClient(app, base_url="http://127.0.0.1") as client:  # a Host the server answers
         token = client.post("/api/login", json={"password": "pw-for-tests"}).json()["token"]
         r = client.get(f"/api/trials/{trial['id']}/trial.mcap", headers={"Authorization": f"Bearer {token}"})
         assert r.status_code == 200 and r.headers["content-type"] == "application/x-mcap"
