@@ -48,7 +48,7 @@ def test_the_console_draws_and_labels_forces_in_the_served_palette(tmp_path):
             page.fill("#password", PASSWORD)
             page.click("#login-form button[type=submit]")
             page.wait_for_selector("#app:not([hidden])")
-            page.wait_for_function("document.querySelector('[data-force=social]').style.background !== ''")
+            page.wait_for_function("() => document.querySelector('[data-force=social]').style.background !== ''")
             shown = page.evaluate("""async () => {
               const { FORCE_COLORS } = await import("./js/topview.js");
               const swatches = {};

@@ -87,14 +87,14 @@ def test_results_page_per_participant_view_blinded_and_unblinded(tmp_path, chrom
         assert not any(name in body for name in ("SFM", "PSFM", "TSFM"))
         assert page.locator("#paired tbody tr[data-pair]").count() == len(a["paired"]) == 9 * 6
         assert "blinded" in page.inner_text("#factorial")
-        page.wait_for_function("['fig-participants', 'fig-interaction', 'fig-likert']"
+        page.wait_for_function("() => ['fig-participants', 'fig-interaction', 'fig-likert']"
                                ".every(id => document.getElementById(id).naturalWidth > 0)", timeout=300_000)
         shot(page, "17-results-per-participant-blinded")
 
         # ---------------------------------------------------------------- unblinded
         assert c.put("/api/study", json={"blinded": False}, headers=h).status_code == 200
         page.click("#reload")
-        page.wait_for_function("document.querySelectorAll('#agg thead th')[2].textContent === 'SFM'",
+        page.wait_for_function("() => document.querySelectorAll('#agg thead th')[2].textContent === 'SFM'",
                                timeout=300_000)
         res = c.get("/api/results", headers=h).json()
         a = res["analysis"]
@@ -112,7 +112,7 @@ def test_results_page_per_participant_view_blinded_and_unblinded(tmp_path, chrom
         est = page.locator("#factorial tr[data-key='T_p'][data-term='pttc'] td").nth(1).inner_text()
         assert abs(float(est.split()[0].replace("[", "")) - pttc["estimate"]) <= 0.0005 + 1e-9
         assert pttc["p"] < 0.05  # the planted PTTC effect is found
-        page.wait_for_function("['fig-participants', 'fig-interaction', 'fig-likert']"
+        page.wait_for_function("() => ['fig-participants', 'fig-interaction', 'fig-likert']"
                                ".every(id => document.getElementById(id).naturalWidth > 0)", timeout=300_000)
         shot(page, "18-results-per-participant")
 
@@ -127,7 +127,7 @@ def test_results_page_per_participant_view_blinded_and_unblinded(tmp_path, chrom
         s = res["summaries"]
         want = f"{s['SFM'][row['key']]['median']:.2f} / {s['PSFM'][row['key']]['median']:.2f}"
         assert first[0] == want  # medians beside U, p and r_rb
-        page.wait_for_function("['fig-metrics', 'fig-ratings']"
+        page.wait_for_function("() => ['fig-metrics', 'fig-ratings']"
                                ".every(id => document.getElementById(id).naturalWidth > 0)", timeout=300_000)
         shot(page, "19-results-paper-view")
         with page.expect_download() as dl:
