@@ -58,11 +58,17 @@ def info(trial_id: int, params: Params, variant: str | None) -> TrialInfo:
 
 
 def feed(rec: TrialRecorder, ticks, pause_every: int = 40) -> None:
-    """Feed ticks with short pauses so the recorder writes several batches."""
+    """Feed ticks in groups so the recorder writes several batches: after each group, wait
+    until its thread has taken every tick, then for longer than ``batch_s``, so the next
+    tick it takes is past its batch time whatever the machine's load (a fixed sleep is not:
+    a loaded machine may not run the recorder's thread within it)."""
     for k, t in enumerate(ticks):
         rec.on_tick(t)
         if k % pause_every == pause_every - 1:
-            time.sleep(0.06)
+            deadline = time.monotonic() + 60.0
+            while rec._pending > 0 and time.monotonic() < deadline:
+                time.sleep(0.005)
+            time.sleep(1.5 * rec.batch_s)
 
 
 def record_one(tmp_path, trial_id=3, variant="PTSFM", state="finished", reason=None, **kw):
