@@ -22,6 +22,8 @@ chunk = 1
 "TSFM.beta_t" = { values = [0.15, 0.3] }
 """
 ROOT = Path(__file__).resolve().parents[2]
+# Real simulations on a machine shared by many: generous bounds (the fixture runs first).
+pytestmark = pytest.mark.timeout(1500)
 
 
 @pytest.fixture(scope="module")

@@ -34,6 +34,8 @@ chunk = 1
 """
 EXPECTED_TRIALS = 24
 ROOT = Path(__file__).resolve().parents[2]
+# Real simulations on a machine shared by many: generous bounds (the fixture runs first).
+pytestmark = pytest.mark.timeout(1500)
 
 
 def sweep_cmd(spec: Path, out: Path, *extra: str) -> list[str]:
@@ -125,3 +127,23 @@ def test_resuming_with_a_changed_spec_is_refused(reference, tmp_path):
     proc = subprocess.run(sweep_cmd(other, ref_out), check=False, capture_output=True, text=True,
                           timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert proc.returncode == 2 and "different sweep" in proc.stderr
+
+
+@pytest.mark.timeout(900)
+def test_campaigns_batched_together_give_the_rows_they_give_apart(tmp_path):
+    doc = {"sweep": {"participants": 1, "repeats": 1, "seeds": [0, 1],
+                     "variants": ["SFM", "TSFM"]},
+           "dimensions": {"TSFM.t_cr": {"values": [2.0, 3.0]}}}
+    apart = parse_spec({**doc, "sweep": {**doc["sweep"], "chunk": 1}})
+    together = parse_spec({**doc, "sweep": {**doc["sweep"], "chunk": 4}})
+    run_sweep(apart, tmp_path / "apart", LocalPool(1))
+    run_sweep(together, tmp_path / "together", LocalPool(1))
+    a = pq.read_table(tmp_path / "apart" / "trials.parquet")
+    b = pq.read_table(tmp_path / "together" / "trials.parquet")
+    assert a.num_rows == 8 and a.equals(b)
+    # SFM does not read TSFM's T_cr: the two points' SFM trials agree.
+    rows = a.to_pylist()
+    for v in ("SFM",):
+        by_point = [[r["D_min"] for r in rows if r["variant"] == v and r["point"] == p]
+                    for p in (0, 1)]
+        assert by_point[0] == by_point[1]
