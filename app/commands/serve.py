@@ -32,7 +32,12 @@ def add_parser(sub) -> None:
     p.add_argument("--view-host", default="127.0.0.1",
                    help="address the 3D view binds (it has no login: loopback by default)")
     p.add_argument("--rerun", action=argparse.BooleanOptionalAction, default=True,
-                   help="record every trial as <data>/recordings/<id>.rrd (default on)")
+                   help="record every trial as <data>/recordings/<study id>-<trial id>.rrd (default on)")
+    p.add_argument("--allowed-host", action="append", default=[], metavar="NAME",
+                   help="another DNS name clients reach the server by (repeatable); the loopback "
+                        "names, --host, this machine's names and IP addresses always work")
+    p.add_argument("--min-free-mb", type=positive_up_to(10**7), default=100.0, metavar="MB",
+                   help="refuse to arm a trial with less free space in --data (default 100 MB)")
     p.set_defaults(run=run)
 
 
@@ -64,9 +69,15 @@ def run(args) -> int:
         raise ValueError("--time-scale: a real robot (or the emulator) runs in real time; use 1")
     if args.link == "zenoh":
         robot_link_config(args)  # a bad robot.toml or zenoh config: one line now, not at startup
+    # A database that is corrupted, or not this data folder's (app/store/data_dir.py): one line
+    # (a ValueError, exit 2) now, rather than a traceback from the server's startup.
+    from app.store.repository import Store
+
+    Store.open(args.data).close()
     config = ServerConfig(data_dir=args.data, host=args.host, port=args.port, link=args.link,
                           time_scale=args.time_scale, password=password, view=args.view,
                           view_port=args.view_port, view_host=args.view_host, rerun=args.rerun,
+                          min_free_mb=args.min_free_mb, allowed_hosts=tuple(args.allowed_host),
                           zenoh_config=args.zenoh_config, robot_config=args.robot_config,
                           **{f"zenoh_{k}": v for k, v in zenoh_flags(args).items()})
     check_link(config)

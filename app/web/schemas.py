@@ -9,10 +9,11 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, StrictFloat, StrictInt, StrictStr, field_validator
+from pydantic import BaseModel, ConfigDict, Field, JsonValue, StrictFloat, StrictInt, StrictStr, field_validator
 
 from app.common.finite import json_safe
 from nav_core.params import Variant
+from nav_core.scenarios import SCENARIOS
 
 Rating = Annotated[int, Field(ge=1, le=5, strict=True)]
 Gender = Literal["female", "male", "diverse", "undisclosed"]
@@ -52,12 +53,15 @@ class StudyIn(Strict):
     """Partial update; omitted fields keep their value. Frozen after the first trial except ``blinded``."""
 
     variants: list[Variant] | None = Field(None, min_length=1, max_length=4)
-    repeats: int | None = Field(None, ge=1, le=50)
+    # strict: a JSON 0.0 must not become blinded = false, nor "5" become 5 (found by schemathesis).
+    repeats: int | None = Field(None, ge=1, le=50, strict=True)
     params: dict[Variant, dict[str, ParamValue]] | None = None
-    blinded: bool | None = None
-    scenario: str | None = Field(None, min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$")
-    timeout_s: float | None = Field(None, gt=0, le=600)
-    goal_radius: float | None = Field(None, gt=0, le=5)
+    blinded: bool | None = Field(None, strict=True)
+    # The schema lists the scenarios (nav_core.scenarios); the check stays validate_settings'.
+    scenario: str | None = Field(None, min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_\-]+$",
+                                 json_schema_extra={"enum": list[JsonValue](sorted(SCENARIOS))})
+    timeout_s: float | None = Field(None, gt=0, le=600, strict=True)
+    goal_radius: float | None = Field(None, gt=0, le=5, strict=True)
 
 
 class StudyOut(BaseModel):
@@ -79,11 +83,12 @@ class StudyOut(BaseModel):
 class ParticipantIn(Strict):
     code: str = Field(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_\-]+$",
                       description="pseudonymous code, e.g. P07 (no names)")
-    age: int = Field(ge=18, le=120, description="adults only (consent)")
+    age: int = Field(ge=18, le=120, strict=True, description="adults only (consent)")
     gender: Gender
     experience: Experience = Field(description="prior experience with robots")
-    trust: int = Field(ge=1, le=5, description="trust in robots, 1-5")
-    consent: bool
+    trust: int = Field(ge=1, le=5, strict=True, description="trust in robots, 1-5")
+    # The schema says true only (a false consent is refused, so it is no valid input).
+    consent: bool = Field(strict=True, json_schema_extra={"const": True})
 
     @field_validator("consent")
     @classmethod
@@ -160,6 +165,8 @@ class TrialOut(BaseModel):
     has_recording: bool = False
     simulated: bool
     live: dict[str, Any] | None = Field(description="control-loop view while armed/running")
+    storage_error: str | None = Field(None, description="the trial ended but storage failed: what is "
+                                                        "not saved yet (retried until it is)")
 
 
 class StartOut(BaseModel):
@@ -173,7 +180,7 @@ class AbortIn(Strict):
 
 class InvalidIn(Strict):
     reason: str = Field(min_length=1, max_length=500)
-    requeue: bool = False
+    requeue: bool = Field(False, strict=True)
 
 
 class SurveyIn(Strict):
@@ -209,6 +216,9 @@ class SurveyDone(BaseModel):
 class EstopOut(BaseModel):
     estop: bool
     aborted_trial: int | None = None
+    saved: bool = Field(True, description="false: the E-STOP holds but storage failed; it is saved "
+                                          "(and the trial aborted in the store) once storage recovers")
+    detail: str | None = Field(None, description="what was not saved, and why")
 
 
 class HealthOut(BaseModel):
