@@ -32,7 +32,8 @@ def add_parser(sub) -> None:
     p = sub.add_parser("power", help="simulated power against the number of participants")
     p.add_argument("--pilot", type=Path, metavar="FILE",
                    help="trials.parquet or trials.csv of a campaign or sweep (its --run only)")
-    p.add_argument("--run", type=int_in(0), default=0, help="with a sweep's pilot: which campaign")
+    p.add_argument("--run", dest="pilot_run", type=int_in(0), default=0,
+                   help="with a sweep's pilot: which campaign (its run column)")
     p.add_argument("--metric", default="T_p", choices=("T_p", "v_vic", "D_min", "D_lat", "rho_max",
                                                         "duration", "path_length"))
     p.add_argument("--compare", default="SFM:PSFM", metavar="A:B",
@@ -79,7 +80,7 @@ def run(args) -> int:
         if given[name] is not None and not (math.isfinite(given[name]) and given[name] >= 0):
             raise ValueError(f"--{name.replace('_', '-')}: must be a finite number >= 0")
     if args.pilot is not None:
-        pilot = estimate_model(read_trials(args.pilot, args.run), args.metric, a, b)
+        pilot = estimate_model(read_trials(args.pilot, args.pilot_run), args.metric, a, b)
         model = EffectModel(pilot.baseline, *(given[k] if given[k] is not None else getattr(pilot, k)
                                               for k in ("effect", "sd_participant", "sd_residual")))
     else:

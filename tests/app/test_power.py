@@ -83,3 +83,21 @@ def test_the_power_cli_writes_a_table_and_a_plot_and_refuses_bad_input(tmp_path,
     assert "--sd-participant" in capsys.readouterr().err
     assert main(["power", "--compare", "SFM:SFM", "--effect", "1", "--sd-participant", "1",
                  "--sd-residual", "1", "--out", str(tmp_path / "y")]) == 2
+
+
+def test_a_sweeps_trials_are_a_pilot_one_campaign_at_a_time(tmp_path, capsys):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    rng = np.random.default_rng(5)
+    run0 = simulate_study(EffectModel(2.0, 0.4, 0.5, 0.3), 8, 3, "SFM", "PSFM", "T_p", rng)
+    run1 = simulate_study(EffectModel(9.0, -3.0, 0.5, 0.3), 8, 3, "SFM", "PSFM", "T_p", rng)
+    rows = [{**r, "run": 0} for r in run0] + [{**r, "run": 1} for r in run1]
+    pq.write_table(pa.Table.from_pylist(rows), tmp_path / "trials.parquet")
+    assert main(["power", "--pilot", str(tmp_path / "trials.parquet"), "--run", "0",
+                 "--participants", "4", "--studies", "20", "--workers", "1",
+                 "--out", str(tmp_path / "p")]) == 0
+    fit = estimate_model(run0, "T_p", "SFM", "PSFM")
+    assert f"effect {fit.effect:.3g}," in capsys.readouterr().out
+    assert main(["power", "--pilot", str(tmp_path / "trials.parquet"), "--run", "7",
+                 "--out", str(tmp_path / "q")]) == 2
