@@ -131,7 +131,7 @@ def test_resuming_with_a_changed_spec_is_refused(reference, tmp_path):
 
 @pytest.mark.timeout(900)
 def test_campaigns_batched_together_give_the_rows_they_give_apart(tmp_path):
-    doc = {"sweep": {"participants": 1, "repeats": 1, "seeds": [0, 1],
+    doc = {"sweep": {"design": "grid", "participants": 1, "repeats": 1, "seeds": [0, 1],
                      "variants": ["SFM", "TSFM"]},
            "dimensions": {"TSFM.t_cr": {"values": [2.0, 3.0]}}}
     apart = parse_spec({**doc, "sweep": {**doc["sweep"], "chunk": 1}})
