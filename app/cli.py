@@ -12,7 +12,7 @@ import sys
 from typing import NoReturn
 
 # Order = order in ``pedsafe --help``.
-COMMANDS = ("serve", "check", "emulate", "demo", "sim", "campaign", "sweep", "calibrate", "power",
+COMMANDS = ("serve", "check", "emulate", "demo", "sim", "campaign", "analyze", "sweep", "calibrate", "power",
             "params", "replay", "score", "import_bag", "export")
 
 
