@@ -10,9 +10,9 @@ through a linear mixed model with a random intercept per participant
 function from the study's tidy rows to a p-value; the power at P is the share of
 studies with p < alpha, with its Clopper–Pearson interval (``scipy.stats.binomtest``).
 
-The default analysis is the per-participant one: each participant's median per
-variant, the paired differences, a two-sided Wilcoxon signed-rank test
-(``scipy.stats.wilcoxon``).  ``ANALYSES`` also holds the trial-level Mann–Whitney U of
+The default analysis is the study's per-participant one
+(``app.analysis.repeated.paired_test``): each participant's median per variant, the
+paired differences, a two-sided Wilcoxon signed-rank test.  ``ANALYSES`` also holds the trial-level Mann–Whitney U of
 the paper's Table II, which treats a participant's repeats as independent; comparing
 the two shows what that costs.  Studies are spread over the sweep executors in blocks,
 each block seeded from (seed, P, block), so the numbers do not depend on the executor.
@@ -33,15 +33,17 @@ Analysis = Callable[[Rows, str, str, str], float]
 
 
 def participant_wilcoxon(rows: Rows, key: str, a: str, b: str) -> float:
-    """Two-sided Wilcoxon signed-rank p of participants' median ``key`` (b − a)."""
+    """p of the study's per-participant analysis (``app.analysis.repeated.paired_test``:
+    Wilcoxon signed-rank of participants' median ``key``, b − a); 1 where it is undefined."""
+    from app.analysis.repeated import paired_test
+
     by: dict[str, dict[str, list[float]]] = {}
     for r in rows:
         by.setdefault(r["participant"], {}).setdefault(r["variant"], []).append(float(r[key]))
-    d = np.array([np.median(v[b]) - np.median(v[a]) for v in by.values() if a in v and b in v])
-    d = d[np.isfinite(d)]
-    if len(d) < 2 or not d.any():
-        return 1.0
-    return float(stats.wilcoxon(d, alternative="two-sided").pvalue)
+    med_a = [float(np.median(v[a])) if a in v else math.nan for v in by.values()]
+    med_b = [float(np.median(v[b])) if b in v else math.nan for v in by.values()]
+    p = paired_test(med_a, med_b, (a, b)).p
+    return 1.0 if p is None else float(p)
 
 
 def trial_mann_whitney(rows: Rows, key: str, a: str, b: str) -> float:
