@@ -13,18 +13,20 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from app.study.protocol import schedule_for
 from nav_core import Params, Variant, params_for
+from nav_core.navigators import PAPER_VARIANTS, Navigator, load_navigator
+from nav_core.ped_settings import PedSettings
 from nav_core.pedestrian import draw_traits
 from nav_core.sensing import EXACT, SimModel, tracking_error
 from nav_core.sim import TrialSpec, run_trials
-from robot_link.sim_sensing import observers_for
+from robot_link.sim_sensing import SensingParams, observers_for
 
 METRICS = ("T_p", "v_vic", "D_min", "D_lat", "rho_max")
 EXTRA = ("path_length", "duration", "min_wall_clearance", "time_in_personal_zone")
@@ -75,23 +77,45 @@ def variant_batches(variants: Sequence[str], batch: int) -> list[list[int]]:
     return [ix[i:i + batch] for ix in by_variant.values() for i in range(0, len(ix), batch)]
 
 
-def simulate_batch(job: tuple) -> list[dict]:
-    """Run planned trials of ONE variant in lockstep; flat, CSV-ready rows.
-    ``job``: (plans, scenario, params, campaign seed[, SimModel[, SensingParams]])."""
-    plans, scenario, base, campaign_seed, *rest = job
-    sim = rest[0] if rest else EXACT
-    observers = observers_for(sim, rest[1] if len(rest) > 1 else None)
-    variant = Variant(plans[0].variant)
-    specs = [TrialSpec(scenario, participant_traits(campaign_seed, p.participant), p.seed)
+@dataclass(frozen=True)
+class CampaignJob:
+    """One lockstep batch for a worker process: planned trials of ONE variant, the scenario,
+    the navigator parameters, the campaign seed, the custom navigators ``{label: spec}``
+    (loaded again in the worker: a spec pickles, a navigator object need not) and the
+    simulated pedestrians."""
+
+    plans: list[SimTrialPlan]
+    scenario: str
+    params: Params
+    campaign_seed: int
+    navigators: dict[str, str] = field(default_factory=dict)
+    ped: PedSettings = PedSettings()
+    sim: SimModel = EXACT
+    sensing: SensingParams | None = None  # for perception (None: the defaults)
+
+
+def simulate_batch(job: CampaignJob) -> list[dict]:
+    """Run planned trials of ONE variant in lockstep; flat, CSV-ready rows."""
+    plans, scenario, campaign_seed, ped = job.plans, job.scenario, job.campaign_seed, job.ped
+    label = plans[0].variant
+    navigator: Navigator | Variant
+    if label in job.navigators:
+        navigator, params = load_navigator(job.navigators[label]), job.params
+    else:
+        navigator = Variant(label)
+        params = params_for(Variant(label), job.params)
+    specs = [TrialSpec(scenario, ped.trial_traits(participant_traits(campaign_seed, p.participant)), p.seed)
              for p in plans]
     rows = []
-    for plan, result in zip(plans, run_trials(specs, variant, params_for(variant, base), sim=sim,
+    observers = observers_for(job.sim, job.sensing)
+    for plan, result in zip(plans, run_trials(specs, navigator, params, model=ped.model, sim=job.sim,
                                               observers=observers)):
         row = {"participant": f"S{plan.participant + 1:02d}", "order": plan.order,
-               "round": plan.round, "variant": variant.value, "seed": plan.seed,
-               "scenario": scenario, "sensing": sim.sensing.value, "base": sim.base_name,
-               "collided": bool(result.collided), "reached_goal": bool(result.reached_goal)}
-        assert result.metrics is not None  # run_trials computes them by default
+               "round": plan.round, "variant": label, "seed": plan.seed,
+               "scenario": scenario, "sensing": job.sim.sensing.value, "base": job.sim.base_name,
+               "collided": bool(result.collided),
+               "reached_goal": bool(result.reached_goal)}
+        assert result.metrics is not None  # run_trials computes them (every trial has >= 2 samples)
         metrics = result.metrics.as_dict()
         for key in METRICS + EXTRA:
             row[key] = float(metrics[key])
@@ -105,16 +129,20 @@ def simulate_batch(job: tuple) -> list[dict]:
 def run_campaign(plan: Sequence[SimTrialPlan], scenario: str = "facing",
                  params: Params | None = None, campaign_seed: int = 0,
                  workers: int | None = None, progress: Callable[[int], object] | None = None,
-                 batch: int = 25, sim: SimModel = EXACT, sensing=None) -> list[dict]:
+                 batch: int = 25, navigators: Mapping[str, str] | None = None,
+                 ped: PedSettings | None = None, sim: SimModel = EXACT, sensing=None) -> list[dict]:
     """Simulate ``plan``; rows in plan order. ``workers`` defaults to all cores.
 
     Trials of one variant run ``batch`` at a time in lockstep (one navigator call per
     tick for the whole batch, nav_core.sim.run_trials); batches spread over the
     process pool. ``progress(n)`` is called as each batch of n trials completes.
+    ``navigators`` ``{label: "package.module:Name"}``: the plan's variants that are custom
+    navigators (nav_core.navigators); ``ped`` the simulated pedestrians (default model);
     ``sim`` / ``sensing``: the trials' SimModel and, for perception, SensingParams.
     """
     chunks = variant_batches([p.variant for p in plan], batch)
-    jobs = [([plan[i] for i in chunk], scenario, params or Params(), campaign_seed, sim, sensing)
+    jobs = [CampaignJob([plan[i] for i in chunk], scenario, params or Params(), campaign_seed,
+                        dict(navigators or {}), ped or PedSettings(), sim, sensing)
             for chunk in chunks]
     workers = min(workers or os.cpu_count() or 1, len(jobs))
     rows: list[dict] = [{}] * len(plan)
@@ -136,9 +164,10 @@ def run_campaign(plan: Sequence[SimTrialPlan], scenario: str = "facing",
 
 
 def ordered_variants(rows: Sequence[dict]) -> list[str]:
-    """Variants present in ``rows``, in the paper's order (SFM, TSFM, PSFM, PTSFM)."""
-    present = {r["variant"] for r in rows}
-    return [v.value for v in Variant if v.value in present]
+    """Variants present in ``rows``, in the paper's order (SFM, TSFM, PSFM, PTSFM), then
+    any custom navigator in order of first appearance."""
+    present = list(dict.fromkeys(r["variant"] for r in rows))
+    return [v.value for v in Variant if v.value in present] + [v for v in present if v not in PAPER_VARIANTS]
 
 
 def summarize(rows: Sequence[dict], keys: Sequence[str] = METRICS + EXTRA) -> list[dict]:
