@@ -55,9 +55,10 @@ from typing import Any
 
 from app.control.report import LoopReport
 from app.control.thread import LoopThread
-from app.control.ticks import TickRecord, TickSink
+from app.control.ticks import LoopMode, TickRecord, TickSink
 from app.control.timing import LoopStats, StallWatch
-from app.control.trial_run import COUNTDOWN_S, ActiveTrial, TrialPlan
+from app.control.trial_run import COUNTDOWN_S, ActiveTrial, TrialPhase, TrialPlan
+from app.study.protocol import TrialState
 from nav_core import navigate
 from robot_link.base import (
     EstopSource,
@@ -164,8 +165,8 @@ class ControlLoop:
             self._estop, self._estop_reason = True, reason
             self._deadman.release()
             active, self._active = self._active, None
-        if active is not None and active.phase == "running":  # only a running trial has sink data
-            self._report.sinks_end(active.plan.info, "aborted", reason)
+        if active is not None and active.phase == TrialPhase.RUNNING:  # only a running trial has sink data
+            self._report.sinks_end(active.plan.info, TrialState.ABORTED, reason)
         return None if active is None else active.plan.trial_id
 
     def clear_estop(self) -> bool:
@@ -225,7 +226,7 @@ class ControlLoop:
         """Start the 3-2-1; returns its length in wall seconds (scaled by ``time_scale``)."""
         with self._lock:
             a = self._active
-            if a is None or a.plan.trial_id != trial_id or a.phase != "armed":
+            if a is None or a.plan.trial_id != trial_id or a.phase != TrialPhase.ARMED:
                 raise RuntimeError(f"trial {trial_id} is not armed in the control loop")
             a.begin_countdown(self.dt)
         return COUNTDOWN_S / self.time_scale
@@ -238,8 +239,8 @@ class ControlLoop:
                 return None
             self._active = None
         self._command(0.0, 0.0)
-        if a.phase == "running":
-            self._report.sinks_end(a.plan.info, "aborted", reason)
+        if a.phase == TrialPhase.RUNNING:
+            self._report.sinks_end(a.plan.info, TrialState.ABORTED, reason)
         return a.phase
 
     def status(self) -> dict[str, Any]:
@@ -247,7 +248,7 @@ class ControlLoop:
             a = self._active
             rec = self._last
             return {
-                "mode": rec.mode if rec else "idle",
+                "mode": rec.mode if rec else LoopMode.IDLE,
                 "estop": self._estop, "estop_reason": self._estop_reason,
                 "teleop": self._deadman.held(self._clock()),
                 "trial": None if a is None else a.live(self.dt, self.time_scale),
@@ -296,7 +297,7 @@ class ControlLoop:
         health = self.link.health()
         self._last_health = health
         nav = None
-        end = None
+        end: tuple[ActiveTrial, str, str] | None = None
         v = omega = 0.0
         latched_now = False
         with self._lock:
@@ -312,17 +313,17 @@ class ControlLoop:
             self._report.event("estop", a.plan.trial_id if a else 0, {"reason": estop_reason})
         t = obs.t
         if estop or not health.link_up:
-            mode = "stopped"
+            mode = LoopMode.STOPPED
             if a is not None:  # the trial says which E-STOP ended it: the base's, or ours (console)
-                end = (a, "aborted", (estop_reason or "E-STOP") if estop else
+                end = (a, TrialState.ABORTED, (estop_reason or "E-STOP") if estop else
                        "link fault: " + ", ".join(health.reasons or ("link down",)))
                 a = None
-        elif a is not None and a.phase in ("countdown", "running") and not health.ok:
-            mode = "stopped"
-            end = (a, "aborted", "link fault: " + ", ".join(health.reasons))
+        elif a is not None and a.phase in (TrialPhase.COUNTDOWN, TrialPhase.RUNNING) and not health.ok:
+            mode = LoopMode.STOPPED
+            end = (a, TrialState.ABORTED, "link fault: " + ", ".join(health.reasons))
             a = None
-        elif a is not None and a.phase == "running":
-            mode = "trial"
+        elif a is not None and a.phase == TrialPhase.RUNNING:
+            mode = LoopMode.TRIAL
             a.elapsed = obs.t - a.t0
             t = a.elapsed
             p = a.plan
@@ -330,29 +331,29 @@ class ControlLoop:
                            p.params, p.variant, dt=self.dt)
             v, omega = clamp_command(nav.v_cmd, nav.omega_cmd, self.limits)
         elif a is not None:
-            mode = "idle"
-            if a.phase == "countdown":
+            mode = LoopMode.IDLE
+            if a.phase == TrialPhase.COUNTDOWN:
                 failed = self._count_down(a, obs)
                 if failed is not None:
-                    mode, end, a = "stopped", (a, "aborted", failed), None
+                    mode, end, a = LoopMode.STOPPED, (a, TrialState.ABORTED, failed), None
         elif teleop_on and health.odom_age <= 0.2 + self.dt:
-            mode = "teleop"
+            mode = LoopMode.TELEOP
             v, omega = clamp_command(*teleop_cmd, self.limits, teleop=True)
         else:
-            mode = "idle"
-        if mode == "stopped":
+            mode = LoopMode.IDLE
+        if mode == LoopMode.STOPPED:
             self._safe_stop()
         else:
             if (v, omega) != (0.0, 0.0) and not self._still_current(active, mode):
                 # An E-STOP, abort or teleop release came in while we computed: it wins.
-                mode, v, omega, a = ("stopped" if self._estop else "idle"), 0.0, 0.0, None
+                mode, v, omega, a = (LoopMode.STOPPED if self._estop else LoopMode.IDLE), 0.0, 0.0, None
             self._command(v, omega)
             if (v, omega) != (0.0, 0.0) and not self._still_current(active, mode):
                 self._safe_stop()  # it came in while the command was on its way: zero it again
         rec = TickRecord(t=t, obs=obs, nav=nav, v_cmd=v, omega_cmd=omega, mode=mode, health=health,
                          compute_s=time.perf_counter() - t_start, period_s=period,
-                         trial_id=a.plan.trial_id if a is not None and mode == "trial" else None)
-        if a is not None and a.phase == "running" and nav is not None and mode == "trial":
+                         trial_id=a.plan.trial_id if a is not None and mode == LoopMode.TRIAL else None)
+        if a is not None and a.phase == TrialPhase.RUNNING and nav is not None and mode == LoopMode.TRIAL:
             over = a.check_end(obs)
             end = None if over is None else (a, *over)
         return rec, end
@@ -361,7 +362,7 @@ class ControlLoop:
         """No E-STOP latched, the same trial active, and (teleop) the deadman still held."""
         with self._lock:
             return (not self._estop and self._active is active
-                    and (mode != "teleop" or self._deadman.held(self._clock())))
+                    and (mode != LoopMode.TELEOP or self._deadman.held(self._clock())))
 
     def _count_down(self, a: ActiveTrial, obs: Observation) -> str | None:
         """One countdown tick; at zero the trial goes running. Returns why it must abort, if so."""
@@ -383,7 +384,7 @@ class ControlLoop:
         with self._lock:
             a, self._active = self._active, None
         if a is not None:
-            self._report.trial_ended(a, "aborted", reason)
+            self._report.trial_ended(a, TrialState.ABORTED, reason)
 
     def _on_stall(self) -> bool:
         """The watch saw no tick complete in time: stop, and abort a trial under way.
@@ -399,12 +400,12 @@ class ControlLoop:
         try:
             self._deadman.release()
             a = self._active
-            if a is None or a.phase == "armed":
+            if a is None or a.phase == TrialPhase.ARMED:
                 return True
             self._active = None
         finally:
             self._lock.release()
-        self._report.trial_ended(a, "aborted", STALLED)
+        self._report.trial_ended(a, TrialState.ABORTED, STALLED)
         return True
 
     # ------------------------------------------------------------------ helpers

@@ -19,7 +19,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from app.control.ticks import TickRecord, TickSink, TrialInfo
-from app.control.trial_run import ActiveTrial
+from app.control.trial_run import ActiveTrial, TrialPhase
 
 log = logging.getLogger("pedsafe.control")
 
@@ -52,7 +52,7 @@ class LoopReport:
     def trial_ended(self, a: ActiveTrial, state: str, reason: str | None) -> None:
         """The loop let go of ``a``: the sinks hear it (only a running trial has sink data), then
         the ``ended`` event, with the abort a critical sink's failure made of it."""
-        if a.phase == "running":
+        if a.phase == TrialPhase.RUNNING:
             state, reason = self.sinks_end(a.plan.info, state, reason)
         self.event("ended", a.plan.trial_id, {"state": state, "reason": reason, "phase": a.phase,
                                               "elapsed": a.elapsed, "wall_time": time.time()})

@@ -9,10 +9,20 @@ done on the sink's own thread, dropped when behind, so the loop never waits.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any, Protocol
 
 from nav_core.navigator import NavOutput
 from robot_link.base import Health, Observation
+
+
+class LoopMode(StrEnum):
+    """What the control loop did in a tick (app/control/loop.py's module docstring)."""
+
+    IDLE = "idle"  # zero command (nothing armed, or armed / counting down)
+    TRIAL = "trial"  # the navigator drove
+    TELEOP = "teleop"  # the deadman was held: the teleop command
+    STOPPED = "stopped"  # E-STOP or a link fault: zero command
 
 
 @dataclass(frozen=True)
@@ -22,8 +32,8 @@ class TickRecord:
     ``t`` trial time [s] (monotonic, 0 at trial start; loop time when idle);
     ``obs`` what the link reported; ``nav`` the navigator's full output (None when
     the navigator did not run: idle, teleop, stopped); ``v_cmd`` [m/s] and
-    ``omega_cmd`` [rad/s] the command actually sent; ``mode`` one of
-    "idle" | "trial" | "teleop" | "stopped"; ``compute_s`` [s] time spent in the
+    ``omega_cmd`` [rad/s] the command actually sent; ``mode`` a ``LoopMode``
+    ("idle" | "trial" | "teleop" | "stopped"); ``compute_s`` [s] time spent in the
     tick; ``period_s`` [s] time since the previous tick started.
     """
 
@@ -32,7 +42,7 @@ class TickRecord:
     nav: NavOutput | None
     v_cmd: float
     omega_cmd: float
-    mode: str
+    mode: str  # a LoopMode (a str: replayed recordings carry the plain value)
     health: Health
     compute_s: float
     period_s: float

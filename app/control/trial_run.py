@@ -15,11 +15,13 @@ in the goal zone (or never had one ahead), or ``timeout`` after ``timeout_s``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
 
 from app.control.ticks import TrialInfo
+from app.study.protocol import EndReason, TrialState
 from nav_core.params import Params, Variant
 from robot_link.base import Observation
 
@@ -38,13 +40,21 @@ class TrialPlan:
     goal_radius: float = 0.5
 
 
+class TrialPhase(StrEnum):
+    """Where the trial the loop holds is: armed, counting down, or running."""
+
+    ARMED = "armed"
+    COUNTDOWN = "countdown"
+    RUNNING = "running"
+
+
 @dataclass
 class ActiveTrial:
     """The trial the loop holds: ``phase`` armed | countdown | running; ``t0`` [s] the link's
     clock when it went running, ``start_xy`` (2,) [m] the robot there, ``elapsed`` [s]."""
 
     plan: TrialPlan
-    phase: str = "armed"
+    phase: TrialPhase = TrialPhase.ARMED
     countdown_left: int = 0  # control ticks
     t0: float = 0.0
     start_xy: np.ndarray = field(default_factory=lambda: np.zeros(2))
@@ -54,7 +64,7 @@ class ActiveTrial:
 
     def begin_countdown(self, dt: float) -> None:
         """armed -> countdown of ``COUNTDOWN_S`` in ticks of ``dt`` [s] of world time."""
-        self.phase = "countdown"
+        self.phase = TrialPhase.COUNTDOWN
         self.countdown_left = max(1, round(COUNTDOWN_S / dt))
 
     def count_down(self, obs: Observation) -> bool:
@@ -63,7 +73,7 @@ class ActiveTrial:
         self.countdown_left -= 1
         if self.countdown_left > 0:
             return False
-        self.phase = "running"
+        self.phase = TrialPhase.RUNNING
         self.t0 = obs.t
         self.start_xy = obs.robot.position
         return True
@@ -72,7 +82,7 @@ class ActiveTrial:
         """Where the trial stands, for ``ControlLoop.status`` (countdown in wall seconds)."""
         return {"id": self.plan.trial_id, "phase": self.phase, "elapsed": self.elapsed,
                 "countdown_s": self.countdown_left * dt / time_scale
-                if self.phase == "countdown" else None}
+                if self.phase == TrialPhase.COUNTDOWN else None}
 
     def check_end(self, obs: Observation) -> tuple[str, str] | None:
         """(state, reason) when the running trial is over, else None.
@@ -95,7 +105,7 @@ class ActiveTrial:
             self.passed = True  # the pedestrian left the field of view behind the robot
         at_goal = float(np.hypot(*(robot - np.asarray(obs.goal, dtype=float)))) <= p.goal_radius
         if at_goal and (self.passed or not self.ahead_seen):
-            return "finished", "goal"
+            return TrialState.FINISHED, EndReason.GOAL
         if self.elapsed >= p.timeout_s:
-            return "finished", "timeout"
+            return TrialState.FINISHED, EndReason.TIMEOUT
         return None

@@ -12,13 +12,14 @@ from typing import Any
 
 from app.store.repository import Store
 from app.store.series import load_series
+from app.study.protocol import visible_variant
 
 
 def trial_meta(tr: dict[str, Any], blinded: bool) -> dict[str, Any]:
     """What the trial's row adds to the file: its counter, state, metrics and ratings."""
     return {"trial_id": tr["id"], "participant_code": tr["participant_code"],
             "trial": f"{tr['counter']['k']} of {tr['counter']['n']}", "variant_code": tr["variant_code"],
-            "variant": None if blinded else tr["variant"], "state": tr["state"],
+            "variant": visible_variant(tr["variant"], blinded), "state": tr["state"],
             "end_reason": tr["end_reason"], "metrics": tr["metrics"], "ratings": tr["ratings"],
             "simulated": bool(tr["simulated"])}
 

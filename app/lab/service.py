@@ -29,7 +29,7 @@ from app.control.ticks import TickSink, TrialInfo
 from app.lab.trial_world import arm_goal, reset_world
 from app.store.repository import Store
 from app.store.series import SeriesRecorder, save_series
-from app.study.protocol import ACTIVE_STATES, ProtocolError
+from app.study.protocol import ACTIVE_STATES, ProtocolError, visible_variant
 from app.study.settings import params_json
 from nav_core.params import Params, Variant
 from robot_link.base import Configured, EstopSource, RobotLink, SimulatedFlag
@@ -300,7 +300,7 @@ class Lab:
             simulated = self._simulated_trial(tr["participant_id"])
             info = TrialInfo(trial_id=tid, participant_code=tr["participant_code"],
                              variant_code=tr["variant_code"],
-                             variant=None if settings["blinded"] else tr["variant"],
+                             variant=visible_variant(tr["variant"], settings["blinded"]),
                              params=params_json, simulated=simulated)
             out = self.store.transition(tid, "arm", armed_at=time.time(), params=params_json,
                                         simulated=simulated, detail=placed)

@@ -24,26 +24,48 @@ import secrets
 import string
 from collections.abc import Sequence
 from dataclasses import dataclass
+from enum import StrEnum
 
-STATES = ("scheduled", "armed", "running", "finished", "rated",
-          "aborted", "invalid", "interrupted")
+
+class TrialState(StrEnum):
+    """Where a trial is in its lifecycle (the diagram above); the value is what is stored."""
+
+    SCHEDULED = "scheduled"
+    ARMED = "armed"
+    RUNNING = "running"
+    FINISHED = "finished"
+    RATED = "rated"
+    ABORTED = "aborted"
+    INVALID = "invalid"
+    INTERRUPTED = "interrupted"
+
+
+class EndReason(StrEnum):
+    """Why a trial that ran ended (``end_reason``): at the goal, out of time, or stopped."""
+
+    GOAL = "goal"
+    TIMEOUT = "timeout"
+    ABORTED = "aborted"
+
+
+STATES = tuple(TrialState)
 #: States whose trial has been replaced by a new one appended to the schedule.
-REPLACED_STATES = ("aborted", "interrupted")
+REPLACED_STATES = (TrialState.ABORTED, TrialState.INTERRUPTED)
 #: States in which a trial occupies the robot.
-ACTIVE_STATES = ("armed", "running")
+ACTIVE_STATES = (TrialState.ARMED, TrialState.RUNNING)
 
 # action -> (allowed source states, target state)
-TRANSITIONS: dict[str, tuple[tuple[str, ...], str]] = {
-    "arm": (("scheduled",), "armed"),
-    "disarm": (("armed",), "scheduled"),
-    "start": (("armed",), "running"),
-    "finish": (("running",), "finished"),
-    "rate": (("finished",), "rated"),
-    "abort": (("armed", "running"), "aborted"),
-    "invalid": (("finished", "rated"), "invalid"),
-    "interrupt": (("running",), "interrupted"),
+TRANSITIONS: dict[str, tuple[tuple[TrialState, ...], TrialState]] = {
+    "arm": ((TrialState.SCHEDULED,), TrialState.ARMED),
+    "disarm": ((TrialState.ARMED,), TrialState.SCHEDULED),
+    "start": ((TrialState.ARMED,), TrialState.RUNNING),
+    "finish": ((TrialState.RUNNING,), TrialState.FINISHED),
+    "rate": ((TrialState.FINISHED,), TrialState.RATED),
+    "abort": ((TrialState.ARMED, TrialState.RUNNING), TrialState.ABORTED),
+    "invalid": ((TrialState.FINISHED, TrialState.RATED), TrialState.INVALID),
+    "interrupt": ((TrialState.RUNNING,), TrialState.INTERRUPTED),
     # A trial scored from a recording (`pedsafe import-bag`) takes a scheduled slot's place.
-    "import": (("scheduled",), "finished"),
+    "import": ((TrialState.SCHEDULED,), TrialState.FINISHED),
 }
 
 
@@ -58,7 +80,7 @@ class InvalidInput(ValueError):
     client's fault: any other ValueError reaching the server is a bug (HTTP 500, logged)."""
 
 
-def transition(state: str, action: str, trial_id: int | None = None) -> str:
+def transition(state: str, action: str, trial_id: int | None = None) -> TrialState:
     """Target state of ``action`` from ``state``; ProtocolError says why not."""
     if action not in TRANSITIONS:
         raise ValueError(f"action: unknown action {action!r}")
@@ -158,3 +180,9 @@ def counter(trials_by_index: Sequence[tuple[int, bool]], trial_index: int) -> tu
     if trial_index not in live:
         k += 1
     return max(1, min(k, n)) if n else 0, n
+
+
+def visible_variant(variant: str | None, blinded: bool) -> str | None:
+    """The variant a trial's viewer may see: none while the study is blinded (only its letter
+    code). Every page, export, recording and view that names a variant asks here."""
+    return None if blinded else variant

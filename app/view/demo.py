@@ -15,6 +15,7 @@ import time
 import numpy as np
 
 from app.control.ticks import TickRecord, TrialInfo
+from app.study.protocol import visible_variant
 from app.view.viser_view import ViserView
 from nav_core.params import Params, Variant, params_for
 
@@ -78,7 +79,7 @@ class DemoWorld:
 
     def info(self, blinded: bool = False) -> TrialInfo:
         return TrialInfo(trial_id=self.trial_id, participant_code="DEMO", variant_code="A",
-                         variant=None if blinded else self.variant.value,
+                         variant=visible_variant(self.variant.value, blinded),
                          params=self.params.as_dict(), simulated=True)
 
 

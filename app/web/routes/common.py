@@ -10,6 +10,7 @@ from fastapi import Path as PathParam
 from fastapi import Query, Request
 
 from app.lab.service import Lab
+from app.study.protocol import visible_variant
 from app.web.auth import is_loopback
 from app.web.schemas import ParticipantOut, ScheduleItem, TrialOut, finite
 
@@ -26,26 +27,22 @@ def blinded(lab: Lab) -> bool:
     return bool(lab.store.study()["settings"]["blinded"])
 
 
+# The response models validate from the store's trial and participant records: their fields
+# are named once, in app/web/schemas.py; only what is computed or hidden is written here.
+
 def trial_out(tr: dict[str, Any], is_blinded: bool, recordings: Path | None = None) -> TrialOut:
     """``recordings``: the folder of per-trial rerun files, if the server records them."""
-    return TrialOut(
-        id=tr["id"], participant_id=tr["participant_id"], participant_code=tr["participant_code"],
-        index=tr["index"], round=tr["round"], k=tr["counter"]["k"], n=tr["counter"]["n"],
-        variant_code=tr["variant_code"], variant=None if is_blinded else tr["variant"],
-        state=tr["state"], reason=tr["reason"], end_reason=tr["end_reason"],
-        requeued_from=tr["requeued_from"], replaced_by=tr["replaced_by"], armed_at=tr["armed_at"],
-        started_at=tr["started_at"], ended_at=tr["ended_at"], metrics=finite(tr["metrics"]),
-        metrics_error=tr["metrics_error"], ratings=tr["ratings"],
-        has_series=bool(tr["series_path"]),
-        has_recording=recordings is not None and (recordings / f"{tr['id']}.rrd").is_file(),
-        simulated=bool(tr["simulated"]), live=tr.get("live"))
+    return TrialOut.model_validate({
+        **tr, **tr["counter"], "variant": visible_variant(tr["variant"], is_blinded),
+        "metrics": finite(tr["metrics"]), "has_series": bool(tr["series_path"]),
+        "has_recording": recordings is not None and (recordings / f"{tr['id']}.rrd").is_file(),
+        "simulated": bool(tr["simulated"]), "live": tr.get("live")})
 
 
 def schedule(trials: list[dict[str, Any]], is_blinded: bool) -> list[ScheduleItem]:
-    return [ScheduleItem(trial_id=t["id"], index=t["index"], round=t["round"], k=t["counter"]["k"],
-                         n=t["counter"]["n"], variant_code=t["variant_code"],
-                         variant=None if is_blinded else t["variant"], state=t["state"],
-                         requeued_from=t["requeued_from"]) for t in trials]
+    return [ScheduleItem.model_validate({**t, **t["counter"], "trial_id": t["id"],
+                                         "variant": visible_variant(t["variant"], is_blinded)})
+            for t in trials]
 
 
 def survey_url(request: Request, token: str) -> str:
@@ -63,8 +60,5 @@ def participant_out(request: Request, p: dict[str, Any], trials: list[dict[str, 
     nxt = next((t["id"] for t in trials if t["state"] == "scheduled"), None)
     total = trials[0]["counter"]["n"] if trials else 0
     done = sum(1 for t in trials if t["state"] in ("finished", "rated", "invalid"))
-    return ParticipantOut(**{k: p[k] for k in ("id", "index", "code", "age", "gender", "experience",
-                                               "trust", "consent", "simulated", "created_at",
-                                               "survey_token")},
-                          survey_url=survey_url(request, p["survey_token"]), done=done, total=total,
-                          next_trial_id=nxt)
+    return ParticipantOut.model_validate({**p, "survey_url": survey_url(request, p["survey_token"]),
+                                          "done": done, "total": total, "next_trial_id": nxt})

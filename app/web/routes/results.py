@@ -13,6 +13,7 @@ from fastapi import APIRouter, Depends, HTTPException, Query
 from fastapi.responses import Response
 
 from app.lab.service import Lab
+from app.study.protocol import visible_variant
 from app.web.auth import require_experimenter
 from app.web.routes.common import blinded, get_lab
 
@@ -34,7 +35,7 @@ def stats_trials(lab: Lab) -> list[dict[str, Any]]:
     b = blinded(lab)
     sim_study = lab.store.study()["simulated"]
     return [{"participant_code": t["participant_code"], "order": t["index"],
-             "variant": None if b else t["variant"], "variant_code": t["variant_code"],
+             "variant": visible_variant(t["variant"], b), "variant_code": t["variant_code"],
              "state": t["state"], "metrics": t["metrics"], "ratings": t["ratings"],
              "simulated": bool(t["simulated"] or sim_study)} for t in lab.store.trials()]
 
@@ -94,7 +95,7 @@ def export_csv(lab: Lab = Depends(get_lab)) -> Response:
         r = t["ratings"] or {}
         w.writerow([t["id"], t["participant_code"], p["index"], p["age"], p["gender"], p["experience"],
                     p["trust"], t["index"], t["round"], t["counter"]["k"], t["counter"]["n"],
-                    t["variant_code"], "" if b else t["variant"], t["state"], csv_cell(t["reason"]),
+                    t["variant_code"], visible_variant(t["variant"], b) or "", t["state"], csv_cell(t["reason"]),
                     csv_cell(t["end_reason"]), csv_cell(t["requeued_from"]), csv_cell(t["replaced_by"]),
                     iso_time(t["started_at"]), iso_time(t["ended_at"]),
                     int(bool(t["simulated"] or p["simulated"] or sim_study)),
