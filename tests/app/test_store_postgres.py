@@ -16,7 +16,6 @@ from contextlib import contextmanager
 import psycopg
 import pytest
 from apptest_support import serve
-from pg_util import pg_cluster, pg_url  # noqa: F401 (fixtures)
 from sqlalchemy import event
 from sqlalchemy.engine import Engine
 from test_store import PERSON
