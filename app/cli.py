@@ -12,8 +12,8 @@ import sys
 from typing import NoReturn
 
 # Order = order in ``pedsafe --help``.
-COMMANDS = ("serve", "check", "emulate", "demo", "sim", "campaign", "params", "replay",
-            "score", "import_bag", "export")
+COMMANDS = ("serve", "check", "emulate", "demo", "sim", "campaign", "analyze", "sweep", "calibrate", "power",
+            "params", "replay", "score", "import_bag", "export")
 
 
 class UsageError(Exception):

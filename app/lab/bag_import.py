@@ -74,7 +74,7 @@ def import_scores(store: Store, scores: list[BagScore], participant_code: str, v
                             f"{len(scored)} needed")
     items = []
     for i, ((score, trial), slot) in enumerate(zip(scored, slots)):
-        path = save_series(store.series_dir / f"{slot['id']}.npz", series_of(score, trial))
+        path = save_series(store.series_dir / f"{store.file_stem(slot['id'])}.npz", series_of(score, trial))
         start = score.start_ns * 1e-9
         items.append({"id": slot["id"], "metrics": trial.metrics, "series_path": str(path.relative_to(store.data_dir)),
                       "started_at": start + trial.window.start, "ended_at": start + trial.window.end,
