@@ -132,10 +132,13 @@ class ControlLoop:
         return self._thread.call_in_loop(fn, timeout)
 
     # ------------------------------------------------------------------ requests
-    def estop(self, reason: str = "E-STOP") -> int | None:
-        """Latch the E-STOP (ours and the link's) and stop now; returns the id of a trial it aborted."""
-        # Flag and stop before waiting for the lock: a tick holds it briefly, a stop must not wait.
-        self._estop, self._estop_reason = True, reason
+    def latch(self, reason: str = "E-STOP") -> int | None:
+        """Flag the E-STOP, latch the link's own and send zero: no lock taken, nothing waited
+        for (the web server calls it on its event loop before anything else). Returns the id
+        of the trial active then (the next tick aborts it, if ``estop`` does not first)."""
+        a = self._active
+        if not self._estop:
+            self._estop, self._estop_reason = True, reason
         latch = getattr(self.link, "estop", None)
         if latch is not None:
             try:  # the link words it "e-stop (<source>)" itself
@@ -143,6 +146,12 @@ class ControlLoop:
             except Exception:
                 log.exception("link.estop failed")
         self._safe_stop()
+        return None if a is None else a.plan.trial_id
+
+    def estop(self, reason: str = "E-STOP") -> int | None:
+        """Latch the E-STOP (ours and the link's) and stop now; returns the id of a trial it aborted."""
+        # Flag and stop before waiting for the lock: a tick holds it briefly, a stop must not wait.
+        self.latch(reason)
         with self._lock:
             self._estop, self._estop_reason = True, reason
             self._deadman.release()
@@ -168,15 +177,25 @@ class ControlLoop:
     def estop_latched(self) -> bool:
         return self._estop
 
-    def teleop(self, v: float, omega: float, deadman: bool) -> None:
-        """One teleop message: moves the robot only while ``deadman`` keeps arriving."""
+    def teleop(self, v: float, omega: float, deadman: bool, age: float = 0.0) -> None:
+        """One teleop message: moves the robot only while ``deadman`` keeps arriving.
+
+        ``age`` [s]: how long ago the message was sent; the deadman then runs out
+        ``teleop_timeout_s`` after the sending, not the arrival, so messages that waited in
+        a queue cannot keep the robot going after the sender stopped."""
         with self._lock:
             if deadman and math.isfinite(v) and math.isfinite(omega) and not self._estop:
                 self._teleop_cmd = (float(v), float(omega))
-                self._deadman.hold(self._clock())
+                self._deadman.hold(self._clock() - (max(0.0, age) if math.isfinite(age) else math.inf))
             else:
                 self._teleop_cmd = (0.0, 0.0)
                 self._deadman.release()
+
+    @property
+    def teleop_held(self) -> bool:
+        """The deadman is held now (a fresh enough teleop message)."""
+        with self._lock:
+            return self._deadman.held(self._clock())
 
     def teleop_release(self) -> None:
         self.teleop(0.0, 0.0, False)

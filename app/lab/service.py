@@ -17,6 +17,7 @@ import logging
 import queue
 import threading
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -82,6 +83,11 @@ class Lab:
         self._jobs: queue.Queue = queue.Queue()
         self._worker: threading.Thread | None = None
         self.recovered: list[int] = []
+        # The E-STOP's bookkeeping runs on a thread of its own, never on a pool other requests
+        # share: the stop itself (latch_estop) has gone out before it starts.
+        self._estop_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pedsafe-estop")
+        self._estop_submit = threading.Lock()
+        self._estop_pending: Future | None = None
 
     @property
     def simulated(self) -> bool:
@@ -127,6 +133,7 @@ class Lab:
             self._jobs.put(None)
             self._worker.join(timeout=30)
             self._worker = None
+        self._estop_pool.shutdown(wait=False)
 
     # ------------------------------------------------------------------ worker
     def _on_event(self, kind: str, trial_id: int, data: dict[str, Any]) -> None:
@@ -374,9 +381,28 @@ class Lab:
             return self.store.rate(tid, ratings, simulated=simulated)
 
     # ------------------------------------------------------------------ safety
-    def estop(self, source: str = "console") -> dict[str, Any]:
-        """Stop now (before any bookkeeping), latch, and abort the trial in progress."""
+    def latch_estop(self, source: str = "console") -> int | None:
+        """Zero out and latch (the loop's and the link's E-STOP) without waiting for any lock,
+        the store or a thread: what ``POST /api/estop`` does first, on the event loop.
+        Returns the id of the trial that was active (for ``estop``'s answer)."""
+        return self.loop.latch(f"E-STOP ({source})")
+
+    def submit_estop(self, source: str = "console", active: int | None = None) -> Future:
+        """``estop(source, active)`` on the E-STOP's own thread; requests arriving while one
+        waits to start share it (a flood of E-STOPs does one write, not one each)."""
+        with self._estop_submit:
+            f = self._estop_pending
+            if f is None or f.running() or f.done():
+                f = self._estop_pending = self._estop_pool.submit(self.estop, source, active)
+            return f
+
+    def estop(self, source: str = "console", active: int | None = None) -> dict[str, Any]:
+        """Stop now (before any bookkeeping), latch, and abort the trial in progress.
+
+        ``active``: the trial that was active at an earlier ``latch_estop``; a tick since
+        may have aborted it already (the E-STOP's doing all the same)."""
         tid = self.loop.estop(f"E-STOP ({source})")
+        tid = active if tid is None else tid
         with self.lock:
             self.store.set_meta("estop", True)
             self.store.log("estop", tid, {"source": source})
@@ -388,6 +414,8 @@ class Lab:
                     path, _, save_error = self._save(tid)
                     self._abort_transition(tid, f"E-STOP ({source})", time.time(), path, save_error)
                     aborted = tid
+                elif tr["state"] == "aborted" and (tr["reason"] or "").startswith("E-STOP"):
+                    aborted = tid  # the loop's tick ended it on the latch
             return {"estop": True, "aborted_trial": aborted}
 
     def clear_estop(self) -> dict[str, Any]:
@@ -400,8 +428,9 @@ class Lab:
             self.store.log("estop_clear")
             return {"estop": False}
 
-    def teleop(self, v: float, omega: float, deadman: bool) -> str | None:
-        """Forward one teleop message; returns why it is refused (None when accepted)."""
+    def teleop(self, v: float, omega: float, deadman: bool, age: float = 0.0) -> str | None:
+        """Forward one teleop message sent ``age`` seconds ago; returns why it is refused
+        (None when accepted)."""
         if self.loop.estop_latched:
             self.loop.teleop_release()
             return "E-STOP is latched"
@@ -409,5 +438,5 @@ class Lab:
         if st is not None:
             self.loop.teleop_release()
             return f"trial {st['id']} is {st['phase']}: teleop is disabled"
-        self.loop.teleop(v, omega, deadman)
+        self.loop.teleop(v, omega, deadman, age)
         return None

@@ -11,6 +11,10 @@
   survey status and submit ratings for that participant's trials, nothing else.
 * ``POST /api/estop`` needs no token at all: stopping the robot must never fail
   on an expired login.
+* Wrong passwords are answered after a delay that doubles per recent failure of that
+  client (0.25 s up to 4 s, awaited on the event loop, holding no thread); 10 within
+  5 minutes lock the client out for 5 minutes (HTTP 429 with ``Retry-After``).
+  The lockout is per client address and touches nothing but the login.
 """
 
 from __future__ import annotations
@@ -20,11 +24,12 @@ import hmac
 import ipaddress
 import os
 import secrets
-import time
 from pathlib import Path
 from typing import Any
 
 from fastapi import HTTPException, Request
+
+from app.web.throttle import LoginGuard, LoginPolicy
 
 TOKEN_TTL_S = 12 * 3600.0
 PASSWORD_FILE = "password"
@@ -71,16 +76,19 @@ def token_hash(token: str) -> str:
 
 
 class Auth:
-    """Password check and token issue/verify against the store."""
+    """Password check and token issue/verify against the store; ``guard`` paces the guesses."""
 
-    def __init__(self, password: str, store) -> None:
+    def __init__(self, password: str, store, policy: LoginPolicy | None = None) -> None:
         self._pw_hash = hashlib.sha256(password.encode()).digest()
         self.store = store
+        self.guard = LoginGuard(policy)
 
-    def login(self, password: str) -> str | None:
-        if not hmac.compare_digest(hashlib.sha256(password.encode()).digest(), self._pw_hash):
-            time.sleep(0.25)  # slows guessing; the request runs in a worker thread
-            return None
+    def check(self, password: str) -> bool:
+        """The password is right (constant-time compare; no delay here: the caller awaits it)."""
+        return hmac.compare_digest(hashlib.sha256(password.encode()).digest(), self._pw_hash)
+
+    def issue(self) -> str:
+        """A new experimenter token, stored (hashed)."""
         token = secrets.token_urlsafe(32)
         self.store.add_token(token_hash(token), TOKEN_TTL_S)
         return token

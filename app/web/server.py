@@ -160,6 +160,7 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
                 log.warning("trials interrupted by the last shutdown: %s (re-queued)", lab.recovered)
             app.state.lab = lab
             app.state.auth = Auth(password, store)
+            app.state.teleop_sockets = teleop.TeleopSockets()
             app.state.config = config
             yield
         finally:

@@ -1,5 +1,5 @@
 // Teleop: on-screen pad + WASD, moving only while a deadman is held
-// (on-screen hold button or the Shift key). Sends {"deadman", "v", "omega"} at 20 Hz
+// (on-screen hold button or the Shift key). Sends {"deadman", "v", "omega", "t"} at 20 Hz
 // over /ws/teleop. Releases (zero command, deadman false) on key/pointer release,
 // window blur, page hide and a closed socket. The server caps speed again.
 
@@ -81,7 +81,9 @@ export class Teleop {
     const ws = this.ws;
     if (!ws || ws.readyState !== 1) return;
     const c = this.command();
-    ws.send(JSON.stringify({ deadman: this.deadman, v: c.v, omega: c.omega }));
+    // t: the send time [ms]; the server's deadman counts from it, so a message that
+    // waited in a queue cannot keep the robot moving.
+    ws.send(JSON.stringify({ deadman: this.deadman, v: c.v, omega: c.omega, t: performance.timeOrigin + performance.now() }));
   }
 
   _state() {

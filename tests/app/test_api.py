@@ -6,6 +6,7 @@ import csv
 import io
 import json
 import math
+import time
 
 import numpy as np
 import pytest
@@ -345,15 +346,20 @@ def test_estop_stops_latches_and_blocks_until_cleared(s):
     assert r["aborted_trial"] == tids[1] and s.trial(tids[1])["state"] == "aborted"
 
 
+def now_ms():
+    """A teleop message's send time [ms] (the console sends its page clock's)."""
+    return time.monotonic() * 1e3
+
+
 def test_teleop_websocket_deadman_and_stop(s):
     with s.c.websocket_connect(f"/ws/teleop?token={s.token}") as ws:
-        ws.send_text(json.dumps({"deadman": True, "v": 0.4, "omega": 0.0}))
+        ws.send_text(json.dumps({"deadman": True, "v": 0.4, "omega": 0.0, "t": now_ms()}))
         assert ws.receive_json() == {"type": "teleop", "ok": True, "reason": None,
                                      "limits": {"v": 1.0, "omega": 1.5}}
         n = len(s.link.commands)
         wait_for(lambda: any(v == 0.4 for v, _ in s.link.commands[n:]), what="teleop command")
         assert s.get("/api/status").json()["teleop"] in (True, False)
-        ws.send_text(json.dumps({"deadman": True, "v": 9.0, "omega": 0.0}))
+        ws.send_text(json.dumps({"deadman": True, "v": 9.0, "omega": 0.0, "t": now_ms()}))
         ws.receive_json()
         wait_for(lambda: s.link.commands[-1][0] == 1.0, what="capped")
         ws.send_text(json.dumps({"deadman": False, "v": 0.4, "omega": 0.0}))
@@ -365,12 +371,14 @@ def test_teleop_websocket_deadman_and_stop(s):
         assert ws.receive_json()["reason"].startswith("deadman:")
         ws.send_text(json.dumps({"deadman": True, "v": None}))
         assert ws.receive_json()["reason"].startswith("v:")
+        ws.send_text(json.dumps({"deadman": True, "v": 0.3}))  # no send time: cannot be paced
+        assert ws.receive_json()["reason"].startswith("t: the send time")
         # silence: the 150 ms watchdog (wall time) stops the robot by itself
-        ws.send_text(json.dumps({"deadman": True, "v": 0.3, "omega": 0.0}))
+        ws.send_text(json.dumps({"deadman": True, "v": 0.3, "omega": 0.0, "t": now_ms()}))
         ws.receive_json()
         wait_for(lambda: s.link.commands[-1][0] == 0.3, what="moving")
         wait_for(lambda: s.link.commands[-1] == (0.0, 0.0), what="watchdog stop", timeout=5)
-        ws.send_text(json.dumps({"deadman": True, "v": 0.3, "omega": 0.0}))
+        ws.send_text(json.dumps({"deadman": True, "v": 0.3, "omega": 0.0, "t": now_ms()}))
         ws.receive_json()
         wait_for(lambda: s.link.commands[-1][0] == 0.3, what="moving again")
     # disconnect stops at once
@@ -380,11 +388,11 @@ def test_teleop_websocket_deadman_and_stop(s):
     p = s.register()
     s.post(f"/api/trials/{p['schedule'][0]['trial_id']}/arm")
     with s.c.websocket_connect(f"/ws/teleop?token={s.token}") as ws:
-        ws.send_text(json.dumps({"deadman": True, "v": 0.4, "omega": 0.0}))
+        ws.send_text(json.dumps({"deadman": True, "v": 0.4, "omega": 0.0, "t": now_ms()}))
         r = ws.receive_json()
         assert r["ok"] is False and "teleop is disabled" in r["reason"]
         s.c.post("/api/estop")
-        ws.send_text(json.dumps({"deadman": True, "v": 0.4, "omega": 0.0}))
+        ws.send_text(json.dumps({"deadman": True, "v": 0.4, "omega": 0.0, "t": now_ms()}))
         r = ws.receive_json()
         assert r["ok"] is False and r["reason"] == "E-STOP is latched"
 

@@ -1,9 +1,18 @@
 """Safety and status: POST /api/estop (no token needed), POST /api/estop/clear,
-GET /api/health (no token needed), GET /api/status."""
+GET /api/health (no token needed), GET /api/status.
+
+``POST /api/estop`` is an ``async`` endpoint with no dependencies: FastAPI runs sync
+endpoints and sync dependencies on one shared thread pool, which other traffic (a flood of
+slow requests) can fill. Its first act, on the event loop, is the zero command and the latch
+(``Lab.latch_estop``: no lock, no store); the bookkeeping (store, trial abort) follows on
+the lab's own E-STOP thread, and the answer comes once it is committed.
+"""
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends
+import asyncio
+
+from fastapi import APIRouter, Depends, Request
 
 from app.web.routes.common import get_lab
 from app.web.auth import require_experimenter
@@ -14,10 +23,12 @@ router = APIRouter(prefix="/api", tags=["safety"])
 
 
 @router.post("/estop", response_model=EstopOut)
-def estop(lab: Lab = Depends(get_lab)) -> EstopOut:
+async def estop(request: Request) -> EstopOut:
     """Stop the robot now and latch; aborts a trial in progress. Open to anyone who can reach
     the server: refusing a stop for want of a token would be the wrong failure."""
-    return EstopOut(**lab.estop("console"))
+    lab: Lab = request.app.state.lab
+    active = lab.latch_estop("console")  # zero on the link before anything can wait
+    return EstopOut(**await asyncio.wrap_future(lab.submit_estop("console", active)))
 
 
 @router.post("/estop/clear", response_model=EstopOut, dependencies=[Depends(require_experimenter)])

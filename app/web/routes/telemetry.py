@@ -33,10 +33,14 @@ tick the server sends {"type": "waiting"}. A bad token gets the socket closed wi
 code 4401 (unknown token) or 4403 (survey token).
 
 Teleop WebSocket, ``/ws/teleop?token=<experimenter token>`` (see app/web/routes/teleop.py):
-the client sends ``{"deadman": bool, "v": float, "omega": float}`` at ~20 Hz
-([m/s], [rad/s]; clamped by the server to the teleop limits). The robot moves only
-while ``deadman`` is true and messages keep coming: it stops on ``deadman: false``,
-after 150 ms without a message, and when the socket closes. The server answers
+the client sends ``{"deadman": bool, "v": float, "omega": float, "t": float}`` at ~20 Hz
+([m/s], [rad/s]; clamped by the server to the teleop limits; ``t`` the send time [ms] on
+the client's clock, required while the deadman is held). The robot moves only while
+``deadman`` is true and messages keep coming: it stops on ``deadman: false``, 150 ms after
+the *sending* of the last message (a message that waited in a queue is stale), and when the
+socket closes. At most 50 messages/s per client are acted on (the rest are dropped
+unanswered); a binary frame closes the socket (1003), and so does the session's end (4401:
+logout or an expired token). The server answers
 every message with ``{"type": "teleop", "ok": bool, "reason": str | null,
 "limits": {"v": float, "omega": float}}`` (``ok`` false: refused, e.g. E-STOP
 latched or a trial armed; ``reason`` says why). ``POST /api/teleop/stop`` stops
