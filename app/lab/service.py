@@ -2,7 +2,9 @@
 
 The HTTP routers and ``pedsafe demo`` call these methods; each checks the
 protocol (app.study.protocol), raises ``ProtocolError`` (HTTP 409) with the reason or
-``NotFound`` (404), and returns only after the change is committed to the store.
+``NotFound`` (404), and returns only after the change is committed to the store. The
+exception is the E-STOP's fast path: ``latch_estop`` stops and latches without the store,
+``submit_estop`` records it on the E-STOP's own thread.
 
 Threads: API requests run the operations under ``self.lock`` (one at a time).
 What the control loop reports (a trial went running, a trial ended, the robot's
@@ -50,6 +52,12 @@ def compute_metrics(series: dict[str, Any]) -> dict[str, Any]:
     for k, v in m.as_dict().items():
         out[k] = bool(v) if isinstance(v, (bool, np.bool_)) else (None if v is None else float(v))
     return out
+
+
+def _log_estop_failure(f: Future) -> None:
+    exc = f.exception()
+    if exc is not None:  # the robot is stopped and latched all the same
+        log.error("E-STOP latched but not recorded: %s: %s", type(exc).__name__, exc, exc_info=exc)
 
 
 class Lab:
@@ -394,6 +402,7 @@ class Lab:
             f = self._estop_pending
             if f is None or f.running() or f.done():
                 f = self._estop_pending = self._estop_pool.submit(self.estop, source, active)
+                f.add_done_callback(_log_estop_failure)
             return f
 
     def estop(self, source: str = "console", active: int | None = None) -> dict[str, Any]:

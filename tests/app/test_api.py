@@ -324,8 +324,10 @@ def test_estop_stops_latches_and_blocks_until_cleared(s):
     wait_for(lambda: s.link.robot.v > 0.2, what="robot moving")
     r = s.c.post("/api/estop")  # no token needed
     assert r.status_code == 200 and r.json() == {"estop": True, "aborted_trial": tids[0]}
-    t = s.trial(tids[0])
-    assert t["state"] == "aborted" and t["reason"] == "E-STOP (console)" and t["replaced_by"]
+    # Answered once the robot is stopped; the store records the abort right after.
+    t = wait_for(lambda: (t := s.trial(tids[0]))["state"] == "aborted" and t, what="the abort recorded")
+    assert t["reason"] == "E-STOP (console)" and t["replaced_by"]
+    wait_for(lambda: s.lab.store.get_meta("estop", False) is True, what="the latch recorded")
     wait_for(lambda: s.get("/api/status").json()["mode"] == "stopped", what="stopped mode")
     n = len(s.link.commands)
     wait_for(lambda: len(s.link.commands) > n + 20, what="more ticks")
@@ -343,7 +345,8 @@ def test_estop_stops_latches_and_blocks_until_cleared(s):
     assert s.c.get("/api/health").json()["estop"] is False
     assert s.post(f"/api/trials/{tids[1]}/arm").status_code == 200
     r = s.c.post("/api/estop").json()
-    assert r["aborted_trial"] == tids[1] and s.trial(tids[1])["state"] == "aborted"
+    assert r["aborted_trial"] == tids[1]  # an armed trial is aborted too
+    wait_for(lambda: s.trial(tids[1])["state"] == "aborted", what="the armed trial aborted")
 
 
 def now_ms():

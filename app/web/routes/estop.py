@@ -4,31 +4,34 @@ GET /api/health (no token needed), GET /api/status.
 ``POST /api/estop`` is an ``async`` endpoint with no dependencies: FastAPI runs sync
 endpoints and sync dependencies on one shared thread pool, which other traffic (a flood of
 slow requests) can fill. Its first act, on the event loop, is the zero command and the latch
-(``Lab.latch_estop``: no lock, no store); the bookkeeping (store, trial abort) follows on
-the lab's own E-STOP thread, and the answer comes once it is committed.
+(``Lab.latch_estop``: no lock, no store). The bookkeeping (the latch saved for a restart,
+the trial aborted and re-queued) is handed to the lab's own E-STOP thread, and the answer
+does not wait for it: nothing the disk or the database does can delay the answer either.
+A moment later ``GET /api/status`` and the trial show it.
 """
 
 from __future__ import annotations
 
-import asyncio
-
 from fastapi import APIRouter, Depends, Request
 
-from app.web.routes.common import get_lab
-from app.web.auth import require_experimenter
-from app.web.schemas import EstopOut, HealthOut
 from app.lab.service import Lab
+from app.web.auth import require_experimenter
+from app.web.routes.common import get_lab
+from app.web.schemas import EstopOut, HealthOut
 
 router = APIRouter(prefix="/api", tags=["safety"])
 
 
 @router.post("/estop", response_model=EstopOut)
 async def estop(request: Request) -> EstopOut:
-    """Stop the robot now and latch; aborts a trial in progress. Open to anyone who can reach
-    the server: refusing a stop for want of a token would be the wrong failure."""
+    """Stop the robot now and latch; aborts a trial in progress (``aborted_trial``: the one
+    that was armed, counting down or running). Answered as soon as the robot is stopped;
+    the store records it right after. Open to anyone who can reach the server: refusing a
+    stop for want of a token would be the wrong failure."""
     lab: Lab = request.app.state.lab
     active = lab.latch_estop("console")  # zero on the link before anything can wait
-    return EstopOut(**await asyncio.wrap_future(lab.submit_estop("console", active)))
+    lab.submit_estop("console", active)
+    return EstopOut(estop=True, aborted_trial=active)
 
 
 @router.post("/estop/clear", response_model=EstopOut, dependencies=[Depends(require_experimenter)])

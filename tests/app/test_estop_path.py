@@ -1,0 +1,252 @@
+"""The E-STOP path under the floods of issue 20, on a live server (uvicorn, real sockets),
+timed from the robot's side: the zero command as the robot receives it (SimLink's command
+call; cmd_vel at a zenoh peer standing in for the robot).
+
+Before the fix one unpaced teleop socket delayed ``POST /api/estop`` by seconds (the handler
+never yielded, and its messages queued up), 200 wrong logins filled the worker threads the
+E-STOP waited for, and a teleop backlog kept the robot moving for seconds after its sender
+stopped. Also here: the teleop socket's session end (logout, expiry) and binary frames.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import time
+
+import httpx
+import pytest
+from starlette.websockets import WebSocketDisconnect
+
+from apptest_support import PASSWORD, free_port, serve, wait_for
+from browser_util import live_server
+from estop_support import TeleopFlood, TimedSimLink, ZenohRobot, timed_estop, zero_run_start
+
+BOUND = 0.2  # [s] the issue's bound on the E-STOP under a teleop flood
+V = 0.5  # [m/s] the flood's teleop speed
+
+
+def login(base_url: str) -> str:
+    r = httpx.post(f"{base_url}/api/login", json={"password": PASSWORD}, timeout=30)
+    assert r.status_code == 200, r.text
+    return r.json()["token"]
+
+
+def clear(base_url: str, token: str) -> None:
+    r = httpx.post(f"{base_url}/api/estop/clear", headers={"Authorization": f"Bearer {token}"}, timeout=30)
+    assert r.status_code == 200, r.text
+
+
+def moving(commands, since: float) -> bool:
+    return any(v == V for t, v, _ in commands() if t > since)
+
+
+def estops_under_teleop_flood(srv, commands, rounds: int = 3) -> list[tuple[float, float]]:
+    """E-STOP ``rounds`` times, each while a fresh unpaced teleop flood drives the robot."""
+    token = login(srv.url)
+    out = []
+    for _ in range(rounds):
+        with TeleopFlood(srv.port, token, v=V) as flood:
+            t = time.monotonic()
+            wait_for(lambda t=t: moving(commands, t), 30, "the teleop flood to drive the robot")
+            time.sleep(0.5)  # the flood well under way
+            t0 = time.monotonic()
+            assert moving(commands, t0 - 0.1), "not driving just before the E-STOP"
+            answer, zero, body = timed_estop(srv.url, commands)
+            assert body["estop"] is True
+            assert flood.sent > 50, flood.sent
+        out.append((answer, zero))
+        clear(srv.url, token)
+    return out
+
+
+def test_estop_under_a_teleop_flood_zeroes_the_sim_robot_and_answers_within_200_ms(tmp_path):
+    link = TimedSimLink("facing", seed=0, time_scale=1.0)
+    with live_server(tmp_path / "data", password=PASSWORD, time_scale=1.0,
+                     link_factory=lambda c, s: link) as srv:
+        times = estops_under_teleop_flood(srv, link.commands)
+    print("\nE-STOP under a teleop flood (sim): " +
+          ", ".join(f"answer {a * 1e3:.0f} ms / zero {z * 1e3:.0f} ms" for a, z in times))
+    for answer, zero in times:
+        assert zero < BOUND, f"zero reached the robot {zero * 1e3:.0f} ms after the E-STOP"
+        assert answer < BOUND, f"the E-STOP answered after {answer * 1e3:.0f} ms"
+
+
+def test_estop_under_a_teleop_flood_zeroes_cmd_vel_at_the_zenoh_robot_within_200_ms(tmp_path):
+    from robot_link.perception import Perception
+    from robot_link.perception.cameras import as_extrinsics
+    from robot_link.zenoh.link import ZenohLink
+
+    port = free_port()
+    robot = ZenohRobot(port)
+    cfg = robot.cfg.with_zenoh(mode="peer", connect=(f"tcp/127.0.0.1:{port}",), listen=(),
+                               multicast_scouting=False)
+    link = ZenohLink(cfg, perception=Perception(cameras=tuple(as_extrinsics(c) for c in cfg.cameras)),
+                     goal=(8.0, 0.0))
+    try:
+        wait_for(lambda: link.health().ok, 30, "the zenoh link healthy")
+        with live_server(tmp_path / "data", password=PASSWORD, time_scale=1.0,
+                         link_factory=lambda c, s: link) as srv:
+            times = estops_under_teleop_flood(srv, robot.commands)
+    finally:
+        link.close()
+        robot.close()
+    print("\nE-STOP under a teleop flood (zenoh): " +
+          ", ".join(f"answer {a * 1e3:.0f} ms / zero {z * 1e3:.0f} ms" for a, z in times))
+    for answer, zero in times:
+        assert zero < BOUND, f"zero cmd_vel reached the robot {zero * 1e3:.0f} ms after the E-STOP"
+        assert answer < BOUND, f"the E-STOP answered after {answer * 1e3:.0f} ms"
+
+
+def test_a_teleop_backlog_stops_the_robot_one_deadman_after_the_last_send(tmp_path):
+    link = TimedSimLink("facing", seed=0, time_scale=1.0)
+    with live_server(tmp_path / "data", password=PASSWORD, time_scale=1.0,
+                     link_factory=lambda c, s: link) as srv:
+        token = login(srv.url)
+        deadman = srv.lab.loop._deadman.timeout
+        with TeleopFlood(srv.port, token, v=V) as flood:
+            wait_for(lambda: moving(link.commands, 0.0), 30, "the flood to drive the robot")
+            time.sleep(1.5)  # long enough for a queue to build up behind an unpaced sender
+            flood.stop_sending()  # the socket stays open: only the deadman can stop the robot
+            time.sleep(0.05)
+            last = flood.last_sent
+            wait_for(lambda: zero_run_start(link.commands(), last) is not None
+                     and time.monotonic() - last > 1.0, 30, "a second past the last send")
+            zero = zero_run_start(link.commands(), last) - last
+            stale = sum(1 for r in flood.replies if (r.get("reason") or "").startswith("stale"))
+    print(f"\nlast teleop message sent -> zero on the robot: {zero * 1e3:.0f} ms "
+          f"({flood.sent} sent, {len(flood.replies)} answered, {stale} of them stale)")
+    # The deadman runs out from the send time; a tick (20 ms) and a busy machine on top.
+    assert zero < deadman + 0.1, f"the robot drove on {zero * 1e3:.0f} ms after the last message was sent"
+
+
+async def _wrong_logins(base_url: str, n: int) -> list[httpx.Response]:
+    async with httpx.AsyncClient(base_url=base_url, timeout=60,
+                                 limits=httpx.Limits(max_connections=n)) as c:
+        return await asyncio.gather(*(c.post("/api/login", json={"password": f"guess-{i}"})
+                                      for i in range(n)))
+
+
+def test_concurrent_wrong_logins_hold_no_thread_lock_the_client_out_and_never_the_estop(tmp_path):
+    import threading
+
+    link = TimedSimLink("facing", seed=0, time_scale=1.0)
+    with live_server(tmp_path / "data", password=PASSWORD, time_scale=1.0,
+                     link_factory=lambda c, s: link) as srv:
+        answers: list[httpx.Response] = []
+        flood = threading.Thread(target=lambda: answers.extend(asyncio.run(_wrong_logins(srv.url, 200))))
+        flood.start()
+        time.sleep(0.5)  # the guesses are in: ten sleep their growing delay, the rest are refused
+        health = []
+        with httpx.Client(base_url=srv.url, timeout=30) as c:
+            for _ in range(3):
+                t0 = time.monotonic()
+                assert c.get("/api/health").status_code == 200  # a sync endpoint: the thread pool
+                health.append(time.monotonic() - t0)
+        answer, zero, _ = timed_estop(srv.url, link.commands)
+        flood.join(60)
+        codes = [r.status_code for r in answers]
+        assert len(codes) == 200 and set(codes) <= {401, 429}, codes
+        assert codes.count(401) == srv.app.state.auth.guard.policy.lockout_after, codes.count(401)
+        locked = next(r for r in answers if r.status_code == 429)
+        assert int(locked.headers["retry-after"]) > 0 and "try again" in locked.json()["detail"]
+        # Locked out: the right password is refused too, from this client ...
+        r = httpx.post(f"{srv.url}/api/login", json={"password": PASSWORD}, timeout=30)
+        assert r.status_code == 429, r.text
+        # ... but the E-STOP needs no login, and still works.
+        answer2, _, body = timed_estop(srv.url, link.commands, settle=0.05)
+        assert body["estop"] is True
+    print(f"\nduring 200 wrong logins: health {max(health) * 1e3:.0f} ms, E-STOP answer "
+          f"{answer * 1e3:.0f} ms, zero {zero * 1e3:.0f} ms; locked out: E-STOP {answer2 * 1e3:.0f} ms")
+    assert answer < BOUND and zero < BOUND and max(health) < BOUND
+
+
+def test_wrong_passwords_wait_longer_each_time():
+    from app.web.throttle import LoginGuard, LoginPolicy
+
+    g = LoginGuard(LoginPolicy(base_delay_s=0.25, max_delay_s=4.0, lockout_after=10, window_s=300))
+    assert [g.failed("a", float(i)) for i in range(7)] == [0.25, 0.5, 1.0, 2.0, 4.0, 4.0, 4.0]
+    assert g.failed("b", 0.0) == 0.25  # per client
+    g.succeeded("a")
+    assert g.failed("a", 10.0) == 0.25
+    assert g.failed("c", 0.0) == 0.25 and g.failed("c", 400.0) == 0.25  # out of the window: forgotten
+
+
+def test_ten_wrong_passwords_lock_the_client_out_for_the_lockout_time():
+    from app.web.throttle import LoginGuard, LoginPolicy
+
+    g = LoginGuard(LoginPolicy(lockout_after=3, lockout_s=60.0))
+    for t in (0.0, 1.0):
+        g.failed("a", t)
+    assert g.locked_for("a", 1.5) == 0.0
+    g.failed("a", 2.0)
+    assert g.locked_for("a", 2.0) == pytest.approx(60.0) and g.locked_for("b", 2.0) == 0.0
+    assert g.locked_for("a", 61.0) == pytest.approx(1.0) and g.locked_for("a", 62.5) == 0.0
+
+
+def test_token_bucket_allows_the_burst_then_the_rate():
+    from app.web.throttle import TokenBucket
+
+    b = TokenBucket(rate=10.0, burst=3.0)
+    assert [b.take(0.0) for _ in range(4)] == [True, True, True, False]
+    assert not b.take(0.05) and b.take(0.1)  # one token per 0.1 s
+    assert [b.take(10.0) for _ in range(4)] == [True, True, True, False]  # refilled to the burst only
+
+
+def test_send_clock_maps_a_queued_message_to_when_it_was_sent():
+    from app.web.throttle import SendClock
+
+    c = SendClock(drift=1e-3)
+    # Client clock 1000 s ahead of ours; 2 ms one-way delay.
+    assert c.local(1000.0, 0.002) == pytest.approx(0.002)
+    assert c.local(1000.1, 0.101) == pytest.approx(0.101)  # faster through: the offset drops
+    # A message sent at 1000.2 that waited 3 s in a queue is mapped to 0.201, not 3.2.
+    assert c.local(1000.2, 3.2) == pytest.approx(0.201 + 1e-3 * 3.099)
+    # A client clock slower than ours by 500 ppm is followed.
+    c2 = SendClock(drift=1e-3)
+    ages = [t - c2.local(t * (1 - 5e-4), t) for t in range(0, 3600, 10)]
+    assert max(ages) < 0.01
+
+
+def test_logout_closes_the_sessions_teleop_socket_and_stops_the_robot(tmp_path):
+    with serve(tmp_path, time_scale=5.0) as s:
+        with s.c.websocket_connect(f"/ws/teleop?token={s.token}") as ws:
+            ws.send_text(json.dumps({"deadman": True, "v": 0.3, "omega": 0.0, "t": time.monotonic() * 1e3}))
+            assert ws.receive_json()["ok"] is True
+            assert s.post("/api/logout").status_code == 204
+            assert s.lab.loop.teleop_held is False
+            with pytest.raises(WebSocketDisconnect) as closed:
+                for _ in range(10):
+                    ws.send_text(json.dumps({"deadman": True, "v": 0.3, "omega": 0.0,
+                                             "t": time.monotonic() * 1e3}))
+                    ws.receive_json()
+            assert closed.value.code == 4401 and "logged out" in closed.value.reason
+
+
+def test_an_expired_session_closes_its_teleop_socket(tmp_path):
+    from app.web.auth import token_hash
+
+    with serve(tmp_path, time_scale=5.0) as s:
+        with s.c.websocket_connect(f"/ws/teleop?token={s.token}") as ws:
+            ws.send_text(json.dumps({"deadman": True, "v": 0.3, "omega": 0.0, "t": time.monotonic() * 1e3}))
+            assert ws.receive_json()["ok"] is True
+            s.lab.store.drop_token(token_hash(s.token))  # as its 12 h running out would
+            with pytest.raises(WebSocketDisconnect) as closed:
+                deadline = time.monotonic() + 30
+                while time.monotonic() < deadline:
+                    ws.send_text(json.dumps({"deadman": True, "v": 0.3, "omega": 0.0,
+                                             "t": time.monotonic() * 1e3}))
+                    ws.receive_json()
+                    time.sleep(0.05)
+            assert closed.value.code == 4401 and "session ended" in closed.value.reason
+            assert s.lab.loop.teleop_held is False
+
+
+def test_a_binary_teleop_frame_closes_the_socket_with_the_reason(tmp_path):
+    with serve(tmp_path, time_scale=5.0) as s:
+        with s.c.websocket_connect(f"/ws/teleop?token={s.token}") as ws:
+            ws.send_bytes(b'{"deadman": true, "v": 0.3}')
+            with pytest.raises(WebSocketDisconnect) as closed:
+                ws.receive_json()
+            assert closed.value.code == 1003 and "JSON text" in closed.value.reason
+        assert s.lab.loop.teleop_held is False
