@@ -13,6 +13,7 @@ from __future__ import annotations
 import asyncio
 import json
 import time
+from dataclasses import replace
 
 import httpx
 import pytest
@@ -51,7 +52,8 @@ def estops_under_teleop_flood(srv, commands, rounds: int = 3) -> list[tuple[floa
             wait_for(lambda t=t: moving(commands, t), 30, "the teleop flood to drive the robot")
             time.sleep(0.5)  # the flood well under way
             t0 = time.monotonic()
-            assert moving(commands, t0 - 0.1), "not driving just before the E-STOP"
+            assert moving(commands, t0 - 0.1), \
+                f"not driving just before the E-STOP: {flood.replies[-3:]}, {srv.lab.link.health()}"
             answer, zero, body = timed_estop(srv.url, commands)
             assert body["estop"] is True
             assert flood.sent > 50, flood.sent
@@ -73,6 +75,7 @@ def test_estop_under_a_teleop_flood_zeroes_the_sim_robot_and_answers_within_200_
 
 
 def test_estop_under_a_teleop_flood_zeroes_cmd_vel_at_the_zenoh_robot_within_200_ms(tmp_path):
+    from robot_link.config import PerceptionSettings
     from robot_link.perception import Perception
     from robot_link.perception.cameras import as_extrinsics
     from robot_link.zenoh.link import ZenohLink
@@ -81,6 +84,9 @@ def test_estop_under_a_teleop_flood_zeroes_cmd_vel_at_the_zenoh_robot_within_200
     robot = ZenohRobot(port)
     cfg = robot.cfg.with_zenoh(mode="peer", connect=(f"tcp/127.0.0.1:{port}",), listen=(),
                                multicast_scouting=False)
+    # Perception in a thread, not the niced child process: its starving on a loaded machine
+    # (a stale camera zeroes the command too) is not what is timed here.
+    cfg = replace(cfg, perception=PerceptionSettings(process=False))
     link = ZenohLink(cfg, perception=Perception(cameras=tuple(as_extrinsics(c) for c in cfg.cameras)),
                      goal=(8.0, 0.0))
     try:
