@@ -32,11 +32,13 @@ import logging
 import threading
 import time
 from typing import Callable
+from urllib.parse import quote
 
 import viser
 
 from app.control.ticks import TickRecord, TrialInfo
 from app.view.draw import SceneDrawer
+from app.view.guard import ViewGuard, ViewPolicy
 from app.view.gui import ViewGui
 from app.view.scene import Frame, ReplaySeries, frame_from_tick, params_from_mapping, series_from_ticks
 from nav_core.params import Params, Variant, params_for
@@ -69,7 +71,7 @@ class ViserView(ViewGui):
                  blinded: Callable[[], bool] | None = None,
                  variant: Variant | str = Variant.SFM, params: Params | None = None,
                  rate_hz: float = 20.0, field_hz: float = 10.0, grid_spacing: float = 0.3,
-                 label: str = "pedsafe view") -> None:
+                 label: str = "pedsafe view", guard: ViewPolicy | None = None) -> None:
         if not (rate_hz > 0 and field_hz > 0):
             raise ValueError("rate_hz, field_hz: must be > 0")
         self.host, self._requested_port, self.label = host, int(port), label
@@ -103,6 +105,9 @@ class ViserView(ViewGui):
         self._applying = False
         self.gui: dict = {}
         self.drawer: SceneDrawer | None = None
+        # Origins, edit rights and message rates of its clients (app/view/guard.py); None:
+        # unguarded (``python -m app.view`` on its own, the tests of the drawing).
+        self.guard = None if guard is None else ViewGuard(guard)
 
     # ---- lifecycle ---------------------------------------------------------------
     def start(self) -> "ViserView":
@@ -110,6 +115,8 @@ class ViserView(ViewGui):
             return self
         self.server = viser.ViserServer(host=self.host, port=self._requested_port,
                                         label=self.label, verbose=False)
+        if self.guard is not None:
+            self.guard.attach(self.server)
         self.drawer = SceneDrawer(self.server, grid_spacing=self.grid_spacing)
         source = self._nav_source() if self._nav_source is not None else None
         if source is not None:
@@ -140,6 +147,12 @@ class ViserView(ViewGui):
     def url(self) -> str:
         host = "127.0.0.1" if self.host in ("0.0.0.0", "") else self.host
         return f"http://{host}:{self.port}/"
+
+    def edit_url(self, base: str, token: str) -> str:
+        """The view at ``base`` (``http://host:port/``) with edit rights: its page told to
+        open its websocket with the experimenter's ``token`` (app/view/guard.py)."""
+        ws = base.replace("http://", "ws://", 1).replace("https://", "wss://", 1)
+        return f"{base}?websocket={quote(f'{ws}?token={token}', safe='')}"
 
     # ---- hooks the server wires ------------------------------------------------------
     def set_variant_control(self, callback: ParamsCallback | None) -> None:

@@ -25,7 +25,7 @@ from fastapi.staticfiles import StaticFiles
 
 from app.web.routes import auth as auth_api
 from app.web.routes import estop, participants, results, study, survey, telemetry, teleop, trials
-from app.web.auth import Auth, resolve_password
+from app.web.auth import Auth, bearer, resolve_password
 from app.study.protocol import ProtocolError
 from app.lab.service import Lab
 from app.store.repository import NotFound, Store
@@ -139,11 +139,17 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
             if config.view:
                 from app.view.viser_view import ViserView
 
-                # The view has no login: it binds the loopback unless asked otherwise.
+                from app.view.guard import ViewPolicy
+
+                # The view has no login of its own: it binds the loopback unless asked
+                # otherwise, refuses foreign Origins, and takes edits only from a client that
+                # brings the experimenter's token (app/view/guard.py).
+                guard = ViewPolicy(authorize=lambda token: _is_experimenter(app, token),
+                                   allowed_hosts=_allowed_hosts(config))
                 view = ViserView(host=config.view_host, port=config.view_port,
                                  simulated=lab.simulated, nav_source=lab.nav_source,
                                  blinded=lambda: bool(lab.store.study()["settings"]["blinded"]),
-                                 on_params_change=lab.params_change,
+                                 on_params_change=lab.params_change, guard=guard,
                                  load_series=lambda tid: _replay_series(lab.store, tid)).start()
                 helpers.append(view)
                 lab.loop.sinks.append(view)
@@ -204,11 +210,16 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
 
     @app.get("/api/view", tags=["safety"])
     def view_url(request: Request) -> dict:
-        """Where the viser 3D view is served (``url`` null when the server runs without it)."""
+        """Where the viser 3D view is served (``url`` null when the server runs without it).
+        With the experimenter's token, ``edit_url`` opens it with edit rights (the navigator
+        controls in simulation); without, the view is read-only."""
         view = getattr(request.app.state, "view", None)
         if view is None:
-            return {"url": None}
-        return {"url": f"{request.url.scheme}://{request.url.hostname}:{view.port}/"}
+            return {"url": None, "edit_url": None}
+        url = f"{request.url.scheme}://{request.url.hostname}:{view.port}/"
+        token = bearer(request)
+        edit = view.edit_url(url, token) if token and _is_experimenter(request.app, token) else None
+        return {"url": url, "edit_url": edit}
 
     @app.get("/", include_in_schema=False)
     def index() -> RedirectResponse:
@@ -217,6 +228,30 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
     if Path(config.static_dir).is_dir():
         app.mount("/", StaticFiles(directory=config.static_dir, html=True), name="static")
     return app
+
+
+def _is_experimenter(app: FastAPI, token: str | None) -> bool:
+    auth = getattr(app.state, "auth", None)
+    who = None if auth is None else auth.who(token)
+    return who is not None and who[0] == "experimenter"
+
+
+def _allowed_hosts(config: ServerConfig) -> frozenset[str]:
+    """Host names a browser page opening the 3D view may come from: the loopback's, and the
+    hosts the console and the view are served on (their machine's name when on all
+    interfaces)."""
+    import socket
+
+    from app.view.guard import LOOPBACK_HOSTS
+
+    hosts = set(LOOPBACK_HOSTS)
+    for host in (config.host, config.view_host):
+        if host in ("0.0.0.0", "::", ""):
+            hosts.add(socket.gethostname().lower())
+            hosts.add(socket.getfqdn().lower())
+        else:
+            hosts.add(host.strip("[]").lower())
+    return frozenset(hosts)
 
 
 def _replay_series(store: Store, trial_id: int):

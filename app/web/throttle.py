@@ -1,49 +1,16 @@
-"""Limits on what one client can make the server do: message rates, password guesses, stale teleop.
+"""Per-client backoff and lockout of wrong passwords (``LoginGuard``).
 
-Why a module of its own: a flood on one endpoint must not delay the E-STOP (a teleop
-socket sending as fast as it can, hundreds of concurrent wrong logins), and the rules
-that prevent it are pure logic worth testing with explicit times, like
-robot_link/safety.py: every method takes the monotonic time ``now`` [s] it acts at.
-
-* :class:`TokenBucket`: at most ``rate`` events per second on average, ``burst`` at once
-  (teleop messages, viser client messages).
-* :class:`LoginGuard`: per-client backoff and lockout of wrong passwords. The delay is
-  awaited by the caller (``asyncio.sleep``), so a guess holds no thread; the E-STOP needs
-  no login, so no lockout can reach it.
-* :class:`SendClock`: a client's send times mapped onto our clock, so the teleop deadman
-  counts from when a message was *sent*: a backlog of queued messages cannot keep the
-  robot moving after the sender stopped.
+Why a module of its own: 200 concurrent wrong logins must not slow the E-STOP. The delay
+``LoginGuard.failed`` returns is awaited by the login endpoint (``asyncio.sleep``), so a
+guess holds no thread; the lockout refuses further logins from that client address only,
+and the E-STOP needs no login, so no lockout can reach it. Pure logic with the monotonic
+time ``now`` [s] passed in (app/control/pacing.py has the message-rate limits).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-
-
-@dataclass
-class TokenBucket:
-    """``rate`` [1/s] tokens refilled continuously up to ``burst``; ``take(now)`` spends one."""
-
-    rate: float
-    burst: float
-    _tokens: float = math.nan
-    _t: float = -math.inf
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.rate) and self.rate > 0 and math.isfinite(self.burst) and self.burst >= 1):
-            raise ValueError(f"rate/burst: must be > 0 / >= 1, got {self.rate!r}/{self.burst!r}")
-        self._tokens = self.burst
-
-    def take(self, now: float) -> bool:
-        """True (and one token spent) if the event is within the rate, False if over it."""
-        if math.isfinite(self._t):
-            self._tokens = min(self.burst, self._tokens + max(0.0, now - self._t) * self.rate)
-        self._t = now
-        if self._tokens >= 1.0:
-            self._tokens -= 1.0
-            return True
-        return False
 
 
 @dataclass(frozen=True)
@@ -100,26 +67,3 @@ class LoginGuard:
 
     def succeeded(self, client: str) -> None:
         self._failures.pop(client, None)
-
-
-class SendClock:
-    """A client's send times [s, its clock] as times on ours.
-
-    The offset between the clocks is estimated as the smallest ``arrival - sent`` seen (the
-    message that came through fastest), so ``local(sent, arrival) <= arrival`` and a message
-    that waited in a queue maps to when it was sent. The estimate may rise by at most
-    ``drift`` seconds per second, so a client clock slower than ours (ppm) is followed while
-    a backlog, which grows at the rate messages queue up, is not mistaken for drift.
-    """
-
-    def __init__(self, drift: float = 1e-3) -> None:
-        self.drift = drift
-        self._offset = math.inf
-        self._t = -math.inf
-
-    def local(self, sent: float, arrival: float) -> float:
-        off = arrival - sent
-        if math.isfinite(self._offset):
-            off = min(off, self._offset + self.drift * max(0.0, arrival - self._t))
-        self._offset, self._t = off, arrival
-        return sent + off

@@ -113,7 +113,8 @@ function setupTeleop() {
 
 async function loadView() {
   let url = null;
-  try { url = (await api("GET", "/api/view"))?.url || null; } catch { /* no viewer configured */ }
+  // edit_url carries the experimenter's token: without it the view is read-only.
+  try { const v = await api("GET", "/api/view"); url = v?.edit_url || v?.url || null; } catch { /* no viewer configured */ }
   if (!url) {
     try { const h = await api("GET", "/api/health"); url = h.view_url || null; } catch { /* ignore */ }
   }

@@ -552,7 +552,7 @@ def test_viser_view_and_rerun_recorder_are_wired_as_sinks(tmp_path):
         from nav_core import Params, Variant
         assert s.lab.params_change(Variant.SFM, Params(alpha=120.0)) is False  # a trial has run
     with serve(tmp_path / "b") as s:
-        assert s.get("/api/view").json() == {"url": None}
+        assert s.get("/api/view").json() == {"url": None, "edit_url": None}
         from nav_core import Params, Variant
         assert s.lab.params_change(Variant.TSFM, Params(alpha=120.0)) is True
         assert s.get("/api/study").json()["params"]["TSFM"]["alpha"] == 120.0

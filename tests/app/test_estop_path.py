@@ -191,7 +191,7 @@ def test_ten_wrong_passwords_lock_the_client_out_for_the_lockout_time():
 
 
 def test_token_bucket_allows_the_burst_then_the_rate():
-    from app.web.throttle import TokenBucket
+    from app.control.pacing import TokenBucket
 
     b = TokenBucket(rate=10.0, burst=3.0)
     assert [b.take(0.0) for _ in range(4)] == [True, True, True, False]
@@ -200,7 +200,7 @@ def test_token_bucket_allows_the_burst_then_the_rate():
 
 
 def test_send_clock_maps_a_queued_message_to_when_it_was_sent():
-    from app.web.throttle import SendClock
+    from app.control.pacing import SendClock
 
     c = SendClock(drift=1e-3)
     # Client clock 1000 s ahead of ours; 2 ms one-way delay.

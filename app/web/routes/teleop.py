@@ -1,7 +1,7 @@
 """Teleop: WebSocket /ws/teleop?token= (protocol in app/web/routes/telemetry.py) and POST /api/teleop/stop.
 
 What keeps one socket from driving the robot, or holding up the E-STOP, longer than its
-sender means to (app/web/throttle.py):
+sender means to (app/control/pacing.py, app/web/throttle.py):
 
 * the deadman counts from each message's send time ``t`` (the client's clock, mapped onto
   ours by ``SendClock``), not its arrival: messages that queued up behind a flood are stale
@@ -28,7 +28,7 @@ from app.lab.service import Lab
 from app.web.auth import require_experimenter, token_hash
 from app.web.routes.common import get_lab
 from app.web.routes.telemetry import ws_auth
-from app.web.throttle import SendClock, TokenBucket
+from app.control.pacing import SendClock, TokenBucket
 
 router = APIRouter(tags=["teleop"])
 
