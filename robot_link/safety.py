@@ -176,6 +176,16 @@ class Watchdog:
             estop_reason=self._estop_reason,
         )
 
+    def next_stale(self, now: float) -> float:
+        """The earliest time after ``now`` at which an input fresh now turns stale (odometry
+        at its arrival + ``odom_timeout``, a perception source at its + ``perception_timeout``);
+        ``inf`` if none will. A link's heartbeat wakes then, so the zero goes out at the
+        threshold rather than up to a heartbeat after it."""
+        cfg = self.config
+        times = [self._odom_t + cfg.odom_timeout, *(t + cfg.perception_timeout for t in self._perception_t.values())]
+        future = [t for t in times if math.isfinite(t) and t > now]
+        return min(future, default=math.inf)
+
     def gate(self, v: float, omega: float, limits: Limits, now: float, *, teleop: bool = False) -> tuple[float, float]:
         """The command to send: clamped if everything is ok, zero otherwise."""
         if not self.state(now).ok:

@@ -233,13 +233,20 @@ class ZenohLink:
                 self._last_pub = (v, omega, now)
 
     def _heartbeat(self) -> None:
+        """Every heartbeat period, and also just after an input goes stale (its watchdog's
+        threshold: ``Watchdog.next_stale``), so that zero goes out at the threshold and not
+        up to a period after it."""
         self.promote_thread()
         period = 1.0 / self.config.safety.heartbeat_hz
         next_t = self._clock()
         while not self._stop.is_set():
             self._publish(heartbeat=True)
-            next_t += period
-            self._stop.wait(max(0.0, next_t - self._clock()))
+            now = self._clock()
+            if now >= next_t:
+                next_t += period
+            with self._lock:
+                stale_at = self._watchdog.next_stale(now) + 1e-4  # just past the threshold
+            self._stop.wait(max(0.0, min(next_t, stale_at) - self._clock()))
             if self._clock() - next_t > period:
                 next_t = self._clock()  # fell behind (suspended?): do not burst
 

@@ -189,3 +189,15 @@ def test_default_timeouts_stop_a_dead_console_within_200_ms():
     d = Deadman()
     d.hold(1.0)
     assert d.held(1.149) and not d.held(1.151)
+
+
+def test_next_stale_is_the_earliest_threshold_still_ahead():
+    w = Watchdog(SafetyConfig(odom_timeout=0.2, perception_timeout=0.3), perception_sources=("lidar", "zed"))
+    assert w.next_stale(0.0) == math.inf  # nothing seen: nothing can turn stale
+    w.odom_received(1.0)
+    w.perception_received("lidar", 0.95)
+    assert w.next_stale(1.0) == pytest.approx(1.2)  # odometry first
+    w.perception_received("zed", 0.85)
+    assert w.next_stale(1.0) == pytest.approx(1.15)  # zed at 0.85 + 0.3
+    assert w.next_stale(1.16) == pytest.approx(1.2)  # zed is stale already: the next one
+    assert w.next_stale(1.3) == math.inf

@@ -43,11 +43,10 @@ from linktest_support import commanding, free_port, wait_for
 ROOT = Path(__file__).resolve().parents[2]
 STOP_BOUND = 0.2  # the bound [s]: fault -> zero command
 ODOM_TIMEOUT, PERCEPTION_TIMEOUT = 0.2, 0.3  # robot.toml [safety] (asserted against the config)
-# Time for a sensor frame put on the robot side to reach the link's callback (loopback,
-# but on a loaded 2-core machine the callback thread may wait to be scheduled): the
-# link's perception clock starts at the frame's *arrival*, so this much is allowed on top
-# of 300 ms + 200 ms when the bound is measured from the frame's *publication*.
-DELIVERY_MARGIN = 0.05
+# The README promises the zero "within one 20 ms heartbeat" of a watchdog's threshold: the
+# slack allowed when a stale input's delay is measured from the robot's own timestamps
+# (its last publication of that input) to the zero, against the literal threshold.
+HEARTBEAT = 0.02
 
 # The robot as its own process: a zenoh router listening on argv[1] with lease argv[2] [ms],
 # publishing odometry at 50 Hz and both cameras and the lidar at 10 Hz; prints "ready",
@@ -140,10 +139,13 @@ class PutRecorder:
     def __init__(self, link: ZenohLink) -> None:
         self._real = link._pub
         self.puts: list[tuple[float, float, float]] = []
+        self.wall: dict[float, float] = {}  # monotonic put time -> wall time (time.time())
         link._pub = self
 
     def put(self, payload, **kwargs):
-        self.puts.append((time.monotonic(), *msgs.decode_twist(payload)))
+        t = time.monotonic()
+        self.wall[t] = time.time()
+        self.puts.append((t, *msgs.decode_twist(payload)))
         return self._real.put(payload, **kwargs)
 
 
@@ -281,12 +283,16 @@ def test_robot_router_frozen_stale_odometry_stops_it_before_zenoh_says_link_down
         # The transport is still up: the odometry watchdog stopped the robot.
         assert ended["state"] == "aborted" and ended["phase"] == "running", ended
         assert "stale odometry" in ended["reason"] and "link down" not in ended["reason"], ended["reason"]
-        last_odom = link.stats()["last_odom_arrival"]
+        # The robot's own timestamp of the last odometry it published (its header stamp,
+        # time.time() on the robot's side before the put), not the link's arrival time.
+        last_stamp = link._odom[0].stamp
         time.sleep(0.1)
         zero_at = zero_run_start(wire.puts, t_stop)
         assert zero_at is not None, wire.puts[-5:]
-        delay = zero_at - (last_odom + ODOM_TIMEOUT)
-        assert delay < STOP_BOUND, f"zero put {delay * 1e3:.0f} ms after odometry went stale"
+        delay = wire.wall[zero_at] - (last_stamp + ODOM_TIMEOUT)
+        print(f"\nlast odometry stamped by the robot -> zero put: {(delay + ODOM_TIMEOUT) * 1e3:.0f} ms")
+        assert delay < HEARTBEAT, \
+            f"zero put {delay * 1e3:.0f} ms after the robot's last odometry + {ODOM_TIMEOUT * 1e3:.0f} ms"
         rig.check_series_kept(1, elapsed)
         if h.link_up:  # (unless this machine took a whole lease to get here)
             assert not h.ok and any(r.startswith("stale odometry") for r in h.reasons), h
@@ -418,9 +424,11 @@ def test_stale_perception_sends_zero_within_200_ms(sensor_rig, source):
         since_stale = zero_at - (arrival + PERCEPTION_TIMEOUT)
         print(f"\n{source}: last frame -> zero on cmd_vel {since_frame * 1e3:.0f} ms "
               f"({since_stale * 1e3:.0f} ms after it went stale at the link)")
-        assert since_stale < STOP_BOUND, f"zero {since_stale * 1e3:.0f} ms after {source} went stale"
-        assert since_frame < PERCEPTION_TIMEOUT + STOP_BOUND + DELIVERY_MARGIN, \
-            f"zero {since_frame * 1e3:.0f} ms after the last {source} frame"
+        # From the robot's own clock: its last frame's publication to the zero as it received
+        # it, against the literal 300 ms and one heartbeat.
+        assert since_frame < PERCEPTION_TIMEOUT + HEARTBEAT, \
+            f"zero {since_frame * 1e3:.0f} ms after the last {source} frame (bound " \
+            f"{(PERCEPTION_TIMEOUT + HEARTBEAT) * 1e3:.0f} ms)"
         assert stale(link, source)  # still named while it stays silent
 
         robot.muted.clear()  # the sensor is back: not latched, the loop drives again
@@ -446,7 +454,9 @@ def test_stale_perception_aborts_a_running_trial_with_the_reason(sensor_rig, sho
         last_frame = robot.last_put["lidar"]
         time.sleep(0.1)
         zero_at = zero_run_start(robot.commands(), last_frame)
-        assert zero_at is not None and zero_at - last_frame < PERCEPTION_TIMEOUT + STOP_BOUND + DELIVERY_MARGIN
+        assert zero_at is not None, robot.commands()[-5:]
+        assert zero_at - last_frame < PERCEPTION_TIMEOUT + HEARTBEAT, \
+            f"zero {(zero_at - last_frame) * 1e3:.0f} ms after the last lidar frame"
         rig.check_series_kept(1, elapsed)
         assert link.health().odom_age < ODOM_TIMEOUT  # odometry went on: perception's fault alone
     finally:

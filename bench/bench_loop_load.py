@@ -1,0 +1,139 @@
+"""Does web traffic perturb the 50 Hz control loop? Loop jitter p99 and telemetry rate
+before and during 20 HTTP clients + 5 telemetry websockets (issue 20, item 9).
+
+The server runs here as ``pedsafe serve`` runs it (the real app under uvicorn, the control
+loop in its thread, SimLink at time scale 1, viser view and rerun off). The load runs in
+its own process: 20 clients polling ``GET /api/status`` and 5 telemetry websockets at
+their nominal 20 Hz, each counting the messages it receives. Jitter = |period - 20 ms|
+over the loop's own last ``window`` ticks (app/control/timing.py). Target: jitter p99
+< 2 ms, telemetry at its nominal 20 Hz during the load.
+
+``--switch-ms``: ``sys.setswitchinterval`` for the run (Python's default 5 ms: a thread
+waking from its sleep may wait that long for the GIL while another thread computes);
+``pedsafe serve`` sets 1 ms (app/commands/serve.py).
+
+    python bench/bench_loop_load.py [--seconds 10] [--switch-ms 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests" / "app"))  # the live server helper
+
+import httpx  # noqa: E402
+
+from browser_util import live_server  # noqa: E402
+from robot_link.sim_link import SimLink  # noqa: E402
+
+PASSWORD = "bench-loop-load-password"
+
+LOAD = r"""
+import asyncio, json, sys, time
+port, token, seconds = int(sys.argv[1]), sys.argv[2], float(sys.argv[3])
+base = f"http://127.0.0.1:{port}"
+counts, requests = [0] * 5, [0]
+
+async def http_client(c, stop):
+    while time.monotonic() < stop:
+        await c.get("/api/status", headers={"Authorization": f"Bearer {token}"})
+        requests[0] += 1
+
+async def telemetry(i, stop):
+    from websockets.asyncio.client import connect
+    async with connect(f"ws://127.0.0.1:{port}/ws/telemetry?token={token}&hz=20", max_size=None) as ws:
+        while time.monotonic() < stop:
+            try:
+                await asyncio.wait_for(ws.recv(), timeout=max(0.01, stop - time.monotonic()))
+                counts[i] += 1
+            except asyncio.TimeoutError:
+                break
+
+async def main():
+    import httpx
+    async with httpx.AsyncClient(base_url=base, timeout=60, limits=httpx.Limits(max_connections=20)) as c:
+        await c.get("/api/health")
+        t0 = time.monotonic()
+        stop = t0 + seconds
+        await asyncio.gather(*(http_client(c, stop) for _ in range(20)), *(telemetry(i, stop) for i in range(5)))
+        dt = time.monotonic() - t0
+    print(json.dumps({"telemetry_hz": [n / dt for n in counts], "requests_per_s": requests[0] / dt}), flush=True)
+
+asyncio.run(main())
+"""
+
+IDLE = r"""
+import asyncio, json, sys, time
+port, token, seconds = int(sys.argv[1]), sys.argv[2], float(sys.argv[3])
+
+async def main():
+    from websockets.asyncio.client import connect
+    n = 0
+    async with connect(f"ws://127.0.0.1:{port}/ws/telemetry?token={token}&hz=20", max_size=None) as ws:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < seconds:
+            await ws.recv()
+            n += 1
+        dt = time.monotonic() - t0
+    print(json.dumps({"telemetry_hz": [n / dt], "requests_per_s": 0.0}), flush=True)
+
+asyncio.run(main())
+"""
+
+
+def phase(srv, token: str, seconds: float, script: str) -> dict:
+    """Run ``script`` (the load, or one telemetry client alone) for ``seconds``; the loop's
+    stats over the ticks of that time."""
+    lab = srv.lab
+    ticks0, over0 = lab.loop.stats.ticks, lab.loop.stats.overruns
+    out = subprocess.run([sys.executable, "-c", script, str(srv.port), token, str(seconds)], cwd=ROOT,
+                         capture_output=True, text=True, timeout=seconds + 120,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)})
+    if out.returncode != 0:
+        raise RuntimeError(out.stderr)
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    snap = lab.loop.stats.snapshot()
+    got.update(jitter_p99_ms=snap["jitter_p99_ms"], period_p99_ms=snap["period_p99_ms"],
+               ticks=lab.loop.stats.ticks - ticks0, overruns=lab.loop.stats.overruns - over0)
+    return got
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--seconds", type=float, default=10.0, help="each phase (the loop's stats window is 10 s)")
+    ap.add_argument("--switch-ms", type=float, default=None,
+                    help=f"sys.setswitchinterval [ms] (default: leave it, {sys.getswitchinterval() * 1e3:g} ms)")
+    args = ap.parse_args()
+    if args.switch_ms is not None:
+        sys.setswitchinterval(args.switch_ms / 1e3)
+    link = SimLink("facing", seed=0, time_scale=1.0)
+    with tempfile.TemporaryDirectory() as tmp, \
+            live_server(Path(tmp) / "data", password=PASSWORD, time_scale=1.0, link_factory=lambda c, s: link) as srv:
+        token = httpx.post(f"{srv.url}/api/login", json={"password": PASSWORD}, timeout=30).json()["token"]
+        time.sleep(2.0)
+        rows = [("before", phase(srv, token, args.seconds, IDLE)),
+                ("during", phase(srv, token, args.seconds, LOAD)),
+                ("after", phase(srv, token, args.seconds, IDLE))]
+    print(f"\nControl loop at 50 Hz (time scale 1) vs web load; switch interval "
+          f"{sys.getswitchinterval() * 1e3:g} ms (target: jitter p99 < 2 ms, telemetry 20 Hz)")
+    print(f"{'phase':<7} {'req/s':>6} {'jitter p99 ms':>13} {'period p99 ms':>13} {'ticks':>6} {'overruns':>8} "
+          f"{'telemetry Hz (min/mean)':>24}")
+    for name, r in rows:
+        hz = r["telemetry_hz"]
+        print(f"{name:<7} {r['requests_per_s']:>6.0f} {r['jitter_p99_ms']:>13.2f} {r['period_p99_ms']:>13.2f} "
+              f"{r['ticks']:>6d} {r['overruns']:>8d} {min(hz):>11.1f} / {sum(hz) / len(hz):<10.1f}")
+    print(f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
