@@ -44,7 +44,9 @@ from robot_link.base import Health, Observation
 from robot_link.safety import Limits, clamp_command
 
 _MAX_LAG = 0.1  # wall seconds the pacing may fall behind before it stops catching up
-LOCK_GRACE = 0.1  # wall seconds a step waits for the next command of a driver that commanded this recently
+LOCK_GRACE = 0.4  # wall seconds a step waits for the next command of a driver that commanded this recently
+# (a tick on a loaded 2-core machine took > 0.1 s: the world then ran on without its command and
+# the trial came out different; below the stall watch's 0.5 s, which stops a hung loop itself)
 
 
 class SimLink:

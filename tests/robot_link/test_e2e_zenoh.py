@@ -5,7 +5,10 @@ Topology (multicast scouting off, free ports): the emulator is a zenoh router on
 zenoh-bridge-ros2dds would be); the server is a peer listening on S and connecting to E
 (``--zenoh-config``); this test's observer session connects to both, so it keeps seeing
 the server's cmd_vel after the emulator dies, as the base would if only the sensor
-computer crashed. The tests run in file order on one rig:
+computer crashed. The tests share one rig (the study is set to SFM only and the participant
+registered when it is made) but not an order: each brings the emulator to the state it
+needs (alive, or dead) first, so any one runs alone or in any order. A trial aborted by a
+watchdog is a failure, not retried: a false stop is a bug to find.
 
 1. a full trial finishes, with malformed payloads injected on every input topic meanwhile,
    and is stored as simulated (the console sees the emulator's liveliness token); its ground
@@ -199,9 +202,15 @@ def rig(tmp_path_factory):
             now = time.monotonic()
             rig.cmds.append((now, *msgs.decode_twist(sample.payload.to_bytes())))
         observer.declare_subscriber("cmd_vel", on_cmd)
+        # A one-variant study (SFM, the paper's baseline): test 1's tolerances were measured for it.
+        r = http.put("/api/study", json={"blinded": False, "variants": ["SFM"], "repeats": 4}, headers=rig.h)
+        assert r.status_code == 200, r.text
+        r = rig.post("/api/participants", PERSON)
+        assert r.status_code == 201, r.text
+        rig.participant = r.json()
         yield rig
         http.close()
-        emu = rig.emu  # test 3 starts a new one
+        emu = rig.emu  # (a test may have started a new one)
     finally:
         if observer is not None:
             observer.close()
@@ -306,6 +315,23 @@ def truth_metrics(truth: dict, duration: float) -> dict:
     return m.as_dict()
 
 
+def emulator_alive(rig: Rig) -> None:
+    """An emulator on the rig's endpoint, the link healthy and seeing it (a test before may
+    have killed it)."""
+    if rig.emu.proc.poll() is not None:
+        rig.emu = start_emulator(rig.emu_port)
+    wait_for(lambda: healthy(rig), 60, "a healthy link to the emulator")
+    wait_for(lambda: rig.status()["simulated"], 10, "the console to see pedsafe emulate")
+
+
+def emulator_dead(rig: Rig) -> None:
+    """No robot: the emulator killed (if a test before did not) and the link saying so."""
+    if rig.emu.proc.poll() is None:
+        rig.emu.stop(signal.SIGKILL)
+    wait_for(lambda: not (st := rig.status())["health"]["ok"] and not st["simulated"]
+             and "odometry" in " ".join(st["health"]["reasons"]), 30, "the link to see the robot gone")
+
+
 def healthy(rig: Rig):
     h = rig.status()["health"]
     return h["ok"] and h
@@ -340,29 +366,20 @@ def run_with_garbage(rig: Rig, tid: int) -> tuple[dict, dict, dict]:
 
 
 def test_trial_over_zenoh_matches_a_simlink_trial_of_the_same_seed(rig):
-    # A one-variant study (SFM, the paper's baseline): the tolerances below were measured for it.
-    r = rig.http.put("/api/study", json={"blinded": False, "variants": ["SFM"], "repeats": 4}, headers=rig.h)
-    assert r.status_code == 200, r.text
+    emulator_alive(rig)
     study = rig.get("/api/study")
-    r = rig.post("/api/participants", PERSON)
-    assert r.status_code == 201, r.text
-    rig.participant = r.json()
-    for attempt, entry in enumerate(rig.participant["schedule"][:2]):
-        tid = entry["trial_id"]
-        post_when_healthy(rig, f"/api/trials/{tid}/arm")
-        variant = Variant(rig.trial(tid)["variant"])
-        done, before, sent = run_with_garbage(rig, tid)
-        # A watchdog tripped by this machine's load (sensor frames or loop ticks late) is the
-        # safety logic working, not the protocol failing: once, the next trial runs instead.
-        if attempt == 0 and done["state"] == "aborted" and any(w in (done["reason"] or "") for w in TIMING):
-            print(f"\ntrial {tid} aborted by a timing watchdog on this machine ({done['reason']}); "
-                  "running the next one")
-            control(rig.observer, "reset")
-            continue
-        break
+    assert study["variants"] == ["SFM"], study["variants"]
+    tid = next_trial(rig)
+    assert not control(rig.observer, "reset")["peds_active"]  # the robot back at the start
+    post_when_healthy(rig, f"/api/trials/{tid}/arm")
+    variant = Variant(rig.trial(tid)["variant"])
+    done, before, sent = run_with_garbage(rig, tid)
     time.sleep(0.3)
     st = rig.status()
-    assert done["state"] == "finished" and done["end_reason"] == "goal", (done["state"], done["reason"])
+    # No retry: a trial a watchdog aborted (a stale sensor, a stalled loop) is a false stop.
+    timing = any(w in (done["reason"] or "") for w in TIMING)
+    assert done["state"] == "finished" and done["end_reason"] == "goal", \
+        (done["state"], done["reason"], "a timing watchdog's false stop" if timing else "")
     assert done["simulated"] and st["simulated"]  # stored apart from a real robot's trials
     assert st["loop_alive"] and st["health"]["ok"], st["health"]
     check_rejected(before, st["link_stats"], sent)
@@ -397,11 +414,7 @@ def test_trial_over_zenoh_matches_a_simlink_trial_of_the_same_seed(rig):
 
 def next_trial(rig: Rig) -> int:
     """The participant's next scheduled trial, rating the finished ones first (the protocol
-    wants a rating before the next trial); registers the participant if test 1 did not."""
-    if not rig.participant:
-        r = rig.post("/api/participants", PERSON)
-        assert r.status_code == 201, r.text
-        rig.participant = r.json()
+    wants a rating before the next trial)."""
     pid = rig.participant["participant"]["id"]
     trials = sorted(rig.get(f"/api/trials?participant_id={pid}"), key=lambda t: t["index"])
     for t in trials:
@@ -413,6 +426,7 @@ def next_trial(rig: Rig) -> int:
 
 
 def test_emulator_killed_mid_trial_zero_command_and_abort_with_data_kept(rig):
+    emulator_alive(rig)
     tid = next_trial(rig)
     # The experimenter puts the robot back at the start (the emulator's reset key).
     assert not control(rig.observer, "reset")["peds_active"]
@@ -451,7 +465,7 @@ def test_emulator_killed_mid_trial_zero_command_and_abort_with_data_kept(rig):
 # ---------------------------------------------------------------- 3. garbage with the robot gone
 
 def test_malformed_payloads_without_a_robot_are_rejected_and_the_link_recovers(rig):
-    assert rig.emu.proc.poll() is not None, "needs the emulator dead"
+    emulator_dead(rig)
     before = rig.status()
     assert not before["health"]["ok"] and before["loop_alive"]
     injector = Injector(rig.observer, period=0.05)

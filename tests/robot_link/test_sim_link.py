@@ -219,7 +219,9 @@ def test_threaded_teleop_moves_the_robot():
             time.sleep(0.02)
         assert lk.observe().robot.x > x0 + 0.1
         lk.stop()
-        time.sleep(0.3)  # ≥ 1.5 s simulated: braked from ≤ 0.8 m/s at 2 m/s²
+        # No driver any more: after LOCK_GRACE the world runs on, and in 0.3 s more (≥ 1.5 s
+        # simulated) has braked from ≤ 0.8 m/s at 2 m/s².
+        time.sleep(LOCK_GRACE + 0.3)
         assert lk.observe().robot.v == 0.0
 
 
