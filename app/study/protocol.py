@@ -22,8 +22,8 @@ from __future__ import annotations
 
 import secrets
 import string
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 STATES = ("scheduled", "armed", "running", "finished", "rated",
           "aborted", "invalid", "interrupted")
@@ -42,11 +42,20 @@ TRANSITIONS: dict[str, tuple[tuple[str, ...], str]] = {
     "abort": (("armed", "running"), "aborted"),
     "invalid": (("finished", "rated"), "invalid"),
     "interrupt": (("running",), "interrupted"),
+    # A trial scored from a recording (`pedsafe import-bag`) takes a scheduled slot's place.
+    "import": (("scheduled",), "finished"),
 }
 
 
 class ProtocolError(Exception):
     """A request that conflicts with the trial's state (HTTP 409); ``str`` is the reason."""
+
+
+class InvalidInput(ValueError):
+    """Input the study's own rules refuse (HTTP 422); ``str`` starts with the field's name.
+
+    A ValueError, so callers that catch those keep working; but only this one is the
+    client's fault: any other ValueError reaching the server is a bug (HTTP 500, logged)."""
 
 
 def transition(state: str, action: str, trial_id: int | None = None) -> str:

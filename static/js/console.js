@@ -115,9 +115,6 @@ async function loadView() {
   let url = null;
   // edit_url carries the experimenter's token: without it the view is read-only.
   try { const v = await api("GET", "/api/view"); url = v?.edit_url || v?.url || null; } catch { /* no viewer configured */ }
-  if (!url) {
-    try { const h = await api("GET", "/api/health"); url = h.view_url || null; } catch { /* ignore */ }
-  }
   if (url) {
     $("view-frame").src = url;
     $("view-panel").hidden = false;

@@ -36,7 +36,7 @@ def open_view(view, origin: str | None, token: str | None = None):
 def set_alpha(view, origin: str | None, value: float, token: str | None = None) -> None:
     """Connect, show a camera (viser counts a client as connected from its first), move the
     α slider to ``value``, and linger a moment so the server handles it."""
-    uuid = view.gui["alpha"]._impl.uuid
+    uuid = view.gui.handles.nav.sliders["alpha"]._impl.uuid
     with open_view(view, origin, token) as ws:
         ws.send(msgspec.msgpack.encode(CAMERA))
         ws.send(msgspec.msgpack.encode({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": value}}))

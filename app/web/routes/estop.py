@@ -18,6 +18,7 @@ from app.lab.service import Lab
 from app.web.auth import require_experimenter
 from app.web.routes.common import get_lab
 from app.web.schemas import EstopOut, HealthOut
+from robot_link.base import EstopSource
 
 router = APIRouter(prefix="/api", tags=["safety"])
 
@@ -29,8 +30,8 @@ async def estop(request: Request) -> EstopOut:
     the store records it right after. Open to anyone who can reach the server: refusing a
     stop for want of a token would be the wrong failure."""
     lab: Lab = request.app.state.lab
-    active = lab.latch_estop("console")  # zero on the link before anything can wait
-    lab.submit_estop("console", active)
+    active = lab.latch_estop(EstopSource.CONSOLE)  # zero on the link before anything can wait
+    lab.submit_estop(EstopSource.CONSOLE, active)
     return EstopOut(estop=True, aborted_trial=active)
 
 

@@ -24,11 +24,11 @@ from collections import defaultdict
 
 from fastapi import APIRouter, Depends, WebSocket, WebSocketDisconnect
 
+from app.control.pacing import SendClock, TokenBucket
 from app.lab.service import Lab
 from app.web.auth import require_experimenter, token_hash
 from app.web.routes.common import get_lab
 from app.web.routes.telemetry import ws_auth
-from app.control.pacing import SendClock, TokenBucket
 
 router = APIRouter(tags=["teleop"])
 
