@@ -35,7 +35,6 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests" / "app"))  # the live server and robot-side helpers
 
 import httpx  # noqa: E402
-
 from browser_util import live_server  # noqa: E402
 from estop_support import TeleopFlood, TimedSimLink, zero_run_start  # noqa: E402
 

@@ -31,8 +31,8 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests" / "app"))  # the live server helper
 
 import httpx  # noqa: E402
-
 from browser_util import live_server  # noqa: E402
+
 from robot_link.sim_link import SimLink  # noqa: E402
 
 PASSWORD = "bench-loop-load-password"

@@ -32,8 +32,9 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
 from app.control.pacing import TokenBucket
@@ -145,7 +146,7 @@ class ViewGuard:
                 if connection is not None:
                     await connection.close(1008, "foreign Origin refused")
                 return
-            token = parse_qs(urlsplit(request.path).query).get("token", [None])[0]
+            token = parse_qs(urlsplit(request.path).query).get("token", [""])[0] if request is not None else ""
             try:
                 gate.editor = bool(token) and bool(await asyncio.to_thread(self.policy.authorize, token))
             except Exception:  # read-only, then

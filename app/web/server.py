@@ -137,9 +137,8 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
             if config.sinks is not None:
                 lab.loop.sinks.extend(config.sinks(lab))
             if config.view:
-                from app.view.viser_view import ViserView
-
                 from app.view.guard import ViewPolicy
+                from app.view.viser_view import ViserView
 
                 # The view has no login of its own: it binds the loopback unless asked
                 # otherwise, refuses foreign Origins, and takes edits only from a client that

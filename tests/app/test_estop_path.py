@@ -17,11 +17,10 @@ from dataclasses import replace
 
 import httpx
 import pytest
-from starlette.websockets import WebSocketDisconnect
-
 from apptest_support import PASSWORD, free_port, serve, wait_for
 from browser_util import live_server
 from estop_support import TeleopFlood, TimedSimLink, ZenohRobot, timed_estop, zero_run_start
+from starlette.websockets import WebSocketDisconnect
 
 BOUND = 0.2  # [s] the bound on the E-STOP under a teleop flood
 V = 0.5  # [m/s] the flood's teleop speed
@@ -215,37 +214,35 @@ def test_send_clock_maps_a_queued_message_to_when_it_was_sent():
 
 
 def test_logout_closes_the_sessions_teleop_socket_and_stops_the_robot(tmp_path):
-    with serve(tmp_path, time_scale=5.0) as s:
-        with s.c.websocket_connect(f"/ws/teleop?token={s.token}") as ws:
-            ws.send_text(json.dumps({"deadman": True, "v": 0.3, "omega": 0.0, "t": time.monotonic() * 1e3}))
-            assert ws.receive_json()["ok"] is True
-            assert s.post("/api/logout").status_code == 204
-            assert s.lab.loop.teleop_held is False
-            with pytest.raises(WebSocketDisconnect) as closed:
-                for _ in range(10):
-                    ws.send_text(json.dumps({"deadman": True, "v": 0.3, "omega": 0.0,
-                                             "t": time.monotonic() * 1e3}))
-                    ws.receive_json()
-            assert closed.value.code == 4401 and "logged out" in closed.value.reason
+    with serve(tmp_path, time_scale=5.0) as s, s.c.websocket_connect(f"/ws/teleop?token={s.token}") as ws:
+        ws.send_text(json.dumps({"deadman": True, "v": 0.3, "omega": 0.0, "t": time.monotonic() * 1e3}))
+        assert ws.receive_json()["ok"] is True
+        assert s.post("/api/logout").status_code == 204
+        assert s.lab.loop.teleop_held is False
+        with pytest.raises(WebSocketDisconnect) as closed:
+            for _ in range(10):
+                ws.send_text(json.dumps({"deadman": True, "v": 0.3, "omega": 0.0,
+                                         "t": time.monotonic() * 1e3}))
+                ws.receive_json()
+        assert closed.value.code == 4401 and "logged out" in closed.value.reason
 
 
 def test_an_expired_session_closes_its_teleop_socket(tmp_path):
     from app.web.auth import token_hash
 
-    with serve(tmp_path, time_scale=5.0) as s:
-        with s.c.websocket_connect(f"/ws/teleop?token={s.token}") as ws:
-            ws.send_text(json.dumps({"deadman": True, "v": 0.3, "omega": 0.0, "t": time.monotonic() * 1e3}))
-            assert ws.receive_json()["ok"] is True
-            s.lab.store.drop_token(token_hash(s.token))  # as its 12 h running out would
-            with pytest.raises(WebSocketDisconnect) as closed:
-                deadline = time.monotonic() + 30
-                while time.monotonic() < deadline:
-                    ws.send_text(json.dumps({"deadman": True, "v": 0.3, "omega": 0.0,
-                                             "t": time.monotonic() * 1e3}))
-                    ws.receive_json()
-                    time.sleep(0.05)
-            assert closed.value.code == 4401 and "session ended" in closed.value.reason
-            assert s.lab.loop.teleop_held is False
+    with serve(tmp_path, time_scale=5.0) as s, s.c.websocket_connect(f"/ws/teleop?token={s.token}") as ws:
+        ws.send_text(json.dumps({"deadman": True, "v": 0.3, "omega": 0.0, "t": time.monotonic() * 1e3}))
+        assert ws.receive_json()["ok"] is True
+        s.lab.store.drop_token(token_hash(s.token))  # as its 12 h running out would
+        with pytest.raises(WebSocketDisconnect) as closed:
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline:
+                ws.send_text(json.dumps({"deadman": True, "v": 0.3, "omega": 0.0,
+                                         "t": time.monotonic() * 1e3}))
+                ws.receive_json()
+                time.sleep(0.05)
+        assert closed.value.code == 4401 and "session ended" in closed.value.reason
+        assert s.lab.loop.teleop_held is False
 
 
 def test_a_binary_teleop_frame_closes_the_socket_with_the_reason(tmp_path):

@@ -45,7 +45,7 @@ async def login(body: LoginIn, request: Request) -> LoginOut:
 
 @router.post("/logout", status_code=204, dependencies=[Depends(require_experimenter)])
 async def logout(request: Request) -> None:
-    token = bearer(request)
+    token = bearer(request) or ""  # (require_experimenter saw one)
     await asyncio.to_thread(request.app.state.auth.logout, token)
     request.app.state.lab.loop.teleop_release()
     await request.app.state.teleop_sockets.close_session(token_hash(token), 4401, "logged out")

@@ -17,6 +17,7 @@ sender means to (app/control/pacing.py, app/web/throttle.py):
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import math
 import time
@@ -65,10 +66,8 @@ class TeleopSockets:
 
     async def close_session(self, session: str, code: int, reason: str) -> None:
         for ws in list(self._by_session.pop(session, ())):
-            try:
+            with contextlib.suppress(RuntimeError):  # closed already
                 await ws.close(code=code, reason=reason)
-            except RuntimeError:  # closed already
-                pass
 
 
 def parse_teleop(text: str) -> tuple[float, float, bool, float | None]:
