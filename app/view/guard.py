@@ -84,6 +84,7 @@ class _Gate:
 
 @dataclass
 class GuardStats:
+    judged: int = 0  # messages seen from clients let in
     refused_origins: int = 0
     refused_edits: int = 0
     over_rate: int = 0
@@ -106,6 +107,7 @@ class ViewGuard:
         if message is gate.last:
             return gate.verdict
         name = type(message).__name__
+        self.stats.judged += 1
         if not gate.bucket.take(time.monotonic()):
             self.stats.over_rate += 1
             ok = False

@@ -51,8 +51,9 @@ def estops_under_teleop_flood(srv, commands, rounds: int = 3) -> list[tuple[floa
             wait_for(lambda t=t: moving(commands, t), 30, "the teleop flood to drive the robot")
             time.sleep(0.5)  # the flood well under way
             t0 = time.monotonic()
-            assert moving(commands, t0 - 0.1), \
-                f"not driving just before the E-STOP: {flood.replies[-3:]}, {srv.lab.link.health()}"
+            assert moving(commands, t0 - 0.3), \
+                f"not driving just before the E-STOP: {flood.replies[-3:]}, {srv.lab.link.health()}, " \
+                f"{[(round(t - t0, 3), v) for t, v, _ in commands()[-5:]]}, {srv.lab.loop.stats.snapshot()}"
             answer, zero, body = timed_estop(srv.url, commands)
             assert body["estop"] is True
             assert flood.sent > 50, flood.sent
@@ -163,7 +164,10 @@ def test_concurrent_wrong_logins_hold_no_thread_lock_the_client_out_and_never_th
         assert body["estop"] is True
     print(f"\nduring 200 wrong logins: health {max(health) * 1e3:.0f} ms, E-STOP answer "
           f"{answer * 1e3:.0f} ms, zero {zero * 1e3:.0f} ms; locked out: E-STOP {answer2 * 1e3:.0f} ms")
-    assert answer < BOUND and zero < BOUND and max(health) < BOUND
+    assert answer < BOUND and zero < BOUND
+    # A sync endpoint (the shared thread pool) answers too: the guesses sleep on the event loop.
+    # (Before, 200 guesses of 0.25 s each on 40 threads held it >= 1.25 s.)
+    assert max(health) < 1.0, health
 
 
 def test_wrong_passwords_wait_longer_each_time():

@@ -22,7 +22,7 @@ from nav_core.sim import run_trial
 from robot_link.sim_link import SimLink
 
 SEED = 3
-TIME_SCALE = 20.0  # 1 ms per tick: more than this machine keeps up with under the hog
+TIME_SCALE = 50.0  # 0.4 ms per tick: more than a 2-core machine keeps up with under the hog
 KEYS = ("T_p", "D_min", "D_lat", "v_vic", "duration", "path_length")
 
 
@@ -69,7 +69,7 @@ def test_a_threaded_trial_on_a_loaded_machine_has_the_metrics_of_run_trial():
     print(f"\nthreaded trial at time scale {TIME_SCALE:g} under stress-ng --cpu 2: {stats['wall_s']:.2f} s "
           f"wall for {due:.2f} s due; {stats['overruns']} overruns")
     # The machine did not keep up (else this would not test the promise) ...
-    assert stats["wall_s"] > 1.2 * due, (stats, due)
+    assert stats["wall_s"] > 1.5 * due, (stats, due)
     # ... and the outcome is the same: exactly that of the trial ticked by hand,
     assert ended["state"] == "finished" and ended["reason"] == "goal", ended
     for key in KEYS:

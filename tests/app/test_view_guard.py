@@ -109,9 +109,9 @@ def test_a_camera_flood_is_cut_to_the_clients_rate(tmp_path):
             t0 = time.monotonic()
             for _ in range(3000):
                 ws.send(msgspec.msgpack.encode(CAMERA))
-            wait_for(lambda: view.guard.stats.over_rate > 0, 30, "messages over the rate dropped")
+            # Until viser has handed every one to the guard (the bucket refills meanwhile).
+            wait_for(lambda: view.guard.stats.judged >= 3000, 60, "all messages judged")
             elapsed = time.monotonic() - t0
-            time.sleep(0.5)
         stats = view.guard.stats
         handled = 3000 - stats.over_rate
         print(f"\n3000 camera messages in {elapsed:.2f} s: {handled} handled, {stats.over_rate} dropped")
