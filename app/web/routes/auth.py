@@ -14,6 +14,7 @@ import time
 from fastapi import APIRouter, Depends, HTTPException, Request
 
 from app.web.auth import TOKEN_TTL_S, bearer, require_experimenter, token_hash
+from app.web.responses import EXPERIMENTER, ErrorOut
 from app.web.schemas import LoginIn, LoginOut
 
 router = APIRouter(prefix="/api", tags=["auth"])
@@ -25,8 +26,9 @@ def client_key(request: Request) -> str:
 
 
 @router.post("/login", response_model=LoginOut,
-             responses={401: {"description": "wrong password"},
-                        429: {"description": "too many wrong passwords from this client (Retry-After)"}})
+             responses={401: {"model": ErrorOut, "description": "wrong password"},
+                        429: {"model": ErrorOut,
+                              "description": "too many wrong passwords from this client (Retry-After)"}})
 async def login(body: LoginIn, request: Request) -> LoginOut:
     auth = request.app.state.auth
     client = client_key(request)
@@ -43,7 +45,7 @@ async def login(body: LoginIn, request: Request) -> LoginOut:
     return LoginOut(token=token, expires_in=TOKEN_TTL_S)
 
 
-@router.post("/logout", status_code=204, dependencies=[Depends(require_experimenter)])
+@router.post("/logout", status_code=204, dependencies=[Depends(require_experimenter)], responses=EXPERIMENTER)
 async def logout(request: Request) -> None:
     token = bearer(request) or ""  # (require_experimenter saw one)
     await asyncio.to_thread(request.app.state.auth.logout, token)
