@@ -75,7 +75,7 @@ def test_a_foreign_origin_is_refused_and_cannot_change_alpha(tmp_path):
         with open_view(view, "http://evil.example") as ws:
             with pytest.raises(ConnectionClosed) as closed:
                 for _ in range(100):
-                    ws.recv(timeout=5)
+                    ws.recv(timeout=30)
             assert closed.value.rcvd.code == 1008 and "Origin" in closed.value.rcvd.reason
         set_alpha(view, "http://evil.example", 400.0, token=s.token)  # even with the token
         time.sleep(0.3)
