@@ -2,7 +2,9 @@
 
 The HTTP routers and ``pedsafe demo`` call these methods; each checks the
 protocol (app.study.protocol), raises ``ProtocolError`` (HTTP 409) with the reason or
-``NotFound`` (404), and returns only after the change is committed to the store.
+``NotFound`` (404), and returns only after the change is committed to the store. The
+exception is the E-STOP's fast path: ``latch_estop`` stops and latches without the store,
+``submit_estop`` records it (``estop``) on the E-STOP's own thread.
 
 Threads: API requests run the operations under ``self.lock`` (one at a time).
 What the control loop reports (a trial went running, a trial ended, the robot's
@@ -19,6 +21,7 @@ import shutil
 import threading
 import time
 from collections.abc import Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -57,6 +60,12 @@ def trial_navigator(settings: dict[str, Any], variant: str, params: Params) -> N
         raise ProtocolError(f"variant {variant}: {exc}") from None
 
 
+def _log_estop_failure(f: Future) -> None:
+    exc = None if f.cancelled() else f.exception()
+    if exc is not None:  # the robot is stopped and latched all the same
+        log.error("E-STOP latched but not recorded: %s: %s", type(exc).__name__, exc, exc_info=exc)
+
+
 class Lab:
     """One study on one robot. ``open()`` recovers from a crash and starts the loop.
 
@@ -89,6 +98,11 @@ class Lab:
         self._jobs: queue.Queue = queue.Queue()
         self._worker: threading.Thread | None = None
         self.recovered: list[int] = []
+        # The E-STOP's bookkeeping runs on a thread of its own, never on a pool other requests
+        # share: the stop itself (latch_estop) has gone out before it starts.
+        self._estop_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pedsafe-estop")
+        self._estop_submit = threading.Lock()
+        self._estop_pending: Future | None = None
 
     @property
     def unsaved_series(self) -> dict[int, dict[str, Any]]:
@@ -120,6 +134,7 @@ class Lab:
     def close(self) -> None:
         """Stop the loop; a trial in progress is kept as ``interrupted`` (re-queued), an armed one disarmed."""
         self.loop.stop()
+        self._estop_pool.shutdown(wait=True)  # an E-STOP being recorded is recorded first
         st = self.loop.status()["trial"]
         if st is not None:
             self.loop.cancel(st["id"], "server shut down")
@@ -424,6 +439,22 @@ class Lab:
             return self.store.rate(tid, ratings, simulated=simulated)
 
     # ------------------------------------------------------------------ safety
+    def latch_estop(self, source: EstopSource = EstopSource.CONSOLE) -> int | None:
+        """Zero out and latch (the loop's and the link's E-STOP) without waiting for any lock,
+        the store or a thread: what ``POST /api/estop`` does first, on the event loop.
+        Returns the id of the trial that was active (the one the E-STOP aborts)."""
+        return self.loop.latch(source)
+
+    def submit_estop(self, source: EstopSource = EstopSource.CONSOLE) -> Future:
+        """``estop(source)`` on the E-STOP's own thread; requests arriving while one waits to
+        start share it (a flood of E-STOPs does one write, not one each)."""
+        with self._estop_submit:
+            f = self._estop_pending
+            if f is None or f.running() or f.done():
+                f = self._estop_pending = self._estop_pool.submit(self.estop, source)
+                f.add_done_callback(_log_estop_failure)
+            return f
+
     def estop(self, source: EstopSource = EstopSource.CONSOLE) -> dict[str, Any]:
         """Stop now (before any bookkeeping), latch, and abort the trial in progress."""
         tid = self.loop.estop(source)
@@ -478,8 +509,9 @@ class Lab:
             self.store.log("estop_clear")
             return {"estop": False}
 
-    def teleop(self, v: float, omega: float, deadman: bool) -> str | None:
-        """Forward one teleop message; returns why it is refused (None when accepted)."""
+    def teleop(self, v: float, omega: float, deadman: bool, age: float = 0.0) -> str | None:
+        """Forward one teleop message sent ``age`` seconds ago; returns why it is refused
+        (None when accepted)."""
         if self.loop.estop_latched:
             self.loop.teleop_release()
             return "E-STOP is latched"
@@ -487,5 +519,5 @@ class Lab:
         if st is not None:
             self.loop.teleop_release()
             return f"trial {st['id']} is {st['phase']}: teleop is disabled"
-        self.loop.teleop(v, omega, deadman)
+        self.loop.teleop(v, omega, deadman, age)
         return None
