@@ -7,7 +7,8 @@ command, send it, hand a ``TickRecord`` to every sink (app/control/ticks.py). Mo
   the link is down: zero command. A trial in progress is aborted. Our E-STOP also
   latches the link's own (``link.estop()``, where it has one), so a command already
   on its way is zeroed by the link too.
-* ``trial``: a trial is running: ``nav_core.navigate`` on the observation. A
+* ``trial``: a trial is running: its navigator (``nav_core.navigate`` for the paper's four,
+  or the study's own, nav_core.navigators) on the observation. A
   link fault (stale odometry/perception, link down) stops the robot and aborts
   the trial; the trial ends by itself at the goal or the timeout (app/control/trial_run.py).
 * ``teleop``: no trial armed, deadman held and re-sent within ``teleop_timeout_s``
@@ -59,7 +60,7 @@ from app.control.ticks import LoopMode, TickRecord, TickSink
 from app.control.timing import LoopStats, StallWatch
 from app.control.trial_run import COUNTDOWN_S, ActiveTrial, TrialPhase, TrialPlan
 from app.study.protocol import TrialState
-from nav_core import navigate
+from nav_core.navigators import step_navigator
 from robot_link.base import (
     EstopSource,
     Health,
@@ -149,18 +150,27 @@ class ControlLoop:
         return self._thread.call_in_loop(fn, timeout)
 
     # ------------------------------------------------------------------ requests
-    def estop(self, source: EstopSource = EstopSource.CONSOLE) -> int | None:
-        """Latch the E-STOP (ours and the link's) and stop now; returns the id of a trial it aborted
-        (whose reason is ``estop_reason(source)``)."""
-        reason = estop_reason(source)
-        # Flag and stop before waiting for the lock: a tick holds it briefly, a stop must not wait.
-        self._estop, self._estop_reason = True, reason
+    def latch(self, source: EstopSource = EstopSource.CONSOLE) -> int | None:
+        """Flag the E-STOP, latch the link's own and send zero: no lock taken, nothing waited
+        for (the web server calls it on its event loop before anything else). Returns the id
+        of the trial active then (the next tick aborts it, if ``estop`` does not first)."""
+        a = self._active
+        if not self._estop:
+            self._estop, self._estop_reason = True, estop_reason(source)
         if isinstance(self.link, LatchingEstop):
             try:  # the link words it "e-stop (<source>)" itself
                 self.link.estop(source)
             except Exception:
                 log.exception("link.estop failed")
         self._safe_stop()
+        return None if a is None else a.plan.trial_id
+
+    def estop(self, source: EstopSource = EstopSource.CONSOLE) -> int | None:
+        """Latch the E-STOP (ours and the link's) and stop now; returns the id of a trial it aborted
+        (whose reason is ``estop_reason(source)``)."""
+        reason = estop_reason(source)
+        # Flag and stop before waiting for the lock: a tick holds it briefly, a stop must not wait.
+        self.latch(source)
         with self._lock:
             self._estop, self._estop_reason = True, reason
             self._deadman.release()
@@ -185,15 +195,25 @@ class ControlLoop:
     def estop_latched(self) -> bool:
         return self._estop
 
-    def teleop(self, v: float, omega: float, deadman: bool) -> None:
-        """One teleop message: moves the robot only while ``deadman`` keeps arriving."""
+    def teleop(self, v: float, omega: float, deadman: bool, age: float = 0.0) -> None:
+        """One teleop message: moves the robot only while ``deadman`` keeps arriving.
+
+        ``age`` [s]: how long ago the message was sent; the deadman then runs out
+        ``teleop_timeout_s`` after the sending, not the arrival, so messages that waited in
+        a queue cannot keep the robot going after the sender stopped."""
         with self._lock:
             if deadman and math.isfinite(v) and math.isfinite(omega) and not self._estop:
                 self._teleop_cmd = (float(v), float(omega))
-                self._deadman.hold(self._clock())
+                self._deadman.hold(self._clock() - (max(0.0, age) if math.isfinite(age) else math.inf))
             else:
                 self._teleop_cmd = (0.0, 0.0)
                 self._deadman.release()
+
+    @property
+    def teleop_held(self) -> bool:
+        """The deadman is held now (a fresh enough teleop message)."""
+        with self._lock:
+            return self._deadman.held(self._clock())
 
     def teleop_release(self) -> None:
         self.teleop(0.0, 0.0, False)
@@ -327,8 +347,11 @@ class ControlLoop:
             a.elapsed = obs.t - a.t0
             t = a.elapsed
             p = a.plan
-            nav = navigate(obs.robot, obs.ped_pos, obs.ped_vel, obs.walls, obs.goal,
-                           p.params, p.variant, dt=self.dt)
+            # The paper's four or a study's own navigator; a non-finite input raises here (the
+            # links drop unseen tracks; nav_core.inputs), which stops the robot (tick()).
+            assert p.navigator is not None  # TrialPlan.__post_init__ fills it
+            nav = step_navigator(p.navigator, obs.robot, obs.ped_pos, obs.ped_vel, obs.walls, obs.goal,
+                                 dt=self.dt)
             v, omega = clamp_command(nav.v_cmd, nav.omega_cmd, self.limits)
         elif a is not None:
             mode = LoopMode.IDLE

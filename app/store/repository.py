@@ -166,7 +166,7 @@ class Store:
         """Apply setting changes. Once a trial has left ``scheduled``, only ``blinded`` may change."""
         with self.write() as s:
             st = s.get_one(Study, 1)
-            current = dict(st.settings)
+            current = {"navigators": {}, **st.settings}  # a study stored before navigators existed
             new = {**current, **{k: v for k, v in changes.items() if v is not None}}
             # The kept variants keep their parameters; a partial update merges into a variant's
             # current ones (a value not given keeps its value, not Table I's). Parameters given

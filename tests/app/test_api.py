@@ -6,6 +6,7 @@ import csv
 import io
 import json
 import math
+import time
 
 import numpy as np
 import pytest
@@ -83,11 +84,14 @@ def test_study_defaults_update_validation_and_freeze(s):
     r = s.put("/api/study", {"repeats": 2})
     assert r.status_code == 200 and r.json()["trials_per_participant"] == 8
     assert len(s.get(f"/api/participants/{p['participant']['id']}").json()["schedule"]) == 8
-    for body, field in [({"repeats": 0}, ("body", "repeats")), ({"variants": ["XSFM"]}, ("body", "variants", 0)),
+    for body, field in [({"repeats": 0}, ("body", "repeats")), ({"variants": ["X SFM"]}, ("body", "variants", 0)),
                         ({"colour": "red"}, ("body", "colour")), ({"timeout_s": -1}, ("body", "timeout_s")),
                         ({"scenario": "a b"}, ("body", "scenario"))]:
         r = s.put("/api/study", body)
         assert r.status_code == 422 and field in loc_fields(r), (body, r.json())
+    # A well-formed name that is neither the paper's nor one of the study's navigators.
+    r = s.put("/api/study", {"variants": ["XSFM"]})
+    assert r.status_code == 422 and r.json()["detail"].startswith("variants.0: unknown variant 'XSFM'")
     r = s.put("/api/study", {"scenario": "moon"})
     assert r.status_code == 422 and r.json()["detail"].startswith("scenario: unknown scenario 'moon'")
     r = s.put("/api/study", {"params": {"SFM": {"beta": -2}}})
@@ -321,9 +325,14 @@ def test_estop_stops_latches_and_blocks_until_cleared(s):
     s.post(f"/api/trials/{tids[0]}/start")
     wait_for(lambda: s.link.robot.v > 0.2, what="robot moving")
     r = s.c.post("/api/estop")  # no token needed
-    assert r.status_code == 200 and r.json() == {"estop": True, "aborted_trial": tids[0], "saved": True, "detail": None}
-    t = s.trial(tids[0])
-    assert t["state"] == "aborted" and t["reason"] == "E-STOP (console)" and t["replaced_by"]
+    body = r.json()
+    assert r.status_code == 200 and body["estop"] is True and body["aborted_trial"] == tids[0]
+    # Answered once the robot is stopped; the store's record follows within 0.1 s, or the answer
+    # says it is still under way.
+    assert body["saved"] is True or "under way" in body["detail"], body
+    t = wait_for(lambda: (t := s.trial(tids[0]))["state"] == "aborted" and t, what="the abort recorded")
+    assert t["reason"] == "E-STOP (console)" and t["replaced_by"]
+    wait_for(lambda: s.lab.store.get_meta("estop", False) is True, what="the latch recorded")
     wait_for(lambda: s.get("/api/status").json()["mode"] == "stopped", what="stopped mode")
     n = len(s.link.commands)
     wait_for(lambda: len(s.link.commands) > n + 20, what="more ticks")
@@ -342,18 +351,24 @@ def test_estop_stops_latches_and_blocks_until_cleared(s):
     assert s.c.get("/api/health").json()["estop"] is False
     assert s.post(f"/api/trials/{tids[1]}/arm").status_code == 200
     r = s.c.post("/api/estop").json()
-    assert r["aborted_trial"] == tids[1] and s.trial(tids[1])["state"] == "aborted"
+    assert r["aborted_trial"] == tids[1]  # an armed trial is aborted too
+    wait_for(lambda: s.trial(tids[1])["state"] == "aborted", what="the armed trial aborted")
+
+
+def now_ms():
+    """A teleop message's send time [ms] (the console sends its page clock's)."""
+    return time.monotonic() * 1e3
 
 
 def test_teleop_websocket_deadman_and_stop(s):
     with s.c.websocket_connect(f"/ws/teleop?token={s.token}") as ws:
-        ws.send_text(json.dumps({"deadman": True, "v": 0.4, "omega": 0.0}))
+        ws.send_text(json.dumps({"deadman": True, "v": 0.4, "omega": 0.0, "t": now_ms()}))
         assert ws.receive_json() == {"type": "teleop", "ok": True, "reason": None,
                                      "limits": {"v": 1.0, "omega": 1.5}}
         n = len(s.link.commands)
         wait_for(lambda: any(v == 0.4 for v, _ in s.link.commands[n:]), what="teleop command")
         assert s.get("/api/status").json()["teleop"] in (True, False)
-        ws.send_text(json.dumps({"deadman": True, "v": 9.0, "omega": 0.0}))
+        ws.send_text(json.dumps({"deadman": True, "v": 9.0, "omega": 0.0, "t": now_ms()}))
         ws.receive_json()
         wait_for(lambda: s.link.commands[-1][0] == 1.0, what="capped")
         ws.send_text(json.dumps({"deadman": False, "v": 0.4, "omega": 0.0}))
@@ -365,12 +380,14 @@ def test_teleop_websocket_deadman_and_stop(s):
         assert ws.receive_json()["reason"].startswith("deadman:")
         ws.send_text(json.dumps({"deadman": True, "v": None}))
         assert ws.receive_json()["reason"].startswith("v:")
+        ws.send_text(json.dumps({"deadman": True, "v": 0.3}))  # no send time: cannot be paced
+        assert ws.receive_json()["reason"].startswith("t: the send time")
         # silence: the 150 ms watchdog (wall time) stops the robot by itself
-        ws.send_text(json.dumps({"deadman": True, "v": 0.3, "omega": 0.0}))
+        ws.send_text(json.dumps({"deadman": True, "v": 0.3, "omega": 0.0, "t": now_ms()}))
         ws.receive_json()
         wait_for(lambda: s.link.commands[-1][0] == 0.3, what="moving")
         wait_for(lambda: s.link.commands[-1] == (0.0, 0.0), what="watchdog stop", timeout=5)
-        ws.send_text(json.dumps({"deadman": True, "v": 0.3, "omega": 0.0}))
+        ws.send_text(json.dumps({"deadman": True, "v": 0.3, "omega": 0.0, "t": now_ms()}))
         ws.receive_json()
         wait_for(lambda: s.link.commands[-1][0] == 0.3, what="moving again")
     # disconnect stops at once
@@ -380,11 +397,11 @@ def test_teleop_websocket_deadman_and_stop(s):
     p = s.register()
     s.post(f"/api/trials/{p['schedule'][0]['trial_id']}/arm")
     with s.c.websocket_connect(f"/ws/teleop?token={s.token}") as ws:
-        ws.send_text(json.dumps({"deadman": True, "v": 0.4, "omega": 0.0}))
+        ws.send_text(json.dumps({"deadman": True, "v": 0.4, "omega": 0.0, "t": now_ms()}))
         r = ws.receive_json()
         assert r["ok"] is False and "teleop is disabled" in r["reason"]
         s.c.post("/api/estop")
-        ws.send_text(json.dumps({"deadman": True, "v": 0.4, "omega": 0.0}))
+        ws.send_text(json.dumps({"deadman": True, "v": 0.4, "omega": 0.0, "t": now_ms()}))
         r = ws.receive_json()
         assert r["ok"] is False and r["reason"] == "E-STOP is latched"
 
@@ -543,7 +560,7 @@ def test_viser_view_and_rerun_recorder_are_wired_as_sinks(tmp_path):
         from nav_core import Params, Variant
         assert s.lab.params_change(Variant.SFM, Params(alpha=120.0)) is False  # a trial has run
     with serve(tmp_path / "b") as s:
-        assert s.get("/api/view").json() == {"url": None}
+        assert s.get("/api/view").json() == {"url": None, "edit_url": None}
         from nav_core import Params, Variant
         assert s.lab.params_change(Variant.TSFM, Params(alpha=120.0)) is True
         assert s.get("/api/study").json()["params"]["TSFM"]["alpha"] == 120.0
