@@ -4,7 +4,9 @@ Each simulated participant keeps one set of pedestrian traits (speed, reaction
 range, side preference …) for all their trials; their trial order comes from the
 same counterbalanced Williams schedule the live study uses (app.study.protocol). Trials
 run in a process pool over all cores; results come back in plan order, so a
-campaign is deterministic for a given seed whatever the worker count.
+campaign is deterministic for a given seed whatever the worker count. ``sim``
+(nav_core.sensing.SimModel) says how the trials sense and move; with perception each
+row also carries the tracks' error against the true pedestrian (nav_core.sensing).
 """
 
 from __future__ import annotations
@@ -22,10 +24,13 @@ from nav_core import Params, Variant, params_for
 from nav_core.navigators import PAPER_VARIANTS, Navigator, load_navigator
 from nav_core.ped_settings import PedSettings
 from nav_core.pedestrian import draw_traits
+from nav_core.sensing import EXACT, SimModel, tracking_error
 from nav_core.sim import TrialSpec, run_trials
+from robot_link.sim_sensing import SensingParams, observers_for
 
 METRICS = ("T_p", "v_vic", "D_min", "D_lat", "rho_max")
 EXTRA = ("path_length", "duration", "min_wall_clearance", "time_in_personal_zone")
+TRACKING = ("position_rmse", "velocity_rmse", "data_age", "lag", "unseen_share")
 
 
 @dataclass(frozen=True)
@@ -85,6 +90,8 @@ class CampaignJob:
     campaign_seed: int
     navigators: dict[str, str] = field(default_factory=dict)
     ped: PedSettings = PedSettings()
+    sim: SimModel = EXACT
+    sensing: SensingParams | None = None  # for perception (None: the defaults)
 
 
 def simulate_batch(job: CampaignJob) -> list[dict]:
@@ -100,15 +107,21 @@ def simulate_batch(job: CampaignJob) -> list[dict]:
     specs = [TrialSpec(scenario, ped.trial_traits(participant_traits(campaign_seed, p.participant)), p.seed)
              for p in plans]
     rows = []
-    for plan, result in zip(plans, run_trials(specs, navigator, params, model=ped.model)):
+    observers = observers_for(job.sim, job.sensing)
+    for plan, result in zip(plans, run_trials(specs, navigator, params, model=ped.model, sim=job.sim,
+                                              observers=observers)):
         row = {"participant": f"S{plan.participant + 1:02d}", "order": plan.order,
                "round": plan.round, "variant": label, "seed": plan.seed,
-               "scenario": scenario, "collided": bool(result.collided),
+               "scenario": scenario, "sensing": job.sim.sensing.value, "base": job.sim.base_name,
+               "collided": bool(result.collided),
                "reached_goal": bool(result.reached_goal)}
         assert result.metrics is not None  # run_trials computes them (every trial has >= 2 samples)
         metrics = result.metrics.as_dict()
         for key in METRICS + EXTRA:
             row[key] = float(metrics[key])
+        if observers is not None:
+            row.update({k: float(v) for k, v in tracking_error(result).as_dict().items()
+                        if k in TRACKING})
         rows.append(row)
     return rows
 
@@ -117,18 +130,19 @@ def run_campaign(plan: Sequence[SimTrialPlan], scenario: str = "facing",
                  params: Params | None = None, campaign_seed: int = 0,
                  workers: int | None = None, progress: Callable[[int], object] | None = None,
                  batch: int = 25, navigators: Mapping[str, str] | None = None,
-                 ped: PedSettings | None = None) -> list[dict]:
+                 ped: PedSettings | None = None, sim: SimModel = EXACT, sensing=None) -> list[dict]:
     """Simulate ``plan``; rows in plan order. ``workers`` defaults to all cores.
 
     Trials of one variant run ``batch`` at a time in lockstep (one navigator call per
     tick for the whole batch, nav_core.sim.run_trials); batches spread over the
     process pool. ``progress(n)`` is called as each batch of n trials completes.
     ``navigators`` ``{label: "package.module:Name"}``: the plan's variants that are custom
-    navigators (nav_core.navigators); ``ped`` the simulated pedestrians (default model).
+    navigators (nav_core.navigators); ``ped`` the simulated pedestrians (default model);
+    ``sim`` / ``sensing``: the trials' SimModel and, for perception, SensingParams.
     """
     chunks = variant_batches([p.variant for p in plan], batch)
     jobs = [CampaignJob([plan[i] for i in chunk], scenario, params or Params(), campaign_seed,
-                        dict(navigators or {}), ped or PedSettings())
+                        dict(navigators or {}), ped or PedSettings(), sim, sensing)
             for chunk in chunks]
     workers = min(workers or os.cpu_count() or 1, len(jobs))
     rows: list[dict] = [{}] * len(plan)

@@ -16,10 +16,12 @@ from app.commands.common import (
     add_navigator_option,
     add_params_option,
     add_ped_params_option,
+    add_sim_model_options,
     int_in,
     load_navigator_arg,
     load_params,
     load_ped_params,
+    sim_model,
 )
 from nav_core.params import Variant
 from nav_core.scenarios import SCENARIOS
@@ -34,6 +36,7 @@ def add_parser(sub) -> None:
     p.add_argument("--workers", type=int_in(1), default=None, help="processes (default: all cores)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
     add_params_option(p)
+    add_sim_model_options(p)
     add_ped_params_option(p)
     add_navigator_option(p, repeat=True)
     p.set_defaults(run=run)
@@ -59,6 +62,7 @@ def run(args) -> int:
     if args.out.exists() and not args.out.is_dir():
         raise ValueError(f"--out: {args.out} exists and is not a directory")
     params = load_params(args.params)
+    sim = sim_model(args)
     ped = load_ped_params(args.ped_params)
     navigators = custom_navigators(args.navigator)
     plan = plan_campaign(args.participants, args.repeats, args.seed,
@@ -67,7 +71,7 @@ def run(args) -> int:
     started = time.perf_counter()
     with tqdm(total=len(plan), desc="trials", unit="trial", file=sys.stderr) as bar:
         rows = run_campaign(plan, args.scenario, params, args.seed, args.workers,
-                            progress=bar.update, navigators=navigators, ped=ped)
+                            progress=bar.update, navigators=navigators, ped=ped, sim=sim)
     elapsed = time.perf_counter() - started
 
     write_csv(args.out / "trials.csv", rows)
@@ -75,7 +79,8 @@ def run(args) -> int:
     write_csv(args.out / "summary.csv", summary)
     (args.out / "summary.json").write_text(json.dumps(
         {"participants": args.participants, "repeats": args.repeats, "seed": args.seed,
-         "scenario": args.scenario, "navigators": navigators,
+         "scenario": args.scenario, "sensing": sim.sensing.value, "base": sim.base_name,
+         "navigators": navigators,
          "ped_params": {"model": dataclasses.asdict(ped.model),
                         "traits": dict(ped.traits)}, "trials": len(rows), "wall_time_s": round(elapsed, 2),
          "collisions": sum(r["collided"] for r in rows), "summary": summary},

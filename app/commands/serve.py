@@ -9,7 +9,15 @@ import socket
 import sys
 from pathlib import Path
 
-from app.commands.common import add_robot_options, int_in, positive_up_to, robot_files, robot_link_config, zenoh_flags
+from app.commands.common import (
+    add_robot_options,
+    add_sim_model_options,
+    int_in,
+    positive_up_to,
+    robot_files,
+    robot_link_config,
+    zenoh_flags,
+)
 from app.web.auth import PASSWORD_FILE, AuthConfigError, is_loopback, resolve_password
 from robot_link.base import SimulatedFlag
 
@@ -26,6 +34,7 @@ def add_parser(sub) -> None:
     add_robot_options(p, when="with --link zenoh: ")
     p.add_argument("--time-scale", type=positive_up_to(1000), default=1.0,
                    help="run the simulated world this many times faster than real time")
+    add_sim_model_options(p)
     p.add_argument("--view", action=argparse.BooleanOptionalAction, default=True,
                    help="serve the viser 3D view of the forces (default on)")
     p.add_argument("--view-port", type=int_in(0, 65535), default=8080, help="port of the 3D view (next free if busy)")
@@ -65,6 +74,9 @@ def run(args) -> int:
     for flag in robot_files(args):
         if args.link != "zenoh":
             raise ValueError(f"{flag}: only applies with --link zenoh")
+    for flag, value in (("--sensing", args.sensing), ("--base", args.base)):
+        if value != "ideal" and args.link != "sim":
+            raise ValueError(f"{flag}: only applies with --link sim")
     if args.link == "zenoh" and args.time_scale != 1.0:
         raise ValueError("--time-scale: a real robot (or the emulator) runs in real time; use 1")
     if args.link == "zenoh":
@@ -75,7 +87,8 @@ def run(args) -> int:
 
     Store.open(args.data).close()
     config = ServerConfig(data_dir=args.data, host=args.host, port=args.port, link=args.link,
-                          time_scale=args.time_scale, password=password, view=args.view,
+                          time_scale=args.time_scale, sensing=args.sensing, base=args.base,
+                          password=password, view=args.view,
                           view_port=args.view_port, view_host=args.view_host, rerun=args.rerun,
                           min_free_mb=args.min_free_mb, allowed_hosts=tuple(args.allowed_host),
                           zenoh_config=args.zenoh_config, robot_config=args.robot_config,

@@ -13,9 +13,11 @@ from app.commands.common import (
     add_navigator_option,
     add_params_option,
     add_ped_params_option,
+    add_sim_model_options,
     load_navigator_arg,
     load_params,
     load_ped_params,
+    sim_model,
     variant_arg,
 )
 from app.common.finite import finite_or_none
@@ -42,6 +44,7 @@ def add_parser(sub) -> None:
                    help="write the publication figure: .pdf or .svg (vector) or .png")
     p.add_argument("--out", type=Path, metavar="CSV", help="write the 50 Hz time series")
     add_params_option(p)
+    add_sim_model_options(p)
     add_ped_params_option(p)
     add_navigator_option(p)
     p.set_defaults(run=run)
@@ -58,13 +61,16 @@ def run(args) -> int:
     else:
         navigator = args.variant or variant_arg("PTSFM")
         params = load_params(args.params, navigator)
+    from robot_link.sim_sensing import observers_for
+
+    sim = sim_model(args)
     result = run_trial(args.scenario, navigator, params, traits=ped.trial_traits(), seed=args.seed,
-                       model=ped.model)
+                       model=ped.model, sim=sim, observers=observers_for(sim))
     summary = trial_summary(result)
     if args.json:
         print(json.dumps(summary))
     else:
-        print(f"{result.scenario} · {variant_label(result.variant)} · seed {result.seed}: "
+        print(f"{result.scenario} · {variant_label(result.variant)} · seed {result.seed} · {sim.label()}: "
               f"{len(result)} ticks of {result.dt * 1e3:g} ms, "
               f"{'COLLISION' if result.collided else 'no collision'}, "
               f"{'reached goal' if result.reached_goal else 'did not reach goal'}")
@@ -95,7 +101,12 @@ def trial_summary(result: TrialResult) -> dict:
     metrics = result.metrics.as_dict()
     out: dict[str, Any] = {k: (finite_or_none(v) if not isinstance(v, bool) else v) for k, v in metrics.items()}
     out.update(scenario=result.scenario, variant=variant_label(result.variant), seed=result.seed,
+               sensing=result.sim.sensing.value, base=result.sim.base_name,
                collided=bool(result.collided), reached_goal=bool(result.reached_goal))
+    if result.track_pos is not None:
+        from nav_core.sensing import tracking_error
+
+        out.update({f"track_{k}": finite_or_none(v) for k, v in tracking_error(result).as_dict().items()})
     return out
 
 
