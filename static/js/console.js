@@ -3,6 +3,7 @@
 // This file is the page's wiring (start-up, login, periodic refresh, teleop, 3D view);
 // each part lives in its own module, imported below.
 
+import { setupAborts } from "./aborts.js";
 import { api, ApiError, el, getToken, setToken, showStatus } from "./api.js";
 import { $, apiErr, showLogin, state } from "./console_common.js";
 import { bindEstop } from "./estop.js";
@@ -23,6 +24,7 @@ async function init() {
   $("login-form").addEventListener("submit", onLogin);
   $("logout").addEventListener("click", onLogout);
   bindEstop();
+  setupAborts();
   if (getToken()) {
     try { await enter(); return; } catch (err) { if (!(err instanceof ApiError) || err.status !== 401) throw err; }
   }

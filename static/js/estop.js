@@ -1,50 +1,93 @@
-// E-STOP: the button and the space bar (ignored while typing) latch a stop through
-// POST /api/estop, which needs no token; it stays latched, also when the robot's own
-// stop is engaged, until cleared.
+// E-STOP: the button (on the press itself: pointer down, a tap, or Enter/Space on it),
+// Escape from anywhere, and the space bar where it has nothing else to do, latch a stop
+// through POST /api/estop, which needs no token; it stays latched, also when the robot's
+// own stop is engaged, until cleared.
+//
+// Why two keys: Space is the big key a hand finds without looking, but it also ticks a
+// focused checkbox, picks a radio, opens a select and presses a button, and an E-STOP
+// there would abort a running trial by accident (tabbing to the consent box). So Space
+// latches only with the focus on no control, or on a control that moves the robot
+// (`data-moves-robot`: Arm, Start, the teleop pad), whose own Space press is suppressed so
+// Space never arms, starts or drives. Escape does nothing else on these pages and latches
+// from anywhere, text fields included.
 
+import { ownAborted, ownAbortBegin, ownAbortEnd } from "./aborts.js";
 import { api, showStatus } from "./api.js";
 import { $, apiErr, currentTrial, state } from "./console_common.js";
 import { loadTrials, renderCurrent } from "./schedule.js";
 
-function isTextEntry(target) {
-  if (!target || !target.tagName) return false;
-  if (target.tagName === "TEXTAREA" || target.tagName === "SELECT") return true;
-  return target.tagName === "INPUT" && !["checkbox", "radio", "range", "button", "submit"].includes(target.type);
+const SPACE_TYPES = new Set(["checkbox", "radio", "range", "button", "submit", "reset", "file", "color"]);
+
+/** Whether Space on ``target`` does something of its own (types, ticks, picks, presses). */
+export function spaceOperates(target) {
+  if (!target || !target.tagName || target === document.body) return false;
+  if (target.isContentEditable) return true;
+  const tag = target.tagName;
+  if (tag === "TEXTAREA" || tag === "SELECT" || tag === "BUTTON" || tag === "SUMMARY") return true;
+  if (tag === "A" && target.hasAttribute("href")) return true;
+  if (tag === "INPUT") return true; // every input type: typed into, ticked, slid or pressed
+  return SPACE_TYPES.has(target.getAttribute("role") || "");
 }
 
+function movesRobot(target) {
+  return Boolean(target && target.closest && target.closest("[data-moves-robot]"));
+}
+
+function spaceLatches(target) {
+  return movesRobot(target) || !spaceOperates(target);
+}
+
+let lastTrigger = 0;
+
 export function bindEstop() {
-  $("estop").addEventListener("click", triggerEstop);
+  const button = $("estop");
+  // On the press, not the release: a click waits for the finger to lift. The click that
+  // follows (and a keyboard Enter/Space on the button) is the same stop, sent once.
+  button.addEventListener("pointerdown", (e) => { if (e.button === 0) triggerEstop(); });
+  button.addEventListener("click", () => { if (performance.now() - lastTrigger > 1000) triggerEstop(); });
   $("estop-clear").addEventListener("click", clearEstop);
-  // Space = E-STOP anywhere except while typing; its default (clicking the focused
-  // button on key-up) is suppressed so the space bar never starts or arms a trial.
   window.addEventListener("keydown", (e) => {
-    if (e.code !== "Space" || isTextEntry(e.target) || $("app").hidden) return;
-    e.preventDefault();
+    if (e.key === "Escape") {
+      e.preventDefault();
+      if (!e.repeat) triggerEstop();
+      return;
+    }
+    if (e.code !== "Space" || !spaceLatches(e.target)) return;
+    e.preventDefault(); // also keeps a focused Arm/Start from being pressed on key-up
     if (!e.repeat) triggerEstop();
-  });
+  }, { capture: true });
   window.addEventListener("keyup", (e) => {
-    if (e.code === "Space" && !isTextEntry(e.target)) e.preventDefault();
-  });
+    if (e.code === "Space" && movesRobot(e.target)) e.preventDefault();
+  }, { capture: true });
 }
 
 async function triggerEstop() {
+  lastTrigger = performance.now();
   setEstop(true);
   if (state.countdownAbort) state.countdownAbort.abort();
   if (state.teleop) state.teleop.releaseAll();
+  ownAbortBegin(null);
   try {
     const out = await api("POST", "/api/estop", undefined, { auth: false });
-    showStatus($("global-status"), out.aborted_trial ? `E-STOP: trial ${out.aborted_trial} aborted and re-queued.` : "E-STOP latched: the robot is stopped.", "error");
+    ownAborted(out.aborted_trial);
+    const t = out.aborted_trial ? state.trials.find((x) => x.id === out.aborted_trial) : null;
+    const which = t ? `trial ${t.k} of ${t.n} (${t.participant_code})` : "the trial in progress";
+    showStatus($("global-status"), out.aborted_trial ? `E-STOP: ${which} aborted and re-queued.`
+      : "E-STOP latched: the robot is stopped.", "error");
   } catch (err) {
     showStatus($("global-status"), `E-STOP request failed (${err.message}) — use the robot's physical stop!`, "error");
+  } finally {
+    ownAbortEnd(null);
   }
-  loadTrials().catch(() => {});
+  if (!$("app").hidden) loadTrials().catch(() => {});
 }
 
 async function clearEstop() {
   try {
     await api("POST", "/api/estop/clear");
     setEstop(false);
-    showStatus($("global-status"), "E-STOP cleared.", "ok");
+    // The latch's own line goes; "released" shows in the E-STOP box itself.
+    showStatus($("global-status"), "");
   } catch (err) { apiErr(err); }
 }
 
@@ -54,5 +97,5 @@ export function setEstop(on, robotOwn = false) {
   $("estop-state").classList.toggle("latched", on);
   $("estop-text").textContent = on ? (robotOwn ? "Robot E-STOP engaged" : "E-STOP LATCHED — robot stopped") : "E-STOP released";
   $("estop-clear").hidden = !on;
-  renderCurrent(currentTrial());
+  if (!$("app").hidden) renderCurrent(currentTrial());
 }

@@ -3,6 +3,7 @@
 // panel (counter, state, metrics, ratings; which trial buttons are enabled), plus a
 // status line when a trial changes state on its own.
 
+import { noteTrials } from "./aborts.js";
 import { api, ApiError, el, fmt, getToken, showStatus } from "./api.js";
 import { $, apiErr, currentTrial, state, variantLabel } from "./console_common.js";
 
@@ -37,7 +38,11 @@ export async function selectParticipant(pid) {
 
 export async function loadTrials() {
   if (!state.pid) { state.trials = []; renderSchedule(); return; }
-  state.trials = await api("GET", `/api/trials?participant_id=${state.pid}`);
+  const pid = state.pid;
+  const trials = await api("GET", `/api/trials?participant_id=${pid}`);
+  if (pid !== state.pid) return; // another participant was picked meanwhile
+  state.trials = trials;
+  noteTrials(pid, trials);
   renderSchedule();
 }
 

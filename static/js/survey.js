@@ -102,7 +102,9 @@ function showTrial(trial) {
   $("trial-title").textContent = `Trial ${trial.k} of ${trial.n}`;
   $("message").hidden = true;
   form.hidden = false;
-  form.querySelector("input")?.focus({ preventScroll: true });
+  // Focus goes to the title (read out by a screen reader), not to an answer: a focus ring
+  // on option 1 looked like a pre-chosen answer on the participant's tablet.
+  $("trial-title").focus({ preventScroll: true });
   window.scrollTo(0, 0);
 }
 

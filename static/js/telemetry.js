@@ -2,6 +2,7 @@
 // distance), the health readout (link, sensor ages, loop timing) and the update rate;
 // a tick also syncs the E-STOP latch and refreshes the schedule when a trial changes phase.
 
+import { noteTick } from "./aborts.js";
 import { el, fmt, getToken, wsUrl } from "./api.js";
 import { $, showLogin, state } from "./console_common.js";
 import { setEstop } from "./estop.js";
@@ -43,6 +44,7 @@ function connectTelemetry() {
 
 function onTick(msg) {
   state.tick = msg;
+  noteTick(msg);
   const now = performance.now();
   state.wsTimes.push(now);
   while (state.wsTimes.length && state.wsTimes[0] < now - 2000) state.wsTimes.shift();

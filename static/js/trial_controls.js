@@ -1,6 +1,7 @@
 // The trial buttons: arm, disarm, start (with the audible 3-2-1 countdown that follows
 // the server's), abort, and marking a finished trial invalid with a reason.
 
+import { ownAbortBegin } from "./aborts.js";
 import { api, showStatus } from "./api.js";
 import { countdown } from "./beep.js";
 import { $, apiErr, currentTrial, state } from "./console_common.js";
@@ -10,6 +11,7 @@ export async function trialAction(action, body) {
   const t = currentTrial();
   if (!t) return;
   state.busy = true; renderCurrent(t);
+  if (action === "abort") ownAbortBegin(t.id);
   try {
     const out = await api("POST", `/api/trials/${t.id}/${action}`, body);
     showStatus($("trial-status"), `Trial ${out.k} of ${out.n}: ${out.state}.`, "ok");

@@ -1,0 +1,261 @@
+"""The console under a real session (issue 14): Debian chromium driven by playwright with
+real clicks, taps and key presses against the live app, the embedded simulator as the
+robot (its link subclassed only to note when the stop reaches it and to fake a stale
+odometry source, as a physical robot's fault would look).
+
+- the E-STOP is clicked and tapped while the 3-2-1 countdown covers the page, and the
+  link receives the stop within 200 ms of the click;
+- an abort the server makes on its own (a link fault) is announced with its reason until
+  acknowledged;
+- Space on a focused checkbox or radio ticks it and leaves the trial running; Escape
+  latches the E-STOP from anywhere;
+- the survey shows no answer selected or focused when a trial comes up for rating.
+
+Screenshots go to test-artifacts/console-*.png.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from browser_util import browser, live_server, shot, wait_until
+
+from robot_link.base import Health
+from robot_link.sim_link import SimLink
+
+PASSWORD = "console-session-password"
+TIME_SCALE = 1.0  # a 3 s countdown: long enough to click into on a busy machine
+pytestmark = pytest.mark.timeout(900)
+
+
+class NotingSimLink(SimLink):
+    """The simulator, noting when each stop reaches it (``time.monotonic``) and reporting a
+    stale odometry source while ``fault`` is set (what ZenohLink reports for a base whose
+    odometry stopped arriving)."""
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        self.estops: list[float] = []
+        self.fault = threading.Event()
+
+    def estop(self, reason: str = "console") -> None:
+        self.estops.append(time.monotonic())
+        super().estop(reason)
+
+    def health(self) -> Health:
+        h = super().health()
+        if not self.fault.is_set():
+            return h
+        return Health(ok=False, link_up=True, estop=h.estop, odom_age=0.8, perception_age=0.0,
+                      reasons=(*h.reasons, "odometry stale (0.80 s)"), estop_reason=h.estop_reason)
+
+
+class Api:
+    def __init__(self, url: str):
+        self.c = httpx.Client(base_url=url, timeout=30)
+        tok = self.c.post("/api/login", json={"password": PASSWORD}).json()["token"]
+        self.h = {"Authorization": f"Bearer {tok}"}
+
+    def get(self, path):
+        r = self.c.get(path, headers=self.h)
+        assert r.status_code == 200, r.text
+        return r.json()
+
+    def post(self, path, body=None):
+        return self.c.post(path, json=body, headers=self.h)
+
+    def register(self, code: str) -> dict:
+        r = self.post("/api/participants", {"code": code, "age": 30, "gender": "female",
+                                            "experience": "some", "trust": 3, "consent": True})
+        assert r.status_code == 201, r.text
+        return r.json()["participant"]
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    links: list[NotingSimLink] = []
+
+    def factory(config, scenario):
+        links.append(NotingSimLink(scenario_name=scenario, time_scale=TIME_SCALE))
+        return links[-1]
+
+    with live_server(tmp_path_factory.mktemp("console") / "data", password=PASSWORD,
+                     time_scale=TIME_SCALE, link_factory=factory) as srv:
+        yield srv, links[-1], Api(srv.url)
+
+
+@pytest.fixture(scope="module")
+def chromium():
+    with browser() as b:
+        yield b
+
+
+def console(chromium, url, errors, **ctx):
+    context = chromium.new_context(viewport={"width": 1440, "height": 1000}, **ctx)
+    page = context.new_page()
+    page.on("pageerror", lambda e: errors.append(f"page error: {e}"))
+    page.on("console", lambda m: errors.append(f"console error: {m.text}")
+            if m.type == "error" and "Failed to load resource" not in m.text else None)
+    page.goto(url + "/console.html")
+    page.fill("#password", PASSWORD)
+    page.click("#login-form button[type=submit]")
+    page.wait_for_selector("#app:not([hidden])")
+    page.wait_for_selector("#h-robot[data-v]")  # telemetry flowing
+    return page
+
+
+def current_tid(api: Api, pid: int) -> int:
+    schedule = api.get(f"/api/participants/{pid}")["schedule"]
+    return next(s["trial_id"] for s in schedule if s["state"] == "scheduled")
+
+
+def arm_and_start(page, api: Api, tid: int) -> None:
+    page.wait_for_function("!document.getElementById('btn-arm').disabled")
+    page.click("#btn-arm")
+    page.wait_for_selector("#trial-state.armed")
+    assert api.get(f"/api/trials/{tid}")["state"] == "armed"
+    page.click("#btn-start")
+    page.wait_for_selector("#countdown:not([hidden])")
+
+
+def clear_estop(page, api: Api) -> None:
+    page.click("#estop-clear")
+    page.wait_for_function("document.getElementById('estop-text').textContent === 'E-STOP released'")
+    assert api.get("/api/health")["estop"] is False
+
+
+def test_the_estop_is_clicked_and_tapped_through_the_countdown_and_reaches_the_link_within_200_ms(session, chromium):
+    srv, link, api = session
+    pid = api.register("CD01")["id"]
+    errors: list[str] = []
+    page = console(chromium, srv.url, errors, has_touch=True)
+    page.wait_for_function("document.getElementById('trial-counter').textContent === 'Trial 1 of 20'")
+    box = page.locator("#estop").bounding_box()
+    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+
+    for how in ("click", "tap"):
+        tid = current_tid(api, pid)
+        arm_and_start(page, api, tid)
+        # What a real pointer at the button's centre hits while the overlay is up.
+        assert page.evaluate(f"document.elementFromPoint({cx}, {cy}).id") == "estop"
+        if how == "click":
+            shot(page, "console-01-countdown-estop-on-top", full_page=False)
+        n = len(link.estops)
+        t0 = time.monotonic()
+        if how == "click":
+            page.mouse.click(cx, cy)
+        else:
+            page.touchscreen.tap(cx, cy)
+        wait_until(lambda n=n: len(link.estops) > n, 30, f"the link's stop after the {how}")
+        delay = link.estops[n] - t0
+        assert delay < 0.2, f"{how}: the stop reached the link {delay * 1000:.0f} ms after the {how}"
+        page.wait_for_function("document.getElementById('estop-text').textContent.includes('LATCHED')")
+        page.wait_for_selector("#countdown", state="hidden")
+        wait_until(lambda tid=tid: api.get(f"/api/trials/{tid}")["state"] == "aborted", 30, "the trial aborted")
+        events = [e["kind"] for e in api.get(f"/api/trials/{tid}/events")]
+        assert "running" not in events and "start" not in events, events  # never released
+        assert link.world.robot.v == 0.0
+        if how == "click":
+            shot(page, "console-02-estop-latched-after-countdown", full_page=False)
+        # The console's own E-STOP is not announced again as an unexplained abort.
+        assert page.is_hidden("#abort-banner")
+        clear_estop(page, api)
+        # Clearing leaves no stale "E-STOP cleared." line behind.
+        assert page.inner_text("#global-status") == ""
+    page.close()
+    assert not errors, errors
+
+
+def test_space_on_a_form_control_operates_it_and_a_server_side_abort_is_announced_with_its_reason(session, chromium):
+    srv, link, api = session
+    pid = api.register("AB01")["id"]
+    errors: list[str] = []
+    page = console(chromium, srv.url, errors)
+    page.select_option("#participant-select", str(pid))
+    page.wait_for_function("document.getElementById('trial-counter').textContent === 'Trial 1 of 20'")
+    tid = current_tid(api, pid)
+    arm_and_start(page, api, tid)
+    wait_until(lambda: api.get(f"/api/trials/{tid}")["state"] == "running", 60, "the trial to run")
+    wait_until(lambda: link.world.robot.v > 0.05, 60, "the robot to drive")
+
+    # Space on the consent checkbox ticks it; on a trust radio it picks it; the robot runs on.
+    page.focus("#reg-code")
+    page.keyboard.press("Tab")  # age
+    page.focus("#reg-consent")
+    page.keyboard.press("Space")
+    page.focus("input[name=trust][value='2']")
+    page.keyboard.press("Space")
+    page.wait_for_timeout(500)
+    assert page.is_checked("#reg-consent")
+    assert page.is_checked("input[name=trust][value='2']")
+    assert api.get("/api/health")["estop"] is False
+    assert api.get(f"/api/trials/{tid}")["state"] == "running"
+    assert link.world.robot.v > 0.05
+    shot(page, "console-03-space-ticks-consent-robot-running", full_page=False)
+
+    # The base's odometry goes stale: the server aborts the trial on its own.
+    link.fault.set()
+    wait_until(lambda: api.get(f"/api/trials/{tid}")["state"] == "aborted", 30, "the server to abort")
+    link.fault.clear()
+    reason = api.get(f"/api/trials/{tid}")["reason"]
+    assert "odometry stale" in reason
+    page.wait_for_selector("#abort-banner:not([hidden])", timeout=30_000)
+    text = page.inner_text("#abort-banner")
+    assert "Trial 1 of 20 (AB01) aborted" in text and "odometry stale" in text, text
+    page.locator("#abort-banner").scroll_into_view_if_needed()
+    shot(page, "console-04-server-abort-announced", full_page=False)
+    # It stays through the refreshes (the status line moves on to the next trial) ...
+    page.wait_for_timeout(3500)
+    assert page.is_visible("#abort-banner")
+    # ... and across a reload, until acknowledged.
+    page.reload()
+    page.wait_for_selector("#app:not([hidden])")
+    assert "odometry stale" in page.inner_text("#abort-banner")
+    page.click("#abort-ack")
+    assert page.is_hidden("#abort-banner")
+    page.reload()
+    page.wait_for_selector("#h-robot[data-v]")
+    page.wait_for_timeout(2000)
+    assert page.is_hidden("#abort-banner")  # acknowledged: not announced again
+
+    # Escape latches the E-STOP from a text field.
+    page.click("#reg-code")
+    page.keyboard.press("Escape")
+    page.wait_for_function("document.getElementById('estop-text').textContent.includes('LATCHED')")
+    assert api.get("/api/health")["estop"] is True
+    clear_estop(page, api)
+    page.close()
+    assert not errors, errors
+
+
+def test_the_survey_shows_nothing_selected_or_focused_when_a_trial_comes_up(session, chromium):
+    srv, _link, api = session
+    p = api.register("SV01")
+    tid = current_tid(api, p["id"])
+    assert api.post(f"/api/trials/{tid}/arm").status_code == 200
+    assert api.post(f"/api/trials/{tid}/start").status_code == 200
+    wait_until(lambda: api.get(f"/api/trials/{tid}")["state"] == "finished", 180, "the trial to finish")
+    errors: list[str] = []
+    context = chromium.new_context(viewport={"width": 768, "height": 1024}, has_touch=True)
+    tablet = context.new_page()
+    tablet.on("pageerror", lambda e: errors.append(f"page error: {e}"))
+    tablet.goto(p["survey_url"] if p["survey_url"].startswith("http") else srv.url + p["survey_url"])
+    tablet.wait_for_selector("#survey-form:not([hidden])", timeout=30_000)
+    assert tablet.evaluate("document.activeElement.tagName") != "INPUT"
+    assert tablet.locator("#survey-form input:checked").count() == 0
+    rings = tablet.evaluate("""[...document.querySelectorAll('.likert .option span')].filter(s => {
+        const c = getComputedStyle(s); return c.outlineStyle !== 'none' || c.boxShadow !== 'none'; }).length""")
+    assert rings == 0
+    shot(tablet, "console-05-survey-nothing-selected")
+    tablet.tap("#item-comfort .option:nth-child(4)")
+    assert tablet.is_checked("#item-comfort input[value='4']")
+    context.close()
+    assert not errors, errors
