@@ -51,6 +51,17 @@ def compute_metrics(series: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def no_encounter(metrics: dict[str, Any] | None, error: str | None) -> str | None:
+    """Why a finished trial had no encounter to rate (None: it had one): no metrics (too few
+    samples, or they could not be computed), or the pedestrian never got level with the
+    robot (``passed`` false: no passing point, no T_p)."""
+    if metrics is None:
+        return f"no encounter: no metrics ({error or 'none computed'})"
+    if not metrics.get("passed"):
+        return "no encounter: the pedestrian never passed the robot"
+    return None
+
+
 class Lab:
     """One study on one robot. ``open()`` recovers from a crash and starts the loop.
 
@@ -206,6 +217,13 @@ class Lab:
                               series_path=path, metrics=metrics, metrics_error=error,
                               detail={"end_reason": data["reason"], "elapsed": data["elapsed"],
                                       **({"series_error": save_error} if save_error else {})})
+        # A trial without an encounter has nothing for the participant to rate (e.g. a robot
+        # armed at the last trial's goal "finished" on its first tick): kept, out of the
+        # statistics, re-queued, and never offered on the survey.
+        missing = no_encounter(metrics, error)
+        if missing is not None:
+            self.store.transition(tid, "invalid", reason=missing, requeue=True,
+                                  detail={"reason": missing, "requeue": True, "automatic": True})
 
     def _record_abort(self, tid: int, reason: str, wall_time: float) -> None:
         path, _, save_error = self._save(tid)

@@ -62,21 +62,54 @@ def goal_mode(link) -> str:
 STILL_V = 0.05  # [m/s]
 STILL_OMEGA = 0.05  # [rad/s]
 
+# How far from the start mark a robot is still "on" it with the goal fixed in odom. The
+# scenarios place the robot up to 0.1 m sideways (their jitter); 0.25 m leaves room for a
+# placement by teleop while keeping the pass geometry. 10° of heading is turned away in the
+# first second of a trial. Beyond either, the trial would start from elsewhere: at the
+# last trial's goal it "finished" on its first tick (end_reason goal, no samples).
+START_TOLERANCE_M = 0.25  # [m]
+START_TOLERANCE_DEG = 10.0  # [°]
+
+
+def start_offset(pose) -> tuple[float, float, float]:
+    """Where ``pose`` (x, y, θ) in odom stands from the start mark (the origin, heading +x):
+    (ahead [m], left [m], turned [°], counter-clockwise positive, in (-180, 180])."""
+    x, y, theta = (float(v) for v in pose)
+    turned = math.degrees(math.atan2(math.sin(theta), math.cos(theta)))
+    return x, y, turned
+
+
+def check_on_start_mark(pose, put_back: bool = False) -> None:
+    """ProtocolError naming the offset if ``pose`` is not on the start mark (within
+    ``START_TOLERANCE_M`` and ``START_TOLERANCE_DEG``); ``put_back``: the link can put the
+    robot back itself (the emulator's reset), which the message then offers."""
+    ahead, left, turned = start_offset(pose)
+    dist = math.hypot(ahead, left)
+    if dist <= START_TOLERANCE_M and abs(turned) <= START_TOLERANCE_DEG:
+        return
+    how = "drive it back by teleop" + (" or put it back (emulator reset)" if put_back else "")
+    raise ProtocolError(
+        f"cannot arm: the robot is {dist:.2f} m from the start mark ({ahead:+.2f} m ahead, "
+        f"{left:+.2f} m left) and turned {turned:+.0f}° (tolerance {START_TOLERANCE_M:.2f} m, "
+        f"{START_TOLERANCE_DEG:.0f}°, in the goal's odom frame): {how}")
+
 
 def arm_goal(link, scenario_name: str) -> dict | None:
     """Set the goal of a trial being armed on ``link`` (see the module doc); returns what to
-    log (``goal`` in odom [m], with ``"arm"`` the ``pose`` it was anchored to). None, leaving
-    it alone, on a link that is reset onto the scenario (``reset``: SimLink) or takes no
-    goal. ProtocolError if ``"arm"`` finds the robot moving. The link must have fresh
-    odometry (the lab checks its health first)."""
+    log (``goal`` in odom [m] and the ``pose`` the robot stands at). None, leaving it alone,
+    on a link that is reset onto the scenario (``reset``: SimLink) or takes no goal.
+    ProtocolError if ``"odom"`` finds the robot off the start mark (``check_on_start_mark``)
+    or ``"arm"`` finds it moving. The link must have fresh odometry (the lab checks its
+    health first)."""
     set_goal = getattr(link, "set_goal", None)
     if getattr(link, "reset", None) is not None or set_goal is None:
         return None
     scenario = make_scenario(scenario_name)  # at each arm: the study's scenario may have changed
-    if goal_mode(link) == "odom":
-        set_goal(scenario.robot_goal)
-        return {"goal": scenario.robot_goal.tolist()}
     r = link.observe().robot
+    if goal_mode(link) == "odom":
+        check_on_start_mark((r.x, r.y, r.theta), put_back=bool(getattr(link, "simulated", False)))
+        set_goal(scenario.robot_goal)
+        return {"goal": scenario.robot_goal.tolist(), "pose": [r.x, r.y, r.theta]}
     if abs(r.v) > STILL_V or abs(r.omega) > STILL_OMEGA:
         raise ProtocolError(f"cannot arm: the robot is still moving (v {r.v:.2f} m/s, ω {r.omega:.2f} rad/s); "
                             "its goal is placed from where it stands: let it stop first")

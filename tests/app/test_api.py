@@ -275,13 +275,19 @@ def test_invalid_keeps_trial_with_reason_and_optional_requeue(s):
     assert s.post(f"/api/trials/{tids[1]}/arm").status_code == 200  # no longer blocks the next trial
 
 
-def test_timeout_ends_trial(s):
+def test_timeout_ends_trial_and_one_without_an_encounter_is_never_offered_for_rating(s):
     s.put("/api/study", {"timeout_s": 1.0})
     p = s.register()
-    t = s.run(p["schedule"][0]["trial_id"])
+    t = s.run(p["schedule"][0]["trial_id"], until=("invalid",))
     assert t["end_reason"] == "timeout"
     z = np.load(io.BytesIO(s.get(f"/api/trials/{t['id']}/series.npz").content))
     assert 1.0 <= z["t"][-1] < 1.2  # trial time is the link's clock, not the wall clock
+    # 1 s into a 30 m corridor the pedestrian has not passed: nothing to rate.
+    assert t["metrics"]["passed"] is False
+    assert t["state"] == "invalid" and t["reason"] == "no encounter: the pedestrian never passed the robot"
+    assert t["replaced_by"]
+    assert s.c.get("/api/survey/current", params={"token": p["survey_token"]}).json()["status"] == "wait"
+    assert s.rate(t["id"], p["survey_token"]).status_code == 409
 
 
 # ----------------------------------------------------------------------------- survey

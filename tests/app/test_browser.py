@@ -327,7 +327,8 @@ def test_study_end_to_end(server, chromium):
 
 
 def test_estop_space_bar_never_clicks_a_focused_button(server, chromium):
-    """Space on a focused button triggers the E-STOP, not the button (e.g. Start)."""
+    """Space on a focused button that moves the robot (Start) triggers the E-STOP, not the
+    button; on a button that does not (Abort) it presses the button, as Space does."""
     errors: list[str] = []
     page = new_page(chromium, 1440, 1000, errors)
     page.goto(server.url + "/console.html")
@@ -335,13 +336,20 @@ def test_estop_space_bar_never_clicks_a_focused_button(server, chromium):
     page.click("#login-form button[type=submit]")
     page.wait_for_selector("#app:not([hidden])")
     page.wait_for_function("document.getElementById('tele-rate').textContent.startsWith('live')")
-    clicks = page.evaluate_handle("""() => { const n = {count: 0};
-        document.getElementById('btn-abort').addEventListener('click', () => n.count++); return n; }""")
+    clicks = page.evaluate_handle("""() => { const n = {start: 0, abort: 0};
+        for (const k of ['start', 'abort']) document.getElementById(`btn-${k}`).addEventListener('click', () => n[k]++);
+        return n; }""")
     page.focus("#logout")
-    page.evaluate("document.getElementById('btn-abort').disabled = false; document.getElementById('btn-abort').focus()")
+    page.evaluate("for (const id of ['btn-start', 'btn-abort']) document.getElementById(id).disabled = false;")
+    page.focus("#btn-abort")
+    page.keyboard.press("Space")
+    assert clicks.evaluate("n => n.abort") == 1
+    assert page.inner_text("#estop-text") == "E-STOP released"
+    page.evaluate("for (const id of ['btn-start', 'btn-abort']) document.getElementById(id).disabled = false;")
+    page.focus("#btn-start")
     page.keyboard.press("Space")
     page.wait_for_function("document.getElementById('estop-text').textContent.includes('LATCHED')")
-    assert clicks.evaluate("n => n.count") == 0
+    assert clicks.evaluate("n => n.start") == 0
     # Typing a space in a text field is just a space.
     page.click("#reg-code")
     page.keyboard.type("a b")

@@ -264,7 +264,7 @@ def test_arm_mode_refuses_a_robot_still_moving(rig, lab_on):
 
 def test_odom_mode_keeps_the_goal_fixed_in_odom(rig, lab_on):
     robot, open_link = rig
-    robot.pose = (2.0, -0.5, 0.3)
+    robot.pose = (0.15, -0.15, math.radians(8))  # placed by hand: on the mark, within tolerance
     robot.feed()
     link = open_link(goal="odom")
     link.set_goal((5.0, 5.0))  # whatever it was: the study's scenario sets it at arm
@@ -272,8 +272,43 @@ def test_odom_mode_keeps_the_goal_fixed_in_odom(rig, lab_on):
     arm(lab, tid)
     assert link.observe().goal == pytest.approx(make_scenario("facing").robot_goal)
     logged = [e["detail"] for e in lab.store.events(tid) if e["kind"] == "arm"]
-    assert logged[-1] == {"goal": pytest.approx([30.0, 0.0])}
+    assert logged[-1]["goal"] == pytest.approx([30.0, 0.0])
+    assert logged[-1]["pose"] == pytest.approx([0.15, -0.15, math.radians(8)], abs=1e-6)
     lab.disarm(tid)
+
+
+def test_arm_refuses_a_robot_off_the_start_mark_with_409_naming_the_offset(rig, tmp_path):
+    """The robot left at the last trial's goal (30 m ahead, turned back, as after a trial
+    with the goal fixed in odom): arming it would "finish" the trial on its first tick."""
+    from fastapi.testclient import TestClient
+
+    from app.web.server import ServerConfig, create_app
+
+    robot, open_link = rig
+    robot.pose = (29.6, 0.4, math.radians(170))
+    robot.feed()
+    link = open_link(goal="odom")
+    cfg = ServerConfig(data_dir=tmp_path / "data", password="pw-start-mark", link_factory=lambda c, s: link)
+    with TestClient(create_app(cfg)) as client:
+        h = {"Authorization": f"Bearer {client.post('/api/login', json={'password': 'pw-start-mark'}).json()['token']}"}
+        p = client.post("/api/participants", json=PERSON, headers=h).json()
+        tid = p["schedule"][0]["trial_id"]
+        wait_for(lambda: link.health().ok, timeout=20)
+        r = client.post(f"/api/trials/{tid}/arm", headers=h)
+        assert r.status_code == 409, r.text
+        detail = r.json()["detail"]
+        # Independently: hypot(29.6, 0.4) = 29.60 m; 170° stays 170° (in (-180, 180]).
+        assert f"{math.hypot(29.6, 0.4):.2f} m from the start mark" in detail, detail
+        assert "+29.60 m ahead, +0.40 m left" in detail and "turned +170°" in detail, detail
+        assert "tolerance 0.25 m, 10°" in detail and "teleop" in detail, detail
+        assert client.get(f"/api/trials/{tid}", headers=h).json()["state"] == "scheduled"
+        # Driven back onto the mark, facing +x within 0.25 m and 10°: the same trial arms.
+        robot.pose = (0.1, 0.05, math.radians(-4))
+        time.sleep(0.2)
+        r = wait_for(lambda: (x := client.post(f"/api/trials/{tid}/arm", headers=h)).status_code == 200 and x,
+                     timeout=30, step=0.1)
+        assert r.json()["state"] == "armed"
+        client.post(f"/api/trials/{tid}/disarm", headers=h)
 
 
 def test_anchored_goal_is_the_goal_seen_from_the_robot():
