@@ -101,3 +101,18 @@ class RealtimeThreads(Protocol):
     def promote_thread(self, name: str | None = None) -> str | None:
         """Put the calling thread on the link's real-time priority; None if done (or off),
         else why not (``robot_link.zenoh.realtime.promote``)."""
+
+
+@runtime_checkable
+class PutBack(Protocol):
+    """A link that can put the robot back on the start mark itself (ZenohLink to ``pedsafe
+    emulate``: its reset query), so the experimenter need not drive it back by teleop.
+    Only while ``simulated``: a real robot is never teleported."""
+
+    @property
+    def simulated(self) -> bool: ...
+
+    def put_back(self, scenario: str) -> dict:
+        """Reset the emulated world onto ``scenario``'s start (robot on the mark, odometry
+        restarted there, pedestrians standing); the emulator's reply. RuntimeError (or
+        TimeoutError) if it refused or did not answer."""

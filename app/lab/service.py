@@ -31,7 +31,7 @@ from app.study.settings import params_json
 from app.control.ticks import TickSink, TrialInfo
 from app.lab.trial_world import arm_goal, reset_world
 from nav_core.params import Params, Variant
-from robot_link.base import RobotLink
+from robot_link.base import PutBack, RobotLink
 from robot_link.safety import Limits, SafetyConfig
 
 log = logging.getLogger("pedsafe.lab")
@@ -272,6 +272,7 @@ class Lab:
         s["simulated"] = self.simulated
         s["loop_alive"] = self.loop.alive
         s["link_stats"] = link_stats(self.link)
+        s["can_put_back"] = self.can_put_back()
         return s
 
     # ------------------------------------------------------------------ trial operations
@@ -417,6 +418,30 @@ class Lab:
             self.store.set_meta("estop", False)
             self.store.log("estop_clear")
             return {"estop": False}
+
+    def can_put_back(self) -> bool:
+        """Whether ``put_back`` can work now: the link is the emulator (robot_link.base.PutBack)."""
+        return isinstance(self.link, PutBack) and bool(self.link.simulated)
+
+    def put_back(self) -> dict[str, Any]:
+        """The emulated robot back on the start mark (the emulator's reset onto the study's
+        scenario), in place of driving it back by teleop; ProtocolError while a trial is
+        armed or running, or on a link that cannot (a real robot is driven back)."""
+        with self.lock:
+            busy = self._busy()
+            if busy:
+                raise ProtocolError(f"cannot put the robot back: {busy}")
+            if not self.can_put_back():
+                raise ProtocolError("cannot put the robot back: only the emulator (pedsafe emulate) can; "
+                                    "drive the robot back by teleop")
+            self.loop.teleop_release()
+            scenario = self.store.study()["settings"]["scenario"]
+            try:
+                reply = self.link.put_back(scenario)  # type: ignore[union-attr]  # checked above
+            except (RuntimeError, TimeoutError) as exc:
+                raise ProtocolError(f"cannot put the robot back: {exc}") from exc
+            self.store.log("put_back", None, {"scenario": scenario})
+            return {"put_back": True, "scenario": scenario, "emulator": reply}
 
     def teleop(self, v: float, omega: float, deadman: bool) -> str | None:
         """Forward one teleop message; returns why it is refused (None when accepted)."""

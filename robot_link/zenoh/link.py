@@ -290,6 +290,15 @@ class ZenohLink:
         the console reads it at each arm, to label the trial."""
         return self._emulator.alive
 
+    def put_back(self, scenario: str) -> dict:
+        """The emulator's reset query (robot_link.base.PutBack); refused on a real robot."""
+        if not self.simulated:
+            raise RuntimeError("only the emulator can be put back: drive the real robot back by teleop")
+        # The emulator's side of the link, imported only when it is there.
+        from robot_link.emulator.node import control
+
+        return control(self._session, "reset", scenario=scenario)
+
     def set_goal(self, goal) -> None:
         """Where the robot heads, in the odom frame (the console sets it at each arm)."""
         with self._lock:

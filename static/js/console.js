@@ -68,6 +68,7 @@ async function enter() {
   $("btn-start").addEventListener("click", onStart);
   $("btn-abort").addEventListener("click", () => trialAction("abort"));
   $("invalid-form").addEventListener("submit", onInvalid);
+  $("put-back").addEventListener("click", onPutBack);
   await loadParticipants();
   loadView();
   setInterval(refresh, 1500);
@@ -109,6 +110,15 @@ function setupTeleop() {
   });
   state.teleop = teleop;
   teleop.connect();
+}
+
+// The emulator's reset: the robot back on the start mark without driving it there.
+async function onPutBack() {
+  $("put-back").disabled = true;
+  try {
+    await api("POST", "/api/teleop/put-back");
+    showStatus($("put-back-status"), "The robot is back on the start mark.", "ok");
+  } catch (err) { apiErr(err, $("put-back-status")); } finally { $("put-back").disabled = false; }
 }
 
 // ------------------------------------------------------------------ 3D view

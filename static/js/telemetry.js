@@ -69,6 +69,7 @@ function onTick(msg) {
     state.lastTrialKey = key;
     if (!state.busy) loadTrials().catch(() => {});
   }
+  $("put-back-row").hidden = !msg.put_back;
   renderHealth(msg);
 }
 

@@ -11,6 +11,7 @@ peer mode, multicast scouting off, perception in a thread.
 
 from __future__ import annotations
 
+import json
 import math
 import threading
 import time
@@ -136,6 +137,17 @@ def lab_on(tmp_path):
     yield make
     for lab in labs:
         lab.close()
+
+
+def arm_refused(lab: Lab, tid: int) -> str:
+    """Why arming is refused, once the refusal is not a late sensor frame's (a loaded machine)."""
+    def attempt():
+        try:
+            lab.arm(tid)
+        except ProtocolError as exc:
+            return None if "not healthy" in str(exc) else str(exc)
+        raise AssertionError(f"trial {tid} was armed")
+    return wait_for(attempt, timeout=30, step=0.05)
 
 
 def arm(lab: Lab, tid: int) -> dict:
@@ -293,8 +305,9 @@ def test_arm_refuses_a_robot_off_the_start_mark_with_409_naming_the_offset(rig, 
         h = {"Authorization": f"Bearer {client.post('/api/login', json={'password': 'pw-start-mark'}).json()['token']}"}
         p = client.post("/api/participants", json=PERSON, headers=h).json()
         tid = p["schedule"][0]["trial_id"]
-        wait_for(lambda: link.health().ok, timeout=20)
-        r = client.post(f"/api/trials/{tid}/arm", headers=h)
+        # (a sensor frame late on a loaded machine refuses it as "not healthy": asked again)
+        r = wait_for(lambda: "not healthy" not in (x := client.post(f"/api/trials/{tid}/arm", headers=h)).text
+                     and x, timeout=30, step=0.05)
         assert r.status_code == 409, r.text
         detail = r.json()["detail"]
         # Independently: hypot(29.6, 0.4) = 29.60 m; 170° stays 170° (in (-180, 180]).
@@ -324,3 +337,40 @@ def test_every_scenario_starts_the_robot_on_the_origin_heading_x(name):
     for seed in range(20):
         x, y, theta = make_scenario(name, seed).robot_start
         assert x == 0.0 and theta == 0.0 and abs(y) <= 0.1
+
+
+def test_put_back_is_the_emulators_reset_and_refused_on_a_real_robot(rig, lab_on):
+    """The robot side answers the emulator's reset key as ``pedsafe emulate`` does (the
+    robot back on the mark, odometry restarted there); the lab asks it only while the
+    emulator's token says the robot is emulated."""
+    robot, open_link = rig
+    robot.pose = (29.6, 0.4, math.radians(170))  # at the last trial's goal
+    asked: list[dict] = []
+
+    def on_reset(query) -> None:
+        raw = query.payload.to_bytes() if query.payload is not None else b""
+        asked.append(json.loads(raw) if raw else {})
+        robot.pose = (0.0, 0.0, 0.0)
+        query.reply(query.key_expr, json.dumps({"peds_active": False}))
+
+    queryable = robot.session.declare_queryable(f"{CONTROL_PREFIX}/reset", on_reset)
+    robot.feed()
+    link = open_link(goal="odom")
+    lab, tid = lab_on(link)
+    wait_for(lambda: link.health().ok, timeout=20)
+    assert not lab.can_put_back()
+    with pytest.raises(ProtocolError, match="only the emulator"):
+        lab.put_back()  # a real robot: driven back by teleop, never reset
+    assert asked == []
+    assert "from the start mark" in arm_refused(lab, tid)
+    robot.declare_token()
+    wait_for(lambda: lab.can_put_back(), timeout=GONE_WITHIN)
+    out = lab.put_back()
+    assert asked == [{"scenario": "facing"}] and out["emulator"] == {"peds_active": False}
+    assert [e["kind"] for e in lab.store.events()][-1] == "put_back"
+    wait_for(lambda: abs(link.observe().robot.x) < 1e-6, timeout=10)
+    assert arm(lab, tid)["state"] == "armed"
+    with pytest.raises(ProtocolError, match="cannot put the robot back: trial"):
+        lab.put_back()  # not under an armed trial
+    lab.disarm(tid)
+    queryable.undeclare()

@@ -7,6 +7,7 @@ throttled from the 50 Hz loop; the latest tick each time)::
      "t": float,                 # trial time [s] while running, else the link's clock
      "mode": "idle" | "trial" | "teleop" | "stopped",
      "estop": bool, "teleop": bool, "simulated": bool,
+     "put_back": bool,           # POST /api/teleop/put-back can work (the emulator is the robot)
      "trial": {"id": int, "state": "armed" | "countdown" | "running",
                "elapsed": float, "countdown_s": float | null} | null,
      "robot": {"x", "y", "theta", "v", "omega"},          # [m], [rad], [m/s], [rad/s]
@@ -143,6 +144,8 @@ async def telemetry(websocket: WebSocket) -> None:
         while True:
             msg = telemetry_message(lab.loop.latest, lab.loop.status(), lab.loop.stats.snapshot(),
                                     lab.simulated, link_latency(lab.link), link_realtime(lab.link))
+            if msg["type"] == "tick":
+                msg["put_back"] = lab.can_put_back()
             await websocket.send_text(json.dumps(msg, allow_nan=False))
             await asyncio.sleep(1.0 / hz)
     except (WebSocketDisconnect, RuntimeError):

@@ -1,4 +1,5 @@
-"""Teleop: WebSocket /ws/teleop?token= (protocol in app/web/routes/telemetry.py) and POST /api/teleop/stop."""
+"""Teleop: WebSocket /ws/teleop?token= (protocol in app/web/routes/telemetry.py), POST /api/teleop/stop,
+and POST /api/teleop/put-back (the emulator's robot back on the start mark)."""
 
 from __future__ import annotations
 
@@ -68,3 +69,10 @@ async def teleop_ws(websocket: WebSocket) -> None:
 def teleop_stop(lab: Lab = Depends(get_lab)) -> dict:
     lab.loop.teleop_release()
     return {"teleop": False}
+
+
+@router.post("/api/teleop/put-back", dependencies=[Depends(require_experimenter)])
+def put_back(lab: Lab = Depends(get_lab)) -> dict:
+    """Put the robot back on the start mark through the emulator's reset (``pedsafe emulate``
+    only; 409 with the reason on a real robot or while a trial is armed or running)."""
+    return lab.put_back()
