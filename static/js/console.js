@@ -79,6 +79,8 @@ async function refresh() {
   if ($("app").hidden || state.busy) return;
   try {
     await loadTrials();
+    const g = $("global-status");
+    if (g.dataset.transient) { delete g.dataset.transient; showStatus(g, ""); }
     const p = state.participants.find((x) => x.id === state.pid);
     const done = state.trials.filter((t) => ["finished", "rated", "invalid"].includes(t.state)).length;
     if (p && p.done !== done) {

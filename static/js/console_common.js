@@ -34,7 +34,10 @@ export function showLogin(message) {
 
 export function apiErr(err, node) {
   if (err instanceof ApiError && err.status === 401) { showLogin("Session expired: log in again."); return; }
-  showStatus(node || $("global-status"), err.message, "error");
+  const target = node || $("global-status");
+  showStatus(target, err.message, "error");
+  // A failed request's line on the page goes at the next refresh that works (console.js).
+  if (!node) target.dataset.transient = "1";
 }
 
 export function variantLabel(t) {

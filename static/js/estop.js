@@ -67,6 +67,7 @@ async function triggerEstop() {
   if (state.countdownAbort) state.countdownAbort.abort();
   if (state.teleop) state.teleop.releaseAll();
   ownAbortBegin(null);
+  delete $("global-status").dataset.transient; // the stop's line stays until the stop is cleared
   try {
     const out = await api("POST", "/api/estop", undefined, { auth: false });
     ownAborted(out.aborted_trial);

@@ -46,29 +46,68 @@ export async function loadTrials() {
   renderSchedule();
 }
 
+// Rows are kept across refreshes (keyed by trial id) and rebuilt only when what they show
+// changed: rebuilding the whole table every 1.5 s dropped the keyboard focus and could
+// swallow a click that straddled a rebuild.
+const rows = new Map(); // trial id → {row, sig}
+
+function rowSig(t) {
+  return JSON.stringify([t.state, t.reason, t.k, t.n, t.round, t.variant_code, t.variant, t.metrics?.D_min ?? null,
+    Boolean(t.ratings), t.has_series, t.has_recording, t.participant_code]);
+}
+
+function buildRow(t) {
+  const replaced = t.state === "aborted" || t.state === "interrupted";
+  const pick = el("button", { type: "button", class: "pick", "aria-label": `Select trial ${t.k} of ${t.n} (${t.state})`,
+    onclick: () => { state.pinned = t.id; renderSchedule(); } }, replaced ? `(${t.k} of ${t.n})` : `${t.k} of ${t.n}`);
+  const fileLink = (path, name, label) => el("a", { href: path, onclick: (e) => { e.preventDefault(); download(path, name); } }, label);
+  const stem = trialFileStem(t);
+  const files = [
+    t.has_series ? fileLink(`/api/trials/${t.id}/series.npz`, `${stem}.npz`, "series") : null,
+    t.has_recording ? fileLink(`/api/trials/${t.id}/recording.rrd`, `${stem}.rrd`, "rerun") : null,
+  ].filter(Boolean);
+  const data = files.length ? el("span", { class: "files" }, ...files.flatMap((a, i) => (i ? [" · ", a] : [a]))) : "—";
+  return el("tr", { "data-trial": t.id, "data-state": t.state },
+    el("td", {}, pick, el("span", { class: "round" }, `round ${t.round}`)),
+    el("td", { class: "mono" }, variantLabel(t)),
+    el("td", {}, el("span", { class: `chip ${t.state}` }, t.state), t.reason ? el("div", { class: "reason" }, t.reason) : null),
+    el("td", { class: "num" }, t.metrics ? fmt(t.metrics.D_min) : "—"),
+    el("td", {}, t.ratings ? "✓" : "—"),
+    el("td", {}, data));
+}
+
+/** A download's file name as a person reads the trial: participant and "k of n". */
+export function trialFileStem(t) {
+  return `${t.participant_code}-trial-${t.k}-of-${t.n}${t.requeued_from ? `-rerun-${t.id}` : ""}`;
+}
+
 export function renderSchedule() {
   const tbody = $("schedule-table").querySelector("tbody");
   const cur = currentTrial();
-  tbody.replaceChildren(...state.trials.map((t) => {
-    const replaced = t.state === "aborted" || t.state === "interrupted";
-    const pick = el("button", { type: "button", class: "pick", "aria-label": `Select trial ${t.k} of ${t.n} (${t.state})`,
-      onclick: () => { state.pinned = t.id; renderSchedule(); } }, replaced ? `(${t.k} of ${t.n})` : `${t.k} of ${t.n}`);
-    const fileLink = (path, name, label) => el("a", { href: path, onclick: (e) => { e.preventDefault(); download(path, name); } }, label);
-    const files = [
-      t.has_series ? fileLink(`/api/trials/${t.id}/series.npz`, `trial-${t.id}.npz`, "series") : null,
-      t.has_recording ? fileLink(`/api/trials/${t.id}/recording.rrd`, `trial-${t.id}.rrd`, "rerun") : null,
-    ].filter(Boolean);
-    const data = files.length ? el("span", { class: "files" }, ...files.flatMap((a, i) => (i ? [" · ", a] : [a]))) : "—";
-    const row = el("tr", { class: cur && cur.id === t.id ? "current" : null, "data-trial": t.id, "data-state": t.state },
-      el("td", {}, pick, el("span", { class: "round" }, `round ${t.round}`)),
-      el("td", { class: "mono" }, variantLabel(t)),
-      el("td", {}, el("span", { class: `chip ${t.state}` }, t.state), t.reason ? el("div", { class: "reason" }, t.reason) : null),
-      el("td", { class: "num" }, t.metrics ? fmt(t.metrics.D_min) : "—"),
-      el("td", {}, t.ratings ? "✓" : "—"),
-      el("td", {}, data));
-    if (cur && cur.id === t.id) row.setAttribute("aria-current", "true");
-    return row;
-  }));
+  const want = state.trials.map((t) => {
+    const sig = rowSig(t);
+    let entry = rows.get(t.id);
+    if (!entry || entry.sig !== sig) {
+      const row = buildRow(t);
+      if (entry && entry.row.parentNode === tbody) {
+        const hadFocus = entry.row.contains(document.activeElement);
+        entry.row.replaceWith(row);
+        if (hadFocus) row.querySelector("button.pick").focus({ preventScroll: true });
+      }
+      entry = { row, sig };
+      rows.set(t.id, entry);
+    }
+    // Which row is current changes with a pick: marked in place, the row (and focus) stays.
+    const isCurrent = Boolean(cur && cur.id === t.id);
+    entry.row.classList.toggle("current", isCurrent);
+    if (isCurrent) entry.row.setAttribute("aria-current", "true"); else entry.row.removeAttribute("aria-current");
+    return entry.row;
+  });
+  const keep = new Set(want);
+  for (const child of [...tbody.children]) if (!keep.has(child)) child.remove();
+  // Insert only what is out of place: moving the row that holds the focus would drop it.
+  want.forEach((row, i) => { if (tbody.children[i] !== row) tbody.insertBefore(row, tbody.children[i] || null); });
+  for (const id of [...rows.keys()]) if (!state.trials.some((t) => t.id === id)) rows.delete(id);
   renderCurrent(cur);
 }
 
@@ -94,8 +133,35 @@ function announce(t) {
   if (msg) showStatus($("trial-status"), msg[0], msg[1]);
 }
 
+/** Why ``t`` cannot be armed now as the server sees it (null: it can), so Arm is not
+ * offered for a pinned later trial the server would refuse. */
+export function armBlocker(t) {
+  if (!t || t.state !== "scheduled") return null;
+  const unrated = state.trials.find((x) => x.state === "finished");
+  if (unrated) return `Trial ${unrated.k} of ${unrated.n} awaits the participant's rating (or mark it invalid).`;
+  const next = state.trials.filter((x) => x.state === "scheduled").sort((a, b) => a.index - b.index)[0];
+  if (next && next.id !== t.id) return `Trial ${next.k} of ${next.n} comes first in this participant's schedule.`;
+  return null;
+}
+
+/** The trials' states at a glance: a refusal shown under another picture is stale. */
+function trialsSig() {
+  return state.trials.map((t) => `${t.id}:${t.state}`).join(",");
+}
+
+/** A refusal in the trial's status line, kept only while nothing has changed since. */
+export function showTrialError(message) {
+  showStatus($("trial-status"), message, "error");
+  state.trialErrorSig = "next"; // the picture it was refused under: taken at the next render
+}
+
 export function renderCurrent(t) {
   announce(t);
+  if (state.trialErrorSig === "next") state.trialErrorSig = trialsSig();
+  else if (state.trialErrorSig && state.trialErrorSig !== trialsSig()) {
+    state.trialErrorSig = null;
+    if ($("trial-status").classList.contains("error")) showStatus($("trial-status"), "");
+  }
   const est = state.estop;
   $("trial-counter").textContent = t ? `Trial ${t.k} of ${t.n}` : "No trial";
   const chip = $("trial-state");
@@ -104,7 +170,9 @@ export function renderCurrent(t) {
   $("trial-variant").textContent = t ? `variant ${variantLabel(t)}` : "";
   const st = t ? t.state : null;
   const live = state.tick && state.tick.trial && t && state.tick.trial.id === t.id ? state.tick.trial.state : null;
-  $("btn-arm").disabled = state.busy || !t || st !== "scheduled" || est;
+  const blocker = armBlocker(t);
+  $("btn-arm").disabled = state.busy || !t || st !== "scheduled" || est || Boolean(blocker);
+  $("arm-hint").textContent = blocker || "";
   $("btn-arm").textContent = st === "armed" ? "Armed" : "Arm";
   $("btn-disarm").hidden = st !== "armed";
   $("btn-disarm").disabled = state.busy || live === "countdown" || live === "running";

@@ -83,7 +83,9 @@ function renderHealth(msg) {
   $("h-robot").textContent = `v ${fmt(r.v)} m/s · ω ${fmt(r.omega)} rad/s · command v ${fmt(c.v)} m/s, ω ${fmt(c.omega)} rad/s` +
     (msg.dist === null || msg.dist === undefined ? "" : ` · distance ${fmt(msg.dist)} m`);
   $("h-robot").dataset.v = r.v ?? "";
-  $("h-mode").textContent = `${msg.mode}${msg.trial ? ` · trial ${msg.trial.id} ${msg.trial.state}` : ""}`;
+  const lt = msg.trial ? state.trials.find((x) => x.id === msg.trial.id) : null;
+  const which = lt ? `${lt.participant_code} trial ${lt.k} of ${lt.n}` : "trial of another participant";
+  $("h-mode").textContent = `${msg.mode}${msg.trial ? ` · ${which} ${msg.trial.state}` : ""}`;
   $("h-link").replaceChildren(el("span", { class: `chip ${h.ok ? "ok" : "bad"}` }, h.ok ? "healthy" : "not healthy"),
     ` ${h.link_up ? "link up" : "link down"}${h.battery_voltage ? ` · battery ${h.battery_voltage.toFixed(1)} V` : ""}`);
   $("h-odom").textContent = age(h.odom_age);

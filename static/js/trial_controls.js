@@ -5,7 +5,7 @@ import { ownAbortBegin } from "./aborts.js";
 import { api, showStatus } from "./api.js";
 import { countdown } from "./beep.js";
 import { $, apiErr, currentTrial, state } from "./console_common.js";
-import { loadTrials, renderCurrent } from "./schedule.js";
+import { loadTrials, renderCurrent, showTrialError } from "./schedule.js";
 
 export async function trialAction(action, body) {
   const t = currentTrial();
@@ -17,7 +17,7 @@ export async function trialAction(action, body) {
     showStatus($("trial-status"), `Trial ${out.k} of ${out.n}: ${out.state}.`, "ok");
     if (action !== "invalid") state.pinned = null;
   } catch (err) {
-    apiErr(err, $("trial-status"));
+    if (err.status === 401) apiErr(err); else showTrialError(err.message);
   } finally {
     state.busy = false;
     await loadTrials().catch(() => {});
@@ -40,7 +40,8 @@ export async function onStart() {
     showStatus($("trial-status"), `Trial ${out.trial.k} of ${out.trial.n}: running.`, "ok");
     await new Promise((r) => setTimeout(r, 400));
   } catch (err) {
-    if (err.name !== "AbortError") apiErr(err, $("trial-status"));
+    if (err.name === "AbortError") { /* the E-STOP ended the countdown */ } else if (err.status === 401) apiErr(err);
+    else showTrialError(err.message);
   } finally {
     overlay.hidden = true;
     state.countdownAbort = null;

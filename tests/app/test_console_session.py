@@ -259,3 +259,32 @@ def test_the_survey_shows_nothing_selected_or_focused_when_a_trial_comes_up(sess
     assert tablet.is_checked("#item-comfort input[value='4']")
     context.close()
     assert not errors, errors
+
+
+def test_the_schedule_keeps_focus_across_refreshes_and_arm_waits_for_the_trial_that_comes_first(session, chromium):
+    srv, _link, api = session
+    pid = api.register("RF01")["id"]
+    errors: list[str] = []
+    page = console(chromium, srv.url, errors)
+    page.select_option("#participant-select", str(pid))
+    page.wait_for_function("document.querySelectorAll('#schedule-table tbody tr').length === 20")
+    # Tab from the participant picker's link into the table: the third trial's pick button.
+    third = page.locator("#schedule-table tbody tr").nth(2)
+    page.evaluate("document.querySelector('#schedule-table tbody tr:nth-child(3)').dataset.mark = 'kept'")
+    third.locator("button.pick").focus()
+    page.keyboard.press("Enter")  # pins trial 3 of 20
+    page.wait_for_function("document.getElementById('trial-counter').textContent === 'Trial 3 of 20'")
+    page.wait_for_timeout(4000)  # more than two refreshes (1.5 s each)
+    assert page.evaluate("document.activeElement.closest('tr')?.dataset.mark") == "kept"
+    assert page.evaluate("document.activeElement.textContent") == "3 of 20"
+    # Trial 1 comes first: the server would refuse trial 3, so Arm is not offered, and says why.
+    assert page.is_disabled("#btn-arm")
+    assert page.inner_text("#arm-hint") == "Trial 1 of 20 comes first in this participant's schedule."
+    shot(page, "console-06-schedule-focus-kept", full_page=False)
+    page.locator("#trial-title").scroll_into_view_if_needed()
+    shot(page, "console-07-pinned-later-trial-arm-disabled", full_page=False)
+    page.keyboard.press("Tab")
+    page.wait_for_timeout(2000)
+    assert page.evaluate("document.activeElement.textContent") == "4 of 20"  # focus moved on, kept
+    page.close()
+    assert not errors, errors
