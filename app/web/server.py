@@ -3,7 +3,7 @@
 The lifespan owns the store (``<data>/pedsafe.db``), the robot link and the lab
 (control loop + worker); the routers in app/web/routes/ reach them via ``app.state``.
 ``static/`` is served at ``/`` (console.html, survey.html, results.html); OpenAPI
-at ``/docs``.
+at ``/docs`` (Swagger UI from packaged files: app.web.api_docs).
 
 Errors: 422 names the field (pydantic's ``detail`` list with ``loc``, or a
 string "field: message"); 404 unknown id; 409 a state conflict with the reason;
@@ -23,6 +23,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 
+from app.web.api_docs import add_api_docs
 from app.web.routes import auth as auth_api
 from app.web.routes import estop, participants, results, study, survey, telemetry, teleop, trials
 from app.web.auth import Auth, resolve_password
@@ -175,6 +176,7 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
             store.close()
 
     app = FastAPI(title="pedsafe trial server", version="0.1.0", lifespan=lifespan,
+                  docs_url=None, redoc_url=None,  # app.web.api_docs: from packaged files
                   description="Human-robot passing trials: study, participants, trials, survey, "
                               "E-STOP, teleop, telemetry, results.")
 
@@ -200,6 +202,7 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
 
     for module in (auth_api, study, participants, trials, survey, estop, teleop, telemetry, results):
         app.include_router(module.router)
+    add_api_docs(app)
 
     @app.get("/api/view", tags=["safety"])
     def view_url(request: Request) -> dict:

@@ -288,3 +288,28 @@ def test_the_schedule_keeps_focus_across_refreshes_and_arm_waits_for_the_trial_t
     assert page.evaluate("document.activeElement.textContent") == "4 of 20"  # focus moved on, kept
     page.close()
     assert not errors, errors
+
+
+def test_the_api_docs_render_with_no_internet(session, chromium):
+    """Every request that leaves the server is refused (the robot's LAN has no internet):
+    Swagger UI still draws the API from its packaged files."""
+    srv, _link, _api = session
+    context = chromium.new_context(viewport={"width": 1280, "height": 900})
+    outside: list[str] = []
+
+    def only_the_server(route):
+        if route.request.url.startswith(srv.url):
+            route.continue_()
+        else:
+            outside.append(route.request.url)
+            route.abort()
+
+    context.route("**/*", only_the_server)
+    page = context.new_page()
+    page.goto(srv.url + "/docs")
+    page.wait_for_selector(".opblock", timeout=30_000)
+    assert page.locator(".opblock").count() > 20
+    assert page.locator("[data-path='/api/estop']").count() >= 1
+    assert outside == []
+    shot(page, "console-08-api-docs-offline", full_page=False)
+    context.close()
