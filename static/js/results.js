@@ -6,13 +6,17 @@ import { api, ApiError, el, fmt, getToken, setToken, showStatus } from "./api.js
 
 const $ = (id) => document.getElementById(id);
 const urls = [];
+// Leave out simulated trials? null until the server's default for this study is known.
+let excludeSim = null;
+const simQuery = () => (excludeSim === null ? "" : `&exclude_simulated=${excludeSim}`);
 
 document.addEventListener("DOMContentLoaded", async () => {
   $("login-form").addEventListener("submit", onLogin);
   $("reload").addEventListener("click", load);
+  $("exclude-sim").addEventListener("change", () => { excludeSim = $("exclude-sim").checked; load(); });
   $("dl-csv").addEventListener("click", () => download("/api/export/trials.csv", "pedsafe-trials.csv"));
   for (const b of document.querySelectorAll("[data-dl]")) {
-    b.addEventListener("click", () => download(`/api/results/figure.${b.dataset.fmt}?keys=${b.dataset.dl}`, `pedsafe-${b.dataset.dl}.${b.dataset.fmt}`));
+    b.addEventListener("click", () => download(`/api/results/figure.${b.dataset.fmt}?keys=${b.dataset.dl}${simQuery()}`, `pedsafe-${b.dataset.dl}.${b.dataset.fmt}`));
   }
   if (getToken()) await load(); else showLogin();
 });
@@ -54,7 +58,7 @@ async function download(path, name) {
 async function load() {
   let res;
   try {
-    res = await api("GET", "/api/results");
+    res = await api("GET", `/api/results${excludeSim === null ? "" : `?exclude_simulated=${excludeSim}`}`);
   } catch (err) {
     if (err instanceof ApiError && err.status === 401) { setToken(null); showLogin("Log in to see the results."); return; }
     $("results").hidden = false;
@@ -63,8 +67,7 @@ async function load() {
   }
   $("login-panel").hidden = true;
   $("results").hidden = false;
-  $("sim-badge").hidden = !res.simulated;
-  $("sim-note").hidden = !res.simulated;
+  renderProvenance(res);
   const c = res.counts;
   const states = Object.entries(c.by_state).map(([s, n]) => `${n} ${s}`).join(", ") || "none";
   $("counts").textContent = `${c.trials} trials (${states}); ${c.rated_complete} rated trials with all four items.` +
@@ -77,12 +80,31 @@ async function load() {
   showStatus($("status"), `Updated ${new Date().toLocaleTimeString()}.`, "ok");
 }
 
+// What the trials are, said as it is: simulated participants (pedsafe demo), people who
+// rated a simulated robot (the simulator or the emulator), or people with the robot.
+function renderProvenance(res) {
+  const p = res.provenance;
+  excludeSim = p.exclude_simulated;
+  $("exclude-sim").checked = p.exclude_simulated;
+  $("exclude-sim-row").hidden = !(p.simulated_people || p.simulated_robot);
+  $("exclude-sim-default").textContent = p.default_exclude ? "(default for a study with the real robot)" : "(default: off for a simulated study)";
+  const parts = [];
+  if (p.simulated_people) parts.push(`${p.simulated_people} trial${p.simulated_people === 1 ? "" : "s"} of a SIMULATED campaign (simulated participants and ratings, not from people)`);
+  if (p.simulated_robot) parts.push(`${p.simulated_robot} trial${p.simulated_robot === 1 ? "" : "s"} rated by people against a SIMULATED robot (the simulator or pedsafe emulate)`);
+  const shown = res.simulated && !p.exclude_simulated;
+  $("sim-badge").hidden = !shown;
+  $("sim-note").hidden = !parts.length;
+  $("sim-note").className = `status ${shown ? "error" : "info"}`;
+  $("sim-note").textContent = parts.length ? `${parts.join("; ")}${p.real ? `; ${p.real} with the real robot` : ""}. ` +
+    (p.exclude_simulated ? "The simulated ones are left out of the statistics below." : "They are included in the statistics below.") : "";
+}
+
 async function showFigure(id, keys) {
   const img = $(id);
   const note = $(`${id}-note`);
   if (!img.dataset.url) note.textContent = "Rendering the figure…";
   try {
-    const url = URL.createObjectURL(await fetchBlob(`/api/results/figure.svg?keys=${keys}`));
+    const url = URL.createObjectURL(await fetchBlob(`/api/results/figure.svg?keys=${keys}${simQuery()}`));
     urls.push(url);
     const old = img.dataset.url;
     await new Promise((resolve) => { img.onload = resolve; img.onerror = resolve; img.src = url; });

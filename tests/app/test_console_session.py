@@ -255,9 +255,26 @@ def test_the_survey_shows_nothing_selected_or_focused_when_a_trial_comes_up(sess
         const c = getComputedStyle(s); return c.outlineStyle !== 'none' || c.boxShadow !== 'none'; }).length""")
     assert rings == 0
     shot(tablet, "console-05-survey-nothing-selected")
-    tablet.tap("#item-comfort .option:nth-child(4)")
+    for item, v in (("comfort", 4), ("smoothness", 3), ("distance", 5), ("speed", 2)):
+        tablet.tap(f"#item-{item} .option:nth-child({v})")
     assert tablet.is_checked("#item-comfort input[value='4']")
+    tablet.tap("#survey-form button[type=submit]")
+    wait_until(lambda: api.get(f"/api/trials/{tid}")["state"] == "rated", 30, "the rating stored")
     context.close()
+
+    # The results say what the rating is: a person's, against the simulated robot.
+    page = console(chromium, srv.url, errors)
+    page.click("header a[href='results.html']")
+    page.wait_for_selector("#results:not([hidden])")
+    page.wait_for_selector("#sim-note:not([hidden])")
+    note = page.inner_text("#sim-note")
+    assert "rated by people against a SIMULATED robot" in note and "simulated participants" not in note, note
+    assert "included in the statistics" in note and not page.is_checked("#exclude-sim")
+    shot(page, "console-09-results-people-on-a-simulated-robot", full_page=False)
+    page.click("#exclude-sim")  # a real click on the filter
+    page.wait_for_function("document.getElementById('sim-note').textContent.includes('left out')")
+    assert "0 rated trials" in page.inner_text("#counts")
+    page.close()
     assert not errors, errors
 
 

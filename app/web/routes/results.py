@@ -24,28 +24,62 @@ RATING_COLUMNS = ("comfort", "smoothness", "distance", "speed")
 MEDIA = {"svg": "image/svg+xml", "png": "image/png", "pdf": "application/pdf"}
 
 
-def stats_trials(lab: Lab) -> list[dict[str, Any]]:
-    """The trials as app.analysis.paper_stats / app.analysis.figures take them; only letter codes while blinded."""
-    b = blinded(lab)
+EXCLUDE_SIMULATED = Query(None, description="leave out trials run on a simulated robot (the simulator or "
+                                                "pedsafe emulate) or with simulated participants; default: "
+                                                "yes for a real study, no for a simulated one")
+
+
+def provenance(lab: Lab) -> dict[int, str]:
+    """Each trial's origin by id: ``"simulated_people"`` (a simulated participant, as from
+    ``pedsafe demo``: simulated ratings too), ``"simulated_robot"`` (a person rated it on the
+    tablet, but the robot was the simulator or the emulator), ``"real"``, or ``"not_run"``
+    (scheduled or armed: the robot it runs on is known once it starts)."""
     sim_study = lab.store.study()["simulated"]
+    people = {p["id"]: bool(p["simulated"]) for p in lab.store.participants()}
+    return {t["id"]: "simulated_people" if people.get(t["participant_id"]) else
+            "not_run" if t["state"] in ("scheduled", "armed") else
+            "simulated_robot" if t["simulated"] or sim_study else "real" for t in lab.store.trials()}
+
+
+def excluding(lab: Lab, exclude_simulated: bool | None) -> bool:
+    """Whether simulated trials are left out: as asked, else for a real study only (one that is
+    neither a simulated campaign nor run on a simulated robot now, as GET /api/study says)."""
+    if exclude_simulated is not None:
+        return exclude_simulated
+    return not (lab.store.study()["simulated"] or lab.simulated)
+
+
+def stats_trials(lab: Lab, exclude_simulated: bool = False) -> list[dict[str, Any]]:
+    """The trials as app.analysis.paper_stats / app.analysis.figures take them; only letter codes
+    while blinded; without the simulated ones (``provenance`` not real) if ``exclude_simulated``."""
+    b = blinded(lab)
+    origin = provenance(lab)
     return [{"participant_code": t["participant_code"], "order": t["index"],
              "variant": None if b else t["variant"], "variant_code": t["variant_code"],
              "state": t["state"], "metrics": t["metrics"], "ratings": t["ratings"],
-             "simulated": bool(t["simulated"] or sim_study)} for t in lab.store.trials()]
+             "simulated": origin[t["id"]].startswith("simulated")} for t in lab.store.trials()
+            if not (exclude_simulated and origin[t["id"]].startswith("simulated"))]
 
 
 @router.get("/results")
-def results(lab: Lab = Depends(get_lab)) -> dict:
+def results(exclude_simulated: bool | None = EXCLUDE_SIMULATED, lab: Lab = Depends(get_lab)) -> dict:
     """Per-variant summaries, Table II (Mann–Whitney U, rank-biserial r), Cronbach's α,
-    item correlations; JSON-safe (see app.analysis.paper_stats)."""
+    item correlations; JSON-safe (see app.analysis.paper_stats). ``provenance``: how many
+    trials had simulated participants, how many real people with a simulated robot, how many
+    were real, and whether the simulated ones are left out."""
     from app.analysis.paper_stats import compute_results
 
-    return compute_results(stats_trials(lab))
+    exclude = excluding(lab, exclude_simulated)
+    out = compute_results(stats_trials(lab, exclude))
+    origin = list(provenance(lab).values())
+    out["provenance"] = {k: origin.count(k) for k in ("simulated_people", "simulated_robot", "real")} | {
+        "exclude_simulated": exclude, "default_exclude": excluding(lab, None)}
+    return out
 
 
 @router.get("/results/figure.{fmt}")
 def figure(fmt: str, keys: str = Query("metrics", description="metrics | ratings | all | k1,k2,..."),
-           lab: Lab = Depends(get_lab)) -> Response:
+           exclude_simulated: bool | None = EXCLUDE_SIMULATED, lab: Lab = Depends(get_lab)) -> Response:
     from app.analysis.figures import FORMATS, results_figure
 
     if fmt not in FORMATS:
@@ -53,7 +87,7 @@ def figure(fmt: str, keys: str = Query("metrics", description="metrics | ratings
     sel: str | list[str] = keys if keys in ("metrics", "ratings", "all") else \
         [k.strip() for k in keys.split(",") if k.strip()]
     try:
-        data = results_figure(stats_trials(lab), sel, fmt=fmt)
+        data = results_figure(stats_trials(lab, excluding(lab, exclude_simulated)), sel, fmt=fmt)
     except ValueError as exc:
         raise HTTPException(422, f"keys: {exc}") from None
     return Response(data, media_type=MEDIA[fmt],
