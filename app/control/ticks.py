@@ -53,6 +53,12 @@ class TrialInfo:
     variant: str | None
     params: dict[str, Any] = field(default_factory=dict)
     simulated: bool = True
+    # What a person reads: participant and "k of n" ("P01 trial 3 of 20"); trial_id is for machines.
+    label: str = ""
+
+    @property
+    def title(self) -> str:
+        return self.label or f"Trial {self.trial_id}"
 
 
 class TickSink(Protocol):

@@ -276,12 +276,23 @@ class Lab:
         return s
 
     # ------------------------------------------------------------------ trial operations
+    @staticmethod
+    def _who(tr: dict[str, Any]) -> str:
+        """A trial as a person reads it: participant and "k of n" (database ids are for machines)."""
+        return f"{tr['participant_code']} trial {tr['counter']['k']} of {tr['counter']['n']}"
+
+    def _who_id(self, tid: int) -> str:
+        try:
+            return self._who(self.store.trial(tid))
+        except Exception:  # the name is for a message: never fail the operation for it
+            return f"trial id {tid}"
+
     def _busy(self) -> str | None:
         st = self.loop.status()["trial"]
         if st is not None:
-            return f"trial {st['id']} is {st['phase']}"
+            return f"{self._who_id(st['id'])} is {st['phase']}"
         for tr in self.store.trials(states=ACTIVE_STATES):
-            return f"trial {tr['id']} (participant {tr['participant_code']}) is {tr['state']}"
+            return f"{self._who(tr)} is {tr['state']}"
         return None
 
     def _check_link(self, what: str) -> None:
@@ -294,33 +305,37 @@ class Lab:
     def arm(self, tid: int) -> dict[str, Any]:
         with self.lock:
             tr = self.store.trial(tid)
+            who = self._who(tr)
             if tr["state"] != "scheduled":
-                raise ProtocolError(f"cannot arm trial {tid}: it is {tr['state']} (must be scheduled)")
+                raise ProtocolError(f"cannot arm {who}: it is {tr['state']} (must be scheduled)")
             busy = self._busy()
             if busy:
-                raise ProtocolError(f"cannot arm trial {tid}: {busy}")
+                raise ProtocolError(f"cannot arm {who}: {busy}")
             nxt = self.store.next_trial(tr["participant_id"])
             if nxt["id"] != tid:
-                raise ProtocolError(f"cannot arm trial {tid}: trial {nxt['id']} (#{nxt['index']}) "
-                                    "comes first in this participant's schedule")
+                raise ProtocolError(f"cannot arm {who}: {self._who(nxt)} comes first in this "
+                                    "participant's schedule")
             unrated = self.store.trials(tr["participant_id"], states=("finished",))
             if unrated:
-                raise ProtocolError(f"cannot arm trial {tid}: trial {unrated[0]['id']} awaits the "
+                raise ProtocolError(f"cannot arm {who}: {self._who(unrated[0])} awaits the "
                                     "participant's rating (or mark it invalid)")
             if self.loop.estop_latched:
-                raise ProtocolError(f"cannot arm trial {tid}: E-STOP is latched (clear it first)")
+                raise ProtocolError(f"cannot arm {who}: E-STOP is latched (clear it first)")
             participant = self.store.participant(tr["participant_id"])
             study = self.store.study()
             settings = study["settings"]
             self.loop.teleop_release()
             self.loop.call_in_loop(lambda: reset_world(self.link, settings["scenario"], tr["seed"],
                                                        participant["seed"]))
-            self._check_link(f"arm trial {tid}")
-            placed = arm_goal(self.link, settings["scenario"])
+            self._check_link(f"arm {who}")
+            try:
+                placed = arm_goal(self.link, settings["scenario"])
+            except ProtocolError as exc:  # "cannot arm: ..." names the trial here
+                raise ProtocolError(str(exc).replace("cannot arm:", f"cannot arm {who}:", 1)) from None
             params_json = settings["params"][tr["variant"]]
             params = Params.from_mapping(params_json)
             simulated = self._simulated_trial(tr["participant_id"])
-            info = TrialInfo(trial_id=tid, participant_code=tr["participant_code"],
+            info = TrialInfo(trial_id=tid, participant_code=tr["participant_code"], label=who,
                              variant_code=tr["variant_code"],
                              variant=None if settings["blinded"] else tr["variant"],
                              params=params_json, simulated=simulated)
@@ -331,8 +346,9 @@ class Lab:
                                         params=params, timeout_s=float(settings["timeout_s"]),
                                         goal_radius=float(settings["goal_radius"])))
             except RuntimeError as exc:  # e.g. the link's perception reset failed: nothing armed
-                self._undo_arm(tid, str(exc))
-                raise ProtocolError(str(exc)) from exc
+                reason = str(exc).replace(f"cannot arm trial {tid}:", f"cannot arm {who}:", 1)
+                self._undo_arm(tid, reason)
+                raise ProtocolError(reason) from exc
             return out
 
     def _undo_arm(self, tid: int, reason: str) -> None:
@@ -347,25 +363,26 @@ class Lab:
         with self.lock:
             st = self.loop.status()["trial"]
             if st is not None and st["id"] == tid and st["phase"] != "armed":
-                raise ProtocolError(f"cannot disarm trial {tid}: it is {st['phase']} (abort it instead)")
+                raise ProtocolError(f"cannot disarm {self._who_id(tid)}: it is {st['phase']} (abort it instead)")
             tr = self.store.trial(tid)
             if tr["state"] != "armed":
-                raise ProtocolError(f"cannot disarm trial {tid}: it is {tr['state']} (must be armed)")
+                raise ProtocolError(f"cannot disarm {self._who(tr)}: it is {tr['state']} (must be armed)")
             self.loop.cancel(tid, "disarmed")
             return self.store.transition(tid, "disarm", armed_at=None)
 
     def start(self, tid: int) -> tuple[dict[str, Any], float]:
         with self.lock:
             tr = self.store.trial(tid)
+            who = self._who(tr)
             st = self.loop.status()["trial"]
             if tr["state"] != "armed" or st is None or st["id"] != tid:
-                raise ProtocolError(f"cannot start trial {tid}: it is {tr['state']} (must be armed)")
+                raise ProtocolError(f"cannot start {who}: it is {tr['state']} (must be armed)")
             if st["phase"] != "armed":
-                raise ProtocolError(f"cannot start trial {tid}: it is already {st['phase']}")
-            self._check_link(f"start trial {tid}")
+                raise ProtocolError(f"cannot start {who}: it is already {st['phase']}")
+            self._check_link(f"start {who}")
             if self._simulated_trial(tr["participant_id"]) != bool(tr["simulated"]):
                 robot = "the emulator" if tr["simulated"] else "the real robot"
-                raise ProtocolError(f"cannot start trial {tid}: it was armed on {robot}, which has changed "
+                raise ProtocolError(f"cannot start {who}: it was armed on {robot}, which has changed "
                                     "since (pedsafe emulate came or went): disarm and arm it again")
             countdown = self.loop.begin_countdown(tid)
             self.store.log("countdown", tid, {"countdown_s": countdown})
@@ -378,7 +395,7 @@ class Lab:
             self.drain()
             tr = self.store.trial(tid)
             if tr["state"] not in ACTIVE_STATES:
-                raise ProtocolError(f"cannot abort trial {tid}: it is {tr['state']} (must be armed or running)")
+                raise ProtocolError(f"cannot abort {self._who(tr)}: it is {tr['state']} (must be armed or running)")
             path, _, save_error = self._save(tid)
             return self._abort_transition(tid, reason, time.time(), path, save_error,
                                           detail={"reason": reason})
@@ -451,6 +468,6 @@ class Lab:
         st = self.loop.status()["trial"]
         if st is not None:
             self.loop.teleop_release()
-            return f"trial {st['id']} is {st['phase']}: teleop is disabled"
+            return f"{self._who_id(st['id'])} is {st['phase']}: teleop is disabled"
         self.loop.teleop(v, omega, deadman)
         return None

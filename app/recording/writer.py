@@ -196,7 +196,7 @@ class TrialRecorder:
         params = _plain(info.params) if info.variant is not None else {}
         if params:
             stream.send_property("params", rr.AnyValues(**params))
-        lines = [f"# Trial {info.trial_id}", "",
+        lines = [f"# {info.title}", "",
                  f"- participant: `{info.participant_code}`",
                  f"- variant code: `{info.variant_code}`"]
         if info.variant is not None:

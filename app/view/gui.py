@@ -104,7 +104,7 @@ class ViewGui:
         if self._replay is not None:
             head = f"**Replay** trial {self._replay.trial_id}"
         elif self._trial is not None:
-            head = f"**Trial {self._trial.trial_id}** (code {self._trial.variant_code})"
+            head = f"**{self._trial.title}** (code {self._trial.variant_code})"
         else:
             head = f"**{frame.mode}**"
         if self._trial is not None:

@@ -300,7 +300,7 @@ class ViserView(ViewGui):
             self._replay = None
             self.drawer.clear_path()
             self._lock_controls(True)
-            self._status_replay(f"Trial {info.trial_id} running (code {info.variant_code}).")
+            self._status_replay(f"{info.title} running (code {info.variant_code}).")
         elif ev[0] == "load":
             self.load_replay(ev[1])
         elif ev[0] == "redraw":
@@ -317,7 +317,7 @@ class ViserView(ViewGui):
                 while len(self._finished) > TRIALS_KEPT:
                     self._finished.popitem(last=False)
             self.gui["trial_id"].value = int(info.trial_id)
-            self._status_replay(f"Trial {info.trial_id} {state}"
+            self._status_replay(f"{info.title} {state}"
                                 f"{' (' + reason + ')' if reason else ''}; load it to replay.")
 
 

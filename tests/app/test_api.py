@@ -196,7 +196,9 @@ def test_arm_and_start_conflicts(s):
     assert s.post("/api/trials/999/invalid", {"reason": "x"}).status_code == 404
     assert s.get("/api/trials/999").status_code == 404
     r = s.post(f"/api/trials/{t1[1]}/arm")
-    assert r.status_code == 409 and "comes first" in r.json()["detail"]
+    # A person reads trials as participant + "k of n", not by database id.
+    assert r.status_code == 409 and r.json()["detail"] == ("cannot arm P01 trial 2 of 20: P01 trial 1 of 20 "
+                                                           "comes first in this participant's schedule")
     r = s.post(f"/api/trials/{t1[0]}/start")
     assert r.status_code == 409 and "must be armed" in r.json()["detail"]
     s.link.stale_perception = True
@@ -206,7 +208,7 @@ def test_arm_and_start_conflicts(s):
     s.link.stale_perception = False
     assert s.post(f"/api/trials/{t1[0]}/arm").status_code == 200
     r = s.post(f"/api/trials/{t2[0]}/arm")
-    assert r.status_code == 409 and f"trial {t1[0]} is armed" in r.json()["detail"]
+    assert r.status_code == 409 and r.json()["detail"] == "cannot arm P02 trial 1 of 20: P01 trial 1 of 20 is armed"
     r = s.post(f"/api/trials/{t1[0]}/arm")
     assert r.status_code == 409 and "it is armed" in r.json()["detail"]
     r = s.post(f"/api/trials/{t1[0]}/disarm")
@@ -219,7 +221,8 @@ def test_arm_and_start_conflicts(s):
     assert s.post(f"/api/trials/{t1[0]}/disarm").status_code == 409
     wait_for(lambda: s.trial(t1[0])["state"] == "finished")
     r = s.post(f"/api/trials/{t1[1]}/arm")
-    assert r.status_code == 409 and "awaits the participant's rating" in r.json()["detail"]
+    assert r.status_code == 409 and r.json()["detail"] == ("cannot arm P01 trial 2 of 20: P01 trial 1 of 20 awaits "
+                                                           "the participant's rating (or mark it invalid)")
     # Another participant may go meanwhile.
     assert s.post(f"/api/trials/{t2[0]}/arm").status_code == 200
     assert s.post(f"/api/trials/{t2[0]}/disarm").status_code == 200
@@ -280,7 +283,9 @@ def test_timeout_ends_trial_and_one_without_an_encounter_is_never_offered_for_ra
     p = s.register()
     t = s.run(p["schedule"][0]["trial_id"], until=("invalid",))
     assert t["end_reason"] == "timeout"
-    z = np.load(io.BytesIO(s.get(f"/api/trials/{t['id']}/series.npz").content))
+    r = s.get(f"/api/trials/{t['id']}/series.npz")
+    assert 'filename="P01-trial-1-of-20.npz"' in r.headers["content-disposition"]  # as a person names it
+    z = np.load(io.BytesIO(r.content))
     assert 1.0 <= z["t"][-1] < 1.2  # trial time is the link's clock, not the wall clock
     # 1 s into a 30 m corridor the pedestrian has not passed: nothing to rate.
     assert t["metrics"]["passed"] is False
@@ -403,10 +408,11 @@ def _strict_json(text):
 
 def test_telemetry_websocket_messages(s):
     keys = {"type", "t", "mode", "estop", "teleop", "simulated", "trial", "robot", "goal", "peds", "walls",
-            "forces", "s", "pttc", "dist", "cmd", "health", "loop", "latency", "realtime"}
+            "forces", "s", "pttc", "dist", "cmd", "health", "loop", "latency", "realtime", "put_back"}
     with s.c.websocket_connect(f"/ws/telemetry?token={s.token}&hz=50") as ws:
         m = _strict_json(ws.receive_text())
         assert set(m) == keys and m["type"] == "tick" and m["trial"] is None and m["forces"] is None
+        assert m["put_back"] is False  # the embedded simulator: no emulator reset to offer
         assert set(m["robot"]) == {"x", "y", "theta", "v", "omega"}
         np.testing.assert_allclose(m["walls"], s.link.world.walls, atol=1e-4)
         assert set(m["loop"]) >= {"period_p50_ms", "period_p99_ms", "compute_p50_ms", "compute_p99_ms",

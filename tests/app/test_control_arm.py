@@ -176,7 +176,7 @@ def test_arm_endpoint_answers_409_with_the_reason_and_keeps_the_trial_scheduled(
         link.reset_error = OSError("perception node not running")
         r = s.post(f"/api/trials/{tid}/arm")
         assert r.status_code == 409, r.text
-        assert r.json()["detail"] == (f"cannot arm trial {tid}: perception reset failed "
+        assert r.json()["detail"] == ("cannot arm P01 trial 1 of 20: perception reset failed "
                                       "(OSError: perception node not running)")
         assert link.perception_resets == 1
         tr = s.trial(tid)

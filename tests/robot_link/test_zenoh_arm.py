@@ -311,7 +311,8 @@ def test_arm_refuses_a_robot_off_the_start_mark_with_409_naming_the_offset(rig, 
         assert r.status_code == 409, r.text
         detail = r.json()["detail"]
         # Independently: hypot(29.6, 0.4) = 29.60 m; 170° stays 170° (in (-180, 180]).
-        assert f"{math.hypot(29.6, 0.4):.2f} m from the start mark" in detail, detail
+        assert detail.startswith(f"cannot arm P01 trial 1 of 20: the robot is {math.hypot(29.6, 0.4):.2f} m "
+                                 "from the start mark"), detail
         assert "+29.60 m ahead, +0.40 m left" in detail and "turned +170°" in detail, detail
         assert "tolerance 0.25 m, 10°" in detail and "teleop" in detail, detail
         assert client.get(f"/api/trials/{tid}", headers=h).json()["state"] == "scheduled"
@@ -370,7 +371,7 @@ def test_put_back_is_the_emulators_reset_and_refused_on_a_real_robot(rig, lab_on
     assert [e["kind"] for e in lab.store.events()][-1] == "put_back"
     wait_for(lambda: abs(link.observe().robot.x) < 1e-6, timeout=10)
     assert arm(lab, tid)["state"] == "armed"
-    with pytest.raises(ProtocolError, match="cannot put the robot back: trial"):
+    with pytest.raises(ProtocolError, match="cannot put the robot back: P01 trial 1 of 20 is armed"):
         lab.put_back()  # not under an armed trial
     lab.disarm(tid)
     queryable.undeclare()

@@ -27,24 +27,32 @@ def get_trial(tid: RowId, lab: Lab = Depends(get_lab)) -> TrialOut:
     return trial_out(lab.trial(tid), blinded(lab), lab.recordings_dir)
 
 
+def file_stem(tr: dict) -> str:
+    """A download's name as a person reads the trial: participant and "k of n" (a re-run keeps
+    its id too, as it shares its "k of n" with the trial it replaces); as static/js/schedule.js."""
+    c = tr["counter"]
+    rerun = f"-rerun-{tr['id']}" if tr["requeued_from"] else ""
+    return f"{tr['participant_code']}-trial-{c['k']}-of-{c['n']}{rerun}"
+
+
 @router.get("/trials/{tid}/series.npz", response_class=FileResponse)
 def get_series(tid: RowId, lab: Lab = Depends(get_lab)) -> FileResponse:
     tr = lab.store.trial(tid)
     if not tr["series_path"]:
         raise HTTPException(404, f"trial {tid} has no recorded time series")
     return FileResponse(lab.store.data_dir / tr["series_path"], media_type="application/octet-stream",
-                        filename=f"trial-{tid}.npz")
+                        filename=f"{file_stem(tr)}.npz")
 
 
 @router.get("/trials/{tid}/recording.rrd", response_class=FileResponse)
 def get_recording(tid: RowId, lab: Lab = Depends(get_lab)) -> FileResponse:
     """The trial's rerun recording (open with ``rerun FILE`` or ``pedsafe replay``)."""
-    lab.store.trial(tid)  # 404 for an unknown trial
+    tr = lab.store.trial(tid)  # 404 for an unknown trial
     path = lab.recordings_dir / f"{tid}.rrd" if lab.recordings_dir is not None else None
     if path is None or not path.is_file():
         raise HTTPException(404, f"trial {tid} has no rerun recording (the server records "
                                  "them unless started with --no-rerun)")
-    return FileResponse(path, media_type="application/octet-stream", filename=f"trial-{tid}.rrd")
+    return FileResponse(path, media_type="application/octet-stream", filename=f"{file_stem(tr)}.rrd")
 
 
 @router.get("/trials/{tid}/events")
