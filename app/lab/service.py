@@ -322,6 +322,8 @@ class Lab:
             if self.loop.estop_latched:
                 raise ProtocolError(f"cannot arm {who}: E-STOP is latched (clear it first)")
             participant = self.store.participant(tr["participant_id"])
+            if tr["participant_id"] in self.store.withdrawn():
+                raise ProtocolError(f"cannot arm {who}: {participant['code']} has withdrawn from the study")
             study = self.store.study()
             settings = study["settings"]
             self.loop.teleop_release()
@@ -435,6 +437,16 @@ class Lab:
             self.store.set_meta("estop", False)
             self.store.log("estop_clear")
             return {"estop": False}
+
+    def withdraw(self, pid: int, reason: str) -> dict[str, Any]:
+        """Withdraw a participant (Store.withdraw); not while one of their trials is armed or running."""
+        with self.lock:
+            p = self.store.participant(pid)
+            active = self.store.trials(pid, states=ACTIVE_STATES)
+            if active:
+                raise ProtocolError(f"cannot withdraw {p['code']}: {self._who(active[0])} is {active[0]['state']} "
+                                    "(abort it first)")
+            return self.store.withdraw(pid, reason)
 
     def can_put_back(self) -> bool:
         """Whether ``put_back`` can work now: the link is the emulator (robot_link.base.PutBack)."""

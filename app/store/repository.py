@@ -156,8 +156,11 @@ class Store:
         if fields.get("consent") is not True:
             raise ValueError("consent: the participant's consent must be confirmed")
         with self.write() as s:
-            if s.scalar(select(Participant.id).where(Participant.code == fields["code"])):
-                raise ProtocolError(f"participant code {fields['code']!r} already exists")
+            # Case-insensitive: "p01" and "P01" read as the same person on paper and in the log.
+            same = s.scalar(select(Participant.code).where(func.lower(Participant.code) == fields["code"].lower()))
+            if same is not None:
+                raise ProtocolError(f"participant code {fields['code']!r} already exists"
+                                    + (f" (as {same!r}; codes are case-insensitive)" if same != fields["code"] else ""))
             index = s.scalar(select(func.count()).select_from(Participant))
             p = Participant(study_id=1, index=index, survey_token=secrets.token_urlsafe(24),
                             seed=secrets.randbelow(2**31), simulated=simulated,
@@ -372,6 +375,23 @@ class Store:
             tok = s.get(AuthToken, token_hash)
             if tok is not None:
                 s.delete(tok)
+
+    def withdraw(self, pid: int, reason: str) -> dict[str, Any]:
+        """Withdraw participant ``pid`` (their wish, with ``reason``): kept, with every trial and
+        the audit log entry, but out of the statistics and never armed or surveyed again.
+        Kept in the meta table (no schema change for existing data dirs)."""
+        p = self.participant(pid)
+        withdrawn = dict(self.get_meta("withdrawn", {}))
+        if str(pid) in withdrawn:
+            raise ProtocolError(f"participant {p['code']} has already withdrawn")
+        withdrawn[str(pid)] = {"at": time.time(), "reason": reason}
+        self.set_meta("withdrawn", withdrawn)
+        self.log("withdraw", None, {"id": pid, "code": p["code"], "reason": reason})
+        return withdrawn[str(pid)]
+
+    def withdrawn(self) -> dict[int, dict[str, Any]]:
+        """Withdrawn participants by id: ``{"at": epoch [s], "reason": str}``."""
+        return {int(k): v for k, v in (self.get_meta("withdrawn", {}) or {}).items()}
 
     def get_meta(self, key: str, default: Any = None) -> Any:
         with self.read() as s:

@@ -111,6 +111,7 @@ class ParticipantOut(BaseModel):
     done: int = Field(description="trials finished or rated")
     total: int = Field(description="planned trials (n of 'Trial k of n')")
     next_trial_id: int | None
+    withdrawn: bool = Field(False, description="withdrawn: kept in the audit log, out of the statistics")
 
 
 class ScheduleItem(BaseModel):
@@ -171,6 +172,10 @@ class StartOut(BaseModel):
 
 class AbortIn(Strict):
     reason: str = Field("aborted by the experimenter", min_length=1, max_length=500)
+
+
+class WithdrawIn(Strict):
+    reason: str = Field("the participant withdrew", min_length=1, max_length=500)
 
 
 class InvalidIn(Strict):

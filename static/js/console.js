@@ -8,7 +8,7 @@ import { api, ApiError, el, getToken, setToken, showStatus } from "./api.js";
 import { $, apiErr, showLogin, state } from "./console_common.js";
 import { bindEstop } from "./estop.js";
 import { EXPERIENCE, GENDERS, setupRegistration } from "./registration.js";
-import { loadParticipants, loadTrials, selectParticipant } from "./schedule.js";
+import { loadParticipants, loadTrials, participantLabel, selectParticipant, withdrawParticipant } from "./schedule.js";
 import { loadStudy, renderStudy, setupStudyForm } from "./study_settings.js";
 import { frame, setupTelemetry } from "./telemetry.js";
 import { Teleop } from "./teleop.js";
@@ -69,6 +69,7 @@ async function enter() {
   $("btn-abort").addEventListener("click", () => trialAction("abort"));
   $("invalid-form").addEventListener("submit", onInvalid);
   $("put-back").addEventListener("click", onPutBack);
+  $("withdraw").addEventListener("click", withdrawParticipant);
   await loadParticipants();
   loadView();
   setInterval(refresh, 1500);
@@ -86,7 +87,7 @@ async function refresh() {
     if (p && p.done !== done) {
       p.done = done;
       const opt = $("participant-select").querySelector(`option[value="${p.id}"]`);
-      if (opt) opt.textContent = `${p.code}${p.simulated ? " (simulated)" : ""} — ${p.done}/${p.total} done`;
+      if (opt) opt.textContent = participantLabel(p);
     }
     if (state.study && !state.study.frozen && state.trials.some((t) => t.state !== "scheduled")) {
       await loadStudy(); renderStudy();

@@ -13,13 +13,31 @@ export async function loadParticipants(selectId) {
   state.participants = await api("GET", "/api/participants");
   const sel = $("participant-select");
   sel.replaceChildren(...state.participants.map((p) =>
-    el("option", { value: p.id }, `${p.code}${p.simulated ? " (simulated)" : ""} — ${p.done}/${p.total} done`)));
+    el("option", { value: p.id }, participantLabel(p))));
   if (!state.participants.length) sel.append(el("option", { value: "" }, "No participants yet"));
   const stored = Number(sessionStorage.getItem(PID_KEY));
   const want = selectId ?? (state.participants.some((p) => p.id === state.pid) ? state.pid
     : state.participants.some((p) => p.id === stored) ? stored : state.participants.at(-1)?.id);
   if (want) await selectParticipant(want);
   else renderSchedule();
+}
+
+export function participantLabel(p) {
+  return `${p.code}${p.simulated ? " (simulated)" : ""}${p.withdrawn ? " (withdrawn)" : ""} — ${p.done}/${p.total} done`;
+}
+
+/** The selected participant withdraws: asked for the reason (kept in the audit log). */
+export async function withdrawParticipant() {
+  const p = state.participants.find((x) => x.id === state.pid);
+  if (!p || p.withdrawn) return;
+  const reason = window.prompt(`Withdraw ${p.code}? Their trials stay in the audit log but leave the statistics, `
+    + "and none is armed or surveyed again. Reason:", "the participant withdrew");
+  if (reason === null) return;
+  try {
+    await api("POST", `/api/participants/${p.id}/withdraw`, { reason: reason.trim() || "the participant withdrew" });
+    showStatus($("withdraw-status"), `${p.code} has withdrawn (${reason.trim() || "the participant withdrew"}).`, "info");
+    await loadParticipants(p.id);
+  } catch (err) { apiErr(err, $("withdraw-status")); }
 }
 
 export async function selectParticipant(pid) {
@@ -32,6 +50,8 @@ export async function selectParticipant(pid) {
     $("survey-link").href = p.survey_url;
     $("survey-link").textContent = `survey page for ${p.code}`;
     $("survey-link-row").hidden = false;
+    $("withdraw").disabled = Boolean(p.withdrawn);
+    $("withdraw").textContent = p.withdrawn ? "Withdrawn" : "Withdraw participant…";
   }
   await loadTrials();
 }
@@ -137,6 +157,8 @@ function announce(t) {
  * offered for a pinned later trial the server would refuse. */
 export function armBlocker(t) {
   if (!t || t.state !== "scheduled") return null;
+  const p = state.participants.find((x) => x.id === t.participant_id);
+  if (p && p.withdrawn) return `${p.code} has withdrawn from the study.`;
   const unrated = state.trials.find((x) => x.state === "finished");
   if (unrated) return `Trial ${unrated.k} of ${unrated.n} awaits the participant's rating (or mark it invalid).`;
   const next = state.trials.filter((x) => x.state === "scheduled").sort((a, b) => a.index - b.index)[0];

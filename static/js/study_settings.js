@@ -51,6 +51,14 @@ async function onSaveStudy(ev) {
   ev.preventDefault();
   const s = state.study;
   const body = { blinded: $("study-blinded").checked };
+  // Unblinding cannot be undone for what the experimenter has seen: ask first (the server
+  // writes it to the audit log with the time).
+  if (s.blinded && !body.blinded && !window.confirm("Unblind the study? Every trial's variant is shown from now on, "
+      + "and the unblinding is written to the audit log with the time.")) {
+    $("study-blinded").checked = true;
+    showStatus($("study-status"), "Still blinded: unblinding was cancelled.", "info");
+    return;
+  }
   if (!s.frozen) {
     body.variants = [...document.querySelectorAll("#study-variants input:checked")].map((i) => i.value);
     if (!body.variants.length) { showStatus($("study-status"), "variants: choose at least one variant", "error"); return; }

@@ -278,6 +278,7 @@ def test_study_end_to_end(server, chromium):
     # ---------------------------------------------------------------- unblind, results
     page.click("#study-details summary")
     page.uncheck("#study-blinded")
+    page.once("dialog", lambda d: d.accept())  # "Unblind the study?"
     page.click("#study-form button[type=submit]")
     page.wait_for_selector("#study-status.ok")
     page.wait_for_function("document.querySelector('#schedule-table tbody tr td.mono').textContent.includes('·')")

@@ -330,3 +330,45 @@ def test_the_api_docs_render_with_no_internet(session, chromium):
     assert outside == []
     shot(page, "console-08-api-docs-offline", full_page=False)
     context.close()
+
+
+def test_withdrawing_and_unblinding_ask_first_and_are_logged(session, chromium):
+    srv, _link, api = session
+    pid = api.register("WD01")["id"]
+    errors: list[str] = []
+    page = console(chromium, srv.url, errors)
+    page.select_option("#participant-select", str(pid))
+    page.wait_for_function("document.getElementById('trial-counter').textContent === 'Trial 1 of 20'")
+
+    # Withdraw: a prompt asks for the reason; cancelling changes nothing.
+    page.once("dialog", lambda d: d.dismiss())
+    page.click("#withdraw")
+    page.wait_for_timeout(500)
+    assert api.get(f"/api/participants/{pid}")["participant"]["withdrawn"] is False
+    page.once("dialog", lambda d: d.accept("felt unwell"))
+    page.click("#withdraw")
+    page.wait_for_function(f"document.querySelector('#participant-select option[value=\"{pid}\"]').textContent.includes('(withdrawn)')")
+    assert api.get(f"/api/participants/{pid}")["participant"]["withdrawn"] is True
+    assert "felt unwell" in page.inner_text("#withdraw-status")
+    page.wait_for_function("document.getElementById('arm-hint').textContent === 'WD01 has withdrawn from the study.'")
+    assert page.is_disabled("#btn-arm")
+    shot(page, "console-10-participant-withdrawn", full_page=False)
+
+    # Unblinding: cancelled once (still blinded), then confirmed and in the audit log.
+    page.click("#study-details summary")
+    page.uncheck("#study-blinded")
+    page.once("dialog", lambda d: d.dismiss())
+    page.click("#study-form button[type=submit]")
+    page.wait_for_function("document.getElementById('study-status').textContent.includes('cancelled')")
+    assert api.get("/api/study")["blinded"] is True and page.is_checked("#study-blinded")
+    page.uncheck("#study-blinded")
+    t0 = time.time()
+    page.once("dialog", lambda d: d.accept())
+    page.click("#study-form button[type=submit]")
+    page.wait_for_selector("#study-status.ok")
+    assert api.get("/api/study")["blinded"] is False
+    logged = [e for e in srv.lab.store.events() if e["kind"] == "unblind"]
+    assert len(logged) == 1 and logged[0]["at"] >= t0 - 1 and logged[0]["detail"]["by"] == "experimenter"
+    assert logged[0]["detail"]["from"] == "127.0.0.1"
+    page.close()
+    assert not errors, errors

@@ -24,7 +24,7 @@ def test_people_on_a_simulated_robot_are_labelled_so_and_a_real_study_leaves_the
 
         # While the emulator is the robot, the study counts as simulated: kept by default.
         res = s.get("/api/results").json()
-        assert res["provenance"] == {"simulated_people": 0, "simulated_robot": 1, "real": 0,
+        assert res["provenance"] == {"simulated_people": 0, "simulated_robot": 1, "real": 0, "withdrawn": 0,
                                      "exclude_simulated": False, "default_exclude": False}
         assert res["counts"]["rated_complete"] == 1 and res["simulated"] is True
 

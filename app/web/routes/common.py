@@ -59,7 +59,8 @@ def survey_url(request: Request, token: str) -> str:
     return f"{base}/survey.html?token={token}"
 
 
-def participant_out(request: Request, p: dict[str, Any], trials: list[dict[str, Any]]) -> ParticipantOut:
+def participant_out(request: Request, p: dict[str, Any], trials: list[dict[str, Any]],
+                    withdrawn: bool = False) -> ParticipantOut:
     nxt = next((t["id"] for t in trials if t["state"] == "scheduled"), None)
     total = trials[0]["counter"]["n"] if trials else 0
     done = sum(1 for t in trials if t["state"] in ("finished", "rated", "invalid"))
@@ -67,4 +68,4 @@ def participant_out(request: Request, p: dict[str, Any], trials: list[dict[str, 
                                                "trust", "consent", "simulated", "created_at",
                                                "survey_token")},
                           survey_url=survey_url(request, p["survey_token"]), done=done, total=total,
-                          next_trial_id=nxt)
+                          next_trial_id=nxt, withdrawn=withdrawn)

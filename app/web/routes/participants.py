@@ -1,12 +1,12 @@
-"""POST/GET /api/participants, GET /api/participants/{id}."""
+"""POST/GET /api/participants, GET /api/participants/{id}, POST /api/participants/{id}/withdraw."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Request
+from fastapi import APIRouter, Body, Depends, Request
 
 from app.web.routes.common import RowId, blinded, get_lab, participant_out, schedule
 from app.web.auth import require_experimenter
-from app.web.schemas import ParticipantCreated, ParticipantDetail, ParticipantIn, ParticipantOut
+from app.web.schemas import ParticipantCreated, ParticipantDetail, ParticipantIn, ParticipantOut, WithdrawIn
 from app.lab.service import Lab
 
 router = APIRouter(prefix="/api", tags=["participants"], dependencies=[Depends(require_experimenter)])
@@ -25,7 +25,8 @@ def create(body: ParticipantIn, request: Request, lab: Lab = Depends(get_lab)) -
 @router.get("/participants", response_model=list[ParticipantOut])
 def list_all(request: Request, lab: Lab = Depends(get_lab)) -> list[ParticipantOut]:
     trials = lab.store.trials()
-    return [participant_out(request, p, [t for t in trials if t["participant_id"] == p["id"]])
+    gone = lab.store.withdrawn()
+    return [participant_out(request, p, [t for t in trials if t["participant_id"] == p["id"]], p["id"] in gone)
             for p in lab.store.participants()]
 
 
@@ -33,5 +34,14 @@ def list_all(request: Request, lab: Lab = Depends(get_lab)) -> list[ParticipantO
 def get_one(pid: RowId, request: Request, lab: Lab = Depends(get_lab)) -> ParticipantDetail:
     p = lab.store.participant(pid)
     trials = lab.store.trials(pid)
-    return ParticipantDetail(participant=participant_out(request, p, trials),
+    return ParticipantDetail(participant=participant_out(request, p, trials, pid in lab.store.withdrawn()),
                              schedule=schedule(trials, blinded(lab)))
+
+
+@router.post("/participants/{pid}/withdraw", response_model=ParticipantOut)
+def withdraw(pid: RowId, request: Request, body: WithdrawIn | None = Body(None),
+             lab: Lab = Depends(get_lab)) -> ParticipantOut:
+    """The participant withdraws: kept (trials, audit log) but out of the statistics, never
+    armed or surveyed again; 409 while one of their trials is armed or running."""
+    lab.withdraw(pid, (body or WithdrawIn()).reason)
+    return participant_out(request, lab.store.participant(pid), lab.store.trials(pid), True)

@@ -38,10 +38,13 @@ def provenance(lab: Lab) -> dict[int, str]:
     """Each trial's origin by id: ``"simulated_people"`` (a simulated participant, as from
     ``pedsafe demo``: simulated ratings too), ``"simulated_robot"`` (a person rated it on the
     tablet, but the robot was the simulator or the emulator), ``"real"``, or ``"not_run"``
-    (scheduled or armed: the robot it runs on is known once it starts)."""
+    (scheduled or armed: the robot it runs on is known once it starts), or ``"withdrawn"`` (the
+    participant withdrew: out of the statistics, whatever the filter)."""
     sim_study = lab.store.study()["simulated"]
     people = {p["id"]: bool(p["simulated"]) for p in lab.store.participants()}
-    return {t["id"]: "simulated_people" if people.get(t["participant_id"]) else
+    gone = lab.store.withdrawn()
+    return {t["id"]: "withdrawn" if t["participant_id"] in gone else
+            "simulated_people" if people.get(t["participant_id"]) else
             "not_run" if t["state"] in ("scheduled", "armed") else
             "simulated_robot" if t["simulated"] or sim_study else "real" for t in lab.store.trials()}
 
@@ -63,7 +66,7 @@ def stats_trials(lab: Lab, exclude_simulated: bool = False) -> list[dict[str, An
              "variant": None if b else t["variant"], "variant_code": t["variant_code"],
              "state": t["state"], "metrics": t["metrics"], "ratings": t["ratings"],
              "simulated": origin[t["id"]].startswith("simulated")} for t in lab.store.trials()
-            if not (exclude_simulated and origin[t["id"]].startswith("simulated"))]
+            if origin[t["id"]] != "withdrawn" and not (exclude_simulated and origin[t["id"]].startswith("simulated"))]
 
 
 @router.get("/results")
@@ -77,7 +80,7 @@ def results(exclude_simulated: bool | None = EXCLUDE_SIMULATED, lab: Lab = Depen
     exclude = excluding(lab, exclude_simulated)
     out = compute_results(stats_trials(lab, exclude))
     origin = list(provenance(lab).values())
-    out["provenance"] = {k: origin.count(k) for k in ("simulated_people", "simulated_robot", "real")} | {
+    out["provenance"] = {k: origin.count(k) for k in ("simulated_people", "simulated_robot", "real", "withdrawn")} | {
         "exclude_simulated": exclude, "default_exclude": excluding(lab, None)}
     return out
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter, Depends, Request
 
 from app.web.routes.common import get_lab
 from app.web.auth import require_experimenter
@@ -30,8 +30,14 @@ def get_study(lab: Lab = Depends(get_lab)) -> StudyOut:
 
 
 @router.put("/study", response_model=StudyOut)
-def put_study(body: StudyIn, lab: Lab = Depends(get_lab)) -> StudyOut:
+def put_study(body: StudyIn, request: Request, lab: Lab = Depends(get_lab)) -> StudyOut:
+    """Change the settings (only ``blinded`` once frozen). Unblinding is written to the audit
+    log (``unblind``: when, by the experimenter's login, from which address)."""
     changes = body.model_dump(exclude_none=True, mode="json")
     with lab.lock:
+        was_blinded = lab.store.study()["settings"]["blinded"]
         lab.store.update_study(changes)
+        if was_blinded and changes.get("blinded") is False:
+            lab.store.log("unblind", None, {"by": "experimenter",
+                                            "from": request.client.host if request.client else None})
     return study_out(lab)

@@ -19,6 +19,8 @@ router = APIRouter(prefix="/api", tags=["survey"])
 @router.get("/survey/current", response_model=SurveyCurrent)
 def current(participant: dict = Depends(require_participant), lab: Lab = Depends(get_lab)) -> SurveyCurrent:
     trials = lab.store.trials(participant["id"])
+    if participant["id"] in lab.store.withdrawn():  # nothing more is asked of them
+        trials = [t for t in trials if t["state"] == "rated"]
     pending = [t for t in trials if t["state"] == "finished"]
     left = [t for t in trials if t["state"] in ("scheduled", "armed", "running")]
     total = trials[0]["counter"]["n"] if trials else 0
@@ -38,5 +40,7 @@ def submit(tid: RowId, body: SurveyIn, participant: dict = Depends(require_parti
     tr = lab.store.trial(tid)
     if tr["participant_id"] != participant["id"]:
         raise HTTPException(403, "this survey token belongs to another participant")
+    if participant["id"] in lab.store.withdrawn():
+        raise HTTPException(409, "you have withdrawn from the study: nothing more is recorded")
     out = lab.rate(tid, body.model_dump(), simulated=False)
     return SurveyDone(ok=True, trial_id=tid, k=out["counter"]["k"], n=out["counter"]["n"])
