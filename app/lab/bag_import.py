@@ -32,6 +32,7 @@ def series_of(score: BagScore, trial: ScoredTrial) -> dict[str, Any]:
     """The trial's window as a series (app.store.series' arrays); the navigator's forces
     were not recorded, so they are NaN."""
     s = score.replayed
+    assert s is not None, "scored for import: the replayed samples are kept"
     idx = select(s.t, trial.window)
     t = s.t[idx] - s.t[idx[0]]
     robot, xy, vel = s.robot[idx], s.ped_xy[idx], s.ped_vel[idx]

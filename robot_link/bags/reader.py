@@ -13,6 +13,7 @@ it breaks, and ``BagMessages.truncated`` says where and why.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -202,10 +203,8 @@ def read_bag(path: str | Path, topics: list[Topic]) -> BagMessages:
             raw.append((int(stamp_ns), topic, bytes(data)))
     finally:
         if reader is not None:
-            try:
+            with contextlib.suppress(Exception):  # closing a broken file must not hide what was read
                 reader.close()
-            except Exception:  # closing a broken file must not hide what was read
-                pass
     if (opened or broke) and not raw:
         raise BagError(f"{path}: not a readable rosbag2 recording ({broke or opened})")
     if broke:
