@@ -457,13 +457,14 @@ class Lab:
             busy = self._busy()
             if busy:
                 raise ProtocolError(f"cannot put the robot back: {busy}")
-            if not self.can_put_back():
+            link = self.link
+            if not (isinstance(link, PutBack) and link.simulated):
                 raise ProtocolError("cannot put the robot back: only the emulator (pedsafe emulate) can; "
                                     "drive the robot back by teleop")
             self.loop.teleop_release()
             scenario = self.store.study()["settings"]["scenario"]
             try:
-                reply = self.link.put_back(scenario)  # type: ignore[union-attr]  # checked above
+                reply = link.put_back(scenario)
             except (RuntimeError, TimeoutError) as exc:
                 raise ProtocolError(f"cannot put the robot back: {exc}") from exc
             self.store.log("put_back", None, {"scenario": scenario})

@@ -347,7 +347,8 @@ def test_withdrawing_and_unblinding_ask_first_and_are_logged(session, chromium):
     assert api.get(f"/api/participants/{pid}")["participant"]["withdrawn"] is False
     page.once("dialog", lambda d: d.accept("felt unwell"))
     page.click("#withdraw")
-    page.wait_for_function(f"document.querySelector('#participant-select option[value=\"{pid}\"]').textContent.includes('(withdrawn)')")
+    option = f"#participant-select option[value='{pid}']"
+    page.wait_for_function(f"document.querySelector(\"{option}\").textContent.includes('(withdrawn)')")
     assert api.get(f"/api/participants/{pid}")["participant"]["withdrawn"] is True
     assert "felt unwell" in page.inner_text("#withdraw-status")
     page.wait_for_function("document.getElementById('arm-hint').textContent === 'WD01 has withdrawn from the study.'")

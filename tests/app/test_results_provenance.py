@@ -39,6 +39,7 @@ def test_people_on_a_simulated_robot_are_labelled_so_and_a_real_study_leaves_the
         assert res["counts"]["rated_complete"] == 0
         kept = s.get("/api/results", params={"exclude_simulated": "false"}).json()
         assert kept["counts"]["rated_complete"] == 1 and kept["provenance"]["simulated_robot"] == 1
-        assert s.get("/api/results/figure.svg", params={"keys": "ratings", "exclude_simulated": "false"}).status_code == 200
+        fig = s.get("/api/results/figure.svg", params={"keys": "ratings", "exclude_simulated": "false"})
+        assert fig.status_code == 200
         bad = s.get("/api/results", params={"exclude_simulated": "maybe"})
         assert bad.status_code == 422 and "exclude_simulated" in bad.text
