@@ -31,6 +31,9 @@ def add_parser(sub) -> None:
     p.add_argument("--view-port", type=int_in(0, 65535), default=8080, help="port of the 3D view (next free if busy)")
     p.add_argument("--view-host", default="127.0.0.1",
                    help="address the 3D view binds (it has no login: loopback by default)")
+    p.add_argument("--view-blinded", action="store_true",
+                   help="while the study is blinded, the 3D view also hides what tells the variants apart "
+                        "(force field, force arrows, predictions)")
     p.add_argument("--rerun", action=argparse.BooleanOptionalAction, default=True,
                    help="record every trial as <data>/recordings/<id>.rrd (default on)")
     p.set_defaults(run=run)
@@ -66,7 +69,8 @@ def run(args) -> int:
         robot_link_config(args)  # a bad robot.toml or zenoh config: one line now, not at startup
     config = ServerConfig(data_dir=args.data, host=args.host, port=args.port, link=args.link,
                           time_scale=args.time_scale, password=password, view=args.view,
-                          view_port=args.view_port, view_host=args.view_host, rerun=args.rerun,
+                          view_port=args.view_port, view_host=args.view_host, view_blinded=args.view_blinded,
+                          rerun=args.rerun,
                           zenoh_config=args.zenoh_config, robot_config=args.robot_config,
                           **{f"zenoh_{k}": v for k, v in zenoh_flags(args).items()})
     check_link(config)

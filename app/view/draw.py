@@ -21,6 +21,9 @@ from nav_core.params import Params, Variant
 FIELD_LOW = (150, 150, 150)    # grey: weak field
 FIELD_HIGH = (255, 127, 14)    # orange: strong field (log scale, saturating at 10⁴ N)
 LAYERS = ("field", "forces", "peds", "predictions", "path", "walls")
+# What tells the variants apart to an onlooker: the field's shape and magnitude (TSFM's
+# ~10⁵ N against SFM's ~10² N), the force arrows, the predictive variants' horizons.
+BLIND_LAYERS = frozenset({"field", "forces", "predictions"})
 FORCE_ARROW_MAX = 1.5  # [m] arrow length of a force at saturation (10⁴ N)
 PATH_MAX = 2000
 WALL_HEIGHT = 0.8  # [m] drawn height of a wall segment
@@ -78,6 +81,8 @@ class SceneDrawer:
         self.ground = s.add_grid("/world/ground", width=40.0, height=40.0, plane="xy", cell_size=0.5,
                    section_size=1.0, position=(0.0, 0.0, -0.001))
         self.groups = {name: s.add_frame(f"/world/{name}", show_axes=False) for name in LAYERS}
+        self._wanted = dict.fromkeys(LAYERS, True)  # as the layer checkboxes say
+        self.blind = False
         self.robot = s.add_frame("/world/robot", show_axes=False)
         s.add_box("/world/robot/body", color=(90, 90, 90), dimensions=ROBOT_SIZE,
                   position=(0.0, 0.0, ROBOT_SIZE[2] / 2))
@@ -104,7 +109,16 @@ class SceneDrawer:
 
     # ---- public -----------------------------------------------------------------------
     def set_layer(self, name: str, visible: bool) -> None:
-        self.groups[name].visible = bool(visible)
+        """Show or hide a layer; a ``BLIND_LAYERS`` one stays hidden while ``blind``."""
+        self._wanted[name] = bool(visible)
+        self.groups[name].visible = bool(visible) and not (self.blind and name in BLIND_LAYERS)
+
+    def set_blind(self, blind: bool) -> None:
+        """Hide (True) what tells the variants apart, whatever the checkboxes say; False
+        shows the layers as the checkboxes say again."""
+        self.blind = bool(blind)
+        for name in LAYERS:
+            self.set_layer(name, self._wanted[name])
 
     def clear_path(self) -> None:
         self._path.clear()

@@ -61,13 +61,15 @@ class ViserView:
     (``nav_source() -> (variant, params)`` is what the navigator runs now; the field
     of a blinded trial needs it). ``blinded() -> bool``: whether the study hides the
     variant, which then is not named before the trial's own info says it may be.
-    ``variant``/``params``: the controls' start values.
+    ``blind_view``: while ``blinded()``, also hide what tells the variants apart (the force
+    field and its magnitude, the force arrows, the predictions: ``draw.BLIND_LAYERS``);
+    ``pedsafe serve --view-blinded``. ``variant``/``params``: the controls' start values.
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 8080, *, simulated: bool = True,
                  on_params_change: ParamsCallback | None = None,
                  load_series: SeriesLoader | None = None, nav_source: NavSource | None = None,
-                 blinded: Callable[[], bool] | None = None,
+                 blinded: Callable[[], bool] | None = None, blind_view: bool = False,
                  variant: Variant | str = Variant.SFM, params: Params | None = None,
                  rate_hz: float = 20.0, field_hz: float = 10.0, grid_spacing: float = 0.3,
                  label: str = "pedsafe view") -> None:
@@ -80,6 +82,7 @@ class ViserView:
         self._load_series = load_series
         self._nav_source = nav_source
         self._blinded = blinded
+        self.blind_view = bool(blind_view)
         self.variant = Variant(variant)
         self.params = params_for(self.variant, params) if params is None else params
         self.param_log: list[dict] = []
@@ -206,7 +209,10 @@ class ViserView:
         if self.gui is not None:
             self.gui.replay_status(text)
 
-    def _update_status(self, frame: Frame, variant: Variant | None) -> None:
+    def _hiding(self) -> bool:
+        return self.blind_view and self._blinded is not None and bool(self._blinded())
+
+    def _update_status(self, frame: Frame, variant: Variant | None, hiding: bool = False) -> None:
         pttc = frame.scalar("pttc")
         dist = frame.scalar("distance")
         if self._replay is not None:
@@ -220,14 +226,15 @@ class ViserView:
         else:  # armed or counting down: the trial's info (and its blinding) is not in yet
             hide = self._nav_source is not None and self._nav_source() is not None \
                 and self._blinded is not None and self._blinded()
-        shown = variant.value if variant is not None and not hide else "hidden"
+        shown = variant.value if variant is not None and not (hide or hiding) else "hidden"
         assert self.gui is not None and self.drawer is not None  # the view thread runs after start()
         self.gui.status(
             f"{head} · t = {frame.t:5.1f} s · navigator {shown}  \n"
             f"v = {frame.v:4.2f} m/s · ω = {frame.omega:+4.2f} rad/s · "
             f"PTTC = {'–' if pttc != pttc else f'{pttc:4.1f} s'} · "
             f"d = {'–' if dist != dist else f'{dist:4.2f} m'}  \n"
-            f"field max {self.drawer.last_field_max:,.0f} N · {self.drawer.last_field_ms:4.1f} ms")
+            + ("blinded view: field, forces and predictions hidden" if hiding else
+               f"field max {self.drawer.last_field_max:,.0f} N · {self.drawer.last_field_ms:4.1f} ms"))
 
     # ---- TickSink (control thread: O(1)) -------------------------------------------------
     def on_trial_start(self, info: TrialInfo) -> None:
@@ -287,6 +294,10 @@ class ViserView:
         drawn: object = None        # frame the scene shows
         field_of: object = None     # frame the field arrows were computed for
         last_status = 0.0
+        # blind_view and the study blinded: read at start and at 4 Hz (it is a store query)
+        hiding, last_blind = self._hiding(), time.monotonic()
+        assert self.drawer is not None  # start() made it before this thread
+        self.drawer.set_blind(hiding)
         while not self._stop.is_set():
             now = time.monotonic()
             if now < next_t:
@@ -300,8 +311,15 @@ class ViserView:
                 frame, variant, params = self._current(now, period)
                 if frame is None:
                     continue
+                if now - last_blind > 0.25:
+                    last_blind = now
+                    if hiding != self._hiding():
+                        hiding = not hiding
+                        self.drawer.set_blind(hiding)
+                        drawn = field_of = None  # redrawn, and said so, at once
+                        last_status = 0.0
                 # Half a period of slack keeps the field at field_hz on a rate_hz grid.
-                field_due = field_of is not frame and now - last_field >= field_period - period / 2
+                field_due = not hiding and field_of is not frame and now - last_field >= field_period - period / 2
                 if frame is drawn and not field_due:
                     continue  # nothing new: frames faster than rate_hz were dropped
                 if field_due:
@@ -314,7 +332,7 @@ class ViserView:
                 drawn = frame
                 if now - last_status > 0.25:
                     last_status = now
-                    self._update_status(frame, variant)
+                    self._update_status(frame, variant, hiding)
             except Exception:  # a drawing bug must not kill the view thread
                 log.exception("view: drawing failed")
                 self._stop.wait(1.0)

@@ -65,6 +65,7 @@ class ServerConfig:
     view: bool = False  # the viser 3D view (app/view/viser_view.py) as a tick sink
     view_port: int = 8080
     view_host: str = "127.0.0.1"
+    view_blinded: bool = False  # the 3D view hides the field, forces, predictions while blinded
     rerun: bool = False  # one rerun recording per trial in <data>/recordings (app/recording/writer.py)
     static_dir: Path = STATIC_DIR
 
@@ -144,6 +145,7 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
                 view = ViserView(host=config.view_host, port=config.view_port,
                                  simulated=lab.simulated, nav_source=lab.nav_source,
                                  blinded=lambda: bool(lab.store.study()["settings"]["blinded"]),
+                                 blind_view=config.view_blinded,
                                  on_params_change=lab.params_change,
                                  load_series=lambda tid: _replay_series(lab.store, tid)).start()
                 helpers.append(view)

@@ -289,3 +289,30 @@ def test_armed_trial_of_a_blinded_study_does_not_name_the_variant(blinded):
         assert ("PTSFM" not in text and "hidden" in text) if blinded else "PTSFM" in text
     finally:
         view.stop()
+
+
+def test_the_blinded_view_hides_what_tells_the_variants_apart_while_the_study_is_blinded():
+    """``blind_view`` (serve --view-blinded): while the study is blinded no field is computed
+    or shown, the force arrows and predictions are hidden (a layer checkbox cannot bring them
+    back), the status names neither the variant nor the field's magnitude; unblinded, the
+    layers come back as the checkboxes say."""
+    blinded = [True]
+    world = DemoWorld(Variant.PTSFM)
+    v = ViserView("127.0.0.1", free_port(), nav_source=world.nav, blinded=lambda: blinded[0], blind_view=True)
+    v.start()
+    try:
+        run_trial(v, world, n=40, blinded=True, end=False)
+        wait_for(lambda: v.frames_drawn > 0 and "blinded view" in v.gui.handles.status.content, what="a frame")
+        assert v.fields_computed == 0
+        groups = v.drawer.groups
+        assert not groups["field"].visible and not groups["forces"].visible and not groups["predictions"].visible
+        assert groups["peds"].visible and groups["path"].visible  # the trial itself stays in view
+        v.drawer.set_layer("field", True)  # as the Field checkbox would
+        assert not groups["field"].visible
+        text = v.gui.handles.status.content
+        assert "PTSFM" not in text and "field max" not in text and "hidden" in text
+        blinded[0] = False  # unblinded: the field is computed and the layers are back
+        wait_for(lambda: v.fields_computed > 0, what="the field after unblinding")
+        assert groups["field"].visible and groups["forces"].visible
+    finally:
+        v.stop()
