@@ -435,6 +435,18 @@ class Lab:
             self.store.log("estop_clear")
             return {"estop": False}
 
+    def repeat_now(self, tid: int) -> dict[str, Any]:
+        """The replacement of an aborted (or interrupted, or invalid and re-queued) trial next
+        in line instead of at the end (Store.repeat_now); not while the participant has a
+        trial armed or running."""
+        with self.lock:
+            tr = self.store.trial(tid)
+            active = self.store.trials(tr["participant_id"], states=ACTIVE_STATES)
+            if active:
+                raise ProtocolError(f"cannot repeat {self._who(tr)} now: {self._who(active[0])} is "
+                                    f"{active[0]['state']}")
+            return self.store.repeat_now(tid)
+
     def withdraw(self, pid: int, reason: str) -> dict[str, Any]:
         """Withdraw a participant (Store.withdraw); not while one of their trials is armed or running."""
         with self.lock:

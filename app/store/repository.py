@@ -296,6 +296,39 @@ class Store:
         s.flush()
         t.replaced_by = new.id
 
+    def repeat_now(self, tid: int) -> dict[str, Any]:
+        """Move the replacement of trial ``tid`` (aborted, interrupted, or invalid and
+        re-queued) from the end of the schedule to the front of what is left, so it is the
+        participant's next trial and the round keeps its variants together; the trials it
+        passes move one place back. Returns the replacement."""
+        with self.write() as s:
+            t = s.get(Trial, tid)
+            if t is None:
+                raise NotFound(f"trial {tid} not found")
+            r = s.get(Trial, t.replaced_by) if t.replaced_by is not None else None
+            if r is None or r.state != "scheduled":
+                raise ProtocolError(f"trial {tid} has no scheduled replacement to repeat now")
+            target = s.scalar(select(func.min(Trial.index)).where(Trial.participant_id == t.participant_id,
+                                                                   Trial.state == "scheduled"))
+            if target is None or target == r.index:
+                return self._trial_dict(s, r)
+            passed = list(s.scalars(select(Trial).where(Trial.participant_id == t.participant_id,
+                                                        Trial.index >= target, Trial.index < r.index)
+                                    .order_by(Trial.index.desc())))
+            if any(p.state != "scheduled" for p in passed):  # arming goes in order: cannot happen
+                raise ProtocolError(f"trial {tid}: a trial after the next one has already run")
+            old = r.index
+            r.index = -1 - old  # out of the way of the (participant, index) constraint
+            s.flush()
+            for p in passed:  # from the back, one at a time: each place is free when taken
+                p.index += 1
+                s.flush()
+            r.index = target
+            s.add(Event(at=time.time(), kind="repeat_now", trial_id=r.id,
+                        detail={"replaces": tid, "from_index": old, "to_index": target}))
+            s.flush()
+            return self._trial_dict(s, r)
+
     def import_trials(self, trials: list[dict[str, Any]]) -> list[dict[str, Any]]:
         """Scheduled trials filled from recordings, in one transaction (all or none): each
         item has ``id`` (a scheduled trial), ``metrics``, ``series_path``, ``started_at``,

@@ -36,9 +36,28 @@ function save() {
   sessionStorage.setItem(SEEN_KEY, JSON.stringify([...seen].slice(-500)));
 }
 
-export function setupAborts() {
+let onChange = () => {};
+
+/** ``changed()``: called after a "Repeat now" from the banner moved a trial (reload the schedule). */
+export function setupAborts(changed) {
+  if (changed) onChange = changed;
   $("abort-ack").addEventListener("click", acknowledge);
   render();
+}
+
+async function repeatNow(item, li) {
+  const button = li.querySelector("button");
+  button.disabled = true;
+  try {
+    const out = await api("POST", `/api/trials/${item.id}/repeat-now`);
+    item.repeated = `Its re-run is next (trial ${out.k} of ${out.n}).`;
+    save();
+    render();
+    onChange();
+  } catch (err) {
+    button.disabled = false;
+    li.append(el("div", { class: "reason" }, err.message));
+  }
 }
 
 /** An abort this page is about to ask for (Abort button: the trial id; E-STOP: null while in flight). */
@@ -95,7 +114,7 @@ function announce(t) {
   seen.add(t.id);
   const what = t.state === "interrupted" ? "interrupted" : "aborted";
   pending.push({ id: t.id, text: `Trial ${t.k} of ${t.n} (${t.participant_code}) ${what}: ${t.reason || "no reason given"}. `
-    + "It was re-queued; check the robot before arming again." });
+    + "It was re-queued at the end; check the robot before arming again." });
   save();
   render();
   alarm();
@@ -115,6 +134,11 @@ function acknowledge() {
 }
 
 function render() {
-  $("abort-list").replaceChildren(...pending.map((p) => el("li", { "data-trial": p.id }, p.text)));
+  $("abort-list").replaceChildren(...pending.map((p) => {
+    const li = el("li", { "data-trial": p.id }, p.text, p.repeated ? ` ${p.repeated}` : " ");
+    if (!p.repeated) li.append(el("button", { type: "button", class: "repeat-now", onclick: () => repeatNow(p, li) },
+      "Repeat now"));
+    return li;
+  }));
   $("abort-banner").hidden = pending.length === 0;
 }

@@ -24,7 +24,7 @@ async function init() {
   $("login-form").addEventListener("submit", onLogin);
   $("logout").addEventListener("click", onLogout);
   bindEstop();
-  setupAborts();
+  setupAborts(() => loadTrials().catch(() => {}));
   if (getToken()) {
     try { await enter(); return; } catch (err) { if (!(err instanceof ApiError) || err.status !== 401) throw err; }
   }
@@ -67,6 +67,7 @@ async function enter() {
   $("btn-disarm").addEventListener("click", () => trialAction("disarm"));
   $("btn-start").addEventListener("click", onStart);
   $("btn-abort").addEventListener("click", () => trialAction("abort"));
+  $("btn-repeat").addEventListener("click", () => trialAction("repeat-now"));
   $("invalid-form").addEventListener("submit", onInvalid);
   $("put-back").addEventListener("click", onPutBack);
   $("withdraw").addEventListener("click", withdrawParticipant);

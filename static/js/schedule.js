@@ -200,8 +200,14 @@ export function renderCurrent(t) {
   $("btn-disarm").disabled = state.busy || live === "countdown" || live === "running";
   $("btn-start").disabled = state.busy || !t || st !== "armed" || live === "countdown" || est;
   $("btn-abort").disabled = state.busy || !t || !(st === "armed" || st === "running");
+  // An aborted (or invalid, re-queued) trial whose replacement waits at the end: run it next.
+  const rep = t && t.replaced_by ? state.trials.find((x) => x.id === t.replaced_by) : null;
+  const next = state.trials.filter((x) => x.state === "scheduled").sort((a, b) => a.index - b.index)[0];
+  $("btn-repeat").hidden = !(rep && rep.state === "scheduled" && next && next.id !== rep.id);
+  $("btn-repeat").disabled = state.busy;
   $("btn-invalid").disabled = state.busy || !t || !(st === "finished" || st === "rated");
   $("invalid-reason").disabled = $("btn-invalid").disabled;
+  $("invalid-requeue").disabled = $("btn-invalid").disabled;
   const m = $("trial-metrics");
   m.replaceChildren();
   if (t && t.metrics) {

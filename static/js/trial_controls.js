@@ -14,7 +14,8 @@ export async function trialAction(action, body) {
   if (action === "abort") ownAbortBegin(t.id);
   try {
     const out = await api("POST", `/api/trials/${t.id}/${action}`, body);
-    showStatus($("trial-status"), `Trial ${out.k} of ${out.n}: ${out.state}.`, "ok");
+    showStatus($("trial-status"), action === "repeat-now" ? `Trial ${out.k} of ${out.n} (the re-run) is next.`
+      : `Trial ${out.k} of ${out.n}: ${out.state}.`, "ok");
     if (action !== "invalid") state.pinned = null;
   } catch (err) {
     if (err.status === 401) apiErr(err); else showTrialError(err.message);
@@ -61,6 +62,7 @@ export async function onInvalid(ev) {
     return;
   }
   $("invalid-reason").removeAttribute("aria-invalid");
-  await trialAction("invalid", { reason });
+  await trialAction("invalid", { reason, requeue: $("invalid-requeue").checked });
   $("invalid-reason").value = "";
+  $("invalid-requeue").checked = false;
 }

@@ -215,6 +215,13 @@ def test_space_on_a_form_control_operates_it_and_a_server_side_abort_is_announce
     # It stays through the refreshes (the status line moves on to the next trial) ...
     page.wait_for_timeout(3500)
     assert page.is_visible("#abort-banner")
+    # "Repeat now": the replacement is the next trial, not the last (the round stays together).
+    replacement = api.get(f"/api/trials/{tid}")["replaced_by"]
+    assert api.get(f"/api/participants/{pid}")["participant"]["next_trial_id"] != replacement
+    page.click("#abort-banner button.repeat-now")
+    page.wait_for_function("document.getElementById('abort-banner').textContent.includes('re-run is next')")
+    assert api.get(f"/api/participants/{pid}")["participant"]["next_trial_id"] == replacement
+    page.wait_for_function(f"document.querySelector('#schedule-table tbody tr:nth-child(2)').dataset.trial === '{replacement}'")
     # ... and across a reload, until acknowledged.
     page.reload()
     page.wait_for_selector("#app:not([hidden])")

@@ -1,5 +1,5 @@
 """Trials: GET /api/trials[?participant_id=], GET /api/trials/{id}, its series file, and
-POST /api/trials/{id}/arm | disarm | start | abort | invalid."""
+POST /api/trials/{id}/arm | disarm | start | abort | invalid | repeat-now."""
 
 from __future__ import annotations
 
@@ -100,6 +100,15 @@ def abort(tid: RowId, body: AbortIn | None = Body(None), lab: Lab = Depends(get_
     """Stop the trial now; it is kept as ``aborted`` and a replacement is appended."""
     lab.abort(tid, (body or AbortIn()).reason)
     return trial_out(lab.trial(tid), blinded(lab), lab.recordings_dir)
+
+
+@router.post("/trials/{tid}/repeat-now", response_model=TrialOut)
+def repeat_now(tid: RowId, lab: Lab = Depends(get_lab)) -> TrialOut:
+    """Move the replacement of an aborted/interrupted (or invalid and re-queued) trial from the
+    end of the schedule to the participant's next trial, keeping the round together; returns
+    the replacement."""
+    out = lab.repeat_now(tid)
+    return trial_out(lab.trial(out["id"]), blinded(lab), lab.recordings_dir)
 
 
 @router.post("/trials/{tid}/invalid", response_model=TrialOut)
