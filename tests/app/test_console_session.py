@@ -221,7 +221,8 @@ def test_space_on_a_form_control_operates_it_and_a_server_side_abort_is_announce
     page.click("#abort-banner button.repeat-now")
     page.wait_for_function("document.getElementById('abort-banner').textContent.includes('re-run is next')")
     assert api.get(f"/api/participants/{pid}")["participant"]["next_trial_id"] == replacement
-    page.wait_for_function(f"document.querySelector('#schedule-table tbody tr:nth-child(2)').dataset.trial === '{replacement}'")
+    second_row = "document.querySelector('#schedule-table tbody tr:nth-child(2)')"  # after the aborted one
+    page.wait_for_function(f"{second_row}.dataset.trial === '{replacement}'")
     # ... and across a reload, until acknowledged.
     page.reload()
     page.wait_for_selector("#app:not([hidden])")
