@@ -8,6 +8,7 @@ STAMP  := $(VENV)/.installed
 .PHONY: run test bench venv clean
 
 $(STAMP): pyproject.toml
+	@echo "make: installing pedsafe and its dependencies into $(VENV) (about 1.5 min the first time) ..."
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[dev]'

@@ -25,8 +25,13 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: error: {message}")
 
 
+DESCRIPTION = ("Run human-robot passing trials with social-force navigators and score them: "
+               "the trial console, the robot link and its emulator, simulations, recorded bags, "
+               "and the paper's statistics. `pedsafe COMMAND --help` for each command.")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="pedsafe", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="pedsafe", description=DESCRIPTION)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser,
                                 metavar="COMMAND")
     for name in COMMANDS:

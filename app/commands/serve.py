@@ -91,7 +91,7 @@ def run(args) -> int:
                 world = "SIMULATED robot" if lab.simulated else "REAL robot"
                 if isinstance(lab.link, SimulatedFlag):  # ZenohLink: pedsafe emulate may come or go
                     world += " (as of now: each trial is labelled when it is armed)"
-                print(f"pedsafe trial server: {world}, time scale {args.time_scale:g}, data {args.data}",
+                print(f"pedsafe trial server: {world}, time scale {args.time_scale:g}, data in {args.data}/",
                       flush=True)
                 print(f"  console: {u['console']}\n  survey:  {u['survey']} (each participant's link "
                       f"is shown in the console)\n  results: {u['results']}\n  API:     {u['docs']}",

@@ -15,6 +15,11 @@ from nav_core.scenarios import SCENARIOS
 from nav_core.sim import TrialResult, run_trial
 
 METRIC_KEYS = ("T_p", "v_vic", "D_min", "D_lat", "rho_max")
+# What the text output shows: (key, unit, decimals). Decimals are the metric's resolution
+# at 50 Hz and centimetre positions, not the float's 16 digits.
+SHOWN = (("T_p", "s", 2), ("v_vic", "m/s", 2), ("D_min", "m", 2), ("D_lat", "m", 2), ("rho_max", "1/m", 3),
+         ("path_length", "m", 2), ("duration", "s", 2), ("min_wall_clearance", "m", 2),
+         ("time_in_personal_zone", "s", 2))
 
 
 def add_parser(sub) -> None:
@@ -39,10 +44,10 @@ def run(args) -> int:
         print(f"{result.scenario} · {result.variant.value} · seed {result.seed}: "
               f"{len(result)} ticks, {'COLLISION' if result.collided else 'no collision'}, "
               f"{'reached goal' if result.reached_goal else 'did not reach goal'}")
-        for key, value in summary.items():
-            if key in METRIC_KEYS or key in ("path_length", "duration", "min_wall_clearance",
-                                             "time_in_personal_zone"):
-                print(f"  {key:>22} = {value if value is not None else 'n/a'}")
+        print(f"  {'metric':>22}  {'value':>8}  unit")
+        for key, unit, decimals in SHOWN:
+            value = summary.get(key)
+            print(f"  {key:>22}  {'n/a' if value is None else f'{value:.{decimals}f}':>8}  {unit}")
     if args.out:
         write_series_csv(result, args.out)
     if args.plot:

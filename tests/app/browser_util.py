@@ -76,6 +76,8 @@ def live_server(data_dir: Path, *, password: str, time_scale: float = 5.0,
 def browser() -> Iterator[Any]:
     from playwright.sync_api import sync_playwright
 
+    if not Path(CHROMIUM).exists():  # fail with what to install, as pg_util does (a skip would hide it)
+        raise RuntimeError(f"no browser at {CHROMIUM}: apt-get install chromium (.ci/run installs it)")
     with sync_playwright() as pw:
         b = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True)
         try:
