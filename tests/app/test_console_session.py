@@ -381,3 +381,48 @@ def test_withdrawing_and_unblinding_ask_first_and_are_logged(session, chromium):
     assert logged[0]["detail"]["from"] == "127.0.0.1"
     page.close()
     assert not errors, errors
+
+
+def test_put_the_robot_back_is_offered_with_the_emulator_and_resets_it(tmp_path, chromium):
+    """A link that can put the robot back (robot_link.base.PutBack: ZenohLink to pedsafe
+    emulate; here the simulator answering as the emulator's reset does) gets the button next
+    to teleop, which resets it; a link that cannot gets none."""
+    resets: list[str] = []
+
+    class EmulatorLikeLink(NotingSimLink):
+        simulated = True
+
+        def put_back(self, scenario: str) -> dict:
+            resets.append(scenario)
+            self.reset(scenario, 0)
+            return {"peds_active": False}
+
+    links: list[EmulatorLikeLink] = []
+
+    def factory(config, scenario):
+        links.append(EmulatorLikeLink(scenario_name=scenario, time_scale=TIME_SCALE))
+        return links[-1]
+
+    errors: list[str] = []
+    with live_server(tmp_path / "data", password=PASSWORD, time_scale=TIME_SCALE, link_factory=factory) as srv:
+        page = console(chromium, srv.url, errors)
+        page.wait_for_selector("#put-back-row:not([hidden])")
+        page.locator("#put-back").scroll_into_view_if_needed()
+        page.click("#put-back")
+        page.wait_for_selector("#put-back-status.ok")
+        assert resets == ["facing"]  # the study's scenario, through the link's reset
+        events = [e["kind"] for e in srv.lab.store.events()]
+        assert events[-1] == "put_back"
+        shot(page, "console-12-put-the-robot-back", full_page=False)
+        page.close()
+    assert not errors, errors
+
+
+def test_no_put_back_button_without_an_emulator(session, chromium):
+    srv, _link, _api = session
+    errors: list[str] = []
+    page = console(chromium, srv.url, errors)
+    page.wait_for_timeout(1000)
+    assert page.is_hidden("#put-back-row")
+    page.close()
+    assert not errors, errors
