@@ -42,9 +42,10 @@ let lastTrigger = 0;
 export function bindEstop() {
   const button = $("estop");
   // On the press, not the release: a click waits for the finger to lift. The click that
-  // follows (and a keyboard Enter/Space on the button) is the same stop, sent once.
+  // follows a pointer's press is the same stop (detail ≥ 1); a keyboard's Enter or Space
+  // on the button makes a click with detail 0, which stops.
   button.addEventListener("pointerdown", (e) => { if (e.button === 0) triggerEstop(); });
-  button.addEventListener("click", () => { if (performance.now() - lastTrigger > 1000) triggerEstop(); });
+  button.addEventListener("click", (e) => { if (e.detail === 0 || performance.now() - lastTrigger > 5000) triggerEstop(); });
   $("estop-clear").addEventListener("click", clearEstop);
   window.addEventListener("keydown", (e) => {
     if (e.key === "Escape") {
@@ -63,14 +64,18 @@ export function bindEstop() {
 
 async function triggerEstop() {
   lastTrigger = performance.now();
-  setEstop(true);
-  if (state.countdownAbort) state.countdownAbort.abort();
-  if (state.teleop) state.teleop.releaseAll();
   ownAbortBegin(null);
+  // The request first: the page's own updates (latch display, countdown, teleop) come after
+  // it is on its way, so none of them delays the stop.
+  const request = api("POST", "/api/estop", undefined, { auth: false });
+  if (state.teleop) state.teleop.releaseAll();
+  if (state.countdownAbort) state.countdownAbort.abort();
+  setEstop(true);
   delete $("global-status").dataset.transient; // the stop's line stays until the stop is cleared
   try {
-    const out = await api("POST", "/api/estop", undefined, { auth: false });
+    const out = await request;
     ownAborted(out.aborted_trial);
+    if (!state.estop) return; // cleared meanwhile: its answer is old news
     const t = out.aborted_trial ? state.trials.find((x) => x.id === out.aborted_trial) : null;
     const which = t ? `trial ${t.k} of ${t.n} (${t.participant_code})` : "the trial in progress";
     showStatus($("global-status"), out.aborted_trial ? `E-STOP: ${which} aborted and re-queued.`
