@@ -15,20 +15,21 @@ from __future__ import annotations
 
 import logging
 import queue
+import shutil
 import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from app.control.link_status import health_dict, link_stats
 from app.control.loop import ControlLoop, TrialPlan, estop_reason
 from app.control.ticks import TickSink, TrialInfo
+from app.lab.commits import STORAGE_ERRORS, CommitBacklog, CommitDeferred, PendingCommit, describe
+from app.lab.series_keeper import Saved, SeriesKeeper, compute_metrics
 from app.lab.trial_world import arm_goal, reset_world
 from app.store.repository import Store
-from app.store.series import SeriesRecorder, save_series
+from app.store.series import SeriesRecorder
 from app.study.protocol import ACTIVE_STATES, ProtocolError
 from app.study.settings import params_json
 from nav_core.params import Params, Variant
@@ -36,18 +37,9 @@ from robot_link.base import Configured, EstopSource, PutBack, RobotLink, Simulat
 
 log = logging.getLogger("pedsafe.lab")
 
-
-def compute_metrics(series: dict[str, Any]) -> dict[str, Any]:
-    """Objective metrics (nav_core.metrics) of a recorded series."""
-    from nav_core.metrics import trial_metrics
-
-    m = trial_metrics(series["t"], series["robot_xy"], series["robot_theta"], series["robot_v"],
-                      series["ped_xy"], series["ped_vel"], start=series["start"], goal=series["goal"],
-                      walls=series["walls"])  # none seen: an empty (0, 2, 2), as trial_metrics takes it
-    out = {}
-    for k, v in m.as_dict().items():
-        out[k] = bool(v) if isinstance(v, (bool, np.bool_)) else (None if v is None else float(v))
-    return out
+# Below this much free space in the data folder no trial is armed (ServerConfig.min_free_mb):
+# a trial's series and recording take a few MB; the database's journal needs room too.
+MIN_FREE_BYTES = 100 * 2**20
 
 
 def no_encounter(metrics: dict[str, Any] | None, error: str | None) -> str | None:
@@ -68,15 +60,19 @@ class Lab:
     ``simulated`` (ZenohLink: ``pedsafe emulate`` is on the other end) adds to it."""
 
     def __init__(self, store: Store, link: RobotLink, *, time_scale: float = 1.0,
-                 sinks: Sequence[TickSink] = (), simulated: bool = True, rate_hz: float = 50.0) -> None:
+                 sinks: Sequence[TickSink] = (), simulated: bool = True, rate_hz: float = 50.0,
+                 min_free_bytes: int = MIN_FREE_BYTES, storage_retry_s: float = 2.0) -> None:
         self.store = store
+        self.min_free_bytes = int(min_free_bytes)
+        # Commits the storage refused, retried in order (app/lab/commits.py).
+        self.storage = CommitBacklog(storage_retry_s)
         self.link = link
         self._simulated = simulated
         self.recorder = SeriesRecorder()
+        # Where each trial's series goes, also when the disk fails (app/lab/series_keeper.py).
+        self.series = SeriesKeeper(store, self.recorder)
         # Folder of per-trial rerun recordings; set by the server when it records them.
         self.recordings_dir: Path | None = None
-        # Series that could not be written anywhere (disk full): kept here, never dropped.
-        self.unsaved_series: dict[int, dict[str, Any]] = {}
         # The robot's config (ZenohLink.config: robot.toml) sets the limits and the deadman.
         extra: dict[str, Any] = {}
         if isinstance(link, Configured):
@@ -89,6 +85,11 @@ class Lab:
         self._jobs: queue.Queue = queue.Queue()
         self._worker: threading.Thread | None = None
         self.recovered: list[int] = []
+
+    @property
+    def unsaved_series(self) -> dict[int, dict[str, Any]]:
+        """Series no disk took (kept in memory until one does)."""
+        return self.series.unsaved
 
     @property
     def simulated(self) -> bool:
@@ -119,21 +120,28 @@ class Lab:
         if st is not None:
             self.loop.cancel(st["id"], "server shut down")
         self.drain()
+        if not self.storage.flush():
+            for item in self.storage.pending():
+                log.error("trial %s: its %s could not be saved before shutdown (%s); the next start "
+                          "recovers it as interrupted", item.trial_id, item.what, self.storage.error)
         for tr in self.store.trials(states=ACTIVE_STATES):
             try:
                 if tr["state"] == "running":
-                    path, _, error = self._save(tr["id"])
+                    path, _, error = self.series.save(tr["id"])
                     extra: dict[str, Any] = {"metrics_error": error} if error else {}
                     self.store.transition(tr["id"], "interrupt", reason="server shut down during the trial",
                                           ended_at=time.time(), series_path=path, **extra)
                 else:
                     self.store.transition(tr["id"], "disarm", armed_at=None)
+            except STORAGE_ERRORS as exc:  # named above; one line, not a traceback
+                log.error("could not close trial %s: %s", tr["id"], describe(exc))
             except Exception:
                 log.exception("could not close trial %s", tr["id"])
         if self._worker is not None:
             self._jobs.put(None)
             self._worker.join(timeout=30)
             self._worker = None
+        self.series.write_aside_unsaved()
 
     # ------------------------------------------------------------------ worker
     def _on_event(self, kind: str, trial_id: int, data: dict[str, Any]) -> None:
@@ -148,58 +156,50 @@ class Lab:
         done.wait(timeout)
 
     def _work(self) -> None:
+        # While storage fails, the backlog holds the loop's reports and is retried every
+        # retry_s; a report that comes meanwhile queues behind them (app/lab/commits.py).
         while True:
-            job = self._jobs.get()
+            try:
+                job = self._jobs.get(timeout=self.storage.retry_s if len(self.storage) else None)
+            except queue.Empty:
+                self.storage.flush()
+                continue
             if job is None:
+                self.storage.flush()
                 return
             if isinstance(job, threading.Event):
                 job.set()
                 continue
-            try:
-                self._handle(*job)
-            except Exception:
-                log.exception("could not record loop event %r", job[:2])
-
-    def _handle(self, kind: str, tid: int, data: dict[str, Any]) -> None:
-        if kind == "running":
-            self.store.transition(tid, "start", started_at=data["wall_time"])
-        elif kind == "estop":
-            self.store.set_meta("estop", True)
-            self.store.log("estop", None, {"reason": data.get("reason")})
-        elif kind == "ended":
-            if data["state"] == "finished":
-                self._finish(tid, data)
+            if isinstance(job, PendingCommit):
+                self.storage.add(job)
             else:
-                self._record_abort(tid, data["reason"], data["wall_time"])
+                try:
+                    self.storage.add(self._prepare(*job))
+                except Exception:
+                    log.exception("could not record loop event %r", job[:2])
+            self.storage.flush()
 
-    def _save(self, tid: int) -> tuple[str | None, dict[str, Any] | None, str | None]:
-        """Write the trial's series: (path relative to the data dir, arrays, what went wrong).
+    def _prepare(self, kind: str, tid: int, data: dict[str, Any]) -> PendingCommit:
+        """What the loop reported as the commit it needs; the series is written (or kept) now,
+        so a retried commit does not depend on the recorder."""
+        if kind == "running":
+            return PendingCommit(tid, "start", lambda: self.store.transition(tid, "start",
+                                                                            started_at=data["wall_time"]))
+        if kind == "estop":
+            def latch() -> None:
+                self.store.set_meta("estop", True)
+                self.store.log("estop", None, {"reason": data.get("reason")})
+            return PendingCommit(None, "estop", latch)
+        if kind == "ended":
+            saved = self.series.save(tid)
+            if data["state"] == "finished":
+                return PendingCommit(tid, "finish", lambda: self._finish(tid, data, saved))
+            return PendingCommit(tid, "abort", lambda: self._record_abort(tid, data["reason"],
+                                                                          data["wall_time"], saved))
+        raise ValueError(f"unknown loop event {kind!r}")
 
-        A write error must not lose the series (the recorder has handed it over) nor keep
-        the trial from ending: it is retried once at ``<data dir>/series-fallback-<id>.npz``,
-        and if that fails too the arrays stay in ``unsaved_series``."""
-        series = self.recorder.take(tid)
-        if series is None:
-            return None, None, None
-        data_dir = self.store.data_dir
-        target = self.store.series_dir / f"{tid}.npz"
-        try:
-            return str(save_series(target, series).relative_to(data_dir)), series, None
-        except Exception as exc:
-            error = f"series not written to {target.relative_to(data_dir)} ({type(exc).__name__}: {exc})"
-            log.exception("trial %s: %s", tid, error)
-        fallback = data_dir / f"series-fallback-{tid}.npz"
-        try:
-            path = str(save_series(fallback, series).relative_to(data_dir))
-            return path, series, f"{error}; saved to {path} instead"
-        except Exception as exc:
-            log.exception("trial %s: fallback series file failed too; kept in memory", tid)
-            self.unsaved_series[tid] = series
-            return None, series, f"{error}; fallback {fallback.name} failed too ({type(exc).__name__}: " \
-                                  f"{exc}); kept in memory only"
-
-    def _finish(self, tid: int, data: dict[str, Any]) -> None:
-        path, series, save_error = self._save(tid)
+    def _finish(self, tid: int, data: dict[str, Any], saved: Saved) -> None:
+        path, series, save_error = self.series.resaved(tid, saved)
         metrics, error = None, None
         if series is None or series["t"].size < 2:
             error = "too few samples recorded"
@@ -221,8 +221,8 @@ class Lab:
             self.store.transition(tid, "invalid", reason=missing, requeue=True,
                                   detail={"reason": missing, "requeue": True, "automatic": True})
 
-    def _record_abort(self, tid: int, reason: str, wall_time: float) -> None:
-        path, _, save_error = self._save(tid)
+    def _record_abort(self, tid: int, reason: str, wall_time: float, saved: Saved) -> None:
+        path, _, save_error = self.series.resaved(tid, saved)
         tr = self.store.trial(tid)
         if tr["state"] in ACTIVE_STATES:
             self._abort_transition(tid, reason, wall_time, path, save_error, detail={"reason": reason})
@@ -257,6 +257,7 @@ class Lab:
         tr = self.store.trial(tid)
         st = self.loop.status()["trial"]
         tr["live"] = st if st is not None and st["id"] == tid else None
+        tr["storage_error"] = self.storage.pending_for(tid)
         return tr
 
     def status(self) -> dict[str, Any]:
@@ -269,7 +270,20 @@ class Lab:
         s["loop_alive"] = self.loop.alive
         s["link_stats"] = link_stats(self.link)
         s["can_put_back"] = self.can_put_back()
+        s["storage"] = self.storage_status()
         return s
+
+    def storage_status(self) -> dict[str, Any]:
+        """What the console shows of storage: a fault and what waits for it, the free space."""
+        return {**self.storage.snapshot(), "unsaved_series": sorted(self.unsaved_series),
+                "free_bytes": self.free_bytes(), "min_free_bytes": self.min_free_bytes}
+
+    def free_bytes(self) -> int | None:
+        """Free space in the data folder [bytes] (None if it cannot be read)."""
+        try:
+            return shutil.disk_usage(self.store.data_dir).free
+        except OSError:
+            return None
 
     # ------------------------------------------------------------------ trial operations
     @staticmethod
@@ -284,6 +298,10 @@ class Lab:
             return f"trial id {tid}"
 
     def _busy(self) -> str | None:
+        pending = self.storage.failing()
+        if pending:
+            return (f"storage is failing ({self.storage.error}): the {pending[0].what} of trial "
+                    f"{pending[0].trial_id} is not saved yet (retried every {self.storage.retry_s:g} s)")
         st = self.loop.status()["trial"]
         if st is not None:
             return f"{self._who_id(st['id'])} is {st['phase']}"
@@ -318,6 +336,11 @@ class Lab:
                                     "participant's rating (or mark it invalid)")
             if self.loop.estop_latched:
                 raise ProtocolError(f"cannot arm {who}: E-STOP is latched (clear it first)")
+            free = self.free_bytes()
+            if free is not None and free < self.min_free_bytes:
+                raise ProtocolError(f"cannot arm {who}: only {free / 2**20:.0f} MB free in "
+                                    f"{self.store.data_dir} (a trial needs {self.min_free_bytes / 2**20:.0f} MB "
+                                    "for its series, recording and database): free some space")
             participant = self.store.participant(tr["participant_id"])
             if tr["participant_id"] in self.store.withdrawn():
                 raise ProtocolError(f"cannot arm {who}: {participant['code']} has withdrawn from the study")
@@ -384,7 +407,11 @@ class Lab:
                 raise ProtocolError(f"cannot start {who}: it was armed on {robot}, which has changed "
                                     "since (pedsafe emulate came or went): disarm and arm it again")
             countdown = self.loop.begin_countdown(tid)
-            self.store.log("countdown", tid, {"countdown_s": countdown})
+            try:
+                self.store.log("countdown", tid, {"countdown_s": countdown})
+            except STORAGE_ERRORS:  # the countdown runs: its audit line is saved when storage is back
+                self._jobs.put(PendingCommit(tid, "countdown", lambda: self.store.log(
+                    "countdown", tid, {"countdown_s": countdown})))
             return self.trial(tid), countdown
 
     def abort(self, tid: int, reason: str) -> dict[str, Any]:
@@ -395,9 +422,15 @@ class Lab:
             tr = self.store.trial(tid)
             if tr["state"] not in ACTIVE_STATES:
                 raise ProtocolError(f"cannot abort {self._who(tr)}: it is {tr['state']} (must be armed or running)")
-            path, _, save_error = self._save(tid)
-            return self._abort_transition(tid, reason, time.time(), path, save_error,
-                                          detail={"reason": reason})
+            saved, ended_at = self.series.save(tid), time.time()
+            try:
+                return self._abort_transition(tid, reason, ended_at, saved[0], saved[2],
+                                              detail={"reason": reason})
+            except STORAGE_ERRORS as exc:  # stopped all the same; the abort is saved later
+                self._jobs.put(PendingCommit(tid, "abort", lambda: self._record_abort(tid, reason, ended_at,
+                                                                                      saved)))
+                raise CommitDeferred(f"trial {tid} is stopped, but its abort is not saved yet ({describe(exc)}): "
+                                     f"retried every {self.storage.retry_s:g} s until storage recovers") from None
 
     def invalid(self, tid: int, reason: str, requeue: bool = False) -> dict[str, Any]:
         with self.lock:
@@ -412,18 +445,46 @@ class Lab:
     def estop(self, source: EstopSource = EstopSource.CONSOLE) -> dict[str, Any]:
         """Stop now (before any bookkeeping), latch, and abort the trial in progress."""
         tid = self.loop.estop(source)
-        with self.lock:
+        # The robot is stopped and latched now; what follows is bookkeeping. A storage fault
+        # there must not hide that: the answer says the stop holds and what is not saved yet,
+        # and the rest is retried, in order behind what else waits (app/lab/commits.py).
+        ended_at = time.time()
+
+        def latch() -> None:
             self.store.set_meta("estop", True)
             self.store.log("estop", tid, {"source": source})
+
+        def abort(saved: Saved) -> int | None:
+            if tid is None or self.store.trial(tid)["state"] not in ACTIVE_STATES:
+                return None
+            path, _, save_error = self.series.resaved(tid, saved)
+            self._abort_transition(tid, estop_reason(source), ended_at, path, save_error)
+            return tid
+
+        with self.lock:
+            error = self.storage.error if len(self.storage) else None
+            if error is None:
+                try:
+                    latch()
+                except STORAGE_ERRORS as exc:
+                    error = describe(exc)
             self.drain()
-            aborted = None
-            if tid is not None:
-                tr = self.store.trial(tid)
-                if tr["state"] in ACTIVE_STATES:
-                    path, _, save_error = self._save(tid)
-                    self._abort_transition(tid, estop_reason(source), time.time(), path, save_error)
-                    aborted = tid
-            return {"estop": True, "aborted_trial": aborted}
+            saved: Saved = self.series.save(tid) if tid is not None else (None, None, None)
+            latched = error is None  # the latch is saved; what is left is the abort
+            if latched:
+                try:
+                    return {"estop": True, "aborted_trial": abort(saved), "saved": True}
+                except STORAGE_ERRORS as exc:
+                    error = describe(exc)
+
+            def rest() -> None:
+                if not latched:
+                    latch()
+                abort(saved)
+            self._jobs.put(PendingCommit(tid, "estop", rest))
+            return {"estop": True, "aborted_trial": tid, "saved": False,
+                    "detail": f"E-STOP latched: the robot is stopped. Not saved yet ({error}); retried "
+                              f"every {self.storage.retry_s:g} s until storage recovers"}
 
     def clear_estop(self) -> dict[str, Any]:
         """Release the loop's and the link's latch (ZenohLink keeps the base's E-STOP latched

@@ -78,8 +78,9 @@ async function triggerEstop() {
     if (!state.estop) return; // cleared meanwhile: its answer is old news
     const t = out.aborted_trial ? state.trials.find((x) => x.id === out.aborted_trial) : null;
     const which = t ? `trial ${t.k} of ${t.n} (${t.participant_code})` : "the trial in progress";
-    showStatus($("global-status"), out.aborted_trial ? `E-STOP: ${which} aborted and re-queued.`
-      : "E-STOP latched: the robot is stopped.", "error");
+    // saved false: the stop holds, storage failed (a full disk); the server retries the rest.
+    showStatus($("global-status"), out.saved === false ? out.detail
+      : out.aborted_trial ? `E-STOP: ${which} aborted and re-queued.` : "E-STOP latched: the robot is stopped.", "error");
   } catch (err) {
     showStatus($("global-status"), `E-STOP request failed (${err.message}) — use the robot's physical stop!`, "error");
   } finally {

@@ -37,8 +37,8 @@ def trial_out(tr: dict[str, Any], is_blinded: bool, recordings: Path | None = No
         started_at=tr["started_at"], ended_at=tr["ended_at"], metrics=finite(tr["metrics"]),
         metrics_error=tr["metrics_error"], ratings=tr["ratings"],
         has_series=bool(tr["series_path"]),
-        has_recording=recordings is not None and (recordings / f"{tr['id']}.rrd").is_file(),
-        simulated=bool(tr["simulated"]), live=tr.get("live"))
+        has_recording=recordings is not None and (recordings / f"{tr['file_stem']}.rrd").is_file(),
+        simulated=bool(tr["simulated"]), live=tr.get("live"), storage_error=tr.get("storage_error"))
 
 
 def schedule(trials: list[dict[str, Any]], is_blinded: bool) -> list[ScheduleItem]:
