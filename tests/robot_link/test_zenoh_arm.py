@@ -299,7 +299,7 @@ def test_arm_refuses_a_robot_off_the_start_mark_with_409_naming_the_offset(rig, 
     robot.feed()
     link = open_link(goal="odom")
     cfg = ServerConfig(data_dir=tmp_path / "data", password="pw-start-mark", link_factory=lambda c, s: link)
-    with TestClient(create_app(cfg)) as client:
+    with TestClient(create_app(cfg), base_url="http://127.0.0.1") as client:  # a Host the server answers
         h = {"Authorization": f"Bearer {client.post('/api/login', json={'password': 'pw-start-mark'}).json()['token']}"}
         p = client.post("/api/participants", json=PERSON, headers=h).json()
         tid = p["schedule"][0]["trial_id"]
