@@ -78,6 +78,8 @@ export function noteTrials(pid, trials) {
   const firstLook = !trials.some((t) => known.has(t.id));
   for (const t of trials) {
     const before = known.get(t.id);
+    // This page's E-STOP still on its way: whether the abort is its own is known on the answer.
+    if (ownStops > 0 && ENDED.has(t.state) && before !== undefined && !ENDED.has(before)) continue;
     known.set(t.id, t.state);
     if (!ENDED.has(t.state)) continue;
     if (firstLook || before === undefined || ENDED.has(before)) { if (!pending.some((p) => p.id === t.id)) seen.add(t.id); continue; }
