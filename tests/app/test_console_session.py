@@ -127,7 +127,7 @@ def current_tid(api: Api, pid: int) -> int:
 
 
 def arm_and_start(page, api: Api, tid: int) -> None:
-    page.wait_for_function("!document.getElementById('btn-arm').disabled")
+    page.wait_for_function("() => !document.getElementById('btn-arm').disabled")
     page.click("#btn-arm")
     page.wait_for_selector("#trial-state.armed")
     assert api.get(f"/api/trials/{tid}")["state"] == "armed"
@@ -137,7 +137,7 @@ def arm_and_start(page, api: Api, tid: int) -> None:
 
 def clear_estop(page, api: Api) -> None:
     page.click("#estop-clear")
-    page.wait_for_function("document.getElementById('estop-text').textContent === 'E-STOP released'")
+    page.wait_for_function("() => document.getElementById('estop-text').textContent === 'E-STOP released'")
     assert api.get("/api/health")["estop"] is False
 
 
@@ -146,7 +146,7 @@ def test_the_estop_is_clicked_and_tapped_through_the_countdown_and_reaches_the_l
     pid = api.register("CD01")["id"]
     errors: list[str] = []
     page = console(chromium, srv.url, errors, has_touch=True)
-    page.wait_for_function("document.getElementById('trial-counter').textContent === 'Trial 1 of 20'")
+    page.wait_for_function("() => document.getElementById('trial-counter').textContent === 'Trial 1 of 20'")
     box = page.locator("#estop").bounding_box()
     cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
 
@@ -172,7 +172,7 @@ def test_the_estop_is_clicked_and_tapped_through_the_countdown_and_reaches_the_l
         delay = link.estops[n] - pressed
         print(f"E-STOP {how}: the link stopped {delay * 1000:.0f} ms after the press")
         assert -0.05 < delay < stop_bound(), f"{how}: the stop reached the link {delay * 1000:.0f} ms after the {how}"
-        page.wait_for_function("document.getElementById('estop-text').textContent.includes('LATCHED')")
+        page.wait_for_function("() => document.getElementById('estop-text').textContent.includes('LATCHED')")
         page.wait_for_selector("#countdown", state="hidden")
         wait_until(lambda tid=tid: api.get(f"/api/trials/{tid}")["state"] == "aborted", 30, "the trial aborted")
         events = [e["kind"] for e in api.get(f"/api/trials/{tid}/events")]
@@ -195,7 +195,7 @@ def test_space_on_a_form_control_operates_it_and_a_server_side_abort_is_announce
     errors: list[str] = []
     page = console(chromium, srv.url, errors)
     page.select_option("#participant-select", str(pid))
-    page.wait_for_function("document.getElementById('trial-counter').textContent === 'Trial 1 of 20'")
+    page.wait_for_function("() => document.getElementById('trial-counter').textContent === 'Trial 1 of 20'")
     tid = current_tid(api, pid)
     arm_and_start(page, api, tid)
     wait_until(lambda: api.get(f"/api/trials/{tid}")["state"] == "running", 60, "the trial to run")
@@ -234,10 +234,10 @@ def test_space_on_a_form_control_operates_it_and_a_server_side_abort_is_announce
     replacement = api.get(f"/api/trials/{tid}")["replaced_by"]
     assert api.get(f"/api/participants/{pid}")["participant"]["next_trial_id"] != replacement
     page.click("#abort-banner button.repeat-now")
-    page.wait_for_function("document.getElementById('abort-banner').textContent.includes('re-run is next')")
+    page.wait_for_function("() => document.getElementById('abort-banner').textContent.includes('re-run is next')")
     assert api.get(f"/api/participants/{pid}")["participant"]["next_trial_id"] == replacement
     second_row = "document.querySelector('#schedule-table tbody tr:nth-child(2)')"  # after the aborted one
-    page.wait_for_function(f"{second_row}.dataset.trial === '{replacement}'")
+    page.wait_for_function(f"() => {second_row}.dataset.trial === '{replacement}'")
     # ... and across a reload, until acknowledged.
     page.reload()
     page.wait_for_selector("#app:not([hidden])")
@@ -252,7 +252,7 @@ def test_space_on_a_form_control_operates_it_and_a_server_side_abort_is_announce
     # Escape latches the E-STOP from a text field.
     page.click("#reg-code")
     page.keyboard.press("Escape")
-    page.wait_for_function("document.getElementById('estop-text').textContent.includes('LATCHED')")
+    page.wait_for_function("() => document.getElementById('estop-text').textContent.includes('LATCHED')")
     assert api.get("/api/health")["estop"] is True
     clear_estop(page, api)
     page.close()
@@ -295,7 +295,7 @@ def test_the_survey_shows_nothing_selected_or_focused_when_a_trial_comes_up(sess
     assert "included in the statistics" in note and not page.is_checked("#exclude-sim")
     shot(page, "console-09-results-people-on-a-simulated-robot", full_page=False)
     page.click("#exclude-sim")  # a real click on the filter
-    page.wait_for_function("document.getElementById('sim-note').textContent.includes('left out')")
+    page.wait_for_function("() => document.getElementById('sim-note').textContent.includes('left out')")
     assert "0 rated trials" in page.inner_text("#counts")
     page.close()
     assert not errors, errors
@@ -307,13 +307,13 @@ def test_the_schedule_keeps_focus_across_refreshes_and_arm_waits_for_the_trial_t
     errors: list[str] = []
     page = console(chromium, srv.url, errors)
     page.select_option("#participant-select", str(pid))
-    page.wait_for_function("document.querySelectorAll('#schedule-table tbody tr').length === 20")
+    page.wait_for_function("() => document.querySelectorAll('#schedule-table tbody tr').length === 20")
     # Tab from the participant picker's link into the table: the third trial's pick button.
     third = page.locator("#schedule-table tbody tr").nth(2)
     page.evaluate("document.querySelector('#schedule-table tbody tr:nth-child(3)').dataset.mark = 'kept'")
     third.locator("button.pick").focus()
     page.keyboard.press("Enter")  # pins trial 3 of 20
-    page.wait_for_function("document.getElementById('trial-counter').textContent === 'Trial 3 of 20'")
+    page.wait_for_function("() => document.getElementById('trial-counter').textContent === 'Trial 3 of 20'")
     page.wait_for_timeout(4000)  # more than two refreshes (1.5 s each)
     assert page.evaluate("document.activeElement.closest('tr')?.dataset.mark") == "kept"
     assert page.evaluate("document.activeElement.textContent") == "3 of 20"
@@ -361,7 +361,7 @@ def test_withdrawing_and_unblinding_ask_first_and_are_logged(session, chromium):
     errors: list[str] = []
     page = console(chromium, srv.url, errors)
     page.select_option("#participant-select", str(pid))
-    page.wait_for_function("document.getElementById('trial-counter').textContent === 'Trial 1 of 20'")
+    page.wait_for_function("() => document.getElementById('trial-counter').textContent === 'Trial 1 of 20'")
 
     # Withdraw: a prompt asks for the reason; cancelling changes nothing.
     page.once("dialog", lambda d: d.dismiss())
@@ -371,10 +371,10 @@ def test_withdrawing_and_unblinding_ask_first_and_are_logged(session, chromium):
     page.once("dialog", lambda d: d.accept("felt unwell"))
     page.click("#withdraw")
     option = f"#participant-select option[value='{pid}']"
-    page.wait_for_function(f"document.querySelector(\"{option}\").textContent.includes('(withdrawn)')")
+    page.wait_for_function(f"() => document.querySelector(\"{option}\").textContent.includes('(withdrawn)')")
     assert api.get(f"/api/participants/{pid}")["participant"]["withdrawn"] is True
     assert "felt unwell" in page.inner_text("#withdraw-status")
-    page.wait_for_function("document.getElementById('arm-hint').textContent === 'WD01 has withdrawn from the study.'")
+    page.wait_for_function("() => document.getElementById('arm-hint').textContent === 'WD01 has withdrawn from the study.'")
     assert page.is_disabled("#btn-arm")
     shot(page, "console-10-participant-withdrawn", full_page=False)
 
@@ -383,7 +383,7 @@ def test_withdrawing_and_unblinding_ask_first_and_are_logged(session, chromium):
     page.uncheck("#study-blinded")
     page.once("dialog", lambda d: d.dismiss())
     page.click("#study-form button[type=submit]")
-    page.wait_for_function("document.getElementById('study-status').textContent.includes('cancelled')")
+    page.wait_for_function("() => document.getElementById('study-status').textContent.includes('cancelled')")
     assert api.get("/api/study")["blinded"] is True and page.is_checked("#study-blinded")
     page.uncheck("#study-blinded")
     t0 = time.time()
