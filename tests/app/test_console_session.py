@@ -374,7 +374,8 @@ def test_withdrawing_and_unblinding_ask_first_and_are_logged(session, chromium):
     page.wait_for_function(f"() => document.querySelector(\"{option}\").textContent.includes('(withdrawn)')")
     assert api.get(f"/api/participants/{pid}")["participant"]["withdrawn"] is True
     assert "felt unwell" in page.inner_text("#withdraw-status")
-    page.wait_for_function("() => document.getElementById('arm-hint').textContent === 'WD01 has withdrawn from the study.'")
+    hint = "document.getElementById('arm-hint').textContent"
+    page.wait_for_function(f"() => {hint} === 'WD01 has withdrawn from the study.'")
     assert page.is_disabled("#btn-arm")
     shot(page, "console-10-participant-withdrawn", full_page=False)
 
