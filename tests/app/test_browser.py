@@ -341,16 +341,19 @@ def test_estop_space_bar_never_clicks_a_focused_button(server, chromium):
     page.click("#login-form button[type=submit]")
     page.wait_for_selector("#app:not([hidden])")
     page.wait_for_function("() => document.getElementById('tele-rate').textContent.startsWith('live')")
-    clicks = page.evaluate_handle("""() => { const n = {start: 0, abort: 0};
-        for (const k of ['start', 'abort']) document.getElementById(`btn-${k}`).addEventListener('click', () => n[k]++);
+    # A button that does not move the robot (a probe the page's refresh leaves alone) and Start.
+    clicks = page.evaluate_handle("""() => { const n = {start: 0, probe: 0};
+        const probe = document.createElement('button'); probe.id = 'probe'; probe.type = 'button';
+        probe.textContent = 'probe'; document.getElementById('trial-title').after(probe);
+        for (const k of ['start', 'probe']) document.getElementById(k === 'probe' ? 'probe' : `btn-${k}`)
+          .addEventListener('click', () => n[k]++);
         return n; }""")
     page.focus("#logout")
-    page.evaluate("for (const id of ['btn-start', 'btn-abort']) document.getElementById(id).disabled = false;")
-    page.focus("#btn-abort")
+    page.focus("#probe")
     page.keyboard.press("Space")
-    assert clicks.evaluate("n => n.abort") == 1
+    assert clicks.evaluate("n => n.probe") == 1
     assert page.inner_text("#estop-text") == "E-STOP released"
-    page.evaluate("for (const id of ['btn-start', 'btn-abort']) document.getElementById(id).disabled = false;")
+    page.evaluate("document.getElementById('btn-start').disabled = false;")
     page.focus("#btn-start")
     page.keyboard.press("Space")
     page.wait_for_function("() => document.getElementById('estop-text').textContent.includes('LATCHED')")
