@@ -2,7 +2,9 @@
 
 The HTTP routers and ``pedsafe demo`` call these methods; each checks the
 protocol (app.study.protocol), raises ``ProtocolError`` (HTTP 409) with the reason or
-``NotFound`` (404), and returns only after the change is committed to the store.
+``NotFound`` (404), and returns only after the change is committed to the store. The
+exception is the E-STOP's fast path: ``latch_estop`` stops and latches without the store,
+``submit_estop`` records it (``estop``) on the E-STOP's own thread.
 
 Threads: API requests run the operations under ``self.lock`` (one at a time).
 What the control loop reports (a trial went running, a trial ended, the robot's
@@ -19,6 +21,7 @@ import shutil
 import threading
 import time
 from collections.abc import Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -30,8 +33,9 @@ from app.lab.series_keeper import Saved, SeriesKeeper, compute_metrics
 from app.lab.trial_world import arm_goal, reset_world
 from app.store.repository import Store
 from app.store.series import SeriesRecorder
-from app.study.protocol import ACTIVE_STATES, ProtocolError
+from app.study.protocol import ACTIVE_STATES, ProtocolError, visible_variant
 from app.study.settings import params_json
+from nav_core.navigators import PAPER_VARIANTS, Navigator, SocialForce, load_navigator
 from nav_core.params import Params, Variant
 from robot_link.base import Configured, EstopSource, PutBack, RobotLink, SimulatedFlag
 
@@ -51,6 +55,26 @@ def no_encounter(metrics: dict[str, Any] | None, error: str | None) -> str | Non
     if not metrics.get("passed"):
         return "no encounter: the pedestrian never passed the robot"
     return None
+
+
+def trial_navigator(settings: dict[str, Any], variant: str, params: Params) -> Navigator:
+    """What a trial of ``variant`` steps: the paper's navigator with ``params``, or the study's
+    own (settings ``navigators``; ProtocolError if it no longer loads, so the arm fails)."""
+    if variant in PAPER_VARIANTS:
+        return SocialForce(Variant(variant), params)
+    spec = (settings.get("navigators") or {}).get(variant)
+    if spec is None:
+        raise ProtocolError(f"variant {variant}: neither the paper's nor one of the study's navigators")
+    try:
+        return load_navigator(spec)
+    except ValueError as exc:
+        raise ProtocolError(f"variant {variant}: {exc}") from None
+
+
+def _log_estop_failure(f: Future) -> None:
+    exc = None if f.cancelled() else f.exception()
+    if exc is not None:  # the robot is stopped and latched all the same
+        log.error("E-STOP latched but not recorded: %s: %s", type(exc).__name__, exc, exc_info=exc)
 
 
 class Lab:
@@ -85,6 +109,11 @@ class Lab:
         self._jobs: queue.Queue = queue.Queue()
         self._worker: threading.Thread | None = None
         self.recovered: list[int] = []
+        # The E-STOP's bookkeeping runs on a thread of its own, never on a pool other requests
+        # share: the stop itself (latch_estop) has gone out before it starts.
+        self._estop_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pedsafe-estop")
+        self._estop_submit = threading.Lock()
+        self._estop_pending: Future | None = None
 
     @property
     def unsaved_series(self) -> dict[int, dict[str, Any]]:
@@ -116,6 +145,7 @@ class Lab:
     def close(self) -> None:
         """Stop the loop; a trial in progress is kept as ``interrupted`` (re-queued), an armed one disarmed."""
         self.loop.stop()
+        self._estop_pool.shutdown(wait=True)  # an E-STOP being recorded is recorded first
         st = self.loop.status()["trial"]
         if st is not None:
             self.loop.cancel(st["id"], "server shut down")
@@ -237,9 +267,12 @@ class Lab:
 
     # ------------------------------------------------------------------ the viser view's hooks
     def nav_source(self) -> tuple[Variant, Params] | None:
-        """The navigator the running/armed trial uses (None when idle)."""
+        """The paper navigator the running/armed trial uses, for the view's force field (None
+        when idle or when the trial runs a study's own navigator, which has no such field)."""
         plan = self.loop.active_plan
-        return None if plan is None else (plan.variant, plan.params)
+        if plan is None or plan.variant not in PAPER_VARIANTS:
+            return None
+        return Variant(plan.variant), plan.params
 
     def params_change(self, variant: Variant, params: Params) -> bool:
         """A parameter edit from the view's GUI: accepted only while the study is not frozen."""
@@ -354,19 +387,21 @@ class Lab:
                 placed = arm_goal(self.link, settings["scenario"])
             except ProtocolError as exc:  # "cannot arm: ..." names the trial here
                 raise ProtocolError(str(exc).replace("cannot arm:", f"cannot arm {who}:", 1)) from None
-            params_json = settings["params"][tr["variant"]]
+            # A study's own navigator has no params; it is loaded afresh for each trial.
+            params_json = settings["params"].get(tr["variant"], {})
             params = Params.from_mapping(params_json)
+            navigator = trial_navigator(settings, tr["variant"], params)
             simulated = self._simulated_trial(tr["participant_id"])
             info = TrialInfo(trial_id=tid, participant_code=tr["participant_code"], label=who,
                              variant_code=tr["variant_code"],
-                             variant=None if settings["blinded"] else tr["variant"],
+                             variant=visible_variant(tr["variant"], settings["blinded"]),
                              params=params_json, simulated=simulated)
             out = self.store.transition(tid, "arm", armed_at=time.time(), params=params_json,
                                         simulated=simulated, detail=placed)
             try:
-                self.loop.arm(TrialPlan(trial_id=tid, info=info, variant=Variant(tr["variant"]),
+                self.loop.arm(TrialPlan(trial_id=tid, info=info, variant=tr["variant"],
                                         params=params, timeout_s=float(settings["timeout_s"]),
-                                        goal_radius=float(settings["goal_radius"])))
+                                        goal_radius=float(settings["goal_radius"]), navigator=navigator))
             except RuntimeError as exc:  # e.g. the link's perception reset failed: nothing armed
                 reason = str(exc).replace(f"cannot arm trial {tid}:", f"cannot arm {who}:", 1)
                 self._undo_arm(tid, reason)
@@ -442,6 +477,22 @@ class Lab:
             return self.store.rate(tid, ratings, simulated=simulated)
 
     # ------------------------------------------------------------------ safety
+    def latch_estop(self, source: EstopSource = EstopSource.CONSOLE) -> int | None:
+        """Zero out and latch (the loop's and the link's E-STOP) without waiting for any lock,
+        the store or a thread: what ``POST /api/estop`` does first, on the event loop.
+        Returns the id of the trial that was active (the one the E-STOP aborts)."""
+        return self.loop.latch(source)
+
+    def submit_estop(self, source: EstopSource = EstopSource.CONSOLE) -> Future:
+        """``estop(source)`` on the E-STOP's own thread; requests arriving while one waits to
+        start share it (a flood of E-STOPs does one write, not one each)."""
+        with self._estop_submit:
+            f = self._estop_pending
+            if f is None or f.running() or f.done():
+                f = self._estop_pending = self._estop_pool.submit(self.estop, source)
+                f.add_done_callback(_log_estop_failure)
+            return f
+
     def estop(self, source: EstopSource = EstopSource.CONSOLE) -> dict[str, Any]:
         """Stop now (before any bookkeeping), latch, and abort the trial in progress."""
         tid = self.loop.estop(source)
@@ -543,8 +594,9 @@ class Lab:
             self.store.log("put_back", None, {"scenario": scenario})
             return {"put_back": True, "scenario": scenario, "emulator": reply}
 
-    def teleop(self, v: float, omega: float, deadman: bool) -> str | None:
-        """Forward one teleop message; returns why it is refused (None when accepted)."""
+    def teleop(self, v: float, omega: float, deadman: bool, age: float = 0.0) -> str | None:
+        """Forward one teleop message sent ``age`` seconds ago; returns why it is refused
+        (None when accepted)."""
         if self.loop.estop_latched:
             self.loop.teleop_release()
             return "E-STOP is latched"
@@ -552,5 +604,5 @@ class Lab:
         if st is not None:
             self.loop.teleop_release()
             return f"{self._who_id(st['id'])} is {st['phase']}: teleop is disabled"
-        self.loop.teleop(v, omega, deadman)
+        self.loop.teleop(v, omega, deadman, age)
         return None

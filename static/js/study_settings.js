@@ -22,7 +22,9 @@ export function setupStudyForm() {
 export function renderStudy() {
   const s = state.study;
   const box = $("study-variants");
-  box.replaceChildren(...ALL_VARIANTS.map((v) => el("label", { class: "check" },
+  // The paper's four, then the study's own navigators (settings "navigators", by name).
+  const all = [...ALL_VARIANTS, ...Object.keys(s.navigators || {})];
+  box.replaceChildren(...all.map((v) => el("label", { class: "check", title: (s.navigators || {})[v] || null },
     el("input", { type: "checkbox", name: "variant", value: v, checked: s.variants.includes(v), disabled: s.frozen }), v)));
   $("study-repeats").value = s.repeats;
   $("study-repeats").disabled = s.frozen;
@@ -33,6 +35,12 @@ export function renderStudy() {
   const params = $("study-params");
   params.replaceChildren();
   for (const v of s.variants) {
+    const spec = (s.navigators || {})[v];
+    if (spec) {  // a navigator of the study's own: it carries its parameters itself
+      params.append(el("details", {}, el("summary", {}, `Navigator · ${v}`),
+        el("p", { class: "hint" }, "Your own navigator ", el("code", {}, spec), " (no parameters here).")));
+      continue;
+    }
     const grid = el("div", { class: "form-grid" });
     for (const [k, val] of Object.entries(s.params[v] || {})) {
       const id = `param-${v}-${k}`;

@@ -24,6 +24,7 @@ from fastapi import APIRouter, Depends, HTTPException, Query, Request
 from fastapi.responses import Response
 
 from app.lab.service import Lab
+from app.study.protocol import visible_variant
 from app.web.auth import require_experimenter
 from app.web.responses import EXPERIMENTER, NOT_FOUND
 from app.web.routes.common import blinded, get_lab
@@ -78,7 +79,7 @@ def stats_trials(lab: Lab, exclude_simulated: bool = False) -> list[dict[str, An
     b = blinded(lab)
     origin = provenance(lab)
     return [{"participant_code": t["participant_code"], "order": t["index"],
-             "round": t["round"], "variant": None if b else t["variant"],
+             "round": t["round"], "variant": visible_variant(t["variant"], b),
              "variant_code": t["variant_code"],
              "state": t["state"], "metrics": t["metrics"], "ratings": t["ratings"],
              "simulated": origin[t["id"]].startswith("simulated")} for t in lab.store.trials()
@@ -135,11 +136,15 @@ def parse_pairs(text: str) -> tuple[tuple[str, str], ...]:
 
 
 def analysis_of(request: Request, trials: list[dict[str, Any]], pairs: str = "") -> dict[str, Any]:
+    from app.analysis.tidy import paper_design
+
     state = request.app.state
     if getattr(state, "analysis_cache", None) is None:
         state.analysis_cache = AnalysisCache()
     try:
-        return state.analysis_cache.get(trials, parse_pairs(pairs))
+        # The repeated-measures model is the paper's 2×2: a study's own navigator is left out
+        # of it (its trials stay in the per-variant summaries).
+        return state.analysis_cache.get(paper_design(trials), parse_pairs(pairs))
     except ValueError as exc:  # a pair naming a variant not in the study
         raise HTTPException(422, str(exc)) from None
 
@@ -268,7 +273,7 @@ def export_csv(lab: Lab = Depends(get_lab)) -> Response:
         r = t["ratings"] or {}
         w.writerow([t["id"], t["participant_code"], p["index"], p["age"], p["gender"], p["experience"],
                     p["trust"], t["index"], t["round"], t["counter"]["k"], t["counter"]["n"],
-                    t["variant_code"], "" if b else t["variant"], t["state"], csv_cell(t["reason"]),
+                    t["variant_code"], visible_variant(t["variant"], b) or "", t["state"], csv_cell(t["reason"]),
                     csv_cell(t["end_reason"]), csv_cell(t["requeued_from"]), csv_cell(t["replaced_by"]),
                     iso_time(t["started_at"]), iso_time(t["ended_at"]),
                     int(bool(t["simulated"] or p["simulated"] or sim_study)),
