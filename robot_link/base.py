@@ -195,3 +195,15 @@ class Diagnostics(Protocol):
 
     def latency(self, since: float = ...) -> dict[str, Any]:
         """Sensor-to-command latency percentiles [ms] of the commands since ``since`` [s]."""
+
+
+@runtime_checkable
+class PutBack(SimulatedFlag, Protocol):
+    """A link that can put the robot back on the start mark itself (ZenohLink to ``pedsafe
+    emulate``: its reset query), so the experimenter need not drive it back by teleop.
+    Only while ``simulated``: a real robot is never teleported."""
+
+    def put_back(self, scenario: str) -> dict:
+        """Reset the emulated world onto ``scenario``'s start (robot on the mark, odometry
+        restarted there, pedestrians standing); the emulator's reply. RuntimeError (or
+        TimeoutError) if it refused or did not answer."""

@@ -40,6 +40,9 @@ def add_parser(sub) -> None:
     p.add_argument("--view-port", type=int_in(0, 65535), default=8080, help="port of the 3D view (next free if busy)")
     p.add_argument("--view-host", default="127.0.0.1",
                    help="address the 3D view binds (it has no login: loopback by default)")
+    p.add_argument("--view-blinded", action="store_true",
+                   help="while the study is blinded, the 3D view also hides what tells the variants apart "
+                        "(force field, force arrows, predictions)")
     p.add_argument("--rerun", action=argparse.BooleanOptionalAction, default=True,
                    help="record every trial as <data>/recordings/<study id>-<trial id>.rrd (default on)")
     p.add_argument("--allowed-host", action="append", default=[], metavar="NAME",
@@ -89,8 +92,8 @@ def run(args) -> int:
     config = ServerConfig(data_dir=args.data, host=args.host, port=args.port, link=args.link,
                           time_scale=args.time_scale, sensing=args.sensing, base=args.base,
                           password=password, view=args.view,
-                          view_port=args.view_port, view_host=args.view_host, rerun=args.rerun,
-                          min_free_mb=args.min_free_mb, allowed_hosts=tuple(args.allowed_host),
+                          view_port=args.view_port, view_host=args.view_host, view_blinded=args.view_blinded,
+                          rerun=args.rerun, min_free_mb=args.min_free_mb, allowed_hosts=tuple(args.allowed_host),
                           zenoh_config=args.zenoh_config, robot_config=args.robot_config,
                           **{f"zenoh_{k}": v for k, v in zenoh_flags(args).items()})
     check_link(config)
@@ -111,7 +114,7 @@ def run(args) -> int:
                 world = "SIMULATED robot" if lab.simulated else "REAL robot"
                 if isinstance(lab.link, SimulatedFlag):  # ZenohLink: pedsafe emulate may come or go
                     world += " (as of now: each trial is labelled when it is armed)"
-                print(f"pedsafe trial server: {world}, time scale {args.time_scale:g}, data {args.data}",
+                print(f"pedsafe trial server: {world}, time scale {args.time_scale:g}, data in {args.data}/",
                       flush=True)
                 print(f"  console: {u['console']}\n  survey:  {u['survey']} (each participant's link "
                       f"is shown in the console)\n  results: {u['results']}\n  API:     {u['docs']}",

@@ -37,13 +37,24 @@ from app.study.protocol import ACTIVE_STATES, ProtocolError, visible_variant
 from app.study.settings import params_json
 from nav_core.navigators import PAPER_VARIANTS, Navigator, SocialForce, load_navigator
 from nav_core.params import Params, Variant
-from robot_link.base import Configured, EstopSource, RobotLink, SimulatedFlag
+from robot_link.base import Configured, EstopSource, PutBack, RobotLink, SimulatedFlag
 
 log = logging.getLogger("pedsafe.lab")
 
 # Below this much free space in the data folder no trial is armed (ServerConfig.min_free_mb):
 # a trial's series and recording take a few MB; the database's journal needs room too.
 MIN_FREE_BYTES = 100 * 2**20
+
+
+def no_encounter(metrics: dict[str, Any] | None, error: str | None) -> str | None:
+    """Why a finished trial had no encounter to rate (None: it had one): no metrics (too few
+    samples, or they could not be computed), or the pedestrian never got level with the
+    robot (``passed`` false: no passing point, no T_p)."""
+    if metrics is None:
+        return f"no encounter: no metrics ({error or 'none computed'})"
+    if not metrics.get("passed"):
+        return "no encounter: the pedestrian never passed the robot"
+    return None
 
 
 def trial_navigator(settings: dict[str, Any], variant: str, params: Params) -> Navigator:
@@ -232,6 +243,13 @@ class Lab:
                               series_path=path, metrics=metrics, metrics_error=error,
                               detail={"end_reason": data["reason"], "elapsed": data["elapsed"],
                                       **({"series_error": save_error} if save_error else {})})
+        # A trial without an encounter has nothing for the participant to rate (e.g. a robot
+        # armed at the last trial's goal "finished" on its first tick): kept, out of the
+        # statistics, re-queued, and never offered on the survey.
+        missing = no_encounter(metrics, error)
+        if missing is not None:
+            self.store.transition(tid, "invalid", reason=missing, requeue=True,
+                                  detail={"reason": missing, "requeue": True, "automatic": True})
 
     def _record_abort(self, tid: int, reason: str, wall_time: float, saved: Saved) -> None:
         path, _, save_error = self.series.resaved(tid, saved)
@@ -284,6 +302,7 @@ class Lab:
         s["simulated"] = self.simulated
         s["loop_alive"] = self.loop.alive
         s["link_stats"] = link_stats(self.link)
+        s["can_put_back"] = self.can_put_back()
         s["storage"] = self.storage_status()
         return s
 
@@ -300,6 +319,17 @@ class Lab:
             return None
 
     # ------------------------------------------------------------------ trial operations
+    @staticmethod
+    def _who(tr: dict[str, Any]) -> str:
+        """A trial as a person reads it: participant and "k of n" (database ids are for machines)."""
+        return f"{tr['participant_code']} trial {tr['counter']['k']} of {tr['counter']['n']}"
+
+    def _who_id(self, tid: int) -> str:
+        try:
+            return self._who(self.store.trial(tid))
+        except Exception:  # the name is for a message: never fail the operation for it
+            return f"trial id {tid}"
+
     def _busy(self) -> str | None:
         pending = self.storage.failing()
         if pending:
@@ -307,9 +337,9 @@ class Lab:
                     f"{pending[0].trial_id} is not saved yet (retried every {self.storage.retry_s:g} s)")
         st = self.loop.status()["trial"]
         if st is not None:
-            return f"trial {st['id']} is {st['phase']}"
+            return f"{self._who_id(st['id'])} is {st['phase']}"
         for tr in self.store.trials(states=ACTIVE_STATES):
-            return f"trial {tr['id']} (participant {tr['participant_code']}) is {tr['state']}"
+            return f"{self._who(tr)} is {tr['state']}"
         return None
 
     def _check_link(self, what: str) -> None:
@@ -322,41 +352,47 @@ class Lab:
     def arm(self, tid: int) -> dict[str, Any]:
         with self.lock:
             tr = self.store.trial(tid)
+            who = self._who(tr)
             if tr["state"] != "scheduled":
-                raise ProtocolError(f"cannot arm trial {tid}: it is {tr['state']} (must be scheduled)")
+                raise ProtocolError(f"cannot arm {who}: it is {tr['state']} (must be scheduled)")
             busy = self._busy()
             if busy:
-                raise ProtocolError(f"cannot arm trial {tid}: {busy}")
+                raise ProtocolError(f"cannot arm {who}: {busy}")
             nxt = self.store.next_trial(tr["participant_id"])
             assert nxt is not None  # tid itself is scheduled
             if nxt["id"] != tid:
-                raise ProtocolError(f"cannot arm trial {tid}: trial {nxt['id']} (#{nxt['index']}) "
-                                    "comes first in this participant's schedule")
+                raise ProtocolError(f"cannot arm {who}: {self._who(nxt)} comes first in this "
+                                    "participant's schedule")
             unrated = self.store.trials(tr["participant_id"], states=("finished",))
             if unrated:
-                raise ProtocolError(f"cannot arm trial {tid}: trial {unrated[0]['id']} awaits the "
+                raise ProtocolError(f"cannot arm {who}: {self._who(unrated[0])} awaits the "
                                     "participant's rating (or mark it invalid)")
             if self.loop.estop_latched:
-                raise ProtocolError(f"cannot arm trial {tid}: E-STOP is latched (clear it first)")
+                raise ProtocolError(f"cannot arm {who}: E-STOP is latched (clear it first)")
             free = self.free_bytes()
             if free is not None and free < self.min_free_bytes:
-                raise ProtocolError(f"cannot arm trial {tid}: only {free / 2**20:.0f} MB free in "
+                raise ProtocolError(f"cannot arm {who}: only {free / 2**20:.0f} MB free in "
                                     f"{self.store.data_dir} (a trial needs {self.min_free_bytes / 2**20:.0f} MB "
                                     "for its series, recording and database): free some space")
             participant = self.store.participant(tr["participant_id"])
+            if tr["participant_id"] in self.store.withdrawn():
+                raise ProtocolError(f"cannot arm {who}: {participant['code']} has withdrawn from the study")
             study = self.store.study()
             settings = study["settings"]
             self.loop.teleop_release()
             self.loop.call_in_loop(lambda: reset_world(self.link, settings["scenario"], tr["seed"],
                                                        participant["seed"]))
-            self._check_link(f"arm trial {tid}")
-            placed = arm_goal(self.link, settings["scenario"])
+            self._check_link(f"arm {who}")
+            try:
+                placed = arm_goal(self.link, settings["scenario"])
+            except ProtocolError as exc:  # "cannot arm: ..." names the trial here
+                raise ProtocolError(str(exc).replace("cannot arm:", f"cannot arm {who}:", 1)) from None
             # A study's own navigator has no params; it is loaded afresh for each trial.
             params_json = settings["params"].get(tr["variant"], {})
             params = Params.from_mapping(params_json)
             navigator = trial_navigator(settings, tr["variant"], params)
             simulated = self._simulated_trial(tr["participant_id"])
-            info = TrialInfo(trial_id=tid, participant_code=tr["participant_code"],
+            info = TrialInfo(trial_id=tid, participant_code=tr["participant_code"], label=who,
                              variant_code=tr["variant_code"],
                              variant=visible_variant(tr["variant"], settings["blinded"]),
                              params=params_json, simulated=simulated)
@@ -367,8 +403,9 @@ class Lab:
                                         params=params, timeout_s=float(settings["timeout_s"]),
                                         goal_radius=float(settings["goal_radius"]), navigator=navigator))
             except RuntimeError as exc:  # e.g. the link's perception reset failed: nothing armed
-                self._undo_arm(tid, str(exc))
-                raise ProtocolError(str(exc)) from exc
+                reason = str(exc).replace(f"cannot arm trial {tid}:", f"cannot arm {who}:", 1)
+                self._undo_arm(tid, reason)
+                raise ProtocolError(reason) from exc
             return out
 
     def _undo_arm(self, tid: int, reason: str) -> None:
@@ -383,25 +420,26 @@ class Lab:
         with self.lock:
             st = self.loop.status()["trial"]
             if st is not None and st["id"] == tid and st["phase"] != "armed":
-                raise ProtocolError(f"cannot disarm trial {tid}: it is {st['phase']} (abort it instead)")
+                raise ProtocolError(f"cannot disarm {self._who_id(tid)}: it is {st['phase']} (abort it instead)")
             tr = self.store.trial(tid)
             if tr["state"] != "armed":
-                raise ProtocolError(f"cannot disarm trial {tid}: it is {tr['state']} (must be armed)")
+                raise ProtocolError(f"cannot disarm {self._who(tr)}: it is {tr['state']} (must be armed)")
             self.loop.cancel(tid, "disarmed")
             return self.store.transition(tid, "disarm", armed_at=None)
 
     def start(self, tid: int) -> tuple[dict[str, Any], float]:
         with self.lock:
             tr = self.store.trial(tid)
+            who = self._who(tr)
             st = self.loop.status()["trial"]
             if tr["state"] != "armed" or st is None or st["id"] != tid:
-                raise ProtocolError(f"cannot start trial {tid}: it is {tr['state']} (must be armed)")
+                raise ProtocolError(f"cannot start {who}: it is {tr['state']} (must be armed)")
             if st["phase"] != "armed":
-                raise ProtocolError(f"cannot start trial {tid}: it is already {st['phase']}")
-            self._check_link(f"start trial {tid}")
+                raise ProtocolError(f"cannot start {who}: it is already {st['phase']}")
+            self._check_link(f"start {who}")
             if self._simulated_trial(tr["participant_id"]) != bool(tr["simulated"]):
                 robot = "the emulator" if tr["simulated"] else "the real robot"
-                raise ProtocolError(f"cannot start trial {tid}: it was armed on {robot}, which has changed "
+                raise ProtocolError(f"cannot start {who}: it was armed on {robot}, which has changed "
                                     "since (pedsafe emulate came or went): disarm and arm it again")
             countdown = self.loop.begin_countdown(tid)
             try:
@@ -418,7 +456,7 @@ class Lab:
             self.drain()
             tr = self.store.trial(tid)
             if tr["state"] not in ACTIVE_STATES:
-                raise ProtocolError(f"cannot abort trial {tid}: it is {tr['state']} (must be armed or running)")
+                raise ProtocolError(f"cannot abort {self._who(tr)}: it is {tr['state']} (must be armed or running)")
             saved, ended_at = self.series.save(tid), time.time()
             try:
                 return self._abort_transition(tid, reason, ended_at, saved[0], saved[2],
@@ -509,6 +547,53 @@ class Lab:
             self.store.log("estop_clear")
             return {"estop": False}
 
+    def repeat_now(self, tid: int) -> dict[str, Any]:
+        """The replacement of an aborted (or interrupted, or invalid and re-queued) trial next
+        in line instead of at the end (Store.repeat_now); not while the participant has a
+        trial armed or running."""
+        with self.lock:
+            tr = self.store.trial(tid)
+            active = self.store.trials(tr["participant_id"], states=ACTIVE_STATES)
+            if active:
+                raise ProtocolError(f"cannot repeat {self._who(tr)} now: {self._who(active[0])} is "
+                                    f"{active[0]['state']}")
+            return self.store.repeat_now(tid)
+
+    def withdraw(self, pid: int, reason: str) -> dict[str, Any]:
+        """Withdraw a participant (Store.withdraw); not while one of their trials is armed or running."""
+        with self.lock:
+            p = self.store.participant(pid)
+            active = self.store.trials(pid, states=ACTIVE_STATES)
+            if active:
+                raise ProtocolError(f"cannot withdraw {p['code']}: {self._who(active[0])} is {active[0]['state']} "
+                                    "(abort it first)")
+            return self.store.withdraw(pid, reason)
+
+    def can_put_back(self) -> bool:
+        """Whether ``put_back`` can work now: the link is the emulator (robot_link.base.PutBack)."""
+        return isinstance(self.link, PutBack) and bool(self.link.simulated)
+
+    def put_back(self) -> dict[str, Any]:
+        """The emulated robot back on the start mark (the emulator's reset onto the study's
+        scenario), in place of driving it back by teleop; ProtocolError while a trial is
+        armed or running, or on a link that cannot (a real robot is driven back)."""
+        with self.lock:
+            busy = self._busy()
+            if busy:
+                raise ProtocolError(f"cannot put the robot back: {busy}")
+            link = self.link
+            if not (isinstance(link, PutBack) and link.simulated):
+                raise ProtocolError("cannot put the robot back: only the emulator (pedsafe emulate) can; "
+                                    "drive the robot back by teleop")
+            self.loop.teleop_release()
+            scenario = self.store.study()["settings"]["scenario"]
+            try:
+                reply = link.put_back(scenario)
+            except (RuntimeError, TimeoutError) as exc:
+                raise ProtocolError(f"cannot put the robot back: {exc}") from exc
+            self.store.log("put_back", None, {"scenario": scenario})
+            return {"put_back": True, "scenario": scenario, "emulator": reply}
+
     def teleop(self, v: float, omega: float, deadman: bool, age: float = 0.0) -> str | None:
         """Forward one teleop message sent ``age`` seconds ago; returns why it is refused
         (None when accepted)."""
@@ -518,6 +603,6 @@ class Lab:
         st = self.loop.status()["trial"]
         if st is not None:
             self.loop.teleop_release()
-            return f"trial {st['id']} is {st['phase']}: teleop is disabled"
+            return f"{self._who_id(st['id'])} is {st['phase']}: teleop is disabled"
         self.loop.teleop(v, omega, deadman, age)
         return None

@@ -207,8 +207,11 @@ class Store:
         if fields.get("consent") is not True:
             raise InvalidInput("consent: the participant's consent must be confirmed")
         with self.write() as s:
-            if s.scalar(select(Participant.id).where(Participant.code == fields["code"])):
-                raise ProtocolError(f"participant code {fields['code']!r} already exists")
+            # Case-insensitive: "p01" and "P01" read as the same person on paper and in the log.
+            same = s.scalar(select(Participant.code).where(func.lower(Participant.code) == fields["code"].lower()))
+            if same is not None:
+                raise ProtocolError(f"participant code {fields['code']!r} already exists"
+                                    + (f" (as {same!r}; codes are case-insensitive)" if same != fields["code"] else ""))
             index = s.scalar(select(func.count()).select_from(Participant))
             p = Participant(study_id=1, index=index, survey_token=secrets.token_urlsafe(24),
                             seed=secrets.randbelow(2**31), simulated=simulated,
@@ -337,6 +340,39 @@ class Store:
         s.flush()
         t.replaced_by = new.id
 
+    def repeat_now(self, tid: int) -> dict[str, Any]:
+        """Move the replacement of trial ``tid`` (aborted, interrupted, or invalid and
+        re-queued) from the end of the schedule to the front of what is left, so it is the
+        participant's next trial and the round keeps its variants together; the trials it
+        passes move one place back. Returns the replacement."""
+        with self.write() as s:
+            t = s.get(Trial, tid)
+            if t is None:
+                raise NotFound(f"trial {tid} not found")
+            r = s.get(Trial, t.replaced_by) if t.replaced_by is not None else None
+            if r is None or r.state != "scheduled":
+                raise ProtocolError(f"trial {tid} has no scheduled replacement to repeat now")
+            target = s.scalar(select(func.min(Trial.index)).where(Trial.participant_id == t.participant_id,
+                                                                   Trial.state == "scheduled"))
+            if target is None or target == r.index:
+                return self._trial_dict(s, r)
+            passed = list(s.scalars(select(Trial).where(Trial.participant_id == t.participant_id,
+                                                        Trial.index >= target, Trial.index < r.index)
+                                    .order_by(Trial.index.desc())))
+            if any(p.state != "scheduled" for p in passed):  # arming goes in order: cannot happen
+                raise ProtocolError(f"trial {tid}: a trial after the next one has already run")
+            old = r.index
+            r.index = -1 - old  # out of the way of the (participant, index) constraint
+            s.flush()
+            for p in passed:  # from the back, one at a time: each place is free when taken
+                p.index += 1
+                s.flush()
+            r.index = target
+            s.add(Event(at=time.time(), kind="repeat_now", trial_id=r.id,
+                        detail={"replaces": tid, "from_index": old, "to_index": target}))
+            s.flush()
+            return self._trial_dict(s, r)
+
     def import_trials(self, trials: list[dict[str, Any]]) -> list[dict[str, Any]]:
         """Scheduled trials filled from recordings, in one transaction (all or none): each
         item has ``id`` (a scheduled trial), ``metrics``, ``series_path``, ``started_at``,
@@ -424,6 +460,23 @@ class Store:
             tok = s.get(AuthToken, token_hash)
             if tok is not None:
                 s.delete(tok)
+
+    def withdraw(self, pid: int, reason: str) -> dict[str, Any]:
+        """Withdraw participant ``pid`` (their wish, with ``reason``): kept, with every trial and
+        the audit log entry, but out of the statistics and never armed or surveyed again.
+        Kept in the meta table (no schema change for existing data dirs)."""
+        p = self.participant(pid)
+        withdrawn = dict(self.get_meta("withdrawn", {}))
+        if str(pid) in withdrawn:
+            raise ProtocolError(f"participant {p['code']} has already withdrawn")
+        withdrawn[str(pid)] = {"at": time.time(), "reason": reason}
+        self.set_meta("withdrawn", withdrawn)
+        self.log("withdraw", None, {"id": pid, "code": p["code"], "reason": reason})
+        return withdrawn[str(pid)]
+
+    def withdrawn(self) -> dict[int, dict[str, Any]]:
+        """Withdrawn participants by id: ``{"at": epoch [s], "reason": str}``."""
+        return {int(k): v for k, v in (self.get_meta("withdrawn", {}) or {}).items()}
 
     def get_meta(self, key: str, default: Any = None) -> Any:
         with self.read() as s:

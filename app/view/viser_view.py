@@ -64,13 +64,15 @@ class ViserView:
     (``nav_source() -> (variant, params)`` is what the navigator runs now; the field
     of a blinded trial needs it). ``blinded() -> bool``: whether the study hides the
     variant, which then is not named before the trial's own info says it may be.
-    ``variant``/``params``: the controls' start values.
+    ``blind_view``: while ``blinded()``, also hide what tells the variants apart (the force
+    field and its magnitude, the force arrows, the predictions: ``draw.BLIND_LAYERS``);
+    ``pedsafe serve --view-blinded``. ``variant``/``params``: the controls' start values.
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 8080, *, simulated: bool = True,
                  on_params_change: ParamsCallback | None = None,
                  load_series: SeriesLoader | None = None, nav_source: NavSource | None = None,
-                 blinded: Callable[[], bool] | None = None,
+                 blinded: Callable[[], bool] | None = None, blind_view: bool = False,
                  variant: Variant | str = Variant.SFM, params: Params | None = None,
                  rate_hz: float = 20.0, field_hz: float = 10.0, grid_spacing: float = 0.3,
                  label: str = "pedsafe view", guard: ViewPolicy | None = None) -> None:
@@ -83,6 +85,7 @@ class ViserView:
         self._load_series = load_series
         self._nav_source = nav_source
         self._blinded = blinded
+        self.blind_view = bool(blind_view)
         self.variant = Variant(variant)
         self.params = params_for(self.variant, params) if params is None else params
         self.param_log: list[dict] = []
@@ -220,13 +223,16 @@ class ViserView:
         if self.gui is not None:
             self.gui.replay_status(text)
 
-    def _update_status(self, frame: Frame, variant: Variant | None) -> None:
+    def _hiding(self) -> bool:
+        return self.blind_view and self._blinded is not None and bool(self._blinded())
+
+    def _update_status(self, frame: Frame, variant: Variant | None, hiding: bool = False) -> None:
         pttc = frame.scalar("pttc")
         dist = frame.scalar("distance")
         if self._replay is not None:
             head = f"**Replay** trial {self._replay.trial_id}"
         elif self._trial is not None:
-            head = f"**Trial {self._trial.trial_id}** (code {self._trial.variant_code})"
+            head = f"**{self._trial.title}** (code {self._trial.variant_code})"
         else:
             head = f"**{frame.mode}**"
         if self._trial is not None:
@@ -234,14 +240,15 @@ class ViserView:
         else:  # armed or counting down: the trial's info (and its blinding) is not in yet
             hide = self._nav_source is not None and self._nav_source() is not None \
                 and self._blinded is not None and self._blinded()
-        shown = variant.value if variant is not None and not hide else "hidden"
+        shown = variant.value if variant is not None and not (hide or hiding) else "hidden"
         assert self.gui is not None and self.drawer is not None  # the view thread runs after start()
         self.gui.status(
             f"{head} · t = {frame.t:5.1f} s · navigator {shown}  \n"
             f"v = {frame.v:4.2f} m/s · ω = {frame.omega:+4.2f} rad/s · "
             f"PTTC = {'–' if pttc != pttc else f'{pttc:4.1f} s'} · "
             f"d = {'–' if dist != dist else f'{dist:4.2f} m'}  \n"
-            f"field max {self.drawer.last_field_max:,.0f} N · {self.drawer.last_field_ms:4.1f} ms")
+            + ("blinded view: field, forces and predictions hidden" if hiding else
+               f"field max {self.drawer.last_field_max:,.0f} N · {self.drawer.last_field_ms:4.1f} ms"))
 
     # ---- TickSink (control thread: O(1)) -------------------------------------------------
     def on_trial_start(self, info: TrialInfo) -> None:
@@ -301,6 +308,10 @@ class ViserView:
         drawn: object = None        # frame the scene shows
         field_of: object = None     # frame the field arrows were computed for
         last_status = 0.0
+        # blind_view and the study blinded: read at start and at 4 Hz (it is a store query)
+        hiding, last_blind = self._hiding(), time.monotonic()
+        assert self.drawer is not None  # start() made it before this thread
+        self.drawer.set_blind(hiding)
         while not self._stop.is_set():
             now = time.monotonic()
             if now < next_t:
@@ -314,8 +325,15 @@ class ViserView:
                 frame, variant, params = self._current(now, period)
                 if frame is None:
                     continue
+                if now - last_blind > 0.25:
+                    last_blind = now
+                    if hiding != self._hiding():
+                        hiding = not hiding
+                        self.drawer.set_blind(hiding)
+                        drawn = field_of = None  # redrawn, and said so, at once
+                        last_status = 0.0
                 # Half a period of slack keeps the field at field_hz on a rate_hz grid.
-                field_due = field_of is not frame and now - last_field >= field_period - period / 2
+                field_due = not hiding and field_of is not frame and now - last_field >= field_period - period / 2
                 if frame is drawn and not field_due:
                     continue  # nothing new: frames faster than rate_hz were dropped
                 if field_due:
@@ -328,7 +346,7 @@ class ViserView:
                 drawn = frame
                 if now - last_status > 0.25:
                     last_status = now
-                    self._update_status(frame, variant)
+                    self._update_status(frame, variant, hiding)
             except Exception:  # a drawing bug must not kill the view thread
                 log.exception("view: drawing failed")
                 self._stop.wait(1.0)
@@ -370,7 +388,7 @@ class ViserView:
             self.drawer.clear_path()
             if self.gui is not None:
                 self.gui.lock_controls(True)
-            self._status_replay(f"Trial {info.trial_id} running (code {info.variant_code}).")
+            self._status_replay(f"{info.title} running (code {info.variant_code}).")
         elif ev[0] == "load":
             self.load_replay(ev[1])
         elif ev[0] == "redraw":
@@ -389,7 +407,7 @@ class ViserView:
                     self._finished.popitem(last=False)
             if self.gui is not None:
                 self.gui.offer_replay(info.trial_id)
-            self._status_replay(f"Trial {info.trial_id} {state}"
+            self._status_replay(f"{info.title} {state}"
                                 f"{' (' + reason + ')' if reason else ''}; load it to replay.")
 
 

@@ -12,8 +12,8 @@ Two pure ASGI middlewares, so they cover the API, the static pages and the webso
   ``Referrer-Policy: no-referrer`` (a survey link carries its token in the query) and a
   Content-Security-Policy: scripts, styles sheets and connections from this origin only, frames
   only from the 3D view's port; style attributes are allowed (the pages use them, no script).
-  FastAPI's ``/docs`` pages load Swagger UI from its CDN and run an inline script, so they get
-  no CSP (still nosniff and no framing).
+  The ``/docs`` page (Swagger UI, served from the swagger-ui-py package's files, no CDN) starts
+  with an inline script, so it gets no CSP (still nosniff and no framing).
 """
 
 from __future__ import annotations

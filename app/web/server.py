@@ -3,7 +3,7 @@
 The lifespan owns the store (``<data>/pedsafe.db``), the robot link and the lab
 (control loop + worker); the routers in app/web/routes/ reach them via ``app.state``.
 ``static/`` is served at ``/`` (console.html, survey.html, results.html); OpenAPI
-at ``/docs``.
+at ``/docs`` (Swagger UI from packaged files: app.web.api_docs).
 
 Errors: 422 names the field (pydantic's ``detail`` list with ``loc``, or a
 string "field: message"); 404 unknown id; 409 a state conflict with the reason;
@@ -34,6 +34,7 @@ from app.lab.commits import CommitDeferred, describe
 from app.lab.service import MIN_FREE_BYTES, Lab
 from app.store.repository import NotFound, Store
 from app.study.protocol import InvalidInput, ProtocolError
+from app.web.api_docs import add_api_docs
 from app.web.auth import Auth, bearer, resolve_password
 from app.web.guards import HostGuard, SecurityHeaders, allowed_host_names
 from app.web.responses import EVERYWHERE
@@ -75,6 +76,7 @@ class ServerConfig:
     view: bool = False  # the viser 3D view (app/view/viser_view.py) as a tick sink
     view_port: int = 8080
     view_host: str = "127.0.0.1"
+    view_blinded: bool = False  # the 3D view hides the field, forces, predictions while blinded
     rerun: bool = False  # one rerun recording per trial in <data>/recordings (app/recording/writer.py)
     min_free_mb: float = MIN_FREE_BYTES / 2**20  # --min-free-mb: no trial is armed with less free
     allowed_hosts: tuple[str, ...] = ()  # --allowed-host: more Host names to answer (app/web/guards.py)
@@ -166,6 +168,7 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
                 view = ViserView(host=config.view_host, port=config.view_port,
                                  simulated=lab.simulated, nav_source=lab.nav_source,
                                  blinded=lambda: bool(lab.store.study()["settings"]["blinded"]),
+                                 blind_view=config.view_blinded,
                                  on_params_change=lab.params_change, guard=guard,
                                  load_series=lambda tid: _replay_series(lab.store, tid)).start()
                 helpers.append(view)
@@ -199,6 +202,7 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
             store.close()
 
     app = FastAPI(title="pedsafe trial server", version="0.1.0", lifespan=lifespan, responses=EVERYWHERE,
+                  docs_url=None, redoc_url=None,  # app.web.api_docs: from packaged files
                   description="Human-robot passing trials: study, participants, trials, survey, "
                               "E-STOP, teleop, telemetry, results.")
 
@@ -241,6 +245,7 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
 
     for module in (auth_api, study, participants, trials, survey, estop, teleop, telemetry, results):
         app.include_router(module.router)
+    add_api_docs(app)
 
     def view_port() -> int | None:
         view = getattr(app.state, "view", None)

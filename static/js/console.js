@@ -3,11 +3,12 @@
 // This file is the page's wiring (start-up, login, periodic refresh, teleop, 3D view);
 // each part lives in its own module, imported below.
 
+import { setupAborts } from "./aborts.js";
 import { api, ApiError, el, getToken, setToken, showStatus } from "./api.js";
 import { $, apiErr, showLogin, state } from "./console_common.js";
 import { bindEstop } from "./estop.js";
 import { EXPERIENCE, GENDERS, setupRegistration } from "./registration.js";
-import { loadParticipants, loadTrials, selectParticipant } from "./schedule.js";
+import { loadParticipants, loadTrials, participantLabel, selectParticipant, withdrawParticipant } from "./schedule.js";
 import { loadStudy, renderStudy, setupStudyForm } from "./study_settings.js";
 import { frame, setupTelemetry } from "./telemetry.js";
 import { Teleop } from "./teleop.js";
@@ -23,6 +24,7 @@ async function init() {
   $("login-form").addEventListener("submit", onLogin);
   $("logout").addEventListener("click", onLogout);
   bindEstop();
+  setupAborts(() => loadTrials().catch(() => {}));
   if (getToken()) {
     try { await enter(); return; } catch (err) { if (!(err instanceof ApiError) || err.status !== 401) throw err; }
   }
@@ -65,7 +67,10 @@ async function enter() {
   $("btn-disarm").addEventListener("click", () => trialAction("disarm"));
   $("btn-start").addEventListener("click", onStart);
   $("btn-abort").addEventListener("click", () => trialAction("abort"));
+  $("btn-repeat").addEventListener("click", () => trialAction("repeat-now"));
   $("invalid-form").addEventListener("submit", onInvalid);
+  $("put-back").addEventListener("click", onPutBack);
+  $("withdraw").addEventListener("click", withdrawParticipant);
   await loadParticipants();
   loadView();
   setInterval(refresh, 1500);
@@ -76,12 +81,14 @@ async function refresh() {
   if ($("app").hidden || state.busy) return;
   try {
     await loadTrials();
+    const g = $("global-status");
+    if (g.dataset.transient) { delete g.dataset.transient; showStatus(g, ""); }
     const p = state.participants.find((x) => x.id === state.pid);
     const done = state.trials.filter((t) => ["finished", "rated", "invalid"].includes(t.state)).length;
     if (p && p.done !== done) {
       p.done = done;
       const opt = $("participant-select").querySelector(`option[value="${p.id}"]`);
-      if (opt) opt.textContent = `${p.code}${p.simulated ? " (simulated)" : ""} — ${p.done}/${p.total} done`;
+      if (opt) opt.textContent = participantLabel(p);
     }
     if (state.study && !state.study.frozen && state.trials.some((t) => t.state !== "scheduled")) {
       await loadStudy(); renderStudy();
@@ -107,6 +114,15 @@ function setupTeleop() {
   });
   state.teleop = teleop;
   teleop.connect();
+}
+
+// The emulator's reset: the robot back on the start mark without driving it there.
+async function onPutBack() {
+  $("put-back").disabled = true;
+  try {
+    await api("POST", "/api/teleop/put-back");
+    showStatus($("put-back-status"), "The robot is back on the start mark.", "ok");
+  } catch (err) { apiErr(err, $("put-back-status")); } finally { $("put-back").disabled = false; }
 }
 
 // ------------------------------------------------------------------ 3D view

@@ -2,6 +2,7 @@
 // distance), the health readout (link, sensor ages, loop timing) and the update rate;
 // a tick also syncs the E-STOP latch and refreshes the schedule when a trial changes phase.
 
+import { noteTick } from "./aborts.js";
 import { el, fmt, getToken, wsUrl } from "./api.js";
 import { $, showLogin, state } from "./console_common.js";
 import { setEstop } from "./estop.js";
@@ -44,6 +45,7 @@ function connectTelemetry() {
 
 function onTick(msg) {
   state.tick = msg;
+  noteTick(msg);
   const now = performance.now();
   state.wsTimes.push(now);
   while (state.wsTimes.length && state.wsTimes[0] < now - 2000) state.wsTimes.shift();
@@ -68,6 +70,7 @@ function onTick(msg) {
     state.lastTrialKey = key;
     if (!state.busy) loadTrials().catch(() => {});
   }
+  $("put-back-row").hidden = !msg.put_back;
   renderHealth(msg);
 }
 
@@ -81,7 +84,9 @@ function renderHealth(msg) {
   $("h-robot").textContent = `v ${fmt(r.v)} m/s · ω ${fmt(r.omega)} rad/s · command v ${fmt(c.v)} m/s, ω ${fmt(c.omega)} rad/s` +
     (msg.dist === null || msg.dist === undefined ? "" : ` · distance ${fmt(msg.dist)} m`);
   $("h-robot").dataset.v = r.v ?? "";
-  $("h-mode").textContent = `${msg.mode}${msg.trial ? ` · trial ${msg.trial.id} ${msg.trial.state}` : ""}`;
+  const lt = msg.trial ? state.trials.find((x) => x.id === msg.trial.id) : null;
+  const which = lt ? `${lt.participant_code} trial ${lt.k} of ${lt.n}` : "trial of another participant";
+  $("h-mode").textContent = `${msg.mode}${msg.trial ? ` · ${which} ${msg.trial.state}` : ""}`;
   $("h-link").replaceChildren(el("span", { class: `chip ${h.ok ? "ok" : "bad"}` }, h.ok ? "healthy" : "not healthy"),
     ` ${h.link_up ? "link up" : "link down"}${h.battery_voltage ? ` · battery ${h.battery_voltage.toFixed(1)} V` : ""}`);
   $("h-odom").textContent = age(h.odom_age);

@@ -1,21 +1,24 @@
 // The trial buttons: arm, disarm, start (with the audible 3-2-1 countdown that follows
 // the server's), abort, and marking a finished trial invalid with a reason.
 
+import { ownAbortBegin } from "./aborts.js";
 import { api, showStatus } from "./api.js";
 import { countdown } from "./beep.js";
 import { $, apiErr, currentTrial, state } from "./console_common.js";
-import { loadTrials, renderCurrent } from "./schedule.js";
+import { loadTrials, renderCurrent, showTrialError } from "./schedule.js";
 
 export async function trialAction(action, body) {
   const t = currentTrial();
   if (!t) return;
   state.busy = true; renderCurrent(t);
+  if (action === "abort") ownAbortBegin(t.id);
   try {
     const out = await api("POST", `/api/trials/${t.id}/${action}`, body);
-    showStatus($("trial-status"), `Trial ${out.k} of ${out.n}: ${out.state}.`, "ok");
+    showStatus($("trial-status"), action === "repeat-now" ? `Trial ${out.k} of ${out.n} (the re-run) is next.`
+      : `Trial ${out.k} of ${out.n}: ${out.state}.`, "ok");
     if (action !== "invalid") state.pinned = null;
   } catch (err) {
-    apiErr(err, $("trial-status"));
+    if (err.status === 401) apiErr(err); else showTrialError(err.message);
   } finally {
     state.busy = false;
     await loadTrials().catch(() => {});
@@ -38,7 +41,8 @@ export async function onStart() {
     showStatus($("trial-status"), `Trial ${out.trial.k} of ${out.trial.n}: running.`, "ok");
     await new Promise((r) => setTimeout(r, 400));
   } catch (err) {
-    if (err.name !== "AbortError") apiErr(err, $("trial-status"));
+    if (err.name === "AbortError") { /* the E-STOP ended the countdown */ } else if (err.status === 401) apiErr(err);
+    else showTrialError(err.message);
   } finally {
     overlay.hidden = true;
     state.countdownAbort = null;
@@ -58,6 +62,7 @@ export async function onInvalid(ev) {
     return;
   }
   $("invalid-reason").removeAttribute("aria-invalid");
-  await trialAction("invalid", { reason });
+  await trialAction("invalid", { reason, requeue: $("invalid-requeue").checked });
   $("invalid-reason").value = "";
+  $("invalid-requeue").checked = false;
 }

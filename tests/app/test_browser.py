@@ -280,6 +280,7 @@ def test_study_end_to_end(server, chromium):
     # ---------------------------------------------------------------- unblind, results
     page.click("#study-details summary")
     page.uncheck("#study-blinded")
+    page.once("dialog", lambda d: d.accept())  # "Unblind the study?"
     page.click("#study-form button[type=submit]")
     page.wait_for_selector("#study-status.ok")
     page.wait_for_function("() => document.querySelector('#schedule-table tbody tr td.mono').textContent.includes('·')")
@@ -331,7 +332,8 @@ def test_study_end_to_end(server, chromium):
 
 
 def test_estop_space_bar_never_clicks_a_focused_button(server, chromium):
-    """Space on a focused button triggers the E-STOP, not the button (e.g. Start)."""
+    """Space on a focused button that moves the robot (Start) triggers the E-STOP, not the
+    button; on a button that does not (Abort) it presses the button, as Space does."""
     errors: list[str] = []
     page = new_page(chromium, 1440, 1000, errors)
     page.goto(server.url + "/console.html")
@@ -339,13 +341,23 @@ def test_estop_space_bar_never_clicks_a_focused_button(server, chromium):
     page.click("#login-form button[type=submit]")
     page.wait_for_selector("#app:not([hidden])")
     page.wait_for_function("() => document.getElementById('tele-rate').textContent.startsWith('live')")
-    clicks = page.evaluate_handle("""() => { const n = {count: 0};
-        document.getElementById('btn-abort').addEventListener('click', () => n.count++); return n; }""")
+    # A button that does not move the robot (a probe the page's refresh leaves alone) and Start.
+    clicks = page.evaluate_handle("""() => { const n = {start: 0, probe: 0};
+        const probe = document.createElement('button'); probe.id = 'probe'; probe.type = 'button';
+        probe.textContent = 'probe'; document.getElementById('trial-title').after(probe);
+        for (const k of ['start', 'probe']) document.getElementById(k === 'probe' ? 'probe' : `btn-${k}`)
+          .addEventListener('click', () => n[k]++);
+        return n; }""")
     page.focus("#logout")
-    page.evaluate("document.getElementById('btn-abort').disabled = false; document.getElementById('btn-abort').focus()")
+    page.focus("#probe")
+    page.keyboard.press("Space")
+    assert clicks.evaluate("n => n.probe") == 1
+    assert page.inner_text("#estop-text") == "E-STOP released"
+    page.evaluate("document.getElementById('btn-start').disabled = false;")
+    page.focus("#btn-start")
     page.keyboard.press("Space")
     page.wait_for_function("() => document.getElementById('estop-text').textContent.includes('LATCHED')")
-    assert clicks.evaluate("n => n.count") == 0
+    assert clicks.evaluate("n => n.start") == 0
     # Typing a space in a text field is just a space.
     page.click("#reg-code")
     page.keyboard.type("a b")

@@ -11,6 +11,7 @@ peer mode, multicast scouting off, perception in a thread.
 
 from __future__ import annotations
 
+import json
 import math
 import threading
 import time
@@ -134,6 +135,17 @@ def lab_on(tmp_path):
     yield make
     for lab in labs:
         lab.close()
+
+
+def arm_refused(lab: Lab, tid: int) -> str:
+    """Why arming is refused, once the refusal is not a late sensor frame's (a loaded machine)."""
+    def attempt():
+        try:
+            lab.arm(tid)
+        except ProtocolError as exc:
+            return None if "not healthy" in str(exc) else str(exc)
+        raise AssertionError(f"trial {tid} was armed")
+    return wait_for(attempt, timeout=30, step=0.05)
 
 
 def arm(lab: Lab, tid: int) -> dict:
@@ -262,7 +274,7 @@ def test_arm_mode_refuses_a_robot_still_moving(rig, lab_on):
 
 def test_odom_mode_keeps_the_goal_fixed_in_odom(rig, lab_on):
     robot, open_link = rig
-    robot.pose = (2.0, -0.5, 0.3)
+    robot.pose = (0.15, -0.15, math.radians(8))  # placed by hand: on the mark, within tolerance
     robot.feed()
     link = open_link(goal="odom")
     link.set_goal((5.0, 5.0))  # whatever it was: the study's scenario sets it at arm
@@ -270,8 +282,45 @@ def test_odom_mode_keeps_the_goal_fixed_in_odom(rig, lab_on):
     arm(lab, tid)
     assert link.observe().goal == pytest.approx(make_scenario("facing").robot_goal)
     logged = [e["detail"] for e in lab.store.events(tid) if e["kind"] == "arm"]
-    assert logged[-1] == {"goal": pytest.approx([30.0, 0.0])}
+    assert logged[-1]["goal"] == pytest.approx([30.0, 0.0])
+    assert logged[-1]["pose"] == pytest.approx([0.15, -0.15, math.radians(8)], abs=1e-6)
     lab.disarm(tid)
+
+
+def test_arm_refuses_a_robot_off_the_start_mark_with_409_naming_the_offset(rig, tmp_path):
+    """The robot left at the last trial's goal (30 m ahead, turned back, as after a trial
+    with the goal fixed in odom): arming it would "finish" the trial on its first tick."""
+    from fastapi.testclient import TestClient
+
+    from app.web.server import ServerConfig, create_app
+
+    robot, open_link = rig
+    robot.pose = (29.6, 0.4, math.radians(170))
+    robot.feed()
+    link = open_link(goal="odom")
+    cfg = ServerConfig(data_dir=tmp_path / "data", password="pw-start-mark", link_factory=lambda c, s: link)
+    with TestClient(create_app(cfg), base_url="http://127.0.0.1") as client:  # a Host the server answers
+        h = {"Authorization": f"Bearer {client.post('/api/login', json={'password': 'pw-start-mark'}).json()['token']}"}
+        p = client.post("/api/participants", json=PERSON, headers=h).json()
+        tid = p["schedule"][0]["trial_id"]
+        # (a sensor frame late on a loaded machine refuses it as "not healthy": asked again)
+        r = wait_for(lambda: "not healthy" not in (x := client.post(f"/api/trials/{tid}/arm", headers=h)).text
+                     and x, timeout=30, step=0.05)
+        assert r.status_code == 409, r.text
+        detail = r.json()["detail"]
+        # Independently: hypot(29.6, 0.4) = 29.60 m; 170° stays 170° (in (-180, 180]).
+        assert detail.startswith(f"cannot arm P01 trial 1 of 20: the robot is {math.hypot(29.6, 0.4):.2f} m "
+                                 "from the start mark"), detail
+        assert "+29.60 m ahead, +0.40 m left" in detail and "turned +170°" in detail, detail
+        assert "tolerance 0.25 m, 10°" in detail and "teleop" in detail, detail
+        assert client.get(f"/api/trials/{tid}", headers=h).json()["state"] == "scheduled"
+        # Driven back onto the mark, facing +x within 0.25 m and 10°: the same trial arms.
+        robot.pose = (0.1, 0.05, math.radians(-4))
+        time.sleep(0.2)
+        r = wait_for(lambda: (x := client.post(f"/api/trials/{tid}/arm", headers=h)).status_code == 200 and x,
+                     timeout=30, step=0.1)
+        assert r.json()["state"] == "armed"
+        client.post(f"/api/trials/{tid}/disarm", headers=h)
 
 
 def test_anchored_goal_is_the_goal_seen_from_the_robot():
@@ -287,3 +336,40 @@ def test_every_scenario_starts_the_robot_on_the_origin_heading_x(name):
     for seed in range(20):
         x, y, theta = make_scenario(name, seed).robot_start
         assert x == 0.0 and theta == 0.0 and abs(y) <= 0.1
+
+
+def test_put_back_is_the_emulators_reset_and_refused_on_a_real_robot(rig, lab_on):
+    """The robot side answers the emulator's reset key as ``pedsafe emulate`` does (the
+    robot back on the mark, odometry restarted there); the lab asks it only while the
+    emulator's token says the robot is emulated."""
+    robot, open_link = rig
+    robot.pose = (29.6, 0.4, math.radians(170))  # at the last trial's goal
+    asked: list[dict] = []
+
+    def on_reset(query) -> None:
+        raw = query.payload.to_bytes() if query.payload is not None else b""
+        asked.append(json.loads(raw) if raw else {})
+        robot.pose = (0.0, 0.0, 0.0)
+        query.reply(query.key_expr, json.dumps({"peds_active": False}))
+
+    queryable = robot.session.declare_queryable(f"{CONTROL_PREFIX}/reset", on_reset)
+    robot.feed()
+    link = open_link(goal="odom")
+    lab, tid = lab_on(link)
+    wait_for(lambda: link.health().ok, timeout=20)
+    assert not lab.can_put_back()
+    with pytest.raises(ProtocolError, match="only the emulator"):
+        lab.put_back()  # a real robot: driven back by teleop, never reset
+    assert asked == []
+    assert "from the start mark" in arm_refused(lab, tid)
+    robot.declare_token()
+    wait_for(lambda: lab.can_put_back(), timeout=GONE_WITHIN)
+    out = lab.put_back()
+    assert asked == [{"scenario": "facing"}] and out["emulator"] == {"peds_active": False}
+    assert [e["kind"] for e in lab.store.events()][-1] == "put_back"
+    wait_for(lambda: abs(link.observe().robot.x) < 1e-6, timeout=10)
+    assert arm(lab, tid)["state"] == "armed"
+    with pytest.raises(ProtocolError, match="cannot put the robot back: P01 trial 1 of 20 is armed"):
+        lab.put_back()  # not under an armed trial
+    lab.disarm(tid)
+    queryable.undeclare()

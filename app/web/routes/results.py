@@ -45,15 +45,45 @@ MEDIA = {"svg": "image/svg+xml", "png": "image/png", "pdf": "application/pdf"}
 MAX_KEYS_LENGTH = 1000
 
 
-def stats_trials(lab: Lab) -> list[dict[str, Any]]:
-    """The trials as app.analysis.paper_stats / app.analysis.figures take them; only letter codes while blinded."""
-    b = blinded(lab)
+EXCLUDE_SIMULATED = Query(None, description="leave out trials run on a simulated robot (the simulator or "
+                                                "pedsafe emulate) or with simulated participants; default: "
+                                                "yes for a real study, no for a simulated one")
+
+
+def provenance(lab: Lab) -> dict[int, str]:
+    """Each trial's origin by id: ``"simulated_people"`` (a simulated participant, as from
+    ``pedsafe demo``: simulated ratings too), ``"simulated_robot"`` (a person rated it on the
+    tablet, but the robot was the simulator or the emulator), ``"real"``, or ``"not_run"``
+    (scheduled or armed: the robot it runs on is known once it starts), or ``"withdrawn"`` (the
+    participant withdrew: out of the statistics, whatever the filter)."""
     sim_study = lab.store.study()["simulated"]
+    people = {p["id"]: bool(p["simulated"]) for p in lab.store.participants()}
+    gone = lab.store.withdrawn()
+    return {t["id"]: "withdrawn" if t["participant_id"] in gone else
+            "simulated_people" if people.get(t["participant_id"]) else
+            "not_run" if t["state"] in ("scheduled", "armed") else
+            "simulated_robot" if t["simulated"] or sim_study else "real" for t in lab.store.trials()}
+
+
+def excluding(lab: Lab, exclude_simulated: bool | None) -> bool:
+    """Whether simulated trials are left out: as asked, else for a real study only (one that is
+    neither a simulated campaign nor run on a simulated robot now, as GET /api/study says)."""
+    if exclude_simulated is not None:
+        return exclude_simulated
+    return not (lab.store.study()["simulated"] or lab.simulated)
+
+
+def stats_trials(lab: Lab, exclude_simulated: bool = False) -> list[dict[str, Any]]:
+    """The trials as app.analysis.paper_stats / app.analysis.figures take them; only letter codes
+    while blinded; without the simulated ones (``provenance`` not real) if ``exclude_simulated``."""
+    b = blinded(lab)
+    origin = provenance(lab)
     return [{"participant_code": t["participant_code"], "order": t["index"],
              "round": t["round"], "variant": visible_variant(t["variant"], b),
              "variant_code": t["variant_code"],
              "state": t["state"], "metrics": t["metrics"], "ratings": t["ratings"],
-             "simulated": bool(t["simulated"] or sim_study)} for t in lab.store.trials()]
+             "simulated": origin[t["id"]].startswith("simulated")} for t in lab.store.trials()
+            if origin[t["id"]] != "withdrawn" and not (exclude_simulated and origin[t["id"]].startswith("simulated"))]
 
 
 # Statistics and figures take a second or more of CPU: they run in worker threads, at most
@@ -123,19 +153,27 @@ PAIRS_QUERY = Query("", max_length=200, description="extra comparisons, e.g. SFM
 
 
 @router.get("/results")
-async def results(request: Request, pairs: str = PAIRS_QUERY, lab: Lab = Depends(get_lab)) -> dict:
+async def results(request: Request, pairs: str = PAIRS_QUERY, exclude_simulated: bool | None = EXCLUDE_SIMULATED,
+                  lab: Lab = Depends(get_lab)) -> dict:
     """The repeated-measures analysis (``analysis``: per-participant tests, factorial
     model, bootstrap CIs, order effects, MDE; see app.analysis.analyze) and, as before,
     per-variant summaries, Table II (Mann–Whitney U, rank-biserial r; labelled
     ``table2.label`` = "as in the paper (trials pooled)"), Cronbach's α, item
-    correlations; JSON-safe."""
+    correlations; JSON-safe. ``provenance``: how many trials had simulated participants, how
+    many real people with a simulated robot, how many were real or withdrawn, and whether the
+    simulated ones are left out (``exclude_simulated``)."""
     from app.analysis.paper_stats import compute_results
 
     def work() -> dict:
-        trials = stats_trials(lab)
+        exclude = excluding(lab, exclude_simulated)
+        trials = stats_trials(lab, exclude)
         out = compute_results(trials)
         out["table2"]["label"] = PAPER_LABEL
         out["analysis"] = analysis_of(request, trials, pairs)
+        origin = list(provenance(lab).values())
+        out["provenance"] = {k: origin.count(k) for k in ("simulated_people", "simulated_robot", "real",
+                                                            "withdrawn")} | {
+            "exclude_simulated": exclude, "default_exclude": excluding(lab, None)}
         return out
 
     return await anyio.to_thread.run_sync(work, limiter=_heavy(request))
@@ -143,7 +181,8 @@ async def results(request: Request, pairs: str = PAIRS_QUERY, lab: Lab = Depends
 
 @router.get("/results/figure/{kind}.{fmt}", response_class=Response, responses={
     **NOT_FOUND, 200: {"content": {m: {} for m in MEDIA.values()}, "description": "the figure"}})
-async def analysis_figure(kind: str, fmt: str, request: Request, lab: Lab = Depends(get_lab)) -> Response:
+async def analysis_figure(kind: str, fmt: str, request: Request, exclude_simulated: bool | None = EXCLUDE_SIMULATED,
+                          lab: Lab = Depends(get_lab)) -> Response:
     """participants | interaction | likert, from the repeated-measures analysis."""
     from app.analysis.figures import FORMATS
     from app.analysis.repeated_figures import KINDS, render
@@ -151,7 +190,8 @@ async def analysis_figure(kind: str, fmt: str, request: Request, lab: Lab = Depe
     if fmt not in FORMATS or kind not in KINDS:
         raise HTTPException(404, f"no figure {kind!r}.{fmt!r} (kinds: {', '.join(KINDS)}; "
                                  f"formats: {', '.join(FORMATS)})")
-    data = await anyio.to_thread.run_sync(lambda: render(kind, analysis_of(request, stats_trials(lab)), fmt),
+    exclude = excluding(lab, exclude_simulated)
+    data = await anyio.to_thread.run_sync(lambda: render(kind, analysis_of(request, stats_trials(lab, exclude)), fmt),
                                           limiter=_heavy(request))
     return Response(data, media_type=MEDIA[fmt],
                     headers={"Content-Disposition": f'inline; filename="pedsafe-{kind}.{fmt}"'})
@@ -184,7 +224,7 @@ async def export_analysis(fmt: str, request: Request, pairs: str = PAIRS_QUERY,
 async def figure(request: Request, fmt: str,
                  keys: str = Query("metrics", max_length=MAX_KEYS_LENGTH,
                                    description="metrics | ratings | all | k1,k2,... (each key once)"),
-                 lab: Lab = Depends(get_lab)) -> Response:
+                 exclude_simulated: bool | None = EXCLUDE_SIMULATED, lab: Lab = Depends(get_lab)) -> Response:
     from app.analysis.figures import FORMATS, results_figure
 
     if fmt not in FORMATS:
@@ -192,7 +232,8 @@ async def figure(request: Request, fmt: str,
     sel: str | list[str] = keys if keys in ("metrics", "ratings", "all") else \
         [k.strip() for k in keys.split(",") if k.strip()]
     try:
-        data = await anyio.to_thread.run_sync(lambda: results_figure(stats_trials(lab), sel, fmt=fmt),
+        exclude = excluding(lab, exclude_simulated)
+        data = await anyio.to_thread.run_sync(lambda: results_figure(stats_trials(lab, exclude), sel, fmt=fmt),
                                               limiter=_heavy(request))
     except ValueError as exc:
         raise HTTPException(422, f"keys: {exc}") from None

@@ -1,5 +1,5 @@
 """Trials: GET /api/trials[?participant_id=], GET /api/trials/{id}, its series file, and
-POST /api/trials/{id}/arm | disarm | start | abort | invalid."""
+POST /api/trials/{id}/arm | disarm | start | abort | invalid | repeat-now."""
 
 from __future__ import annotations
 
@@ -29,13 +29,21 @@ def get_trial(tid: RowId, lab: Lab = Depends(get_lab)) -> TrialOut:
     return trial_out(lab.trial(tid), blinded(lab), lab.recordings_dir)
 
 
+def file_stem(tr: dict) -> str:
+    """A download's name as a person reads the trial: participant and "k of n" (a re-run keeps
+    its id too, as it shares its "k of n" with the trial it replaces); as static/js/schedule.js."""
+    c = tr["counter"]
+    rerun = f"-rerun-{tr['id']}" if tr["requeued_from"] else ""
+    return f"{tr['participant_code']}-trial-{c['k']}-of-{c['n']}{rerun}"
+
+
 @router.get("/trials/{tid}/series.npz", response_class=FileResponse, responses=BINARY)
 def get_series(tid: RowId, lab: Lab = Depends(get_lab)) -> FileResponse:
     tr = lab.store.trial(tid)
     if not tr["series_path"]:
         raise HTTPException(404, f"trial {tid} has no recorded time series")
     return FileResponse(lab.store.data_dir / tr["series_path"], media_type="application/octet-stream",
-                        filename=f"trial-{tid}.npz")
+                        filename=f"{file_stem(tr)}.npz")
 
 
 @router.get("/trials/{tid}/trial.mcap", response_class=Response,
@@ -54,12 +62,12 @@ def get_mcap(tid: RowId, lab: Lab = Depends(get_lab)) -> Response:
 @router.get("/trials/{tid}/recording.rrd", response_class=FileResponse, responses=BINARY)
 def get_recording(tid: RowId, lab: Lab = Depends(get_lab)) -> FileResponse:
     """The trial's rerun recording (open with ``rerun FILE`` or ``pedsafe replay``)."""
-    stem = lab.store.trial(tid)["file_stem"]  # 404 for an unknown trial
-    path = lab.recordings_dir / f"{stem}.rrd" if lab.recordings_dir is not None else None
+    tr = lab.store.trial(tid)  # 404 for an unknown trial
+    path = lab.recordings_dir / f"{tr['file_stem']}.rrd" if lab.recordings_dir is not None else None
     if path is None or not path.is_file():
         raise HTTPException(404, f"trial {tid} has no rerun recording (the server records "
                                  "them unless started with --no-rerun)")
-    return FileResponse(path, media_type="application/octet-stream", filename=f"trial-{tid}.rrd")
+    return FileResponse(path, media_type="application/octet-stream", filename=f"{file_stem(tr)}.rrd")
 
 
 @router.get("/trials/{tid}/events")
@@ -94,6 +102,15 @@ def abort(tid: RowId, body: AbortIn | None = Body(None), lab: Lab = Depends(get_
     """Stop the trial now; it is kept as ``aborted`` and a replacement is appended."""
     lab.abort(tid, (body or AbortIn()).reason)
     return trial_out(lab.trial(tid), blinded(lab), lab.recordings_dir)
+
+
+@router.post("/trials/{tid}/repeat-now", response_model=TrialOut, responses=CONFLICT)
+def repeat_now(tid: RowId, lab: Lab = Depends(get_lab)) -> TrialOut:
+    """Move the replacement of an aborted/interrupted (or invalid and re-queued) trial from the
+    end of the schedule to the participant's next trial, keeping the round together; returns
+    the replacement."""
+    out = lab.repeat_now(tid)
+    return trial_out(lab.trial(out["id"]), blinded(lab), lab.recordings_dir)
 
 
 @router.post("/trials/{tid}/invalid", response_model=TrialOut, responses=CONFLICT)
