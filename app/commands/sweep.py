@@ -33,6 +33,8 @@ def add_parser(sub) -> None:
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
     p.add_argument("--csv", action="store_true", help="also write trials.csv and points.csv")
     p.add_argument("--no-report", action="store_true", help="skip DIR/report.md and figures")
+    p.add_argument("--navigator", action="append", default=[], metavar="package.module:Name",
+                   help="one more variant: your own navigator (repeatable; as the spec's sweep.navigators)")
     add_executor_options(p)
     p.set_defaults(run=run)
 
@@ -40,11 +42,13 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from app.sweep.report import write_report
     from app.sweep.runner import plan, run_sweep
-    from app.sweep.spec import load_spec
+    from app.sweep.spec import load_spec, with_navigators
 
     if not args.spec.is_file():
         raise ValueError(f"SPEC.toml: {args.spec} is not a readable file")
     spec = load_spec(args.spec)
+    if args.navigator:
+        spec = with_navigators(spec, args.navigator)
     if args.out.exists() and not args.out.is_dir():
         raise ValueError(f"--out: {args.out} exists and is not a directory")
     plan(spec)  # every design point resolved: a bad spec fails here

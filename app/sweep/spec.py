@@ -64,7 +64,7 @@ PARAM_FIELDS = {f.name: f for f in fields(Params)}
 PED_FIELDS = {f.name: f for f in fields(PedModel)}
 TRAITS = tuple(k for k in TRAIT_RANGES if k != "side") + ("p_right",)
 SWEEP_KEYS = {"design", "points", "levels", "seed", "seeds", "participants", "repeats",
-              "variants", "scenario", "pedestrian", "batch", "chunk"}
+              "variants", "scenario", "pedestrian", "batch", "chunk", "navigators", "sensing", "base"}
 
 
 @dataclass(frozen=True)
@@ -129,6 +129,10 @@ class SweepSpec:
     params: tuple[tuple[str, Any], ...] = ()            # fixed overrides, every variant
     variant_params: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = ()
     dimensions: tuple[Dimension, ...] = ()
+    # Researchers' own navigators (nav_core.navigators): variant name -> "package.module:Name".
+    navigators: tuple[tuple[str, str], ...] = ()
+    sensing: str = "ideal"  # nav_core.sensing.SimModel.named: "ideal" | "perception"
+    base: str = "ideal"  # "ideal" | "scout"
 
     @property
     def trials_per_run(self) -> int:
@@ -175,14 +179,31 @@ def parse_spec(data: Mapping[str, Any]) -> SweepSpec:
         kw["seeds"] = tuple(_int(s, f"sweep.seeds.{i}", 0) for i, s in enumerate(seeds))
         if len(set(kw["seeds"])) != len(kw["seeds"]):
             raise SpecError("sweep.seeds: duplicates are not allowed")
+    own = _navigators(sweep["navigators"]) if "navigators" in sweep else ()
+    if own:
+        kw["navigators"] = own
+        kw["variants"] = VARIANTS + tuple(name for name, _ in own)
+    known = VARIANTS + tuple(name for name, _ in own)
     if "variants" in sweep:
         names = _list(sweep["variants"], "sweep.variants")
         for i, v in enumerate(names):
-            if v not in VARIANTS:
-                raise SpecError(f"sweep.variants.{i}: unknown variant {v!r} (one of {VARIANTS})")
+            if v not in known:
+                raise SpecError(f"sweep.variants.{i}: unknown variant {v!r} (one of {known}; "
+                                "your own navigators go in sweep.navigators)")
         if len(set(names)) != len(names):
             raise SpecError("sweep.variants: duplicates are not allowed")
-        kw["variants"] = tuple(v for v in VARIANTS if v in names)  # the paper's order
+        kw["variants"] = tuple(v for v in known if v in names)  # the paper's order, then the spec's
+    for key in ("sensing", "base"):
+        if key in sweep:
+            kw[key] = sweep[key]
+    if "sensing" in kw or "base" in kw:
+        from nav_core.sensing import SimModel
+
+        try:
+            SimModel.named(kw.get("sensing", "ideal"), kw.get("base", "ideal"))
+        except (ValueError, TypeError) as exc:
+            key = "base" if str(exc).startswith("base") else "sensing"
+            raise SpecError(f"sweep.{key}: {exc}") from None
     if "scenario" in sweep:
         kw["scenario"] = _scenario(sweep["scenario"], "sweep.scenario")
     spec = SweepSpec(**kw)
@@ -204,6 +225,47 @@ def parse_spec(data: Mapping[str, Any]) -> SweepSpec:
     except (ValueError, TypeError) as exc:
         raise SpecError(f"params: {exc}") from None
     return spec
+
+
+def _navigators(value: Any) -> tuple[tuple[str, str], ...]:
+    """``sweep.navigators``: a table of variant name -> "package.module:Name", each loaded
+    here once, so a navigator that does not import fails before the first trial."""
+    import re
+
+    from nav_core.navigators import load_navigator
+
+    if not isinstance(value, Mapping):
+        raise SpecError("sweep.navigators: expected a table of NAME = \"package.module:Name\"")
+    out = []
+    for name, spec in value.items():
+        where = f"sweep.navigators.{name}"
+        if name in VARIANTS or not re.fullmatch(r"[A-Za-z][A-Za-z0-9_-]{0,15}", name):
+            raise SpecError(f"{where}: the name must be 1-16 letters, digits, _ or - and not one of {VARIANTS}")
+        try:
+            load_navigator(spec)
+        except ValueError as exc:
+            raise SpecError(f"{where}: {exc}") from None
+        out.append((name, spec))
+    return tuple(out)
+
+
+def with_navigators(spec: SweepSpec, specs: list[str]) -> SweepSpec:
+    """``spec`` with ``--navigator package.module:Name`` variants added, each named by its
+    navigator (``nav_core.navigators.navigator_name``); SpecError naming the flag."""
+    from nav_core.navigators import load_navigator, navigator_name
+
+    table = dict(spec.navigators)
+    for text in specs:
+        try:
+            name = navigator_name(load_navigator(text))
+        except ValueError as exc:
+            raise SpecError(f"--navigator: {exc}") from None
+        if name in table or name in VARIANTS:
+            raise SpecError(f"--navigator {text}: the variant name {name!r} is taken")
+        table[name] = text
+    own = _navigators(table)
+    names = tuple(n for n, _ in own if n not in spec.variants)
+    return dataclasses.replace(spec, navigators=own, variants=spec.variants + names)
 
 
 @dataclass(frozen=True)
@@ -243,7 +305,7 @@ def resolve(spec: SweepSpec, values: Mapping[str, Any]) -> RunConfig:
                 p_right = float(value)
             else:
                 centre[tail] = float(value)
-        elif head in VARIANTS:
+        elif head in spec.variants:
             per_variant.setdefault(head, {})[tail] = value
         else:
             common[key] = value

@@ -27,9 +27,12 @@ from app.analysis.campaign import EXTRA, METRICS, plan_campaign
 from app.sweep.claims import CLAIMS, evaluate, medians
 from app.sweep.design import DesignPoint
 from app.sweep.spec import RunConfig, SweepSpec, resolve
+from nav_core.navigators import load_navigator
 from nav_core.params import Variant, params_for
 from nav_core.ped_traits import draw_traits
+from nav_core.sensing import SimModel
 from nav_core.sim import TrialSpec, run_trials
+from robot_link.sim_sensing import observers_for
 
 SUMMARY_KEYS = METRICS + ("duration",)
 
@@ -54,6 +57,9 @@ class Task:
     repeats: int
     variants: tuple[str, ...]
     batch: int
+    navigators: tuple[tuple[str, str], ...] = ()  # own navigators: name -> "package.module:Name"
+    sensing: str = "ideal"
+    base: str = "ideal"
 
     @property
     def trials(self) -> int:
@@ -65,7 +71,7 @@ def plan_tasks(spec: SweepSpec, points: Sequence[DesignPoint]) -> list[Task]:
     runs = [Run(i * len(spec.seeds) + j, point, seed, resolve(spec, point.as_dict()))
             for i, point in enumerate(points) for j, seed in enumerate(spec.seeds)]
     return [Task(k // spec.chunk, tuple(runs[k:k + spec.chunk]), spec.participants,
-                 spec.repeats, spec.variants, spec.batch)
+                 spec.repeats, spec.variants, spec.batch, spec.navigators, spec.sensing, spec.base)
             for k in range(0, len(runs), spec.chunk)]
 
 
@@ -105,18 +111,27 @@ def simulate_runs(runs: Sequence[Run], task: Task) -> list[list[dict[str, Any]]]
             groups.setdefault(key, []).append((r, i))
     rows: list[list[dict[str, Any]]] = [[{}] * len(plan) for plan in plans]
     heads = [_head(run) for run in runs]
+    own = dict(task.navigators)
+    sim = SimModel.named(task.sensing, task.base)
+    observers = observers_for(sim)
     for (name, params, model, scenario), members in groups.items():
-        variant = Variant(name)
+        # The paper's variant with this point's parameters, or a researcher's own navigator
+        # (loaded in the worker: it need not pickle; its own parameters are its business).
+        navigator = load_navigator(own[name]) if name in own else None
         for start in range(0, len(members), task.batch):
             batch = members[start:start + task.batch]
             specs = [TrialSpec(scenario, traits[r][plans[r][i].participant], plans[r][i].seed)
                      for r, i in batch]
-            results = run_trials(specs, variant, params_for(variant, params), model=model)
+            if navigator is None:
+                results = run_trials(specs, Variant(name), params_for(Variant(name), params), model=model,
+                                     sim=sim, observers=observers)
+            else:
+                results = run_trials(specs, navigator, None, model=model, sim=sim, observers=observers)
             for (r, i), result in zip(batch, results):
                 p = plans[r][i]
                 metrics = result.metrics.as_dict() if result.metrics is not None else {}
                 rows[r][i] = {**heads[r], "participant": f"S{p.participant + 1:02d}",
-                              "order": p.order, "round": p.round, "variant": variant.value,
+                              "order": p.order, "round": p.round, "variant": name,
                               "seed": p.seed, "collided": bool(result.collided),
                               "reached_goal": bool(result.reached_goal),
                               **{k: float(metrics.get(k, math.nan)) for k in METRICS + EXTRA}}

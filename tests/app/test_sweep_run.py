@@ -93,6 +93,24 @@ def test_a_sweep_without_dimensions_is_the_campaign(tmp_path):
             assert mine[key] == theirs[key], key
 
 
+def test_your_own_navigator_is_one_more_variant_of_a_sweep(tmp_path):
+    """sweep.navigators (or --navigator): the example velocity obstacle runs beside the
+    paper's four, each trial as `pedsafe campaign --navigator` runs it."""
+    vo = "nav_core.examples.velocity_obstacle:VelocityObstacle"
+    spec = parse_spec({"sweep": {"participants": 1, "repeats": 1, "seeds": [3], "variants": ["SFM", "VO"],
+                                 "navigators": {"VO": vo}}})
+    assert spec.variants == ("SFM", "VO")
+    run_sweep(spec, tmp_path / "out", LocalPool(1))
+    rows = pq.read_table(tmp_path / "out" / "trials.parquet").to_pylist()
+    campaign = run_campaign(plan_campaign(1, 1, seed=3, variants=("SFM", "VO")), campaign_seed=3, workers=1,
+                            navigators={"VO": vo})
+    assert [r["variant"] for r in rows] == [r["variant"] for r in campaign] and {"SFM", "VO"} == {
+        r["variant"] for r in rows}
+    for mine, theirs in zip(rows, campaign):
+        for key in ("participant", "order", "variant", "seed", "collided") + METRICS:
+            assert mine[key] == theirs[key], key
+
+
 def test_a_sweep_killed_mid_way_and_resumed_has_exactly_the_full_design(reference, tmp_path):
     spec, ref_out = reference
     out = tmp_path / "out"

@@ -41,6 +41,12 @@ from nav_core.ped_traits import draw_traits
     ({"params": {"v_max": 9.0}}, "params"),
     ({"params": {"PSFM": {"sigmaa": 1.0}}}, "params.PSFM.sigmaa"),
     ({"dimension": {}}, "dimension"),
+    ({"sweep": {"navigators": {"VO": "no_such_module:Thing"}}}, "sweep.navigators.VO"),
+    ({"sweep": {"navigators": {"SFM": "nav_core.examples.velocity_obstacle:VelocityObstacle"}}},
+     "sweep.navigators.SFM"),
+    ({"sweep": {"navigators": "nav_core.examples.velocity_obstacle:VelocityObstacle"}}, "sweep.navigators"),
+    ({"sweep": {"sensing": "telepathy"}}, "sweep.sensing"),
+    ({"sweep": {"base": "hovercraft"}}, "sweep.base"),
 ])
 def test_a_bad_spec_is_refused_naming_its_key(doc, key):
     with pytest.raises(SpecError) as info:
