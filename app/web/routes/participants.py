@@ -40,7 +40,7 @@ def get_one(pid: RowId, request: Request, lab: Lab = Depends(get_lab)) -> Partic
                              schedule=schedule(trials, blinded(lab)))
 
 
-@router.post("/participants/{pid}/withdraw", response_model=ParticipantOut)
+@router.post("/participants/{pid}/withdraw", response_model=ParticipantOut, responses={**NOT_FOUND, **CONFLICT})
 def withdraw(pid: RowId, request: Request, body: WithdrawIn | None = Body(None),
              lab: Lab = Depends(get_lab)) -> ParticipantOut:
     """The participant withdraws: kept (trials, audit log) but out of the statistics, never

@@ -29,7 +29,7 @@ from fastapi import APIRouter, Depends, WebSocket, WebSocketDisconnect
 from app.control.pacing import SendClock, TokenBucket
 from app.lab.service import Lab
 from app.web.auth import require_experimenter, token_hash
-from app.web.responses import EXPERIMENTER
+from app.web.responses import CONFLICT, EXPERIMENTER
 from app.web.routes.common import get_lab
 from app.web.routes.telemetry import ws_auth
 
@@ -163,7 +163,8 @@ def teleop_stop(lab: Lab = Depends(get_lab)) -> dict:
     return {"teleop": False}
 
 
-@router.post("/api/teleop/put-back", dependencies=[Depends(require_experimenter)])
+@router.post("/api/teleop/put-back", dependencies=[Depends(require_experimenter)],
+             responses={**EXPERIMENTER, **CONFLICT})
 def put_back(lab: Lab = Depends(get_lab)) -> dict:
     """Put the robot back on the start mark through the emulator's reset (``pedsafe emulate``
     only; 409 with the reason on a real robot or while a trial is armed or running)."""
