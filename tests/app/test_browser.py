@@ -398,7 +398,13 @@ def test_console_embeds_the_3d_view_when_the_server_has_one(tmp_path, chromium):
         page.fill("#password", PASSWORD)
         page.click("#login-form button[type=submit]")
         page.wait_for_selector("#view-panel:not([hidden])")
-        assert page.get_attribute("#view-frame", "src") == url
+        # The logged-in console embeds the view with edit rights: its websocket carries the
+        # experimenter's token (the view's guard makes any other client read-only).
+        src = page.get_attribute("#view-frame", "src")
+        token = page.evaluate("() => sessionStorage.getItem('pedsafe.token')")
+        assert src.startswith(url + "?websocket=")
+        view = httpx.get(f"{srv.url}/api/view", headers={"Authorization": f"Bearer {token}"}).json()
+        assert token and src == view["edit_url"]
         page.locator("#view-panel").scroll_into_view_if_needed()
         page.wait_for_timeout(3000)
         shot(page, "15-console-3d-view", full_page=False)
