@@ -35,6 +35,8 @@ def add_parser(sub) -> None:
     p.add_argument("--scenario", default="facing", choices=SCENARIOS)
     p.add_argument("--workers", type=int_in(1), default=None, help="processes (default: all cores)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    p.add_argument("--no-report", action="store_true",
+                   help="skip the repeated-measures analysis report (trials, summary and fig4 only)")
     add_params_option(p)
     add_sim_model_options(p)
     add_ped_params_option(p)
@@ -86,10 +88,10 @@ def run(args) -> int:
          "collisions": sum(r["collided"] for r in rows), "summary": summary},
         indent=2, allow_nan=False, default=str).replace("NaN", "null"))
     write_figure(args.out, rows)
-    report = write_analysis(args.out, rows, args.seed)
+    report = None if args.no_report else write_analysis(args.out, rows, args.seed)
 
     print(f"{len(rows)} trials in {elapsed:.1f} s, {sum(r['collided'] for r in rows)} collisions"
-          f" → {args.out}/trials.csv, summary.csv, fig4.png, fig4.svg, {report.name}")
+          f" → {args.out}/trials.csv, summary.csv, fig4.png, fig4.svg" + (f", {report.name}" if report else ""))
     print(f"{'metric':>8} " + " ".join(f"{v:>18}" for v in ordered_variants(rows)))
     for key in METRICS:
         cells = [s for s in summary if s["metric"] == key]

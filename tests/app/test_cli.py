@@ -78,7 +78,7 @@ def test_sim_json_csv_and_plot(tmp_path):
 
 def test_campaign_writes_trials_summary_and_figure(tmp_path):
     proc = pedsafe("campaign", "--participants", "2", "--repeats", "1", "--seed", "5",
-                   "--workers", "2", "--out", str(tmp_path))
+                   "--workers", "2", "--no-report", "--out", str(tmp_path))
     assert "8 trials" in proc.stdout
     rows = list(csv.DictReader((tmp_path / "trials.csv").open()))
     assert len(rows) == 8
@@ -90,6 +90,7 @@ def test_campaign_writes_trials_summary_and_figure(tmp_path):
         assert medians[(v, "T_p")] == pytest.approx(sum(values) / 2)  # median of two
     assert (tmp_path / "fig4.png").read_bytes()[:4] == b"\x89PNG"
     assert b"<svg" in (tmp_path / "fig4.svg").read_bytes()[:500]
+    assert not (tmp_path / "report.md").exists()  # --no-report: the analysis is left out
 
 
 @pytest.mark.parametrize("args,needle", [

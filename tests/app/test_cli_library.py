@@ -65,7 +65,7 @@ def test_bad_ped_params_and_navigators_are_one_line_exit_2(tmp_path):
 
 def test_campaign_runs_your_navigator_as_a_fifth_variant(tmp_path):
     pedsafe("campaign", "--participants", "1", "--repeats", "1", "--workers", "1", "--seed", "1",
-            "--navigator", SPEC, "--out", str(tmp_path))
+            "--navigator", SPEC, "--no-report", "--out", str(tmp_path))
     rows = list(csv.DictReader((tmp_path / "trials.csv").open()))
     assert sorted(r["variant"] for r in rows) == ["PSFM", "PTSFM", "SFM", "TSFM", "VO"]
     vo = next(r for r in rows if r["variant"] == "VO")

@@ -43,7 +43,7 @@ def test_sim_with_perception_reports_the_tracks_error():
 @pytest.mark.timeout(900)
 def test_campaign_with_the_scout_base_labels_its_rows(tmp_path):
     pedsafe("campaign", "--participants", "1", "--repeats", "1", "--base", "scout",
-            "--workers", "1", "--out", str(tmp_path))
+            "--workers", "1", "--no-report", "--out", str(tmp_path))
     rows = list(csv.DictReader((tmp_path / "trials.csv").open()))
     assert len(rows) == 4 and {(r["sensing"], r["base"]) for r in rows} == {("ideal", "scout")}
     assert json.loads((tmp_path / "summary.json").read_text())["base"] == "scout"

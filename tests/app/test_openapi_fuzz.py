@@ -27,7 +27,7 @@ from apptest_support import PERSON
 ROOT = Path(__file__).resolve().parents[2]
 ST = Path(sys.executable).parent / "st"
 PASSWORD = "schemathesis-password"
-MAX_TIME_S = 75  # the whole schemathesis run; with start-up the test stays near two minutes
+MAX_TIME_S = 45  # the whole schemathesis run; with start-up the test stays near a minute and a half
 
 
 def start_server(data: Path) -> tuple[subprocess.Popen, str]:
