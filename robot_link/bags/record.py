@@ -25,6 +25,7 @@ from robot_link.bags.reader import Role
 from robot_link.config import LinkConfig, load_config
 from robot_link.emulator.core import EmulatorCore
 from robot_link.perception.ingest import LIDAR, SensorIngest
+from robot_link.perception.pipeline import pipeline_for
 from robot_link.ros import msgs
 from robot_link.safety import Limits, clamp_command
 
@@ -60,17 +61,6 @@ def _pad(rows: list[np.ndarray]) -> np.ndarray:
     return out
 
 
-def _perception(cfg: LinkConfig):
-    import dataclasses
-
-    from robot_link.perception import Perception, PerceptionParams
-    from robot_link.perception.cameras import as_extrinsics
-
-    params = PerceptionParams()
-    params = dataclasses.replace(params, lidar=dataclasses.replace(params.lidar, lidar_height=cfg.lidar.z))
-    return Perception(cameras=tuple(as_extrinsics(c) for c in cfg.cameras), params=params)
-
-
 def record_trial(paths: list[tuple[str | Path, str]], *, variant: str = "SFM", scenario: str = "facing",
                  seed: int = 0, config: LinkConfig | None = None, timeout_s: float = 30.0,
                  idle_s: float = 1.0, goal_radius: float = 0.5, markers: str | None = None) -> LiveTrial:
@@ -83,7 +73,7 @@ def record_trial(paths: list[tuple[str | Path, str]], *, variant: str = "SFM", s
 
     cfg = config if config is not None else load_config()
     core = EmulatorCore(cfg, scenario=scenario, seed=seed)
-    ingest = SensorIngest(_perception(cfg), cfg.lidar)
+    ingest = SensorIngest(pipeline_for(cfg), cfg.lidar)
     params, var = params_for(Variant(variant)), Variant(variant)
     limits = cfg.limits if isinstance(cfg.limits, Limits) else Limits()
     dt = core.params.dt

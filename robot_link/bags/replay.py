@@ -24,6 +24,7 @@ import numpy as np
 from robot_link.bags.reader import BagMessages, Role
 from robot_link.config import LinkConfig
 from robot_link.perception.ingest import LIDAR, SensorIngest
+from robot_link.perception.pipeline import pipeline_for
 from robot_link.ros import msgs, msgs_sensors
 
 
@@ -58,18 +59,6 @@ class Diagnostics:
         self.reasons.setdefault(topic, reason[:200])
 
 
-def _perception(cfg: LinkConfig):
-    import dataclasses
-
-    from robot_link.perception import Perception, PerceptionParams
-    from robot_link.perception.cameras import as_extrinsics
-
-    # As robot_link.zenoh.link.open_link builds it: the pipeline needs the lidar's height.
-    params = PerceptionParams()
-    params = dataclasses.replace(params, lidar=dataclasses.replace(params.lidar, lidar_height=cfg.lidar.z))
-    return Perception(cameras=tuple(as_extrinsics(c) for c in cfg.cameras), params=params)
-
-
 class _RecordedTracks:
     """The perception interface over a recorded tracks topic: the newest frame's objects."""
 
@@ -96,7 +85,7 @@ def replay(bag: BagMessages, cfg: LinkConfig) -> tuple[Samples, Diagnostics]:
     """Feed ``bag``'s messages in log-time order and sample at each odometry message."""
     recorded = any(m.topic.role == Role.TRACKS for m in bag.messages)
     tracks = _RecordedTracks() if recorded else None
-    ingest = None if recorded else SensorIngest(_perception(cfg), cfg.lidar)
+    ingest = None if recorded else SensorIngest(pipeline_for(cfg), cfg.lidar)
     source = tracks if tracks is not None else ingest.perception
     diag = Diagnostics(times={name: [] for name in bag.counts})
     rows_t: list[float] = []

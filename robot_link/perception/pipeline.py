@@ -245,3 +245,14 @@ def _stamp(value, name: str = "stamp") -> float:
             or not math.isfinite(float(value)):
         raise ValueError(f"{name}: expected a finite time [s], got {value!r}")
     return float(value)
+
+
+def pipeline_for(config) -> Perception:
+    """The pipeline a robot.toml config asks for (``robot_link.config.LinkConfig``: its
+    ``[[cameras]]`` and the lidar's height ``[lidar] z``; the link applies the mount's x, y,
+    yaw itself). One home for the live link, the bag replay and the bag recorder."""
+    from .cameras import as_extrinsics
+
+    params = PerceptionParams()
+    params = dataclasses.replace(params, lidar=dataclasses.replace(params.lidar, lidar_height=config.lidar.z))
+    return Perception(cameras=tuple(as_extrinsics(c) for c in config.cameras), params=params)

@@ -24,7 +24,6 @@ raises into zenoh or the control loop.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import threading
 import time
@@ -433,12 +432,7 @@ def open_link(config: LinkConfig | str | None = None, *, perception: Perception 
     ``robot_link.perception`` unless given."""
     cfg = config if isinstance(config, LinkConfig) else load_config(config)
     if perception is None:
-        from robot_link.perception import Perception as Pipeline
-        from robot_link.perception import PerceptionParams
-        from robot_link.perception.cameras import as_extrinsics
+        from robot_link.perception.pipeline import pipeline_for
 
-        # The link applies the mount's x, y, yaw; the pipeline needs the sensor's height.
-        params = PerceptionParams()
-        params = dataclasses.replace(params, lidar=dataclasses.replace(params.lidar, lidar_height=cfg.lidar.z))
-        perception = Pipeline(cameras=tuple(as_extrinsics(c) for c in cfg.cameras), params=params)
+        perception = pipeline_for(cfg)
     return ZenohLink(cfg, perception=perception, goal=goal)
