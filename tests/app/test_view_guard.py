@@ -34,13 +34,14 @@ def open_view(view, origin: str | None, token: str | None = None):
 
 def set_alpha(view, origin: str | None, value: float, token: str | None = None) -> None:
     """Connect, show a camera (viser counts a client as connected from its first), move the
-    α slider to ``value``, and linger a moment so the server handles it."""
+    α slider to ``value``, and linger a moment so the server handles it. A socket the guard
+    closes may close before or during the sends; that is the refusal, not an error."""
     uuid = view.gui.handles.nav.sliders["alpha"]._impl.uuid
     with open_view(view, origin, token) as ws:
-        ws.send(msgspec.msgpack.encode(CAMERA))
-        ws.send(msgspec.msgpack.encode({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": value}}))
         deadline = time.monotonic() + 1.0
-        try:
+        try:  # a refused socket may already be closed before the sends (the guard is fast)
+            ws.send(msgspec.msgpack.encode(CAMERA))
+            ws.send(msgspec.msgpack.encode({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": value}}))
             while time.monotonic() < deadline:
                 ws.recv(timeout=0.2)
         except (TimeoutError, ConnectionClosed):
