@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from app.commands.common import int_in
+from app.study.protocol import EndReason
 
 
 def add_parser(sub) -> None:
@@ -118,13 +119,13 @@ def run(args) -> int:
                           experience=str(rng.choice(["none", "some", "regular"], p=[0.3, 0.5, 0.2])),
                           trust=int(np.clip(round(rng.normal(4.0, 0.5)), 1, 5)), consent=True)
             p = store.add_participant(person, simulated=True)
-            leniency[p["id"]] = float(rng.normal(0.0, 0.45))
+            leniency[p.id] = float(rng.normal(0.0, 0.45))
             traits = participant_traits(args.seed, i)
-            for tr in store.trials(p["id"]):
-                jobs.append((tr, (settings["scenario"], tr["variant"], settings["params"][tr["variant"]],
-                                  traits, int(tr["seed"]))))
+            for tr in store.trials(p.id):
+                jobs.append((tr, (settings["scenario"], tr.variant, settings["params"][tr.variant],
+                                  traits, tr.seed)))
         # One lockstep batch per variant (and at most BATCH trials), spread over the pool.
-        chunks = variant_batches([tr["variant"] for tr, _ in jobs], BATCH)
+        chunks = variant_batches([tr.variant for tr, _ in jobs], BATCH)
         workers = args.workers or os.cpu_count() or 1
         started = time.perf_counter()
         with ProcessPoolExecutor(max_workers=workers) as pool, \
@@ -133,7 +134,7 @@ def run(args) -> int:
             for chunk, batch in zip(chunks, results):
                 for i, series in zip(chunk, batch):
                     tr = jobs[i][0]
-                    _record(store, tr, series, leniency[tr["participant_id"]], rng,
+                    _record(store, tr, series, leniency[tr.participant_id], rng,
                             compute_metrics, save_series)
                 bar.update(len(chunk))
         elapsed = time.perf_counter() - started
@@ -146,14 +147,14 @@ def run(args) -> int:
 
 
 def _record(store, tr, series, leniency, rng, compute_metrics, save_series) -> None:
-    tid = tr["id"]
+    tid = tr.id
     reached = series.pop("_reached_goal")
     series.pop("_collided")
-    params = store.study()["settings"]["params"][tr["variant"]]
+    params = store.study()["settings"]["params"][tr.variant]
     import json
 
-    series["meta"] = json.dumps({"trial_id": tid, "participant_code": tr["participant_code"],
-                                 "variant_code": tr["variant_code"], "variant": tr["variant"],
+    series["meta"] = json.dumps({"trial_id": tid, "participant_code": tr.participant_code,
+                                 "variant_code": tr.variant_code, "variant": tr.variant,
                                  "params": params, "simulated": True, "ground_truth_pedestrians": True,
                                  "source": "pedsafe demo: nav_core.sim.run_trials"})
     now = time.time()
@@ -165,6 +166,6 @@ def _record(store, tr, series, leniency, rng, compute_metrics, save_series) -> N
     except Exception as exc:  # kept, with the reason, like a live trial
         metrics, error = None, f"{type(exc).__name__}: {exc}"
     store.transition(tid, "finish", ended_at=now + float(series["t"][-1]),
-                     end_reason="goal" if reached else "timeout",
+                     end_reason=EndReason.GOAL if reached else EndReason.TIMEOUT,
                      series_path=str(path.relative_to(store.data_dir)), metrics=metrics, metrics_error=error)
     store.rate(tid, simulated_ratings(metrics, leniency, rng), simulated=True)

@@ -51,6 +51,8 @@ def run(args) -> int:
     finally:
         store.close()
     for t in done:
-        print(f"imported trial {t['counter']['k']} of {t['counter']['n']} of {t['participant_code']} "
-              f"({t['variant']}, {t['state']}): D_min {t['metrics']['D_min']:.2f} m, T_p {t['metrics']['T_p']:.2f} s")
+        m = t.metrics
+        assert m is not None  # import_scores takes only the scored trials with an encounter
+        print(f"imported trial {t.k} of {t.n} of {t.participant_code} "
+              f"({t.variant}, {t.state}): D_min {m['D_min']:.2f} m, T_p {m['T_p']:.2f} s")
     return 0

@@ -19,8 +19,9 @@ from typing import Any
 import numpy as np
 
 from app.store.repository import Store
+from app.store.rows import TrialRow
 from app.store.series import save_series
-from app.study.protocol import ProtocolError
+from app.study.protocol import ProtocolError, TrialState
 from nav_core.forces import pttc
 from robot_link.bags.score import BagScore, ScoredTrial
 from robot_link.bags.split import select
@@ -54,29 +55,30 @@ def series_of(score: BagScore, trial: ScoredTrial) -> dict[str, Any]:
 
 
 def import_scores(store: Store, scores: list[BagScore], participant_code: str, variant: str | None,
-                  ratings: list[dict[str, int]] | None) -> list[dict[str, Any]]:
+                  ratings: list[dict[str, int]] | None) -> list[TrialRow]:
     """Fill the participant's scheduled trials with the scored trials (those with an
     encounter); ValueError/ProtocolError naming what is wrong, with nothing written."""
-    people = [p for p in store.participants() if p["code"].casefold() == participant_code.casefold()]
+    people = [p for p in store.participants() if p.code.casefold() == participant_code.casefold()]
     if not people:
         raise ValueError(f"--participant: no participant {participant_code!r} in this study "
                          "(register them in the console first: their consent is recorded there)")
-    pid = people[0]["id"]
+    pid = people[0].id
     scored = [(s, t) for s in scores for t in s.trials if t.metrics is not None]
     if not scored:
         raise ValueError("no trial with an encounter in the bag(s): nothing to import")
     if ratings is not None and len(ratings) != len(scored):
         raise ValueError(f"--ratings: {len(ratings)} rows for {len(scored)} scored trials")
-    slots = [t for t in store.trials(pid) if t["state"] == "scheduled" and (variant is None or t["variant"] == variant)]
+    slots = [t for t in store.trials(pid, states=(TrialState.SCHEDULED,))
+             if variant is None or t.variant == variant]
     if len(slots) < len(scored):
         what = f"scheduled {variant} trials" if variant else "scheduled trials"
         raise ProtocolError(f"participant {participant_code!r} has {len(slots)} {what} left, "
                             f"{len(scored)} needed")
     items = []
     for i, ((score, trial), slot) in enumerate(zip(scored, slots)):
-        path = save_series(store.series_dir / f"{store.file_stem(slot['id'])}.npz", series_of(score, trial))
+        path = save_series(store.series_dir / f"{store.file_stem(slot.id)}.npz", series_of(score, trial))
         start = score.start_ns * 1e-9
-        items.append({"id": slot["id"], "metrics": trial.metrics, "series_path": str(path.relative_to(store.data_dir)),
+        items.append({"id": slot.id, "metrics": trial.metrics, "series_path": str(path.relative_to(store.data_dir)),
                       "started_at": start + trial.window.start, "ended_at": start + trial.window.end,
                       "ratings": None if ratings is None else ratings[i],
                       "detail": {"imported": True, "bag": Path(score.path).name, "sha256": score.sha256,

@@ -22,6 +22,7 @@ import threading
 import time
 from collections.abc import Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -32,8 +33,9 @@ from app.lab.commits import STORAGE_ERRORS, CommitBacklog, CommitDeferred, Pendi
 from app.lab.series_keeper import Saved, SeriesKeeper, compute_metrics
 from app.lab.trial_world import arm_goal, reset_world
 from app.store.repository import Store
+from app.store.rows import TrialRow
 from app.store.series import SeriesRecorder
-from app.study.protocol import ACTIVE_STATES, ProtocolError, visible_variant
+from app.study.protocol import ACTIVE_STATES, ProtocolError, TrialState, visible_variant
 from app.study.settings import params_json
 from nav_core.navigators import PAPER_VARIANTS, Navigator, SocialForce, load_navigator
 from nav_core.params import Params, Variant
@@ -130,7 +132,7 @@ class Lab:
         """A trial of this participant run now is simulated: on the simulator or the emulator,
         or for a simulated participant (``pedsafe demo``). Not the trial's own flag: a trial
         re-queued from one run on the emulator inherits it, and may now run on the real robot."""
-        return self.simulated or bool(self.store.participant(participant_id)["simulated"])
+        return self.simulated or bool(self.store.participant(participant_id).simulated)
 
     # ------------------------------------------------------------------ lifecycle
     def open(self, run_loop: bool = True) -> None:
@@ -156,17 +158,17 @@ class Lab:
                           "recovers it as interrupted", item.trial_id, item.what, self.storage.error)
         for tr in self.store.trials(states=ACTIVE_STATES):
             try:
-                if tr["state"] == "running":
-                    path, _, error = self.series.save(tr["id"])
+                if tr.state == TrialState.RUNNING:
+                    path, _, error = self.series.save(tr.id)
                     extra: dict[str, Any] = {"metrics_error": error} if error else {}
-                    self.store.transition(tr["id"], "interrupt", reason="server shut down during the trial",
+                    self.store.transition(tr.id, "interrupt", reason="server shut down during the trial",
                                           ended_at=time.time(), series_path=path, **extra)
                 else:
-                    self.store.transition(tr["id"], "disarm", armed_at=None)
+                    self.store.transition(tr.id, "disarm", armed_at=None)
             except STORAGE_ERRORS as exc:  # named above; one line, not a traceback
-                log.error("could not close trial %s: %s", tr["id"], describe(exc))
+                log.error("could not close trial %s: %s", tr.id, describe(exc))
             except Exception:
-                log.exception("could not close trial %s", tr["id"])
+                log.exception("could not close trial %s", tr.id)
         if self._worker is not None:
             self._jobs.put(None)
             self._worker.join(timeout=30)
@@ -254,11 +256,11 @@ class Lab:
     def _record_abort(self, tid: int, reason: str, wall_time: float, saved: Saved) -> None:
         path, _, save_error = self.series.resaved(tid, saved)
         tr = self.store.trial(tid)
-        if tr["state"] in ACTIVE_STATES:
+        if tr.state in ACTIVE_STATES:
             self._abort_transition(tid, reason, wall_time, path, save_error, detail={"reason": reason})
 
     def _abort_transition(self, tid: int, reason: str, wall_time: float, path: str | None,
-                          save_error: str | None, detail: dict[str, Any] | None = None) -> dict[str, Any]:
+                          save_error: str | None, detail: dict[str, Any] | None = None) -> TrialRow:
         extra: dict[str, Any] = {"metrics_error": save_error} if save_error else {}
         if save_error:
             detail = {**(detail or {}), "series_error": save_error}
@@ -286,12 +288,10 @@ class Lab:
             return True
 
     # ------------------------------------------------------------------ views
-    def trial(self, tid: int) -> dict[str, Any]:
-        tr = self.store.trial(tid)
+    def trial(self, tid: int) -> TrialRow:
         st = self.loop.status()["trial"]
-        tr["live"] = st if st is not None and st["id"] == tid else None
-        tr["storage_error"] = self.storage.pending_for(tid)
-        return tr
+        return replace(self.store.trial(tid), live=st if st is not None and st["id"] == tid else None,
+                       storage_error=self.storage.pending_for(tid))
 
     def status(self) -> dict[str, Any]:
         s = self.loop.status()
@@ -320,9 +320,9 @@ class Lab:
 
     # ------------------------------------------------------------------ trial operations
     @staticmethod
-    def _who(tr: dict[str, Any]) -> str:
+    def _who(tr: TrialRow) -> str:
         """A trial as a person reads it: participant and "k of n" (database ids are for machines)."""
-        return f"{tr['participant_code']} trial {tr['counter']['k']} of {tr['counter']['n']}"
+        return f"{tr.participant_code} trial {tr.k} of {tr.n}"
 
     def _who_id(self, tid: int) -> str:
         try:
@@ -339,7 +339,7 @@ class Lab:
         if st is not None:
             return f"{self._who_id(st['id'])} is {st['phase']}"
         for tr in self.store.trials(states=ACTIVE_STATES):
-            return f"{self._who(tr)} is {tr['state']}"
+            return f"{self._who(tr)} is {tr.state}"
         return None
 
     def _check_link(self, what: str) -> None:
@@ -349,21 +349,21 @@ class Lab:
         if not h.ok:
             raise ProtocolError(f"cannot {what}: robot link not healthy ({', '.join(h.reasons) or 'not ok'})")
 
-    def arm(self, tid: int) -> dict[str, Any]:
+    def arm(self, tid: int) -> TrialRow:
         with self.lock:
             tr = self.store.trial(tid)
             who = self._who(tr)
-            if tr["state"] != "scheduled":
-                raise ProtocolError(f"cannot arm {who}: it is {tr['state']} (must be scheduled)")
+            if tr.state != TrialState.SCHEDULED:
+                raise ProtocolError(f"cannot arm {who}: it is {tr.state} (must be scheduled)")
             busy = self._busy()
             if busy:
                 raise ProtocolError(f"cannot arm {who}: {busy}")
-            nxt = self.store.next_trial(tr["participant_id"])
+            nxt = self.store.next_trial(tr.participant_id)
             assert nxt is not None  # tid itself is scheduled
-            if nxt["id"] != tid:
+            if nxt.id != tid:
                 raise ProtocolError(f"cannot arm {who}: {self._who(nxt)} comes first in this "
                                     "participant's schedule")
-            unrated = self.store.trials(tr["participant_id"], states=("finished",))
+            unrated = self.store.trials(tr.participant_id, states=(TrialState.FINISHED,))
             if unrated:
                 raise ProtocolError(f"cannot arm {who}: {self._who(unrated[0])} awaits the "
                                     "participant's rating (or mark it invalid)")
@@ -374,32 +374,32 @@ class Lab:
                 raise ProtocolError(f"cannot arm {who}: only {free / 2**20:.0f} MB free in "
                                     f"{self.store.data_dir} (a trial needs {self.min_free_bytes / 2**20:.0f} MB "
                                     "for its series, recording and database): free some space")
-            participant = self.store.participant(tr["participant_id"])
-            if tr["participant_id"] in self.store.withdrawn():
-                raise ProtocolError(f"cannot arm {who}: {participant['code']} has withdrawn from the study")
+            participant = self.store.participant(tr.participant_id)
+            if tr.participant_id in self.store.withdrawn():
+                raise ProtocolError(f"cannot arm {who}: {participant.code} has withdrawn from the study")
             study = self.store.study()
             settings = study["settings"]
             self.loop.teleop_release()
-            self.loop.call_in_loop(lambda: reset_world(self.link, settings["scenario"], tr["seed"],
-                                                       participant["seed"]))
+            self.loop.call_in_loop(lambda: reset_world(self.link, settings["scenario"], tr.seed,
+                                                       participant.seed))
             self._check_link(f"arm {who}")
             try:
                 placed = arm_goal(self.link, settings["scenario"])
             except ProtocolError as exc:  # "cannot arm: ..." names the trial here
                 raise ProtocolError(str(exc).replace("cannot arm:", f"cannot arm {who}:", 1)) from None
             # A study's own navigator has no params; it is loaded afresh for each trial.
-            params_json = settings["params"].get(tr["variant"], {})
+            params_json = settings["params"].get(tr.variant, {})
             params = Params.from_mapping(params_json)
-            navigator = trial_navigator(settings, tr["variant"], params)
-            simulated = self._simulated_trial(tr["participant_id"])
-            info = TrialInfo(trial_id=tid, participant_code=tr["participant_code"], label=who,
-                             variant_code=tr["variant_code"],
-                             variant=visible_variant(tr["variant"], settings["blinded"]),
+            navigator = trial_navigator(settings, tr.variant, params)
+            simulated = self._simulated_trial(tr.participant_id)
+            info = TrialInfo(trial_id=tid, participant_code=tr.participant_code, label=who,
+                             variant_code=tr.variant_code,
+                             variant=visible_variant(tr.variant, settings["blinded"]),
                              params=params_json, simulated=simulated)
             out = self.store.transition(tid, "arm", armed_at=time.time(), params=params_json,
                                         simulated=simulated, detail=placed)
             try:
-                self.loop.arm(TrialPlan(trial_id=tid, info=info, variant=tr["variant"],
+                self.loop.arm(TrialPlan(trial_id=tid, info=info, variant=tr.variant,
                                         params=params, timeout_s=float(settings["timeout_s"]),
                                         goal_radius=float(settings["goal_radius"]), navigator=navigator))
             except RuntimeError as exc:  # e.g. the link's perception reset failed: nothing armed
@@ -413,32 +413,32 @@ class Lab:
         the trial finds it armed); the audit log keeps why. Left alone if the loop already
         ended it (a link fault while it was held armed)."""
         self.drain()
-        if self.store.trial(tid)["state"] == "armed":
+        if self.store.trial(tid).state == TrialState.ARMED:
             self.store.transition(tid, "disarm", armed_at=None, detail={"reason": reason})
 
-    def disarm(self, tid: int) -> dict[str, Any]:
+    def disarm(self, tid: int) -> TrialRow:
         with self.lock:
             st = self.loop.status()["trial"]
             if st is not None and st["id"] == tid and st["phase"] != "armed":
                 raise ProtocolError(f"cannot disarm {self._who_id(tid)}: it is {st['phase']} (abort it instead)")
             tr = self.store.trial(tid)
-            if tr["state"] != "armed":
-                raise ProtocolError(f"cannot disarm {self._who(tr)}: it is {tr['state']} (must be armed)")
+            if tr.state != TrialState.ARMED:
+                raise ProtocolError(f"cannot disarm {self._who(tr)}: it is {tr.state} (must be armed)")
             self.loop.cancel(tid, "disarmed")
             return self.store.transition(tid, "disarm", armed_at=None)
 
-    def start(self, tid: int) -> tuple[dict[str, Any], float]:
+    def start(self, tid: int) -> tuple[TrialRow, float]:
         with self.lock:
             tr = self.store.trial(tid)
             who = self._who(tr)
             st = self.loop.status()["trial"]
-            if tr["state"] != "armed" or st is None or st["id"] != tid:
-                raise ProtocolError(f"cannot start {who}: it is {tr['state']} (must be armed)")
+            if tr.state != TrialState.ARMED or st is None or st["id"] != tid:
+                raise ProtocolError(f"cannot start {who}: it is {tr.state} (must be armed)")
             if st["phase"] != "armed":
                 raise ProtocolError(f"cannot start {who}: it is already {st['phase']}")
             self._check_link(f"start {who}")
-            if self._simulated_trial(tr["participant_id"]) != bool(tr["simulated"]):
-                robot = "the emulator" if tr["simulated"] else "the real robot"
+            if self._simulated_trial(tr.participant_id) != bool(tr.simulated):
+                robot = "the emulator" if tr.simulated else "the real robot"
                 raise ProtocolError(f"cannot start {who}: it was armed on {robot}, which has changed "
                                     "since (pedsafe emulate came or went): disarm and arm it again")
             countdown = self.loop.begin_countdown(tid)
@@ -449,14 +449,14 @@ class Lab:
                     "countdown", tid, {"countdown_s": countdown})))
             return self.trial(tid), countdown
 
-    def abort(self, tid: int, reason: str) -> dict[str, Any]:
+    def abort(self, tid: int, reason: str) -> TrialRow:
         with self.lock:
             self.store.trial(tid)  # 404 first
             self.loop.cancel(tid, reason)
             self.drain()
             tr = self.store.trial(tid)
-            if tr["state"] not in ACTIVE_STATES:
-                raise ProtocolError(f"cannot abort {self._who(tr)}: it is {tr['state']} (must be armed or running)")
+            if tr.state not in ACTIVE_STATES:
+                raise ProtocolError(f"cannot abort {self._who(tr)}: it is {tr.state} (must be armed or running)")
             saved, ended_at = self.series.save(tid), time.time()
             try:
                 return self._abort_transition(tid, reason, ended_at, saved[0], saved[2],
@@ -467,12 +467,12 @@ class Lab:
                 raise CommitDeferred(f"trial {tid} is stopped, but its abort is not saved yet ({describe(exc)}): "
                                      f"retried every {self.storage.retry_s:g} s until storage recovers") from None
 
-    def invalid(self, tid: int, reason: str, requeue: bool = False) -> dict[str, Any]:
+    def invalid(self, tid: int, reason: str, requeue: bool = False) -> TrialRow:
         with self.lock:
             return self.store.transition(tid, "invalid", reason=reason, requeue=requeue,
                                          detail={"reason": reason, "requeue": requeue})
 
-    def rate(self, tid: int, ratings: dict[str, int], simulated: bool = False) -> dict[str, Any]:
+    def rate(self, tid: int, ratings: dict[str, int], simulated: bool = False) -> TrialRow:
         with self.lock:
             return self.store.rate(tid, ratings, simulated=simulated)
 
@@ -506,7 +506,7 @@ class Lab:
             self.store.log("estop", tid, {"source": source})
 
         def abort(saved: Saved) -> int | None:
-            if tid is None or self.store.trial(tid)["state"] not in ACTIVE_STATES:
+            if tid is None or self.store.trial(tid).state not in ACTIVE_STATES:
                 return None
             path, _, save_error = self.series.resaved(tid, saved)
             self._abort_transition(tid, estop_reason(source), ended_at, path, save_error)
@@ -547,16 +547,16 @@ class Lab:
             self.store.log("estop_clear")
             return {"estop": False}
 
-    def repeat_now(self, tid: int) -> dict[str, Any]:
+    def repeat_now(self, tid: int) -> TrialRow:
         """The replacement of an aborted (or interrupted, or invalid and re-queued) trial next
         in line instead of at the end (Store.repeat_now); not while the participant has a
         trial armed or running."""
         with self.lock:
             tr = self.store.trial(tid)
-            active = self.store.trials(tr["participant_id"], states=ACTIVE_STATES)
+            active = self.store.trials(tr.participant_id, states=ACTIVE_STATES)
             if active:
                 raise ProtocolError(f"cannot repeat {self._who(tr)} now: {self._who(active[0])} is "
-                                    f"{active[0]['state']}")
+                                    f"{active[0].state}")
             return self.store.repeat_now(tid)
 
     def withdraw(self, pid: int, reason: str) -> dict[str, Any]:
@@ -565,7 +565,7 @@ class Lab:
             p = self.store.participant(pid)
             active = self.store.trials(pid, states=ACTIVE_STATES)
             if active:
-                raise ProtocolError(f"cannot withdraw {p['code']}: {self._who(active[0])} is {active[0]['state']} "
+                raise ProtocolError(f"cannot withdraw {p.code}: {self._who(active[0])} is {active[0].state} "
                                     "(abort it first)")
             return self.store.withdraw(pid, reason)
 

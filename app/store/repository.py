@@ -5,8 +5,9 @@ commit is on disk before the HTTP response that confirms it; ``DATABASE_URL``
 may point at PostgreSQL instead. Each trial's 50 Hz time series is a file beside
 the database (see app/store/series.py); the row keeps its path.
 
-Every function returns plain dicts (never ORM objects), so nothing outside this
-module holds a session. Write transactions are serialised by one lock: SQLite
+Trials and participants come out as frozen records (app/store/rows.py), the study and
+the audit log as plain dicts: never ORM objects, so nothing outside this module holds a
+session. Write transactions are serialised by one lock: SQLite
 allows a single writer, and a deferred transaction that reads then writes could
 otherwise fail with SQLITE_BUSY instead of waiting. On PostgreSQL, which other
 processes may share (a second server, ``pedsafe demo``), each write transaction
@@ -33,11 +34,14 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.store import data_dir as study_files
 from app.store.models import RATING_ITEMS, AuthToken, Base, Event, Meta, Participant, Rating, Study, Trial
+from app.store.rows import ParticipantRow, TrialRow
 from app.study.protocol import (
     ACTIVE_STATES,
     REPLACED_STATES,
+    EndReason,
     InvalidInput,
     ProtocolError,
+    TrialState,
     assign_codes,
     counter,
     schedule_for,
@@ -203,7 +207,7 @@ class Store:
             s.get_one(Study, 1).simulated = simulated
 
     # ------------------------------------------------------------------ participants
-    def add_participant(self, fields: dict[str, Any], simulated: bool = False) -> dict[str, Any]:
+    def add_participant(self, fields: dict[str, Any], simulated: bool = False) -> ParticipantRow:
         if fields.get("consent") is not True:
             raise InvalidInput("consent: the participant's consent must be confirmed")
         with self.write() as s:
@@ -234,33 +238,30 @@ class Store:
                         created_at=time.time(), simulated=p.simulated))
 
     @staticmethod
-    def _participant_dict(p: Participant) -> dict[str, Any]:
-        return {c: getattr(p, c) for c in ("id", "index", "code", "age", "gender", "experience",
-                                            "trust", "consent", "survey_token", "seed",
-                                            "simulated", "created_at")}
+    def _participant_row(p: Participant) -> ParticipantRow:
+        return ParticipantRow(id=p.id, index=p.index, code=p.code, age=p.age, gender=p.gender,
+                              experience=p.experience, trust=p.trust, consent=bool(p.consent),
+                              survey_token=p.survey_token, seed=p.seed, simulated=bool(p.simulated),
+                              created_at=p.created_at)
 
-    def participant(self, pid: int) -> dict[str, Any]:
+    def participant(self, pid: int) -> ParticipantRow:
         with self.read() as s:
             p = s.get(Participant, pid)
             if p is None:
                 raise NotFound(f"participant {pid} not found")
-            return self._participant_dict(p)
+            return self._participant_row(p)
 
-    def participants(self) -> list[dict[str, Any]]:
+    def participants(self) -> list[ParticipantRow]:
         with self.read() as s:
-            return [self._participant_dict(p) for p in s.scalars(select(Participant).order_by(Participant.id))]
+            return [self._participant_row(p) for p in s.scalars(select(Participant).order_by(Participant.id))]
 
-    def participant_by_token(self, token: str) -> dict[str, Any] | None:
+    def participant_by_token(self, token: str) -> ParticipantRow | None:
         with self.read() as s:
             p = s.scalar(select(Participant).where(Participant.survey_token == token))
-            return None if p is None else self._participant_dict(p)
+            return None if p is None else self._participant_row(p)
 
     # ------------------------------------------------------------------ trials
-    _TRIAL_COLUMNS = ("id", "participant_id", "index", "round", "variant", "state", "seed", "reason",
-                      "end_reason", "requeued_from", "replaced_by", "params", "metrics_error",
-                      "series_path", "created_at", "armed_at", "started_at", "ended_at", "simulated")
-
-    def _trial_dicts(self, s: Session, trials: list[Trial]) -> list[dict[str, Any]]:
+    def _trial_rows(self, s: Session, trials: list[Trial]) -> list[TrialRow]:
         if not trials:
             return []
         codes = s.get_one(Study, 1).codes
@@ -275,45 +276,50 @@ class Store:
             Rating.trial_id.in_([t.id for t in trials])))}
         out = []
         for t in trials:
-            d = {c: getattr(t, c) for c in self._TRIAL_COLUMNS}
             k, n = counter(siblings[t.participant_id], t.index)
             r = ratings.get(t.id)
-            d.update(participant_code=pcode[t.participant_id], variant_code=codes.get(t.variant, "?"),
-                     file_stem=self.file_stem(t.id),
-                     counter={"k": k, "n": n}, metrics=decode_numbers(t.metrics),
-                     ratings=None if r is None else {i: getattr(r, i) for i in RATING_ITEMS})
-            out.append(d)
+            out.append(TrialRow(
+                id=t.id, participant_id=t.participant_id, participant_code=pcode[t.participant_id],
+                index=t.index, round=t.round, k=k, n=n, variant=t.variant,
+                variant_code=codes.get(t.variant, "?"), state=TrialState(t.state), seed=t.seed,
+                reason=t.reason, end_reason=None if t.end_reason is None else EndReason(t.end_reason),
+                requeued_from=t.requeued_from, replaced_by=t.replaced_by, params=t.params,
+                metrics=decode_numbers(t.metrics), metrics_error=t.metrics_error,
+                ratings=None if r is None else {i: getattr(r, i) for i in RATING_ITEMS},
+                series_path=t.series_path, file_stem=self.file_stem(t.id), created_at=t.created_at,
+                armed_at=t.armed_at, started_at=t.started_at, ended_at=t.ended_at,
+                simulated=bool(t.simulated)))
         return out
 
-    def _trial_dict(self, s: Session, t: Trial) -> dict[str, Any]:
-        return self._trial_dicts(s, [t])[0]
+    def _trial_row(self, s: Session, t: Trial) -> TrialRow:
+        return self._trial_rows(s, [t])[0]
 
-    def trial(self, tid: int) -> dict[str, Any]:
+    def trial(self, tid: int) -> TrialRow:
         with self.read() as s:
             t = s.get(Trial, tid)
             if t is None:
                 raise NotFound(f"trial {tid} not found")
-            return self._trial_dict(s, t)
+            return self._trial_row(s, t)
 
     def trials(self, participant_id: int | None = None,
-               states: tuple[str, ...] | None = None) -> list[dict[str, Any]]:
+               states: tuple[TrialState, ...] | None = None) -> list[TrialRow]:
         with self.read() as s:
             q = select(Trial).order_by(Trial.participant_id, Trial.index)
             if participant_id is not None:
                 q = q.where(Trial.participant_id == participant_id)
             if states is not None:
                 q = q.where(Trial.state.in_(states))
-            return self._trial_dicts(s, list(s.scalars(q)))
+            return self._trial_rows(s, list(s.scalars(q)))
 
-    def next_trial(self, participant_id: int) -> dict[str, Any] | None:
+    def next_trial(self, participant_id: int) -> TrialRow | None:
         """The participant's earliest scheduled trial (the only one that may be armed)."""
         with self.read() as s:
             t = s.scalar(select(Trial).where(Trial.participant_id == participant_id,
                                              Trial.state == "scheduled").order_by(Trial.index))
-            return None if t is None else self._trial_dict(s, t)
+            return None if t is None else self._trial_row(s, t)
 
     def transition(self, tid: int, action: str, *, requeue: bool = False,
-                   detail: dict[str, Any] | None = None, **fields: Any) -> dict[str, Any]:
+                   detail: dict[str, Any] | None = None, **fields: Any) -> TrialRow:
         """Move trial ``tid`` by ``action`` (see app.study.protocol), set ``fields``, log it.
 
         ``requeue`` (forced for abort/interrupt) appends a replacement trial with the
@@ -340,7 +346,7 @@ class Store:
         s.flush()
         t.replaced_by = new.id
 
-    def repeat_now(self, tid: int) -> dict[str, Any]:
+    def repeat_now(self, tid: int) -> TrialRow:
         """Move the replacement of trial ``tid`` (aborted, interrupted, or invalid and
         re-queued) from the end of the schedule to the front of what is left, so it is the
         participant's next trial and the round keeps its variants together; the trials it
@@ -355,7 +361,7 @@ class Store:
             target = s.scalar(select(func.min(Trial.index)).where(Trial.participant_id == t.participant_id,
                                                                    Trial.state == "scheduled"))
             if target is None or target == r.index:
-                return self._trial_dict(s, r)
+                return self._trial_row(s, r)
             passed = list(s.scalars(select(Trial).where(Trial.participant_id == t.participant_id,
                                                         Trial.index >= target, Trial.index < r.index)
                                     .order_by(Trial.index.desc())))
@@ -371,9 +377,9 @@ class Store:
             s.add(Event(at=time.time(), kind="repeat_now", trial_id=r.id,
                         detail={"replaces": tid, "from_index": old, "to_index": target}))
             s.flush()
-            return self._trial_dict(s, r)
+            return self._trial_row(s, r)
 
-    def import_trials(self, trials: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    def import_trials(self, trials: list[dict[str, Any]]) -> list[TrialRow]:
         """Scheduled trials filled from recordings, in one transaction (all or none): each
         item has ``id`` (a scheduled trial), ``metrics``, ``series_path``, ``started_at``,
         ``ended_at``, ``ratings`` (the four items, or None) and ``detail`` (the audit log's:
@@ -385,7 +391,7 @@ class Store:
                 if t is None:
                     raise NotFound(f"trial {item['id']} not found")
                 t.state = transition(t.state, "import", t.id)
-                t.end_reason, t.metrics = "imported", encode_numbers(item["metrics"])
+                t.end_reason, t.metrics = EndReason.IMPORTED, encode_numbers(item["metrics"])
                 t.series_path, t.started_at, t.ended_at = item["series_path"], item["started_at"], item["ended_at"]
                 t.simulated = False
                 s.add(Event(at=time.time(), kind="import", trial_id=t.id, detail=item["detail"]))
@@ -396,7 +402,7 @@ class Store:
                     s.add(Event(at=time.time(), kind="rate", trial_id=t.id, detail={"imported": True}))
         return [self.trial(item["id"]) for item in trials]
 
-    def rate(self, tid: int, ratings: dict[str, int], simulated: bool = False) -> dict[str, Any]:
+    def rate(self, tid: int, ratings: dict[str, int], simulated: bool = False) -> TrialRow:
         """Store the participant's four ratings; the trial must be finished and unrated."""
         with self.write() as s:
             t = s.get(Trial, tid)
@@ -468,10 +474,10 @@ class Store:
         p = self.participant(pid)
         withdrawn = dict(self.get_meta("withdrawn", {}))
         if str(pid) in withdrawn:
-            raise ProtocolError(f"participant {p['code']} has already withdrawn")
+            raise ProtocolError(f"participant {p.code} has already withdrawn")
         withdrawn[str(pid)] = {"at": time.time(), "reason": reason}
         self.set_meta("withdrawn", withdrawn)
-        self.log("withdraw", None, {"id": pid, "code": p["code"], "reason": reason})
+        self.log("withdraw", None, {"id": pid, "code": p.code, "reason": reason})
         return withdrawn[str(pid)]
 
     def withdrawn(self) -> dict[int, dict[str, Any]]:

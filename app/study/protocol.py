@@ -41,11 +41,13 @@ class TrialState(StrEnum):
 
 
 class EndReason(StrEnum):
-    """Why a trial that ran ended (``end_reason``): at the goal, out of time, or stopped."""
+    """Why a trial that ran ended (``end_reason``): at the goal, out of time, or stopped; or
+    scored from a recording (``pedsafe import-bag``)."""
 
     GOAL = "goal"
     TIMEOUT = "timeout"
     ABORTED = "aborted"
+    IMPORTED = "imported"
 
 
 STATES = tuple(TrialState)

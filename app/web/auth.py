@@ -26,11 +26,11 @@ import os
 import secrets
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
 
 from fastapi import HTTPException, Request, Security
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
+from app.store.rows import ParticipantRow
 from app.web.throttle import LoginGuard, LoginPolicy
 
 TOKEN_TTL_S = 12 * 3600.0
@@ -97,8 +97,8 @@ class Auth:
     def logout(self, token: str) -> None:
         self.store.drop_token(token_hash(token))
 
-    def who(self, token: str | None) -> tuple[str, Any] | None:
-        """("experimenter", None), ("participant", participant dict) or None."""
+    def who(self, token: str | None) -> tuple[str, ParticipantRow | None] | None:
+        """("experimenter", None), ("participant", their record) or None."""
         if not token:
             return None
         if self.store.token_valid(token_hash(token)):
@@ -136,10 +136,10 @@ def require_experimenter(request: Request,
 
 
 def require_participant(request: Request,
-                        _: HTTPAuthorizationCredentials | None = Security(SURVEY_TOKEN)) -> dict[str, Any]:
+                        _: HTTPAuthorizationCredentials | None = Security(SURVEY_TOKEN)) -> ParticipantRow:
     """FastAPI dependency: the participant whose survey token came as bearer or ``?token=``."""
     token = bearer(request) or request.query_params.get("token")
     who = request.app.state.auth.who(token)
-    if who is None or who[0] != "participant":
+    if who is None or who[1] is None:
         raise HTTPException(401, "a valid survey token is required")
     return who[1]

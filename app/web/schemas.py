@@ -1,4 +1,4 @@
-"""Pydantic models of the HTTP API (the boundary only; inside, plain dicts and dataclasses).
+"""Pydantic models of the HTTP API (the boundary only; inside, frozen dataclasses and dicts).
 
 Times are seconds since the Unix epoch (floats); non-finite numbers are sent as
 null (JSON has no inf: a ``T_p`` of null with a finished trial means no
@@ -7,7 +7,7 @@ pedestrian ever approached).
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, Self
 
 from pydantic import BaseModel, ConfigDict, Field, JsonValue, StrictFloat, StrictInt, StrictStr, field_validator
 
@@ -41,6 +41,32 @@ class Strict(BaseModel):
         if isinstance(v, str) and "\x00" in v:
             raise ValueError("must not contain NUL characters")
         return v
+
+
+class FromRow(BaseModel):
+    """A response model read from a store record (app/store/rows.py) by attribute, as
+    ``from_attributes`` reads an ORM row, plus what the route computes or hides
+    (``computed`` wins): the record's fields are named once, in the model."""
+
+    model_config = ConfigDict(from_attributes=True)
+
+    @classmethod
+    def from_row(cls, row: object, **computed: Any) -> Self:
+        # An overlay object rather than a dict: pydantic reads the row's attributes (and
+        # properties such as TrialRow.has_series) itself, and validates the computed ones too.
+        return cls.model_validate(_Overlay(row, computed), from_attributes=True)
+
+
+class _Overlay:
+    """``row``'s attributes, with ``computed`` in front."""
+
+    def __init__(self, row: object, computed: dict[str, Any]) -> None:
+        self._row, self._computed = row, computed
+
+    def __getattr__(self, name: str) -> Any:
+        if name in self._computed:
+            return self._computed[name]
+        return getattr(self._row, name)
 
 
 class LoginIn(Strict):
@@ -106,7 +132,7 @@ class ParticipantIn(Strict):
         return v
 
 
-class ParticipantOut(BaseModel):
+class ParticipantOut(FromRow):
     id: int
     index: int
     code: str
@@ -125,7 +151,7 @@ class ParticipantOut(BaseModel):
     withdrawn: bool = Field(False, description="withdrawn: kept in the audit log, out of the statistics")
 
 
-class ScheduleItem(BaseModel):
+class ScheduleItem(FromRow):
     trial_id: int
     index: int
     round: int
@@ -149,7 +175,7 @@ class ParticipantDetail(BaseModel):
     schedule: list[ScheduleItem]
 
 
-class TrialOut(BaseModel):
+class TrialOut(FromRow):
     id: int
     participant_id: int
     participant_code: str

@@ -344,6 +344,6 @@ def _replay_series(store: Store, trial_id: int):
     from app.view.scene import series_from_arrays
 
     tr = store.trial(trial_id)
-    if not tr["series_path"]:
+    if not tr.series_path:
         return None
-    return series_from_arrays(load_series(store.data_dir / tr["series_path"]))
+    return series_from_arrays(load_series(store.data_dir / tr.series_path))

@@ -16,9 +16,9 @@ from pathlib import Path
 from typing import Any
 
 import uvicorn
-from apptest_support import free_port
 
 from app.web.server import ServerConfig, create_app
+from tests.app.apptest_support import free_port
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",

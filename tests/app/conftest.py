@@ -8,8 +8,9 @@ PostgreSQL server for the session and a fresh database per test (``pg_util``).
 from __future__ import annotations
 
 import pytest
-from apptest_support import serve
-from pg_util import pg_cluster, pg_url  # noqa: F401 (fixtures, re-exported to pytest)
+
+from tests.app.apptest_support import serve
+from tests.app.pg_util import pg_cluster, pg_url  # noqa: F401 (fixtures, re-exported to pytest)
 
 
 @pytest.fixture

@@ -27,7 +27,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from apptest_support import free_port
+
+from tests.app.apptest_support import free_port
 
 INSTALL_HINT = "install the PostgreSQL server: apt-get install -y postgresql (and psycopg[binary] in the venv)"
 FALLBACK_USER = "pedsafe-pg"

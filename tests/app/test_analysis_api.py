@@ -7,7 +7,7 @@ import csv
 import io
 import json
 
-from apptest_support import serve
+from tests.app.apptest_support import serve
 
 
 def test_results_carry_the_analysis_and_the_exports_follow_blinding(tmp_path):

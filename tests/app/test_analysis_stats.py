@@ -10,7 +10,6 @@ import numpy as np
 import pandas as pd
 import pytest
 import statsmodels.formula.api as smf
-from analysis_support import RATING_KEYS, VARIANTS, medians_by_hand, records
 from scipy import stats as sps
 from statsmodels.miscmodels.ordinal_model import OrderedModel
 from statsmodels.stats.multitest import multipletests
@@ -20,6 +19,7 @@ from app.analysis import bootstrap, power, repeated
 from app.analysis.analyze import analyze
 from app.analysis.paper_stats import cronbach_alpha
 from app.analysis.tidy import from_records
+from tests.app.analysis_support import RATING_KEYS, VARIANTS, medians_by_hand, records
 
 
 @pytest.fixture(scope="module")

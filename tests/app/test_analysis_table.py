@@ -8,10 +8,10 @@ import io
 import json
 
 import pytest
-from analysis_support import records, write_csv
 
 from app.analysis.tidy import TableError, from_records
 from app.cli import main
+from tests.app.analysis_support import records, write_csv
 
 
 def one_error(capsys) -> str:
@@ -98,7 +98,7 @@ def test_analyze_writes_a_report_with_figures_and_exports(tmp_path, capsys):
 
 
 def test_analyze_reads_the_consoles_blinded_and_unblinded_exports(tmp_path, capsys):
-    from apptest_support import serve
+    from tests.app.apptest_support import serve
 
     with serve(tmp_path / "srv") as s:
         p = s.register()

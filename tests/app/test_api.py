@@ -10,8 +10,9 @@ import time
 
 import numpy as np
 import pytest
-from apptest_support import PASSWORD, PERSON, serve, wait_for
 from starlette.websockets import WebSocketDisconnect
+
+from tests.app.apptest_support import PASSWORD, PERSON, serve, wait_for
 
 
 @pytest.fixture
@@ -565,7 +566,7 @@ def test_viser_view_and_rerun_recorder_are_wired_as_sinks(tmp_path):
         from app.store.series import load_series
         from app.web.server import _replay_series
         replay = _replay_series(s.lab.store, tid)
-        saved = load_series(s.data_dir / s.lab.store.trial(tid)["series_path"])
+        saved = load_series(s.data_dir / s.lab.store.trial(tid).series_path)
         assert replay.trial_id == tid and len(replay.frames) == len(saved["t"])
         assert _replay_series(s.lab.store, p["schedule"][1]["trial_id"]) is None
         # The view's parameter controls edit the study only while it is not frozen.
@@ -581,7 +582,7 @@ def test_viser_view_and_rerun_recorder_are_wired_as_sinks(tmp_path):
 def test_survey_url_reaches_the_tablet_when_serving_on_the_network(tmp_path):
     import socket
 
-    from apptest_support import serve as serve_
+    from tests.app.apptest_support import serve as serve_
     with serve_(tmp_path, host="0.0.0.0") as s:
         c = s.c
         c.base_url = "http://127.0.0.1:8000"

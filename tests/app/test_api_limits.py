@@ -8,8 +8,9 @@ Host header (DNS rebinding), and checks the answer and what was stored.
 from __future__ import annotations
 
 import pytest
-from apptest_support import serve
 from starlette.websockets import WebSocketDisconnect
+
+from tests.app.apptest_support import serve
 
 
 @pytest.fixture(scope="module")

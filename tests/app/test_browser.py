@@ -19,9 +19,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from browser_util import browser, live_server, shot, wait_until  # noqa: E402
+from tests.app.browser_util import browser, live_server, shot, wait_until
 
 PASSWORD = "browser-test-password"
 TIME_SCALE = 4.0
@@ -384,7 +382,7 @@ def test_survey_rejects_bad_token(server, chromium):
 
 def test_console_embeds_the_3d_view_when_the_server_has_one(tmp_path, chromium):
     """With the viser view on, GET /api/view gives its URL and the console shows it in an iframe."""
-    from browser_util import free_port
+    from tests.app.browser_util import free_port
 
     port = free_port()
     errors: list[str] = []

@@ -3,15 +3,10 @@ console's study settings as one more variant and is chosen with a real click."""
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import httpx
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from browser_util import browser, live_server, shot  # noqa: E402
+from tests.app.browser_util import browser, live_server, shot
 
 PASSWORD = "browser-navigator-password"
 SPEC = "nav_core.examples.velocity_obstacle:VelocityObstacle"

@@ -20,9 +20,9 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from apptest_support import free_port, wait_for
 
 from robot_link.ros import msgs
+from tests.app.apptest_support import free_port, wait_for
 
 ROOT = Path(__file__).resolve().parents[2]
 INPUTS = ("odom", "scout_status", "zed_left", "zed_right", "lidar")

@@ -17,20 +17,15 @@ Screenshots go to test-artifacts/console-*.png.
 from __future__ import annotations
 
 import os
-import sys
 import threading
 import time
-from pathlib import Path
 
 import httpx
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from browser_util import browser, live_server, shot, wait_until
-
 from robot_link.base import Health
 from robot_link.sim_link import SimLink
+from tests.app.browser_util import browser, live_server, shot, wait_until
 
 PASSWORD = "console-session-password"
 TIME_SCALE = 1.0  # a 3 s countdown: long enough to click into on a busy machine

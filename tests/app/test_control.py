@@ -7,7 +7,6 @@ import time
 
 import numpy as np
 import pytest
-from app_fake_robot import FakeLink
 
 from app.control.loop import ControlLoop, TrialPlan
 from app.control.ticks import TrialInfo
@@ -16,6 +15,7 @@ from app.control.trial_run import COUNTDOWN_S
 from app.store.series import SeriesRecorder, load_series, save_series
 from nav_core.params import Variant, params_for
 from robot_link.base import EstopSource
+from tests.app.app_fake_robot import FakeLink
 
 
 def plan(tid=1, variant=Variant.SFM, **kw):

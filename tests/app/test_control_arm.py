@@ -8,14 +8,14 @@ import threading
 
 import numpy as np
 import pytest
-from app_fake_robot import FakeLink
-from apptest_support import ProbedSimLink, serve
 
 from app.control.loop import ControlLoop, TrialPlan
 from app.control.ticks import TrialInfo
 from app.store.series import SeriesRecorder
 from nav_core.params import Variant, params_for
 from robot_link.base import EstopSource
+from tests.app.app_fake_robot import FakeLink
+from tests.app.apptest_support import ProbedSimLink, serve
 
 
 def plan(tid=1):

@@ -16,10 +16,10 @@ import sys
 from pathlib import Path
 
 import pytest
-from apptest_support import serve
 
 from app.store.data_dir import DataDirMismatch, data_files
 from app.store.repository import Store, StoreUnreadable
+from tests.app.apptest_support import serve
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -119,7 +119,7 @@ def test_the_matching_database_and_folder_open_as_before(old_study, tmp_path):
     s = Store.open(data)
     try:
         assert s.study_uid == old_study[1]
-        assert s.trial(old_study[2])["series_path"] == f"trials/{old_study[1]}-{old_study[2]}.npz"
+        assert s.trial(old_study[2]).series_path == f"trials/{old_study[1]}-{old_study[2]}.npz"
     finally:
         s.close()
 

@@ -6,7 +6,6 @@ import csv
 import io
 
 import numpy as np
-from apptest_support import serve
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -14,6 +13,7 @@ from app.cli import main
 from app.commands.demo import simulated_ratings
 from app.store.repository import Store
 from app.store.series import load_series
+from tests.app.apptest_support import serve
 
 
 def test_demo_fills_a_simulated_study(tmp_path, capsys):
@@ -25,18 +25,18 @@ def test_demo_fills_a_simulated_study(tmp_path, capsys):
     try:
         assert store.study()["simulated"] is True
         people = store.participants()
-        assert [p["code"] for p in people] == ["SIM-01", "SIM-02"] and all(p["simulated"] for p in people)
+        assert [p.code for p in people] == ["SIM-01", "SIM-02"] and all(p.simulated for p in people)
         trials = store.trials()
-        assert len(trials) == 8 and {t["state"] for t in trials} == {"rated"}
-        assert all(t["simulated"] and t["metrics"] and t["metrics_error"] is None for t in trials)
-        assert all(1 <= v <= 5 for t in trials for v in t["ratings"].values())
+        assert len(trials) == 8 and {t.state for t in trials} == {"rated"}
+        assert all(t.simulated and t.metrics and t.metrics_error is None for t in trials)
+        assert all(1 <= v <= 5 for t in trials for v in t.ratings.values())
         # Same schedule as a live study: each participant's round is a Williams row.
-        assert [t["variant"] for t in trials[:4]] != [t["variant"] for t in trials[4:]]
-        s = load_series(data / trials[0]["series_path"])
+        assert [t.variant for t in trials[:4]] != [t.variant for t in trials[4:]]
+        s = load_series(data / trials[0].series_path)
         assert s["meta"]["simulated"] is True and s["ped_xy"].ndim == 3
         d = np.hypot(*(s["robot_xy"] - s["ped_xy"][:, 0]).T)
-        assert trials[0]["metrics"]["D_min"] <= d.min() + 1e-9
-        kinds = [e["kind"] for e in store.events(trials[0]["id"])]
+        assert trials[0].metrics["D_min"] <= d.min() + 1e-9
+        kinds = [e["kind"] for e in store.events(trials[0].id)]
         assert kinds == ["arm", "start", "finish", "rate"]
     finally:
         store.close()

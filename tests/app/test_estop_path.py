@@ -17,10 +17,11 @@ from dataclasses import replace
 
 import httpx
 import pytest
-from apptest_support import PASSWORD, free_port, serve, wait_for
-from browser_util import live_server
-from estop_support import TeleopFlood, TimedSimLink, ZenohRobot, timed_estop, zero_run_start
 from starlette.websockets import WebSocketDisconnect
+
+from tests.app.apptest_support import PASSWORD, free_port, serve, wait_for
+from tests.app.browser_util import live_server
+from tests.app.estop_support import TeleopFlood, TimedSimLink, ZenohRobot, timed_estop, zero_run_start
 
 BOUND = 0.2  # [s] the bound on the E-STOP under a teleop flood
 V = 0.5  # [m/s] the flood's teleop speed

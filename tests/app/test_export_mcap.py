@@ -20,8 +20,8 @@ def study(tmp_path_factory):
     data = tmp_path_factory.mktemp("study")
     assert main(["demo", "--data", str(data), "--participants", "1", "--repeats", "1", "--workers", "1"]) == 0
     store = Store.open(data)
-    trial = next(t for t in store.trials() if t["series_path"])
-    series = load_series(data / trial["series_path"])
+    trial = next(t for t in store.trials() if t.series_path)
+    series = load_series(data / trial.series_path)
     store.close()
     return data, trial, series
 
@@ -41,7 +41,7 @@ def _read(path):
 def test_the_exported_mcap_has_every_message_the_trial_had(study, tmp_path, capsys):
     data, trial, series = study
     out = tmp_path / "t.mcap"
-    assert main(["export", str(trial["id"]), "--mcap", "--data", str(data), "--out", str(out)]) == 0
+    assert main(["export", str(trial.id), "--mcap", "--data", str(data), "--out", str(out)]) == 0
     header, summary, topics, meta = _read(out)
     assert header.profile == "ros2"
     assert all(s.encoding == "ros2msg" for s in summary.schemas.values())
@@ -56,7 +56,7 @@ def test_the_exported_mcap_has_every_message_the_trial_had(study, tmp_path, caps
     assert np.allclose([o.v for o in odom], series["robot_v"], atol=1e-12)
     cmd = np.array([msgs.decode_twist(d) for _, _, d in topics["/cmd_vel"]])
     assert np.allclose(cmd, np.c_[series["v_cmd"], series["omega_cmd"]], atol=1e-12)
-    t0 = float(trial["started_at"])
+    t0 = float(trial.started_at)
     stamps = np.array([ns for _, ns, _ in topics["/odom"]]) * 1e-9 - t0
     assert np.allclose(stamps, series["t"], atol=1e-6)
     # The pedestrians the metrics used: one sphere per seen pedestrian per tick.
@@ -67,8 +67,8 @@ def test_the_exported_mcap_has_every_message_the_trial_had(study, tmp_path, caps
     sphere = next(m for m in arrays[first].markers if m.ns == "pedestrians")
     assert [sphere.pose.position.x, sphere.pose.position.y] == pytest.approx(series["ped_xy"][first, 0].tolist())
     info = json.loads(msgs.decode(topics["/pedsafe/trial"][0][2], "std_msgs/msg/String").data)
-    assert info["trial_id"] == trial["id"]
-    assert json.loads(meta["pedsafe"]["metrics"])["D_min"] == pytest.approx(trial["metrics"]["D_min"])
+    assert info["trial_id"] == trial.id
+    assert json.loads(meta["pedsafe"]["metrics"])["D_min"] == pytest.approx(trial.metrics["D_min"])
     assert "wrote" in capsys.readouterr().out
 
 
@@ -93,9 +93,9 @@ def test_the_console_serves_the_same_file(study, tmp_path):
     app = create_app(ServerConfig(data_dir=data, password="pw-for-tests", view=False, rerun=False))
     with TestClient(app, base_url="http://127.0.0.1") as client:  # a Host the server answers
         token = client.post("/api/login", json={"password": "pw-for-tests"}).json()["token"]
-        r = client.get(f"/api/trials/{trial['id']}/trial.mcap", headers={"Authorization": f"Bearer {token}"})
+        r = client.get(f"/api/trials/{trial.id}/trial.mcap", headers={"Authorization": f"Bearer {token}"})
         assert r.status_code == 200 and r.headers["content-type"] == "application/x-mcap"
-        assert client.get(f"/api/trials/{trial['id']}/trial.mcap").status_code == 401
+        assert client.get(f"/api/trials/{trial.id}/trial.mcap").status_code == 401
     f = tmp_path / "api.mcap"
     f.write_bytes(r.content)
     _, _, topics, _ = _read(f)

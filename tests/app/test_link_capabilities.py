@@ -3,8 +3,6 @@ Protocols), and the E-STOP's source travels as a value, not as a string parsed b
 
 from __future__ import annotations
 
-from app_fake_robot import FakeLink
-
 from app.control.link_status import link_latency, link_realtime, link_stats
 from app.control.loop import ControlLoop, estop_reason
 from app.lab.trial_world import arm_goal, goal_mode
@@ -19,6 +17,7 @@ from robot_link.base import (
     SimulatedFlag,
 )
 from robot_link.sim_link import SimLink
+from tests.app.app_fake_robot import FakeLink
 
 
 def test_the_simulator_declares_its_latch_its_reset_and_its_pedestrian_gate_only():

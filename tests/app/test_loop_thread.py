@@ -8,12 +8,12 @@ import time
 
 import numpy as np
 import pytest
-from app_fake_robot import FakeLink
 
 from app.control.loop import ControlLoop
 from app.control.thread import EARLY, LATE, PULL, LoopThread
 from robot_link.base import OdometryTrigger
 from robot_link.sim_link import SimLink
+from tests.app.app_fake_robot import FakeLink
 
 PERIOD = 0.02
 

@@ -22,7 +22,8 @@ import threading
 from pathlib import Path
 
 import httpx
-from apptest_support import PERSON
+
+from tests.app.apptest_support import PERSON
 
 ROOT = Path(__file__).resolve().parents[2]
 ST = Path(sys.executable).parent / "st"

@@ -8,7 +8,8 @@ import json
 
 import numpy as np
 import pytest
-from apptest_support import serve
+
+from tests.app.apptest_support import serve
 
 SPEC = "nav_core.examples.velocity_obstacle:VelocityObstacle"
 

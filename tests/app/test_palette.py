@@ -6,13 +6,13 @@ import json
 import re
 
 import httpx
-from browser_util import browser, live_server
 from matplotlib.colors import to_rgb
 
 from app.analysis import trial_plot
 from app.common.palette import FORCE_COLORS, FORCE_HEX
 from app.recording import writer
 from app.view import draw, gui
+from tests.app.browser_util import browser, live_server
 
 PASSWORD = "palette-test-pw"
 KINDS = ("desired", "social", "boundary", "total")

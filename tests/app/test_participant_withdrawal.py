@@ -4,7 +4,7 @@ armed or surveyed again."""
 
 from __future__ import annotations
 
-from apptest_support import serve
+from tests.app.apptest_support import serve
 
 
 def test_codes_are_unique_regardless_of_case(tmp_path):

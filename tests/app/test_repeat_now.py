@@ -4,7 +4,7 @@ invalid trial can be re-queued and repeated the same way."""
 
 from __future__ import annotations
 
-from apptest_support import serve
+from tests.app.apptest_support import serve
 
 
 def order(s, pid):

@@ -15,7 +15,8 @@ from pathlib import Path
 
 import httpx
 import numpy as np
-from apptest_support import PERSON, wait_for
+
+from tests.app.apptest_support import PERSON, wait_for
 
 ROOT = Path(__file__).resolve().parents[2]
 PASSWORD = "restart-test-password"
@@ -25,7 +26,7 @@ LINK = "sim"  # the embedded simulator, as `pedsafe serve` runs by default
 class ServerProcess:
     def __init__(self, data: Path, time_scale: float = 2.0) -> None:
         env = dict(os.environ, PEDSAFE_PASSWORD=PASSWORD,
-                   PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "tests" / "app")]))
+                   PYTHONPATH=str(ROOT))
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "app.cli", "serve", "--data", str(data), "--port", "0",
              "--time-scale", str(time_scale), "--link", LINK],

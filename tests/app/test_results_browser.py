@@ -5,7 +5,6 @@ test-artifacts/ (17-*, 18-*, 19-*)."""
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
@@ -13,9 +12,7 @@ import httpx
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from browser_util import browser, live_server, shot  # noqa: E402
+from tests.app.browser_util import browser, live_server, shot
 
 PASSWORD = "results-browser-password"
 pytestmark = pytest.mark.timeout(900)
@@ -34,17 +31,17 @@ def fill_study(data: Path, participants: int = 6, repeats: int = 2) -> None:
             p = store.add_participant(dict(code=f"SIM-{i + 1:02d}", age=30, gender="female", experience="some",
                                            trust=4, consent=True), simulated=True)
             u = rng.normal()
-            for tr in store.trials(p["id"]):
-                pttc = "T" in tr["variant"]
+            for tr in store.trials(p.id):
+                pttc = "T" in tr.variant
                 now = time.time()
                 metrics = {"T_p": 2 + u + 0.8 * pttc + rng.normal(0, 0.5), "v_vic": 0.5 + 0.05 * rng.normal(),
                            "D_min": 1 + 0.1 * rng.normal(), "D_lat": 0.8 + 0.1 * rng.normal(),
                            "rho_max": abs(rng.normal())}
-                store.transition(tr["id"], "arm", armed_at=now, params={}, simulated=True)
-                store.transition(tr["id"], "start", started_at=now)
-                store.transition(tr["id"], "finish", ended_at=now + 10, end_reason="goal", metrics=metrics)
+                store.transition(tr.id, "arm", armed_at=now, params={}, simulated=True)
+                store.transition(tr.id, "start", started_at=now)
+                store.transition(tr.id, "finish", ended_at=now + 10, end_reason="goal", metrics=metrics)
                 mean = 3 + 0.5 * u + pttc
-                store.rate(tr["id"], {k: int(np.clip(round(mean + rng.normal(0, 0.8)), 1, 5))
+                store.rate(tr.id, {k: int(np.clip(round(mean + rng.normal(0, 0.8)), 1, 5))
                                       for k in ("comfort", "smoothness", "distance", "speed")}, simulated=True)
     finally:
         store.close()

@@ -4,7 +4,7 @@ and a real study's statistics leave simulated trials out unless asked to keep th
 
 from __future__ import annotations
 
-from apptest_support import ProbedSimLink, serve
+from tests.app.apptest_support import ProbedSimLink, serve
 
 
 class EmulatorLikeLink(ProbedSimLink):

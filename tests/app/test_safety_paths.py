@@ -11,7 +11,6 @@ from dataclasses import replace
 
 import pytest
 import zenoh
-from apptest_support import ProbedSimLink, free_port, serve, wait_for
 
 from app.lab.service import Lab
 from app.store.repository import Store
@@ -21,6 +20,7 @@ from robot_link.config import key_expr, load_config
 from robot_link.ros import msgs
 from robot_link.safety import Limits, SafetyConfig
 from robot_link.zenoh.link import ZenohLink
+from tests.app.apptest_support import ProbedSimLink, free_port, serve, wait_for
 
 # ----------------------------------------------------------------------------- the base's E-STOP
 
@@ -160,7 +160,7 @@ def test_failing_series_recorder_aborts_the_trial_with_the_reason(tmp_path):
         assert t["reason"] == "SeriesRecorder failed: OSError: no space left on device"
         assert t["replaced_by"]  # re-queued
         stored = s.lab.store.trial(tid)
-        kept = load_series(s.data_dir / stored["series_path"])["t"]  # what was recorded is kept
+        kept = load_series(s.data_dir / stored.series_path)["t"]  # what was recorded is kept
         assert 5 < kept.size <= 30 and kept[-1] > 0  # (one sample per instant of the threaded sim)
         wait_for(lambda: s.link.robot.v == 0.0, what="the base braked to a halt")
 
@@ -174,7 +174,7 @@ def test_series_write_error_still_finishes_the_trial_and_keeps_the_series(tmp_pa
         tids = [x["trial_id"] for x in p["schedule"]]
         t = s.run(tids[0])
         assert t["state"] == "finished" and t["end_reason"] == "goal"
-        path = s.lab.store.trial(tids[0])["series_path"]
+        path = s.lab.store.trial(tids[0]).series_path
         uid = s.lab.store.study_uid
         assert path == f"series-fallback-{uid}-{tids[0]}.npz" and t["has_series"]
         back = load_series(s.data_dir / path)

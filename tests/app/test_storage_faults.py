@@ -15,8 +15,9 @@ import logging
 import shutil
 
 import pytest
-from apptest_support import serve, wait_for
 from sqlalchemy import event
+
+from tests.app.apptest_support import serve, wait_for
 
 
 class StorageSwitch:

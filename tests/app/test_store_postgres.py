@@ -15,19 +15,19 @@ from contextlib import contextmanager
 
 import psycopg
 import pytest
-from apptest_support import serve
 from sqlalchemy import event
 from sqlalchemy.engine import Engine
-from test_store import PERSON
-from test_store import test_default_study_is_table_one_with_four_variants as test_pg_default_study  # noqa: F401
-from test_store import test_lifecycle_requeue_rating_and_freeze as test_pg_lifecycle_requeue_rating  # noqa: F401
-from test_store import test_participant_gets_a_counterbalanced_schedule as test_pg_schedule  # noqa: F401
-from test_store import test_participant_validation as test_pg_participant_validation  # noqa: F401
-from test_store import test_settings_changes_before_first_trial_rebuild_schedules as test_pg_settings  # noqa: F401
-from test_store import test_tokens_expire as test_pg_tokens_expire  # noqa: F401
 
 from app.store.repository import Store
 from app.study.protocol import ProtocolError
+from tests.app.apptest_support import serve
+from tests.app.test_store import PERSON
+from tests.app.test_store import test_default_study_is_table_one_with_four_variants as test_pg_default_study  # noqa: F401
+from tests.app.test_store import test_lifecycle_requeue_rating_and_freeze as test_pg_lifecycle_requeue_rating  # noqa: F401
+from tests.app.test_store import test_participant_gets_a_counterbalanced_schedule as test_pg_schedule  # noqa: F401
+from tests.app.test_store import test_participant_validation as test_pg_participant_validation  # noqa: F401
+from tests.app.test_store import test_settings_changes_before_first_trial_rebuild_schedules as test_pg_settings  # noqa: F401
+from tests.app.test_store import test_tokens_expire as test_pg_tokens_expire  # noqa: F401
 
 RATING = dict(comfort=5, smoothness=4, distance=3, speed=2)
 
@@ -64,10 +64,10 @@ def test_every_confirmed_write_is_visible_to_an_independent_connection(store, pe
                     "and state like 'idle in transaction%%'")[0][0] == 0
 
     p = store.add_participant(PERSON)
-    assert peek("select code, age, consent from participant where id = %s", p["id"]) == [("P01", 30, True)]
-    assert peek("select count(*) from trial where participant_id = %s", p["id"]) == [(20,)]
+    assert peek("select code, age, consent from participant where id = %s", p.id) == [("P01", 30, True)]
+    assert peek("select count(*) from trial where participant_id = %s", p.id) == [(20,)]
     assert no_open_transaction()
-    tid = store.trials(p["id"])[0]["id"]
+    tid = store.trials(p.id)[0].id
     for action, state in (("arm", "armed"), ("start", "running")):
         store.transition(tid, action)
         assert peek("select state from trial where id = %s", tid) == [(state,)]
@@ -83,35 +83,35 @@ def test_every_confirmed_write_is_visible_to_an_independent_connection(store, pe
     store.set_meta("estop", True)
     assert peek("select value::text from meta where key = 'estop'") == [('{"v": true}',)]
     assert no_open_transaction()
-    assert store.trial(tid)["metrics"]["T_p"] == float("inf")
+    assert store.trial(tid).metrics["T_p"] == float("inf")
 
 
 def test_everything_survives_reopen_and_recover_interrupts_running(pg_url, tmp_path, peek):
     s = Store.open(tmp_path / "d", url=pg_url)
     p = s.add_participant(PERSON)
-    t = s.trials(p["id"])
-    s.transition(t[0]["id"], "arm")
-    s.transition(t[0]["id"], "start")
-    s.transition(t[1]["id"], "arm")  # not realistic (two active) but recover must handle both
+    t = s.trials(p.id)
+    s.transition(t[0].id, "arm")
+    s.transition(t[0].id, "start")
+    s.transition(t[1].id, "arm")  # not realistic (two active) but recover must handle both
     codes = s.study()["codes"]
     s.set_meta("estop", True)
     s.close()
-    assert peek("select state from trial where id = %s", t[0]["id"]) == [("running",)]
+    assert peek("select state from trial where id = %s", t[0].id) == [("running",)]
     s = Store.open(tmp_path / "d", url=pg_url)
     try:
         assert peek("select count(*) from study") == [(1,)]  # reopening adds no second study
         assert s.study()["codes"] == codes
         assert s.get_meta("estop") is True and s.get_meta("missing", 7) == 7
-        assert s.recover() == [t[0]["id"]]
-        tr = s.trial(t[0]["id"])
-        assert tr["state"] == "interrupted" and "server stopped" in tr["reason"]
-        assert s.trial(t[1]["id"])["state"] == "scheduled" and s.trial(t[1]["id"])["armed_at"] is None
-        after = s.trials(p["id"])
-        assert len(after) == 21 and after[-1]["requeued_from"] == t[0]["id"]
-        assert after[-1]["variant"] == t[0]["variant"] and after[-1]["state"] == "scheduled"
-        assert tr["replaced_by"] == after[-1]["id"]
+        assert s.recover() == [t[0].id]
+        tr = s.trial(t[0].id)
+        assert tr.state == "interrupted" and "server stopped" in tr.reason
+        assert s.trial(t[1].id).state == "scheduled" and s.trial(t[1].id).armed_at is None
+        after = s.trials(p.id)
+        assert len(after) == 21 and after[-1].requeued_from == t[0].id
+        assert after[-1].variant == t[0].variant and after[-1].state == "scheduled"
+        assert tr.replaced_by == after[-1].id
         assert s.recover() == []
-        assert peek("select state from trial where id = %s", t[0]["id"]) == [("interrupted",)]
+        assert peek("select state from trial where id = %s", t[0].id) == [("interrupted",)]
     finally:
         s.close()
 
@@ -190,7 +190,7 @@ def two_stores(pg_url, tmp_path):
 def test_duplicate_code_from_a_second_writer_is_the_same_conflict(two_stores, peek):
     a, b = two_stores
     r1, r2 = race(peek, a.engine, lambda: a.add_participant(PERSON), lambda: b.add_participant(PERSON))
-    assert "error" not in r1 and r1["value"]["code"] == "P01"
+    assert "error" not in r1 and r1["value"].code == "P01"
     assert isinstance(r2.get("error"), ProtocolError), r2  # not a bare IntegrityError (HTTP 500)
     assert "already exists" in str(r2["error"])
     assert peek("select count(*) from participant") == [(1,)]
@@ -200,10 +200,10 @@ def test_duplicate_code_from_a_second_writer_is_the_same_conflict(two_stores, pe
 def test_second_writer_sees_the_first_writers_transition(two_stores, peek):
     """Arming the same trial twice at once: one wins, the other is refused (no lost update)."""
     a, b = two_stores
-    tid = a.trials(a.add_participant(PERSON)["id"])[0]["id"]
+    tid = a.trials(a.add_participant(PERSON).id)[0].id
     r1, r2 = race(peek, a.engine, lambda: a.transition(tid, "arm", armed_at=1.0),
                   lambda: b.transition(tid, "arm", armed_at=2.0))
-    assert "error" not in r1 and r1["value"]["state"] == "armed"
+    assert "error" not in r1 and r1["value"].state == "armed"
     assert isinstance(r2.get("error"), ProtocolError), r2
     assert peek("select state, armed_at from trial where id = %s", tid) == [("armed", 1.0)]
     assert [e["kind"] for e in a.events(tid)] == ["arm"]
@@ -215,9 +215,9 @@ def test_participant_indexes_stay_distinct_under_concurrent_registration(two_sto
     r1, r2 = race(peek, a.engine, lambda: a.add_participant(PERSON),
                   lambda: b.add_participant({**PERSON, "code": "P02"}))
     assert "error" not in r1 and "error" not in r2, (r1, r2)
-    assert sorted(r["value"]["index"] for r in (r1, r2)) == [0, 1]
+    assert sorted(r["value"].index for r in (r1, r2)) == [0, 1]
     first = [[v for (v,) in peek("select variant from trial where participant_id = %s and index <= 4 "
-                                 "order by index", r["value"]["id"])] for r in (r1, r2)]
+                                 "order by index", r["value"].id)] for r in (r1, r2)]
     assert first[0] != first[1] and sorted(first[0]) == sorted(first[1])
 
 

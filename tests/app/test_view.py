@@ -9,7 +9,6 @@ import time
 import httpx
 import numpy as np
 import pytest
-from apptest_support import free_port
 
 from app.recording.reader import read_recording
 from app.recording.writer import TrialRecorder
@@ -19,6 +18,7 @@ from app.view.scene import frame_from_tick
 from app.view.viser_view import ViserView
 from nav_core.field import force_field
 from nav_core.params import Params, Variant, params_for
+from tests.app.apptest_support import free_port
 
 
 def wait_for(cond, timeout=15.0, what="condition"):

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from apptest_support import free_port
 from PIL import Image
 from playwright import sync_api as playwright_api  # noqa: E402
 
@@ -19,6 +18,7 @@ from nav_core.dynamics import step_pose
 from nav_core.params import Variant, params_for
 from nav_core.scenarios import hall
 from robot_link.base import Health, Observation
+from tests.app.apptest_support import free_port
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",

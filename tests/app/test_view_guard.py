@@ -13,9 +13,10 @@ import time
 import msgspec
 import pytest
 import viser
-from apptest_support import serve, wait_for
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
+
+from tests.app.apptest_support import serve, wait_for
 
 CAMERA = {"type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0], "position": [0.0, 0.0, 5.0],
           "fov": 1.0, "near": 0.01, "far": 100.0, "image_height": 480, "image_width": 640,

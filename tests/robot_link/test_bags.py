@@ -229,24 +229,24 @@ def test_import_bag_fills_a_scheduled_trial_as_an_imported_real_trial(recorded, 
 
     d, _ = recorded
     store = _study(tmp_path)
-    before = {t["id"]: t["state"] for t in store.trials()}
+    before = {t.id: t.state for t in store.trials()}
     ratings = tmp_path / "ratings.csv"
     ratings.write_text("comfort,smoothness,distance,speed\n4,5,3,4\n")
     assert main(["import-bag", str(d / "trial_mcap"), "--data", str(tmp_path), "--participant", "p-07",
                  "--variant", "TSFM", "--ratings", str(ratings)]) == 0
     assert "imported trial" in capsys.readouterr().out
-    changed = [t for t in store.trials() if t["state"] != before[t["id"]]]
+    changed = [t for t in store.trials() if t.state != before[t.id]]
     assert len(changed) == 1
     t = changed[0]
     want = score_bag(d / "trial_mcap", load_config()).trials[0].metrics
-    assert t["variant"] == "TSFM" and t["state"] == "rated" and t["end_reason"] == "imported"
-    assert not t["simulated"]
-    assert t["ratings"] == {"comfort": 4, "smoothness": 5, "distance": 3, "speed": 4}
-    assert t["metrics"] == pytest.approx(want, rel=1e-12, nan_ok=True)
+    assert t.variant == "TSFM" and t.state == "rated" and t.end_reason == "imported"
+    assert not t.simulated
+    assert t.ratings == {"comfort": 4, "smoothness": 5, "distance": 3, "speed": 4}
+    assert t.metrics == pytest.approx(want, rel=1e-12, nan_ok=True)
     # The series file is the console's format: the console's own metrics agree.
-    series = load_series(tmp_path / t["series_path"])
+    series = load_series(tmp_path / t.series_path)
     assert compute_metrics(series) == pytest.approx(want, rel=1e-9, nan_ok=True)
-    ev = [e for e in store.events(t["id"]) if e["kind"] == "import"]
+    ev = [e for e in store.events(t.id) if e["kind"] == "import"]
     from robot_link.bags.reader import file_hash
     assert ev and ev[0]["detail"]["bag"] == "trial_mcap" and ev[0]["detail"]["sha256"] == file_hash(d / "trial_mcap")
     store.close()

@@ -40,11 +40,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import httpx
-import linktest_support
 import numpy as np
 import pytest
 import zenoh
-from linktest_support import free_port
 
 from app.control.loop import ControlLoop, TrialPlan
 from app.control.ticks import TrialInfo
@@ -57,6 +55,8 @@ from robot_link.emulator.node import control
 from robot_link.ros import msgs, msgs_sensors
 from robot_link.sim_link import SimLink
 from robot_link.zenoh.link import LATENCY_WINDOW
+from tests.robot_link import linktest_support
+from tests.robot_link.linktest_support import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 PASSWORD = "e2e-zenoh-password"

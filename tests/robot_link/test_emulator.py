@@ -21,7 +21,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
-from linktest_support import free_port
 
 from robot_link.config import CameraExtrinsics, LidarExtrinsics, load_config
 from robot_link.emulator import core as emulator
@@ -40,6 +39,7 @@ from robot_link.emulator.sensors import (
 from robot_link.ros import msgs, msgs_sensors
 from robot_link.sim_link import SimLink
 from robot_link.zenoh.realtime import policy
+from tests.robot_link.linktest_support import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 DT = 0.02

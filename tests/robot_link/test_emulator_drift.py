@@ -18,13 +18,13 @@ import time
 import numpy as np
 import pytest
 import zenoh
-from linktest_support import free_port
-from test_emulator import DT, EXACT_ZED, ROOT, odoms, rot, run_core
 
 from robot_link.emulator.core import BaseParams, EmulatorCore, EmulatorParams
 from robot_link.emulator.node import control
 from robot_link.emulator.sensors import OdomDrift, wheel_odometry
 from robot_link.ros import msgs, msgs_sensors
+from tests.robot_link.linktest_support import free_port
+from tests.robot_link.test_emulator import DT, EXACT_ZED, ROOT, odoms, rot, run_core
 
 INSTANT = BaseParams(accel=1e6, alpha=1e6)  # the commanded speed from the first tick on
 

@@ -18,7 +18,6 @@ import time
 
 import numpy as np
 import pytest
-from linktest_support import wait_for
 
 from robot_link.config import LidarExtrinsics
 from robot_link.emulator.sensors import LidarParams as EmuLidar
@@ -28,6 +27,7 @@ from robot_link.perception import process as perception_process
 from robot_link.perception.process import ProcessRunner
 from robot_link.perception.runner import PROCESS, ThreadRunner
 from robot_link.ros import msgs_sensors
+from tests.robot_link.linktest_support import wait_for
 
 WALLS = np.array([[[-5.0, -1.6], [15.0, -1.6]], [[-5.0, 1.6], [15.0, 1.6]]])
 T0 = 1000.0  # monotonic time of the first sample [s]; headers use the same clock here

@@ -17,8 +17,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
-from linktest_support import free_port, wait_for
-from test_zenoh_link import DECLARE_WAIT, Robot, link_config
 
 from app.control.loop import ControlLoop
 from app.control.thread import LoopThread
@@ -26,6 +24,8 @@ from robot_link.config import RealtimeSettings
 from robot_link.ros import msgs
 from robot_link.zenoh.link import open_link
 from robot_link.zenoh.realtime import RealtimeReport, policy, promote, promote_current, promote_named
+from tests.robot_link.linktest_support import free_port, wait_for
+from tests.robot_link.test_zenoh_link import DECLARE_WAIT, Robot, link_config
 
 
 def in_thread(fn):

@@ -19,11 +19,11 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from linktest_support import free_port, listening_peer, wait_for
 
 from app.lab.service import Lab
 from app.lab.trial_world import anchored_goal
 from app.store.repository import Store
+from app.store.rows import TrialRow
 from app.study.protocol import ProtocolError
 from nav_core.scenarios import SCENARIOS, make_scenario
 from robot_link.config import PerceptionSettings, TrialSettings, input_keys, load_config
@@ -31,6 +31,7 @@ from robot_link.emulator.core import CONTROL_PREFIX
 from robot_link.emulator.presence import ALIVE_KEY
 from robot_link.ros import msgs, msgs_sensors
 from robot_link.zenoh.link import ZenohLink
+from tests.robot_link.linktest_support import free_port, listening_peer, wait_for
 
 PERSON = dict(code="P01", age=30, gender="female", experience="none", trust=4, consent=True)
 GONE_WITHIN = 5.0  # [s] bound on noticing the token gone (zenoh reports it at once on loopback)
@@ -131,7 +132,7 @@ def lab_on(tmp_path):
         lab.open()
         labs.append(lab)
         p = lab.store.add_participant(PERSON)
-        return lab, lab.store.trials(p["id"])[0]["id"]
+        return lab, lab.store.trials(p.id)[0].id
     yield make
     for lab in labs:
         lab.close()
@@ -148,7 +149,7 @@ def arm_refused(lab: Lab, tid: int) -> str:
     return wait_for(attempt, timeout=30, step=0.05)
 
 
-def arm(lab: Lab, tid: int) -> dict:
+def arm(lab: Lab, tid: int) -> TrialRow:
     """Arm once the link is healthy (a sensor frame late on a loaded machine refuses it)."""
     def attempt():
         wait_for(lambda: lab.link.health().ok, timeout=20)
@@ -216,13 +217,13 @@ def test_trials_are_labelled_as_the_robot_is_at_arm_and_start_refuses_a_changed_
     assert not lab.simulated and lab.status()["simulated"] is False
     robot.declare_token()  # `pedsafe emulate` comes up after the console
     assert wait_for(lambda: lab.status()["simulated"], timeout=GONE_WITHIN)
-    assert arm(lab, tid)["simulated"] is True
+    assert arm(lab, tid).simulated is True
     robot.token.undeclare()  # ... and gives way to the real robot before the trial starts
     assert wait_for(lambda: not lab.status()["simulated"], timeout=GONE_WITHIN)
     with pytest.raises(ProtocolError, match="armed on the emulator, which has changed"):
         lab.start(tid)
     lab.disarm(tid)
-    assert arm(lab, tid)["simulated"] is False  # armed again: a real robot's trial
+    assert arm(lab, tid).simulated is False  # armed again: a real robot's trial
     lab.disarm(tid)
 
 
@@ -263,7 +264,7 @@ def test_arm_mode_refuses_a_robot_still_moving(rig, lab_on):
     wait_for(lambda: link.health().ok, timeout=20)
     with pytest.raises(ProtocolError, match="still moving"):
         lab.arm(tid)
-    assert lab.store.trial(tid)["state"] == "scheduled"
+    assert lab.store.trial(tid).state == "scheduled"
     assert link.observe().goal == pytest.approx([5.0, 5.0])  # left alone
     robot.twist = (0.0, 0.0)  # stopped: armed, the goal placed from where it stands
     time.sleep(0.1)
@@ -368,7 +369,7 @@ def test_put_back_is_the_emulators_reset_and_refused_on_a_real_robot(rig, lab_on
     assert asked == [{"scenario": "facing"}] and out["emulator"] == {"peds_active": False}
     assert [e["kind"] for e in lab.store.events()][-1] == "put_back"
     wait_for(lambda: abs(link.observe().robot.x) < 1e-6, timeout=10)
-    assert arm(lab, tid)["state"] == "armed"
+    assert arm(lab, tid).state == "armed"
     with pytest.raises(ProtocolError, match="cannot put the robot back: P01 trial 1 of 20 is armed"):
         lab.put_back()  # not under an armed trial
     lab.disarm(tid)

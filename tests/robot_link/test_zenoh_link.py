@@ -14,7 +14,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from linktest_support import commanding, free_port, listening_peer, wait_for
 
 from robot_link.base import RobotLink
 from robot_link.config import LidarExtrinsics, LinkConfig, PerceptionSettings, key_expr, load_config
@@ -22,6 +21,7 @@ from robot_link.perception.api import Perception
 from robot_link.ros import msgs, msgs_sensors
 from robot_link.zenoh.link import ZenohLink, open_link
 from robot_link.zenoh.session import rmw_attachment, zenoh_config
+from tests.robot_link.linktest_support import commanding, free_port, listening_peer, wait_for
 
 DECLARE_WAIT = 0.3
 

@@ -28,8 +28,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
-from linktest_support import commanding, free_port, wait_for
-from test_zenoh_link import DECLARE_WAIT, PassThrough, Robot, link_config
 
 import app.control.trial_run
 from app.control.loop import ControlLoop, TrialPlan
@@ -38,6 +36,8 @@ from app.store.series import SeriesRecorder
 from nav_core.params import Variant, params_for
 from robot_link.ros import msgs
 from robot_link.zenoh.link import ZenohLink
+from tests.robot_link.linktest_support import commanding, free_port, wait_for
+from tests.robot_link.test_zenoh_link import DECLARE_WAIT, PassThrough, Robot, link_config
 
 ROOT = Path(__file__).resolve().parents[2]
 STOP_BOUND = 0.2  # the bound [s]: fault -> zero command

@@ -1,16 +1,17 @@
-"""Shared helpers of the routers: the lab from the request, dict -> response model views."""
+"""Shared helpers of the routers: the lab from the request, store record -> response model views."""
 
 from __future__ import annotations
 
 import socket
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 from fastapi import Path as PathParam
 from fastapi import Query, Request
 
 from app.lab.service import Lab
-from app.study.protocol import visible_variant
+from app.store.rows import ParticipantRow, TrialRow
+from app.study.protocol import TrialState, visible_variant
 from app.web.auth import is_loopback
 from app.web.schemas import ParticipantOut, ScheduleItem, TrialOut, finite
 
@@ -27,21 +28,17 @@ def blinded(lab: Lab) -> bool:
     return bool(lab.store.study()["settings"]["blinded"])
 
 
-# The response models validate from the store's trial and participant records: their fields
+# The response models read the store's trial and participant records (FromRow): their fields
 # are named once, in app/web/schemas.py; only what is computed or hidden is written here.
 
-def trial_out(tr: dict[str, Any], is_blinded: bool, recordings: Path | None = None) -> TrialOut:
+def trial_out(tr: TrialRow, is_blinded: bool, recordings: Path | None = None) -> TrialOut:
     """``recordings``: the folder of per-trial rerun files, if the server records them."""
-    return TrialOut.model_validate({
-        **tr, **tr["counter"], "variant": visible_variant(tr["variant"], is_blinded),
-        "metrics": finite(tr["metrics"]), "has_series": bool(tr["series_path"]),
-        "has_recording": recordings is not None and (recordings / f"{tr['file_stem']}.rrd").is_file(),
-        "simulated": bool(tr["simulated"]), "live": tr.get("live"), "storage_error": tr.get("storage_error")})
+    return TrialOut.from_row(tr, variant=visible_variant(tr.variant, is_blinded), metrics=finite(tr.metrics),
+                             has_recording=recordings is not None and (recordings / f"{tr.file_stem}.rrd").is_file())
 
 
-def schedule(trials: list[dict[str, Any]], is_blinded: bool) -> list[ScheduleItem]:
-    return [ScheduleItem.model_validate({**t, **t["counter"], "trial_id": t["id"],
-                                         "variant": visible_variant(t["variant"], is_blinded)})
+def schedule(trials: list[TrialRow], is_blinded: bool) -> list[ScheduleItem]:
+    return [ScheduleItem.from_row(t, trial_id=t.id, variant=visible_variant(t.variant, is_blinded))
             for t in trials]
 
 
@@ -56,11 +53,10 @@ def survey_url(request: Request, token: str) -> str:
     return f"{base}/survey.html?token={token}"
 
 
-def participant_out(request: Request, p: dict[str, Any], trials: list[dict[str, Any]],
+def participant_out(request: Request, p: ParticipantRow, trials: list[TrialRow],
                     withdrawn: bool = False) -> ParticipantOut:
-    nxt = next((t["id"] for t in trials if t["state"] == "scheduled"), None)
-    total = trials[0]["counter"]["n"] if trials else 0
-    done = sum(1 for t in trials if t["state"] in ("finished", "rated", "invalid"))
-    return ParticipantOut.model_validate({**p, "survey_url": survey_url(request, p["survey_token"]),
-                                          "done": done, "total": total, "next_trial_id": nxt,
-                                          "withdrawn": withdrawn})
+    nxt = next((t.id for t in trials if t.state == TrialState.SCHEDULED), None)
+    total = trials[0].n if trials else 0
+    done = sum(1 for t in trials if t.state in (TrialState.FINISHED, TrialState.RATED, TrialState.INVALID))
+    return ParticipantOut.from_row(p, survey_url=survey_url(request, p.survey_token),
+                                   done=done, total=total, next_trial_id=nxt, withdrawn=withdrawn)

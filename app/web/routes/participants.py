@@ -18,17 +18,17 @@ router = APIRouter(prefix="/api", tags=["participants"], dependencies=[Depends(r
 def create(body: ParticipantIn, request: Request, lab: Lab = Depends(get_lab)) -> ParticipantCreated:
     with lab.lock:
         p = lab.store.add_participant(body.model_dump())
-    trials = lab.store.trials(p["id"])
+    trials = lab.store.trials(p.id)
     out = participant_out(request, p, trials)
     return ParticipantCreated(participant=out, schedule=schedule(trials, blinded(lab)),
-                              survey_token=p["survey_token"], survey_url=out.survey_url)
+                              survey_token=p.survey_token, survey_url=out.survey_url)
 
 
 @router.get("/participants", response_model=list[ParticipantOut])
 def list_all(request: Request, lab: Lab = Depends(get_lab)) -> list[ParticipantOut]:
     trials = lab.store.trials()
     gone = lab.store.withdrawn()
-    return [participant_out(request, p, [t for t in trials if t["participant_id"] == p["id"]], p["id"] in gone)
+    return [participant_out(request, p, [t for t in trials if t.participant_id == p.id], p.id in gone)
             for p in lab.store.participants()]
 
 

@@ -24,7 +24,7 @@ from fastapi import APIRouter, Depends, HTTPException, Query, Request
 from fastapi.responses import Response
 
 from app.lab.service import Lab
-from app.study.protocol import visible_variant
+from app.study.protocol import TrialState, visible_variant
 from app.web.auth import require_experimenter
 from app.web.responses import EXPERIMENTER, NOT_FOUND
 from app.web.routes.common import blinded, get_lab
@@ -57,12 +57,12 @@ def provenance(lab: Lab) -> dict[int, str]:
     (scheduled or armed: the robot it runs on is known once it starts), or ``"withdrawn"`` (the
     participant withdrew: out of the statistics, whatever the filter)."""
     sim_study = lab.store.study()["simulated"]
-    people = {p["id"]: bool(p["simulated"]) for p in lab.store.participants()}
+    people = {p.id: p.simulated for p in lab.store.participants()}
     gone = lab.store.withdrawn()
-    return {t["id"]: "withdrawn" if t["participant_id"] in gone else
-            "simulated_people" if people.get(t["participant_id"]) else
-            "not_run" if t["state"] in ("scheduled", "armed") else
-            "simulated_robot" if t["simulated"] or sim_study else "real" for t in lab.store.trials()}
+    return {t.id: "withdrawn" if t.participant_id in gone else
+            "simulated_people" if people.get(t.participant_id) else
+            "not_run" if t.state in (TrialState.SCHEDULED, TrialState.ARMED) else
+            "simulated_robot" if t.simulated or sim_study else "real" for t in lab.store.trials()}
 
 
 def excluding(lab: Lab, exclude_simulated: bool | None) -> bool:
@@ -78,12 +78,12 @@ def stats_trials(lab: Lab, exclude_simulated: bool = False) -> list[dict[str, An
     while blinded; without the simulated ones (``provenance`` not real) if ``exclude_simulated``."""
     b = blinded(lab)
     origin = provenance(lab)
-    return [{"participant_code": t["participant_code"], "order": t["index"],
-             "round": t["round"], "variant": visible_variant(t["variant"], b),
-             "variant_code": t["variant_code"],
-             "state": t["state"], "metrics": t["metrics"], "ratings": t["ratings"],
-             "simulated": origin[t["id"]].startswith("simulated")} for t in lab.store.trials()
-            if origin[t["id"]] != "withdrawn" and not (exclude_simulated and origin[t["id"]].startswith("simulated"))]
+    return [{"participant_code": t.participant_code, "order": t.index,
+             "round": t.round, "variant": visible_variant(t.variant, b),
+             "variant_code": t.variant_code,
+             "state": t.state.value, "metrics": t.metrics, "ratings": t.ratings,
+             "simulated": origin[t.id].startswith("simulated")} for t in lab.store.trials()
+            if origin[t.id] != "withdrawn" and not (exclude_simulated and origin[t.id].startswith("simulated"))]
 
 
 # Statistics and figures take a second or more of CPU: they run in worker threads, at most
@@ -263,20 +263,20 @@ def csv_cell(v: Any) -> Any:
 def export_csv(lab: Lab = Depends(get_lab)) -> Response:
     b = blinded(lab)
     sim_study = lab.store.study()["simulated"]
-    people = {p["id"]: p for p in lab.store.participants()}
+    people = {p.id: p for p in lab.store.participants()}
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(CSV_COLUMNS)
     for t in lab.store.trials():
-        p = people[t["participant_id"]]
-        m = t["metrics"] or {}
-        r = t["ratings"] or {}
-        w.writerow([t["id"], t["participant_code"], p["index"], p["age"], p["gender"], p["experience"],
-                    p["trust"], t["index"], t["round"], t["counter"]["k"], t["counter"]["n"],
-                    t["variant_code"], visible_variant(t["variant"], b) or "", t["state"], csv_cell(t["reason"]),
-                    csv_cell(t["end_reason"]), csv_cell(t["requeued_from"]), csv_cell(t["replaced_by"]),
-                    iso_time(t["started_at"]), iso_time(t["ended_at"]),
-                    int(bool(t["simulated"] or p["simulated"] or sim_study)),
+        p = people[t.participant_id]
+        m = t.metrics or {}
+        r = t.ratings or {}
+        w.writerow([t.id, t.participant_code, p.index, p.age, p.gender, p.experience,
+                    p.trust, t.index, t.round, t.k, t.n,
+                    t.variant_code, visible_variant(t.variant, b) or "", t.state.value, csv_cell(t.reason),
+                    csv_cell(t.end_reason and t.end_reason.value), csv_cell(t.requeued_from),
+                    csv_cell(t.replaced_by), iso_time(t.started_at), iso_time(t.ended_at),
+                    int(bool(t.simulated or p.simulated or sim_study)),
                     *[csv_cell(m.get(k)) for k in METRIC_COLUMNS], *[csv_cell(r.get(k)) for k in RATING_COLUMNS]])
     name = "pedsafe-trials-simulated.csv" if sim_study else "pedsafe-trials.csv"
     return Response(buf.getvalue(), media_type="text/csv",

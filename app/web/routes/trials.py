@@ -7,6 +7,7 @@ from fastapi import APIRouter, Body, Depends, HTTPException
 from fastapi.responses import FileResponse, Response
 
 from app.lab.service import Lab
+from app.store.rows import TrialRow
 from app.web.auth import require_experimenter
 from app.web.responses import BINARY, CONFLICT, EXPERIMENTER, NOT_FOUND
 from app.web.routes.common import OptionalRowId, RowId, blinded, get_lab, trial_out
@@ -29,20 +30,19 @@ def get_trial(tid: RowId, lab: Lab = Depends(get_lab)) -> TrialOut:
     return trial_out(lab.trial(tid), blinded(lab), lab.recordings_dir)
 
 
-def file_stem(tr: dict) -> str:
+def file_stem(tr: TrialRow) -> str:
     """A download's name as a person reads the trial: participant and "k of n" (a re-run keeps
     its id too, as it shares its "k of n" with the trial it replaces); as static/js/schedule.js."""
-    c = tr["counter"]
-    rerun = f"-rerun-{tr['id']}" if tr["requeued_from"] else ""
-    return f"{tr['participant_code']}-trial-{c['k']}-of-{c['n']}{rerun}"
+    rerun = f"-rerun-{tr.id}" if tr.requeued_from else ""
+    return f"{tr.participant_code}-trial-{tr.k}-of-{tr.n}{rerun}"
 
 
 @router.get("/trials/{tid}/series.npz", response_class=FileResponse, responses=BINARY)
 def get_series(tid: RowId, lab: Lab = Depends(get_lab)) -> FileResponse:
     tr = lab.store.trial(tid)
-    if not tr["series_path"]:
+    if not tr.series_path:
         raise HTTPException(404, f"trial {tid} has no recorded time series")
-    return FileResponse(lab.store.data_dir / tr["series_path"], media_type="application/octet-stream",
+    return FileResponse(lab.store.data_dir / tr.series_path, media_type="application/octet-stream",
                         filename=f"{file_stem(tr)}.npz")
 
 
@@ -63,7 +63,7 @@ def get_mcap(tid: RowId, lab: Lab = Depends(get_lab)) -> Response:
 def get_recording(tid: RowId, lab: Lab = Depends(get_lab)) -> FileResponse:
     """The trial's rerun recording (open with ``rerun FILE`` or ``pedsafe replay``)."""
     tr = lab.store.trial(tid)  # 404 for an unknown trial
-    path = lab.recordings_dir / f"{tr['file_stem']}.rrd" if lab.recordings_dir is not None else None
+    path = lab.recordings_dir / f"{tr.file_stem}.rrd" if lab.recordings_dir is not None else None
     if path is None or not path.is_file():
         raise HTTPException(404, f"trial {tid} has no rerun recording (the server records "
                                  "them unless started with --no-rerun)")
@@ -110,7 +110,7 @@ def repeat_now(tid: RowId, lab: Lab = Depends(get_lab)) -> TrialOut:
     end of the schedule to the participant's next trial, keeping the round together; returns
     the replacement."""
     out = lab.repeat_now(tid)
-    return trial_out(lab.trial(out["id"]), blinded(lab), lab.recordings_dir)
+    return trial_out(lab.trial(out.id), blinded(lab), lab.recordings_dir)
 
 
 @router.post("/trials/{tid}/invalid", response_model=TrialOut, responses=CONFLICT)
