@@ -257,3 +257,22 @@ def test_a_binary_teleop_frame_closes_the_socket_with_the_reason(tmp_path):
                 ws.receive_json()
             assert closed.value.code == 1003 and "JSON text" in closed.value.reason
         assert s.lab.loop.teleop_held is False
+
+
+def test_one_sessions_teleop_flood_does_not_drop_another_sessions_paced_messages(tmp_path):
+    """The rate limit is per session: a runaway tab (or script) with one login cannot eat the
+    rate of the experimenter's console on the same machine (all loopback clients share one
+    address, so a bucket per address made them share it)."""
+    link = TimedSimLink("facing", seed=0, time_scale=1.0)
+    with live_server(tmp_path / "data", password=PASSWORD, time_scale=1.0,
+                     link_factory=lambda c, s: link) as srv:
+        flooder, console = login(srv.url), login(srv.url)
+        with TeleopFlood(srv.port, flooder, v=V) as flood:
+            wait_for(lambda: flood.sent > 200, 30, "the flood under way")
+            with TeleopFlood(srv.port, console, v=0.2, hz=20) as paced:
+                wait_for(lambda: paced.sent >= 30, 60, "30 paced console messages")
+                paced.stop_sending()
+                sent = paced.sent
+                wait_for(lambda: len(paced.replies) >= sent, 30,
+                         f"an answer to each of the console's {sent} messages (got {len(paced.replies)})")
+            assert len(flood.replies) < flood.sent, "the flood itself is over the rate and thinned"

@@ -7,8 +7,10 @@ sender means to (app/control/pacing.py, app/web/throttle.py):
 * the deadman counts from each message's send time ``t`` (the client's clock, mapped onto
   ours by ``SendClock``), not its arrival: messages that queued up behind a flood are stale
   and cannot keep the robot moving after the sender stopped;
-* at most ``RATE_HZ`` messages per second per client address (``BURST`` at once) are
-  acted on; the rest are dropped unanswered;
+* at most ``RATE_HZ`` messages per second per session (``BURST`` at once) are acted on;
+  the rest are dropped unanswered. Per session, not per address: every client on the
+  robot's own computer has the loopback address, and a runaway tab must not eat the rate
+  of the experimenter's console;
 * the handler yields to the event loop after every message, so a socket whose messages
   are already buffered cannot starve the rest of the server (the E-STOP among them);
 * the socket is closed (4401) when its session ends: logout, or a token that expired;
@@ -41,8 +43,8 @@ SESSION_CHECK_S = 1.0  # how often an open socket re-checks that its token is st
 
 
 class TeleopSockets:
-    """The open teleop sockets by session (token hash) and the rate bucket of each client;
-    used from the event loop only."""
+    """The open teleop sockets and the rate bucket of each session (token hash); used from
+    the event loop only."""
 
     def __init__(self) -> None:
         self._by_session: dict[str, set[WebSocket]] = defaultdict(set)
@@ -58,15 +60,16 @@ class TeleopSockets:
             if not socks:
                 del self._by_session[session]
 
-    def bucket(self, client: str) -> TokenBucket:
-        b = self._buckets.get(client)
+    def bucket(self, session: str) -> TokenBucket:
+        b = self._buckets.get(session)
         if b is None:
-            if len(self._buckets) > 1000:
+            if len(self._buckets) > 1000:  # sessions are few; bound it anyway
                 self._buckets.clear()
-            b = self._buckets[client] = TokenBucket(RATE_HZ, BURST)
+            b = self._buckets[session] = TokenBucket(RATE_HZ, BURST)
         return b
 
     async def close_session(self, session: str, code: int, reason: str) -> None:
+        self._buckets.pop(session, None)
         for ws in list(self._by_session.pop(session, ())):
             with contextlib.suppress(RuntimeError):  # closed already
                 await ws.close(code=code, reason=reason)
@@ -112,7 +115,7 @@ async def teleop_ws(websocket: WebSocket) -> None:
     token = websocket.query_params.get("token") or ""
     session = token_hash(token)
     sockets.add(session, websocket)
-    bucket = sockets.bucket(websocket.client.host if websocket.client is not None else "unknown")
+    bucket = sockets.bucket(session)
     clock = SendClock()
     limits = {"v": lab.loop.limits.teleop_v_max, "omega": lab.loop.limits.teleop_omega_max}
     checked = time.monotonic()
