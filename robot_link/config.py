@@ -145,16 +145,22 @@ class PerceptionSettings:
     """``process``: run perception in a child process (``robot_link.perception.process``),
     so lidar processing never holds the GIL against the control loop; ``nice``: that
     process's niceness increment (0-19; higher yields the CPU to the control loop sooner,
-    but starves perception sooner on a machine loaded by other work)."""
+    but starves perception sooner on a machine loaded by other work); ``priority``: its
+    SCHED_FIFO priority (1-98, 0: off), kept below ``[realtime] priority`` so the command
+    path still preempts it, above every ordinary process so a CPU hog cannot starve it (the
+    niceness then no longer matters); ``LinkConfig.perception_priority`` is the one run."""
 
     process: bool = True
     nice: int = 5
+    priority: int = 20
 
     def __post_init__(self) -> None:
         if not isinstance(self.process, bool):
             raise ValueError(f"perception.process: expected true or false, got {self.process!r}")
         if not _int_in(self.nice, 0, 19):
             raise ValueError(f"perception.nice: expected an integer 0..19, got {self.nice!r}")
+        if not _int_in(self.priority, 0, 98):
+            raise ValueError(f"perception.priority: expected an integer 0..98 (0: off), got {self.priority!r}")
 
 
 @dataclass(frozen=True)
@@ -210,6 +216,13 @@ class LinkConfig:
         names = [c.name for c in self.cameras]
         if len(set(names)) != len(names):
             raise ValueError(f"cameras.name: duplicate camera names {names}")
+
+    @property
+    def perception_priority(self) -> int:
+        """The perception process's SCHED_FIFO priority as run: ``[perception] priority``,
+        at most one below ``[realtime] priority``, and 0 (ordinary, niced) when the command
+        path is not real-time itself: perception must never preempt it."""
+        return min(self.perception.priority, self.realtime.priority - 1) if self.realtime.priority > 1 else 0
 
     def camera_topic(self, camera: str | CameraExtrinsics) -> str:
         name = camera if isinstance(camera, str) else camera.name

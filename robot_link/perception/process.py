@@ -38,6 +38,7 @@ import numpy as np
 from robot_link.perception.api import Perception
 from robot_link.perception.ingest import Outcome, SensorIngest
 from robot_link.perception.runner import PROCESS, Report, offer
+from robot_link.zenoh.realtime import promote
 
 NICE = 5  # the child's default niceness increment: perception can lag a frame, a command cannot
 RESET_TIMEOUT = 2.0  # [s] for a running child to confirm a reset
@@ -80,7 +81,7 @@ class ProcessRunner:
     then on. Implements ``robot_link.perception.runner.PerceptionRunner``."""
 
     def __init__(self, perception: Perception, lidar_mount, report: Report, queue_len: int = 12,
-                 clock: Callable[[], float] = time.monotonic, nice: int = NICE) -> None:
+                 clock: Callable[[], float] = time.monotonic, nice: int = NICE, priority: int = 0) -> None:
         try:
             state = pickle.dumps((perception, lidar_mount))
         except Exception as exc:
@@ -90,6 +91,9 @@ class ProcessRunner:
         self._clock = clock
         self._launched = time.monotonic()  # the startup deadline is real time, as the waits are
         self.process, self._send_conn, self._recv_conn = _start_child(state, nice)
+        # Set from here, before the child's imports: its start-up is protected as well. Its
+        # own threads (numpy's) stay ordinary (SCHED_RESET_ON_FORK). None: done or off.
+        self.realtime_refused = promote(priority, self.process.pid)
         self._ready = False  # the child said it is loaded
         self._cv = threading.Condition()
         self._odom: collections.deque = collections.deque(maxlen=256)  # > 2 s of 50 Hz odometry

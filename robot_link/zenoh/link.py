@@ -91,9 +91,15 @@ class ZenohLink:
         self._runner: PerceptionRunner | None = None
         try:
             queue_len = 4 * (len(cams) + 1)
-            self._runner = (ProcessRunner(perception, cfg.lidar, self._on_outcome, queue_len, nice=cfg.perception.nice)
-                            if cfg.perception.process else
-                            ThreadRunner(perception, cfg.lidar, self._on_outcome, queue_len))
+            if cfg.perception.process:
+                runner = ProcessRunner(perception, cfg.lidar, self._on_outcome, queue_len,
+                                       nice=cfg.perception.nice, priority=cfg.perception_priority)
+                if cfg.perception_priority:
+                    self.realtime.add(f"perception process (priority {cfg.perception_priority})",
+                                      runner.realtime_refused)
+                self._runner = runner
+            else:
+                self._runner = ThreadRunner(perception, cfg.lidar, self._on_outcome, queue_len)
             self._events = self._session.info.declare_transport_events_listener(self._on_transport, history=True)
             self._emulator = EmulatorPresence(self._session)
             self._cmd_key = key_expr(t.cmd_vel, msgs.TWIST, ros)

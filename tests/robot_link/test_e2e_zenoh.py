@@ -166,8 +166,16 @@ def open_session(endpoints: list[str]) -> zenoh.Session:
     return zenoh.open(conf)
 
 
+# bench/bench_e2e_stress.py runs test 1 under a CPU hog with these: a robot.toml for the server
+# (e.g. perception's priority off), and the emulated base at real-time priority (the real base
+# is a computer of its own, which the hog on the robot's computer does not load).
+ROBOT_CONFIG = os.environ.get("PEDSAFE_E2E_ROBOT_CONFIG")
+EMULATOR_RT = os.environ.get("PEDSAFE_E2E_EMULATOR_RT", "0")
+
+
 def start_emulator(port: int) -> Proc:
-    emu = Proc(["emulate", "--scenario", "facing", "--seed", str(SEED), "--listen", f"tcp/127.0.0.1:{port}"])
+    emu = Proc(["emulate", "--scenario", "facing", "--seed", str(SEED), "--listen", f"tcp/127.0.0.1:{port}",
+                "--realtime", EMULATOR_RT])
     emu.wait_line(r"pedsafe emulator: .*listening")
     return emu
 
@@ -182,7 +190,8 @@ def rig(tmp_path_factory):
                                  "connect": {"endpoints": [f"tcp/127.0.0.1:{e_port}"]},
                                  "scouting": {"multicast": {"enabled": False}}}))
     srv = Proc(["serve", "--link", "zenoh", "--zenoh-config", str(zconf), "--data", str(tmp / "data"),
-                "--port", "0", "--time-scale", "1", "--no-view", "--no-rerun"],  # the link is under test here
+                "--port", "0", "--time-scale", "1", "--no-view", "--no-rerun",  # the link is under test here
+                *(["--robot-config", ROBOT_CONFIG] if ROBOT_CONFIG else [])],
                env={"PEDSAFE_PASSWORD": PASSWORD})
     observer = None
     try:

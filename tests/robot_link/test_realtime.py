@@ -127,9 +127,13 @@ def test_the_link_and_control_loop_run_their_path_at_the_configured_priority(pri
         link.close()
         robot.close()
     assert rt["priority"] == priority
-    # Perception (its process, the link's pipe threads) and the main thread are not on the path.
-    assert child == ("SCHED_OTHER", 0) and off_path == [("SCHED_OTHER", 0)] * 3
+    # The link's pipe threads and the main thread are not on the path; the perception process
+    # is real-time just below it (robot.toml's 20, clamped to one below the path's 7), so a CPU
+    # hog cannot starve it while the path still preempts it.
+    assert off_path == [("SCHED_OTHER", 0)] * 3
     if priority and PRIVILEGED:
+        assert child == ("SCHED_FIFO", priority - 1)
+        assert f"perception process (priority {priority - 1})" in rt["threads"]
         assert rt["refused"] is None
         assert on_path == [("SCHED_FIFO", priority)] * 3
         assert zenoh_threads and all(p == ("SCHED_FIFO", priority) for p in zenoh_threads)
@@ -142,8 +146,10 @@ def test_the_link_and_control_loop_run_their_path_at_the_configured_priority(pri
             assert any(n.startswith(pool) for n in rt["threads"]), (pool, rt["threads"])
     elif priority:
         assert rt["refused"].startswith("EPERM") and on_path == [("SCHED_OTHER", 0)] * 3
+        assert child == ("SCHED_OTHER", 0)
     else:
         assert rt["threads"] == [] and rt["refused"] is None and on_path == [("SCHED_OTHER", 0)] * 3
+        assert child == ("SCHED_OTHER", 0)
 
 
 def kernel_threads() -> list[tuple[int, str]]:

@@ -63,6 +63,8 @@ def test_toml_overrides(tmp_path):
     ({"perception": {"procces": True}}, "perception.procces"),
     ({"perception": {"nice": 20}}, "perception.nice"),
     ({"perception": {"nice": 2.5}}, "perception.nice"),
+    ({"perception": {"priority": 99}}, "perception.priority"),
+    ({"perception": {"priority": -1}}, "perception.priority"),
     ({"realtime": {"priority": 100}}, "realtime.priority"),
     ({"realtime": {"priority": True}}, "realtime.priority"),
     ({"realtime": {"prio": 10}}, "realtime.prio"),
@@ -126,3 +128,10 @@ def test_link_config_layers_robot_toml_then_zenoh_file_then_flags(tmp_path):
     assert cfg.topics.odom == "/wheel/odom"  # flags touch only the session
     with pytest.raises(ValueError, match="zenoh.connect"):
         link_config(connect=["nowhere"])
+
+
+@pytest.mark.parametrize(("perception", "path", "run"), [(20, 40, 20), (20, 7, 6), (5, 40, 5), (20, 1, 0),
+                                                         (20, 0, 0), (0, 40, 0)])
+def test_perception_runs_real_time_only_below_the_command_path(perception, path, run):
+    cfg = config_from_dict({"perception": {"priority": perception}, "realtime": {"priority": path}})
+    assert cfg.perception_priority == run
