@@ -18,7 +18,9 @@ document.addEventListener("DOMContentLoaded", async () => {
   $("exclude-sim").addEventListener("change", () => { excludeSim = $("exclude-sim").checked; load(); });
   $("dl-csv").addEventListener("click", () => download("/api/export/trials.csv", "pedsafe-trials.csv"));
   for (const b of document.querySelectorAll("[data-export]")) {
-    b.addEventListener("click", () => download(`/api/export/analysis.${b.dataset.export}`, `pedsafe-analysis.${b.dataset.export}`));
+    // The analysis of the trials shown: the page's choice about simulated trials goes along.
+    b.addEventListener("click", () => download(`/api/export/analysis.${b.dataset.export}${excludeSim === null ? "" : `?exclude_simulated=${excludeSim}`}`,
+                                               `pedsafe-analysis.${b.dataset.export}`));
   }
   $("tab-repeated").addEventListener("click", () => selectView("repeated"));
   $("tab-paper").addEventListener("click", () => selectView("paper"));

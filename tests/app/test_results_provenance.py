@@ -41,5 +41,11 @@ def test_people_on_a_simulated_robot_are_labelled_so_and_a_real_study_leaves_the
         assert kept["counts"]["rated_complete"] == 1 and kept["provenance"]["simulated_robot"] == 1
         fig = s.get("/api/results/figure.svg", params={"keys": "ratings", "exclude_simulated": "false"})
         assert fig.status_code == 200
+        # The analysis export follows the page: the emulator's trial out by default, in when asked.
+        out = s.get("/api/export/analysis.json")
+        assert out.status_code == 200 and out.json()["simulated"] is False
+        assert "simulated" not in out.headers["content-disposition"]
+        kept = s.get("/api/export/analysis.json", params={"exclude_simulated": "false"})
+        assert kept.json()["simulated"] is True and "-simulated" in kept.headers["content-disposition"]
         bad = s.get("/api/results", params={"exclude_simulated": "maybe"})
         assert bad.status_code == 422 and "exclude_simulated" in bad.text

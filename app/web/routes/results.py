@@ -200,15 +200,17 @@ async def analysis_figure(kind: str, fmt: str, request: Request, exclude_simulat
 @router.get("/export/analysis.{fmt}", response_class=Response, responses={
     **NOT_FOUND, 200: {"content": {m: {} for m in ANALYSIS_FORMATS.values()}, "description": "the analysis"}})
 async def export_analysis(fmt: str, request: Request, pairs: str = PAIRS_QUERY,
+                          exclude_simulated: bool | None = EXCLUDE_SIMULATED,
                           lab: Lab = Depends(get_lab)) -> Response:
-    """The repeated-measures analysis as JSON, a long CSV or LaTeX tables."""
+    """The repeated-measures analysis as JSON, a long CSV or LaTeX tables, of the trials the
+    results page analyses (simulated ones left out of a real study unless asked)."""
     from app.analysis import report
 
     if fmt not in ANALYSIS_FORMATS:
         raise HTTPException(404, f"no analysis format {fmt!r} (one of {', '.join(ANALYSIS_FORMATS)})")
 
     def work() -> tuple[str, bool]:
-        a = analysis_of(request, stats_trials(lab), pairs)
+        a = analysis_of(request, stats_trials(lab, excluding(lab, exclude_simulated)), pairs)
         body = {"json": lambda: json.dumps(a, indent=1, allow_nan=False), "csv": lambda: report.to_csv(a),
                 "tex": lambda: report.to_tex(a)}[fmt]()
         return body, a["simulated"]
