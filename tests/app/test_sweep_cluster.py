@@ -22,7 +22,8 @@ import time
 from pathlib import Path
 
 import pytest
-from apptest_support import free_port
+
+from tests.app.apptest_support import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 RAY = Path(sys.executable).with_name("ray")
