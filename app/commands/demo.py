@@ -96,7 +96,7 @@ def run(args) -> int:
     from tqdm import tqdm
 
     from app.analysis.campaign import participant_traits, variant_batches
-    from app.lab.service import compute_metrics
+    from app.lab.series_keeper import compute_metrics
     from app.store.repository import Store
     from app.store.series import save_series
 

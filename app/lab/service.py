@@ -8,36 +8,39 @@ exception is the E-STOP's fast path: ``latch_estop`` stops and latches without t
 
 Threads: API requests run the operations under ``self.lock`` (one at a time).
 What the control loop reports (a trial went running, a trial ended, the robot's
-E-STOP) is queued to one worker thread that writes the time series, computes the
-metrics and commits, so the loop never waits for the disk. Operations that must
-see the loop's reports committed first (abort, E-STOP) ``drain`` that queue.
+E-STOP) is committed by the lab's worker (app/lab/reports.py), so the loop never
+waits for the disk; operations that must see those reports committed first (abort,
+E-STOP) ``drain`` it. The E-STOP's own path is app/lab/estop.py, what an arm hands the
+loop app/lab/arming.py.
 """
 
 from __future__ import annotations
 
 import logging
-import queue
 import shutil
 import threading
 import time
 from collections.abc import Sequence
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from app.control.link_status import health_dict, link_stats
-from app.control.loop import ControlLoop, TrialPlan, estop_reason
-from app.control.ticks import TickSink, TrialInfo
+from app.control.loop import ControlLoop
+from app.control.ticks import TickSink
+from app.lab.arming import trial_plan
 from app.lab.commits import STORAGE_ERRORS, CommitBacklog, CommitDeferred, PendingCommit, describe
-from app.lab.series_keeper import Saved, SeriesKeeper, compute_metrics
+from app.lab.estop import EstopDesk
+from app.lab.reports import LoopReports, abort_transition
+from app.lab.series_keeper import SeriesKeeper
 from app.lab.trial_world import arm_goal, reset_world
 from app.store.repository import Store
 from app.store.rows import TrialRow
 from app.store.series import SeriesRecorder
-from app.study.protocol import ACTIVE_STATES, ProtocolError, TrialState, visible_variant
+from app.study.protocol import ACTIVE_STATES, ProtocolError, TrialState
 from app.study.settings import params_json
-from nav_core.navigators import PAPER_VARIANTS, Navigator, SocialForce, load_navigator
+from nav_core.navigators import PAPER_VARIANTS
 from nav_core.params import Params, Variant
 from robot_link.base import Configured, EstopSource, PutBack, RobotLink, SimulatedFlag
 
@@ -46,37 +49,6 @@ log = logging.getLogger("pedsafe.lab")
 # Below this much free space in the data folder no trial is armed (ServerConfig.min_free_mb):
 # a trial's series and recording take a few MB; the database's journal needs room too.
 MIN_FREE_BYTES = 100 * 2**20
-
-
-def no_encounter(metrics: dict[str, Any] | None, error: str | None) -> str | None:
-    """Why a finished trial had no encounter to rate (None: it had one): no metrics (too few
-    samples, or they could not be computed), or the pedestrian never got level with the
-    robot (``passed`` false: no passing point, no T_p)."""
-    if metrics is None:
-        return f"no encounter: no metrics ({error or 'none computed'})"
-    if not metrics.get("passed"):
-        return "no encounter: the pedestrian never passed the robot"
-    return None
-
-
-def trial_navigator(settings: dict[str, Any], variant: str, params: Params) -> Navigator:
-    """What a trial of ``variant`` steps: the paper's navigator with ``params``, or the study's
-    own (settings ``navigators``; ProtocolError if it no longer loads, so the arm fails)."""
-    if variant in PAPER_VARIANTS:
-        return SocialForce(Variant(variant), params)
-    spec = (settings.get("navigators") or {}).get(variant)
-    if spec is None:
-        raise ProtocolError(f"variant {variant}: neither the paper's nor one of the study's navigators")
-    try:
-        return load_navigator(spec)
-    except ValueError as exc:
-        raise ProtocolError(f"variant {variant}: {exc}") from None
-
-
-def _log_estop_failure(f: Future) -> None:
-    exc = None if f.cancelled() else f.exception()
-    if exc is not None:  # the robot is stopped and latched all the same
-        log.error("E-STOP latched but not recorded: %s: %s", type(exc).__name__, exc, exc_info=exc)
 
 
 class Lab:
@@ -104,18 +76,15 @@ class Lab:
         if isinstance(link, Configured):
             extra["limits"] = link.config.limits
             extra["teleop_timeout_s"] = link.config.safety.deadman_timeout
+        # What the loop reports is committed by the lab's worker (app/lab/reports.py).
+        self.reports = LoopReports(store, self.series, self.storage)
         # The series recorder is critical: a trial whose data it cannot keep is aborted.
         self.loop = ControlLoop(link, [self.recorder, *sinks], rate_hz=rate_hz, time_scale=time_scale,
-                                critical_sinks=(self.recorder,), on_event=self._on_event, **extra)
+                                critical_sinks=(self.recorder,), on_event=self.reports.on_event, **extra)
         self.lock = threading.RLock()
-        self._jobs: queue.Queue = queue.Queue()
-        self._worker: threading.Thread | None = None
         self.recovered: list[int] = []
-        # The E-STOP's bookkeeping runs on a thread of its own, never on a pool other requests
-        # share: the stop itself (latch_estop) has gone out before it starts.
-        self._estop_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pedsafe-estop")
-        self._estop_submit = threading.Lock()
-        self._estop_pending: Future | None = None
+        # The E-STOP's bookkeeping runs on a thread of its own (app/lab/estop.py).
+        self.estops = EstopDesk(self.loop, store, self.series, self.storage, self.reports, self.lock)
 
     @property
     def unsaved_series(self) -> dict[int, dict[str, Any]]:
@@ -139,15 +108,14 @@ class Lab:
         self.recovered = self.store.recover()
         if self.store.get_meta("estop", False):
             self.loop.estop(EstopSource.RESTART)
-        self._worker = threading.Thread(target=self._work, name="pedsafe-lab-worker", daemon=True)
-        self._worker.start()
+        self.reports.start()
         if run_loop:
             self.loop.start()
 
     def close(self) -> None:
         """Stop the loop; a trial in progress is kept as ``interrupted`` (re-queued), an armed one disarmed."""
         self.loop.stop()
-        self._estop_pool.shutdown(wait=True)  # an E-STOP being recorded is recorded first
+        self.estops.shutdown()  # an E-STOP being recorded is recorded first
         st = self.loop.status()["trial"]
         if st is not None:
             self.loop.cancel(st["id"], "server shut down")
@@ -169,103 +137,12 @@ class Lab:
                 log.error("could not close trial %s: %s", tr.id, describe(exc))
             except Exception:
                 log.exception("could not close trial %s", tr.id)
-        if self._worker is not None:
-            self._jobs.put(None)
-            self._worker.join(timeout=30)
-            self._worker = None
+        self.reports.stop()
         self.series.write_aside_unsaved()
-
-    # ------------------------------------------------------------------ worker
-    def _on_event(self, kind: str, trial_id: int, data: dict[str, Any]) -> None:
-        self._jobs.put((kind, trial_id, data))
 
     def drain(self, timeout: float = 30.0) -> None:
         """Wait until everything the loop reported so far is committed."""
-        if self._worker is None or threading.current_thread() is self._worker:
-            return
-        done = threading.Event()
-        self._jobs.put(done)
-        done.wait(timeout)
-
-    def _work(self) -> None:
-        # While storage fails, the backlog holds the loop's reports and is retried every
-        # retry_s; a report that comes meanwhile queues behind them (app/lab/commits.py).
-        while True:
-            try:
-                job = self._jobs.get(timeout=self.storage.retry_s if len(self.storage) else None)
-            except queue.Empty:
-                self.storage.flush()
-                continue
-            if job is None:
-                self.storage.flush()
-                return
-            if isinstance(job, threading.Event):
-                job.set()
-                continue
-            if isinstance(job, PendingCommit):
-                self.storage.add(job)
-            else:
-                try:
-                    self.storage.add(self._prepare(*job))
-                except Exception:
-                    log.exception("could not record loop event %r", job[:2])
-            self.storage.flush()
-
-    def _prepare(self, kind: str, tid: int, data: dict[str, Any]) -> PendingCommit:
-        """What the loop reported as the commit it needs; the series is written (or kept) now,
-        so a retried commit does not depend on the recorder."""
-        if kind == "running":
-            return PendingCommit(tid, "start", lambda: self.store.transition(tid, "start",
-                                                                            started_at=data["wall_time"]))
-        if kind == "estop":
-            def latch() -> None:
-                self.store.set_meta("estop", True)
-                self.store.log("estop", None, {"reason": data.get("reason")})
-            return PendingCommit(None, "estop", latch)
-        if kind == "ended":
-            saved = self.series.save(tid)
-            if data["state"] == "finished":
-                return PendingCommit(tid, "finish", lambda: self._finish(tid, data, saved))
-            return PendingCommit(tid, "abort", lambda: self._record_abort(tid, data["reason"],
-                                                                          data["wall_time"], saved))
-        raise ValueError(f"unknown loop event {kind!r}")
-
-    def _finish(self, tid: int, data: dict[str, Any], saved: Saved) -> None:
-        path, series, save_error = self.series.resaved(tid, saved)
-        metrics, error = None, None
-        if series is None or series["t"].size < 2:
-            error = "too few samples recorded"
-        else:
-            try:
-                metrics = compute_metrics(series)
-            except Exception as exc:  # keep the trial; the reason is stored
-                error = f"{type(exc).__name__}: {exc}"
-        error = "; ".join(e for e in (error, save_error) if e) or None
-        self.store.transition(tid, "finish", ended_at=data["wall_time"], end_reason=data["reason"],
-                              series_path=path, metrics=metrics, metrics_error=error,
-                              detail={"end_reason": data["reason"], "elapsed": data["elapsed"],
-                                      **({"series_error": save_error} if save_error else {})})
-        # A trial without an encounter has nothing for the participant to rate (e.g. a robot
-        # armed at the last trial's goal "finished" on its first tick): kept, out of the
-        # statistics, re-queued, and never offered on the survey.
-        missing = no_encounter(metrics, error)
-        if missing is not None:
-            self.store.transition(tid, "invalid", reason=missing, requeue=True,
-                                  detail={"reason": missing, "requeue": True, "automatic": True})
-
-    def _record_abort(self, tid: int, reason: str, wall_time: float, saved: Saved) -> None:
-        path, _, save_error = self.series.resaved(tid, saved)
-        tr = self.store.trial(tid)
-        if tr.state in ACTIVE_STATES:
-            self._abort_transition(tid, reason, wall_time, path, save_error, detail={"reason": reason})
-
-    def _abort_transition(self, tid: int, reason: str, wall_time: float, path: str | None,
-                          save_error: str | None, detail: dict[str, Any] | None = None) -> TrialRow:
-        extra: dict[str, Any] = {"metrics_error": save_error} if save_error else {}
-        if save_error:
-            detail = {**(detail or {}), "series_error": save_error}
-        return self.store.transition(tid, "abort", reason=reason, ended_at=wall_time, series_path=path,
-                                     end_reason="aborted", detail=detail, **extra)
+        self.reports.drain(timeout)
 
     # ------------------------------------------------------------------ the viser view's hooks
     def nav_source(self) -> tuple[Variant, Params] | None:
@@ -387,21 +264,12 @@ class Lab:
                 placed = arm_goal(self.link, settings["scenario"])
             except ProtocolError as exc:  # "cannot arm: ..." names the trial here
                 raise ProtocolError(str(exc).replace("cannot arm:", f"cannot arm {who}:", 1)) from None
-            # A study's own navigator has no params; it is loaded afresh for each trial.
-            params_json = settings["params"].get(tr.variant, {})
-            params = Params.from_mapping(params_json)
-            navigator = trial_navigator(settings, tr.variant, params)
             simulated = self._simulated_trial(tr.participant_id)
-            info = TrialInfo(trial_id=tid, participant_code=tr.participant_code, label=who,
-                             variant_code=tr.variant_code,
-                             variant=visible_variant(tr.variant, settings["blinded"]),
-                             params=params_json, simulated=simulated)
-            out = self.store.transition(tid, "arm", armed_at=time.time(), params=params_json,
+            plan = trial_plan(tr, settings, who, simulated)
+            out = self.store.transition(tid, "arm", armed_at=time.time(), params=plan.info.params,
                                         simulated=simulated, detail=placed)
             try:
-                self.loop.arm(TrialPlan(trial_id=tid, info=info, variant=tr.variant,
-                                        params=params, timeout_s=float(settings["timeout_s"]),
-                                        goal_radius=float(settings["goal_radius"]), navigator=navigator))
+                self.loop.arm(plan)
             except RuntimeError as exc:  # e.g. the link's perception reset failed: nothing armed
                 reason = str(exc).replace(f"cannot arm trial {tid}:", f"cannot arm {who}:", 1)
                 self._undo_arm(tid, reason)
@@ -445,7 +313,7 @@ class Lab:
             try:
                 self.store.log("countdown", tid, {"countdown_s": countdown})
             except STORAGE_ERRORS:  # the countdown runs: its audit line is saved when storage is back
-                self._jobs.put(PendingCommit(tid, "countdown", lambda: self.store.log(
+                self.reports.defer(PendingCommit(tid, "countdown", lambda: self.store.log(
                     "countdown", tid, {"countdown_s": countdown})))
             return self.trial(tid), countdown
 
@@ -459,11 +327,11 @@ class Lab:
                 raise ProtocolError(f"cannot abort {self._who(tr)}: it is {tr.state} (must be armed or running)")
             saved, ended_at = self.series.save(tid), time.time()
             try:
-                return self._abort_transition(tid, reason, ended_at, saved[0], saved[2],
-                                              detail={"reason": reason})
+                return abort_transition(self.store, tid, reason, ended_at, saved[0], saved[2],
+                                        detail={"reason": reason})
             except STORAGE_ERRORS as exc:  # stopped all the same; the abort is saved later
-                self._jobs.put(PendingCommit(tid, "abort", lambda: self._record_abort(tid, reason, ended_at,
-                                                                                      saved)))
+                self.reports.defer(PendingCommit(tid, "abort", lambda: self.reports.record_abort(
+                    tid, reason, ended_at, saved)))
                 raise CommitDeferred(f"trial {tid} is stopped, but its abort is not saved yet ({describe(exc)}): "
                                      f"retried every {self.storage.retry_s:g} s until storage recovers") from None
 
@@ -476,76 +344,26 @@ class Lab:
         with self.lock:
             return self.store.rate(tid, ratings, simulated=simulated)
 
-    # ------------------------------------------------------------------ safety
+    # ------------------------------------------------------------------ safety (app/lab/estop.py)
     def latch_estop(self, source: EstopSource = EstopSource.CONSOLE) -> int | None:
         """Zero out and latch (the loop's and the link's E-STOP) without waiting for any lock,
         the store or a thread: what ``POST /api/estop`` does first, on the event loop.
         Returns the id of the trial that was active (the one the E-STOP aborts)."""
-        return self.loop.latch(source)
+        return self.estops.latch(source)
 
     def submit_estop(self, source: EstopSource = EstopSource.CONSOLE) -> Future:
         """``estop(source)`` on the E-STOP's own thread; requests arriving while one waits to
         start share it (a flood of E-STOPs does one write, not one each)."""
-        with self._estop_submit:
-            f = self._estop_pending
-            if f is None or f.running() or f.done():
-                f = self._estop_pending = self._estop_pool.submit(self.estop, source)
-                f.add_done_callback(_log_estop_failure)
-            return f
+        return self.estops.submit(source)
 
     def estop(self, source: EstopSource = EstopSource.CONSOLE) -> dict[str, Any]:
         """Stop now (before any bookkeeping), latch, and abort the trial in progress."""
-        tid = self.loop.estop(source)
-        # The robot is stopped and latched now; what follows is bookkeeping. A storage fault
-        # there must not hide that: the answer says the stop holds and what is not saved yet,
-        # and the rest is retried, in order behind what else waits (app/lab/commits.py).
-        ended_at = time.time()
-
-        def latch() -> None:
-            self.store.set_meta("estop", True)
-            self.store.log("estop", tid, {"source": source})
-
-        def abort(saved: Saved) -> int | None:
-            if tid is None or self.store.trial(tid).state not in ACTIVE_STATES:
-                return None
-            path, _, save_error = self.series.resaved(tid, saved)
-            self._abort_transition(tid, estop_reason(source), ended_at, path, save_error)
-            return tid
-
-        with self.lock:
-            error = self.storage.error if len(self.storage) else None
-            if error is None:
-                try:
-                    latch()
-                except STORAGE_ERRORS as exc:
-                    error = describe(exc)
-            self.drain()
-            saved: Saved = self.series.save(tid) if tid is not None else (None, None, None)
-            latched = error is None  # the latch is saved; what is left is the abort
-            if latched:
-                try:
-                    return {"estop": True, "aborted_trial": abort(saved), "saved": True}
-                except STORAGE_ERRORS as exc:
-                    error = describe(exc)
-
-            def rest() -> None:
-                if not latched:
-                    latch()
-                abort(saved)
-            self._jobs.put(PendingCommit(tid, "estop", rest))
-            return {"estop": True, "aborted_trial": tid, "saved": False,
-                    "detail": f"E-STOP latched: the robot is stopped. Not saved yet ({error}); retried "
-                              f"every {self.storage.retry_s:g} s until storage recovers"}
+        return self.estops.estop(source)
 
     def clear_estop(self) -> dict[str, Any]:
         """Release the loop's and the link's latch (ZenohLink keeps the base's E-STOP latched
         until told); 409 while the base still reports its own E-STOP."""
-        with self.lock:
-            if not self.loop.clear_estop():
-                raise ProtocolError("cannot clear: the robot's own E-STOP is still engaged")
-            self.store.set_meta("estop", False)
-            self.store.log("estop_clear")
-            return {"estop": False}
+        return self.estops.clear()
 
     def repeat_now(self, tid: int) -> TrialRow:
         """The replacement of an aborted (or interrupted, or invalid and re-queued) trial next

@@ -15,7 +15,7 @@ import pytest
 from app.control.loop import ControlLoop, TrialPlan
 from app.control.ticks import TrialInfo
 from app.control.trial_run import COUNTDOWN_S
-from app.lab.service import compute_metrics
+from app.lab.series_keeper import compute_metrics
 from app.store.series import SeriesRecorder
 from nav_core.params import Variant, params_for
 from nav_core.sim import run_trial

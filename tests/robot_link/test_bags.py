@@ -224,7 +224,7 @@ def _study(tmp_path):
 
 
 def test_import_bag_fills_a_scheduled_trial_as_an_imported_real_trial(recorded, tmp_path, capsys):
-    from app.lab.service import compute_metrics
+    from app.lab.series_keeper import compute_metrics
     from app.store.series import load_series
 
     d, _ = recorded

@@ -46,7 +46,7 @@ import zenoh
 
 from app.control.loop import ControlLoop, TrialPlan
 from app.control.ticks import TrialInfo
-from app.lab.service import compute_metrics
+from app.lab.series_keeper import compute_metrics
 from app.store.series import SeriesRecorder
 from nav_core.metrics import trial_metrics
 from nav_core.params import Params, Variant
