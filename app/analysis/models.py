@@ -18,6 +18,7 @@ paired tests beside. Estimates carry Wald 95 % CIs and p.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -53,6 +54,19 @@ def _reason(table: TidyTable, df: pd.DataFrame) -> str | None:
     if df["variant"].nunique() < 4:
         return f"needs all four variants, got {', '.join(sorted(df['variant'].unique())) or 'none'}"
     return None
+
+
+def _fitted(out: dict[str, Any], fit: Callable[[pd.DataFrame, str], Any], df: pd.DataFrame,
+            key: str) -> Any | None:
+    """``fit(df, key)``, or None with ``out["reason"]`` saying why there is no model: the
+    reason already there (blinded, too few participants ...) or the fit's own failure."""
+    if out["reason"]:
+        return None
+    try:
+        return fit(df, key)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        out["reason"] = f"the model could not be fitted ({exc})"
+        return None
 
 
 def _terms(params: pd.Series, bse: pd.Series, ci: pd.DataFrame, pvalues: pd.Series) -> list[dict]:
@@ -91,12 +105,8 @@ def mixed_model(table: TidyTable, key: str) -> dict[str, Any]:
                            "n": int(len(df)), "participants": int(df["participant"].nunique()),
                            "dropped_nonfinite": dropped, "terms": [], "participant_var": None,
                            "residual_var": None, "converged": None, "reason": _reason(table, df)}
-    if out["reason"]:
-        return out
-    try:
-        res = fit_mixed(df, key)
-    except (ValueError, np.linalg.LinAlgError) as exc:
-        out["reason"] = f"the model could not be fitted ({exc})"
+    res = _fitted(out, fit_mixed, df, key)
+    if res is None:
         return out
     out.update(terms=_terms(res.fe_params, res.bse_fe, res.conf_int().loc[res.fe_params.index],
                             res.pvalues), participant_var=fin(res.cov_re.iloc[0, 0]),
@@ -130,12 +140,8 @@ def ordinal_model(table: TidyTable, key: str) -> dict[str, Any]:
                            "reason": _reason(table, df)}
     if not out["reason"] and df[key].nunique() < 2:
         out["reason"] = "every rating is the same"
-    if out["reason"]:
-        return out
-    try:
-        res = fit_ordinal(df, key)
-    except (ValueError, np.linalg.LinAlgError) as exc:
-        out["reason"] = f"the model could not be fitted ({exc})"
+    res = _fitted(out, fit_ordinal, df, key)
+    if res is None:
         return out
     names = list(ordinal_design(df).columns)
     params = pd.Series(res.params, index=res.model.exog_names)[names]

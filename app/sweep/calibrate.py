@@ -39,6 +39,15 @@ DEFAULT_SPACE: dict[str, dict[str, tuple[float, float]]] = {
 _OPS = {">=": operator.ge, "<=": operator.le}
 
 
+def _match(option: str, pattern: str, text: str, expected: str) -> re.Match[str]:
+    """``text`` as ``pattern``, whose group ``key`` must be one of KEYS; ValueError naming
+    ``option`` and what was ``expected`` otherwise."""
+    m = re.fullmatch(pattern, text.strip())
+    if not m or m.group("key") not in KEYS:
+        raise ValueError(f"{option}: expected {expected} with KEY one of {KEYS}, got {text!r}")
+    return m
+
+
 @dataclass(frozen=True)
 class Objective:
     """Optimise the campaign's median ``key`` (``maximize`` or not)."""
@@ -48,11 +57,8 @@ class Objective:
 
     @classmethod
     def parse(cls, text: str) -> Objective:
-        m = re.fullmatch(r"(max|min):(\w+)", text.strip())
-        if not m or m.group(2) not in KEYS:
-            raise ValueError(f"--objective: expected max:KEY or min:KEY with KEY one of {KEYS}, "
-                             f"got {text!r}")
-        return cls(m.group(2), m.group(1) == "max")
+        m = _match("--objective", r"(max|min):(?P<key>\w+)", text, "max:KEY or min:KEY")
+        return cls(m.group("key"), m.group(1) == "max")
 
 
 @dataclass(frozen=True)
@@ -66,10 +72,8 @@ class Constraint:
 
     @classmethod
     def parse(cls, text: str) -> Constraint:
-        m = re.fullmatch(r"(\w+)\s*(>=|<=)\s*([-+0-9.eE]+)", text.strip())
-        if not m or m.group(1) not in KEYS:
-            raise ValueError(f"--constraint: expected KEY>=NUMBER or KEY<=NUMBER with KEY one of "
-                             f"{KEYS}, got {text!r}")
+        m = _match("--constraint", r"(?P<key>\w+)\s*(>=|<=)\s*([-+0-9.eE]+)", text,
+                   "KEY>=NUMBER or KEY<=NUMBER")
         try:
             bound = float(m.group(3))
         except ValueError:

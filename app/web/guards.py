@@ -55,6 +55,16 @@ def allowed_host_names(host: str, extra: Iterable[str] = ()) -> frozenset[str]:
     return frozenset(n for n in names | {host_name(e) for e in extra} if n)
 
 
+def view_origin_hosts(host: str, view_host: str, extra: Iterable[str] = ()) -> frozenset[str]:
+    """The host names a page opening the 3D view may come from (its ``Origin``): the names
+    the server answers to (``allowed_host_names``: the console's pages come from those),
+    the view's own host and the loopback addresses. Not any IP literal, unlike the Host
+    check: a foreign page served from an address sends that address as its Origin."""
+    from app.view.guard import LOOPBACK_HOSTS
+
+    return LOOPBACK_HOSTS | allowed_host_names(host, (view_host, *extra))
+
+
 class HostGuard:
     """Refuse (HTTP 400; a websocket before accept: 403) a Host not in ``allowed`` nor an IP."""
 

@@ -36,7 +36,7 @@ from app.store.repository import NotFound, Store
 from app.study.protocol import InvalidInput, ProtocolError
 from app.web.api_docs import add_api_docs
 from app.web.auth import Auth, bearer, resolve_password
-from app.web.guards import HostGuard, SecurityHeaders, allowed_host_names
+from app.web.guards import HostGuard, SecurityHeaders, allowed_host_names, view_origin_hosts
 from app.web.responses import EVERYWHERE
 from app.web.routes import auth as auth_api
 from app.web.routes import estop, participants, results, study, survey, telemetry, teleop, trials
@@ -164,7 +164,8 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
                 # otherwise, refuses foreign Origins, and takes edits only from a client that
                 # brings the experimenter's token (app/view/guard.py).
                 guard = ViewPolicy(authorize=lambda token: _is_experimenter(app, token),
-                                   allowed_hosts=_allowed_hosts(config))
+                                   allowed_hosts=view_origin_hosts(config.host, config.view_host,
+                                                                   config.allowed_hosts))
                 view = ViserView(host=config.view_host, port=config.view_port,
                                  simulated=lab.simulated, nav_source=lab.nav_source,
                                  blinded=lambda: bool(lab.store.study()["settings"]["blinded"]),
@@ -287,22 +288,6 @@ def _is_experimenter(app: FastAPI, token: str | None) -> bool:
     return who is not None and who[0] == "experimenter"
 
 
-def _allowed_hosts(config: ServerConfig) -> frozenset[str]:
-    """Host names a browser page opening the 3D view may come from: the loopback's, and the
-    hosts the console and the view are served on (their machine's name when on all
-    interfaces)."""
-    import socket
-
-    from app.view.guard import LOOPBACK_HOSTS
-
-    hosts = set(LOOPBACK_HOSTS)
-    for host in (config.host, config.view_host):
-        if host in ("0.0.0.0", "::", ""):
-            hosts.add(socket.gethostname().lower())
-            hosts.add(socket.getfqdn().lower())
-        else:
-            hosts.add(host.strip("[]").lower())
-    return frozenset(hosts)
 
 
 class _Static(StaticFiles):

@@ -141,13 +141,21 @@ class ZenohLink:
             self._promoted.add(topic)
             self.promote_thread(f"{topic} callback")
 
+    def _decode(self, topic: str, sample, decode):
+        """``decode`` of a sample's payload on zenoh's callback thread (promoted on its first
+        call); None when it is malformed (counted, its error kept): never raise into zenoh's
+        thread."""
+        self._promote_callback(topic)
+        try:
+            return decode(sample.payload.to_bytes())
+        except Exception as exc:
+            self._reject(topic, exc)
+            return None
+
     def _on_odom(self, sample) -> None:
         now = self._clock()
-        self._promote_callback("odom")
-        try:
-            odom = msgs.decode_odometry(sample.payload.to_bytes())
-        except Exception as exc:  # never raise into zenoh's thread
-            self._reject("odom", exc)
+        odom = self._decode("odom", sample, msgs.decode_odometry)
+        if odom is None:
             return
         with self._lock:
             self._arrived["odom"] += 1
@@ -159,11 +167,8 @@ class ZenohLink:
         self._runner.odom(odom.stamp, now, odom.x, odom.y, odom.theta)
 
     def _on_status(self, sample) -> None:
-        self._promote_callback("scout_status")
-        try:
-            status = msgs.decode_scout_status(sample.payload.to_bytes())
-        except Exception as exc:  # never raise into zenoh's thread
-            self._reject("scout_status", exc)
+        status = self._decode("scout_status", sample, msgs.decode_scout_status)
+        if status is None:
             return
         with self._lock:
             self._arrived["scout_status"] += 1

@@ -11,6 +11,9 @@ const urls = [];
 // Leave out simulated trials? null until the server's default for this study is known.
 let excludeSim = null;
 const simQuery = () => (excludeSim === null ? "" : `&exclude_simulated=${excludeSim}`);
+// The formats a figure downloads in (GET /api/results/figure.{fmt}): one button each in every
+// [data-downloads] row, so the figures' rows cannot drift apart.
+const FIGURE_FORMATS = ["png", "pdf", "svg"];
 
 document.addEventListener("DOMContentLoaded", async () => {
   $("login-form").addEventListener("submit", onLogin);
@@ -24,8 +27,13 @@ document.addEventListener("DOMContentLoaded", async () => {
   }
   $("tab-repeated").addEventListener("click", () => selectView("repeated"));
   $("tab-paper").addEventListener("click", () => selectView("paper"));
-  for (const b of document.querySelectorAll("[data-dl]")) {
-    b.addEventListener("click", () => download(`/api/results/figure.${b.dataset.fmt}?keys=${b.dataset.dl}${simQuery()}`, `pedsafe-${b.dataset.dl}.${b.dataset.fmt}`));
+  for (const row of document.querySelectorAll("[data-downloads]")) {
+    const keys = row.dataset.downloads;
+    for (const f of FIGURE_FORMATS) {
+      row.append(el("button", { type: "button", "data-dl": keys, "data-fmt": f,
+                                onclick: () => download(`/api/results/figure.${f}?keys=${keys}${simQuery()}`, `pedsafe-${keys}.${f}`) },
+                    `Download ${f.toUpperCase()}`));
+    }
   }
   if (getToken()) await load(); else showLogin();
 });

@@ -129,3 +129,23 @@ def test_the_viser_internals_the_guard_wraps_are_still_there():
         assert callable(ws.on_client_connect) and callable(ws.on_client_disconnect)
     finally:
         server.stop()
+
+
+def test_the_view_takes_the_origins_the_console_is_served_from_and_no_foreign_one():
+    """One list of the server's own names (app/web/guards.py): every Host the console answers
+    to by name (--allowed-host included) is an Origin the view accepts; other sites' are not."""
+    import socket
+
+    from app.view.guard import ViewPolicy
+    from app.web.guards import allowed_host_names, view_origin_hosts
+
+    hosts = view_origin_hosts("127.0.0.1", "127.0.0.1", ("lab-pc.example",))
+    assert allowed_host_names("127.0.0.1", ("lab-pc.example",)) <= hosts
+    policy = ViewPolicy(authorize=lambda token: False, allowed_hosts=hosts)
+    for origin in ("http://lab-pc.example:8000", "http://localhost:8000", "http://127.0.0.1:8000",
+                   "http://[::1]:8000", f"http://{socket.gethostname().lower()}:8000"):
+        assert policy.origin_ok(origin), origin
+    for origin in ("http://evil.example", "http://10.1.2.3:8000", "null"):
+        assert not policy.origin_ok(origin), origin
+    # On all interfaces, the configured address itself is a name the view takes too.
+    assert "192.168.7.20" in view_origin_hosts("0.0.0.0", "192.168.7.20")
