@@ -1,6 +1,8 @@
 """How long does the E-STOP take, alone and under each flood of issue 20? ``POST /api/estop``
 timed twice from the request's send: to its HTTP answer, and to the zero command as the
-robot receives it (SimLink's command call, the zero that stopped it for good).
+robot receives it (SimLink's command call, the zero that stopped it for good); once on the
+main server (``main``) and once on the E-STOP's own listener (``direct``,
+app/web/estop_listener.py), which the console presses beside it.
 
 The server runs here (uvicorn in a thread, the real app, SimLink at time scale 1, the viser
 view on) while a paced 20 Hz teleop client keeps the robot moving, so each E-STOP has a
@@ -14,7 +16,7 @@ started before the E-STOPs and killed after:
 
 Target (issue 20): p99 < 50 ms under every flood. Prints one table row per condition.
 
-    python bench/bench_estop.py [--rounds 20] [--floods none teleop logins health viser]
+    python bench/bench_estop.py [--rounds 20] [--floods none teleop logins health viser] [--switch-ms 1]
 """
 
 from __future__ import annotations
@@ -97,11 +99,11 @@ def pct(xs, q) -> float:
     return float(np.percentile(np.asarray(xs) * 1e3, q)) if xs else float("nan")
 
 
-def measure(srv, link, token: str, rounds: int) -> tuple[list[float], list[float], int]:
-    """``rounds`` E-STOPs, each of a robot the paced teleop client keeps moving."""
+def measure(srv, link, token: str, rounds: int, url: str) -> tuple[list[float], list[float], int]:
+    """``rounds`` E-STOPs at ``url``, each of a robot the paced teleop client keeps moving."""
     answers, zeros, missed = [], [], 0
     auth = {"Authorization": f"Bearer {token}"}
-    with httpx.Client(base_url=srv.url, timeout=60) as c:
+    with httpx.Client(base_url=url, timeout=60) as c, httpx.Client(base_url=srv.url, timeout=60) as main:
         for _ in range(rounds):
             t_wait = time.monotonic()
             while not any(v != 0.0 for t, v, _ in link.commands() if t > time.monotonic() - 0.1):
@@ -118,7 +120,7 @@ def measure(srv, link, token: str, rounds: int) -> tuple[list[float], list[float
                 missed += 1
             else:
                 zeros.append(zero - t0)
-            c.post("/api/estop/clear", headers=auth)
+            main.post("/api/estop/clear", headers=auth)
             time.sleep(0.3)  # the driver's deadman held again
     return answers, zeros, missed
 
@@ -128,12 +130,17 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=20)
     ap.add_argument("--floods", nargs="+", default=["none", "teleop", "logins", "health", "viser"],
                     choices=["none", "teleop", "logins", "health", "viser"])
+    ap.add_argument("--switch-ms", type=float, default=None,
+                    help=f"sys.setswitchinterval [ms] for the server (default: leave it, "
+                         f"{sys.getswitchinterval() * 1e3:g} ms)")
     args = ap.parse_args()
+    if args.switch_ms is not None:
+        sys.setswitchinterval(args.switch_ms / 1e3)
     link = TimedSimLink("facing", seed=0, time_scale=1.0)
     rows = []
     with tempfile.TemporaryDirectory() as tmp, \
             live_server(Path(tmp) / "data", password=PASSWORD, time_scale=1.0, link_factory=lambda c, s: link,
-                        view=True, view_port=0) as srv:
+                        view=True, view_port=0, estop_port=0) as srv:
         token = httpx.post(f"{srv.url}/api/login", json={"password": PASSWORD}, timeout=30).json()["token"]
         view_port = srv.app.state.view.port
         with TeleopFlood(srv.port, token, v=0.3, hz=20.0):  # the experimenter driving
@@ -145,19 +152,24 @@ def main() -> int:
                                             env={**os.environ, "PYTHONPATH": str(ROOT)}, text=True)
                     assert proc.stdout.readline().strip() == "flooding"
                     time.sleep(2.0)  # under way
+                direct = f"http://127.0.0.1:{srv.app.state.estop_listener.port}"
                 try:
-                    answers, zeros, missed = measure(srv, link, token, args.rounds)
+                    for route, url in (("main", srv.url), ("direct", direct)):
+                        answers, zeros, missed = measure(srv, link, token, args.rounds, url)
+                        rows.append((flood, route, pct(answers, 50), pct(answers, 99), pct(zeros, 50),
+                                     pct(zeros, 99), missed))
                 finally:
                     if proc is not None:
                         proc.kill()
                         proc.wait(10)
-                rows.append((flood, pct(answers, 50), pct(answers, 99), pct(zeros, 50), pct(zeros, 99), missed))
                 time.sleep(6.0 if flood == "logins" else 1.0)  # the login backoff to drain
 
     print(f"\nE-STOP latency, {args.rounds} E-STOPs per condition [ms] (target p99 < 50)")
-    print(f"{'flood':<8} {'answer p50':>10} {'answer p99':>10} {'zero p50':>9} {'zero p99':>9} {'not zeroed':>10}")
-    for flood, a50, a99, z50, z99, missed in rows:
-        print(f"{flood:<8} {a50:>10.1f} {a99:>10.1f} {z50:>9.1f} {z99:>9.1f} {missed:>10d}")
+    print(f"{'flood':<8} {'route':<7} {'answer p50':>10} {'answer p99':>10} {'zero p50':>9} {'zero p99':>9} "
+          f"{'not zeroed':>10}")
+    for flood, route, a50, a99, z50, z99, missed in rows:
+        print(f"{flood:<8} {route:<7} {a50:>10.1f} {a99:>10.1f} {z50:>9.1f} {z99:>9.1f} {missed:>10d}")
+    print(f"(switch interval {sys.getswitchinterval() * 1e3:g} ms)")
     print(f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     return 0
 

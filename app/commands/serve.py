@@ -27,6 +27,9 @@ def add_parser(sub) -> None:
     p.add_argument("--host", default="127.0.0.1",
                    help="address to listen on (beyond localhost PEDSAFE_PASSWORD is required)")
     p.add_argument("--port", type=int_in(0, 65535), default=8000)
+    p.add_argument("--estop-port", type=int_in(0, 65535), default=None, metavar="PORT",
+                   help="the E-STOP's own listener, which nothing else the server does can delay "
+                        "(default --port + 1, next free if busy; 0: any free port)")
     p.add_argument("--data", type=Path, default=Path("data"), metavar="DIR",
                    help="study database and trial series (default ./data; DATABASE_URL overrides the DB)")
     p.add_argument("--link", default="sim",
@@ -94,6 +97,8 @@ def run(args) -> int:
                           password=password, view=args.view,
                           view_port=args.view_port, view_host=args.view_host, view_blinded=args.view_blinded,
                           rerun=args.rerun, min_free_mb=args.min_free_mb, allowed_hosts=tuple(args.allowed_host),
+                          estop_port=(args.estop_port if args.estop_port is not None
+                                      else args.port + 1 if 0 < args.port < 65535 else 0),
                           zenoh_config=args.zenoh_config, robot_config=args.robot_config,
                           **{f"zenoh_{k}": v for k, v in zenoh_flags(args).items()})
     check_link(config)
@@ -121,6 +126,9 @@ def run(args) -> int:
                       flush=True)
                 if app.state.view is not None:
                     print(f"  3D view: {app.state.view.url}", flush=True)
+                if app.state.estop_listener is not None:
+                    print(f"  E-STOP:  POST /api/estop also on port {app.state.estop_listener.port} "
+                          "(its own listener; the console uses both)", flush=True)
                 if os.environ.get("PEDSAFE_PASSWORD"):
                     print("  password: from PEDSAFE_PASSWORD", flush=True)
                 elif generated:

@@ -114,6 +114,7 @@ class Lab:
         self._estop_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pedsafe-estop")
         self._estop_submit = threading.Lock()
         self._estop_pending: Future | None = None
+        self._estop_press: str | None = None  # the console's id of the press being recorded
 
     @property
     def unsaved_series(self) -> dict[int, dict[str, Any]]:
@@ -483,14 +484,19 @@ class Lab:
         Returns the id of the trial that was active (the one the E-STOP aborts)."""
         return self.loop.latch(source)
 
-    def submit_estop(self, source: EstopSource = EstopSource.CONSOLE) -> Future:
+    def submit_estop(self, source: EstopSource = EstopSource.CONSOLE, press: str | None = None) -> Future:
         """``estop(source)`` on the E-STOP's own thread; requests arriving while one waits to
-        start share it (a flood of E-STOPs does one write, not one each)."""
+        start share it (a flood of E-STOPs does one write, not one each), and so do the
+        requests of one ``press`` (the console sends each press by two routes at once),
+        until the latch is cleared."""
         with self._estop_submit:
             f = self._estop_pending
+            if press is not None and press == self._estop_press and f is not None:
+                return f
             if f is None or f.running() or f.done():
                 f = self._estop_pending = self._estop_pool.submit(self.estop, source)
                 f.add_done_callback(_log_estop_failure)
+            self._estop_press = press
             return f
 
     def estop(self, source: EstopSource = EstopSource.CONSOLE) -> dict[str, Any]:
@@ -543,6 +549,8 @@ class Lab:
         with self.lock:
             if not self.loop.clear_estop():
                 raise ProtocolError("cannot clear: the robot's own E-STOP is still engaged")
+            with self._estop_submit:  # a press id names one press of one latch, never a later one
+                self._estop_press = None
             self.store.set_meta("estop", False)
             self.store.log("estop_clear")
             return {"estop": False}

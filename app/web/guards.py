@@ -80,17 +80,21 @@ class HostGuard:
 
 class SecurityHeaders:
     """Add the headers of the module doc to every HTTP response; ``view_port()`` is the 3D
-    view's port (None without it), read per response since the view picks a free one."""
+    view's port and ``estop_port()`` the E-STOP listener's (None without them), read per
+    response since both may pick a free one."""
 
-    def __init__(self, app: ASGIApp, view_port: Callable[[], int | None]) -> None:
+    def __init__(self, app: ASGIApp, view_port: Callable[[], int | None],
+                 estop_port: Callable[[], int | None] = lambda: None) -> None:
         self.app = app
         self.view_port = view_port
+        self.estop_port = estop_port
 
     def csp(self) -> str:
-        port = self.view_port()
+        port, estop = self.view_port(), self.estop_port()
         frames = f"'self' http://*:{port} https://*:{port}" if port else "'self'"
+        connect = f"'self' http://*:{estop} https://*:{estop}" if estop else "'self'"
         return ("default-src 'self'; script-src 'self'; style-src 'self' 'unsafe-inline'; "
-                "img-src 'self' data: blob:; connect-src 'self'; font-src 'self'; object-src 'none'; "
+                f"img-src 'self' data: blob:; connect-src {connect}; font-src 'self'; object-src 'none'; "
                 f"frame-src {frames}; frame-ancestors 'none'; base-uri 'none'; form-action 'self'")
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:

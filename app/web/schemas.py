@@ -234,6 +234,12 @@ class EstopOut(BaseModel):
     detail: str | None = Field(None, description="what was not saved, and why")
 
 
+class EstopInfo(BaseModel):
+    estop: bool
+    direct_port: int | None = Field(None, description="the E-STOP's own listener (POST /api/estop there "
+                                                      "too, on this host); null without one")
+
+
 class HealthOut(BaseModel):
     ok: bool
     mode: str

@@ -13,6 +13,7 @@ failed (a full disk, a lost database: nothing was saved, retry later).
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import re
 from collections.abc import Callable, Sequence
@@ -80,6 +81,9 @@ class ServerConfig:
     rerun: bool = False  # one rerun recording per trial in <data>/recordings (app/recording/writer.py)
     min_free_mb: float = MIN_FREE_BYTES / 2**20  # --min-free-mb: no trial is armed with less free
     allowed_hosts: tuple[str, ...] = ()  # --allowed-host: more Host names to answer (app/web/guards.py)
+    # --estop-port: the E-STOP's own listener (app/web/estop_listener.py), next free port if
+    # taken, 0 any free one; None: none (the main server's POST /api/estop only)
+    estop_port: int | None = None
     static_dir: Path = STATIC_DIR
 
 
@@ -144,8 +148,10 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
         store = Store.open(data_dir, config.database_url)
         link = None
         lab = None
+        listener = None
         helpers: list[Any] = []
         app.state.view = None
+        app.state.estop_listener = None
         try:
             scenario = store.study()["settings"]["scenario"]
             link = (config.link_factory or make_link)(config, scenario)
@@ -182,14 +188,21 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
                 lab.loop.sinks.append(recorder)
                 lab.recordings_dir = recorder.out_dir
             lab.open(run_loop=config.run_loop)
+            if config.estop_port is not None:
+                from app.web.estop_listener import EstopListener
+
+                listener = app.state.estop_listener = EstopListener(lab, config.host, config.estop_port).start()
             if lab.recovered:
                 log.warning("trials interrupted by the last shutdown: %s (re-queued)", lab.recovered)
             app.state.lab = lab
+            app.state.event_loop = asyncio.get_running_loop()  # the main server's (not the E-STOP listener's)
             app.state.auth = Auth(password, store)
             app.state.teleop_sockets = teleop.TeleopSockets()
             app.state.config = config
             yield
         finally:
+            if listener is not None:  # before the lab it presses on
+                listener.stop()
             if lab is not None:
                 lab.close()
             for helper in reversed(helpers):
@@ -251,7 +264,11 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
         view = getattr(app.state, "view", None)
         return None if view is None else view.port
 
-    app.add_middleware(SecurityHeaders, view_port=view_port)
+    def estop_port() -> int | None:
+        listener = getattr(app.state, "estop_listener", None)
+        return None if listener is None else listener.port
+
+    app.add_middleware(SecurityHeaders, view_port=view_port, estop_port=estop_port)
     app.add_middleware(HostGuard, allowed=allowed_host_names(config.host, config.allowed_hosts))
 
     @app.get("/api/view", tags=["safety"])

@@ -10,6 +10,11 @@
 // (`data-moves-robot`: Arm, Start, the teleop pad), whose own Space press is suppressed so
 // Space never arms, starts or drives. Escape does nothing else on these pages and latches
 // from anywhere, text fields included.
+//
+// Two routes at once: each press goes to the main server and to the E-STOP's own listener
+// (GET /api/estop names its port; app/web/estop_listener.py), which has a socket and an
+// event loop of its own, so a flood or a stuck handler on the main server cannot delay it.
+// Both carry one press id, so the server records the press once; the first answer counts.
 
 import { ownAborted, ownAbortBegin, ownAbortEnd } from "./aborts.js";
 import { api, showStatus } from "./api.js";
@@ -38,8 +43,38 @@ function spaceLatches(target) {
 }
 
 let lastTrigger = 0;
+let directUrl = null; // the listener's POST URL, once GET /api/estop has named its port
+
+async function learnDirectRoute() {
+  for (let attempt = 0; attempt < 30 && directUrl === null; attempt++) {
+    try {
+      const info = await api("GET", "/api/estop", undefined, { auth: false });
+      if (info.direct_port) directUrl = `${location.protocol}//${location.hostname}:${info.direct_port}/api/estop`;
+      return;
+    } catch {
+      await new Promise((r) => setTimeout(r, 2000)); // the server restarting: ask again
+    }
+  }
+}
+
+function pressId() {
+  return `${Date.now().toString(36)}-${Math.random().toString(36).slice(2, 12)}`;
+}
+
+/** POST the press to the listener: no headers, no body (a CORS "simple" request, no preflight). */
+async function directPress(id) {
+  let resp;
+  try {
+    resp = await fetch(`${directUrl}?press=${id}`, { method: "POST", mode: "cors", cache: "no-store" });
+  } catch (err) {
+    throw new Error(`Cannot reach the E-STOP listener (${err.message})`);
+  }
+  if (!resp.ok) throw new Error(`E-STOP listener answered ${resp.status}`);
+  return resp.json();
+}
 
 export function bindEstop() {
+  learnDirectRoute();
   const button = $("estop");
   // On the press, not the release: a click waits for the finger to lift. The click that
   // follows a pointer's press is the same stop (detail ≥ 1); a keyboard's Enter or Space
@@ -67,7 +102,11 @@ async function triggerEstop() {
   ownAbortBegin(null);
   // The request first: the page's own updates (latch display, countdown, teleop) come after
   // it is on its way, so none of them delays the stop.
-  const request = api("POST", "/api/estop", undefined, { auth: false });
+  const id = pressId();
+  const routes = [api("POST", `/api/estop?press=${id}`, undefined, { auth: false })];
+  if (directUrl) routes.push(directPress(id));
+  // The first answer; a failure only if both routes failed (the first route's error shown).
+  const request = Promise.any(routes).catch((agg) => { throw agg.errors[0]; });
   if (state.teleop) state.teleop.releaseAll();
   if (state.countdownAbort) state.countdownAbort.abort();
   setEstop(true);

@@ -171,16 +171,34 @@ def zero_run_start(cmds, after: float) -> float | None:
     return later[moving[-1] + 1 if moving else 0][0]
 
 
-def timed_estop(base_url: str, commands, settle: float = 0.3) -> tuple[float, float, dict]:
+def timed_estop(base_url: str, commands, settle: float = 0.3, path: str = "/api/estop") -> tuple[float, float, dict]:
     """(HTTP answer [s], zero on the robot [s], answer body), both from the request's send;
     ``commands()`` the robot side's (t, v, omega) list. Waits ``settle`` after the answer so
     a non-zero that came after the zero would show."""
     with httpx.Client(base_url=base_url, timeout=30) as c:
         t0 = time.monotonic()
-        r = c.post("/api/estop")
+        r = c.post(path)
         t_answer = time.monotonic() - t0
     assert r.status_code == 200, r.text
     time.sleep(settle)
     zero_at = zero_run_start(commands(), t0)
     assert zero_at is not None, f"the robot was not stopped for good: {commands()[-5:]}"
     return t_answer, zero_at - t0, r.json()
+
+
+def running_trial(base_url: str, password: str, person: dict) -> int:
+    """Register ``person``, arm and start their first trial; its id once it runs (the robot
+    driving itself, so no teleop message is needed to keep it moving)."""
+    with httpx.Client(base_url=base_url, timeout=30) as c:
+        token = c.post("/api/login", json={"password": password}).json()["token"]
+        c.headers["Authorization"] = f"Bearer {token}"
+        r = c.post("/api/participants", json=person)
+        assert r.status_code == 201, r.text
+        tid = r.json()["schedule"][0]["trial_id"]
+        assert c.post(f"/api/trials/{tid}/arm").status_code == 200
+        assert c.post(f"/api/trials/{tid}/start").status_code == 200
+        deadline = time.monotonic() + 60
+        while c.get(f"/api/trials/{tid}").json()["state"] != "running":
+            assert time.monotonic() < deadline, "the trial did not start running"
+            time.sleep(0.05)
+    return tid

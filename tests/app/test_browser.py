@@ -514,3 +514,44 @@ def test_results_page_shows_the_statistics_of_a_simulated_campaign(tmp_path, chr
         shot(page, "16-results-simulated-campaign")
         page.close()
     assert not errors, errors
+
+
+def test_the_consoles_estop_reaches_the_robot_while_the_main_server_is_stuck(tmp_path, chromium):
+    """The console presses by both routes: with the main server's event loop blocked (4 s),
+    a real click on E-STOP still zeroes the robot, through the E-STOP's own listener, and the
+    page shows that listener's answer before the main server is back."""
+    import threading
+    import time
+
+    from estop_support import TimedSimLink, running_trial, zero_run_start
+
+    link = TimedSimLink("facing", seed=0, time_scale=1.0)
+    errors: list[str] = []
+    with live_server(tmp_path / "data", password=PASSWORD, time_scale=1.0, estop_port=0,
+                     link_factory=lambda c, s: link) as srv:
+        page = new_page(chromium, 1280, 900, errors)
+        page.goto(srv.url + "/console.html")
+        page.fill("#password", PASSWORD)
+        page.click("#login-form button[type=submit]")
+        page.wait_for_selector("#h-robot[data-v]")  # telemetry flowing: logged in, page set up
+        running_trial(srv.url, PASSWORD, dict(code="P01", age=30, gender="female", experience="none", trust=4,
+                                              consent=True))
+        wait_until(lambda: any(v != 0.0 for t, v, _ in link.commands() if t > time.monotonic() - 0.2), 30,
+                   "the robot to drive")
+        unstuck = threading.Event()
+        srv.app.state.event_loop.call_soon_threadsafe(lambda: (time.sleep(4.0), unstuck.set()))
+        time.sleep(0.2)
+        t0 = time.monotonic()
+        page.click("#estop")  # a real mouse press and release
+        wait_until(lambda: zero_run_start(link.commands(), t0) is not None, 30, "the robot zeroed")
+        zeroed = zero_run_start(link.commands(), t0) - t0
+        # The answer's line (saved or not: a loaded machine may take longer than the 0.1 s the
+        # answer waits for the store), not the line of a request that failed.
+        page.wait_for_function("() => { const t = document.getElementById('global-status').textContent;"
+                               " return t.startsWith('E-STOP') && !t.includes('failed'); }")
+        answered_while_stuck = not unstuck.is_set()
+        page.close()
+    print(f"\nconsole E-STOP with the main server stuck: zero {zeroed * 1e3:.0f} ms after the click")
+    assert answered_while_stuck, "the page's answer came from the main server after all"
+    assert zeroed < 1.0  # a click's own time in chromium included; the main route would take 4 s
+    assert not errors, errors

@@ -12,14 +12,15 @@ from __future__ import annotations
 
 import asyncio
 import json
+import threading
 import time
 from dataclasses import replace
 
 import httpx
 import pytest
-from apptest_support import PASSWORD, free_port, serve, wait_for
+from apptest_support import PASSWORD, PERSON, free_port, serve, wait_for
 from browser_util import live_server
-from estop_support import TeleopFlood, TimedSimLink, ZenohRobot, timed_estop, zero_run_start
+from estop_support import TeleopFlood, TimedSimLink, ZenohRobot, running_trial, timed_estop, zero_run_start
 from starlette.websockets import WebSocketDisconnect
 
 BOUND = 0.2  # [s] the issue's bound on the E-STOP under a teleop flood
@@ -276,3 +277,40 @@ def test_one_sessions_teleop_flood_does_not_drop_another_sessions_paced_messages
                 wait_for(lambda: len(paced.replies) >= sent, 30,
                          f"an answer to each of the console's {sent} messages (got {len(paced.replies)})")
             assert len(flood.replies) < flood.sent, "the flood itself is over the rate and thinned"
+
+
+def test_the_estop_listener_stops_the_robot_while_the_main_servers_event_loop_is_stuck(tmp_path):
+    """One handler that blocks the main server's event loop (3 s here) holds up its
+    POST /api/estop for as long; the listener's own loop answers and zeroes the robot."""
+    link = TimedSimLink("facing", seed=0, time_scale=1.0)
+    with live_server(tmp_path / "data", password=PASSWORD, time_scale=1.0, estop_port=0,
+                     link_factory=lambda c, s: link) as srv:
+        listener = srv.app.state.estop_listener
+        assert httpx.get(f"{srv.url}/api/estop", timeout=30).json() == {"estop": False, "direct_port": listener.port}
+        running_trial(srv.url, PASSWORD, PERSON)
+        wait_for(lambda: moving_at_all(link.commands(), time.monotonic() - 0.2), 30, "the robot to drive")
+        srv.app.state.event_loop.call_soon_threadsafe(time.sleep, 3.0)  # the main loop stuck
+        time.sleep(0.2)
+        main_answer: list[float] = []
+
+        def press_main() -> None:
+            t = time.monotonic()
+            httpx.post(f"{srv.url}/api/estop?press=p1", timeout=30)
+            main_answer.append(time.monotonic() - t)
+
+        behind = threading.Thread(target=press_main)
+        behind.start()
+        answer, zero, body = timed_estop(f"http://127.0.0.1:{listener.port}", link.commands, path="/api/estop?press=p1")
+        behind.join(30)
+        assert body["estop"] is True and isinstance(body["aborted_trial"], int)
+        wait_for(lambda: srv.lab.store.trial(body["aborted_trial"])["state"] != "running", 30, "the abort recorded")
+        # One press by two routes: recorded once.
+        assert [e["kind"] for e in srv.lab.store.events()].count("estop") == 1
+    print(f"\nE-STOP with the main loop stuck: listener answer {answer * 1e3:.0f} ms, zero {zero * 1e3:.0f} ms; "
+          f"the main route answered after {main_answer[0] * 1e3:.0f} ms")
+    assert main_answer[0] > 2.0, "the main route was not held up: the test did not block its loop"
+    assert zero < BOUND and answer < BOUND, (answer, zero)
+
+
+def moving_at_all(cmds, since: float) -> bool:
+    return any(v != 0.0 for t, v, _ in cmds if t > since)
