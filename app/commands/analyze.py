@@ -13,8 +13,6 @@ import json
 import sys
 from pathlib import Path
 
-from app.analysis.tidy import TableError
-
 
 def add_parser(sub) -> None:
     p = sub.add_parser("analyze", help="per-participant tests, factorial model and report of a trial table")
@@ -32,7 +30,7 @@ def add_parser(sub) -> None:
 
 def read_table(path: Path):
     """The CSV as a ``TidyTable``; ``TableError`` (one line) if it is not a trial table."""
-    from app.analysis.tidy import from_records
+    from app.analysis.tidy import TableError, from_records
 
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such file")

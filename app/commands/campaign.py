@@ -11,7 +11,6 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from app.analysis.campaign import METRICS, ordered_variants, plan_campaign, run_campaign, summarize
 from app.commands.common import (
     add_navigator_option,
     add_params_option,
@@ -61,6 +60,8 @@ def custom_navigators(specs: list[str] | None) -> dict[str, str]:
 
 
 def run(args) -> int:
+    from app.analysis.campaign import METRICS, ordered_variants, plan_campaign, run_campaign, summarize
+
     if args.out.exists() and not args.out.is_dir():
         raise ValueError(f"--out: {args.out} exists and is not a directory")
     params = load_params(args.params)
@@ -122,6 +123,7 @@ def write_figure(out: Path, rows: list[dict]) -> None:
     """Box/violin plots of the five metrics per variant, like the paper's Fig. 4."""
     import numpy as np
 
+    from app.analysis.campaign import METRICS, ordered_variants
     from app.analysis.figures import figure_bytes, metric_boxplots
 
     variants = ordered_variants(rows)

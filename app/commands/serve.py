@@ -18,7 +18,6 @@ from app.commands.common import (
     robot_link_config,
     zenoh_flags,
 )
-from app.web.auth import PASSWORD_FILE, AuthConfigError, is_loopback, resolve_password
 from robot_link.base import SimulatedFlag
 
 
@@ -68,6 +67,7 @@ def urls(host: str, port: int) -> dict[str, str]:
 def run(args) -> int:
     import uvicorn
 
+    from app.web.auth import PASSWORD_FILE, AuthConfigError, is_loopback, resolve_password
     from app.web.server import ServerConfig, check_link, create_app
 
     if args.data.exists() and not args.data.is_dir():

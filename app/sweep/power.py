@@ -26,7 +26,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
 Rows = Sequence[Mapping[str, Any]]
 Analysis = Callable[[Rows, str, str, str], float]
@@ -50,6 +49,8 @@ def trial_mann_whitney(rows: Rows, key: str, a: str, b: str) -> float:
     """Two-sided Mann–Whitney U p over trials (the paper's Table II, repeats pooled)."""
     xa = [float(r[key]) for r in rows if r["variant"] == a]
     xb = [float(r[key]) for r in rows if r["variant"] == b]
+    from scipy import stats  # here, not at import: `pedsafe --help` builds this command's choices
+
     return float(stats.mannwhitneyu(xa, xb, alternative="two-sided").pvalue)
 
 
@@ -141,6 +142,8 @@ def power_curve(tasks: Sequence[PowerTask], executor, alpha: float = 0.05) -> li
     results = dict(executor.map_unordered(run_power_task, tasks))
     for index in sorted(results):  # task order: identical whatever the executor
         pvalues.setdefault(by_index[index].participants, []).extend(results[index])
+    from scipy import stats
+
     out = []
     for n, ps in sorted(pvalues.items()):
         hits = int(sum(p < alpha for p in ps))

@@ -122,3 +122,14 @@ def test_robot_config_reaches_the_zenoh_link(tmp_path):
         assert link.config.zenoh.listen == (f"tcp/127.0.0.1:{port}",)
     finally:
         link.close()
+
+
+def test_building_the_cli_imports_none_of_the_heavy_libraries():
+    """`pedsafe --help`, a typo's one-line error and every command's start pay only for
+    argparse and nav_core: the web server, the statistics and the plots load in the command
+    that runs (they made each CLI start take ~3 s of CPU before)."""
+    code = ("import sys, app.cli; app.cli.build_parser(); "
+            "print(' '.join(m for m in ('fastapi', 'pandas', 'scipy.stats', 'statsmodels', 'matplotlib', "
+            "'rerun', 'viser', 'zenoh', 'pyarrow', 'ray', 'optuna', 'robot_link.perception') if m in sys.modules))")
+    heavy = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
+    assert heavy.stdout.split() == []

@@ -28,7 +28,9 @@ from robot_link.base import EstopSource
 router = APIRouter(prefix="/api", tags=["safety"])
 
 
-SAVE_WAIT_S = 0.03  # [s] the longest the answer waits for the store (an idle SQLite commit: a few ms), the robot stopped already
+# [s] the longest the answer waits for the store (an idle SQLite commit takes a few ms); the
+# robot is stopped already, and ``saved`` false says the record is still under way.
+SAVE_WAIT_S = 0.03
 
 
 PRESS_MAX = 64  # characters of a press id kept; a longer one is ignored, never refused
