@@ -43,6 +43,7 @@ class EstopDesk:
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pedsafe-estop")
         self._submit = threading.Lock()
         self._pending: Future | None = None
+        self._press: str | None = None  # the console's id of the press being recorded
 
     def shutdown(self) -> None:
         """Wait for an E-STOP being recorded (it is recorded before the lab closes)."""
@@ -53,14 +54,19 @@ class EstopDesk:
         the trial that was active (the one the E-STOP aborts)."""
         return self.loop.latch(source)
 
-    def submit(self, source: EstopSource) -> Future:
+    def submit(self, source: EstopSource, press: str | None = None) -> Future:
         """``estop(source)`` on the E-STOP's own thread; requests arriving while one waits to
-        start share it (a flood of E-STOPs does one write, not one each)."""
+        start share it (a flood of E-STOPs does one write, not one each), and so do the
+        requests of one ``press`` (the console sends each press by two routes at once),
+        until the latch is cleared."""
         with self._submit:
             f = self._pending
+            if press is not None and press == self._press and f is not None:
+                return f
             if f is None or f.running() or f.done():
                 f = self._pending = self._pool.submit(self.estop, source)
                 f.add_done_callback(_log_estop_failure)
+            self._press = press
             return f
 
     def estop(self, source: EstopSource) -> dict[str, Any]:
@@ -113,6 +119,8 @@ class EstopDesk:
         with self.lock:
             if not self.loop.clear_estop():
                 raise ProtocolError("cannot clear: the robot's own E-STOP is still engaged")
+            with self._submit:  # a press id names one press of one latch, never a later one
+                self._press = None
             self.store.set_meta("estop", False)
             self.store.log("estop_clear")
             return {"estop": False}

@@ -351,10 +351,12 @@ class Lab:
         Returns the id of the trial that was active (the one the E-STOP aborts)."""
         return self.estops.latch(source)
 
-    def submit_estop(self, source: EstopSource = EstopSource.CONSOLE) -> Future:
+    def submit_estop(self, source: EstopSource = EstopSource.CONSOLE, press: str | None = None) -> Future:
         """``estop(source)`` on the E-STOP's own thread; requests arriving while one waits to
-        start share it (a flood of E-STOPs does one write, not one each)."""
-        return self.estops.submit(source)
+        start share it (a flood of E-STOPs does one write, not one each), and so do the
+        requests of one ``press`` (the console sends each press by two routes at once),
+        until the latch is cleared."""
+        return self.estops.submit(source, press)
 
     def estop(self, source: EstopSource = EstopSource.CONSOLE) -> dict[str, Any]:
         """Stop now (before any bookkeeping), latch, and abort the trial in progress."""
