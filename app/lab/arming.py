@@ -33,14 +33,14 @@ def trial_navigator(settings: dict[str, Any], variant: str, params: Params) -> N
         raise ProtocolError(f"variant {variant}: {exc}") from None
 
 
-def trial_plan(tr: TrialRow, settings: dict[str, Any], label: str, simulated: bool) -> TrialPlan:
-    """The loop's plan for trial ``tr`` under the study's ``settings``; ``label`` is how a
-    person reads the trial ("P01 trial 3 of 20"). ``plan.info.params`` is what is stored
-    with the trial (JSON; empty for a study's own navigator, which carries its own)."""
+def trial_plan(tr: TrialRow, settings: dict[str, Any], simulated: bool) -> TrialPlan:
+    """The loop's plan for trial ``tr`` under the study's ``settings``. ``plan.info.params``
+    is what is stored with the trial (JSON; empty for a study's own navigator, which
+    carries its own)."""
     params_json = settings["params"].get(tr.variant, {})
     params = Params.from_mapping(params_json)
     navigator = trial_navigator(settings, tr.variant, params)
-    info = TrialInfo(trial_id=tr.id, participant_code=tr.participant_code, label=label,
+    info = TrialInfo(trial_id=tr.id, participant_code=tr.participant_code, label=tr.label,
                      variant_code=tr.variant_code, variant=visible_variant(tr.variant, settings["blinded"]),
                      params=params_json, simulated=simulated)
     return TrialPlan(trial_id=tr.id, info=info, variant=tr.variant, params=params,

@@ -196,14 +196,9 @@ class Lab:
             return None
 
     # ------------------------------------------------------------------ trial operations
-    @staticmethod
-    def _who(tr: TrialRow) -> str:
-        """A trial as a person reads it: participant and "k of n" (database ids are for machines)."""
-        return f"{tr.participant_code} trial {tr.k} of {tr.n}"
-
     def _who_id(self, tid: int) -> str:
         try:
-            return self._who(self.store.trial(tid))
+            return self.store.trial(tid).label
         except Exception:  # the name is for a message: never fail the operation for it
             return f"trial id {tid}"
 
@@ -216,7 +211,7 @@ class Lab:
         if st is not None:
             return f"{self._who_id(st['id'])} is {st['phase']}"
         for tr in self.store.trials(states=ACTIVE_STATES):
-            return f"{self._who(tr)} is {tr.state}"
+            return f"{tr.label} is {tr.state}"
         return None
 
     def _check_link(self, what: str) -> None:
@@ -229,7 +224,7 @@ class Lab:
     def arm(self, tid: int) -> TrialRow:
         with self.lock:
             tr = self.store.trial(tid)
-            who = self._who(tr)
+            who = tr.label
             if tr.state != TrialState.SCHEDULED:
                 raise ProtocolError(f"cannot arm {who}: it is {tr.state} (must be scheduled)")
             busy = self._busy()
@@ -238,11 +233,11 @@ class Lab:
             nxt = self.store.next_trial(tr.participant_id)
             assert nxt is not None  # tid itself is scheduled
             if nxt.id != tid:
-                raise ProtocolError(f"cannot arm {who}: {self._who(nxt)} comes first in this "
+                raise ProtocolError(f"cannot arm {who}: {nxt.label} comes first in this "
                                     "participant's schedule")
             unrated = self.store.trials(tr.participant_id, states=(TrialState.FINISHED,))
             if unrated:
-                raise ProtocolError(f"cannot arm {who}: {self._who(unrated[0])} awaits the "
+                raise ProtocolError(f"cannot arm {who}: {unrated[0].label} awaits the "
                                     "participant's rating (or mark it invalid)")
             if self.loop.estop_latched:
                 raise ProtocolError(f"cannot arm {who}: E-STOP is latched (clear it first)")
@@ -265,7 +260,7 @@ class Lab:
             except ProtocolError as exc:  # "cannot arm: ..." names the trial here
                 raise ProtocolError(str(exc).replace("cannot arm:", f"cannot arm {who}:", 1)) from None
             simulated = self._simulated_trial(tr.participant_id)
-            plan = trial_plan(tr, settings, who, simulated)
+            plan = trial_plan(tr, settings, simulated)
             out = self.store.transition(tid, "arm", armed_at=time.time(), params=plan.info.params,
                                         simulated=simulated, detail=placed)
             try:
@@ -291,14 +286,14 @@ class Lab:
                 raise ProtocolError(f"cannot disarm {self._who_id(tid)}: it is {st['phase']} (abort it instead)")
             tr = self.store.trial(tid)
             if tr.state != TrialState.ARMED:
-                raise ProtocolError(f"cannot disarm {self._who(tr)}: it is {tr.state} (must be armed)")
+                raise ProtocolError(f"cannot disarm {tr.label}: it is {tr.state} (must be armed)")
             self.loop.cancel(tid, "disarmed")
             return self.store.transition(tid, "disarm", armed_at=None)
 
     def start(self, tid: int) -> tuple[TrialRow, float]:
         with self.lock:
             tr = self.store.trial(tid)
-            who = self._who(tr)
+            who = tr.label
             st = self.loop.status()["trial"]
             if tr.state != TrialState.ARMED or st is None or st["id"] != tid:
                 raise ProtocolError(f"cannot start {who}: it is {tr.state} (must be armed)")
@@ -324,7 +319,7 @@ class Lab:
             self.drain()
             tr = self.store.trial(tid)
             if tr.state not in ACTIVE_STATES:
-                raise ProtocolError(f"cannot abort {self._who(tr)}: it is {tr.state} (must be armed or running)")
+                raise ProtocolError(f"cannot abort {tr.label}: it is {tr.state} (must be armed or running)")
             saved, ended_at = self.series.save(tid), time.time()
             try:
                 return abort_transition(self.store, tid, reason, ended_at, saved[0], saved[2],
@@ -375,7 +370,7 @@ class Lab:
             tr = self.store.trial(tid)
             active = self.store.trials(tr.participant_id, states=ACTIVE_STATES)
             if active:
-                raise ProtocolError(f"cannot repeat {self._who(tr)} now: {self._who(active[0])} is "
+                raise ProtocolError(f"cannot repeat {tr.label} now: {active[0].label} is "
                                     f"{active[0].state}")
             return self.store.repeat_now(tid)
 
@@ -385,7 +380,7 @@ class Lab:
             p = self.store.participant(pid)
             active = self.store.trials(pid, states=ACTIVE_STATES)
             if active:
-                raise ProtocolError(f"cannot withdraw {p.code}: {self._who(active[0])} is {active[0].state} "
+                raise ProtocolError(f"cannot withdraw {p.code}: {active[0].label} is {active[0].state} "
                                     "(abort it first)")
             return self.store.withdraw(pid, reason)
 

@@ -81,6 +81,12 @@ class TrialRow:
     storage_error: str | None = None
 
     @property
+    def label(self) -> str:
+        """The trial as a person reads it: participant and "k of n" ("P01 trial 3 of 20");
+        database ids are for machines."""
+        return f"{self.participant_code} trial {self.k} of {self.n}"
+
+    @property
     def has_series(self) -> bool:
         """Whether the trial's 50 Hz series was saved to a file."""
         return bool(self.series_path)

@@ -34,6 +34,7 @@ def test_the_store_hands_out_frozen_records_with_typed_states(store):
     assert ended.state is TrialState.ABORTED and ended.end_reason is EndReason.ABORTED
     assert t.state is TrialState.SCHEDULED  # the copy read before is what it was
     assert (ended.k, ended.n) == (1, 20) and ended.replaced_by is not None
+    assert ended.label == "P01 trial 1 of 20"  # how the messages name it
 
 
 def test_a_response_model_reads_the_record_by_name_and_the_computed_fields_win(store):

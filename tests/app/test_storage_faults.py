@@ -81,8 +81,11 @@ def test_a_refused_commit_at_a_trials_end_is_shown_kept_and_saved_once_storage_i
     # Space comes back: the series is written, the trial finishes, the study goes on.
     unblock_series_files(s, fallback)
     s.switch.failing = False
-    t = wait_for(lambda: (t := s.trial(tids[0]))["state"] == "finished" and t, what="the finish saved")
-    assert t["storage_error"] is None and t["end_reason"] == "goal" and t["metrics"]["D_min"] > 0
+    # The backlog drops a commit just after it went through, so one read may see the trial
+    # finished while the finish is still listed as pending (for that instant): wait for both.
+    t = wait_for(lambda: (t := s.trial(tids[0]))["state"] == "finished" and t["storage_error"] is None and t,
+                 what="the finish saved")
+    assert t["end_reason"] == "goal" and t["metrics"]["D_min"] > 0
     assert t["has_series"] and "once storage recovered" in t["metrics_error"]
     assert s.get(f"/api/trials/{tids[0]}/series.npz").status_code == 200
     assert s.get("/api/status").json()["storage"]["ok"] is True and not s.lab.unsaved_series
