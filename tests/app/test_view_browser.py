@@ -24,6 +24,8 @@ CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--no-first-run"]
 ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts"
+WIDTH = 1000
+SCENE = WIDTH - 350  # viser's control panel takes the right-hand ~330 px
 
 
 def wait_for(cond, timeout=60.0, what="condition"):
@@ -123,7 +125,8 @@ def test_view_in_chromium_during_a_simulated_run(browser):
     view.set_nav_source(lambda: (sim.variant, sim.params))
     view.start()
     try:
-        page = browser.new_page(viewport={"width": 1400, "height": 850})
+        # Small: headless chromium renders WebGL in software, at a cost per pixel.
+        page = browser.new_page(viewport={"width": WIDTH, "height": 640})
         page.goto(view.url)
         page.get_by_text("Navigator (simulation)").wait_for(timeout=60_000)
         sim.start()
@@ -133,7 +136,7 @@ def test_view_in_chromium_during_a_simulated_run(browser):
         page.get_by_text("Trial 1").first.wait_for(timeout=60_000)
         img = settled_screenshot(page, ARTIFACTS / "view_trial.png")
         sim.running.set()
-        scene = img[:, :1050]  # left of the control panel
+        scene = img[:, :SCENE]  # left of the control panel
         assert colour_pixels(scene, (150, 90, 200)) > 300, "pedestrian cylinder not drawn"
         assert colour_pixels(scene, (90, 90, 90), tol=25) > 150, "robot box not drawn"
         assert colour_pixels(scene, (255, 127, 14), tol=60) > 100, "field arrows not drawn"
@@ -178,9 +181,9 @@ def test_view_in_chromium_during_a_simulated_run(browser):
                  what="replay frame")
         page.get_by_text("Replaying trial 1").first.wait_for(timeout=60_000)
         replay = settled_screenshot(page, ARTIFACTS / "view_replay.png")
-        assert colour_pixels(replay[:, :1050], (90, 90, 90), tol=25) > 150, "robot not drawn"
-        assert colour_pixels(replay[:, :1050], (255, 127, 14), tol=60) > 100, "no field in replay"
-        assert colour_pixels(replay[:, :1050], (150, 90, 200)) > 300, "no pedestrian in replay"
+        assert colour_pixels(replay[:, :SCENE], (90, 90, 90), tol=25) > 150, "robot not drawn"
+        assert colour_pixels(replay[:, :SCENE], (255, 127, 14), tol=60) > 100, "no field in replay"
+        assert colour_pixels(replay[:, :SCENE], (150, 90, 200)) > 300, "no pedestrian in replay"
     finally:
         sim.done.set()
         sim.running.set()
