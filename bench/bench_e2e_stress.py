@@ -10,9 +10,9 @@ ordinary priority, once per server robot.toml setting:
 * ``default``: the packaged robot.toml (perception's process at SCHED_FIFO 20, below the
   command path's 40).
 
-The emulated base runs at SCHED_FIFO (``--realtime 30``): the real base is a computer of its
-own, which a hog on the robot's computer does not load; what is measured is the robot
-computer's side. Real-time priorities need root or CAP_SYS_NICE (the table says when they
+The emulator runs at SCHED_FIFO 30 (``chrt -f 30``): it stands for the base, a computer of
+its own, and for the cameras' and lidar's drivers, whose scheduling is theirs; what is
+measured is the server's side. Real-time priorities need root or CAP_SYS_NICE (the table says when they
 were refused). Prints one row per setting: runs finished, the abort reasons of the others.
 
     python bench/bench_e2e_stress.py [--runs 5] [--settings niced default]
@@ -42,7 +42,7 @@ def run_once(robot_toml: Path | None, cores: int) -> tuple[bool, str]:
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         time.sleep(1.0)  # the hog on every core first
-        env = {**os.environ, "PEDSAFE_E2E_EMULATOR_RT": "30", "PYTHONPATH": str(ROOT)}
+        env = {**os.environ, "PEDSAFE_E2E_EMULATOR_PREFIX": "chrt -f 30", "PYTHONPATH": str(ROOT)}
         if robot_toml is not None:
             env["PEDSAFE_E2E_ROBOT_CONFIG"] = str(robot_toml)
         out = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", TEST], cwd=ROOT,
@@ -53,7 +53,7 @@ def run_once(robot_toml: Path | None, cores: int) -> tuple[bool, str]:
     if out.returncode == 0:
         return True, ""
     reason = re.search(r"^E\s+(.*)$", out.stdout, re.M)
-    return False, (reason.group(1) if reason else out.stdout.strip().splitlines()[-1])[:120]
+    return False, (reason.group(1) if reason else out.stdout.strip().splitlines()[-1])[:600]
 
 
 def main() -> int:

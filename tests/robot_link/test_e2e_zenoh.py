@@ -31,6 +31,7 @@ import math
 import os
 import queue
 import re
+import shlex
 import signal
 import subprocess
 import sys
@@ -83,8 +84,8 @@ TOL = {"D_min": 0.2, "D_lat": 0.45, "T_p": 0.35, "v_vic": 0.1, "duration": 2.5, 
 class Proc:
     """A pedsafe subprocess with its output pumped to a queue."""
 
-    def __init__(self, args: list[str], env: dict | None = None) -> None:
-        self.proc = subprocess.Popen([sys.executable, "-m", "app.cli", *args], cwd=ROOT,
+    def __init__(self, args: list[str], env: dict | None = None, prefix: list[str] | None = None) -> None:
+        self.proc = subprocess.Popen([*(prefix or []), sys.executable, "-m", "app.cli", *args], cwd=ROOT,
                                      env={**os.environ, **(env or {})}, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, text=True)
         self.lines: queue.Queue = queue.Queue()
@@ -167,15 +168,16 @@ def open_session(endpoints: list[str]) -> zenoh.Session:
 
 
 # bench/bench_e2e_stress.py runs test 1 under a CPU hog with these: a robot.toml for the server
-# (e.g. perception's priority off), and the emulated base at real-time priority (the real base
-# is a computer of its own, which the hog on the robot's computer does not load).
+# (e.g. perception's priority off), and a command line prefix for the emulator (e.g. "chrt -f 30":
+# the emulated base and sensors stand for hardware and drivers the hog must not starve, so that
+# what is measured is the server's side).
 ROBOT_CONFIG = os.environ.get("PEDSAFE_E2E_ROBOT_CONFIG")
-EMULATOR_RT = os.environ.get("PEDSAFE_E2E_EMULATOR_RT", "0")
+EMULATOR_PREFIX = shlex.split(os.environ.get("PEDSAFE_E2E_EMULATOR_PREFIX", ""))
 
 
 def start_emulator(port: int) -> Proc:
-    emu = Proc(["emulate", "--scenario", "facing", "--seed", str(SEED), "--listen", f"tcp/127.0.0.1:{port}",
-                "--realtime", EMULATOR_RT])
+    emu = Proc(["emulate", "--scenario", "facing", "--seed", str(SEED), "--listen", f"tcp/127.0.0.1:{port}"],
+               prefix=EMULATOR_PREFIX)
     emu.wait_line(r"pedsafe emulator: .*listening")
     return emu
 
