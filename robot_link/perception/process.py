@@ -94,6 +94,7 @@ class ProcessRunner:
         # Set from here, before the child's imports: its start-up is protected as well. Its
         # own threads (numpy's) stay ordinary (SCHED_RESET_ON_FORK). None: done or off.
         self.realtime_refused = promote(priority, self.process.pid)
+        self._priority = priority  # also this side's pipe threads: frames in, snapshots out
         self._ready = False  # the child said it is loaded
         self._cv = threading.Condition()
         self._odom: collections.deque = collections.deque(maxlen=256)  # > 2 s of 50 Hz odometry
@@ -151,6 +152,7 @@ class ProcessRunner:
         raise RuntimeError(f"perception reset failed ({reason})")
 
     def _send_loop(self) -> None:
+        promote(self._priority)  # a refusal is the child's, reported already
         while True:
             with self._cv:
                 while not (self._frames or self._control):
@@ -174,6 +176,7 @@ class ProcessRunner:
     # -- out of the child -------------------------------------------------------------
 
     def _receive_loop(self) -> None:
+        promote(self._priority)
         reason = None
         while reason is None:
             try:

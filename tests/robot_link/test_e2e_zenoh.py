@@ -168,11 +168,12 @@ def open_session(endpoints: list[str]) -> zenoh.Session:
 
 
 # bench/bench_e2e_stress.py runs test 1 under a CPU hog with these: a robot.toml for the server
-# (e.g. perception's priority off), and a command line prefix for the emulator (e.g. "chrt -f 30":
+# (e.g. perception's priority off), command line prefixes for the server and for the emulator (e.g. "chrt -f 30":
 # the emulated base and sensors stand for hardware and drivers the hog must not starve, so that
 # what is measured is the server's side).
 ROBOT_CONFIG = os.environ.get("PEDSAFE_E2E_ROBOT_CONFIG")
 EMULATOR_PREFIX = shlex.split(os.environ.get("PEDSAFE_E2E_EMULATOR_PREFIX", ""))
+SERVER_PREFIX = shlex.split(os.environ.get("PEDSAFE_E2E_SERVER_PREFIX", ""))
 
 
 def start_emulator(port: int) -> Proc:
@@ -194,7 +195,7 @@ def rig(tmp_path_factory):
     srv = Proc(["serve", "--link", "zenoh", "--zenoh-config", str(zconf), "--data", str(tmp / "data"),
                 "--port", "0", "--time-scale", "1", "--no-view", "--no-rerun",  # the link is under test here
                 *(["--robot-config", ROBOT_CONFIG] if ROBOT_CONFIG else [])],
-               env={"PEDSAFE_PASSWORD": PASSWORD})
+               env={"PEDSAFE_PASSWORD": PASSWORD}, prefix=SERVER_PREFIX)
     observer = None
     try:
         base = srv.wait_line(r"console: (http://[\d.]+:\d+)/console.html").group(1)

@@ -119,7 +119,8 @@ def test_the_link_and_control_loop_run_their_path_at_the_configured_priority(pri
         assert wait_for(lambda: link.stats()["received"]["scout_status"] >= 1)
         rt = link.stats()["realtime"]
         on_path = [policy(t.native_id) for t in (loop._thread._thread, loop.watch._thread, link._heartbeat_thread)]
-        off_path = [policy(t.native_id) for t in link._runner._threads] + [policy(os.getpid())]
+        pipes = [policy(t.native_id) for t in link._runner._threads]
+        off_path = [policy(os.getpid())]
         child = policy(link._runner.process.pid)
         zenoh_threads = [policy(tid) for tid, name in kernel_threads() if name.startswith("rx-")]
     finally:
@@ -127,12 +128,12 @@ def test_the_link_and_control_loop_run_their_path_at_the_configured_priority(pri
         link.close()
         robot.close()
     assert rt["priority"] == priority
-    # The link's pipe threads and the main thread are not on the path; the perception process
-    # is real-time just below it (robot.toml's 20, clamped to one below the path's 7), so a CPU
-    # hog cannot starve it while the path still preempts it.
-    assert off_path == [("SCHED_OTHER", 0)] * 3
+    # The main thread is not on the path; the perception process and the link's pipe threads to
+    # it are real-time just below it (robot.toml's 20, clamped to one below the path's 7), so a
+    # CPU hog cannot starve them while the path still preempts them.
+    assert off_path == [("SCHED_OTHER", 0)]
     if priority and PRIVILEGED:
-        assert child == ("SCHED_FIFO", priority - 1)
+        assert child == ("SCHED_FIFO", priority - 1) and pipes == [("SCHED_FIFO", priority - 1)] * 2
         assert f"perception process (priority {priority - 1})" in rt["threads"]
         assert rt["refused"] is None
         assert on_path == [("SCHED_FIFO", priority)] * 3
@@ -146,10 +147,10 @@ def test_the_link_and_control_loop_run_their_path_at_the_configured_priority(pri
             assert any(n.startswith(pool) for n in rt["threads"]), (pool, rt["threads"])
     elif priority:
         assert rt["refused"].startswith("EPERM") and on_path == [("SCHED_OTHER", 0)] * 3
-        assert child == ("SCHED_OTHER", 0)
+        assert child == ("SCHED_OTHER", 0) and pipes == [("SCHED_OTHER", 0)] * 2
     else:
         assert rt["threads"] == [] and rt["refused"] is None and on_path == [("SCHED_OTHER", 0)] * 3
-        assert child == ("SCHED_OTHER", 0)
+        assert child == ("SCHED_OTHER", 0) and pipes == [("SCHED_OTHER", 0)] * 2
 
 
 def kernel_threads() -> list[tuple[int, str]]:
