@@ -34,11 +34,11 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests" / "app"))  # the live server and robot-side helpers
 
 import httpx  # noqa: E402
-from browser_util import live_server  # noqa: E402
-from estop_support import TeleopFlood, TimedSimLink, zero_run_start  # noqa: E402
+
+from tests.app.browser_util import live_server  # noqa: E402
+from tests.app.estop_support import TeleopFlood, TimedSimLink, zero_run_start  # noqa: E402
 
 PASSWORD = "bench-estop-password"
 

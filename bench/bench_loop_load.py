@@ -28,12 +28,11 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests" / "app"))  # the live server helper
 
 import httpx  # noqa: E402
-from browser_util import live_server  # noqa: E402
 
 from robot_link.sim_link import SimLink  # noqa: E402
+from tests.app.browser_util import live_server  # noqa: E402
 
 PASSWORD = "bench-loop-load-password"
 
