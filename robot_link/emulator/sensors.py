@@ -186,6 +186,8 @@ class ZedCamera:
         self._lost[terminate] = 0
 
         m = len(idx)
+        if not m:  # nobody to report (most frames of a trial): the draws below are all empty
+            return make_camera_objects(stamp, self.frame_id, np.zeros((0, 3)))
         los = pc[idx] / np.maximum(rng_h[idx], 1e-9)[:, None]  # unit line of sight
         across = np.column_stack([-los[:, 1], los[:, 0]])
         scale = np.where(state[idx] == TRACKING_OK, 1.0, 2.0)[:, None]  # predicted, not measured
@@ -254,47 +256,44 @@ def lidar_scan(rng: np.random.Generator, pose, mount, walls, ped_pos,
     h = float(mount.z)
     az = rng.uniform(-math.pi, math.pi, n)
     el = rng.uniform(p.el_min, p.el_max, n)
-    d_s = np.column_stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])  # sensor frame
-    yaw_w = theta + float(mount.yaw)
-    d = d_s.copy()
-    d[:, :2] = d_s[:, :2] @ _rot(yaw_w).T
+    ce, dz = np.cos(el), np.sin(el)
+    d_s = np.column_stack([ce * np.cos(az), ce * np.sin(az), dz])  # sensor frame
+    c, s = math.cos(theta + float(mount.yaw)), math.sin(theta + float(mount.yaw))
+    dx, dy = c * d_s[:, 0] - s * d_s[:, 1], s * d_s[:, 0] + c * d_s[:, 1]  # world frame
     o = np.array([x, y]) + _rot(theta) @ np.array([float(mount.x), float(mount.y)])
 
-    t = np.full(n, np.inf)
-    surface = np.zeros(n, dtype=np.int64)
+    # Written per surface on (n,) arrays (a few walls and people): this runs 10 times per
+    # simulated second in every perception trial, and (n, K) temporaries cost more.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(dz < 0, -h / dz, np.where(dz > 0, (p.ceiling_height - h) / dz, np.inf))
+    surface = np.where(dz < 0, SURFACE_FLOOR, SURFACE_CEILING)
 
     def take(cand: np.ndarray, kind: int) -> None:
         better = cand < t
         t[better] = cand[better]
         surface[better] = kind
 
-    dz = d[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
-        take(np.where(dz < 0, -h / dz, np.inf), SURFACE_FLOOR)
-        take(np.where(dz > 0, (p.ceiling_height - h) / dz, np.inf), SURFACE_CEILING)
-        w = np.asarray(walls, float).reshape(-1, 2, 2)
-        if len(w):
-            # o + t d_xy = a + s (b - a): Cramer's rule for every (ray, wall) pair.
-            a, e = w[:, 0], w[:, 1] - w[:, 0]  # (K, 2)
-            denom = d[:, None, 0] * e[None, :, 1] - d[:, None, 1] * e[None, :, 0]  # (n, K)
-            ao = a[None] - o  # (1, K, 2)
-            t_w = (ao[..., 0] * e[None, :, 1] - ao[..., 1] * e[None, :, 0]) / denom
-            s_w = (ao[..., 0] * d[:, None, 1] - ao[..., 1] * d[:, None, 0]) / denom
-            z_w = h + t_w * dz[:, None]
+        for (ax, ay), (bx, by) in np.asarray(walls, float).reshape(-1, 2, 2):
+            # o + t d_xy = a + s (b - a): Cramer's rule for every ray.
+            ex, ey, aox, aoy = bx - ax, by - ay, ax - o[0], ay - o[1]
+            denom = dx * ey - dy * ex
+            t_w = (aox * ey - aoy * ex) / denom
+            s_w = (aox * dy - aoy * dx) / denom
+            z_w = h + t_w * dz
             ok = (np.abs(denom) > 1e-12) & (t_w > 0) & (s_w >= 0) & (s_w <= 1) \
                 & (z_w >= 0) & (z_w <= p.ceiling_height)
-            take(np.where(ok, t_w, np.inf).min(axis=1), SURFACE_WALL)
-        c = np.asarray(ped_pos, float).reshape(-1, 2)
-        if len(c):
-            oc = o[None] - c  # (N, 2)
-            qa = (d[:, 0] ** 2 + d[:, 1] ** 2)[:, None]  # (n, 1)
-            qb = 2.0 * (d[:, None, 0] * oc[None, :, 0] + d[:, None, 1] * oc[None, :, 1])
-            qc = (oc ** 2).sum(axis=1)[None] - p.body_radius ** 2
-            disc = qb * qb - 4.0 * qa * qc
+            take(np.where(ok, t_w, np.inf), SURFACE_WALL)
+        qa = dx * dx + dy * dy
+        r2 = p.body_radius ** 2
+        for cx, cy in np.asarray(ped_pos, float).reshape(-1, 2):
+            ocx, ocy = o[0] - cx, o[1] - cy
+            qb = 2.0 * (dx * ocx + dy * ocy)
+            disc = qb * qb - 4.0 * qa * (ocx * ocx + ocy * ocy - r2)
             t_c = (-qb - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * qa)
-            z_c = h + t_c * dz[:, None]
+            z_c = h + t_c * dz
             ok = (disc > 0) & (t_c > 0) & (z_c >= 0) & (z_c <= p.body_height)
-            take(np.where(ok, t_c, np.inf).min(axis=1), SURFACE_PERSON)
+            take(np.where(ok, t_c, np.inf), SURFACE_PERSON)
 
     hit = np.isfinite(t) & (t <= p.max_range)
     r = t[hit] + rng.normal(0.0, p.range_std, int(hit.sum()))

@@ -157,21 +157,32 @@ def wall_band(points, params: LidarParams) -> tuple[np.ndarray, float | None]:
 
 
 def thin(xy, voxel: float) -> np.ndarray:
-    """One point (the cell mean) per occupied ``voxel`` x ``voxel`` cell: (L', 2)."""
+    """One point (the cell mean) per occupied ``voxel`` x ``voxel`` cell: (L', 2), in the
+    cells' (x, y) lexicographic order."""
     if not len(xy):
         return xy.reshape(0, 2)
     cells = np.floor(xy / voxel).astype(np.int64)
-    _, inv, counts = np.unique(cells, axis=0, return_inverse=True, return_counts=True)
-    inv = inv.reshape(-1)
+    cells -= cells.min(axis=0)
+    # One integer key per cell in the same lexicographic order: np.unique on (L,) keys is
+    # several times faster than np.unique(axis=0) on rows.
+    key = cells[:, 0] * (int(cells[:, 1].max()) + 1) + cells[:, 1]
+    _, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
     sums = np.stack([np.bincount(inv, weights=xy[:, k]) for k in range(2)], axis=1)
     return sums / counts[:, None]
 
 
 def _tls_line(xy):
-    """Total-least-squares line through (L, 2) points: unit normal n and offset c (n·p = c)."""
+    """Total-least-squares line through (L, 2) points: unit normal n and offset c (n·p = c).
+
+    The normal is the eigenvector of the points' 2x2 scatter matrix with the smaller
+    eigenvalue, in closed form (an SVD of the (L, 2) residuals gives the same line at
+    several times the cost, and this runs three times per wall per scan)."""
     centre = xy.mean(axis=0)
-    _, _, vt = np.linalg.svd(xy - centre, full_matrices=False)
-    n = vt[-1]
+    r = xy - centre
+    sxx, syy, sxy = float(r[:, 0] @ r[:, 0]), float(r[:, 1] @ r[:, 1]), float(r[:, 0] @ r[:, 1])
+    # The line's direction angle φ maximizes the scatter along it: tan 2φ = 2 sxy / (sxx - syy).
+    phi = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
+    n = np.array([-math.sin(phi), math.cos(phi)])
     return n, float(n @ centre)
 
 
@@ -237,11 +248,17 @@ def point_segment_distance(points, segments) -> np.ndarray:
     """(L, K) Euclidean distance from each point (L, 2) to each segment (K, 2, 2)."""
     p = np.asarray(points, dtype=float).reshape(-1, 2)
     s = np.asarray(segments, dtype=float).reshape(-1, 2, 2)
-    a, ab = s[:, 0], s[:, 1] - s[:, 0]
-    denom = np.maximum(np.einsum("kd,kd->k", ab, ab), 1e-12)
-    u = np.clip(np.einsum("lkd,kd->lk", p[:, None, :] - a[None], ab) / denom, 0.0, 1.0)
-    closest = a[None] + u[..., None] * ab[None]
-    return np.linalg.norm(p[:, None, :] - closest, axis=2)
+    out = np.empty((len(p), len(s)))
+    px, py = p[:, 0], p[:, 1]
+    # One segment at a time on (L,) arrays: K is a handful of walls and L up to a scan's
+    # points, where (L, K, 2) temporaries cost more than the loop (this runs every scan).
+    for k, ((ax, ay), (bx, by)) in enumerate(s):
+        abx, aby = bx - ax, by - ay
+        denom = max(abx * abx + aby * aby, 1e-12)
+        dx, dy = px - ax, py - ay
+        u = np.clip((dx * abx + dy * aby) / denom, 0.0, 1.0)
+        out[:, k] = np.hypot(dx - u * abx, dy - u * aby)
+    return out
 
 
 @dataclass(frozen=True)

@@ -62,7 +62,9 @@ class PerceptionParams:
     ``coverage_margin`` [rad] a camera covers only the inside of its FOV narrowed by this on
     each side (people at the image border are often missed), LiDAR clusters elsewhere feed
     the tracker; ``camera_sync`` [s] see the module docstring; ``wall_map`` the wall
-    memory (``wall_map.lifetime = 0`` for walls from the newest scan only)."""
+    memory (``wall_map.lifetime = 0`` for walls from the newest scan only);
+    ``wall_period`` [s] the walls are refitted from a scan at most this often (0: every
+    scan), the scans between only feed person clusters, masked by the mapped walls."""
 
     camera: CameraParams = CameraParams()
     tracker: TrackerParams = TrackerParams()
@@ -71,9 +73,10 @@ class PerceptionParams:
     coverage_margin: float = math.radians(5.0)
     camera_sync: float = 0.0
     wall_map: WallMapParams = WallMapParams()
+    wall_period: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("lidar_std", "coverage_margin", "camera_sync"):
+        for name in ("lidar_std", "coverage_margin", "camera_sync", "wall_period"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) \
                     or not math.isfinite(value) or value < 0:
@@ -82,6 +85,11 @@ class PerceptionParams:
             raise ValueError("lidar_std: must be > 0")
         if not isinstance(self.wall_map, WallMapParams):
             raise ValueError(f"wall_map: expected WallMapParams, got {type(self.wall_map).__name__}")
+        if self.wall_period > self.wall_map.memory:
+            # The map refits each wall from the pieces of the last ``memory``: a longer period
+            # leaves one piece per wall, and a wall the robot passes by loses its side part.
+            raise ValueError(f"wall_period: must not exceed wall_map.memory "
+                             f"({self.wall_map.memory} s), got {self.wall_period!r}")
 
 
 class Perception:
@@ -129,6 +137,7 @@ class Perception:
         self.tracker = Tracker(self.params.tracker)
         self.wall_map.clear()
         self._walls_stamp = NEVER
+        self._wall_fit_stamp = NEVER  # the newest scan the walls were refitted from
         self._pending: dict[str, tuple[float, np.ndarray, np.ndarray, np.ndarray]] = {}
         self.last_wall_fit: WallFit | None = None  # lidar frame, for views and debugging
         self.last_clusters: Clusters | None = None  # lidar frame, all person-like clusters
@@ -145,6 +154,9 @@ class Perception:
             raise ValueError(f"cam_name: unknown camera {cam_name!r}; known: {sorted(self._cam)}")
         stamp = _stamp(stamp)
         pose = as_pose(robot_pose)
+        if self.params.camera_sync <= 0 and np.size(positions) == 0:
+            self.tracker.update(np.zeros((0, 2)), stamp)  # an empty frame still ages the tracks
+            return
         ext = self.cameras[self._cam[cam_name]]
         det = detections_in_robot(ext, positions, velocities, confidence, tracking_ok,
                                   label_person, self.params.camera)
@@ -167,19 +179,30 @@ class Perception:
         pose = as_pose(robot_pose)
         self._flush_due(stamp)
         points = as_points3(points)
-        fit = fit_walls(points, self.params.lidar, self._rng)
         # lidar -> robot (mount) -> world (pose), in one rotation and offset.
         r_w = rotation_2d(pose[2])
         r = r_w @ self._lidar_r
         t = r_w @ self._lidar_t + np.array(pose[:2])
-        self.wall_map.merge(fit.segments @ r.T + t, fit.inliers, stamp, origin=t)
-        self.wall_map.clear_seen_through(t, _band_rays(points, fit.ceiling, self.params.lidar) @ r.T + t,
-                                         stamp)
+        lp = self.params.lidar
+        # Walls do not move: a scan within wall_period of the last refit only feeds clusters
+        # (the fit and the map's merge are most of a scan's cost). 1e-6 s: a 10 Hz stamp
+        # sequence hits the period exactly, not one scan late.
+        if stamp - self._wall_fit_stamp >= self.params.wall_period - 1e-6 or stamp < self._wall_fit_stamp:
+            fit = fit_walls(points, lp, self._rng)
+            self.wall_map.merge(fit.segments @ r.T + t, fit.inliers, stamp, origin=t)
+            self.wall_map.clear_seen_through(t, _band_rays(points, fit.ceiling, lp) @ r.T + t, stamp)
+            self._wall_fit_stamp = stamp
+            self.last_wall_fit = fit
+            mapped = (self.wall_map.segments - t) @ r  # world -> lidar frame: Rᵀ (p - t)
+            on_wall = near_walls(points[:, :2], mapped, self.params.wall_map.cluster_margin)
+            clusters = detect_clusters(points[~on_wall], fit.segments, lp)
+        else:
+            # The mapped walls, extended and with detect_clusters' wider margin, cover what
+            # near_walls would take away with the cluster margin.
+            clusters = detect_clusters(points, (self.wall_map.segments - t) @ r, lp)
+        # The scan is in: the walls as mapped are current to it (the watchdog's lidar age).
         self._walls_stamp = max(stamp, self._walls_stamp)
-        mapped = (self.wall_map.segments - t) @ r  # world -> lidar frame: Rᵀ (p - t)
-        on_wall = near_walls(points[:, :2], mapped, self.params.wall_map.cluster_margin)
-        clusters = detect_clusters(points[~on_wall], fit.segments, self.params.lidar)
-        self.last_wall_fit, self.last_clusters = fit, clusters
+        self.last_clusters = clusters
         centres = clusters.centres @ self._lidar_r.T + self._lidar_t
         xy = centres[~covered(self._coverage, centres)] @ r_w.T + np.array(pose[:2])
         self.last_blind_clusters = xy

@@ -76,14 +76,16 @@ def cv_transition(dt: float) -> np.ndarray:
 def cv_process_noise(dt: float, q: float) -> np.ndarray:
     """(4, 4) discretized white-acceleration noise, PSD ``q``, over |dt|."""
     a = abs(dt)
-    g = np.array([[a ** 3 / 3.0, a ** 2 / 2.0], [a ** 2 / 2.0, a]]) * q
     out = np.zeros((4, 4))
-    out[np.ix_([0, 2], [0, 2])] = g
-    out[np.ix_([1, 3], [1, 3])] = g
+    out[0, 0] = out[1, 1] = q * a ** 3 / 3.0
+    out[0, 2] = out[2, 0] = out[1, 3] = out[3, 1] = q * a ** 2 / 2.0
+    out[2, 2] = out[3, 3] = q * a
     return out
 
 
 def _predict(x, p, dt: float, q: float):
+    if not len(x):  # no tracks: nothing to move (the common case far from anyone)
+        return x, p
     f = cv_transition(dt)
     return x @ f.T, f @ p @ f.T + cv_process_noise(dt, q)
 
@@ -155,8 +157,11 @@ class Tracker:
         # A late detection (dt < 0) is compared with the tracks as they were at its sample
         # time: the mean moves back exactly; no process noise is subtracted (slightly
         # conservative).
-        f = cv_transition(min(dt, 0.0))
-        xm, pm = self._x @ f.T, f @ self._p @ f.T
+        if dt < 0:
+            f = cv_transition(dt)
+            xm, pm = self._x @ f.T, f @ self._p @ f.T
+        else:
+            xm, pm = self._x, self._p
 
         slot = self._associate(xm, pm, z, r2)
         ok = slot >= 0
@@ -182,7 +187,7 @@ class Tracker:
         Returns ``(ids (N,) int, pos (N, 2) [m], vel (N, 2) [m/s])``, sorted by id
         (tentative tracks, if included, have id 0 and come first).
         """
-        if self._t is None:
+        if self._t is None or not len(self._x):
             return np.zeros(0, dtype=int), np.zeros((0, 2)), np.zeros((0, 2))
         par = self.params
         age = now - self._last

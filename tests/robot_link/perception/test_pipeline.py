@@ -245,3 +245,37 @@ def test_walls_persist_through_scans_without_them_and_reset_forgets_everything(s
 def test_wall_map_params_are_checked():
     with pytest.raises(ValueError, match="wall_map"):
         PerceptionParams(wall_map={"lifetime": 1.0})
+
+
+def test_walls_are_refitted_once_per_wall_period_and_clusters_come_from_every_scan(synth, monkeypatch):
+    """wall_period 0.3 s with 10 Hz scans: the fit runs on the scans at 0, 0.3, 0.6 … s only;
+    the person behind the robot is still tracked from every scan, and the walls stay mapped."""
+    import robot_link.perception.pipeline as pipeline
+
+    fits = []
+    real_fit = pipeline.fit_walls
+    monkeypatch.setattr(pipeline, "fit_walls", lambda pts, lp, rng: (fits.append(1), real_fit(pts, lp, rng))[1])
+    rng = np.random.default_rng(13)
+    pose = (2.0, -0.3, math.radians(10))
+    u = np.array([0.8, 0.1])
+    world = lambda t: np.array([-2.5, 0.4]) + u * t  # noqa: E731
+    perc = Perception(params=PerceptionParams(wall_period=0.3), seed=5)
+    stamps = np.round(np.arange(0, 2.0, 0.1), 6)
+    for t in stamps:
+        perc.update_lidar(synth.corridor_scan(rng, n=15000, pose_in_corridor=pose, people=[world(t)]),
+                          float(t), pose)
+        assert len(perc.last_blind_clusters) == 1  # a cluster from every scan, refit or not
+    assert len(fits) == 7  # 0, 0.3, …, 1.8 s
+    ids, pos, vel, _ = perc.pedestrians(1.95)
+    assert len(ids) == 1 and np.linalg.norm(pos[0] - world(1.95)) < 0.12
+    segs, wstamp = perc.walls(2.0)
+    assert wstamp == pytest.approx(1.9)  # the newest scan, which did not refit: the lidar is alive
+    long = segs[np.linalg.norm(segs[:, 1] - segs[:, 0], axis=1) > 3.0]
+    np.testing.assert_allclose(np.abs(long[:, :, 1]), 1.6, atol=0.05)
+    assert set(np.sign(long[:, 0, 1]).tolist()) == {-1.0, 1.0}
+
+
+@pytest.mark.parametrize("period", [-0.1, math.nan, 1.5])
+def test_a_wall_period_below_zero_or_beyond_the_map_memory_is_refused(period):
+    with pytest.raises(ValueError, match="wall_period"):
+        PerceptionParams(wall_period=period)
