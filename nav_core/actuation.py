@@ -88,10 +88,14 @@ def odom_step(pose, v: float, omega: float, dt: float,
 
 
 class Feedback(StrEnum):
-    """The velocity eq. (4) is integrated from: the last command, or the odometry's."""
+    """The velocity eq. (4) is integrated from: the last command, the odometry's, or the
+    last command kept within ``bound_v`` / ``bound_omega`` of the odometry's (``bounded``:
+    the command's feed-forward while the base follows it, the measurement once it does
+    not, e.g. a blocked wheel or a base that has not started)."""
 
     COMMAND = "command"
     MEASURED = "measured"
+    BOUNDED = "bounded"
 
 
 #: Measured-looking wheel-odometry drift of a skid-steer base (see the module docstring).
@@ -102,7 +106,9 @@ SCOUT_DRIFT = OdomDrift(heading_bias=math.radians(0.1), yaw_scale=0.03, scale=0.
 class BaseResponse:
     """The base's velocity loop: first-order lags ``tau_v`` [s], ``tau_omega`` [s] (0: none),
     acceleration limits ``accel`` [m/s²], ``alpha`` [rad/s²], its odometry ``odom``, and
-    the velocity the navigator integrates from (``feedback``, see the module docstring)."""
+    the velocity the navigator integrates from (``feedback``, see the module docstring;
+    ``bound_v`` [m/s] and ``bound_omega`` [rad/s] for ``bounded``: twice the lag's own
+    tracking error at full acceleration, τ·limit, so a base that follows never binds)."""
 
     tau_v: float = 0.15
     tau_omega: float = 0.10
@@ -110,9 +116,11 @@ class BaseResponse:
     alpha: float = _P.alpha_limit
     odom: OdomDrift = field(default_factory=lambda: SCOUT_DRIFT)
     feedback: Feedback = Feedback.COMMAND
+    bound_v: float = 0.6
+    bound_omega: float = 1.2
 
     def __post_init__(self) -> None:
-        for name in ("tau_v", "tau_omega", "accel", "alpha"):
+        for name in ("tau_v", "tau_omega", "accel", "alpha", "bound_v", "bound_omega"):
             _finite(name, getattr(self, name))
             if getattr(self, name) < 0:
                 raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)!r}")
@@ -126,6 +134,18 @@ class BaseResponse:
         except ValueError:
             raise ValueError(f"feedback: expected one of {[f.value for f in Feedback]}, "
                              f"got {self.feedback!r}") from None
+
+    def integrated_from(self, command: tuple[float, float],
+                        measured: tuple[float, float]) -> tuple[float, float]:
+        """The (v [m/s], ω [rad/s]) eq. (4) integrates from under ``feedback``, given the
+        last command and the odometry's velocity."""
+        if self.feedback is Feedback.MEASURED:
+            return measured
+        if self.feedback is Feedback.COMMAND:
+            return command
+        (v, w), (v_m, w_m) = command, measured
+        return (min(max(v, v_m - self.bound_v), v_m + self.bound_v),
+                min(max(w, w_m - self.bound_omega), w_m + self.bound_omega))
 
     def step(self, v: float, omega: float, v_cmd: float, omega_cmd: float,
              dt: float) -> tuple[float, float]:

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nav_core.actuation import Feedback, odom_step
+from nav_core.actuation import odom_step
 from nav_core.dynamics import step_pose
 from nav_core.metrics import TrialMetrics
 from nav_core.navigators import Navigator, SocialForce, navigator_for, navigator_name, step_batch
@@ -386,9 +386,7 @@ class _TrialState:
         base = self.sim.base
         if base is None:
             return [*self.odom, *self.robot[3:]] if self.observer is not None else self.robot
-        if base.feedback is Feedback.MEASURED:
-            return [*self.odom, *self.odom_vel]
-        return [*self.odom, *self.cmd]
+        return [*self.odom, *base.integrated_from(self.cmd, self.odom_vel)]
 
     def observe(self, k: int, dt: float):
         """The observer's ``Seen`` at tick ``k``; records its track on each pedestrian."""

@@ -55,7 +55,8 @@ class SensingParams:
     dropout, noise, occlusion), ``lidar`` (its LidarParams: rays per scan, elevation,
     range noise, ceiling), the cameras' extrinsics and field of view ``cameras``
     (robot.toml's ``[[cameras]]``: yaw ±33°, 114° each) and the lidar's mount
-    ``lidar_mount``. ``perception`` the robot's pipeline constants.
+    ``lidar_mount``. ``perception`` the robot's pipeline constants, but for its
+    ``wall_period`` (0.5 s here, 0 on the robot).
     """
 
     camera_period: float = 0.1
@@ -70,7 +71,10 @@ class SensingParams:
     lidar: LidarParams = field(default_factory=lambda: LidarParams(n_rays=1000))
     cameras: tuple = field(default_factory=_robot_cameras)
     lidar_mount: LidarExtrinsics = field(default_factory=LidarExtrinsics)
-    perception: PerceptionParams = field(default_factory=PerceptionParams)
+    # Walls refitted every 0.5 s (every 5th scan), not every scan as on the robot: the fit
+    # and the map's merge were ~45 % of a trial's cost; on 40 trials the paired metrics
+    # did not change (docs/model.md). Clusters still come from every scan.
+    perception: PerceptionParams = field(default_factory=lambda: PerceptionParams(wall_period=0.5))
 
     def __post_init__(self) -> None:
         for name in ("camera_period", "camera_latency", "lidar_period", "lidar_offset",

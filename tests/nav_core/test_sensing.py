@@ -70,6 +70,17 @@ def test_the_base_never_changes_speed_faster_than_its_acceleration_limits():
     assert (v, w) == pytest.approx((0.04, -0.12))  # the lag asks for 0.37, 0.45
 
 
+def test_bounded_feedback_is_the_command_within_its_bounds_of_the_measurement():
+    base = BaseResponse(feedback="bounded", bound_v=0.5, bound_omega=1.0)
+    assert base.integrated_from((1.2, 0.3), (1.0, -0.2)) == (1.2, 0.3)  # the base follows
+    assert base.integrated_from((1.2, 0.3), (0.2, -1.5)) == (0.7, -0.5)  # it does not
+    assert base.integrated_from((0.0, 0.0), (1.0, 2.0)) == (0.5, 1.0)
+    assert BaseResponse(feedback="measured").integrated_from((1.2, 0.3), (0.2, -1.5)) == (0.2, -1.5)
+    assert BaseResponse().integrated_from((1.2, 0.3), (0.2, -1.5)) == (1.2, 0.3)
+    with pytest.raises(ValueError, match="bound_omega"):
+        BaseResponse(bound_omega=-1.0)
+
+
 def test_odometry_with_a_heading_bias_reports_the_arc_of_a_straight_drive():
     drift = OdomDrift(heading_bias=math.radians(0.5), scale=0.02)
     pose, dt, v = (0.0, 0.0, 0.0), 0.02, 1.0
