@@ -11,7 +11,8 @@ in ``--rays`` and wall-refit period in ``--wall-period`` [s] (PerceptionParams.w
 default: SensingParams' own), and ``both`` (perception and the base). Prints per condition the wall
 time, trials/s and the load average (the machine is shared: note it beside the times),
 then the medians per variant of the five metrics and, with perception, of the tracks'
-error. Target: the 200-trial campaign with perception in under 3 minutes.
+error, and which of the paper's 11 claims hold in each (app.sweep.claims). Target: the
+200-trial campaign with perception in under 3 minutes.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from app.analysis.campaign import METRICS, TRACKING, plan_campaign, run_campaign  # noqa: E402
+from app.sweep.claims import evaluate  # noqa: E402
 from nav_core.sensing import SimModel  # noqa: E402
 
 CONDITIONS = ("ideal", "scout", "perception", "both")
@@ -95,6 +97,12 @@ def main(argv: list[str] | None = None) -> int:
         for key in keys + extra:
             cells = [np.nanmedian([r[key] for r in rows if r["variant"] == v]) for v in variants]
             print(f"{name:>20} {key:>14} " + " ".join(f"{c:>7.3f}" for c in cells))
+    print()
+    print(f"{'claims':>20} that hold (margin > 0; app.sweep.claims), collisions, goal reached")
+    for name, rows in results.items():
+        held = [n for n, m in evaluate(rows).items() if m > 0]
+        print(f"{name:>20} {', '.join(map(str, held)):<34} {sum(r['collided'] for r in rows):>3} "
+              f"{sum(r['reached_goal'] for r in rows):>4}/{len(rows)}")
     return 0
 
 
