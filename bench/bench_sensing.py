@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import resource
 import sys
 import time
 from pathlib import Path
@@ -33,6 +34,13 @@ from app.sweep.claims import evaluate  # noqa: E402
 from nav_core.sensing import SimModel  # noqa: E402
 
 CONDITIONS = ("ideal", "scout", "perception", "both")
+
+
+def _cpu() -> float:
+    """CPU seconds [s] of this process and its finished children (the pool's workers): the
+    cost of a condition whatever else the shared machine runs meanwhile."""
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def conditions(names, rays, wall_periods):
@@ -68,12 +76,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     plan = plan_campaign(args.participants, args.repeats, seed=0)
     results = {}
-    print(f"{'condition':>20} {'trials':>7} {'wall [s]':>9} {'trials/s':>9} {'load 1m':>8} {'goal':>5}")
+    print(f"{'condition':>20} {'trials':>7} {'wall [s]':>9} {'trials/s':>9} {'load 1m':>8} {'goal':>5} "
+          f"{'cpu [s]':>8} {'cpu/trial':>9}")
     for name, sim, params in conditions(args.conditions, args.rays, args.wall_period):
         load0 = os.getloadavg()[0]
-        started = time.perf_counter()
+        started, cpu0 = time.perf_counter(), _cpu()
         rows = run_campaign(plan, workers=args.workers, sim=sim, sensing=params, batch=args.batch)
-        wall = time.perf_counter() - started
+        wall, cpu = time.perf_counter() - started, _cpu() - cpu0
         load = (load0 + os.getloadavg()[0]) / 2
         results[name] = rows
         if args.out:
@@ -85,9 +94,10 @@ def main(argv: list[str] | None = None) -> int:
                 writer.writeheader()
                 writer.writerows(rows)
         print(f"{name:>20} {len(rows):>7} {wall:>9.1f} {len(rows) / wall:>9.2f} {load:>8.1f} "
-              f"{sum(r['reached_goal'] for r in rows):>5}", flush=True)
+              f"{sum(r['reached_goal'] for r in rows):>5} {cpu:>8.1f} {cpu / len(rows):>9.2f}", flush=True)
         if len(rows) == 200 and sim.sensing.value == "perception":
-            print(f"{'':>20} target < 180 s: {'met' if wall < 180 else 'NOT met'} (load {load:.1f})")
+            print(f"{'':>20} target < 180 s: {'met' if wall < 180 else 'NOT met'} (load {load:.1f}); "
+                  f"on {args.workers} free cores the CPU time alone is {cpu / args.workers:.0f} s")
     variants = ("SFM", "TSFM", "PSFM", "PTSFM")
     keys = METRICS + ("duration",)
     print()
