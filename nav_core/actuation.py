@@ -24,13 +24,14 @@ the evasion and keeps slaloming down the hall (SFM, 30 ms lag in ω: every one o
 trials took over 50 s instead of ~21 s; with odometry drift none reached its goal;
 docs/model.md). ``bounded`` is the small fix: the command's feed-forward, kept within
 ``bound_v`` / ``bound_omega`` of the measurement so that it cannot run away from a base
-that does not follow; at the default lags it never binds and drives as ``command`` does. The lag constants are assumptions, not measurements of the paper's
-robot (it published none): 0.15 s and 0.10 s, a plain velocity loop on the motor
-drivers. The drift defaults (1 %
-speed, 3 % yaw rate, 0.1 °/s heading bias while the wheels turn) are likewise assumed, of
-the size wheel odometry on a hard floor commonly shows: 0.1 °/s alone puts a 25 s, 30 m
-run's odometry about 0.5 m sideways of the truth at its end; the emulator (robot_link.emulator) uses the same model
-with zero drift by default.
+that does not follow; at the default lags it never binds and drives as ``command`` does.
+
+The lag constants are assumptions, not measurements of the paper's robot (it published
+none): 0.15 s and 0.10 s, a plain velocity loop on the motor drivers. The drift defaults
+(1 % speed, 3 % yaw rate, 0.1 °/s heading bias while the wheels turn) are likewise
+assumed, of the size wheel odometry on a hard floor commonly shows: 0.1 °/s alone puts a
+25 s, 30 m run's odometry about 0.5 m sideways of the truth at its end; the emulator
+(robot_link.emulator) uses the same model with zero drift by default.
 """
 
 from __future__ import annotations
