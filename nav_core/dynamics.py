@@ -78,3 +78,31 @@ def step_pose(x: float, y: float, theta: float, v: float, omega: float,
         dx = r * (math.sin(theta + dtheta) - math.sin(theta))
         dy = -r * (math.cos(theta + dtheta) - math.cos(theta))
     return x + dx, y + dy, wrap_angle(theta + dtheta)
+
+
+def wrap_angles(theta: np.ndarray) -> np.ndarray:
+    """``wrap_angle`` elementwise, bit for bit: CPython's ``math.remainder`` (IEEE
+    remainder by 2π, from ``fmod``), with −π sent to π."""
+    two_pi = 2.0 * math.pi
+    a = np.abs(theta)
+    m = np.fmod(a, two_pi)
+    c = two_pi - m
+    r = np.where(m < c, m, np.where(m > c, -c, m - 2.0 * np.fmod(0.5 * (a - m), two_pi)))
+    wrapped = np.copysign(1.0, theta) * r
+    return np.where(wrapped == -math.pi, math.pi, wrapped)
+
+
+def step_poses(x: np.ndarray, y: np.ndarray, theta: np.ndarray, v: np.ndarray,
+               omega: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``step_pose`` for B robots at once ((B,) arrays), bit for bit the same arcs."""
+    dtheta = omega * dt
+    mid = theta + 0.5 * dtheta
+    with np.errstate(divide="ignore", invalid="ignore"):  # ω = 0 takes the straight branch
+        r = v / omega
+        turned = theta + dtheta
+        arc_x = r * (np.sin(turned) - np.sin(theta))
+        arc_y = -r * (np.cos(turned) - np.cos(theta))
+    straight = np.abs(dtheta) < 1e-9
+    dx = np.where(straight, v * dt * np.cos(mid), arc_x)
+    dy = np.where(straight, v * dt * np.sin(mid), arc_y)
+    return x + dx, y + dy, wrap_angles(theta + dtheta)

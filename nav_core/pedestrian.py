@@ -55,9 +55,11 @@ clearance min 0.81 m, median 0.96 m, max 1.04 m (the hall leaves ~1 m beside a r
 its centre line); the plain Helbing walker: median 0.13–0.17 m, max 0.27 m.  The
 anticipating walker starts stepping aside ~10 m out, the plain one at ~0.3 m.
 
-Traits per participant: nav_core.ped_traits (re-exported here).  A single pedestrian
-is stepped by nav_core.ped_one, a float transcription of the same equations (numpy's
-per-call overhead dominates at N = 1).
+Traits per participant: nav_core.ped_traits, the constants: nav_core.ped_model (both
+re-exported here).  The law is written once in nav_core.ped_law for a lockstep batch of
+trials (shapes (L, N)); this module is its entry point for one crowd and for the batch
+(``step_lockstep``).  A single pedestrian stepped alone goes through nav_core.ped_one, a
+float transcription of the same equations (numpy's per-call overhead dominates at N = 1).
 
 Limits: no body force between a pedestrian and the robot (the simulator flags the
 collision instead); the field of view is a soft cone without occlusion; anticipation
@@ -67,14 +69,12 @@ exactly head-on with opposite side preferences and no noise mirror each other.
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from collections.abc import Mapping
-from dataclasses import dataclass, fields
-from typing import Any
 
 import numpy as np
 
+from nav_core.ped_law import accel_batch, neighbour_pairs, py_hypot, wall_geometry
+from nav_core.ped_model import DEFAULT_MODEL, PLAIN_HELBING, PedModel
 from nav_core.ped_one import accel_one
 from nav_core.ped_traits import (
     P_RIGHT,
@@ -90,251 +90,20 @@ from nav_core.ped_traits import (
 __all__ = ["DEFAULT_MODEL", "P_RIGHT", "PLAIN_HELBING", "PedModel", "PedestrianTraits",
            "TRAIT_RANGES", "TraitArrays", "check_overrides", "draw_traits", "merge_traits",
            "pedestrian_accel", "pedestrian_step", "neighbour_pairs", "stack_traits", "step_arrays",
-           "wall_geometry"]
-
-
-@dataclass(frozen=True)
-class PedModel:
-    """Constants shared by every simulated pedestrian (SI units; see module docstring)."""
-
-    radius: float = 0.25          # body radius r [m]
-    robot_radius: float = 0.35    # robot footprint radius [m]
-    a_ped: float = 2.1            # A [m/s²], Helbing & Molnár 1995
-    b_ped: float = 0.3            # B [m]
-    a_wall: float = 10.0          # A_w [m/s²]
-    b_wall: float = 0.2           # B_w [m]
-    a_robot: float = 2.1          # short-range robot repulsion [m/s²]
-    b_robot: float = 0.3          # [m]
-    anisotropy: float = 0.35      # λ
-    anticipation: bool = True     # False: plain Helbing walker
-    evade_speed_max: float = 0.8  # u_max [m/s]
-    evade_gain: float = 2.0       # k
-    t_margin: float = 1.0         # [s]
-    t_min: float = 0.5            # urgency floor [s]
-    side_bias: float = 0.15       # b [m]
-    t_commit: float = 1.5         # the side preference fades out below this t* [s]
-    slowdown: float = 0.15        # max fractional speed reduction while the robot threatens
-    fov_deg: float = 100.0        # half-angle of the field of view [deg]
-    hearing_range: float = 2.0    # the robot is noticed this close even from behind [m]
-    ramp_t: float = 1.0           # soft gate width beyond the horizon [s]
-    ramp_r: float = 2.0           # soft gate width beyond the range [m]
-    ped_clearance: float = 0.75   # wanted centre distance to another pedestrian [m]
-    ped_range: float = 6.0        # pedestrians farther than this are ignored [m]
-    ped_share: float = 0.5        # each of two pedestrians takes half the evasion
-    k_body: float = 1500.0        # body compression between pedestrians [1/s²]
-    wall_comfort: float = 0.6     # centre distance below which evasion toward a wall is cut [m]
-    noise: float = 0.05           # σ of the acceleration noise [m/s²]
-    speed_cap: float = 1.3        # max speed / v0
-    goal_tolerance: float = 0.3   # [m]
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.name == "anticipation":
-                if not isinstance(value, bool):
-                    raise ValueError(f"anticipation: expected a bool, got {value!r}")
-                continue
-            if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                    or not math.isfinite(value) or value < 0:
-                raise ValueError(f"{f.name}: must be a finite number >= 0, got {value!r}")
-        for name in ("radius", "b_ped", "b_wall", "b_robot", "t_min", "ramp_t", "ramp_r",
-                     "speed_cap"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"{name}: must be > 0, got {getattr(self, name)!r}")
-        for name in ("anisotropy", "ped_share"):
-            if getattr(self, name) > 1:
-                raise ValueError(f"{name}: must lie in [0, 1], got {getattr(self, name)!r}")
-
-    def replace(self, **changes) -> PedModel:
-        """The named constants changed, every other one kept."""
-        return dataclasses.replace(self, **changes)
-
-    @classmethod
-    def from_mapping(cls, values: Mapping[str, Any], base: PedModel | None = None) -> PedModel:
-        """``base`` (default: ``DEFAULT_MODEL``'s values) with ``values`` merged in, e.g. the
-        ``[model]`` table of ``--ped-params``; ValueError naming an unknown or invalid key."""
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise ValueError(f"unknown model constant(s): {', '.join(unknown)}")
-        return dataclasses.replace(base or cls(), **values)
-
-
-DEFAULT_MODEL = PedModel()
-PLAIN_HELBING = PedModel(anticipation=False)
-
-_rowsum = np.add.reduce  # ndarray.sum's Python wrapper costs more than the sum at N = 1
-
-
-def _gate(x):
-    return np.minimum(np.maximum(x, 0.0), 1.0)
-
-
-def wall_geometry(px: np.ndarray, py: np.ndarray, walls: np.ndarray):
-    """Distance (N, K) [m] from each position to each wall segment, and the unit normal
-    (x and y parts, each (N, K)) pointing from the segment's closest point to the position."""
-    ax = walls[:, 0, 0]
-    ay = walls[:, 0, 1]
-    abx = walls[:, 1, 0] - ax
-    aby = walls[:, 1, 1] - ay
-    len2 = np.maximum(abx * abx + aby * aby, 1e-12)
-    apx = px[:, None] - ax
-    apy = py[:, None] - ay
-    s = _gate((apx * abx + apy * aby) / len2)
-    dx = apx - s * abx
-    dy = apy - s * aby
-    dist = np.hypot(dx, dy)
-    inv = 1.0 / np.maximum(dist, 1e-9)
-    return dist, dx * inv, dy * inv
-
-
-_DENSE_MAX = 64  # below this many pedestrians the all-pairs test is the cheaper search
-
-
-def neighbour_pairs(px: np.ndarray, py: np.ndarray, reach: float):
-    """Ordered pairs (i, j), i ≠ j, closer than ``reach`` [m], with ``d = p_j − p_i``
-    (x, y parts) and ``|d|²``; all five (P,) arrays.
-
-    Small crowds test all pairs; larger ones sweep along x (sort, then binary-search the
-    band |x_j − x_i| < reach), which costs O(N·k) for k neighbours in a band instead of
-    O(N²) — corridors are long and narrow.
-    """
-    n = len(px)
-    r2 = reach * reach
-    if n <= _DENSE_MAX:
-        dx = px[None, :] - px[:, None]
-        dy = py[None, :] - py[:, None]
-        d2 = dx * dx + dy * dy
-        np.fill_diagonal(d2, np.inf)
-        i, j = np.nonzero(d2 < r2)
-        return i, j, dx[i, j], dy[i, j], d2[i, j]
-    order = np.argsort(px, kind="stable")
-    xs = px[order]
-    lo = np.searchsorted(xs, xs - reach, "left")
-    hi = np.searchsorted(xs, xs + reach, "right")
-    counts = hi - lo
-    a = np.repeat(np.arange(n), counts)
-    b = lo[a] + (np.arange(len(a)) - np.repeat(np.cumsum(counts) - counts, counts))
-    i, j = order[a], order[b]
-    dx = px[j] - px[i]
-    dy = py[j] - py[i]
-    d2 = dx * dx + dy * dy
-    keep = (d2 < r2) & (i != j)
-    return i[keep], j[keep], dx[keep], dy[keep], d2[keep]
-
-
-def _evasion(dx, dy, dist, wx, wy, hx, hy, clearance, horizon, reach, side,
-             seen, m: PedModel):
-    """Anticipatory evasion velocity (x, y parts) and the threat level act·gap/c.
-
-    ``d`` other − self [m], ``w`` its velocity relative to self [m/s], ``h`` self's
-    heading, ``seen`` ∈ [0, 1] the perception gate; all arrays of one shape.
-    """
-    ww = wx * wx + wy * wy
-    # ww -> 0 makes t* 0 or huge; either way the gates below switch the reaction off.
-    t_star = -(dx * wx + dy * wy) / np.maximum(ww, 1e-9)
-    mx = dx + wx * t_star
-    my = dy + wy * t_star
-    miss = np.hypot(mx, my)
-    act = (_gate(1.0 + (horizon - t_star) / m.ramp_t) * _gate(1.0 + (reach - dist) / m.ramp_r)
-           * seen * (t_star > 0.0))
-    gap = np.maximum(clearance - miss, 0.0)
-    speed = np.minimum(m.evade_speed_max,
-                       m.evade_gain * gap / np.maximum(t_star - m.t_margin, m.t_min)) * act
-    # The preference only breaks early symmetry: nearer than t_commit people follow the
-    # encounter as it developed, which also resolves two opposite preferences meeting.
-    bias = m.side_bias * side * _gate((t_star - m.t_commit) / m.ramp_t)
-    # Away from the predicted miss, nudged toward the preferred side (right = (hy, -hx)).
-    bx = -mx - bias * hy
-    by = -my + bias * hx
-    scale = speed / np.maximum(np.hypot(bx, by), 1e-9)
-    return bx * scale, by * scale, act * np.minimum(gap / clearance, 1.0)
+           "step_lockstep", "wall_geometry"]
 
 
 def _accel(px, py, vx, vy, gx, gy, tr: TraitArrays, rx: float, ry: float, rvx: float,
            rvy: float, walls: np.ndarray, m: PedModel):
-    """Acceleration components, each (N,).  The arithmetic runs on x/y parts separately
-    because at N = 1 numpy's per-call overhead, not the flops, sets the cost."""
-    n = len(px)
-    v0 = tr.desired_speed
-    lam = m.anisotropy
-    half = 0.5 * (1.0 - lam)
-    cos_fov = math.cos(math.radians(m.fov_deg))
-    tgx = gx - px
-    tgy = gy - py
-    dist_goal = np.hypot(tgx, tgy)
-    inv = 1.0 / np.maximum(dist_goal, 1e-9)
-    ex = tgx * inv
-    ey = tgy * inv
-    # Heading: the walking direction, falling back on the goal direction when standing.
-    hx = vx + 0.2 * ex
-    hy = vy + 0.2 * ey
-    inv = 1.0 / np.maximum(np.hypot(hx, hy), 1e-9)
-    hx = hx * inv
-    hy = hy * inv
-
-    # The robot: short-range repulsion, then anticipation.
-    dx = rx - px
-    dy = ry - py
-    dist_r = np.hypot(dx, dy)
-    inv = 1.0 / np.maximum(dist_r, 1e-9)
-    cos_r = (hx * dx + hy * dy) * inv
-    f = m.a_robot * np.exp((m.radius + m.robot_radius - dist_r) / m.b_robot) \
-        * (lam + half * (1.0 + cos_r)) * inv
-    ax = -f * dx
-    ay = -f * dy
-    if m.anticipation:
-        seen = np.maximum(_gate((cos_r - cos_fov) / 0.3), _gate(m.hearing_range + 0.5 - dist_r))
-        evx, evy, threat = _evasion(dx, dy, dist_r, rvx - vx, rvy - vy, hx, hy,
-                                    tr.clearance, tr.reaction_time, tr.reaction_range, tr.side,
-                                    seen, m)
-
-    if n > 1:
-        i, j, pdx, pdy, d2 = neighbour_pairs(px, py, m.ped_range)
-        if len(i):
-            dist = np.sqrt(d2)
-            inv = 1.0 / dist
-            cos_p = (hx[i] * pdx + hy[i] * pdy) * inv
-            mag = (m.a_ped * np.exp((2.0 * m.radius - dist) / m.b_ped)
-                   * (lam + half * (1.0 + cos_p))
-                   + m.k_body * np.maximum(2.0 * m.radius - dist, 0.0)) * inv
-            ax -= np.bincount(i, mag * pdx, minlength=n)
-            ay -= np.bincount(i, mag * pdy, minlength=n)
-            if m.anticipation:
-                pex, pey, _ = _evasion(pdx, pdy, dist, vx[j] - vx[i], vy[j] - vy[i],
-                                       hx[i], hy[i], m.ped_clearance, tr.reaction_time[i],
-                                       m.ped_range, tr.side[i], _gate((cos_p - cos_fov) / 0.3),
-                                       m)
-                evx = evx + m.ped_share * np.bincount(i, pex, minlength=n)
-                evy = evy + m.ped_share * np.bincount(i, pey, minlength=n)
-
-    if len(walls):
-        d_w, nwx, nwy = wall_geometry(px, py, walls)
-    vdx = v0 * ex
-    vdy = v0 * ey
-    if m.anticipation:
-        cap = np.minimum(1.0, m.evade_speed_max / np.maximum(np.hypot(evx, evy), 1e-12))
-        evx = evx * cap
-        evy = evy * cap
-        if len(walls):
-            g = _gate((m.wall_comfort - d_w) / max(m.wall_comfort - m.radius, 1e-6))
-            toward = np.minimum(evx[:, None] * nwx + evy[:, None] * nwy, 0.0) * g
-            evx = evx - _rowsum(toward * nwx, axis=1)
-            evy = evy - _rowsum(toward * nwy, axis=1)
-        slow = v0 * (1.0 - m.slowdown * threat)
-        vdx = slow * ex + evx
-        vdy = slow * ey + evy
-        cap = np.minimum(1.0, m.speed_cap * v0 / np.maximum(np.hypot(vdx, vdy), 1e-12))
-        vdx = vdx * cap
-        vdy = vdy * cap
-    walking = dist_goal >= m.goal_tolerance
-    ax += (walking * vdx - vx) / tr.relaxation_time
-    ay += (walking * vdy - vy) / tr.relaxation_time
-    if len(walls):
-        fw = m.a_wall * np.exp((m.radius - d_w) / m.b_wall)
-        ax += _rowsum(fw * nwx, axis=1)
-        ay += _rowsum(fw * nwy, axis=1)
-    return ax, ay
+    """Acceleration components, each (N,), of one crowd (nav_core.ped_law with L = 1 and
+    numpy's ``hypot``, the crowd path's arithmetic whatever N)."""
+    row = TraitArrays(*(np.asarray(a)[None] for a in (
+        tr.desired_speed, tr.relaxation_time, tr.reaction_range, tr.reaction_time, tr.clearance,
+        tr.side)))
+    col = np.array([[rx], [ry], [rvx], [rvy]], float)
+    ax, ay = accel_batch(px[None], py[None], vx[None], vy[None], gx[None], gy[None], row,
+                         col[0:1], col[1:2], col[2:3], col[3:4], walls[None], m, np.hypot)
+    return ax[0], ay[0]
 
 
 def _checked(pos, vel, goals, traits, walls):
@@ -442,3 +211,53 @@ def pedestrian_step(pos, vel, goals, traits, robot_pos, robot_vel, walls, dt: fl
     robot_pos, robot_vel = _robot(robot_pos, robot_vel)
     return step_arrays(pos, vel, goals, traits, robot_pos, robot_vel, walls, float(dt), rng,
                        model)
+
+
+def step_lockstep(pos: np.ndarray, vel: np.ndarray, goals: np.ndarray, traits: TraitArrays,
+                  robot_pos: np.ndarray, robot_vel: np.ndarray, walls: np.ndarray, dt: float,
+                  noise: np.ndarray | None, model: PedModel,
+                  waiting: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """One step of L trials' pedestrians at once: what ``step_arrays`` gives each trial
+    alone, bit for bit, from one array operation.
+
+    ``pos``, ``vel``, ``goals`` (L, N, 2); ``traits`` with (L, N) fields; ``robot_pos``,
+    ``robot_vel`` (L, 2); ``walls`` (L, K, 2, 2); ``noise`` (L, 2, N) the acceleration
+    noise already drawn (each trial's ``rng.normal(0, model.noise, (2, N))``) or None;
+    ``waiting`` (L, N) pedestrians that stand still this step. Crowds above the dense
+    pair search's size step trial by trial (their neighbour search is per crowd).
+    """
+    n = pos.shape[1]
+    if n == 0:
+        return pos, vel
+    if n > 64 and len(pos) > 1:
+        parts = [step_lockstep(pos[b:b + 1], vel[b:b + 1], goals[b:b + 1],
+                               TraitArrays(*(getattr(traits, f)[b:b + 1] for f in _TRAIT_FIELDS)),
+                               robot_pos[b:b + 1], robot_vel[b:b + 1], walls[b:b + 1], dt,
+                               None if noise is None else noise[b:b + 1], model,
+                               None if waiting is None else waiting[b:b + 1])
+                 for b in range(len(pos))]
+        return np.concatenate([p for p, _ in parts]), np.concatenate([v for _, v in parts])
+    hypot = py_hypot if n == 1 else np.hypot
+    px, py, vx, vy = pos[..., 0], pos[..., 1], vel[..., 0], vel[..., 1]
+    ax, ay = accel_batch(px, py, vx, vy, goals[..., 0], goals[..., 1], traits,
+                         robot_pos[:, 0:1], robot_pos[:, 1:2], robot_vel[:, 0:1],
+                         robot_vel[:, 1:2], walls, model, hypot)
+    if noise is not None:
+        ax = ax + noise[:, 0]
+        ay = ay + noise[:, 1]
+    vx = vx + ax * dt
+    vy = vy + ay * dt
+    cap = np.minimum(1.0, model.speed_cap * traits.desired_speed
+                     / np.maximum(hypot(vx, vy), 1e-12))
+    new_vel = np.empty(pos.shape)
+    new_vel[..., 0] = vx * cap
+    new_vel[..., 1] = vy * cap
+    new_pos = pos + new_vel * dt
+    if waiting is not None and waiting.any():
+        new_pos = np.where(waiting[..., None], pos, new_pos)
+        new_vel = np.where(waiting[..., None], 0.0, new_vel)
+    return new_pos, new_vel
+
+
+_TRAIT_FIELDS = ("desired_speed", "relaxation_time", "reaction_range", "reaction_time",
+                 "clearance", "side")

@@ -1,0 +1,127 @@
+"""The lockstep batch as arrays: the same numbers, bit for bit, as trial by trial.
+
+The references are independent of the batched code: ``math.hypot`` and ``step_pose`` on
+Python floats, the one-crowd pedestrian step (nav_core.ped_one for N = 1), and the
+trial-by-trial loop nav_core.sim_sensed still runs for the sensing models.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from nav_core.dynamics import step_pose, step_poses, wrap_angle, wrap_angles
+from nav_core.lockstep import run_lockstep
+from nav_core.navigators import navigator_for
+from nav_core.ped_law import _vector_norm, py_hypot
+from nav_core.ped_traits import TraitArrays, draw_traits, stack_traits
+from nav_core.pedestrian import DEFAULT_MODEL, step_arrays, step_lockstep
+from nav_core.scenarios import Scenario, hall, make_scenario
+from nav_core.sensing import EXACT
+from nav_core.sim import TrialSpec, run_trials, setup_trial
+from nav_core.sim_sensed import run_sensed
+
+FIELDS = ("desired_speed", "relaxation_time", "reaction_range", "reaction_time", "clearance", "side")
+
+
+def test_py_hypot_is_math_hypot_bit_for_bit_in_both_forms():
+    rng = np.random.default_rng(7)
+    x = rng.normal(size=4000) * rng.choice([1e-6, 1.0, 30.0, 1e5], 4000)
+    y = rng.normal(size=4000) * rng.choice([1e-3, 1.0, 10.0], 4000)
+    x[:6] = [0.0, 0.0, math.inf, math.nan, 5e-324, -3.0]
+    y[:6] = [0.0, -2.0, 1.0, 1.0, 5e-324, 4.0]
+    expected = [math.hypot(a, b) for a, b in zip(x, y)]
+    for got in (py_hypot(x, y), py_hypot(x[:300], y[:300]), _vector_norm(x, y)):
+        n = len(got)
+        np.testing.assert_array_equal(got, expected[:n])
+    assert np.sum(np.hypot(x, y) != expected) > 0  # the C library's hypot really differs
+
+
+def test_batched_robot_poses_follow_the_same_arcs_as_one_robot():
+    rng = np.random.default_rng(3)
+    n = 3000
+    x, y, theta = rng.normal(size=(3, n)) * 5
+    v = rng.uniform(0.0, 1.5, n)
+    omega = rng.normal(size=n) * rng.choice([0.0, 1e-12, 1e-6, 1.0], n)
+    got = step_poses(x, y, theta, v, omega, 0.02)
+    want = np.array([step_pose(*row, 0.02) for row in zip(x, y, theta, v, omega)])
+    for axis in range(3):
+        np.testing.assert_array_equal(got[axis], want[:, axis])
+    angles = np.concatenate([rng.uniform(-30, 30, 2000), [math.pi, -math.pi, 3 * math.pi, -0.0]])
+    np.testing.assert_array_equal(wrap_angles(angles), [wrap_angle(a) for a in angles])
+
+
+@pytest.mark.parametrize("n, n_walls", [(1, 0), (1, 2), (1, 4), (2, 2), (5, 3), (6, 9)])
+@pytest.mark.parametrize("anticipation", [True, False])
+def test_batch_of_crowds_steps_each_as_it_steps_alone(n, n_walls, anticipation):
+    model = dataclasses.replace(DEFAULT_MODEL, anticipation=anticipation)
+    for seed in range(12):
+        rng = np.random.default_rng([seed, n, n_walls])
+        L = 5
+        scale = rng.choice([0.5, 3.0, 15.0])
+        pos = rng.uniform(-scale, scale, (L, n, 2))
+        vel = rng.uniform(-1.5, 1.5, (L, n, 2)) * rng.choice([0.0, 1.0])
+        goals = pos + rng.uniform(-10, 10, (L, n, 2)) * rng.choice([0.01, 1.0])
+        walls = rng.uniform(-scale, scale, (L, n_walls, 2, 2))
+        traits = [stack_traits(draw_traits(rng, n), n) for _ in range(L)]
+        robot, robot_vel = rng.uniform(-scale, scale, (L, 2)), rng.uniform(-2, 2, (L, 2))
+        waiting = rng.random((L, n)) < 0.2
+        noise = np.stack([np.random.default_rng([seed, b]).normal(0.0, model.noise, (2, n))
+                          for b in range(L)])
+        stacked = TraitArrays(*(np.stack([getattr(t, f) for t in traits]) for f in FIELDS))
+        got_pos, got_vel = step_lockstep(pos, vel, goals, stacked, robot, robot_vel, walls, 0.02,
+                                         noise, model, waiting)
+        for b in range(L):
+            p, v = step_arrays(pos[b], vel[b], goals[b], traits[b], tuple(robot[b]),
+                               tuple(robot_vel[b]), walls[b], 0.02,
+                               np.random.default_rng([seed, b]), model)
+            p = np.where(waiting[b][:, None], pos[b], p)
+            v = np.where(waiting[b][:, None], 0.0, v)
+            np.testing.assert_array_equal(got_pos[b], p)
+            np.testing.assert_array_equal(got_vel[b], v)
+
+
+def _short(scenario: Scenario, duration: float) -> Scenario:
+    return dataclasses.replace(scenario, duration=duration)
+
+
+def test_lockstep_batch_equals_the_trial_by_trial_loop_bit_for_bit():
+    # Trials of different lengths in one batch: two time out at different ticks, one waits
+    # for its start time (crossing), one reaches its goal with the pedestrian behind it.
+    near_goal = Scenario("near", hall(-5.0, 10.0, 3.2), (0.0, 0.0, 0.0), (2.5, 0.0),
+                         [[-2.0, 0.5]], [[-4.0, 0.5]], duration=6.0)
+    specs = [TrialSpec(_short(make_scenario("facing", np.random.default_rng(1)), 2.0), None, 1),
+             TrialSpec(_short(make_scenario("crossing", np.random.default_rng(2)), 3.1), None, 2),
+             TrialSpec(near_goal, None, 3),
+             TrialSpec(_short(make_scenario("overtaking", np.random.default_rng(4)), 1.5), None, 4)]
+    for variant in ("SFM", "PTSFM"):
+        navigator = navigator_for(variant, None)
+        setups = [setup_trial(s, 0.02) for s in specs]
+        batched = run_lockstep(setups, navigator, navigator.params, navigator.variant, 0.02,
+                               DEFAULT_MODEL)
+        setups = [setup_trial(s, 0.02) for s in specs]
+        looped = [t.result(navigator.params, navigator.variant, 0.02, DEFAULT_MODEL)
+                  for t in run_sensed(setups, navigator, 0.02, DEFAULT_MODEL, EXACT, None)]
+        assert [len(r) for r in batched] == [len(r) for r in looped]
+        assert len({len(r) for r in batched}) == 4
+        assert batched[2].reached_goal and not batched[0].reached_goal
+        for got, want in zip(batched, looped):
+            for f in dataclasses.fields(got):
+                a, b = getattr(got, f.name), getattr(want, f.name)
+                if isinstance(a, np.ndarray):
+                    np.testing.assert_array_equal(a, b, err_msg=f.name)
+                elif f.name not in ("params", "metrics", "sim"):
+                    assert a == b or (a != a and b != b), f.name
+
+
+def test_a_crowd_batch_equals_its_trials_run_alone():
+    specs = [TrialSpec(_short(make_scenario("crowd", np.random.default_rng(s), 5), 2.0), None, s)
+             for s in range(3)]
+    batch = run_trials(specs, "PSFM", metrics=False)
+    for spec, result in zip(specs, batch):
+        (alone,) = run_trials([spec], "PSFM", metrics=False)
+        np.testing.assert_array_equal(result.ped_pos, alone.ped_pos)
+        np.testing.assert_array_equal(result.robot_x, alone.robot_x)
