@@ -26,7 +26,9 @@ def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _unit(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(|d|, d/|d|); the unit vector is 0 where |d| = 0 (no defined direction)."""
-    r = np.hypot(d[..., 0], d[..., 1])  # not sqrt(d·d): that underflows to 0 below |d| ~ 1e-162
+    # The complex modulus: scaled like hypot (sqrt(d·d) would underflow to 0 below
+    # |d| ~ 1e-162), within ~1.5 ulp of it, and several times faster than np.hypot here.
+    r = np.abs(as_complex(d))
     return r, d / np.maximum(r, TINY)[..., None]
 
 
