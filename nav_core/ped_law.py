@@ -231,7 +231,7 @@ def _pair_terms(px, py, vx, vy, hx, hy, tr, m: PedModel, lam, half, cos_fov):
 
 
 def _sparse_pair_terms(px, py, vx, vy, hx, hy, tr, m: PedModel, lam, half, cos_fov):
-    """``_pair_terms`` for one large crowd (L = 1, N > 64) over ``neighbour_pairs``."""
+    """``_pair_terms`` for one crowd (L = 1) over ``neighbour_pairs``."""
     n = px.shape[1]
     zero = np.zeros((1, n))
     i, j, pdx, pdy, d2 = neighbour_pairs(px[0], py[0], m.ped_range)
@@ -302,7 +302,8 @@ def accel_batch(px, py, vx, vy, gx, gy, tr, rx, ry, rvx, rvy, walls: np.ndarray,
                                     seen, m, hypot)
 
     if n > 1:
-        pairs = _pair_terms if n <= _DENSE_MAX else _sparse_pair_terms
+        # One crowd: the listed pairs (fewer operations); a batch: all pairs of each trial.
+        pairs = _pair_terms if len(px) > 1 and n <= _DENSE_MAX else _sparse_pair_terms
         with np.errstate(divide="ignore", invalid="ignore"):  # i = j and far pairs: masked
             fx, fy, pex, pey = pairs(px, py, vx, vy, hx, hy, tr, m, lam, half, cos_fov)
         ax = ax - fx
