@@ -70,9 +70,11 @@ exactly head-on with opposite side preferences and no noise mirror each other.
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 
+from nav_core import ped_kernel
 from nav_core.ped_law import accel_batch, neighbour_pairs, py_hypot, wall_geometry
 from nav_core.ped_model import DEFAULT_MODEL, PLAIN_HELBING, PedModel
 from nav_core.ped_one import accel_one
@@ -216,7 +218,8 @@ def pedestrian_step(pos, vel, goals, traits, robot_pos, robot_vel, walls, dt: fl
 def step_lockstep(pos: np.ndarray, vel: np.ndarray, goals: np.ndarray, traits: TraitArrays,
                   robot_pos: np.ndarray, robot_vel: np.ndarray, walls: np.ndarray, dt: float,
                   noise: np.ndarray | None, model: PedModel,
-                  waiting: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                  waiting: np.ndarray | None = None,
+                  compiled: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
     """One step of L trials' pedestrians at once: what ``step_arrays`` gives each trial
     alone, bit for bit, from one array operation.
 
@@ -225,8 +228,12 @@ def step_lockstep(pos: np.ndarray, vel: np.ndarray, goals: np.ndarray, traits: T
     noise already drawn (each trial's ``rng.normal(0, model.noise, (2, N))``) or None;
     ``waiting`` (L, N) pedestrians that stand still this step. Crowds above the dense
     pair search's size step trial by trial (their neighbour search is per crowd).
+    ``compiled`` (default: unless the environment sets ``PEDSAFE_NO_JIT``) runs the same
+    step compiled (nav_core.ped_kernel) where it reproduces this one bit for bit.
     """
     n = pos.shape[1]
+    if compiled is None:
+        compiled = not os.environ.get("PEDSAFE_NO_JIT")
     if n == 0:
         return pos, vel
     if n > 64 and len(pos) > 1:
@@ -234,9 +241,12 @@ def step_lockstep(pos: np.ndarray, vel: np.ndarray, goals: np.ndarray, traits: T
                                TraitArrays(*(getattr(traits, f)[b:b + 1] for f in _TRAIT_FIELDS)),
                                robot_pos[b:b + 1], robot_vel[b:b + 1], walls[b:b + 1], dt,
                                None if noise is None else noise[b:b + 1], model,
-                               None if waiting is None else waiting[b:b + 1])
+                               None if waiting is None else waiting[b:b + 1], compiled)
                  for b in range(len(pos))]
         return np.concatenate([p for p, _ in parts]), np.concatenate([v for _, v in parts])
+    if compiled and ped_kernel.available(n, walls.shape[1]):
+        return ped_kernel.step(pos, vel, goals, traits, robot_pos, robot_vel, walls, dt, noise,
+                               model, waiting)
     hypot = py_hypot if n == 1 else np.hypot
     px, py, vx, vy = pos[..., 0], pos[..., 1], vel[..., 0], vel[..., 1]
     ax, ay = accel_batch(px, py, vx, vy, goals[..., 0], goals[..., 1], traits,

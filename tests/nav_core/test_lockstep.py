@@ -56,7 +56,9 @@ def test_batched_robot_poses_follow_the_same_arcs_as_one_robot():
 
 @pytest.mark.parametrize("n, n_walls", [(1, 0), (1, 2), (1, 4), (2, 2), (5, 3), (6, 9)])
 @pytest.mark.parametrize("anticipation", [True, False])
-def test_batch_of_crowds_steps_each_as_it_steps_alone(n, n_walls, anticipation):
+@pytest.mark.parametrize("compiled", [False, True], ids=["arrays", "compiled"])
+def test_batch_of_crowds_steps_each_as_it_steps_alone(n, n_walls, anticipation, compiled):
+    # compiled: nav_core.ped_kernel where it applies (up to 8 walls), else the array version.
     model = dataclasses.replace(DEFAULT_MODEL, anticipation=anticipation)
     for seed in range(12):
         rng = np.random.default_rng([seed, n, n_walls])
@@ -73,7 +75,7 @@ def test_batch_of_crowds_steps_each_as_it_steps_alone(n, n_walls, anticipation):
                           for b in range(L)])
         stacked = TraitArrays(*(np.stack([getattr(t, f) for t in traits]) for f in FIELDS))
         got_pos, got_vel = step_lockstep(pos, vel, goals, stacked, robot, robot_vel, walls, 0.02,
-                                         noise, model, waiting)
+                                         noise, model, waiting, compiled)
         for b in range(L):
             p, v = step_arrays(pos[b], vel[b], goals[b], traits[b], tuple(robot[b]),
                                tuple(robot_vel[b]), walls[b], 0.02,
@@ -125,3 +127,12 @@ def test_a_crowd_batch_equals_its_trials_run_alone():
         (alone,) = run_trials([spec], "PSFM", metrics=False)
         np.testing.assert_array_equal(result.ped_pos, alone.ped_pos)
         np.testing.assert_array_equal(result.robot_x, alone.robot_x)
+
+
+def test_importing_nav_core_and_the_cli_does_not_import_numba():
+    import subprocess
+    import sys
+
+    code = "import sys, nav_core, nav_core.sim, app.cli; print('numba' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
