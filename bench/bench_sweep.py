@@ -6,7 +6,9 @@ engine) and (b) the sweep with 1 and 2 local workers on the same number of trial
 (``--campaigns`` campaigns of ``--participants`` × ``--repeats`` × 4 variants, in two
 tasks, their trials batched across campaigns), the ratio 2 workers / 1 worker, and the
 load average while it ran (the machine is shared: the numbers are what this run
-measured, not what an idle machine gives).
+measured, not what an idle machine gives). "per CPU-s" divides the trials by the CPU
+time of the process and its pool's workers: what one core delivers, less sensitive to
+the neighbours than the wall clock, and the figure a cluster of N cores multiplies.
 
 ``--baseline REF`` (e.g. ``main`` or a commit) also measures that version in the same
 run: a temporary ``git worktree`` of REF runs this same measurement in a subprocess with
@@ -34,6 +36,12 @@ from pathlib import Path
 ENGINES = ("pedsafe campaign", "pedsafe sweep")
 
 
+def cpu_seconds() -> float:
+    """CPU time of this process and its reaped children (the pools' workers) [s]."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
 def sweep_rate(spec, workers: int) -> tuple[int, float]:
     from app.sweep.executors import LocalPool
     from app.sweep.runner import run_sweep
@@ -48,22 +56,24 @@ def sweep_rate(spec, workers: int) -> tuple[int, float]:
         return outcome.trials, time.perf_counter() - started
 
 
-def measure(participants: int, repeats: int, campaigns: int) -> list[tuple[str, int, int, float]]:
-    """(engine, workers, trials, wall [s]) for both engines at 1 and 2 workers."""
+def measure(participants: int, repeats: int, campaigns: int) -> list[tuple[str, int, int, float, float]]:
+    """(engine, workers, trials, wall [s], CPU [s]) for both engines at 1 and 2 workers."""
     from app.analysis.campaign import plan_campaign, run_campaign
     from app.sweep.spec import parse_spec
 
     plan = plan_campaign(participants * campaigns, repeats, seed=0)
     rows = []
     for workers in (1, 2):
-        started = time.perf_counter()
+        started, cpu = time.perf_counter(), cpu_seconds()
         run_campaign(plan, workers=workers)
-        rows.append((ENGINES[0], workers, len(plan), time.perf_counter() - started))
+        rows.append((ENGINES[0], workers, len(plan), time.perf_counter() - started,
+                     cpu_seconds() - cpu))
     spec = parse_spec({"sweep": {"participants": participants, "repeats": repeats,
                                  "seeds": list(range(campaigns)), "chunk": max(1, campaigns // 2)}})
     for workers in (1, 2):
+        cpu = cpu_seconds()
         n, wall = sweep_rate(spec, workers)
-        rows.append((ENGINES[1], workers, n, wall))
+        rows.append((ENGINES[1], workers, n, wall, cpu_seconds() - cpu))
     return rows
 
 
@@ -113,7 +123,7 @@ def memory_probe() -> tuple[int, float]:
 
 
 def rate(rows, engine: str, workers: int) -> float:
-    return next(n / wall for e, w, n, wall in rows if e == engine and w == workers)
+    return next(r[2] / r[3] for r in rows if r[0] == engine and r[1] == workers)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -133,10 +143,11 @@ def main(argv: list[str] | None = None) -> int:
     old = measure_baseline(args.baseline, *sizes) if args.baseline else None
     rows = measure(*sizes)
     load1 = os.getloadavg()[0]
-    head = f"{'engine':>18} {'workers':>8} {'trials':>7} {'wall [s]':>9} {'trials/s':>9}"
+    head = (f"{'engine':>18} {'workers':>8} {'trials':>7} {'wall [s]':>9} {'trials/s':>9} "
+            f"{'per CPU-s':>9}")
     print(head + (f" {'before':>9} {'speed-up':>9}" if old else ""))
-    for name, workers, n, wall in rows:
-        line = f"{name:>18} {workers:>8} {n:>7} {wall:>9.1f} {n / wall:>9.1f}"
+    for name, workers, n, wall, cpu in rows:
+        line = f"{name:>18} {workers:>8} {n:>7} {wall:>9.1f} {n / wall:>9.1f} {n / cpu:>9.1f}"
         if old:
             before = rate(old, name, workers)
             line += f" {before:>9.1f} {n / wall / before:>8.2f}x"

@@ -154,7 +154,9 @@ def step_arrays(pos: np.ndarray, vel: np.ndarray, goals: np.ndarray, traits: Tra
     if n == 0:
         return pos, vel
     if n == 1:
-        return _step_one(pos, vel, goals, traits, robot_pos, robot_vel, walls, dt, rng, model)
+        xi = rng.normal(0.0, model.noise, size=(2, 1)).tolist() \
+            if rng is not None and model.noise > 0 else None
+        return _step_one(pos, vel, goals, traits, robot_pos, robot_vel, walls, dt, xi, model)
     ax, ay = _accel(pos[:, 0], pos[:, 1], vel[:, 0], vel[:, 1], goals[:, 0], goals[:, 1],
                     traits, robot_pos[0], robot_pos[1], robot_vel[0], robot_vel[1], walls, model)
     if rng is not None and model.noise > 0:
@@ -181,11 +183,12 @@ def _accel_one_of(pos, vel, goals, tr: TraitArrays, robot_pos, robot_vel, walls,
                      float(robot_vel[0]), float(robot_vel[1]), walls.tolist(), model), (vx, vy)
 
 
-def _step_one(pos, vel, goals, tr: TraitArrays, robot_pos, robot_vel, walls, dt, rng, model):
-    """``step_arrays`` for N = 1 on floats (nav_core.ped_one); same noise stream."""
+def _step_one(pos, vel, goals, tr: TraitArrays, robot_pos, robot_vel, walls, dt, xi, model):
+    """``step_arrays`` for N = 1 on floats (nav_core.ped_one); ``xi`` the noise drawn,
+    ``[[ξx], [ξy]]``, or None."""
     (ax, ay), (vx, vy) = _accel_one_of(pos, vel, goals, tr, robot_pos, robot_vel, walls, model)
-    if rng is not None and model.noise > 0:
-        (xi_x,), (xi_y,) = rng.normal(0.0, model.noise, size=(2, 1)).tolist()
+    if xi is not None:
+        (xi_x,), (xi_y,) = xi
         ax += xi_x
         ay += xi_y
     vx += ax * dt
@@ -229,7 +232,9 @@ def step_lockstep(pos: np.ndarray, vel: np.ndarray, goals: np.ndarray, traits: T
     ``waiting`` (L, N) pedestrians that stand still this step. Crowds above the dense
     pair search's size step trial by trial (their neighbour search is per crowd).
     ``compiled`` (default: unless the environment sets ``PEDSAFE_NO_JIT``) runs the same
-    step compiled (nav_core.ped_kernel) where it reproduces this one bit for bit.
+    step compiled (nav_core.ped_kernel) where it reproduces this one bit for bit; one
+    trial of one pedestrian steps on Python floats (nav_core.ped_one), which costs less
+    than any array call and needs no compiler.
     """
     n = pos.shape[1]
     if compiled is None:
@@ -244,6 +249,14 @@ def step_lockstep(pos: np.ndarray, vel: np.ndarray, goals: np.ndarray, traits: T
                                None if waiting is None else waiting[b:b + 1], compiled)
                  for b in range(len(pos))]
         return np.concatenate([p for p, _ in parts]), np.concatenate([v for _, v in parts])
+    if len(pos) == 1 and n == 1:  # one pedestrian alone: floats beat any array call
+        p, v = _step_one(pos[0], vel[0], goals[0],
+                         TraitArrays(*(getattr(traits, f)[0] for f in _TRAIT_FIELDS)),
+                         robot_pos[0], robot_vel[0], walls[0], dt,
+                         None if noise is None else noise[0].tolist(), model)
+        if waiting is not None and waiting[0, 0]:
+            p, v = pos[0], np.zeros_like(vel[0])
+        return p[None], v[None]
     if compiled and ped_kernel.available(n, walls.shape[1]):
         return ped_kernel.step(pos, vel, goals, traits, robot_pos, robot_vel, walls, dt, noise,
                                model, waiting)
@@ -271,3 +284,4 @@ def step_lockstep(pos: np.ndarray, vel: np.ndarray, goals: np.ndarray, traits: T
 
 _TRAIT_FIELDS = ("desired_speed", "relaxation_time", "reaction_range", "reaction_time",
                  "clearance", "side")
+
