@@ -5,7 +5,10 @@ side by side with PySocialForce, at N = 10, 100, 1000.
 
 Same scene for both: a 10 m wide hall whose length grows with N (about 0.25 people
 per m²), half the people walking each way, a robot driving through at 1.5 m/s, dt =
-20 ms.  pedsafe: ``nav_core.pedestrian.step_arrays`` (Helbing terms + anticipation).
+20 ms.  pedsafe: the simulator's step of a crowd trial (``step_lockstep``, one trial,
+compiled by nav_core.ped_kernel; its first call, which compiles or loads the cache, is
+outside the timing) and the one-crowd array step ``step_arrays`` that the live world
+(``pedsafe emulate``, the sim link) uses, both Helbing terms + anticipation.
 PySocialForce (``pip install pysocialforce``, only for this benchmark): its default
 forces (desired, Moussaïd social, obstacle) with groups off and ``step_width`` = dt;
 the robot is one more agent there (it has no robot), the walls are its sampled
@@ -26,7 +29,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from nav_core.pedestrian import DEFAULT_MODEL, draw_traits, stack_traits, step_arrays  # noqa: E402
+from nav_core.pedestrian import (  # noqa: E402
+    DEFAULT_MODEL,
+    TraitArrays,
+    draw_traits,
+    stack_traits,
+    step_arrays,
+    step_lockstep,
+)
 
 DT = 0.02
 WIDTH = 10.0
@@ -69,6 +79,32 @@ def time_pedsafe(n: int) -> float:
             pos, vel = step_arrays(pos, vel, goals, traits, (robot[0], robot[1]), robot_vel,
                                    walls, DT, rng, DEFAULT_MODEL)
             robot[0] += ROBOT_SPEED * DT
+        best = min(best, (time.perf_counter() - t0) / k)
+    return best
+
+
+def time_pedsafe_lockstep(n: int) -> float:
+    """The simulator's step for one crowd trial (a lockstep batch of one), per step [s]."""
+    pos0, vel0, goals, traits, walls, length = scene(n)
+    batch = TraitArrays(*(getattr(traits, f)[None] for f in (
+        "desired_speed", "relaxation_time", "reaction_range", "reaction_time", "clearance",
+        "side")))
+    rng = np.random.default_rng(1)
+    noise = rng.normal(0.0, DEFAULT_MODEL.noise, size=(1, 2, n))
+    step_lockstep(pos0[None], vel0[None], goals[None], batch, np.zeros((1, 2)),
+                  np.array([[ROBOT_SPEED, 0.0]]), walls[None], DT, noise, DEFAULT_MODEL)
+    best = np.inf
+    for _ in range(3):
+        pos, vel = pos0[None].copy(), vel0[None].copy()
+        robot = np.array([[0.0, 0.0]])
+        k = steps_for(n)
+        t0 = time.perf_counter()
+        for _ in range(k):
+            noise = rng.normal(0.0, DEFAULT_MODEL.noise, size=(1, 2, n))
+            pos, vel = step_lockstep(pos, vel, goals[None], batch, robot,
+                                     np.array([[ROBOT_SPEED, 0.0]]), walls[None], DT, noise,
+                                     DEFAULT_MODEL)
+            robot[0, 0] += ROBOT_SPEED * DT
         best = min(best, (time.perf_counter() - t0) / k)
     return best
 
@@ -124,17 +160,20 @@ def main(argv: list[str] | None = None) -> int:
     except ImportError:
         have_psf = False
     print("Simulator step per tick [ms] (best of 3; pedestrians + walls + robot, dt = 20 ms)")
-    print(f"{'N':>6} {'pedsafe':>10} {'PySocialForce':>14} {'PSF / pedsafe':>14}")
+    print(f"{'N':>6} {'pedsafe sim':>12} {'step_arrays':>12} {'PySocialForce':>14} "
+          f"{'PSF / sim':>10} {'PSF / arrays':>13}")
     verdicts = []
     for n in args.sizes:
-        ours = time_pedsafe(n) * 1e3
+        ours = time_pedsafe_lockstep(n) * 1e3
+        arrays = time_pedsafe(n) * 1e3
         if have_psf:
             theirs = time_pysocialforce(n) * 1e3
-            ratio = theirs / ours
-            verdicts.append(ratio > 1)
-            print(f"{n:>6} {ours:>10.3f} {theirs:>14.3f} {ratio:>13.1f}x")
+            verdicts.append(theirs > ours)
+            print(f"{n:>6} {ours:>12.3f} {arrays:>12.3f} {theirs:>14.3f} {theirs / ours:>9.1f}x "
+                  f"{theirs / arrays:>12.1f}x")
         else:
-            print(f"{n:>6} {ours:>10.3f} {'skipped: pysocialforce not installed':>36}")
+            print(f"{n:>6} {ours:>12.3f} {arrays:>12.3f} {'skipped: pysocialforce not installed':>36}")
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     if have_psf:
         print(f"\ntarget pedsafe faster at every N: {'met' if all(verdicts) else 'NOT met'}")
     else:
