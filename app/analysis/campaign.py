@@ -129,7 +129,7 @@ def simulate_batch(job: CampaignJob) -> list[dict]:
 def run_campaign(plan: Sequence[SimTrialPlan], scenario: str = "facing",
                  params: Params | None = None, campaign_seed: int = 0,
                  workers: int | None = None, progress: Callable[[int], object] | None = None,
-                 batch: int = 25, navigators: Mapping[str, str] | None = None,
+                 batch: int = 50, navigators: Mapping[str, str] | None = None,
                  ped: PedSettings | None = None, sim: SimModel = EXACT, sensing=None) -> list[dict]:
     """Simulate ``plan``; rows in plan order. ``workers`` defaults to all cores.
 
