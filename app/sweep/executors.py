@@ -109,8 +109,10 @@ def _start_local(ray, cpus: int, attempts: int = 3) -> None:
     machine can miss; start-up is tried ``attempts`` times."""
     for attempt in range(attempts):
         try:
-            ray.init(num_cpus=cpus, include_dashboard=False, logging_level=logging.WARNING,
-                     log_to_driver=False)
+            # address="local": a new instance even when the Ray temp dir names a cluster
+            # (``ray start`` leaves its address there, and it stays after the head stops).
+            ray.init(address="local", num_cpus=cpus, include_dashboard=False,
+                     logging_level=logging.WARNING, log_to_driver=False)
             return
         except Exception:
             ray.shutdown()

@@ -33,8 +33,11 @@ def local_ray():
     # people's work that can run out, so start-up is tried up to three times.
     for attempt in range(3):
         try:
-            ray.init(num_cpus=2, include_dashboard=False, logging_level="warning",
-                     log_to_driver=False, runtime_env={"env_vars": {"PYTHONPATH": str(ROOT)}})
+            # address="local": test_sweep_cluster.py's ``ray start`` leaves its address in
+            # Ray's temp dir, and a bare ray.init() would try to join that stopped cluster.
+            ray.init(address="local", num_cpus=2, include_dashboard=False,
+                     logging_level="warning", log_to_driver=False,
+                     runtime_env={"env_vars": {"PYTHONPATH": str(ROOT)}})
             break
         except Exception:
             ray.shutdown()
