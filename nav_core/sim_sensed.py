@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from nav_core.actuation import Feedback, odom_step
+from nav_core.actuation import odom_step
 from nav_core.dynamics import step_pose
 from nav_core.navigators import step_batch
 from nav_core.params import Params, Variant
@@ -127,9 +127,7 @@ class _TrialState:
         base = self.sim.base
         if base is None:
             return [*self.odom, *self.robot[3:]] if self.observer is not None else self.robot
-        if base.feedback is Feedback.MEASURED:
-            return [*self.odom, *self.odom_vel]
-        return [*self.odom, *self.cmd]
+        return [*self.odom, *base.integrated_from(self.cmd, self.odom_vel)]
 
     def observe(self, k: int, dt: float):
         """The observer's ``Seen`` at tick ``k``; records its track on each pedestrian."""
