@@ -101,7 +101,10 @@ def test_the_estop_still_latches_and_says_what_is_unsaved_when_storage_fails(s):
     assert r.status_code == 200, r.text
     body = r.json()
     assert body["estop"] is True and body["saved"] is False and body["aborted_trial"] == tid
-    assert body["detail"].startswith("E-STOP latched: the robot is stopped. Not saved yet (OperationalError")
+    # The answer waits only briefly for the store (app/web/routes/estop.py SAVE_WAIT_S): the
+    # failure itself, or, on a machine too busy to fail within it, that saving is under way.
+    assert body["detail"].startswith(("E-STOP latched: the robot is stopped. Not saved yet (OperationalError",
+                                      "E-STOP latched: the robot is stopped. Its recording is still under way.")), body
     assert s.lab.loop.estop_latched
     wait_for(lambda: s.link.robot.v == 0.0, what="the base braked to a halt")
     assert s.lab.store.get_meta("estop", False) is False  # not in the store yet
