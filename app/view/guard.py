@@ -23,6 +23,9 @@ through, and nothing else:
   (``rate_hz``, ``burst``) and, for a client without the token, only if it is one of
   ``READ_ONLY`` (its camera): GUI edits, uploads, button holds and pointer events of a
   read-only client are dropped, so the navigator's parameters cannot be changed from it.
+  A client whose dropped messages pass ``flood_drops`` in a second is no browser (a camera
+  drag sends one per frame): its socket is closed (1008), since even dropping a flood
+  message by message holds the GIL that the control loop and the E-STOP need.
 
 ``test_view_guard`` pins these private names against the installed viser.
 """
@@ -65,6 +68,7 @@ class ViewPolicy:
     allowed_hosts: frozenset[str] = LOOPBACK_HOSTS
     rate_hz: float = 60.0
     burst: float = 120.0
+    flood_drops: int = 300  # dropped messages in one second that close the socket
 
     def origin_ok(self, origin: str | None) -> bool:
         if origin is None:
@@ -80,6 +84,10 @@ class _Gate:
     closed: bool = False
     last: Any = None  # the last message judged (viser hands each to two handlers)
     verdict: bool = False
+    connection: Any = None  # viser's connection, to close a flooding client
+    drops: int = 0  # dropped since ``window``
+    window: float = 0.0  # [s, monotonic] start of the current second
+    flooding: bool = False
 
 
 @dataclass
@@ -88,6 +96,7 @@ class GuardStats:
     refused_origins: int = 0
     refused_edits: int = 0
     over_rate: int = 0
+    closed_floods: int = 0
     editors: int = 0
     readers: int = 0
 
@@ -108,8 +117,13 @@ class ViewGuard:
             return gate.verdict
         name = type(message).__name__
         self.stats.judged += 1
-        if not gate.bucket.take(time.monotonic()):
+        now = time.monotonic()
+        if not gate.bucket.take(now):
             self.stats.over_rate += 1
+            if now - gate.window > 1.0:
+                gate.window, gate.drops = now, 0
+            gate.drops += 1
+            gate.flooding = gate.drops > self.policy.flood_drops
             ok = False
         elif not gate.editor and name not in READ_ONLY:
             self.stats.refused_edits += 1
@@ -132,12 +146,20 @@ class ViewGuard:
             connection = live.get(conn.client_id)
             request = getattr(connection, "request", None)
             headers = request.headers if request is not None else {}
-            gate = self._gates[conn.client_id] = _Gate(False, TokenBucket(self.policy.rate_hz, self.policy.burst))
+            gate = self._gates[conn.client_id] = _Gate(False, TokenBucket(self.policy.rate_hz, self.policy.burst),
+                                                       connection=connection)
             conn_handle = conn._handle_incoming_message
 
             async def handle_conn(client_id, message) -> None:
                 if self._admits(client_id, message):
                     await conn_handle(client_id, message)
+                elif gate.flooding and not gate.closed:
+                    gate.closed = True
+                    self.stats.closed_floods += 1
+                    log.warning("3D view: closed a client sending over %d messages/s over its rate",
+                                self.policy.flood_drops)
+                    if gate.connection is not None:
+                        await gate.connection.close(1008, "message flood: over the 3D view's rate")
 
             conn._handle_incoming_message = handle_conn
             origin = headers.get("Origin")

@@ -103,21 +103,39 @@ def test_without_the_experimenters_token_the_view_is_read_only(tmp_path):
         wait_for(lambda: stored_alpha(s) == 250.0, 10, "the experimenter's edit to land")
 
 
-def test_a_camera_flood_is_cut_to_the_clients_rate(tmp_path):
+def test_a_camera_flood_is_cut_to_the_clients_rate_and_then_disconnected(tmp_path):
     with serve(tmp_path, view=True, view_port=0) as s:
         view = s.c.app.state.view
         policy = view.guard.policy
         with open_view(view, f"http://localhost:{view.port}") as ws:
             t0 = time.monotonic()
-            for _ in range(3000):
-                ws.send(msgspec.msgpack.encode(CAMERA))
-            # Until viser has handed every one to the guard (the bucket refills meanwhile).
-            wait_for(lambda: view.guard.stats.judged >= 3000, 60, "all messages judged")
+            with pytest.raises(ConnectionClosed) as closed:
+                for _ in range(100_000):
+                    ws.send(msgspec.msgpack.encode(CAMERA))
+                while True:  # all sent before the close: it comes while they are judged
+                    ws.recv(timeout=60)
             elapsed = time.monotonic() - t0
+        assert closed.value.rcvd is not None and closed.value.rcvd.code == 1008
+        assert "flood" in closed.value.rcvd.reason
         stats = view.guard.stats
-        handled = 3000 - stats.over_rate
-        print(f"\n3000 camera messages in {elapsed:.2f} s: {handled} handled, {stats.over_rate} dropped")
+        handled = stats.judged - stats.over_rate
+        print(f"\ncamera flood closed after {elapsed:.2f} s: {stats.judged} judged, {handled} handled")
+        assert stats.closed_floods == 1 and stats.over_rate > policy.flood_drops
         assert handled <= policy.burst + policy.rate_hz * (elapsed + 1.0), handled
+
+
+def test_a_camera_at_a_fast_screens_frame_rate_stays_connected(tmp_path):
+    """A browser dragging the camera on a 144 Hz screen sends 144 messages/s: over the rate
+    (the rest are dropped), never near a flood."""
+    with serve(tmp_path, view=True, view_port=0) as s:
+        view = s.c.app.state.view
+        with open_view(view, f"http://localhost:{view.port}") as ws:
+            for _ in range(3 * 144):
+                ws.send(msgspec.msgpack.encode(CAMERA))
+                time.sleep(1 / 144)
+            wait_for(lambda: view.guard.stats.judged >= 3 * 144, 60, "all messages judged")
+            ws.send(msgspec.msgpack.encode(CAMERA))  # still open
+        assert view.guard.stats.closed_floods == 0
 
 
 def test_the_viser_internals_the_guard_wraps_are_still_there():
