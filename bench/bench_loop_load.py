@@ -9,8 +9,10 @@ over the loop's own last ``window`` ticks (app/control/timing.py). Target: jitte
 < 2 ms, telemetry at its nominal 20 Hz during the load.
 
 ``--switch-ms``: ``sys.setswitchinterval`` for the run (Python's default 5 ms: a thread
-waking from its sleep may wait that long for the GIL while another thread computes);
-``pedsafe serve`` sets 1 ms (app/commands/serve.py).
+waking from its sleep may wait that long for the GIL while another thread computes).
+``pedsafe serve`` keeps Python's default: here 1 ms and 5 ms gave the same jitter, idle
+and under the load (2026-12-18, load 0.6-0.8), so the GIL hand-over is not what delays
+the loop.
 
     python bench/bench_loop_load.py [--seconds 10] [--switch-ms 5]
 """
