@@ -24,8 +24,9 @@ CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--no-first-run"]
 ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts"
-WIDTH = 1000
+WIDTH = 1400
 SCENE = WIDTH - 350  # viser's control panel takes the right-hand ~330 px
+HEIGHT = 700
 
 
 def wait_for(cond, timeout=60.0, what="condition"):
@@ -126,7 +127,7 @@ def test_view_in_chromium_during_a_simulated_run(browser):
     view.start()
     try:
         # Small: headless chromium renders WebGL in software, at a cost per pixel.
-        page = browser.new_page(viewport={"width": WIDTH, "height": 640})
+        page = browser.new_page(viewport={"width": WIDTH, "height": HEIGHT})
         page.goto(view.url)
         page.get_by_text("Navigator (simulation)").wait_for(timeout=60_000)
         sim.start()
@@ -181,6 +182,10 @@ def test_view_in_chromium_during_a_simulated_run(browser):
                  what="replay frame")
         page.get_by_text("Replaying trial 1").first.wait_for(timeout=60_000)
         replay = settled_screenshot(page, ARTIFACTS / "view_replay.png")
+        print("\nscene pixels (ped, robot, field):", [colour_pixels(img[:, :SCENE], c, tol=t) for c, t in
+              (((150, 90, 200), 40), ((90, 90, 90), 25), ((255, 127, 14), 60))], "replay:",
+              [colour_pixels(replay[:, :SCENE], c, tol=t) for c, t in
+               (((150, 90, 200), 40), ((90, 90, 90), 25), ((255, 127, 14), 60))])
         assert colour_pixels(replay[:, :SCENE], (90, 90, 90), tol=25) > 150, "robot not drawn"
         assert colour_pixels(replay[:, :SCENE], (255, 127, 14), tol=60) > 100, "no field in replay"
         assert colour_pixels(replay[:, :SCENE], (150, 90, 200)) > 300, "no pedestrian in replay"
