@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import threading
 from functools import lru_cache
 
 import numpy as np
@@ -52,12 +53,16 @@ def _constants(m: PedModel) -> np.ndarray:
                      1.0 if m.anticipation else 0.0])
 
 
+_COMPILE_LOCK = threading.Lock()  # _jit_helpers rebinds globals: one compile at a time
+
+
 @lru_cache(maxsize=1)
 def _compiled():
     from numba import njit  # here, not at import: numba takes a second to import
 
-    _jit_helpers()
-    return njit(cache=True)(_step_impl)
+    with _COMPILE_LOCK:  # lru_cache alone lets two threads in at once
+        _jit_helpers()
+        return njit(cache=True)(_step_impl)
 
 
 def step(pos, vel, goals, traits, robot_pos, robot_vel, walls, dt: float, noise, model: PedModel,
@@ -303,4 +308,5 @@ def _jit_helpers():
 
     g = globals()
     for name in ("_gate", "_evasion", "_wall_sum", "_hyp", "_py_hypot", "_two_prod"):
-        g[name] = njit(cache=True)(g[name])
+        if not hasattr(g[name], "py_func"):  # not jitted yet (a second caller finds them done)
+            g[name] = njit(cache=True)(g[name])

@@ -10,6 +10,7 @@ worker (app/lab/reports.py), retried in order behind what else waits.
 
 from __future__ import annotations
 
+import collections
 import logging
 import threading
 import time
@@ -44,6 +45,9 @@ class EstopDesk:
         self._submit = threading.Lock()
         self._pending: Future | None = None
         self._press: str | None = None  # the console's id of the press being recorded
+        # Presses whose latch was cleared: a late copy by the second route must not latch again
+        # (the experimenter cleared that press, and nobody pressed anew).
+        self._cleared: collections.deque[str] = collections.deque(maxlen=32)
 
     def shutdown(self) -> None:
         """Wait for an E-STOP being recorded (it is recorded before the lab closes)."""
@@ -68,6 +72,11 @@ class EstopDesk:
                 f.add_done_callback(_log_estop_failure)
             self._press = press
             return f
+
+    def press_cleared(self, press: str) -> bool:
+        """Whether ``press`` was handled and its latch cleared since (a late copy of it)."""
+        with self._submit:
+            return press in self._cleared
 
     def estop(self, source: EstopSource) -> dict[str, Any]:
         """Stop now (before any bookkeeping), latch, and abort the trial in progress."""
@@ -117,10 +126,13 @@ class EstopDesk:
         """Release the loop's and the link's latch (ZenohLink keeps the base's E-STOP latched
         until told); ProtocolError while the base still reports its own E-STOP."""
         with self.lock:
+            # Before the release: a copy of the press that arrives from now on is a late one.
+            with self._submit:  # a press id names one press of one latch, never a later one
+                if self._press is not None:
+                    self._cleared.append(self._press)
+                self._press = None
             if not self.loop.clear_estop():
                 raise ProtocolError("cannot clear: the robot's own E-STOP is still engaged")
-            with self._submit:  # a press id names one press of one latch, never a later one
-                self._press = None
             self.store.set_meta("estop", False)
             self.store.log("estop_clear")
             return {"estop": False}

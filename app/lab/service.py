@@ -353,6 +353,11 @@ class Lab:
         until the latch is cleared."""
         return self.estops.submit(source, press)
 
+    def estop_press_cleared(self, press: str) -> bool:
+        """Whether ``press`` (the console's press id) was handled and its latch cleared since:
+        a late copy by its second route, not a new press."""
+        return self.estops.press_cleared(press)
+
     def estop(self, source: EstopSource = EstopSource.CONSOLE) -> dict[str, Any]:
         """Stop now (before any bookkeeping), latch, and abort the trial in progress."""
         return self.estops.estop(source)

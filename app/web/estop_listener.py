@@ -20,6 +20,7 @@ import errno
 import logging
 import socket
 import threading
+import time
 from typing import TYPE_CHECKING
 
 from starlette.applications import Starlette
@@ -78,8 +79,13 @@ class EstopListener:
         out = await press(self.lab, request.query_params.get("press"))
         return JSONResponse(out.model_dump())
 
-    def start(self) -> EstopListener:
+    def start(self, timeout: float = 30.0) -> EstopListener:
+        """Start serving; waits (at most ``timeout`` s) until it serves or has failed, so a
+        listener that never came up is never advertised (``started`` says which)."""
         self._thread.start()
+        deadline = time.monotonic() + timeout
+        while not self._server.started and self._thread.is_alive() and time.monotonic() < deadline:
+            time.sleep(0.01)
         return self
 
     @property

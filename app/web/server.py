@@ -192,7 +192,13 @@ def create_app(config: ServerConfig | None = None) -> FastAPI:
             if config.estop_port is not None:
                 from app.web.estop_listener import EstopListener
 
-                listener = app.state.estop_listener = EstopListener(lab, config.host, config.estop_port).start()
+                listener = EstopListener(lab, config.host, config.estop_port).start()
+                if listener.started:
+                    app.state.estop_listener = listener
+                else:  # not advertised: the console presses the main route alone
+                    log.error("the E-STOP listener did not start; POST /api/estop on the main port only")
+                    listener.stop()
+                    listener = None
             if lab.recovered:
                 log.warning("trials interrupted by the last shutdown: %s (re-queued)", lab.recovered)
             app.state.lab = lab

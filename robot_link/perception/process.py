@@ -81,7 +81,7 @@ class ProcessRunner:
     then on. Implements ``robot_link.perception.runner.PerceptionRunner``."""
 
     def __init__(self, perception: Perception, lidar_mount, report: Report, queue_len: int = 12,
-                 clock: Callable[[], float] = time.monotonic, nice: int = NICE, priority: int = 0) -> None:
+                 clock: Callable[[], float] = time.monotonic, nice: int = NICE) -> None:
         try:
             state = pickle.dumps((perception, lidar_mount))
         except Exception as exc:
@@ -91,10 +91,6 @@ class ProcessRunner:
         self._clock = clock
         self._launched = time.monotonic()  # the startup deadline is real time, as the waits are
         self.process, self._send_conn, self._recv_conn = _start_child(state, nice)
-        # Set from here, before the child's imports: its start-up is protected as well. Its
-        # own threads (numpy's) stay ordinary (SCHED_RESET_ON_FORK). None: done or off.
-        self.realtime_refused = promote(priority, self.process.pid)
-        self._priority = priority  # also this side's pipe threads: frames in, snapshots out
         self._ready = False  # the child said it is loaded
         self._cv = threading.Condition()
         self._odom: collections.deque = collections.deque(maxlen=256)  # > 2 s of 50 Hz odometry
@@ -110,6 +106,17 @@ class ProcessRunner:
                          threading.Thread(target=self._receive_loop, name="perception-receive", daemon=True)]
         for th in self._threads:
             th.start()
+
+    def promote(self, priority: int) -> str | None:
+        """The child's main thread and this side's pipe threads (frames in, snapshots out) at
+        SCHED_FIFO ``priority``; None if done (or 0: off), else why not. The child's own
+        threads (numpy's) stay ordinary (SCHED_RESET_ON_FORK)."""
+        reason = promote(priority, self.process.pid)
+        if reason is None:
+            for th in self._threads:
+                if th.native_id is not None:
+                    promote(priority, th.native_id)
+        return reason
 
     @property
     def alive(self) -> bool:
@@ -152,7 +159,6 @@ class ProcessRunner:
         raise RuntimeError(f"perception reset failed ({reason})")
 
     def _send_loop(self) -> None:
-        promote(self._priority)  # a refusal is the child's, reported already
         while True:
             with self._cv:
                 while not (self._frames or self._control):
@@ -176,7 +182,6 @@ class ProcessRunner:
     # -- out of the child -------------------------------------------------------------
 
     def _receive_loop(self) -> None:
-        promote(self._priority)
         reason = None
         while reason is None:
             try:

@@ -91,15 +91,9 @@ class ZenohLink:
         self._runner: PerceptionRunner | None = None
         try:
             queue_len = 4 * (len(cams) + 1)
-            if cfg.perception.process:
-                runner = ProcessRunner(perception, cfg.lidar, self._on_outcome, queue_len,
-                                       nice=cfg.perception.nice, priority=cfg.perception_priority)
-                if cfg.perception_priority:
-                    self.realtime.add(f"perception process (priority {cfg.perception_priority})",
-                                      runner.realtime_refused)
-                self._runner = runner
-            else:
-                self._runner = ThreadRunner(perception, cfg.lidar, self._on_outcome, queue_len)
+            self._runner = (ProcessRunner(perception, cfg.lidar, self._on_outcome, queue_len, nice=cfg.perception.nice)
+                            if cfg.perception.process else
+                            ThreadRunner(perception, cfg.lidar, self._on_outcome, queue_len))
             self._events = self._session.info.declare_transport_events_listener(self._on_transport, history=True)
             self._emulator = EmulatorPresence(self._session)
             self._cmd_key = key_expr(t.cmd_vel, msgs.TWIST, ros)
@@ -110,6 +104,11 @@ class ZenohLink:
                          **{name: self._enqueue(name) for name in (LIDAR, *cams)}}
             self._subs = [self._session.declare_subscriber(self.keys[name], callbacks[name]) for name in topics]
             promote_named(cfg.realtime.priority, report=self.realtime)
+            # Perception real-time only once the path is: a path left ordinary (refused, e.g. an
+            # rtprio limit below its priority) must not be preempted by perception either.
+            if isinstance(self._runner, ProcessRunner) and cfg.perception_priority and self.realtime.refused is None:
+                self.realtime.add(f"perception process (priority {cfg.perception_priority})",
+                                  self._runner.promote(cfg.perception_priority))
         except BaseException:  # Ctrl-C while opening too: no session or perception process left behind
             if self._runner is not None:
                 self._runner.close()

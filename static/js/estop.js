@@ -104,7 +104,11 @@ async function triggerEstop() {
   // it is on its way, so none of them delays the stop.
   const id = pressId();
   const routes = [api("POST", `/api/estop?press=${id}`, undefined, { auth: false })];
-  if (directUrl) routes.push(directPress(id));
+  if (directUrl) {
+    // A listener that does not answer may have moved (a restart picks a free port if its
+    // own is taken): ask again where it is, for the next press.
+    routes.push(directPress(id).catch((err) => { directUrl = null; learnDirectRoute(); throw err; }));
+  }
   // The first answer; a failure only if both routes failed (the first route's error shown).
   const request = Promise.any(routes).catch((agg) => { throw agg.errors[0]; });
   if (state.teleop) state.teleop.releaseAll();

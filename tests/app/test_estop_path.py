@@ -322,3 +322,18 @@ def test_the_estop_listener_stops_the_robot_while_the_main_servers_event_loop_is
 
 def moving_at_all(cmds, since: float) -> bool:
     return any(v != 0.0 for t, v, _ in cmds if t > since)
+
+
+def test_a_late_copy_of_a_cleared_press_does_not_latch_again(tmp_path):
+    """The console sends a press by two routes; if the slower copy arrives after the
+    experimenter cleared that press, it is not a new stop (nobody pressed again)."""
+    with serve(tmp_path, time_scale=5.0) as s:
+        assert s.c.post("/api/estop?press=p1").json()["estop"] is True
+        assert s.post("/api/estop/clear").status_code == 200
+        late = s.c.post("/api/estop?press=p1").json()
+        assert late["estop"] is False and "handled already" in late["detail"]
+        assert s.lab.loop.estop_latched is False
+        assert s.c.post("/api/estop?press=p2").json()["estop"] is True  # a new press stops
+        assert s.c.post("/api/estop").json()["estop"] is True  # and so does one without an id
+        kinds = [e["kind"] for e in s.lab.store.events() if e["kind"].startswith("estop")]
+        assert kinds == ["estop", "estop_clear", "estop", "estop"]  # nothing for the late copy

@@ -40,9 +40,13 @@ async def press(lab: Lab, press_id: str | None = None) -> EstopOut:
     """The E-STOP, on whichever event loop calls it: zero and latch first, then the record,
     awaited at most ``SAVE_WAIT_S``. ``press_id``: the console's id of one press, which it
     sends by two routes at once; recorded once (``Lab.submit_estop``)."""
-    active = lab.latch_estop(EstopSource.CONSOLE)  # zero on the link before anything can wait
     if press_id is not None and len(press_id) > PRESS_MAX:
         press_id = None
+    if press_id is not None and lab.estop_press_cleared(press_id):
+        # The same press by the slower route, after the experimenter cleared it: not a new stop.
+        return EstopOut(estop=lab.loop.estop_latched, saved=True,
+                        detail="this press was handled already, and its E-STOP cleared since")
+    active = lab.latch_estop(EstopSource.CONSOLE)  # zero on the link before anything can wait
     try:
         saving = asyncio.wrap_future(lab.submit_estop(EstopSource.CONSOLE, press_id))
         out = await asyncio.wait_for(asyncio.shield(saving), SAVE_WAIT_S)
