@@ -178,8 +178,10 @@ def test_the_estop_is_clicked_and_tapped_through_the_countdown_and_reaches_the_l
         # The console's own E-STOP is not announced again as an unexplained abort.
         assert page.is_hidden("#abort-banner")
         clear_estop(page, api)
-        # Clearing leaves no stale "E-STOP cleared." line behind.
-        assert page.inner_text("#global-status") == ""
+        # Clearing leaves no stale line behind (the telemetry may show "released" a moment
+        # before the clear's own answer empties the line: waited for, bounded).
+        page.wait_for_function("() => document.getElementById('global-status').textContent === ''",
+                               timeout=10_000)
     page.close()
     assert not errors, errors
 

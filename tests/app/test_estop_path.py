@@ -146,8 +146,9 @@ def test_concurrent_wrong_logins_hold_no_thread_lock_the_client_out_and_never_th
     import threading
 
     link = TimedSimLink("facing", seed=0, time_scale=1.0)
-    with live_server(tmp_path / "data", password=PASSWORD, time_scale=1.0,
+    with live_server(tmp_path / "data", password=PASSWORD, time_scale=1.0, estop_port=0,
                      link_factory=lambda c, s: link) as srv:
+        direct = f"http://127.0.0.1:{srv.app.state.estop_listener.port}"
         answers: list[httpx.Response] = []
         flood = threading.Thread(target=lambda: answers.extend(asyncio.run(_wrong_logins(srv.url, 200))))
         flood.start()
@@ -158,7 +159,11 @@ def test_concurrent_wrong_logins_hold_no_thread_lock_the_client_out_and_never_th
                 t0 = time.monotonic()
                 assert c.get("/api/health").status_code == 200  # a sync endpoint: the thread pool
                 health.append(time.monotonic() - t0)
-        answer, zero, _ = timed_estop(srv.url, link.commands)
+        # The listener's route and the main one (the console presses both): the 200 ms bound
+        # is the listener's; the main route waits behind the 200 requests on the event loop,
+        # but no longer behind held threads (>= 1.25 s before the fix).
+        answer, zero, _ = timed_estop(direct, link.commands)
+        main_answer, _, _ = timed_estop(srv.url, link.commands, settle=0.0)
         flood.join(60)
         codes = [r.status_code for r in answers]
         assert len(codes) == 200 and set(codes) <= {401, 429}, codes
@@ -172,11 +177,13 @@ def test_concurrent_wrong_logins_hold_no_thread_lock_the_client_out_and_never_th
         answer2, _, body = timed_estop(srv.url, link.commands, settle=0.05)
         assert body["estop"] is True
     print(f"\nduring 200 wrong logins: health {max(health) * 1e3:.0f} ms, E-STOP answer "
-          f"{answer * 1e3:.0f} ms, zero {zero * 1e3:.0f} ms; locked out: E-STOP {answer2 * 1e3:.0f} ms")
+          f"{answer * 1e3:.0f} ms (main route {main_answer * 1e3:.0f} ms), zero {zero * 1e3:.0f} ms; "
+          f"locked out: E-STOP {answer2 * 1e3:.0f} ms")
     # (Before, 200 guesses of 0.25 s each on the 40 worker threads held the E-STOP >= 1.25 s;
     # the health poll, a sync endpoint, is printed: on a loaded machine its first answer waits
     # behind the parsing of the 200 requests on the event loop.)
     assert answer < BOUND and zero < BOUND
+    assert main_answer < 1.0
 
 
 def test_wrong_passwords_wait_longer_each_time():
