@@ -163,7 +163,7 @@ def test_concurrent_wrong_logins_hold_no_thread_lock_the_client_out_and_never_th
         # is the listener's; the main route waits behind the 200 requests on the event loop,
         # but no longer behind held threads (>= 1.25 s before the fix).
         answer, zero, _ = timed_estop(direct, link.commands)
-        main_answer, _, _ = timed_estop(srv.url, link.commands, settle=0.0)
+        main_answer, _, _ = timed_estop(srv.url, link.commands, settle=0.05)
         flood.join(60)
         codes = [r.status_code for r in answers]
         assert len(codes) == 200 and set(codes) <= {401, 429}, codes
