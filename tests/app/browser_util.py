@@ -15,6 +15,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import httpx
 import uvicorn
 
 from app.web.server import ServerConfig, create_app
@@ -91,3 +92,24 @@ def shot(page: Any, name: str, full_page: bool = True) -> Path:
     path = ARTIFACTS / f"{name}.png"
     page.screenshot(path=str(path), full_page=full_page)
     return path
+
+
+class Api:
+    """An independent look at a live server's state: plain HTTP as the experimenter, not
+    through the page under test."""
+
+    def __init__(self, url: str, password: str):
+        self.c = httpx.Client(base_url=url, timeout=30)
+        tok = self.c.post("/api/login", json={"password": password}).json()["token"]
+        self.h = {"Authorization": f"Bearer {tok}"}
+
+    def get(self, path):
+        r = self.c.get(path, headers=self.h)
+        assert r.status_code == 200, r.text
+        return r.json()
+
+    def post(self, path, body=None):
+        return self.c.post(path, json=body, headers=self.h)
+
+    def trial(self, tid):
+        return self.get(f"/api/trials/{tid}")

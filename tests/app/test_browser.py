@@ -19,29 +19,12 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.app.browser_util import browser, live_server, shot, wait_until
+from tests.app.browser_util import Api, browser, live_server, shot, wait_until
 
 PASSWORD = "browser-test-password"
 TIME_SCALE = 4.0
 VARIANT_NAMES = ("SFM", "TSFM", "PSFM", "PTSFM")
 pytestmark = pytest.mark.timeout(900)
-
-
-class Api:
-    """Independent look at the server state (plain HTTP, not through the page)."""
-
-    def __init__(self, url: str):
-        self.c = httpx.Client(base_url=url, timeout=30)
-        tok = self.c.post("/api/login", json={"password": PASSWORD}).json()["token"]
-        self.h = {"Authorization": f"Bearer {tok}"}
-
-    def get(self, path):
-        r = self.c.get(path, headers=self.h)
-        assert r.status_code == 200, r.text
-        return r.json()
-
-    def trial(self, tid):
-        return self.get(f"/api/trials/{tid}")
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +63,7 @@ def stopped(page) -> bool:
 
 
 def test_study_end_to_end(server, chromium):
-    api = Api(server.url)
+    api = Api(server.url, PASSWORD)
     errors: list[str] = []
     page = new_page(chromium, 1440, 1000, errors)
 
@@ -428,7 +411,7 @@ def test_the_simulated_badge_follows_the_robots_own_flag(tmp_path, chromium):
 
     errors: list[str] = []
     with live_server(tmp_path / "data", password=PASSWORD, time_scale=TIME_SCALE, link_factory=factory) as srv:
-        api = Api(srv.url)
+        api = Api(srv.url, PASSWORD)
         page = new_page(chromium, 1280, 900, errors)
         page.goto(srv.url + "/console.html")
         page.fill("#password", PASSWORD)
@@ -456,7 +439,7 @@ def test_results_page_shows_the_statistics_of_a_simulated_campaign(tmp_path, chr
     assert run.returncode == 0, run.stderr
     errors: list[str] = []
     with live_server(data, password=PASSWORD, time_scale=TIME_SCALE) as srv:
-        api = Api(srv.url)
+        api = Api(srv.url, PASSWORD)
         assert api.c.put("/api/study", json={"blinded": False}, headers=api.h).status_code == 200
         res = api.get("/api/results")
         assert res["simulated"] and res["counts"]["rated_complete"] == 16

@@ -20,12 +20,11 @@ import os
 import threading
 import time
 
-import httpx
 import pytest
 
 from robot_link.base import Health
 from robot_link.sim_link import SimLink
-from tests.app.browser_util import browser, live_server, shot, wait_until
+from tests.app.browser_util import Api, browser, live_server, shot, wait_until
 
 PASSWORD = "console-session-password"
 TIME_SCALE = 1.0  # a 3 s countdown: long enough to click into on a busy machine
@@ -54,19 +53,8 @@ class NotingSimLink(SimLink):
                       reasons=(*h.reasons, "odometry stale (0.80 s)"), estop_reason=h.estop_reason)
 
 
-class Api:
-    def __init__(self, url: str):
-        self.c = httpx.Client(base_url=url, timeout=30)
-        tok = self.c.post("/api/login", json={"password": PASSWORD}).json()["token"]
-        self.h = {"Authorization": f"Bearer {tok}"}
-
-    def get(self, path):
-        r = self.c.get(path, headers=self.h)
-        assert r.status_code == 200, r.text
-        return r.json()
-
-    def post(self, path, body=None):
-        return self.c.post(path, json=body, headers=self.h)
+class SessionApi(Api):
+    """browser_util's Api, plus registering a participant."""
 
     def register(self, code: str) -> dict:
         r = self.post("/api/participants", {"code": code, "age": 30, "gender": "female",
@@ -85,7 +73,7 @@ def session(tmp_path_factory):
 
     with live_server(tmp_path_factory.mktemp("console") / "data", password=PASSWORD,
                      time_scale=TIME_SCALE, link_factory=factory) as srv:
-        yield srv, links[-1], Api(srv.url)
+        yield srv, links[-1], SessionApi(srv.url, PASSWORD)
 
 
 @pytest.fixture(scope="module")

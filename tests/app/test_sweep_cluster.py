@@ -24,18 +24,10 @@ from pathlib import Path
 import pytest
 
 from tests.app.apptest_support import free_port
+from tests.app.test_sweep_ray import SPEC  # the same two-point sweep as the local Ray test
 
 ROOT = Path(__file__).resolve().parents[2]
 RAY = Path(sys.executable).with_name("ray")
-SPEC = """
-[sweep]
-design = "grid"
-participants = 1
-repeats = 1
-chunk = 1
-[dimensions]
-"TSFM.beta_t" = { values = [0.15, 0.3] }
-"""
 pytestmark = pytest.mark.timeout(900)
 
 
