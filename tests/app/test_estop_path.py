@@ -142,6 +142,17 @@ async def _wrong_logins(base_url: str, n: int) -> list[httpx.Response]:
                                       for i in range(n)))
 
 
+def _threads_lent(loop: asyncio.AbstractEventLoop) -> int:
+    """How many of the server's worker threads (anyio's default limiter, which FastAPI runs
+    sync endpoints on) are taken right now, read on the server's event loop."""
+    import anyio.to_thread
+
+    async def lent() -> int:
+        return int(anyio.to_thread.current_default_thread_limiter().borrowed_tokens)
+
+    return asyncio.run_coroutine_threadsafe(lent(), loop).result(timeout=30)
+
+
 def test_concurrent_wrong_logins_hold_no_thread_lock_the_client_out_and_never_the_estop(tmp_path):
     import threading
 
@@ -152,7 +163,15 @@ def test_concurrent_wrong_logins_hold_no_thread_lock_the_client_out_and_never_th
         answers: list[httpx.Response] = []
         flood = threading.Thread(target=lambda: answers.extend(asyncio.run(_wrong_logins(srv.url, 200))))
         flood.start()
-        time.sleep(0.5)  # the guesses are in: ten sleep their growing delay, the rest are refused
+        # The guesses are in once the client is locked out: the ten wrong ones sleep their
+        # growing delay (the last six 4 s each), the rest are refused at once.
+        guard = srv.app.state.auth.guard
+        wait_for(lambda: guard.locked_for("127.0.0.1", time.monotonic()) > 0, 60, "the lockout")
+        # The fault this guards against: the delay slept on the worker threads that sync
+        # endpoints wait for. Ask the server's own loop how many it lends out while the ten
+        # still wait: none. (Timing the main route cannot tell: its answer also waits behind
+        # the parsing of the 200 requests, over 1 s on a loaded machine.)
+        held = _threads_lent(srv.app.state.event_loop)
         health = []
         with httpx.Client(base_url=srv.url, timeout=30) as c:
             for _ in range(3):
@@ -160,8 +179,8 @@ def test_concurrent_wrong_logins_hold_no_thread_lock_the_client_out_and_never_th
                 assert c.get("/api/health").status_code == 200  # a sync endpoint: the thread pool
                 health.append(time.monotonic() - t0)
         # The listener's route and the main one (the console presses both): the 200 ms bound
-        # is the listener's; the main route waits behind the 200 requests on the event loop,
-        # but no longer behind held threads (>= 1.25 s before the fix).
+        # is the listener's; the main route waits behind the 200 requests on the event loop
+        # (printed), but no longer behind held threads (asserted above).
         answer, zero, _ = timed_estop(direct, link.commands)
         main_answer, _, _ = timed_estop(srv.url, link.commands, settle=0.05)
         flood.join(60)
@@ -183,7 +202,7 @@ def test_concurrent_wrong_logins_hold_no_thread_lock_the_client_out_and_never_th
     # the health poll, a sync endpoint, is printed: on a loaded machine its first answer waits
     # behind the parsing of the 200 requests on the event loop.)
     assert answer < BOUND and zero < BOUND
-    assert main_answer < 1.0
+    assert held == 0, f"{held} worker threads held by wrong logins"
 
 
 def test_wrong_passwords_wait_longer_each_time():
