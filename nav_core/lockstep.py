@@ -4,8 +4,9 @@ Why it exists: ``run_trials`` used to advance each trial in Python between two n
 calls (its pedestrians, its robot, its records), and at 50 Hz over ~1000 ticks a trial
 that per-trial work cost more than the batched navigator. Here the batch's state lives
 in arrays over its L running trials, and a tick is a fixed number of array operations
-whatever L: one navigator call, one pedestrian step (nav_core.pedestrian.step_lockstep),
-one robot step (nav_core.dynamics.step_poses), writes into (T, B, ...) records. Only the
+whatever L: one navigator call per lane (``run_lanes`` steps several navigators' trials
+together), one pedestrian step (nav_core.pedestrian.step_lockstep), one robot step
+(nav_core.dynamics.step_poses), writes into (T, B, ...) records. Only the
 goal-zone check of a trial that is in the goal zone, and the drawing of each trial's
 noise (``BLOCK`` ticks at a time from its own stream), stay per trial.
 
@@ -19,6 +20,9 @@ and the records are sliced out per trial before anything sums over them.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -31,7 +35,7 @@ from nav_core.ped_traits import TraitArrays
 from nav_core.pedestrian import step_lockstep
 from nav_core.trial import TrialResult, TrialSetup
 
-__all__ = ["BLOCK", "run_lockstep"]
+__all__ = ["BLOCK", "Lane", "run_lanes", "run_lockstep"]
 
 BLOCK = 128  # ticks of noise drawn at once per trial (a few kB; one generator call)
 
@@ -39,10 +43,44 @@ _TRAITS = ("desired_speed", "relaxation_time", "reaction_range", "reaction_time"
            "side")
 
 
+@dataclass(frozen=True, eq=False)
+class Lane:
+    """Trials that share a navigator in a lockstep batch: their ``setups``, the
+    ``navigator`` and the ``params`` and ``variant`` their results carry."""
+
+    setups: Sequence[TrialSetup]
+    navigator: object
+    params: Params
+    variant: Variant | str
+
+
 def run_lockstep(setups: list[TrialSetup], navigator, params: Params, variant: Variant | str,
                  dt: float, model: PedModel) -> list[TrialResult]:
     """Simulate the trials (same pedestrian and wall counts) in lockstep; their results
     without metrics, in order."""
+    (results,) = run_lanes([Lane(setups, navigator, params, variant)], dt, model)
+    return results
+
+
+def run_lanes(lanes: Sequence[Lane], dt: float, model: PedModel) -> list[list[TrialResult]]:
+    """``run_lockstep`` for several navigators at once: every lane's trials (all with the
+    same pedestrian and wall counts) step in one batch, each lane's navigator called once
+    per tick on its own rows. Each lane's results, in order, are what ``run_lockstep``
+    gives it alone, bit for bit: the navigator sees the same rows (a view of its
+    contiguous block) and everything else is elementwise per trial.
+
+    Why: at the batch sizes a sweep runs, a tick costs mostly its fixed number of array
+    calls; one tick for four variants' trials pays the pedestrians', robots' and records'
+    calls once instead of four times."""
+    if len({(s.n, len(s.walls)) for lane in lanes for s in lane.setups}) > 1:
+        raise ValueError("lanes: trials differ in pedestrian/wall counts")
+    setups = [s for lane in lanes for s in lane.setups]
+    counts = [len(lane.setups) for lane in lanes]
+    # Each trial's lane; ``live`` stays sorted, so a lane's running trials stay one block.
+    lane_of = np.repeat(np.arange(len(lanes)), counts)
+    navigators = [lane.navigator for lane in lanes]
+    if not setups:
+        return [[] for _ in lanes]
     b_all = len(setups)
     n = setups[0].n
     n_walls = len(setups[0].walls)
@@ -77,9 +115,16 @@ def run_lockstep(setups: list[TrialSetup], navigator, params: Params, variant: V
     noisy = model.noise > 0
     noise = np.empty((b_all, BLOCK, 2, n))
     k = 0
+    spans = _spans(lane_of, live, len(lanes))
     while live.size:
         x, y, theta, v, omega = robot.T
-        out = step_batch(navigator, x, y, theta, v, omega, pos, vel, walls, goal, dt)
+        if len(spans) == 1:
+            g, _, _ = spans[0]
+            out = step_batch(navigators[g], x, y, theta, v, omega, pos, vel, walls, goal, dt)
+        else:
+            out = _joined([step_batch(navigators[g], x[lo:hi], y[lo:hi], theta[lo:hi], v[lo:hi],
+                                      omega[lo:hi], pos[lo:hi], vel[lo:hi], walls[lo:hi],
+                                      goal[lo:hi], dt) for g, lo, hi in spans])
         rows = rec[k]
         rows[live, :5] = robot
         rows[live, 5] = out.v_cmd
@@ -114,6 +159,7 @@ def run_lockstep(setups: list[TrialSetup], navigator, params: Params, variant: V
             v_cmd, omega_cmd = v_cmd[keep], omega_cmd[keep]
             start_time = None if start_time is None else start_time[keep]
             x, y, theta, v, omega = robot.T
+            spans = _spans(lane_of, live, len(lanes))
         if noisy and k % BLOCK == 0:
             for b, i in enumerate(live):
                 noise[b] = setups[i].noise_rng.normal(0.0, model.noise, size=(BLOCK, 2, n))
@@ -125,8 +171,25 @@ def run_lockstep(setups: list[TrialSetup], navigator, params: Params, variant: V
         robot = np.column_stack([x, y, theta, v_cmd, omega_cmd])
         k += 1
     series = (rec, vec, f_bnd, ped_pos, ped_vel, f_soc, pttc)
-    return [_result(s, i, int(length[i]), bool(reached[i]), series, params, variant, dt, model)
-            for i, s in enumerate(setups)]
+    first = np.cumsum([0] + counts)
+    return [[_result(s, i, int(length[i]), bool(reached[i]), series, lane.params, lane.variant,
+                     dt, model) for i, s in enumerate(lane.setups, start=int(first[g]))]
+            for g, lane in enumerate(lanes)]
+
+
+def _spans(lane_of: np.ndarray, live: np.ndarray, n_lanes: int) -> list[tuple[int, int, int]]:
+    """(lane, lo, hi): each lane's block of rows among the running trials ``live``."""
+    cuts = np.searchsorted(lane_of[live], np.arange(n_lanes + 1)).tolist()
+    return [(g, lo, hi) for g, (lo, hi) in enumerate(zip(cuts[:-1], cuts[1:])) if hi > lo]
+
+
+_JOINED = ("v_cmd", "omega_cmd", "s", "f_des", "force", "v_des", "f_bnd", "f_soc", "pttc")
+
+
+def _joined(outs) -> SimpleNamespace:
+    """The lanes' navigator outputs as one, rows in lane order (the fields the tick reads)."""
+    return SimpleNamespace(**{f: np.concatenate([np.asarray(getattr(o, f), float) for o in outs])
+                              for f in _JOINED})
 
 
 def _all_passed(setup: TrialSetup, i: int, k: int, b: int, pos, rec, ped_pos, passed,

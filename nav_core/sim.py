@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nav_core.dynamics import step_pose
-from nav_core.lockstep import run_lockstep
+from nav_core.lockstep import Lane, run_lanes
 from nav_core.navigators import Navigator, SocialForce, navigator_for, navigator_name
 from nav_core.params import Params, Variant
 from nav_core.pedestrian import (
@@ -56,7 +56,7 @@ from nav_core.state import RobotState
 from nav_core.trial import TrialResult, TrialSetup, TrialSpec
 
 __all__ = ["TrialResult", "TrialSetup", "TrialSpec", "World", "centre_distances", "make_world",
-           "observe", "run_trial", "run_trials", "scenario_traits", "setup_trial", "trial_streams",
+           "observe", "run_trial", "run_trial_groups", "run_trials", "scenario_traits", "setup_trial", "trial_streams",
            "world_step", "_FAR"]
 
 
@@ -184,35 +184,63 @@ def run_trials(specs, variant: Variant | str | Navigator, params: Params | None 
     factory ``(scenario, seed, dt) -> Observer`` for ``sensing = perception`` (e.g.
     robot_link.sim_sensing.PerceptionObservers; nav_core has no sensors).
     """
+    (results,) = run_trial_groups([(specs, variant, params)], dt, model, metrics, sim=sim,
+                                  observers=observers)
+    return results
+
+
+def run_trial_groups(groups, dt: float = 0.02, model: PedModel = DEFAULT_MODEL,
+                     metrics: bool = True, *, sim: SimModel = EXACT,
+                     observers=None) -> list[list[TrialResult]]:
+    """``run_trials`` for several navigators at once: ``groups`` a sequence of ``(specs,
+    variant, params)`` (arguments as ``run_trials``'), each group's results in order, each
+    what ``run_trials`` gives that group alone.
+
+    With the exact default ``sim`` the groups whose scenarios have the same pedestrian and
+    wall counts step in one lockstep batch (nav_core.lockstep.run_lanes: each navigator
+    once per tick on its rows, the rest of the tick once for all), which costs less per
+    trial than one batch per group when the groups are small.
+    """
     if not isinstance(sim, SimModel):
         raise ValueError(f"sim: expected a SimModel, got {type(sim).__name__}")
     if sim.sensing is Sensing.PERCEPTION and observers is None:
         raise ValueError("observers: sensing 'perception' needs an observer factory "
                          "(robot_link.sim_sensing.PerceptionObservers)")
-    if params is not None and not isinstance(params, Params):
-        raise ValueError(f"params: expected a Params, got {type(params).__name__}")
-    navigator = navigator_for(variant, params)
-    if isinstance(navigator, SocialForce):
-        variant, params = navigator.variant, navigator.params
-    else:
-        variant, params = navigator_name(navigator), params or Params()
     if not (isinstance(dt, (int, float)) and 0 < dt <= 0.5):
         raise ValueError(f"dt: must lie in (0, 0.5] s, got {dt!r}")
-    specs = [s if isinstance(s, TrialSpec) else TrialSpec(*s) for s in specs]
-    if not specs:
-        raise ValueError("specs: at least one trial is required")
-    setups = [setup_trial(spec, dt, model) for spec in specs]
-    shapes = {(s.n, len(s.walls)) for s in setups}
-    if len(shapes) > 1:
-        raise ValueError(f"specs: scenarios differ in pedestrian/wall counts {sorted(shapes)}")
+    lanes = []
+    for specs, variant, params in groups:
+        if params is not None and not isinstance(params, Params):
+            raise ValueError(f"params: expected a Params, got {type(params).__name__}")
+        navigator = navigator_for(variant, params)
+        if isinstance(navigator, SocialForce):
+            variant, params = navigator.variant, navigator.params
+        else:
+            variant, params = navigator_name(navigator), params or Params()
+        specs = [s if isinstance(s, TrialSpec) else TrialSpec(*s) for s in specs]
+        if not specs:
+            raise ValueError("specs: at least one trial is required")
+        setups = [setup_trial(spec, dt, model) for spec in specs]
+        shapes = {(s.n, len(s.walls)) for s in setups}
+        if len(shapes) > 1:
+            raise ValueError(f"specs: scenarios differ in pedestrian/wall counts {sorted(shapes)}")
+        lanes.append(Lane(setups, navigator, params, variant))
     if sim.exact:
-        results = run_lockstep(setups, navigator, params, variant, dt, model)
+        out: list = [None] * len(lanes)
+        by_shape: dict[tuple[int, int], list[int]] = {}
+        for g, lane in enumerate(lanes):
+            by_shape.setdefault((lane.setups[0].n, len(lane.setups[0].walls)), []).append(g)
+        for members in by_shape.values():
+            for g, results in zip(members, run_lanes([lanes[g] for g in members], dt, model)):
+                out[g] = results
     else:
-        results = [t.result(params, variant, dt, model)
-                   for t in run_sensed(setups, navigator, dt, model, sim, observers)]
+        out = [[t.result(lane.params, lane.variant, dt, model)
+                for t in run_sensed(lane.setups, lane.navigator, dt, model, sim, observers)]
+               for lane in lanes]
     if metrics:
-        results = [_with_metrics(r, s) for r, s in zip(results, setups)]
-    return results
+        out = [[_with_metrics(r, s) for r, s in zip(results, lane.setups)]
+               for results, lane in zip(out, lanes)]
+    return out
 
 
 def setup_trial(spec: TrialSpec, dt: float, model: PedModel = DEFAULT_MODEL) -> TrialSetup:

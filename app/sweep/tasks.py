@@ -31,7 +31,7 @@ from nav_core.navigators import load_navigator
 from nav_core.params import Variant, params_for
 from nav_core.ped_traits import draw_traits
 from nav_core.sensing import SimModel
-from nav_core.sim import TrialSpec, run_trials
+from nav_core.sim import TrialSpec, run_trial_groups
 from robot_link.sim_sensing import observers_for
 
 SUMMARY_KEYS = METRICS + ("duration",)
@@ -95,9 +95,10 @@ def simulate_runs(runs: Sequence[Run], task: Task) -> list[list[dict[str, Any]]]
     Trials of different runs share a lockstep batch whenever their navigator sees the same
     thing — variant, its parameters, the pedestrian model and the scenario — e.g. the
     same point under several campaign seeds, or SFM's trials at points that differ only
-    in a PTTC constant.  Larger batches amortise the navigator's per-tick cost;
-    ``run_trials`` guarantees each trial's result is what it gives alone, so the grouping
-    changes no row.
+    in a PTTC constant; and the groups of one pedestrian model step together, each
+    navigator on its own rows.  Larger batches amortise a tick's fixed cost;
+    ``run_trial_groups`` guarantees each trial's result is what it gives alone, so the
+    grouping changes no row.
     """
     plans = [plan_campaign(task.participants, task.repeats, run.seed, task.variants)
              for run in runs]
@@ -111,31 +112,49 @@ def simulate_runs(runs: Sequence[Run], task: Task) -> list[list[dict[str, Any]]]
             groups.setdefault(key, []).append((r, i))
     rows: list[list[dict[str, Any]]] = [[{}] * len(plan) for plan in plans]
     heads = [_head(run) for run in runs]
-    own = dict(task.navigators)
+    # A researcher's own navigator is loaded in the worker (it need not pickle; its own
+    # parameters are its business), once per task.
+    own = {name: load_navigator(spec) for name, spec in task.navigators}
     sim = SimModel.named(task.sensing, task.base)
     observers = observers_for(sim)
-    for (name, params, model, scenario), members in groups.items():
-        # The paper's variant with this point's parameters, or a researcher's own navigator
-        # (loaded in the worker: it need not pickle; its own parameters are its business).
-        navigator = load_navigator(own[name]) if name in own else None
+    # Each group's trials ``batch`` at a time, and the pieces of one pedestrian model stepped
+    # together, up to ``batch`` × the variants per lockstep (run_trial_groups: each navigator
+    # on its own rows, the rest of a tick once for all): the tick's fixed cost is shared.
+    pieces: dict[object, list[tuple[tuple, list[tuple[int, int]]]]] = {}
+    for key, members in groups.items():
         for start in range(0, len(members), task.batch):
-            batch = members[start:start + task.batch]
-            specs = [TrialSpec(scenario, traits[r][plans[r][i].participant], plans[r][i].seed)
-                     for r, i in batch]
-            if navigator is None:
-                results = run_trials(specs, Variant(name), params_for(Variant(name), params), model=model,
-                                     sim=sim, observers=observers)
-            else:
-                results = run_trials(specs, navigator, None, model=model, sim=sim, observers=observers)
-            for (r, i), result in zip(batch, results):
-                p = plans[r][i]
-                metrics = result.metrics.as_dict() if result.metrics is not None else {}
-                rows[r][i] = {**heads[r], "participant": f"S{p.participant + 1:02d}",
-                              "order": p.order, "round": p.round, "variant": name,
-                              "seed": p.seed, "collided": bool(result.collided),
-                              "reached_goal": bool(result.reached_goal),
-                              **{k: float(metrics.get(k, math.nan)) for k in METRICS + EXTRA}}
+            pieces.setdefault(key[2], []).append((key, members[start:start + task.batch]))
+    room = task.batch * max(1, len(task.variants))
+    for model, queue in pieces.items():
+        while queue:
+            take, size = [], 0
+            while queue and (not take or size + len(queue[0][1]) <= room):
+                take.append(queue.pop(0))
+                size += len(take[-1][1])
+            for (key, batch), results in zip(take, run_trial_groups(
+                    [_group(key, batch, traits, plans, own) for key, batch in take], model=model,
+                    sim=sim, observers=observers)):
+                name = key[0]
+                for (r, i), result in zip(batch, results):
+                    p = plans[r][i]
+                    metrics = result.metrics.as_dict() if result.metrics is not None else {}
+                    rows[r][i] = {**heads[r], "participant": f"S{p.participant + 1:02d}",
+                                  "order": p.order, "round": p.round, "variant": name,
+                                  "seed": p.seed, "collided": bool(result.collided),
+                                  "reached_goal": bool(result.reached_goal),
+                                  **{k: float(metrics.get(k, math.nan)) for k in METRICS + EXTRA}}
     return rows
+
+
+def _group(key: tuple, batch: list[tuple[int, int]], traits, plans, own) -> tuple:
+    """``(specs, variant, params)`` of ``run_trial_groups`` for ``batch``'s trials of group
+    ``key``: the paper's variant with the point's parameters, or an own navigator."""
+    name, params, _, scenario = key
+    specs = [TrialSpec(scenario, traits[r][plans[r][i].participant], plans[r][i].seed)
+             for r, i in batch]
+    if name in own:
+        return specs, own[name], None
+    return specs, Variant(name), params_for(Variant(name), params)
 
 
 def summary_row(head: dict[str, Any], run: Run, rows: list[dict[str, Any]]) -> dict[str, Any]:

@@ -136,3 +136,25 @@ def test_importing_nav_core_and_the_cli_does_not_import_numba():
     code = "import sys, nav_core, nav_core.sim, app.cli; print('numba' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_lanes_of_several_navigators_in_one_batch_give_what_each_gives_alone():
+    # Lanes of different sizes and lengths: the navigators see their own rows only, and a
+    # lane whose trials all finished early drops out while the others run on.
+    from nav_core.sim import run_trial_groups
+
+    scen = [_short(make_scenario(name, np.random.default_rng(s)), d)
+            for s, (name, d) in enumerate([("facing", 2.0), ("overtaking", 1.2), ("facing", 0.6),
+                                           ("crossing", 2.4), ("facing", 1.0)])]
+    groups = [([TrialSpec(scen[0], None, 1), TrialSpec(scen[1], None, 2)], "SFM", None),
+              ([TrialSpec(scen[2], None, 3)], "PTSFM", None),
+              ([TrialSpec(scen[3], None, 4), TrialSpec(scen[4], None, 5)], "TSFM", None)]
+    together = run_trial_groups(groups, metrics=False)
+    for (specs, variant, params), results in zip(groups, together):
+        alone = run_trials(specs, variant, params, metrics=False)
+        assert [r.variant for r in results] == [r.variant for r in alone]
+        for got, want in zip(results, alone):
+            for f in ("robot_x", "robot_y", "robot_theta", "v_cmd", "omega_cmd", "s", "f_soc_ped",
+                      "f_bnd", "pttc", "ped_pos", "ped_vel", "v_des", "force"):
+                np.testing.assert_array_equal(getattr(got, f), getattr(want, f), err_msg=f)
+            assert got.reached_goal == want.reached_goal and len(got) == len(want)
