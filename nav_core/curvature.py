@@ -11,6 +11,8 @@ of a 20 cm window.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 #: Consecutive samples closer than this [m] are one point: standing still adds no arc length.
@@ -90,6 +92,36 @@ def window_curvatures(xy, window: float = 0.2, *, max_points: int = 128
     Returns ``(s_centre (W,), kappa (W,))``: arc length of each window's centre sample [m] and
     its curvature [1/m]. Empty arrays when fewer than 3 distinct samples exist.
     """
+    w = _windows(xy, window, max_points)
+    if w is None:
+        return np.zeros(0), np.zeros(0)
+    return w.s[w.centres], _fit(w, np.arange(w.centres.size))
+
+
+@dataclass(frozen=True)
+class _Windows:
+    """The windows of a path: distinct samples ``p`` (K, 2) at arc lengths ``s`` (K,); window
+    j centred on sample ``centres[j]``, its samples ``lo[j]`` … ``hi[j] - 1`` thinned to
+    ``m[j]`` at index ``stride[j]``; ``width`` the padded width of every fit."""
+
+    p: np.ndarray
+    s: np.ndarray
+    centres: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    m: np.ndarray
+    stride: np.ndarray
+    width: int
+
+    def samples(self, j: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray]:
+        """Windows ``j``'s points padded to ``width`` (len(j), width, 2) and their mask."""
+        q = np.arange(width)
+        idx = self.lo[j, None] + np.rint(q[None, :] * self.stride[j, None]).astype(np.int64)
+        idx = np.minimum(idx, self.hi[j, None] - 1)
+        return self.p[idx], q[None, :] < self.m[j, None]
+
+
+def _windows(xy, window: float, max_points: int) -> _Windows | None:
     xy = np.asarray(xy, dtype=float)
     if xy.ndim != 2 or xy.shape[1] != 2:
         raise ValueError(f"xy: expected shape (T, 2), got {xy.shape}")
@@ -103,7 +135,7 @@ def window_curvatures(xy, window: float = 0.2, *, max_points: int = 128
     p = _distinct_path(xy)
     k = p.shape[0]
     if k < 3:
-        return np.zeros(0), np.zeros(0)
+        return None
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
     half = 0.5 * window
     tol = 1e-9 * max(1.0, window)  # arc lengths of "nice" samples land on window edges
@@ -119,26 +151,69 @@ def window_curvatures(xy, window: float = 0.2, *, max_points: int = 128
         hi = np.maximum(np.searchsorted(s, s[centres] + half + tol, side="right"), centres + 2)
     count = hi - lo
     m = np.minimum(count, max_points)
-    width = int(m.max())
     stride = np.where(count > max_points, (count - 1) / (max_points - 1), 1.0)
-    q = np.arange(width)
-    kappa = np.empty(centres.size)
-    chunk = max(1, _CHUNK_POINTS // width)
-    for j0 in range(0, centres.size, chunk):
-        sl = slice(j0, j0 + chunk)
-        idx = lo[sl, None] + np.rint(q[None, :] * stride[sl, None]).astype(np.int64)
-        idx = np.minimum(idx, hi[sl, None] - 1)
-        _, kappa[sl] = taubin_fit(p[idx], q[None, :] < m[sl, None])
-    return s[centres], kappa
+    return _Windows(p, s, centres, lo, hi, m, stride, int(m.max()))
+
+
+def _fit(w: _Windows, j: np.ndarray) -> np.ndarray:
+    """Taubin curvature of windows ``j`` (each fit at the common width: a window's value
+    does not depend on which others are fitted with it)."""
+    kappa = np.empty(j.size)
+    chunk = max(1, _CHUNK_POINTS // w.width)
+    for j0 in range(0, j.size, chunk):
+        points, mask = w.samples(j[j0:j0 + chunk], w.width)
+        _, kappa[j0:j0 + chunk] = taubin_fit(points, mask)
+    return kappa
+
+
+# Relative error allowed for the Gram-matrix estimate of a window's Taubin solution against
+# the SVD's, per unit of the 3×3 problem's condition λ_max / (λ_2 − λ_min): its rounding is a
+# few 1e-16 of that (the Gram matrix squares the condition the SVD sees), so this bound is
+# loose by four orders of magnitude, which costs a few extra exact fits at most.
+_GRAM_TOL = 1e-12
+
+
+def _estimates(w: _Windows) -> tuple[np.ndarray, np.ndarray]:
+    """Each window's Taubin curvature from the 3×3 Gram matrix of the same centred, scaled
+    data (``np.linalg.eigh``; far cheaper than the SVD of the padded windows) and a bound
+    on its difference from ``taubin_fit``'s; windows grouped by size, so a slow window's
+    128 samples do not pad the others'."""
+    est = np.empty(w.centres.size)
+    err = np.empty(w.centres.size)
+    size = np.ceil(np.log2(w.m)).astype(int)
+    for b in np.unique(size):
+        j = np.flatnonzero(size == b)
+        points, mask = w.samples(j, int(w.m[j].max()))
+        wf = mask.astype(float)
+        n = w.m[j].astype(float)
+        centroid = (points * wf[..., None]).sum(axis=-2) / n[:, None]
+        xy = (points - centroid[:, None, :]) * wf[..., None]
+        z = np.sum(xy * xy, axis=-1)
+        zmean = z.sum(axis=-1) / n
+        scale = 2.0 * np.sqrt(zmean)
+        z0 = (z - zmean[:, None]) / scale[:, None] * wf
+        cols = np.stack([z0, xy[..., 0], xy[..., 1]], axis=-1)
+        lam, vec = np.linalg.eigh(np.einsum("wmi,wmj->wij", cols, cols))
+        est[j] = 2.0 * np.abs(vec[:, 0, 0]) / scale
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cond = lam[:, 2] / (lam[:, 1] - np.maximum(lam[:, 0], 0.0))
+        # a non-finite or negative condition (a degenerate window) makes the bound infinite
+        err[j] = np.where(cond >= 0, _GRAM_TOL * cond, np.inf) * 2.0 / scale + _GRAM_TOL * est[j]
+    return est, err
 
 
 def max_curvature(xy, window: float = 0.2) -> float:
     """ρ_max [1/m] of a path (paper §V-B): the largest window curvature.
 
     0.0 for a single straight segment (two distinct samples); NaN if the robot never moved.
+    The maximum of ``window_curvatures``' values, fitted exactly only for the windows that
+    can hold it: a cheap estimate with an error bound rules out the others.
     """
     xy = np.asarray(xy, dtype=float)
-    _, kappa = window_curvatures(xy, window)
-    if kappa.size:
-        return float(kappa.max())
-    return 0.0 if _distinct_path(xy).shape[0] == 2 else float("nan")
+    w = _windows(xy, window, 128)
+    if w is None:
+        return 0.0 if _distinct_path(xy).shape[0] == 2 else float("nan")
+    est, err = _estimates(w)
+    floor = np.max(est - err)
+    candidates = np.flatnonzero(~(est + err < floor))  # NaN estimates stay candidates
+    return float(_fit(w, candidates).max())

@@ -224,3 +224,24 @@ def test_bad_window_and_fit_inputs_raise():
         taubin_fit(np.ones((4, 2)))
     with pytest.raises(ValueError, match="mask"):
         taubin_fit(np.zeros((4, 2)), np.ones(3, bool))
+
+
+def test_max_curvature_is_the_largest_window_fit_exactly():
+    # max_curvature fits only the windows a cheap estimate cannot rule out: its value must
+    # be the largest of all windows' exact fits, bit for bit, on turns, straights, stops and
+    # slow (thinned) stretches; the estimate must lie within its stated bound.
+    from nav_core.curvature import _estimates, _windows
+
+    paths = [circle_path(0.8, 0.01, duration=8.0), circle_path(2.0, 1.0),
+             np.c_[np.linspace(0, 3, 200), np.zeros(200)]]
+    for seed in range(30):
+        rng = np.random.default_rng(seed)
+        heading = np.cumsum(rng.normal(0, rng.choice([1e-4, 0.08, 0.3]), 400))
+        step = rng.uniform(0.0005, 0.04, 400) * rng.choice([0.005, 1.0], 400, p=[0.2, 0.8])
+        paths.append(np.cumsum(np.c_[step * np.cos(heading), step * np.sin(heading)], axis=0)
+                     + rng.uniform(-20, 20, 2))
+    for xy in paths:
+        _, kappa = window_curvatures(xy)
+        assert max_curvature(xy) == kappa.max()
+        est, err = _estimates(_windows(xy, 0.2, 128))
+        assert np.all(np.abs(est - kappa) <= err)
