@@ -27,7 +27,8 @@ from types import SimpleNamespace
 import numpy as np
 
 from nav_core.dynamics import step_poses
-from nav_core.navigators import step_batch
+from nav_core.navigator import navigate_lanes
+from nav_core.navigators import SocialForce, step_batch
 from nav_core.params import Params, Variant
 from nav_core.ped_law import py_hypot
 from nav_core.ped_model import PedModel
@@ -79,6 +80,7 @@ def run_lanes(lanes: Sequence[Lane], dt: float, model: PedModel) -> list[list[Tr
     # Each trial's lane; ``live`` stays sorted, so a lane's running trials stay one block.
     lane_of = np.repeat(np.arange(len(lanes)), counts)
     navigators = [lane.navigator for lane in lanes]
+    paper = all(isinstance(nav, SocialForce) for nav in navigators)
     if not setups:
         return [[] for _ in lanes]
     b_all = len(setups)
@@ -121,6 +123,10 @@ def run_lanes(lanes: Sequence[Lane], dt: float, model: PedModel) -> list[list[Tr
         if len(spans) == 1:
             g, _, _ = spans[0]
             out = step_batch(navigators[g], x, y, theta, v, omega, pos, vel, walls, goal, dt)
+        elif paper:  # the paper's navigators: one pass of the law, the social force per lane
+            out = navigate_lanes(x, y, theta, v, omega, pos, vel, walls, goal,
+                                 [(lo, hi, navigators[g].params, navigators[g].variant)
+                                  for g, lo, hi in spans], dt)
         else:
             out = _joined([step_batch(navigators[g], x[lo:hi], y[lo:hi], theta[lo:hi], v[lo:hi],
                                       omega[lo:hi], pos[lo:hi], vel[lo:hi], walls[lo:hi],

@@ -100,21 +100,72 @@ def navigate_batch(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, params:
     """
     (x, y, theta, v, omega), ped_pos, ped_vel, walls, goal, seen = checked_batch(
         (x, y, theta, v, omega), ped_pos, ped_vel, walls, goal, ped_seen)
+    return _navigate_rows(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal,
+                          lambda d, v_rel: social_forces(variant, d, v_rel, params), params, params,
+                          dt, seen)
+
+
+def navigate_lanes(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, lanes, dt: float = 0.02
+                   ) -> NavOutput:
+    """``navigate_batch`` for B robots in blocks of their own parameters and variant:
+    ``lanes`` a sequence of ``(lo, hi, params, variant)`` covering rows 0 … B in order.
+    Each row's numbers are what ``navigate_batch`` gives it with its block's ``params`` and
+    ``variant``, bit for bit: the social force runs per block, and the rest of the law
+    reads each constant as a scalar where the blocks agree on it or as a per-row array
+    (the same arithmetic elementwise).
+
+    Why: the lockstep simulator steps the four variants' trials together, and at tens of
+    trials a tick pays per numpy call; this is one pass for all of them."""
+    (x, y, theta, v, omega), ped_pos, ped_vel, walls, goal, _ = checked_batch(
+        (x, y, theta, v, omega), ped_pos, ped_vel, walls, goal)
+    sizes = [hi - lo for lo, hi, _, _ in lanes]
+
+    def per_row(name: str, shape: tuple = ()):
+        values = [getattr(p, name) for _, _, p, _ in lanes]
+        if all(value == values[0] for value in values):
+            return values[0]
+        return np.repeat(np.array(values, float), sizes).reshape(-1, *shape)
+
+    law = SimpleNamespace(**{f: per_row(f) for f in _LAW_FIELDS})
+    walls_law = SimpleNamespace(alpha_b=per_row("alpha_b", (1,)), beta_b=per_row("beta_b", (1,)))
+
+    def social(d, v_rel):
+        if len(lanes) == 1:
+            (_, _, params, variant), = lanes
+            return social_forces(variant, d, v_rel, params)
+        f_soc = np.empty(d.shape)
+        for lo, hi, params, variant in lanes:
+            f_soc[lo:hi] = social_forces(variant, d[lo:hi], v_rel[lo:hi], params)
+        return f_soc
+
+    return _navigate_rows(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, social, law,
+                          walls_law, dt, None)
+
+
+# The constants eq. (4) and (6)–(8) read (``_robot_law``, ``step_velocity``).
+_LAW_FIELDS = ("mass", "inertia", "torque_arm", "tau_d", "sigma", "v_max", "accel_limit",
+               "alpha_limit", "v_min", "v_limit", "omega_limit")
+
+
+def _navigate_rows(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, social, law,
+                   walls_law, dt: float, seen) -> NavOutput:
+    """The batch law on checked arrays: ``social(d, v_rel)`` the (B, N, 2) social forces,
+    ``law`` the constants of eq. (4), (6)–(8) and ``walls_law`` those of eq. (9)."""
     cos, sin = np.cos(theta), np.sin(theta)
     # (B, 2) as views of (2, B): np.stack's dispatch costs more than a tick's arithmetic.
     position = np.array((x, y)).T
     d = position[:, None, :] - ped_pos
     v_rel = ped_vel - np.array((v * cos, v * sin)).T[:, None, :]
 
-    f_soc = social_forces(variant, d, v_rel, params)  # (B, N, 2)
+    f_soc = social(d, v_rel)  # (B, N, 2)
     tc = pttc(d, v_rel)
     if seen is not None:  # the stand-ins give exactly 0 already; say so regardless
         f_soc = np.where(seen[..., None], f_soc, 0.0)
         tc = np.where(seen, tc, np.inf)
-    f_bnd = boundary_forces(position, walls, params)  # (B, K, 2)
+    f_bnd = boundary_forces(position, walls, walls_law)  # (B, K, 2)
     s, total = _crowding_and_sum(f_soc, f_bnd)
     law = _robot_law(x, y, cos, sin, v, omega, total[:, 0], total[:, 1], s, goal[:, 0], goal[:, 1],
-                     params, dt, np)
+                     law, dt, np)
     return NavOutput(force=_rows(law.force), f_des=_rows(law.f_des), f_soc=f_soc, f_bnd=f_bnd, s=s,
                      v_des=_rows(law.v_des), pttc=tc, f_m=law.f_m, f_n=law.f_n,
                      v_cmd=law.v_cmd, omega_cmd=law.omega_cmd)

@@ -89,6 +89,37 @@ def test_batch_equals_one_robot_at_a_time(variant):
                                        rtol=1e-12, atol=1e-12, err_msg=field)
 
 
+def test_lanes_of_their_own_params_and_variant_equal_each_lane_batched_alone_bit_for_bit():
+    import dataclasses
+
+    from nav_core.navigator import navigate_batch, navigate_lanes
+
+    rng = np.random.default_rng(11)
+    b, n = 9, 2
+    x, y = rng.uniform(0, 10, b), rng.uniform(-1, 1, b)
+    theta, v, omega = rng.uniform(-0.5, 0.5, b), rng.uniform(0, 2, b), rng.uniform(-1, 1, b)
+    ped_pos = np.stack([rng.uniform(3, 12, (b, n)), rng.uniform(-1.5, 1.5, (b, n))], axis=-1)
+    ped_vel = np.stack([rng.uniform(-1.5, 0, (b, n)), rng.uniform(-0.2, 0.2, (b, n))], axis=-1)
+    walls = np.broadcast_to(WALLS, (b, *np.shape(WALLS)))
+    goal = np.tile([30.0, 0.0], (b, 1))
+    # Blocks that differ in the law's constants (eq. 4, 6-9) as well as in the social force.
+    lanes = [(0, 3, params_for(Variant.SFM), Variant.SFM),
+             (3, 4, dataclasses.replace(params_for(Variant.PTSFM), v_max=1.1, mass=25.0,
+                                        alpha_b=80.0, accel_limit=0.7), Variant.PTSFM),
+             (4, 7, dataclasses.replace(params_for(Variant.TSFM), beta_b=0.3, omega_limit=1.0),
+              Variant.TSFM),
+             (7, 9, params_for(Variant.PSFM), Variant.PSFM)]
+    got = navigate_lanes(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, lanes)
+    for lo, hi, params, variant in lanes:
+        r = slice(lo, hi)
+        want = navigate_batch(x[r], y[r], theta[r], v[r], omega[r], ped_pos[r], ped_vel[r],
+                              walls[r], goal[r], params, variant)
+        for field in ("force", "f_des", "f_soc", "f_bnd", "v_des", "pttc", "s", "f_m", "f_n",
+                      "v_cmd", "omega_cmd"):
+            np.testing.assert_array_equal(getattr(got, field)[r], getattr(want, field),
+                                          err_msg=f"{variant.value} {field}")
+
+
 @pytest.mark.parametrize("field", ["x", "y", "theta", "v", "omega"])
 def test_a_non_finite_state_is_an_error_naming_the_field(field):
     state = RobotState(**{**dict(x=0.0, y=0.0, theta=0.0, v=1.0, omega=0.0), field: math.inf})
