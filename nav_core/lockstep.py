@@ -27,7 +27,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from nav_core.dynamics import step_poses
-from nav_core.navigator import navigate_lanes
+from nav_core.navigator import lane_constants, navigate_lanes
 from nav_core.navigators import SocialForce, step_batch
 from nav_core.params import Params, Variant
 from nav_core.ped_law import py_hypot
@@ -118,15 +118,19 @@ def run_lanes(lanes: Sequence[Lane], dt: float, model: PedModel) -> list[list[Tr
     noise = np.empty((b_all, BLOCK, 2, n))
     k = 0
     spans = _spans(lane_of, live, len(lanes))
+    constants = None  # navigate_lanes' blocks and constants for ``spans``, kept while it stands
     while live.size:
         x, y, theta, v, omega = robot.T
         if len(spans) == 1:
             g, _, _ = spans[0]
             out = step_batch(navigators[g], x, y, theta, v, omega, pos, vel, walls, goal, dt)
         elif paper:  # the paper's navigators: one pass of the law, the social force per lane
-            out = navigate_lanes(x, y, theta, v, omega, pos, vel, walls, goal,
-                                 [(lo, hi, navigators[g].params, navigators[g].variant)
-                                  for g, lo, hi in spans], dt)
+            if constants is None or constants[0] is not spans:
+                blocks = [(lo, hi, navigators[g].params, navigators[g].variant)
+                          for g, lo, hi in spans]
+                constants = (spans, blocks, lane_constants(blocks))
+            out = navigate_lanes(x, y, theta, v, omega, pos, vel, walls, goal, constants[1], dt,
+                                 constants=constants[2])
         else:
             out = _joined([step_batch(navigators[g], x[lo:hi], y[lo:hi], theta[lo:hi], v[lo:hi],
                                       omega[lo:hi], pos[lo:hi], vel[lo:hi], walls[lo:hi],

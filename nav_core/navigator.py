@@ -105,29 +105,21 @@ def navigate_batch(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, params:
                           dt, seen)
 
 
-def navigate_lanes(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, lanes, dt: float = 0.02
-                   ) -> NavOutput:
+def navigate_lanes(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, lanes, dt: float = 0.02,
+                   *, constants: tuple | None = None) -> NavOutput:
     """``navigate_batch`` for B robots in blocks of their own parameters and variant:
     ``lanes`` a sequence of ``(lo, hi, params, variant)`` covering rows 0 … B in order.
     Each row's numbers are what ``navigate_batch`` gives it with its block's ``params`` and
     ``variant``, bit for bit: the social force runs per block, and the rest of the law
     reads each constant as a scalar where the blocks agree on it or as a per-row array
-    (the same arithmetic elementwise).
+    (the same arithmetic elementwise). ``constants``: ``lane_constants(lanes)``, if the
+    caller keeps it across ticks.
 
     Why: the lockstep simulator steps the four variants' trials together, and at tens of
     trials a tick pays per numpy call; this is one pass for all of them."""
     (x, y, theta, v, omega), ped_pos, ped_vel, walls, goal, _ = checked_batch(
         (x, y, theta, v, omega), ped_pos, ped_vel, walls, goal)
-    sizes = [hi - lo for lo, hi, _, _ in lanes]
-
-    def per_row(name: str, shape: tuple = ()):
-        values = [getattr(p, name) for _, _, p, _ in lanes]
-        if all(value == values[0] for value in values):
-            return values[0]
-        return np.repeat(np.array(values, float), sizes).reshape(-1, *shape)
-
-    law = SimpleNamespace(**{f: per_row(f) for f in _LAW_FIELDS})
-    walls_law = SimpleNamespace(alpha_b=per_row("alpha_b", (1,)), beta_b=per_row("beta_b", (1,)))
+    law, walls_law = lane_constants(lanes) if constants is None else constants
 
     def social(d, v_rel):
         if len(lanes) == 1:
@@ -140,6 +132,21 @@ def navigate_lanes(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, lanes, 
 
     return _navigate_rows(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, social, law,
                           walls_law, dt, None)
+
+
+def lane_constants(lanes) -> tuple[SimpleNamespace, SimpleNamespace]:
+    """The constants of eq. (4), (6)–(8) and of eq. (9) for ``navigate_lanes``' rows: each
+    a scalar where the lanes agree, else (B,) (eq. 9's (B, 1), against (B, K) walls)."""
+    sizes = [hi - lo for lo, hi, _, _ in lanes]
+
+    def per_row(name: str, shape: tuple = ()):
+        values = [getattr(p, name) for _, _, p, _ in lanes]
+        if all(value == values[0] for value in values):
+            return values[0]
+        return np.repeat(np.array(values, float), sizes).reshape(-1, *shape)
+
+    return (SimpleNamespace(**{f: per_row(f) for f in _LAW_FIELDS}),
+            SimpleNamespace(alpha_b=per_row("alpha_b", (1,)), beta_b=per_row("beta_b", (1,))))
 
 
 # The constants eq. (4) and (6)–(8) read (``_robot_law``, ``step_velocity``).
