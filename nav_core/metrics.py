@@ -118,6 +118,23 @@ def _segment_segment_distance(p0, p1, q0, q1) -> np.ndarray:
     return np.where(proper, 0.0, ends)
 
 
+def _wall_clearance(xy: np.ndarray, seg: np.ndarray) -> float:
+    """Min distance between the path ``xy`` (T, 2) (its T−1 segments) and the walls ``seg``
+    (K, 2, 2) [m].
+
+    The exact segment–segment distance is evaluated only for the (step, wall) pairs that can
+    hold the minimum: a step's distance lies within its length below its start's distance
+    to the wall, so a pair whose lower bound exceeds the smallest start distance cannot. Each
+    pair's distance is computed on its own, so the minimum is that of all pairs, bit for bit.
+    """
+    p0, p1 = xy[:-1, None, :], xy[1:, None, :]
+    q0, q1 = seg[None, :, 0, :], seg[None, :, 1, :]
+    start = _point_segment_distance(p0, q0, q1)  # (T-1, K): an upper bound of each pair's
+    step = np.linalg.norm(xy[1:] - xy[:-1], axis=-1)[:, None]
+    i, k = np.nonzero(~(start - step > np.min(start)))  # NaN keeps a pair
+    return float(_segment_segment_distance(p0[i, 0], p1[i, 0], q0[0, k], q1[0, k]).min())
+
+
 def _fill_gaps(t: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Bridge interior NaN gaps of tracks p (T, N, 2) linearly in t; outer gaps stay NaN."""
     n_t = t.shape[0]
@@ -283,12 +300,7 @@ def trial_metrics(t, robot_xy, robot_theta, robot_v, ped_xy, ped_vel, *, start, 
         if math.isfinite(t_enter) and t_enter <= t_end:
             v_vic = _mean_over(t, np.abs(speed), t_enter, t_end)
 
-    if seg.shape[0]:
-        clear = _segment_segment_distance(rxy[:-1, None, :], rxy[1:, None, :],
-                                          seg[None, :, 0, :], seg[None, :, 1, :])
-        min_wall_clearance = float(clear.min())
-    else:
-        min_wall_clearance = math.nan
+    min_wall_clearance = _wall_clearance(rxy, seg) if seg.shape[0] else math.nan
 
     return TrialMetrics(
         T_p=T_p,

@@ -453,3 +453,20 @@ def test_single_sample_is_rejected():
     one = {k: (v[:1] if isinstance(v, np.ndarray) else v) for k, v in sc.items()}
     with pytest.raises(ValueError, match="t"):
         trial_metrics(**one)
+
+
+def test_wall_clearance_screened_is_the_minimum_over_all_step_wall_pairs_bit_for_bit():
+    # Only the pairs a bound cannot rule out get the exact distance; the result must be the
+    # all-pairs minimum, on wandering and straight paths, crossing walls and point walls.
+    from nav_core.metrics import _segment_segment_distance, _wall_clearance
+
+    rng = np.random.default_rng(5)
+    for trial in range(120):
+        n = int(rng.integers(2, 300))
+        xy = np.cumsum(rng.normal(0, rng.choice([0.01, 0.3]), (n, 2)), axis=0)
+        walls = rng.uniform(-3, 3, (int(rng.integers(1, 6)), 2, 2))
+        if trial % 10 == 0:
+            walls[0, 1] = walls[0, 0]
+        every = _segment_segment_distance(xy[:-1, None, :], xy[1:, None, :], walls[None, :, 0, :],
+                                          walls[None, :, 1, :])
+        assert _wall_clearance(xy, walls) == every.min()
