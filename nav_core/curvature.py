@@ -166,18 +166,22 @@ def _fit(w: _Windows, j: np.ndarray) -> np.ndarray:
     return kappa
 
 
-# Relative error allowed for the Gram-matrix estimate of a window's Taubin solution against
-# the SVD's, per unit of the 3×3 problem's condition λ_max / (λ_2 − λ_min): its rounding is a
-# few 1e-16 of that (the Gram matrix squares the condition the SVD sees), so this bound is
-# loose by four orders of magnitude, which costs a few extra exact fits at most.
-_GRAM_TOL = 1e-12
+# Rounding of the Gram matrix relative to its trace: a few ε per entry, taken ~500× over.
+_GRAM_EPS = 1e-13
 
 
 def _estimates(w: _Windows) -> tuple[np.ndarray, np.ndarray]:
-    """Each window's Taubin curvature from the 3×3 Gram matrix of the same centred, scaled
-    data (``np.linalg.eigh``; far cheaper than the SVD of the padded windows) and a bound
-    on its difference from ``taubin_fit``'s; windows grouped by size, so a slow window's
-    128 samples do not pad the others'."""
+    """Each window's Taubin curvature estimated from the 3×3 Gram matrix G of the same
+    centred, scaled data, and a bound on its difference from ``taubin_fit``'s (the SVD's).
+
+    The solution is G's eigenvector of the smallest eigenvalue: the dominant one of G's
+    adjugate (eigenvalues λ₁λ₂ ≥ λ₁λ₃ ≥ λ₂λ₃), refined by two power steps, all in closed
+    form over every window at once (an eigensolver per window costs ~2 µs each, which is
+    what this replaces). Its error is bounded a posteriori: the angle to the true vector is
+    at most (|G v − ρ v| + the Gram matrix's rounding) / (λ₂ − ρ) (ρ the Rayleigh quotient,
+    λ₂ from the characteristic polynomial), so an inaccurate estimate (a degenerate window)
+    only widens its bound. Windows are grouped by size, so that a slow window's 128
+    samples do not pad the others'."""
     est = np.empty(w.centres.size)
     err = np.empty(w.centres.size)
     size = np.ceil(np.log2(w.m)).astype(int)
@@ -188,18 +192,42 @@ def _estimates(w: _Windows) -> tuple[np.ndarray, np.ndarray]:
         n = w.m[j].astype(float)
         centroid = (points * wf[..., None]).sum(axis=-2) / n[:, None]
         xy = (points - centroid[:, None, :]) * wf[..., None]
-        z = np.sum(xy * xy, axis=-1)
+        px, py = xy[..., 0], xy[..., 1]
+        z = px * px + py * py
         zmean = z.sum(axis=-1) / n
         scale = 2.0 * np.sqrt(zmean)
         z0 = (z - zmean[:, None]) / scale[:, None] * wf
-        cols = np.stack([z0, xy[..., 0], xy[..., 1]], axis=-1)
-        lam, vec = np.linalg.eigh(np.einsum("wmi,wmj->wij", cols, cols))
-        est[j] = 2.0 * np.abs(vec[:, 0, 0]) / scale
-        with np.errstate(divide="ignore", invalid="ignore"):
-            cond = lam[:, 2] / (lam[:, 1] - np.maximum(lam[:, 0], 0.0))
-        # a non-finite or negative condition (a degenerate window) makes the bound infinite
-        err[j] = np.where(cond >= 0, _GRAM_TOL * cond, np.inf) * 2.0 / scale + _GRAM_TOL * est[j]
+        g = np.array([(z0 * z0).sum(-1), (z0 * px).sum(-1), (z0 * py).sum(-1),
+                      (px * px).sum(-1), (px * py).sum(-1), (py * py).sum(-1)])
+        est[j], err[j] = _smallest(g, scale)
     return est, err
+
+
+def _smallest(g: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Curvature 2|v₀|/scale from G's smallest eigenvector v, and its error bound; ``g`` the
+    six entries (00, 01, 02, 11, 12, 22) of each window's G, (6, W)."""
+    g00, g01, g02, g11, g12, g22 = g
+    adj = np.array([[g11 * g22 - g12 * g12, g02 * g12 - g01 * g22, g01 * g12 - g02 * g11],
+                    [g02 * g12 - g01 * g22, g00 * g22 - g02 * g02, g01 * g02 - g00 * g12],
+                    [g01 * g12 - g02 * g11, g01 * g02 - g00 * g12, g00 * g11 - g01 * g01]])
+    v = adj[:, np.argmax(np.abs(adj[[0, 1, 2], [0, 1, 2]]), axis=0), np.arange(g.shape[1])]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for _ in range(2):
+            v = np.einsum("ijw,jw->iw", adj, v / np.sqrt((v * v).sum(0)))
+        v = v / np.sqrt((v * v).sum(0))
+        mat = np.array([[g00, g01, g02], [g01, g11, g12], [g02, g12, g22]])
+        gv = np.einsum("ijw,jw->iw", mat, v)
+        rho = (v * gv).sum(0)
+        residual = np.sqrt(((gv - rho * v) ** 2).sum(0))
+        trace = g00 + g11 + g22
+        s1 = trace - rho  # ≈ λ₁ + λ₂
+        p = adj[0, 0] + adj[1, 1] + adj[2, 2] - rho * s1  # ≈ λ₁λ₂
+        lam2 = 2.0 * p / (s1 + np.sqrt(np.maximum(s1 * s1 - 4.0 * p, 0.0)))
+        angle = (residual + _GRAM_EPS * trace) / (0.5 * (lam2 - rho))
+        est = 2.0 * np.abs(v[0]) / scale
+        # a non-finite or negative bound (a degenerate window) is no bound at all
+        bound = np.where(angle >= 0, 2.0 * 1.5 * angle / scale, np.inf) + _GRAM_EPS * est
+    return est, np.where(np.isfinite(est), bound, np.inf)
 
 
 def max_curvature(xy, window: float = 0.2) -> float:
