@@ -13,8 +13,11 @@ to rounding, not to the bit: math's exp and numpy's may differ in the last place
 
 from __future__ import annotations
 
+import importlib.util
 import math
+import os
 from dataclasses import dataclass
+from functools import lru_cache
 from types import SimpleNamespace
 
 import numpy as np
@@ -100,9 +103,10 @@ def navigate_batch(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, params:
     """
     (x, y, theta, v, omega), ped_pos, ped_vel, walls, goal, seen = checked_batch(
         (x, y, theta, v, omega), ped_pos, ped_vel, walls, goal, ped_seen)
+    jit = _compiled(len(x))
     return _navigate_rows(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal,
-                          lambda d, v_rel: social_forces(variant, d, v_rel, params), params, params,
-                          dt, seen)
+                          lambda d, v_rel: social_forces(variant, d, v_rel, params, compiled=jit),
+                          params, params, dt, seen)
 
 
 def navigate_lanes(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, lanes, dt: float = 0.02,
@@ -120,14 +124,15 @@ def navigate_lanes(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, lanes, 
     (x, y, theta, v, omega), ped_pos, ped_vel, walls, goal, _ = checked_batch(
         (x, y, theta, v, omega), ped_pos, ped_vel, walls, goal)
     law, walls_law = lane_constants(lanes) if constants is None else constants
+    jit = _compiled(len(x))
 
     def social(d, v_rel):
         if len(lanes) == 1:
             (_, _, params, variant), = lanes
-            return social_forces(variant, d, v_rel, params)
+            return social_forces(variant, d, v_rel, params, compiled=jit)
         f_soc = np.empty(d.shape)
         for lo, hi, params, variant in lanes:
-            f_soc[lo:hi] = social_forces(variant, d[lo:hi], v_rel[lo:hi], params)
+            f_soc[lo:hi] = social_forces(variant, d[lo:hi], v_rel[lo:hi], params, compiled=jit)
         return f_soc
 
     return _navigate_rows(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, social, law,
@@ -147,6 +152,18 @@ def lane_constants(lanes) -> tuple[SimpleNamespace, SimpleNamespace]:
 
     return (SimpleNamespace(**{f: per_row(f) for f in _LAW_FIELDS}),
             SimpleNamespace(alpha_b=per_row("alpha_b", (1,)), beta_b=per_row("beta_b", (1,))))
+
+
+def _compiled(b: int) -> bool:
+    """Whether a batch of ``b`` robots computes the predictive average compiled (the same
+    numbers, nav_core.pred_kernel): two or more, unless the environment sets
+    ``PEDSAFE_NO_JIT`` (one robot, e.g. ``pedsafe sim``, needs no compiler)."""
+    return b >= 2 and not os.environ.get("PEDSAFE_NO_JIT") and _have_numba()
+
+
+@lru_cache(maxsize=1)
+def _have_numba() -> bool:
+    return importlib.util.find_spec("numba") is not None
 
 
 # The constants eq. (4) and (6)–(8) read (``_robot_law``, ``step_velocity``).

@@ -54,18 +54,19 @@ def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def social_forces(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
-                  params: Params) -> np.ndarray:
+                  params: Params, *, compiled: bool = False) -> np.ndarray:
     """Social force on the robot from each pedestrian [N], same shape as ``d``.
 
     ``d`` (N, 2) pedestrian→robot [m], ``v_rel`` (N, 2) = u_ped − v_robot [m/s].
     SFM eq. (10), TSFM eq. (11); PSFM/PTSFM the horizon average eq. (13), or the
     decaying weight eq. (14) when ``params.weighting == "decay"``. Any leading
-    shape broadcasts, e.g. (G, N, 2) for a grid of robot positions.
+    shape broadcasts, e.g. (G, N, 2) for a grid of robot positions. ``compiled`` runs the
+    predictive average compiled (nav_core.pred_kernel), with the same numbers.
     """
     variant = Variant(variant)
     if not variant.predictive:
         return instantaneous_force(variant, *_as_pairs(d, v_rel), params)
-    return predicted_force(variant, d, v_rel, params)
+    return predicted_force(variant, d, v_rel, params, compiled=compiled)
 
 
 def _as_pairs(d, v_rel) -> tuple[np.ndarray, np.ndarray]:
@@ -78,11 +79,12 @@ def _as_pairs(d, v_rel) -> tuple[np.ndarray, np.ndarray]:
 
 
 def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
-                    params: Params) -> np.ndarray:
+                    params: Params, *, compiled: bool = False) -> np.ndarray:
     """Predicted social force, eq. (13) or (14), of ``variant``'s family [N].
 
     With ``weighting == "uniform"`` and T_h = 0 this is the instantaneous law
-    (the limit of eq. (13) as T_h → 0).
+    (the limit of eq. (13) as T_h → 0). ``compiled``: the same computation compiled
+    (nav_core.pred_kernel, bit for bit this one) when every pair moves.
     """
     d, v_rel = _as_pairs(d, v_rel)
     decay = params.weighting == "decay"
@@ -101,6 +103,12 @@ def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
     w = np.abs(vz)
     moving = w > _STILL
     all_moving = moving.all()  # the usual case skips two np.where (a tick pays per numpy call)
+    if compiled and all_moving and m and params.quad_nodes <= 128:
+        from nav_core import pred_kernel
+
+        x, wq = _gauss_legendre(params.quad_nodes)
+        return pred_kernel.predicted(d.reshape(-1, 2), v_rel.reshape(-1, 2), uses_pttc, decay,
+                                     horizon, params, x, wq).reshape(shape)
     if not all_moving:
         w = np.where(moving, w, 1.0)
     e = vz / w if all_moving else np.where(moving, vz / w, 0.0)  # ê

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import quad
 
-from nav_core import Params, Variant, social_forces
+from nav_core import Params, Variant, params_for, social_forces
 from nav_core.forces import sfm_force, tsfm_force
 
 
@@ -184,3 +184,27 @@ def test_a_pedestrian_abreast_or_on_a_collision_course_gives_finite_forces_witho
     assert np.isfinite(f).all()
     ahead_on_course = (d[:, 0] >= 1.0) & (d[:, 1] <= 1e-9) & (v[:, 0] >= 2.0)
     assert (np.abs(f[ahead_on_course, 0]) > 1.0).all()  # a closing pedestrian still pushes
+
+
+@pytest.mark.parametrize("variant", [Variant.PSFM, Variant.PTSFM])
+@pytest.mark.parametrize("weighting", ["uniform", "decay"])
+@pytest.mark.parametrize("cap", [np.inf, 300.0])
+def test_the_compiled_average_is_the_numpy_one_bit_for_bit(variant, weighting, cap):
+    # nav_core.pred_kernel (the batches' path) against this module's numpy version, over
+    # near and far pairs, slow and fast, head-on collision courses and pairs abreast.
+    import dataclasses
+
+    from nav_core.prediction import predicted_force
+
+    rng = np.random.default_rng([len(weighting), int(variant.uses_pttc)])
+    p = dataclasses.replace(params_for(variant), weighting=weighting, force_cap=cap)
+    d = rng.normal(size=(600, 2)) * rng.choice([0.01, 0.5, 3.0, 20.0], (600, 1))
+    v = rng.normal(size=(600, 2)) * rng.choice([0.01, 0.3, 1.5], (600, 1))
+    d[:40] = v[:40] * -rng.uniform(0.1, 5, (40, 1))
+    d[40:60, 0] = 1e-300
+    want = predicted_force(variant, d, v, p)
+    np.testing.assert_array_equal(predicted_force(variant, d, v, p, compiled=True), want)
+    # a pair at rest relative to the robot leaves the whole call to numpy: the same again
+    v[5] = 0.0
+    np.testing.assert_array_equal(predicted_force(variant, d, v, p, compiled=True),
+                                  predicted_force(variant, d, v, p))
