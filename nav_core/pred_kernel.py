@@ -11,8 +11,10 @@ every expression in the same order; ``math.exp`` / ``math.asinh`` are the C libr
 numpy's are here; numpy's complex products and moduli use fused multiply-adds (its SIMD
 loops: re = fma(a_r, b_r, −a_i b_i), im = fma(a_r, b_i, a_i b_r); |z| = m·√fma(r, r, 1)),
 so those are written with LLVM's ``fma``; each node sum is numpy's pairwise sum over
-a row and each panel sum ``np.bincount``'s running sum from 0. Pairs at rest relative to
-the robot (|v_rel| ≤ 1e-9 m/s) are left to the numpy version (``available``).
+a row and each panel sum ``np.bincount``'s running sum from 0. A call with a pair at rest
+relative to the robot (|v_rel| ≤ 1e-9 m/s) is left to the numpy version. The plain laws,
+eq. (10) and (11), are here too (``instantaneous``): at a few pairs per lane their numpy
+calls cost more than their arithmetic as well.
 """
 
 from __future__ import annotations
@@ -23,7 +25,9 @@ from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["predicted"]
+__all__ = ["instantaneous", "predicted"]
+
+_TINY = float(np.finfo(float).tiny)
 
 _COMPILE_LOCK = threading.Lock()
 
@@ -45,19 +49,50 @@ def _compiled():
         for name in ("_cabs", "_pairwise"):
             if not hasattr(g[name], "py_func"):
                 g[name] = njit(cache=True)(g[name])
-        return njit(cache=True)(_kernel)
+        return njit(cache=True)(_kernel), njit(cache=True)(_instant_kernel)
 
 
 def predicted(d: np.ndarray, v_rel: np.ndarray, uses_pttc: bool, decay: bool, horizon: float,
-              params, x_nodes: np.ndarray, w_nodes: np.ndarray) -> np.ndarray:
-    """``predicted_force``'s (M, 2) result for (M, 2) pairs ``d``, ``v_rel`` that all move
-    relative to the robot."""
+              params, x_nodes: np.ndarray, w_nodes: np.ndarray) -> np.ndarray | None:
+    """``predicted_force``'s (M, 2) result for (M, 2) pairs ``d``, ``v_rel``; None if a
+    pair is at rest relative to the robot (the numpy version handles those)."""
     out = np.empty(d.shape)
-    _compiled()(np.ascontiguousarray(d, float), np.ascontiguousarray(v_rel, float),
-                uses_pttc, decay, float(horizon), float(params.beta), float(params.beta_t),
-                float(params.t_cr), float(params.alpha), float(params.force_cap),
-                np.ascontiguousarray(x_nodes, float), np.ascontiguousarray(w_nodes, float), out)
+    moving = _compiled()[0](np.ascontiguousarray(d, float), np.ascontiguousarray(v_rel, float),
+                            uses_pttc, decay, float(horizon), float(params.beta),
+                            float(params.beta_t), float(params.t_cr), float(params.alpha),
+                            float(params.force_cap), np.ascontiguousarray(x_nodes, float),
+                            np.ascontiguousarray(w_nodes, float), out)
+    return out if moving else None
+
+
+def instantaneous(d: np.ndarray, v_rel: np.ndarray, uses_pttc: bool, params) -> np.ndarray:
+    """``nav_core.forces.instantaneous_force``'s (M, 2) result (eq. 10 or 11) for (M, 2)
+    pairs, bit for bit."""
+    out = np.empty(d.shape)
+    _compiled()[1](np.ascontiguousarray(d, float), np.ascontiguousarray(v_rel, float), uses_pttc,
+                   float(params.beta), float(params.beta_t), float(params.t_cr),
+                   float(params.alpha), float(params.force_cap), out)
     return out
+
+
+def _instant_kernel(d, v_rel, uses_pttc, beta, beta_t, t_cr, alpha, force_cap, out):
+    capped = force_cap != math.inf
+    for j in range(d.shape[0]):
+        dx, dy = d[j, 0], d[j, 1]
+        r = _cabs(dx, dy)  # forces._unit: |d| and d / max(|d|, TINY)
+        rr = max(r, _TINY)
+        ex, ey = dx / rr, dy / rr
+        if uses_pttc:  # forces.pttc and tsfm_magnitude
+            rate = dx * v_rel[j, 0] + dy * v_rel[j, 1]
+            tc = (dx * dx + dy * dy) / rate if rate > 0 else math.inf
+            tc = min(tc, t_cr + 750.0 * beta_t)
+            mag = math.exp((t_cr - tc) * (1.0 / beta_t))
+        else:  # sfm_magnitude
+            mag = alpha * math.exp(r * (-1.0 / beta))
+        if capped:
+            mag = min(mag, force_cap)
+        out[j, 0] = mag * ex
+        out[j, 1] = mag * ey
 
 
 def _fma(x, y, z):  # replaced by LLVM's fused multiply-add when compiled
@@ -108,6 +143,9 @@ def _kernel(d, v_rel, uses_pttc, decay, horizon, beta, beta_t, t_cr, alpha, forc
     ga = np.empty(n_q)
     gg = np.empty(n_q)
     capped = force_cap != math.inf
+    for j in range(d.shape[0]):
+        if not _cabs(v_rel[j, 0], v_rel[j, 1]) > 1e-9:  # prediction._STILL
+            return False
     for j in range(d.shape[0]):
         dr, di, vr, vi = d[j, 0], d[j, 1], v_rel[j, 0], v_rel[j, 1]
         w = _cabs(vr, vi)
@@ -195,3 +233,4 @@ def _kernel(d, v_rel, uses_pttc, decay, horizon, beta, beta_t, t_cr, alpha, forc
         ci = 0.0 + (0.0 * 0.0 + across)
         out[j, 0] = _fma(cr, er, -(ci * ei))
         out[j, 1] = _fma(cr, ei, ci * er)
+    return True

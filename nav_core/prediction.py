@@ -65,7 +65,13 @@ def social_forces(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
     """
     variant = Variant(variant)
     if not variant.predictive:
-        return instantaneous_force(variant, *_as_pairs(d, v_rel), params)
+        d, v_rel = _as_pairs(d, v_rel)
+        if compiled:
+            from nav_core import pred_kernel
+
+            return pred_kernel.instantaneous(d.reshape(-1, 2), v_rel.reshape(-1, 2),
+                                             variant.uses_pttc, params).reshape(d.shape)
+        return instantaneous_force(variant, d, v_rel, params)
     return predicted_force(variant, d, v_rel, params, compiled=compiled)
 
 
@@ -93,6 +99,14 @@ def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
     horizon = DECAY_HORIZON if decay else params.t_h
     uses_pttc = Variant(variant).uses_pttc
     shape = d.shape
+    if compiled and d.size and params.quad_nodes <= 128:
+        from nav_core import pred_kernel
+
+        x, wq = _gauss_legendre(params.quad_nodes)
+        f = pred_kernel.predicted(d.reshape(-1, 2), v_rel.reshape(-1, 2), uses_pttc, decay,
+                                  horizon, params, x, wq)
+        if f is not None:  # None: a pair at rest, which the arrays below handle
+            return f.reshape(shape)
     # (M,) pairs, any leading shape, each 2-vector as the complex number x + iy: a change
     # of frame is then one product (and far fewer numpy calls, which is what a tick costs).
     dz, vz = as_complex(d).reshape(-1), as_complex(v_rel).reshape(-1)
@@ -103,12 +117,6 @@ def predicted_force(variant: Variant, d: np.ndarray, v_rel: np.ndarray,
     w = np.abs(vz)
     moving = w > _STILL
     all_moving = moving.all()  # the usual case skips two np.where (a tick pays per numpy call)
-    if compiled and all_moving and m and params.quad_nodes <= 128:
-        from nav_core import pred_kernel
-
-        x, wq = _gauss_legendre(params.quad_nodes)
-        return pred_kernel.predicted(d.reshape(-1, 2), v_rel.reshape(-1, 2), uses_pttc, decay,
-                                     horizon, params, x, wq).reshape(shape)
     if not all_moving:
         w = np.where(moving, w, 1.0)
     e = vz / w if all_moving else np.where(moving, vz / w, 0.0)  # ê

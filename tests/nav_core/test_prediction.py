@@ -208,3 +208,18 @@ def test_the_compiled_average_is_the_numpy_one_bit_for_bit(variant, weighting, c
     v[5] = 0.0
     np.testing.assert_array_equal(predicted_force(variant, d, v, p, compiled=True),
                                   predicted_force(variant, d, v, p))
+
+
+@pytest.mark.parametrize("variant", [Variant.SFM, Variant.TSFM])
+@pytest.mark.parametrize("cap", [np.inf, 300.0])
+def test_the_compiled_plain_laws_are_the_numpy_ones_bit_for_bit(variant, cap):
+    import dataclasses
+
+    rng = np.random.default_rng(int(variant.uses_pttc))
+    p = dataclasses.replace(params_for(variant), force_cap=cap)
+    d = rng.normal(size=(3, 400, 2)) * rng.choice([0.01, 0.5, 3.0, 20.0], (3, 400, 1))
+    v = rng.normal(size=(3, 400, 2)) * rng.choice([0.0, 0.01, 0.3, 1.5], (3, 400, 1))
+    d[0, :20] = v[0, :20] * -rng.uniform(0.1, 5, (20, 1))  # head-on
+    d[1, :5] = 0.0  # on top of the robot: no direction
+    np.testing.assert_array_equal(social_forces(variant, d, v, p, compiled=True),
+                                  social_forces(variant, d, v, p))
