@@ -26,6 +26,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from nav_core import jit, robot_kernel
 from nav_core.dynamics import step_poses
 from nav_core.navigator import lane_constants, navigate_lanes
 from nav_core.navigators import SocialForce, step_batch
@@ -81,6 +82,7 @@ def run_lanes(lanes: Sequence[Lane], dt: float, model: PedModel) -> list[list[Tr
     lane_of = np.repeat(np.arange(len(lanes)), counts)
     navigators = [lane.navigator for lane in lanes]
     paper = all(isinstance(nav, SocialForce) for nav in navigators)
+    compiled = jit.enabled(len(setups))  # the robots' arcs (nav_core.robot_kernel)
     if not setups:
         return [[] for _ in lanes]
     b_all = len(setups)
@@ -174,11 +176,17 @@ def run_lanes(lanes: Sequence[Lane], dt: float, model: PedModel) -> list[list[Tr
             for b, i in enumerate(live):
                 noise[b] = setups[i].noise_rng.normal(0.0, model.noise, size=(BLOCK, 2, n))
         waiting = None if start_time is None else k * dt < start_time
-        robot_vel = np.column_stack([v * np.cos(theta), v * np.sin(theta)])
+        if compiled:
+            moved, robot_vel = robot_kernel.advance(robot, v_cmd, omega_cmd, dt)
+        else:
+            robot_vel = np.column_stack([v * np.cos(theta), v * np.sin(theta)])
         pos, vel = step_lockstep(pos, vel, goals, traits, robot[:, :2], robot_vel, walls, dt,
                                  noise[:, k % BLOCK] if noisy else None, model, waiting)
-        x, y, theta = step_poses(x, y, theta, v_cmd, omega_cmd, dt)
-        robot = np.column_stack([x, y, theta, v_cmd, omega_cmd])
+        if compiled:
+            robot = moved
+        else:
+            x, y, theta = step_poses(x, y, theta, v_cmd, omega_cmd, dt)
+            robot = np.column_stack([x, y, theta, v_cmd, omega_cmd])
         k += 1
     series = (rec, vec, f_bnd, ped_pos, ped_vel, f_soc, pttc)
     first = np.cumsum([0] + counts)

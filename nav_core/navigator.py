@@ -13,11 +13,8 @@ to rounding, not to the bit: math's exp and numpy's may differ in the last place
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import os
 from dataclasses import dataclass
-from functools import lru_cache
 from types import SimpleNamespace
 
 import numpy as np
@@ -25,6 +22,7 @@ import numpy as np
 from nav_core.dynamics import step_velocity
 from nav_core.forces import boundary_forces, pttc
 from nav_core.inputs import checked_batch, checked_pedestrians, checked_walls_goal, expand_rows
+from nav_core.jit import enabled
 from nav_core.params import Params, Variant
 from nav_core.prediction import social_forces
 from nav_core.state import RobotState
@@ -103,7 +101,7 @@ def navigate_batch(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, params:
     """
     (x, y, theta, v, omega), ped_pos, ped_vel, walls, goal, seen = checked_batch(
         (x, y, theta, v, omega), ped_pos, ped_vel, walls, goal, ped_seen)
-    jit = _compiled(len(x))
+    jit = enabled(len(x))
     return _navigate_rows(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal,
                           lambda d, v_rel: social_forces(variant, d, v_rel, params, compiled=jit),
                           params, params, dt, seen)
@@ -124,7 +122,7 @@ def navigate_lanes(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, lanes, 
     (x, y, theta, v, omega), ped_pos, ped_vel, walls, goal, _ = checked_batch(
         (x, y, theta, v, omega), ped_pos, ped_vel, walls, goal)
     law, walls_law = lane_constants(lanes) if constants is None else constants
-    jit = _compiled(len(x))
+    jit = enabled(len(x))
 
     def social(d, v_rel):
         if len(lanes) == 1:
@@ -152,18 +150,6 @@ def lane_constants(lanes) -> tuple[SimpleNamespace, SimpleNamespace]:
 
     return (SimpleNamespace(**{f: per_row(f) for f in _LAW_FIELDS}),
             SimpleNamespace(alpha_b=per_row("alpha_b", (1,)), beta_b=per_row("beta_b", (1,))))
-
-
-def _compiled(b: int) -> bool:
-    """Whether a batch of ``b`` robots computes the predictive average compiled (the same
-    numbers, nav_core.pred_kernel): two or more, unless the environment sets
-    ``PEDSAFE_NO_JIT`` (one robot, e.g. ``pedsafe sim``, needs no compiler)."""
-    return b >= 2 and not os.environ.get("PEDSAFE_NO_JIT") and _have_numba()
-
-
-@lru_cache(maxsize=1)
-def _have_numba() -> bool:
-    return importlib.util.find_spec("numba") is not None
 
 
 # The constants eq. (4) and (6)–(8) read (``_robot_law``, ``step_velocity``).

@@ -17,13 +17,13 @@ list (crowds above 64), ``available`` says no and the array version runs instead
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import threading
 from functools import lru_cache
 
 import numpy as np
 
+from nav_core.jit import have_numba
 from nav_core.ped_model import PedModel
 
 __all__ = ["available", "step"]
@@ -35,12 +35,7 @@ _MAX_WALLS = 8  # numpy's row sum runs left to right up to 8 terms; beyond, pair
 def available(n_peds: int, n_walls: int) -> bool:
     """Whether the compiled step reproduces the array version for this batch shape (and
     numba is installed)."""
-    return n_peds <= _MAX_PEDS and n_walls <= _MAX_WALLS and _have_numba()
-
-
-@lru_cache(maxsize=1)
-def _have_numba() -> bool:
-    return importlib.util.find_spec("numba") is not None
+    return n_peds <= _MAX_PEDS and n_walls <= _MAX_WALLS and have_numba()
 
 
 @lru_cache(maxsize=32)

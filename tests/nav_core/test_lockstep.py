@@ -158,3 +158,22 @@ def test_lanes_of_several_navigators_in_one_batch_give_what_each_gives_alone():
                       "f_bnd", "pttc", "ped_pos", "ped_vel", "v_des", "force"):
                 np.testing.assert_array_equal(getattr(got, f), getattr(want, f), err_msg=f)
             assert got.reached_goal == want.reached_goal and len(got) == len(want)
+
+
+def test_the_compiled_robot_step_follows_the_same_arcs_bit_for_bit():
+    from nav_core import robot_kernel
+
+    rng = np.random.default_rng(9)
+    n = 3000
+    robot = np.column_stack([rng.normal(size=(n, 2)) * 5, rng.uniform(-30, 30, n),
+                             rng.uniform(0.0, 1.5, n), rng.normal(size=n)])
+    robot[:4, 2] = [math.pi, -math.pi, 3 * math.pi, -0.0]
+    v_cmd = rng.uniform(0.0, 1.5, n)
+    omega_cmd = rng.normal(size=n) * rng.choice([0.0, 1e-12, 1e-6, 1.0], n)
+    moved, vel = robot_kernel.advance(robot, v_cmd, omega_cmd, 0.02)
+    x, y, theta, v, _ = robot.T
+    want = step_poses(x, y, theta, v_cmd, omega_cmd, 0.02)
+    for axis in range(3):
+        np.testing.assert_array_equal(moved[:, axis], want[axis])
+    np.testing.assert_array_equal(moved[:, 3:], np.column_stack([v_cmd, omega_cmd]))
+    np.testing.assert_array_equal(vel, np.column_stack([v * np.cos(theta), v * np.sin(theta)]))
