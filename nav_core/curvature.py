@@ -230,18 +230,24 @@ def _smallest(g: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return est, np.where(np.isfinite(est), bound, np.inf)
 
 
-def max_curvature(xy, window: float = 0.2) -> float:
+def max_curvature(xy, window: float = 0.2, *, compiled: bool = False) -> float:
     """ρ_max [1/m] of a path (paper §V-B): the largest window curvature.
 
     0.0 for a single straight segment (two distinct samples); NaN if the robot never moved.
     The maximum of ``window_curvatures``' values, fitted exactly only for the windows that
-    can hold it: a cheap estimate with an error bound rules out the others.
+    can hold it: a cheap estimate with an error bound rules out the others (``compiled``:
+    the estimate compiled, nav_core.curvature_kernel; the same ρ_max).
     """
     xy = np.asarray(xy, dtype=float)
     w = _windows(xy, window, 128)
     if w is None:
         return 0.0 if _distinct_path(xy).shape[0] == 2 else float("nan")
-    est, err = _estimates(w)
+    if compiled:
+        from nav_core import curvature_kernel
+
+        est, err = curvature_kernel.estimates(w.p, w.lo, w.hi, w.m, w.stride, _GRAM_EPS)
+    else:
+        est, err = _estimates(w)
     floor = np.max(est - err)
     candidates = np.flatnonzero(~(est + err < floor))  # NaN estimates stay candidates
     return float(_fit(w, candidates).max())

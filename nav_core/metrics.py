@@ -193,14 +193,15 @@ def _tracks(a, name: str, n_t: int) -> np.ndarray:
 
 def trial_metrics(t, robot_xy, robot_theta, robot_v, ped_xy, ped_vel, *, start, goal,
                   walls=None, vicinity: float = 5.0, personal_zone: float = 1.2,
-                  curvature_window: float = 0.2) -> TrialMetrics:
+                  curvature_window: float = 0.2, compiled: bool = False) -> TrialMetrics:
     """Compute the paper's objective metrics (§V-B) and a few extra ones for one trial.
 
     t (T,) strictly increasing time [s], T >= 2; robot_xy (T, 2) [m]; robot_theta (T,) [rad];
     robot_v (T,) forward speed [m/s]; ped_xy, ped_vel (T, 2) or (T, N, 2) [m], [m/s] in the same
     world frame (NaN = not seen); start, goal (2,) [m]: the robot's start->goal axis defines
     "ahead"; walls (K, 2, 2) segments [m] or None; vicinity [m] (paper: 5 m); personal_zone [m];
-    curvature_window [m] (paper: 20 cm).
+    curvature_window [m] (paper: 20 cm); ``compiled`` screens ρ_max's windows compiled
+    (nav_core.curvature.max_curvature; the same numbers).
 
     - T_p: min over ticks and pedestrians of t_c = |d|²/(d·v_rel), d = p_robot - p_ped,
       v_rel = u_ped - v·(cos θ, sin θ) (eq. tcj), counting only approaching pairs.
@@ -307,7 +308,7 @@ def trial_metrics(t, robot_xy, robot_theta, robot_v, ped_xy, ped_vel, *, start, 
         v_vic=float(v_vic),
         D_min=D_min,
         D_lat=float(D_lat),
-        rho_max=max_curvature(rxy, curvature_window),
+        rho_max=max_curvature(rxy, curvature_window, compiled=compiled),
         path_length=float(np.sum(np.linalg.norm(np.diff(rxy, axis=0), axis=1))),
         duration=float(t[-1] - t[0]),
         min_wall_clearance=min_wall_clearance,

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from nav_core import jit
 from nav_core.dynamics import step_pose
 from nav_core.lockstep import Lane, run_lanes
 from nav_core.navigators import Navigator, SocialForce, navigator_for, navigator_name
@@ -238,7 +239,8 @@ def run_trial_groups(groups, dt: float = 0.02, model: PedModel = DEFAULT_MODEL,
                 for t in run_sensed(lane.setups, lane.navigator, dt, model, sim, observers)]
                for lane in lanes]
     if metrics:
-        out = [[_with_metrics(r, s) for r, s in zip(results, lane.setups)]
+        compiled = jit.enabled(sum(len(lane.setups) for lane in lanes))
+        out = [[_with_metrics(r, s, compiled) for r, s in zip(results, lane.setups)]
                for results, lane in zip(out, lanes)]
     return out
 
@@ -262,12 +264,12 @@ def setup_trial(spec: TrialSpec, dt: float, model: PedModel = DEFAULT_MODEL) -> 
                       axis_len=axis_len)
 
 
-def _with_metrics(result: TrialResult, trial: TrialSetup) -> TrialResult:
+def _with_metrics(result: TrialResult, trial: TrialSetup, compiled: bool = False) -> TrialResult:
     if len(result) < 2:
         return result
     from nav_core.metrics import trial_metrics
 
     metrics = trial_metrics(result.t, result.robot_xy, result.robot_theta, result.robot_v,
                             result.ped_pos, result.ped_vel, start=trial.start, goal=trial.goal,
-                            walls=trial.walls)
+                            walls=trial.walls, compiled=compiled)
     return dataclasses.replace(result, metrics=metrics)

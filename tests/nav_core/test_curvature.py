@@ -229,7 +229,7 @@ def test_bad_window_and_fit_inputs_raise():
 def test_max_curvature_is_the_largest_window_fit_exactly():
     # max_curvature fits only the windows a cheap estimate cannot rule out: its value must
     # be the largest of all windows' exact fits, bit for bit, on turns, straights, stops and
-    # slow (thinned) stretches; the estimate must lie within its stated bound.
+    # slow (thinned) stretches; the estimate (array or compiled) must lie within its bound.
     from nav_core.curvature import _estimates, _windows
 
     paths = [circle_path(0.8, 0.01, duration=8.0), circle_path(2.0, 1.0),
@@ -240,8 +240,14 @@ def test_max_curvature_is_the_largest_window_fit_exactly():
         step = rng.uniform(0.0005, 0.04, 400) * rng.choice([0.005, 1.0], 400, p=[0.2, 0.8])
         paths.append(np.cumsum(np.c_[step * np.cos(heading), step * np.sin(heading)], axis=0)
                      + rng.uniform(-20, 20, 2))
+    from nav_core import curvature_kernel
+    from nav_core.curvature import _GRAM_EPS
+
     for xy in paths:
         _, kappa = window_curvatures(xy)
         assert max_curvature(xy) == kappa.max()
-        est, err = _estimates(_windows(xy, 0.2, 128))
-        assert np.all(np.abs(est - kappa) <= err)
+        assert max_curvature(xy, compiled=True) == kappa.max()
+        w = _windows(xy, 0.2, 128)
+        for est, err in (_estimates(w),
+                         curvature_kernel.estimates(w.p, w.lo, w.hi, w.m, w.stride, _GRAM_EPS)):
+            assert np.all(np.abs(est - kappa) <= err)
