@@ -40,14 +40,18 @@ PASSWORD = "bench-loop-load-password"
 
 LOAD = r"""
 import asyncio, json, sys, time
-port, token, seconds = int(sys.argv[1]), sys.argv[2], float(sys.argv[3])
+port, token, seconds, rps = int(sys.argv[1]), sys.argv[2], float(sys.argv[3]), float(sys.argv[4])
 base = f"http://127.0.0.1:{port}"
 counts, requests = [0] * 5, [0]
 
 async def http_client(c, stop):
+    gap = 20 / rps if rps > 0 else 0.0  # each of the 20 clients' share of the rate
+    due = time.monotonic()
     while time.monotonic() < stop:
         await c.get("/api/status", headers={"Authorization": f"Bearer {token}"})
         requests[0] += 1
+        due += gap
+        await asyncio.sleep(max(0.0, due - time.monotonic()))
 
 async def telemetry(i, stop):
     from websockets.asyncio.client import connect
@@ -91,12 +95,12 @@ asyncio.run(main())
 """
 
 
-def phase(srv, token: str, seconds: float, script: str) -> dict:
+def phase(srv, token: str, seconds: float, script: str, rps: float = 0.0) -> dict:
     """Run ``script`` (the load, or one telemetry client alone) for ``seconds``; the loop's
     stats over the ticks of that time."""
     lab = srv.lab
     ticks0, over0 = lab.loop.stats.ticks, lab.loop.stats.overruns
-    out = subprocess.run([sys.executable, "-c", script, str(srv.port), token, str(seconds)], cwd=ROOT,
+    out = subprocess.run([sys.executable, "-c", script, str(srv.port), token, str(seconds), str(rps)], cwd=ROOT,
                          capture_output=True, text=True, timeout=seconds + 120,
                          env={**os.environ, "PYTHONPATH": str(ROOT)})
     if out.returncode != 0:
@@ -113,19 +117,29 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=10.0, help="each phase (the loop's stats window is 10 s)")
     ap.add_argument("--switch-ms", type=float, default=None,
                     help=f"sys.setswitchinterval [ms] (default: leave it, {sys.getswitchinterval() * 1e3:g} ms)")
+    ap.add_argument("--rps", type=float, default=0.0,
+                    help="the 20 clients' total request rate [1/s] (0: as fast as answered; "
+                         "the issue measured 47)")
+    ap.add_argument("--realtime", type=int, default=0, metavar="PRIO",
+                    help="as `pedsafe serve --realtime PRIO`: the world's and the loop's threads at "
+                         "SCHED_FIFO (needs CAP_SYS_NICE; 0: off, the default)")
     args = ap.parse_args()
     if args.switch_ms is not None:
         sys.setswitchinterval(args.switch_ms / 1e3)
-    link = SimLink("facing", seed=0, time_scale=1.0)
+    link = SimLink("facing", seed=0, time_scale=1.0, realtime_priority=args.realtime)
     with tempfile.TemporaryDirectory() as tmp, \
             live_server(Path(tmp) / "data", password=PASSWORD, time_scale=1.0, link_factory=lambda c, s: link) as srv:
         token = httpx.post(f"{srv.url}/api/login", json={"password": PASSWORD}, timeout=30).json()["token"]
         time.sleep(2.0)
         rows = [("before", phase(srv, token, args.seconds, IDLE)),
-                ("during", phase(srv, token, args.seconds, LOAD)),
+                ("during", phase(srv, token, args.seconds, LOAD, args.rps)),
                 ("after", phase(srv, token, args.seconds, IDLE))]
+    rt = link.realtime.as_dict()
     print(f"\nControl loop at 50 Hz (time scale 1) vs web load; switch interval "
-          f"{sys.getswitchinterval() * 1e3:g} ms (target: jitter p99 < 2 ms, telemetry 20 Hz)")
+          f"{sys.getswitchinterval() * 1e3:g} ms; real-time "
+          + (f"SCHED_FIFO {rt['priority']} on {', '.join(rt['threads'])}" if rt["threads"]
+             else f"off{' (refused: ' + rt['refused'] + ')' if rt['refused'] else ''}")
+          + " (target: jitter p99 < 2 ms, telemetry 20 Hz)")
     print(f"{'phase':<7} {'req/s':>6} {'jitter p99 ms':>13} {'period p99 ms':>13} {'ticks':>6} {'overruns':>8} "
           f"{'telemetry Hz (min/mean)':>24}")
     for name, r in rows:

@@ -67,8 +67,8 @@ from app.control.trial_run import COUNTDOWN_S  # noqa: E402
 from nav_core.params import Variant, params_for  # noqa: E402
 from robot_link.config import PerceptionSettings, RealtimeSettings, load_config  # noqa: E402
 from robot_link.emulator.node import control  # noqa: E402
+from robot_link.realtime import promote  # noqa: E402
 from robot_link.zenoh.link import LATENCY_WINDOW, open_link  # noqa: E402
-from robot_link.zenoh.realtime import promote  # noqa: E402
 
 
 def free_port() -> int:

@@ -114,14 +114,21 @@ class SteppedWorld(Protocol):
     lockstep: bool
 
 
+class RealtimeStatus(Protocol):
+    def as_dict(self) -> dict[str, Any]: ...
+
+
 @runtime_checkable
 class RealtimeThreads(Protocol):
     """A link that runs its sensor-to-command path at real-time priority (ZenohLink, robot.toml
-    ``[realtime]``): the control loop's threads join it, as the loop is on that path too."""
+    ``[realtime]``; SimLink, ``pedsafe serve --realtime``): the control loop's threads and the
+    E-STOP listener join it, as they are on that path too."""
+
+    realtime: RealtimeStatus  # the priority, the threads at it, why any was refused
 
     def promote_thread(self, name: str | None = None) -> str | None:
         """Put the calling thread on the link's real-time priority; None if done (or off),
-        else why not (``robot_link.zenoh.realtime.promote``)."""
+        else why not (``robot_link.realtime.promote``)."""
 
 
 @runtime_checkable
@@ -178,10 +185,6 @@ class Configured(Protocol):
     limits, its safety timeouts and its ``[trial]`` settings apply to the control loop too."""
 
     config: LinkConfig
-
-
-class RealtimeStatus(Protocol):
-    def as_dict(self) -> dict[str, Any]: ...
 
 
 @runtime_checkable

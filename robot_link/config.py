@@ -166,7 +166,7 @@ class PerceptionSettings:
 @dataclass(frozen=True)
 class RealtimeSettings:
     """``priority``: the SCHED_FIFO priority (1-99; 0: off) of the sensor-to-command path's
-    threads (``robot_link.zenoh.realtime``); 40 sits below the kernel's threaded interrupts (50)."""
+    threads (``robot_link.realtime``); 40 sits below the kernel's threaded interrupts (50)."""
 
     priority: int = 40
 

@@ -28,6 +28,12 @@ tracks and mapped walls instead of the truth (the truth stays in ``truth_ped_*``
 acceleration limits. SimLink keeps exact odometry (its recordings pair the robot's pose
 with the true pedestrians); nav_core.sim's lockstep trials also drift.
 
+``realtime_priority`` (``pedsafe serve --realtime PRIO``; 0: off) runs the world's thread at
+SCHED_FIFO, and the control loop's threads and the E-STOP listener join it
+(``promote_thread``), as on the real robot with robot.toml ``[realtime]``: the world and
+the loop then keep their 50 Hz whatever the web server is doing (robot_link/realtime.py;
+bench/bench_loop_load.py measures it).
+
 Trials: ``reset(scenario, seed, traits)`` puts the robot at rest at the start pose
 and the pedestrians at theirs, standing, until ``set_pedestrians_active(True)``
 (the trial starts; scenario start times count from then).  The scenario jitter,
@@ -50,6 +56,7 @@ from nav_core.scenarios import Scenario, make_scenario
 from nav_core.sensing import EXACT, Sensing, SimModel, Truth
 from nav_core.sim import World, make_world, trial_streams, world_step
 from robot_link.base import Health, Observation
+from robot_link.realtime import RealtimeReport, promote_current
 from robot_link.safety import Limits, clamp_command
 
 _MAX_LAG = 0.1  # wall seconds the pacing may fall behind before it stops catching up
@@ -68,7 +75,7 @@ class SimLink:
                  command_timeout: float = 0.5, limits: Limits | None = None,
                  params: Params | None = None, model: PedModel = DEFAULT_MODEL,
                  n_peds: int | None = None, autostart: bool = True, sim: SimModel = EXACT,
-                 observers=None) -> None:
+                 observers=None, realtime_priority: int = 0) -> None:
         if isinstance(time_scale, bool) or not isinstance(time_scale, (int, float)) \
                 or not (0 < time_scale < math.inf):
             raise ValueError(f"time_scale: must be a finite number > 0, got {time_scale!r}")
@@ -80,6 +87,10 @@ class SimLink:
             raise ValueError(f"sim: expected a SimModel, got {type(sim).__name__}")
         if sim.sensing is Sensing.PERCEPTION and observers is None:
             raise ValueError("observers: sensing 'perception' needs an observer factory")
+        if isinstance(realtime_priority, bool) or not isinstance(realtime_priority, int) \
+                or not 0 <= realtime_priority <= 99:
+            raise ValueError(f"realtime_priority: expected an integer 0..99 (0: off), got {realtime_priority!r}")
+        self.realtime = RealtimeReport(realtime_priority)  # what runs at real-time priority
         self.sim, self._observers = sim, observers
         self._observer = None
         self._seen = None
@@ -293,7 +304,13 @@ class SimLink:
             self._stepped.wait_for(lambda: self._step_wall > newer_than or self._closed, timeout)
             return self._step_wall
 
+    def promote_thread(self, name: str | None = None) -> str | None:
+        """Put the calling thread on ``realtime_priority`` (SCHED_FIFO); None if done or off,
+        else why not (also in ``realtime``)."""
+        return promote_current(self.realtime.priority, self.realtime, name)
+
     def _run(self) -> None:
+        self.promote_thread()
         period = self.dt / self.time_scale
         deadline = time.monotonic()
         while not self._stop_event.is_set():

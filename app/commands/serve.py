@@ -37,6 +37,11 @@ def add_parser(sub) -> None:
     p.add_argument("--time-scale", type=positive_up_to(1000), default=1.0,
                    help="run the simulated world this many times faster than real time")
     add_sim_model_options(p)
+    p.add_argument("--realtime", type=int_in(0, 99), default=None, metavar="PRIO",
+                   help="SCHED_FIFO priority of the path from sensors to command (the control loop, the "
+                        "E-STOP listener, the simulated world; needs CAP_SYS_NICE): keeps the 50 Hz loop "
+                        "steady under web load (default: off with --link sim, robot.toml [realtime] with "
+                        "--link zenoh; 0: off)")
     p.add_argument("--view", action=argparse.BooleanOptionalAction, default=True,
                    help="serve the viser 3D view of the forces (default on)")
     p.add_argument("--view-port", type=int_in(0, 65535), default=8080, help="port of the 3D view (next free if busy)")
@@ -67,6 +72,7 @@ def urls(host: str, port: int) -> dict[str, str]:
 def run(args) -> int:
     import uvicorn
 
+    from app.control.link_status import link_realtime
     from app.web.auth import PASSWORD_FILE, AuthConfigError, is_loopback, resolve_password
     from app.web.server import ServerConfig, check_link, create_app
 
@@ -97,6 +103,7 @@ def run(args) -> int:
                           password=password, view=args.view,
                           view_port=args.view_port, view_host=args.view_host, view_blinded=args.view_blinded,
                           rerun=args.rerun, min_free_mb=args.min_free_mb, allowed_hosts=tuple(args.allowed_host),
+                          realtime=args.realtime,
                           estop_port=(args.estop_port if args.estop_port is not None
                                       else args.port + 1 if 0 < args.port < 65535 else 0),
                           zenoh_config=args.zenoh_config, robot_config=args.robot_config,
@@ -126,6 +133,11 @@ def run(args) -> int:
                       flush=True)
                 if app.state.view is not None:
                     print(f"  3D view: {app.state.view.url}", flush=True)
+                realtime = link_realtime(lab.link)
+                if realtime is not None and realtime["priority"] > 0:
+                    print(f"  real-time: priority {realtime['priority']}, "
+                          + (f"REFUSED ({realtime['refused']})" if realtime["refused"]
+                             else f"threads {', '.join(realtime['threads']) or '(starting)'}"), flush=True)
                 if app.state.estop_listener is not None:
                     print(f"  E-STOP:  POST /api/estop also on port {app.state.estop_listener.port} "
                           "(its own listener; the console uses both)", flush=True)

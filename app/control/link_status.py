@@ -12,7 +12,7 @@ from collections.abc import Callable
 from typing import Any
 
 from app.common.finite import finite_or_none, json_safe
-from robot_link.base import Diagnostics, Health, RobotLink
+from robot_link.base import Diagnostics, Health, RealtimeThreads, RobotLink
 
 log = logging.getLogger("pedsafe.lab")
 
@@ -40,9 +40,10 @@ def link_stats(link: RobotLink) -> dict[str, Any] | None:
 
 
 def link_realtime(link: RobotLink) -> dict[str, Any] | None:
-    """The link's real-time report (robot.toml ``[realtime]``: ``priority``, the ``threads``
-    at it, why any was ``refused``); None for a link without a real-time path (the simulator)."""
-    return _report("realtime", link.realtime.as_dict) if isinstance(link, Diagnostics) else None
+    """The link's real-time report (robot.toml ``[realtime]`` or ``serve --realtime``:
+    ``priority``, the ``threads`` at it, why any was ``refused``); None for a link without a
+    real-time path."""
+    return _report("realtime", link.realtime.as_dict) if isinstance(link, RealtimeThreads) else None
 
 
 def health_dict(h: Health) -> dict[str, Any]:

@@ -1,5 +1,6 @@
 """Pacing of what reaches the control loop from outside: how often a client may send
-(``TokenBucket``) and when its messages were sent (``SendClock``).
+(``TokenBucket``) and when its messages were sent (``SendClock``); and of what the server
+sends at a fixed rate (``Metronome``: the telemetry socket).
 
 Why a module of its own: a flood on one socket (teleop, the 3D view) must neither delay
 the E-STOP nor perturb the 50 Hz loop, and a teleop backlog must not keep the robot moving
@@ -60,3 +61,25 @@ class SendClock:
             off = min(off, self._offset + self.drift * max(0.0, arrival - self._t))
         self._offset, self._t = off, arrival
         return sent + off
+
+
+class Metronome:
+    """Due times every ``period`` [s] on a fixed grid from the first ``wait(now)``, so the
+    rate does not drift with the work done between beats (a sleep of ``period`` after each
+    message sends fewer than 1/period per second); a beat more than a period late restarts
+    the grid rather than sending a burst to catch up."""
+
+    def __init__(self, period: float) -> None:
+        if not (math.isfinite(period) and period > 0):
+            raise ValueError(f"period: must be > 0, got {period!r}")
+        self.period = period
+        self._due = math.nan
+
+    def wait(self, now: float) -> float:
+        """How long [s] to wait from ``now`` until the next beat (0: it is due)."""
+        if math.isnan(self._due):
+            self._due = now
+        self._due += self.period
+        if now - self._due > self.period:
+            self._due = now
+        return max(0.0, self._due - now)

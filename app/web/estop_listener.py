@@ -5,7 +5,8 @@ Why: the main server's event loop serves everything else (pages, the API, logins
 telemetry and teleop sockets), and a request waits behind whatever that loop is doing: a
 flood of logins or health polls, a burst of teleop messages, one handler that blocks.
 Here nothing else is queued. The listener shares only the GIL with the rest of the
-process, which Python hands over within its switch interval. The console sends every
+process, which Python hands over within its switch interval; on a link with a real-time
+path its thread joins that path. The console sends every
 press here and to the main server at once, with one press id, so the press is recorded
 once (``Lab.submit_estop``). Either route stops the robot, and the first answer counts.
 
@@ -29,6 +30,8 @@ from starlette.middleware.cors import CORSMiddleware
 from starlette.requests import Request
 from starlette.responses import JSONResponse
 from starlette.routing import Route
+
+from robot_link.base import RealtimeThreads
 
 if TYPE_CHECKING:
     from app.lab.service import Lab
@@ -70,8 +73,15 @@ class EstopListener:
                         middleware=[Middleware(CORSMiddleware, allow_origins=["*"], allow_methods=["POST"],
                                                allow_headers=["*"], max_age=3600)])
         self._server = uvicorn.Server(uvicorn.Config(app, lifespan="off", access_log=False, log_level="warning"))
-        self._thread = threading.Thread(target=self._server.run, kwargs={"sockets": [self._sock]},
-                                        name="pedsafe-estop-listener", daemon=True)
+        self._thread = threading.Thread(target=self._run, name="pedsafe-estop-listener", daemon=True)
+
+    def _run(self) -> None:
+        # On the link's real-time path, if it has one (robot.toml [realtime], serve
+        # --realtime): a press then waits for no ordinary thread, only for the GIL.
+        link = self.lab.link
+        if isinstance(link, RealtimeThreads):
+            link.promote_thread(self._thread.name)
+        self._server.run(sockets=[self._sock])
 
     async def _press(self, request: Request) -> JSONResponse:
         from app.web.routes.estop import press

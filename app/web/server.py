@@ -69,6 +69,9 @@ class ServerConfig:
     zenoh_mode: str | None = None
     zenoh_connect: tuple[str, ...] | None = None
     zenoh_listen: tuple[str, ...] | None = None
+    # --realtime: SCHED_FIFO priority of the sensor-to-command path (robot_link/realtime.py);
+    # None: off for the simulator, robot.toml [realtime] for the robot
+    realtime: int | None = None
     password: str | None = None
     database_url: str | None = None
     link_factory: Callable[[ServerConfig, str], RobotLink] | None = None
@@ -120,7 +123,7 @@ def make_link(config: ServerConfig, scenario: str) -> RobotLink:
 
         sim = SimModel.named(config.sensing, config.base)
         return SimLink(scenario_name=scenario, seed=0, time_scale=config.time_scale, sim=sim,
-                       observers=observers_for(sim))
+                       observers=observers_for(sim), realtime_priority=config.realtime or 0)
     if config.link == "zenoh":
         import robot_link.zenoh.link as zl
         from nav_core.scenarios import make_scenario
@@ -128,6 +131,12 @@ def make_link(config: ServerConfig, scenario: str) -> RobotLink:
 
         cfg = link_config(config.robot_config, config.zenoh_config, mode=config.zenoh_mode,
                           connect=config.zenoh_connect, listen=config.zenoh_listen)
+        if config.realtime is not None:
+            from dataclasses import replace
+
+            from robot_link.config import RealtimeSettings
+
+            cfg = replace(cfg, realtime=RealtimeSettings(config.realtime))
         # The study's scenario's goal in the odom frame until a trial is armed, which places
         # it (robot.toml [trial] goal, app/lab/trial_world.py).
         return zl.open_link(cfg, goal=make_scenario(scenario).robot_goal)

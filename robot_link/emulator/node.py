@@ -28,7 +28,7 @@ import zenoh
 from robot_link.config import LinkConfig, load_config
 from robot_link.emulator.core import CONTROL_PREFIX, EmulatorCore, EmulatorParams
 from robot_link.emulator.presence import ALIVE_KEY
-from robot_link.zenoh.realtime import RealtimeReport, promote_current, promote_named
+from robot_link.realtime import RealtimeReport, promote_current, promote_named
 
 log = logging.getLogger("pedsafe.emulator")
 

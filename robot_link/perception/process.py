@@ -38,7 +38,7 @@ import numpy as np
 from robot_link.perception.api import Perception
 from robot_link.perception.ingest import Outcome, SensorIngest
 from robot_link.perception.runner import PROCESS, Report, offer
-from robot_link.zenoh.realtime import promote
+from robot_link.realtime import promote
 
 NICE = 5  # the child's default niceness increment: perception can lag a frame, a command cannot
 RESET_TIMEOUT = 2.0  # [s] for a running child to confirm a reset

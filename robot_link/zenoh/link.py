@@ -15,7 +15,7 @@ zenoh-bridge-ros2dds router or rmw_zenoh nodes with no ROS install here.  Thread
   A watchdog trip therefore reaches cmd_vel within one heartbeat period.
 
 zenoh's network threads, the odometry and scout_status callbacks and the heartbeat run
-at robot.toml ``[realtime] priority`` (SCHED_FIFO, ``robot_link.zenoh.realtime``), and so do
+at robot.toml ``[realtime] priority`` (SCHED_FIFO, ``robot_link.realtime``), and so do
 the control loop's threads (``promote_thread``): they are the sensor-to-command path.
 
 A malformed payload on any input is counted (``stats()``) and dropped; it never
@@ -42,10 +42,10 @@ from robot_link.perception.api import Perception
 from robot_link.perception.ingest import LIDAR, Outcome
 from robot_link.perception.process import ProcessRunner
 from robot_link.perception.runner import PerceptionRunner, ThreadRunner
+from robot_link.realtime import RealtimeReport, promote_current, promote_named
 from robot_link.ros import msgs
 from robot_link.safety import Watchdog, clamp_command
 from robot_link.zenoh.latency import LatencyWindow
-from robot_link.zenoh.realtime import RealtimeReport, promote_current, promote_named
 from robot_link.zenoh.session import open_session, rmw_attachment
 
 LATENCY_WINDOW = 500  # commands (10 s at 50 Hz) behind the latency percentiles in stats()

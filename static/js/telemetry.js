@@ -127,8 +127,8 @@ export function storageStatus(s) {
 // simulator); anything but "on" means part of the sensor-to-command path runs at ordinary
 // priority, and its latency tail is the machine's scheduler's.
 export function realtimeStatus(rt) {
-  if (!rt) return { chip: null, text: "— (simulated)" };
-  if (!rt.priority) return { chip: "off", text: "robot.toml [realtime] priority = 0" };
+  if (!rt) return { chip: null, text: "— (this link has no real-time path)" };
+  if (!rt.priority) return { chip: "off", text: "off (robot.toml [realtime] priority or serve --realtime)" };
   const n = rt.threads.length;
   const on = `SCHED_FIFO ${rt.priority} on ${n} thread${n === 1 ? "" : "s"}`;
   if (rt.refused) return { chip: n ? "partial" : "off", text: `${n ? on + "; " : ""}refused: ${rt.refused}` };

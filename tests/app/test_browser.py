@@ -218,20 +218,21 @@ def test_study_end_to_end(server, chromium):
     page.keyboard.up("KeyW")
     # The simulator senses at the tick: no sensor-to-command latency to show, and the console says so.
     assert "simulated" in page.text_content("#h-latency")
-    assert "simulated" in page.text_content("#h-realtime")  # nor a real-time path
-    # What it shows for a robot link's robot.toml [realtime] report (app/web/routes/telemetry.py).
+    assert page.text_content("#h-realtime").startswith("off (")  # the simulator's, as served (no --realtime)
+    # What it shows for a link's real-time report (app/web/routes/telemetry.py).
     shown = page.evaluate("""async () => {
       const { realtimeStatus } = await import("./js/telemetry.js");
       return [{ priority: 40, threads: ["pedsafe-control", "rx-0"], refused: null },
               { priority: 40, threads: [], refused: "EPERM: SCHED_FIFO needs CAP_SYS_NICE" },
               { priority: 40, threads: ["rx-0"], refused: "EPERM" },
               { priority: 40, threads: [], refused: null },
-              { priority: 0, threads: [], refused: null }].map(realtimeStatus); }""")
+              { priority: 0, threads: [], refused: null }, null].map(realtimeStatus); }""")
     assert shown == [{"chip": "on", "text": "SCHED_FIFO 40 on 2 threads"},
                      {"chip": "off", "text": "refused: EPERM: SCHED_FIFO needs CAP_SYS_NICE"},
                      {"chip": "partial", "text": "SCHED_FIFO 40 on 1 thread; refused: EPERM"},
                      {"chip": "off", "text": "SCHED_FIFO 40 asked; no thread on it yet"},
-                     {"chip": "off", "text": "robot.toml [realtime] priority = 0"}]
+                     {"chip": "off", "text": "off (robot.toml [realtime] priority or serve --realtime)"},
+                     {"chip": None, "text": "— (this link has no real-time path)"}]
 
     # ---------------------------------------------------------------- E-STOP on a running trial
     tid3 = schedule[2]["trial_id"]

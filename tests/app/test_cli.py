@@ -97,6 +97,7 @@ def test_campaign_writes_trials_summary_and_figure(tmp_path):
     (["serve", "--link", "zenoh", "--time-scale", "5"], "--time-scale"),
     (["serve", "--link", "zenoh", "--robot-config", "/nonexistent/robot.toml"], "--robot-config"),
     (["serve", "--robot-config", "robot_link/robot.toml"], "only applies with --link zenoh"),
+    (["serve", "--realtime", "100"], "--realtime: expected an integer in 0..99"),
 ])
 def test_serve_refuses_inconsistent_robot_options(args, needle, tmp_path):
     proc = pedsafe(*args, "--data", str(tmp_path / "data"), check=False)

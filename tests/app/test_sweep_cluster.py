@@ -7,9 +7,10 @@ cluster through ``auto`` (the address ``ray start`` leaves for this machine's cl
 Stopping the ``ray start --block`` process takes the cluster's processes down with it, so
 other Ray instances on the machine are left alone (``ray stop`` would kill them all).
 
-``ray://HOST:PORT`` (Ray Client) goes through the same ``ray.init(address=...)`` call; it
-is not run here (its per-client server did not come up within Ray's connection timeout on
-this 2-core machine).
+It joins the same cluster through ``ray://127.0.0.1:PORT`` too (Ray Client: the sweep's
+driver then runs on the cluster, its results streamed back over gRPC). The client server's
+port is one the OS handed out, outside the range Ray keeps for its workers (10002-19999:
+a client port inside it makes ``ray start`` refuse).
 """
 
 from __future__ import annotations
@@ -41,11 +42,12 @@ def sweep(spec: Path, out: Path, *flags: str) -> None:
 
 @pytest.fixture
 def cluster(tmp_path):
-    port = free_port()
+    port, client_port = free_port(), free_port()
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     env.pop("RAY_ADDRESS", None)
     log = (tmp_path / "ray-head.log").open("w")
-    head = subprocess.Popen([str(RAY), "start", "--head", "--block", f"--port={port}", "--node-ip-address=127.0.0.1",
+    head = subprocess.Popen([str(RAY), "start", "--head", "--block", f"--port={port}", f"--ray-client-server-port={client_port}",
+                             "--node-ip-address=127.0.0.1",
                              "--num-cpus=2", "--include-dashboard=false", "--disable-usage-stats"],
                             cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     try:
@@ -53,7 +55,7 @@ def cluster(tmp_path):
         while "Ray runtime started" not in (tmp_path / "ray-head.log").read_text():
             assert head.poll() is None and time.monotonic() < deadline, (tmp_path / "ray-head.log").read_text()
             time.sleep(0.5)
-        yield port
+        yield client_port
     finally:
         head.send_signal(signal.SIGTERM)  # --block: it stops the processes it started
         try:
@@ -68,5 +70,8 @@ def test_a_sweep_on_an_existing_cluster_writes_the_local_pools_files(cluster, tm
     spec.write_text(SPEC)
     sweep(spec, tmp_path / "pool", "--workers", "2")
     sweep(spec, tmp_path / "cluster", "--ray", "auto")
+    sweep(spec, tmp_path / "client", "--ray", f"ray://127.0.0.1:{cluster}")
     for name in ("trials.parquet", "points.parquet"):
-        assert (tmp_path / "pool" / name).read_bytes() == (tmp_path / "cluster" / name).read_bytes(), name
+        pool = (tmp_path / "pool" / name).read_bytes()
+        assert pool == (tmp_path / "cluster" / name).read_bytes(), name
+        assert pool == (tmp_path / "client" / name).read_bytes(), name

@@ -36,9 +36,9 @@ from robot_link.emulator.sensors import (
     ZedParams,
     lidar_scan,
 )
+from robot_link.realtime import policy
 from robot_link.ros import msgs, msgs_sensors
 from robot_link.sim_link import SimLink
-from robot_link.zenoh.realtime import policy
 from tests.robot_link.linktest_support import free_port
 
 ROOT = Path(__file__).resolve().parents[2]

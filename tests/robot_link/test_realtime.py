@@ -1,4 +1,4 @@
-"""Real-time priority of the sensor-to-command path (robot_link.zenoh.realtime), on this kernel.
+"""Real-time priority of the sensor-to-command path (robot_link.realtime), on this kernel.
 
 Raising a thread to SCHED_FIFO needs CAP_SYS_NICE (CI runs as root); without it the same
 tests check the refusal instead, and a root run also checks the refusal in a child process
@@ -21,9 +21,9 @@ import pytest
 from app.control.loop import ControlLoop
 from app.control.thread import LoopThread
 from robot_link.config import RealtimeSettings
+from robot_link.realtime import RealtimeReport, policy, promote, promote_current, promote_named
 from robot_link.ros import msgs
 from robot_link.zenoh.link import open_link
-from robot_link.zenoh.realtime import RealtimeReport, policy, promote, promote_current, promote_named
 from tests.robot_link.linktest_support import free_port, wait_for
 from tests.robot_link.test_zenoh_link import DECLARE_WAIT, Robot, link_config
 
@@ -76,7 +76,7 @@ def test_priority_zero_is_off_and_changes_nothing():
 @pytest.mark.skipif(os.geteuid() != 0 or shutil.which("setpriv") is None,
                     reason="dropping CAP_SYS_NICE needs root and util-linux's setpriv")
 def test_without_cap_sys_nice_the_reason_is_given_and_nothing_changes():
-    code = "from robot_link.zenoh.realtime import promote, policy; print(promote(20)); print(policy())"
+    code = "from robot_link.realtime import promote, policy; print(promote(20)); print(policy())"
     out = subprocess.run(["setpriv", "--bounding-set=-sys_nice", "--inh-caps=-sys_nice", sys.executable, "-c", code],
                          capture_output=True, text=True, cwd=Path(__file__).resolve().parents[2],
                          check=True).stdout.splitlines()

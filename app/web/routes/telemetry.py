@@ -26,8 +26,8 @@ throttled from the 50 Hz loop; the latest tick each time)::
               "jitter_p99_ms", "nominal_period_ms", "ticks", "overruns"},
      "latency": {"latency_n", "sample_to_cmd_p50_ms", "sample_to_cmd_p99_ms",   # real robot only:
                  "arrival_to_cmd_p50_ms", "arrival_to_cmd_p99_ms"} | null,      # ZenohLink.latency()
-     "realtime": {"priority": int, "threads": [str],      # real robot only: robot.toml [realtime],
-                  "refused": str | null} | null,          # priority 0 = off (robot_link/zenoh/realtime.py)
+     "realtime": {"priority": int, "threads": [str],      # robot.toml [realtime] or serve --realtime,
+                  "refused": str | null} | null,          # priority 0 = off (robot_link/realtime.py)
      "storage": {"ok": bool, "error": str | null,          # a refused commit (app/lab/commits.py)
                  "pending": [{"trial_id", "what"}], "unsaved_series": [int],
                  "free_bytes": int | null, "min_free_bytes": int} | null}
@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import time
 from typing import Any
 
 import numpy as np
@@ -62,6 +63,7 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from app.common.finite import finite_or_none
 from app.control.link_status import health_dict, link_latency, link_realtime
+from app.control.pacing import Metronome
 from app.control.ticks import TickRecord
 from app.lab.service import Lab
 
@@ -149,6 +151,7 @@ async def telemetry(websocket: WebSocket) -> None:
     except ValueError:
         hz = 20.0
     lab: Lab = websocket.app.state.lab
+    beat = Metronome(1.0 / hz)
     try:
         while True:
             msg = telemetry_message(lab.loop.latest, lab.loop.status(), lab.loop.stats.snapshot(),
@@ -157,6 +160,6 @@ async def telemetry(websocket: WebSocket) -> None:
             if msg["type"] == "tick":
                 msg["put_back"] = lab.can_put_back()
             await websocket.send_text(json.dumps(msg, allow_nan=False))
-            await asyncio.sleep(1.0 / hz)
+            await asyncio.sleep(beat.wait(time.monotonic()))
     except (WebSocketDisconnect, RuntimeError):
         return

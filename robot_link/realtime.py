@@ -6,13 +6,16 @@ for a core; a SCHED_FIFO thread preempts every ordinary one at once. The path is
 and event-driven (zenoh's network threads, the odometry callback, the control loop, the
 link's heartbeat, the stall watch), so at a fixed priority it cannot starve the machine,
 and the kernel's RT throttling (``/proc/sys/kernel/sched_rt_runtime_us``) keeps 5 % for
-the rest even if one spun. The console stays ordinary. Perception's process and the
+the rest even if one spun. The console stays ordinary, except the E-STOP's own listener
+(app/web/estop_listener.py), which is on the path. Perception's process and the
 link's pipe threads to it run just below the path (robot.toml ``[perception] priority``,
 ``LinkConfig.perception_priority``), and only once the path itself was promoted: they are
 CPU-heavier (the lidar fit), so they must never preempt it, and a CPU hog at ordinary
 priority must not starve them into a stale-sensor stop.
 
-robot.toml ``[realtime] priority`` (1–99, 0: off) sets the priority. Raising it needs
+robot.toml ``[realtime] priority`` (1–99, 0: off) sets the priority (``pedsafe serve
+--realtime PRIO`` for either link: the simulated robot's world thread and the control loop
+then run so as well, which is what the loop-under-web-load benchmark measures). Raising it needs
 CAP_SYS_NICE or an rtprio limit (``@robot - rtprio 50`` in /etc/security/limits.conf);
 without either every call here says why and changes nothing: the link runs, only
 its latency tail is longer. Nothing a promoted thread starts inherits its policy
