@@ -4,7 +4,10 @@ and the liveness watch that stops the robot when ticks stop completing.
 ``period`` is the wall time between the starts of consecutive ticks, ``jitter``
 its deviation from the nominal period ``1 / (rate_hz * time_scale)``, ``compute``
 the time a tick spent working (observe, navigate, command, sinks). Percentiles
-are computed on request (the console, telemetry), never on the control thread.
+are computed on request (the console, telemetry), never on the control thread, and at
+most once per ``max_age`` (0.1 s): five telemetry sockets at 20 Hz asked 100 times a
+second, which took a third of the web server's event loop (py-spy, under
+bench/bench_loop_load.py) and, through the GIL, the loop's own jitter with it.
 """
 
 from __future__ import annotations
@@ -23,13 +26,17 @@ log = logging.getLogger("pedsafe.control")
 class LoopStats:
     """Rolling tick timing over the last ``window`` ticks (period, jitter, compute) [s]."""
 
-    def __init__(self, nominal_period: float, window: int = 500) -> None:
+    def __init__(self, nominal_period: float, window: int = 500, max_age: float = 0.1,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.nominal = nominal_period
         self._period = np.full(window, np.nan)
         self._compute = np.full(window, np.nan)
         self._i = 0
         self.ticks = 0
         self.overruns = 0
+        self.max_age = max_age  # [s] percentiles this recent are reused (a 10 s window: no loss)
+        self._clock = clock
+        self._cached: tuple[float, int, dict[str, Any]] | None = None  # (when, ticks, percentiles)
 
     def add(self, period: float, compute: float) -> None:
         j = self._i % self._period.size
@@ -41,21 +48,25 @@ class LoopStats:
             self.overruns += 1
 
     def snapshot(self) -> dict[str, Any]:
-        """Percentiles in milliseconds (None before the first tick)."""
-        p = self._period.copy()
-        c = self._compute.copy()
-        p, c = p[np.isfinite(p)], c[np.isfinite(c)]
+        """Percentiles in milliseconds (None before the first tick), reused while no tick
+        came or for ``max_age``; ``ticks`` and ``overruns`` always current."""
+        now, ticks, cached = self._clock(), self.ticks, self._cached
+        if cached is None or (cached[1] != ticks and now - cached[0] >= self.max_age):
+            cached = self._cached = (now, ticks, self._percentiles())
+        return {**cached[2], "nominal_period_ms": round(self.nominal * 1e3, 3),
+                "ticks": ticks, "overruns": self.overruns}
 
-        def pct(a: np.ndarray, q: float) -> float | None:
-            return round(float(np.percentile(a, q)) * 1e3, 3) if a.size else None
-
-        return {
-            "period_p50_ms": pct(p, 50), "period_p99_ms": pct(p, 99),
-            "compute_p50_ms": pct(c, 50), "compute_p99_ms": pct(c, 99),
-            "jitter_p99_ms": pct(np.abs(p - self.nominal), 99),
-            "nominal_period_ms": round(self.nominal * 1e3, 3),
-            "ticks": self.ticks, "overruns": self.overruns,
-        }
+    def _percentiles(self) -> dict[str, float | None]:
+        # One row per tick (the window has period and compute of the same ticks): a single
+        # percentile call for all five figures.
+        ok = np.isfinite(self._period) & np.isfinite(self._compute)
+        p, c = self._period[ok], self._compute[ok]
+        names = ("period_p50_ms", "period_p99_ms", "compute_p50_ms", "compute_p99_ms", "jitter_p99_ms")
+        if not p.size:
+            return dict.fromkeys(names, None)
+        q = np.percentile(np.stack([p, c, np.abs(p - self.nominal)]), [50, 99], axis=1)  # (q, row)
+        values = (q[0, 0], q[1, 0], q[0, 1], q[1, 1], q[1, 2])
+        return {n: round(float(v) * 1e3, 3) for n, v in zip(names, values, strict=True)}
 
 
 class StallWatch:

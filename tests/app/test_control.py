@@ -248,7 +248,25 @@ def test_loop_stats_percentiles_match_numpy():
     assert snap["period_p99_ms"] == pytest.approx(np.percentile(per[-100:], 99) * 1e3, abs=1e-3)
     assert snap["compute_p50_ms"] == pytest.approx(np.median(comp[-100:]) * 1e3, abs=1e-3)
     assert snap["jitter_p99_ms"] == pytest.approx(np.percentile(np.abs(per[-100:] - 0.02), 99) * 1e3, abs=1e-3)
+    assert snap["period_p50_ms"] == pytest.approx(np.median(per[-100:]) * 1e3, abs=1e-3)
+    assert snap["compute_p99_ms"] == pytest.approx(np.percentile(comp[-100:], 99) * 1e3, abs=1e-3)
     assert LoopStats(0.02).snapshot()["period_p50_ms"] is None
+
+
+def test_loop_stats_reuse_percentiles_for_max_age_but_count_every_tick():
+    now = [0.0]
+    s = LoopStats(0.02, window=10, max_age=0.1, clock=lambda: now[0])
+    s.add(0.020, 0.001)
+    first = s.snapshot()
+    assert first["period_p50_ms"] == pytest.approx(20.0)
+    s.add(0.040, 0.030)  # an overrun, within max_age of the last computation
+    now[0] = 0.05
+    snap = s.snapshot()
+    assert snap["period_p50_ms"] == pytest.approx(20.0) and snap["ticks"] == 2 and snap["overruns"] == 1
+    now[0] = 0.1  # max_age passed: computed anew
+    assert s.snapshot()["period_p50_ms"] == pytest.approx(np.median([20.0, 40.0]))
+    now[0] = 5.0  # no tick since: the same figures, however old
+    assert s.snapshot()["period_p99_ms"] == pytest.approx(np.percentile([20.0, 40.0], 99))
 
 
 def test_series_file_round_trip(tmp_path):

@@ -46,8 +46,8 @@ def cluster(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     env.pop("RAY_ADDRESS", None)
     log = (tmp_path / "ray-head.log").open("w")
-    head = subprocess.Popen([str(RAY), "start", "--head", "--block", f"--port={port}", f"--ray-client-server-port={client_port}",
-                             "--node-ip-address=127.0.0.1",
+    head = subprocess.Popen([str(RAY), "start", "--head", "--block", f"--port={port}",
+                             f"--ray-client-server-port={client_port}", "--node-ip-address=127.0.0.1",
                              "--num-cpus=2", "--include-dashboard=false", "--disable-usage-stats"],
                             cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     try:
