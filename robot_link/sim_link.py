@@ -31,8 +31,9 @@ with the true pedestrians); nav_core.sim's lockstep trials also drift.
 ``realtime_priority`` (``pedsafe serve --realtime PRIO``; 0: off) runs the world's thread at
 SCHED_FIFO, and the control loop's threads and the E-STOP listener join it
 (``promote_thread``), as on the real robot with robot.toml ``[realtime]``: the world and
-the loop then keep their 50 Hz whatever the web server is doing (robot_link/realtime.py;
-bench/bench_loop_load.py measures it).
+the loop then wait for no ordinary thread to get a core. They still share the GIL with the
+web server in the same process (robot_link/realtime.py; bench/bench_loop_load.py measures
+what that leaves).
 
 Trials: ``reset(scenario, seed, traits)`` puts the robot at rest at the start pose
 and the pedestrians at theirs, standing, until ``set_pedestrians_active(True)``
