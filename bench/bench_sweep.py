@@ -62,6 +62,11 @@ def measure(participants: int, repeats: int, campaigns: int) -> list[tuple[str, 
     from app.sweep.spec import parse_spec
 
     plan = plan_campaign(participants * campaigns, repeats, seed=0)
+    # A small sweep first, untimed: a fresh checkout compiles its numba kernels once (tens
+    # of seconds, then cached in __pycache__), which is no part of a trial's cost. The pool's
+    # workers still load them from the cache inside the timings (1-4 s each), as a sweep does.
+    warm = parse_spec({"sweep": {"participants": 2, "repeats": 1, "seeds": [99]}})
+    sweep_rate(warm, 1)
     rows = []
     for workers in (1, 2):
         started, cpu = time.perf_counter(), cpu_seconds()
