@@ -12,7 +12,8 @@ the neighbours than the wall clock, and the figure a cluster of N cores multipli
 
 ``--baseline REF`` (e.g. ``main`` or a commit) also measures that version in the same
 run: a temporary ``git worktree`` of REF runs this same measurement in a subprocess with
-its own code on the path, and the table gains its figures and the speed-up. ``--memory``
+its own code on the path, and the table gains its figures and the speed-ups (wall clock,
+and per CPU-second: the one to judge on a shared machine). ``--memory``
 also plans a 100,000-trial design and streams 500 parts of 200 synthetic rows through the
 result writer and the join, reporting the driver's peak RSS.
 
@@ -127,8 +128,9 @@ def memory_probe() -> tuple[int, float]:
     return counts["trials"], resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def rate(rows, engine: str, workers: int) -> float:
-    return next(r[2] / r[3] for r in rows if r[0] == engine and r[1] == workers)
+def rate(rows, engine: str, workers: int, per_cpu: bool = False) -> float:
+    """Trials per wall-clock second (or per CPU-second) of ``engine`` with ``workers``."""
+    return next(r[2] / r[4 if per_cpu else 3] for r in rows if r[0] == engine and r[1] == workers)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -150,12 +152,14 @@ def main(argv: list[str] | None = None) -> int:
     load1 = os.getloadavg()[0]
     head = (f"{'engine':>18} {'workers':>8} {'trials':>7} {'wall [s]':>9} {'trials/s':>9} "
             f"{'per CPU-s':>9}")
-    print(head + (f" {'before':>9} {'speed-up':>9}" if old else ""))
+    print(head + (f" {'before':>9} {'speed-up':>9} {'CPU-s bef':>9} {'CPU gain':>9}" if old else ""))
     for name, workers, n, wall, cpu in rows:
         line = f"{name:>18} {workers:>8} {n:>7} {wall:>9.1f} {n / wall:>9.1f} {n / cpu:>9.1f}"
         if old:
             before = rate(old, name, workers)
-            line += f" {before:>9.1f} {n / wall / before:>8.2f}x"
+            before_cpu = rate(old, name, workers, per_cpu=True)
+            line += (f" {before:>9.1f} {n / wall / before:>8.2f}x {before_cpu:>9.1f}"
+                     f" {n / cpu / before_cpu:>8.2f}x")
         print(line)
     for name in ENGINES:
         scale = rate(rows, name, 2) / rate(rows, name, 1)
