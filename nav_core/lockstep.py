@@ -26,7 +26,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from nav_core import jit, robot_kernel
+from nav_core import jit, ped_kernel, robot_kernel
 from nav_core.dynamics import step_poses
 from nav_core.navigator import lane_constants, navigate_lanes
 from nav_core.navigators import SocialForce, step_batch
@@ -117,6 +117,10 @@ def run_lanes(lanes: Sequence[Lane], dt: float, model: PedModel) -> list[list[Tr
     start_time = np.stack([np.full(n, -math.inf) if s.start_time is None else s.start_time
                            for s in setups]) if timed else None
     noisy = model.noise > 0
+    # The compiled pedestrian step (what step_lockstep runs for these shapes), its traits
+    # stacked once rather than every tick.
+    stacked = (ped_kernel.stacked_traits(traits)
+               if compiled and n and ped_kernel.available(n, n_walls) else None)
     noise = np.empty((b_all, BLOCK, 2, n))
     k = 0
     spans = _spans(lane_of, live, len(lanes))
@@ -167,6 +171,7 @@ def run_lanes(lanes: Sequence[Lane], dt: float, model: PedModel) -> list[list[Tr
             robot, pos, vel, goals, walls, goal = (robot[keep], pos[keep], vel[keep],
                                                    goals[keep], walls[keep], goal[keep])
             traits = TraitArrays(*(getattr(traits, f)[keep] for f in _TRAITS))
+            stacked = None if stacked is None else stacked[:, keep]
             radius, last, noise = radius[keep], last[keep], noise[keep]
             v_cmd, omega_cmd = v_cmd[keep], omega_cmd[keep]
             start_time = None if start_time is None else start_time[keep]
@@ -177,11 +182,16 @@ def run_lanes(lanes: Sequence[Lane], dt: float, model: PedModel) -> list[list[Tr
                 noise[b] = setups[i].noise_rng.normal(0.0, model.noise, size=(BLOCK, 2, n))
         waiting = None if start_time is None else k * dt < start_time
         if compiled:
-            moved, robot_vel = robot_kernel.advance(robot, v_cmd, omega_cmd, dt)
+            moved, seen = robot_kernel.advance(robot, v_cmd, omega_cmd, dt)
+        if stacked is not None:  # the compiled pedestrian step, its traits kept stacked
+            pos, vel = ped_kernel.step_stacked(pos, vel, goals, stacked, seen, walls, dt,
+                                               noise[:, k % BLOCK] if noisy else None, model,
+                                               waiting)
         else:
-            robot_vel = np.column_stack([v * np.cos(theta), v * np.sin(theta)])
-        pos, vel = step_lockstep(pos, vel, goals, traits, robot[:, :2], robot_vel, walls, dt,
-                                 noise[:, k % BLOCK] if noisy else None, model, waiting)
+            robot_vel = (seen[:, 2:] if compiled
+                         else np.column_stack([v * np.cos(theta), v * np.sin(theta)]))
+            pos, vel = step_lockstep(pos, vel, goals, traits, robot[:, :2], robot_vel, walls, dt,
+                                     noise[:, k % BLOCK] if noisy else None, model, waiting)
         if compiled:
             robot = moved
         else:

@@ -26,7 +26,7 @@ import numpy as np
 from nav_core.jit import have_numba
 from nav_core.ped_model import PedModel
 
-__all__ = ["available", "step"]
+__all__ = ["available", "stacked_traits", "step", "step_stacked"]
 
 _MAX_PEDS = 64  # the array version's dense all-pairs search, summed in index order
 _MAX_WALLS = 8  # numpy's row sum runs left to right up to 8 terms; beyond, pairwise
@@ -63,14 +63,27 @@ def _compiled():
 def step(pos, vel, goals, traits, robot_pos, robot_vel, walls, dt: float, noise, model: PedModel,
          waiting) -> tuple[np.ndarray, np.ndarray]:
     """``nav_core.pedestrian.step_lockstep``'s step (same arguments), compiled."""
-    tr = np.stack([traits.desired_speed, traits.relaxation_time, traits.reaction_range,
-                   traits.reaction_time, traits.clearance, traits.side]).astype(float)
-    robot = np.ascontiguousarray(np.concatenate([robot_pos, robot_vel], axis=1), float)
+    return step_stacked(pos, vel, goals, stacked_traits(traits),
+                        np.concatenate([robot_pos, robot_vel], axis=1), walls, dt, noise, model,
+                        waiting)
+
+
+def stacked_traits(traits) -> np.ndarray:
+    """The traits as the kernel reads them: (6, L, N) floats (a batch keeps them across
+    ticks)."""
+    return np.stack([traits.desired_speed, traits.relaxation_time, traits.reaction_range,
+                     traits.reaction_time, traits.clearance, traits.side]).astype(float)
+
+
+def step_stacked(pos, vel, goals, tr, robot, walls, dt: float, noise, model: PedModel,
+                 waiting) -> tuple[np.ndarray, np.ndarray]:
+    """``step`` with the traits stacked (``stacked_traits``) and the robots' (L, 4) rows
+    x, y, v_x, v_y."""
     l_, n = pos.shape[:2]
     use_noise = noise is not None
     use_wait = waiting is not None
     return _compiled()(np.ascontiguousarray(pos, float), np.ascontiguousarray(vel, float),
-                       np.ascontiguousarray(goals, float), tr, robot,
+                       np.ascontiguousarray(goals, float), tr, np.ascontiguousarray(robot, float),
                        np.ascontiguousarray(walls, float), float(dt),
                        np.ascontiguousarray(noise, float) if use_noise else np.zeros((l_, 2, n)),
                        use_noise, waiting if use_wait else np.zeros((l_, n), np.bool_), use_wait,

@@ -34,10 +34,10 @@ def _compiled():
 def advance(robot: np.ndarray, v_cmd: np.ndarray, omega_cmd: np.ndarray,
             dt: float) -> tuple[np.ndarray, np.ndarray]:
     """``robot`` (L, 5) rows (x, y, θ, v, ω) → the next rows (x, y, θ moved along the arc
-    of (v_cmd, ω_cmd) over ``dt``, then v_cmd, ω_cmd) and the velocity (v cos θ, v sin θ)
-    (L, 2) of the rows given, which the pedestrians see this tick."""
+    of (v_cmd, ω_cmd) over ``dt``, then v_cmd, ω_cmd) and what the pedestrians see of the
+    rows given this tick, (L, 4): x, y and the velocity (v cos θ, v sin θ)."""
     out = np.empty(robot.shape)
-    vel = np.empty((robot.shape[0], 2))
+    vel = np.empty((robot.shape[0], 4))
     _compiled()(np.ascontiguousarray(robot, float), np.ascontiguousarray(v_cmd, float),
                 np.ascontiguousarray(omega_cmd, float), float(dt), out, vel)
     return out, vel
@@ -47,8 +47,10 @@ def _advance(robot, v_cmd, omega_cmd, dt, out, vel):
     two_pi = 2.0 * math.pi
     for b in range(robot.shape[0]):
         x, y, theta, v0 = robot[b, 0], robot[b, 1], robot[b, 2], robot[b, 3]
-        vel[b, 0] = v0 * math.cos(theta)
-        vel[b, 1] = v0 * math.sin(theta)
+        vel[b, 0] = x
+        vel[b, 1] = y
+        vel[b, 2] = v0 * math.cos(theta)
+        vel[b, 3] = v0 * math.sin(theta)
         v, omega = v_cmd[b], omega_cmd[b]
         dtheta = omega * dt
         if abs(dtheta) < 1e-9:  # step_poses' straight branch

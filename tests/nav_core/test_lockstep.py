@@ -176,4 +176,4 @@ def test_the_compiled_robot_step_follows_the_same_arcs_bit_for_bit():
     for axis in range(3):
         np.testing.assert_array_equal(moved[:, axis], want[axis])
     np.testing.assert_array_equal(moved[:, 3:], np.column_stack([v_cmd, omega_cmd]))
-    np.testing.assert_array_equal(vel, np.column_stack([v * np.cos(theta), v * np.sin(theta)]))
+    np.testing.assert_array_equal(vel, np.column_stack([x, y, v * np.cos(theta), v * np.sin(theta)]))
