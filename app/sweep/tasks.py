@@ -29,6 +29,7 @@ from app.sweep.design import DesignPoint
 from app.sweep.spec import RunConfig, SweepSpec, resolve
 from nav_core.navigators import load_navigator
 from nav_core.params import Variant, params_for
+from nav_core.ped_model import PedModel
 from nav_core.ped_traits import draw_traits
 from nav_core.sensing import SimModel
 from nav_core.sim import TrialSpec, run_trial_groups
@@ -120,14 +121,15 @@ def simulate_runs(runs: Sequence[Run], task: Task) -> list[list[dict[str, Any]]]
     # Each group's trials ``batch`` at a time, and the pieces of one pedestrian model stepped
     # together, up to ``batch`` × the variants per lockstep (run_trial_groups: each navigator
     # on its own rows, the rest of a tick once for all): the tick's fixed cost is shared.
-    pieces: dict[object, list[tuple[tuple, list[tuple[int, int]]]]] = {}
+    pieces: dict[PedModel, list[tuple[tuple, list[tuple[int, int]]]]] = {}
     for key, members in groups.items():
         for start in range(0, len(members), task.batch):
             pieces.setdefault(key[2], []).append((key, members[start:start + task.batch]))
     room = task.batch * max(1, len(task.variants))
     for model, queue in pieces.items():
         while queue:
-            take, size = [], 0
+            take: list[tuple[tuple, list[tuple[int, int]]]] = []
+            size = 0
             while queue and (not take or size + len(queue[0][1]) <= room):
                 take.append(queue.pop(0))
                 size += len(take[-1][1])
