@@ -177,3 +177,24 @@ def test_the_compiled_robot_step_follows_the_same_arcs_bit_for_bit():
         np.testing.assert_array_equal(moved[:, axis], want[axis])
     np.testing.assert_array_equal(moved[:, 3:], np.column_stack([v_cmd, omega_cmd]))
     np.testing.assert_array_equal(vel, np.column_stack([x, y, v * np.cos(theta), v * np.sin(theta)]))
+
+
+def test_a_batch_gives_the_same_numbers_compiled_and_on_numpy(monkeypatch):
+    # Every kernel at once (pedestrians, social forces, robots, rho_max's screen): a mixed
+    # batch with metrics, then the same under PEDSAFE_NO_JIT=1.
+    from nav_core.sim import run_trial_groups
+
+    scen = [_short(make_scenario(name, np.random.default_rng(s)), 3.0)
+            for s, name in enumerate(["facing", "overtaking", "crossing"])]
+    groups = [([TrialSpec(scen[0], None, 1), TrialSpec(scen[1], None, 2)], "PTSFM", None),
+              ([TrialSpec(scen[2], None, 3)], "PSFM", None),
+              ([TrialSpec(scen[0], None, 4)], "TSFM", None)]
+    compiled = run_trial_groups(groups)
+    monkeypatch.setenv("PEDSAFE_NO_JIT", "1")
+    plain = run_trial_groups(groups)
+    for got_lane, want_lane in zip(compiled, plain):
+        for got, want in zip(got_lane, want_lane):
+            for f in ("robot_x", "robot_y", "robot_theta", "v_cmd", "omega_cmd", "f_soc_ped",
+                      "ped_pos", "ped_vel", "pttc", "force"):
+                np.testing.assert_array_equal(getattr(got, f), getattr(want, f), err_msg=f)
+            np.testing.assert_equal(got.metrics.as_dict(), want.metrics.as_dict())  # NaN == NaN
