@@ -31,7 +31,6 @@ from nav_core.dynamics import step_poses
 from nav_core.navigator import lane_constants, navigate_lanes
 from nav_core.navigators import SocialForce, step_batch
 from nav_core.params import Params, Variant
-from nav_core.ped_law import py_hypot
 from nav_core.ped_model import PedModel
 from nav_core.ped_traits import TraitArrays
 from nav_core.pedestrian import step_lockstep
@@ -156,10 +155,13 @@ def run_lanes(lanes: Sequence[Lane], dt: float, model: PedModel) -> list[list[Tr
         pttc[k, live] = out.pttc
         length[live] = k + 1
         done = k == last
-        in_goal = py_hypot(x - goal[:, 0], y - goal[:, 1]) <= radius
-        for b in np.flatnonzero(in_goal):
+        # In the goal zone: |goal − robot| ≤ radius with math.hypot (as py_hypot), asked only of
+        # the rows whose squared distance comes near it (a superset; mostly none).
+        gx, gy = x - goal[:, 0], y - goal[:, 1]
+        for b in np.flatnonzero(gx * gx + gy * gy <= radius * radius * (1.0 + 1e-6)):
             i = live[b]
-            if _all_passed(setups[i], i, k, b, pos, rec, ped_pos, passed, scanned):
+            if (math.hypot(gx[b], gy[b]) <= radius[b]
+                    and _all_passed(setups[i], i, k, b, pos, rec, ped_pos, passed, scanned)):
                 reached[i] = True
                 done[b] = True
         v_cmd, omega_cmd = np.asarray(out.v_cmd, float), np.asarray(out.omega_cmd, float)
