@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import subprocess
 import sys
@@ -95,6 +96,21 @@ asyncio.run(main())
 """
 
 
+ALONE = r"""
+import json, sys, time
+from app.control.loop import ControlLoop
+from robot_link.sim_link import SimLink
+priority, seconds = int(sys.argv[1]), float(sys.argv[2])
+link = SimLink("facing", seed=0, time_scale=1.0, realtime_priority=priority)
+loop = ControlLoop(link)
+loop.start()
+time.sleep(seconds)
+print(json.dumps(loop.stats.snapshot()), flush=True)
+loop.stop()
+link.close()
+"""
+
+
 def phase(srv, token: str, seconds: float, script: str, rps: float = 0.0) -> dict:
     """Run ``script`` (the load, or one telemetry client alone) for ``seconds``; the loop's
     stats over the ticks of that time."""
@@ -123,6 +139,9 @@ def main() -> int:
     ap.add_argument("--realtime", type=int, default=0, metavar="PRIO",
                     help="as `pedsafe serve --realtime PRIO`: the world's and the loop's threads at "
                          "SCHED_FIFO (needs CAP_SYS_NICE; 0: off, the default)")
+    ap.add_argument("--alone", action="store_true",
+                    help="also run the same loop and simulated world in a process of their own "
+                         "during the load (what isolating the loop from the web server would give)")
     args = ap.parse_args()
     if args.switch_ms is not None:
         sys.setswitchinterval(args.switch_ms / 1e3)
@@ -131,21 +150,37 @@ def main() -> int:
             live_server(Path(tmp) / "data", password=PASSWORD, time_scale=1.0, link_factory=lambda c, s: link) as srv:
         token = httpx.post(f"{srv.url}/api/login", json={"password": PASSWORD}, timeout=30).json()["token"]
         time.sleep(2.0)
-        rows = [("before", phase(srv, token, args.seconds, IDLE)),
-                ("during", phase(srv, token, args.seconds, LOAD, args.rps)),
-                ("after", phase(srv, token, args.seconds, IDLE))]
+        rows = [("before", phase(srv, token, args.seconds, IDLE))]
+        alone = None
+        if args.alone:  # the same loop in a process of its own, ticking through the load
+            alone = subprocess.Popen([sys.executable, "-c", ALONE, str(args.realtime), str(args.seconds + 1)],
+                                     cwd=ROOT, stdout=subprocess.PIPE, text=True,
+                                     env={**os.environ, "PYTHONPATH": str(ROOT)})
+            time.sleep(1.0)  # its start-up, before the load begins
+        rows.append(("during", phase(srv, token, args.seconds, LOAD, args.rps)))
+        if alone is not None:
+            out, _ = alone.communicate(timeout=120)
+            snap = json.loads(out.strip().splitlines()[-1])
+            rows.append(("during, loop in its own process", {
+                "requests_per_s": rows[-1][1]["requests_per_s"], "telemetry_hz": [math.nan],
+                "jitter_p99_ms": snap["jitter_p99_ms"], "period_p99_ms": snap["period_p99_ms"],
+                "ticks": snap["ticks"], "overruns": snap["overruns"]}))
+        rows.append(("after", phase(srv, token, args.seconds, IDLE)))
     rt = link.realtime.as_dict()
     print(f"\nControl loop at 50 Hz (time scale 1) vs web load; switch interval "
           f"{sys.getswitchinterval() * 1e3:g} ms; real-time "
           + (f"SCHED_FIFO {rt['priority']} on {', '.join(rt['threads'])}" if rt["threads"]
              else f"off{' (refused: ' + rt['refused'] + ')' if rt['refused'] else ''}")
           + " (target: jitter p99 < 2 ms, telemetry 20 Hz)")
-    print(f"{'phase':<7} {'req/s':>6} {'jitter p99 ms':>13} {'period p99 ms':>13} {'ticks':>6} {'overruns':>8} "
+    w = max(len(name) for name, _ in rows)
+    print(f"{'phase':<{w}} {'req/s':>6} {'jitter p99 ms':>13} {'period p99 ms':>13} {'ticks':>6} {'overruns':>8} "
           f"{'telemetry Hz (min/mean)':>24}")
     for name, r in rows:
         hz = r["telemetry_hz"]
-        print(f"{name:<7} {r['requests_per_s']:>6.0f} {r['jitter_p99_ms']:>13.2f} {r['period_p99_ms']:>13.2f} "
-              f"{r['ticks']:>6d} {r['overruns']:>8d} {min(hz):>11.1f} / {sum(hz) / len(hz):<10.1f}")
+        print(f"{name:<{w}} {r['requests_per_s']:>6.0f} {r['jitter_p99_ms']:>13.2f} {r['period_p99_ms']:>13.2f} "
+              f"{r['ticks']:>6d} {r['overruns']:>8d} "
+              + (f"{'—':>11} / —" if all(math.isnan(h) for h in hz) else
+                 f"{min(hz):>11.1f} / {sum(hz) / len(hz):<10.1f}"))
     print(f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     return 0
 

@@ -128,7 +128,7 @@ export function storageStatus(s) {
 // priority, and its latency tail is the machine's scheduler's.
 export function realtimeStatus(rt) {
   if (!rt) return { chip: null, text: "— (this link has no real-time path)" };
-  if (!rt.priority) return { chip: "off", text: "off (robot.toml [realtime] priority or serve --realtime)" };
+  if (!rt.priority) return { chip: "off", text: "priority 0 (robot.toml [realtime] or serve --realtime)" };
   const n = rt.threads.length;
   const on = `SCHED_FIFO ${rt.priority} on ${n} thread${n === 1 ? "" : "s"}`;
   if (rt.refused) return { chip: n ? "partial" : "off", text: `${n ? on + "; " : ""}refused: ${rt.refused}` };

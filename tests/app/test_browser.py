@@ -218,7 +218,8 @@ def test_study_end_to_end(server, chromium):
     page.keyboard.up("KeyW")
     # The simulator senses at the tick: no sensor-to-command latency to show, and the console says so.
     assert "simulated" in page.text_content("#h-latency")
-    assert page.text_content("#h-realtime").startswith("off (")  # the simulator's, as served (no --realtime)
+    # The simulator's, as served without --realtime: off.
+    assert page.text_content("#h-realtime") == "off priority 0 (robot.toml [realtime] or serve --realtime)"
     # What it shows for a link's real-time report (app/web/routes/telemetry.py).
     shown = page.evaluate("""async () => {
       const { realtimeStatus } = await import("./js/telemetry.js");
@@ -231,7 +232,7 @@ def test_study_end_to_end(server, chromium):
                      {"chip": "off", "text": "refused: EPERM: SCHED_FIFO needs CAP_SYS_NICE"},
                      {"chip": "partial", "text": "SCHED_FIFO 40 on 1 thread; refused: EPERM"},
                      {"chip": "off", "text": "SCHED_FIFO 40 asked; no thread on it yet"},
-                     {"chip": "off", "text": "off (robot.toml [realtime] priority or serve --realtime)"},
+                     {"chip": "off", "text": "priority 0 (robot.toml [realtime] or serve --realtime)"},
                      {"chip": None, "text": "— (this link has no real-time path)"}]
 
     # ---------------------------------------------------------------- E-STOP on a running trial

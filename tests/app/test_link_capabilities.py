@@ -12,6 +12,7 @@ from robot_link.base import (
     EstopSource,
     LatchingEstop,
     PedestrianGate,
+    RealtimeThreads,
     ResettableWorld,
     SettableGoal,
     SimulatedFlag,
@@ -20,16 +21,18 @@ from robot_link.sim_link import SimLink
 from tests.app.app_fake_robot import FakeLink
 
 
-def test_the_simulator_declares_its_latch_its_reset_and_its_pedestrian_gate_only():
+def test_the_simulator_declares_its_latch_its_reset_its_pedestrian_gate_and_its_realtime_path_only():
     link = SimLink("facing", seed=0, autostart=False)
     try:
         assert isinstance(link, LatchingEstop) and isinstance(link, ResettableWorld)
-        assert isinstance(link, PedestrianGate)
+        assert isinstance(link, PedestrianGate) and isinstance(link, RealtimeThreads)
         for absent in (SettableGoal, SimulatedFlag, Configured, Diagnostics):
             assert not isinstance(link, absent), absent
-        # What the lab derives from that: no goal to place, no diagnostics to show.
+        # What the lab derives from that: no goal to place, no diagnostics to show, and a
+        # real-time path that is off unless asked for (serve --realtime).
         assert goal_mode(link) == "odom" and arm_goal(link, "facing") is None
-        assert link_stats(link) is None and link_latency(link) is None and link_realtime(link) is None
+        assert link_stats(link) is None and link_latency(link) is None
+        assert link_realtime(link) == {"priority": 0, "threads": [], "refused": None}
     finally:
         link.close()
 
