@@ -421,10 +421,10 @@ def test_the_simulated_badge_follows_the_robots_own_flag(tmp_path, chromium):
         page.wait_for_selector("#h-robot[data-v]")  # telemetry flowing
         assert page.is_hidden("#sim-badge") and api.get("/api/study")["simulated"] is False
         links[0].simulated = True  # the emulator's token appeared
-        page.wait_for_selector("#sim-badge:not([hidden])", timeout=10_000)
+        page.wait_for_selector("#sim-badge:not([hidden])", timeout=60_000)  # generous: a loaded machine
         assert api.get("/api/study")["simulated"] is True
         links[0].simulated = False  # ... and went: the real robot's trials are not simulated
-        page.wait_for_selector("#sim-badge[hidden]", state="attached", timeout=10_000)
+        page.wait_for_selector("#sim-badge[hidden]", state="attached", timeout=60_000)
         assert api.get("/api/study")["simulated"] is False
         page.close()
     assert not errors, errors

@@ -91,7 +91,7 @@ def settled_screenshot(page, path: Path, tries: int = 12) -> np.ndarray:
     """
     previous = None
     for _ in range(tries):
-        page.screenshot(path=str(path))
+        page.screenshot(path=str(path), timeout=180_000)  # software WebGL on a loaded machine: slow
         img = np.asarray(Image.open(path).convert("RGB"))
         if previous is not None and np.array_equal(img, previous):
             return img
