@@ -97,14 +97,17 @@ asyncio.run(main())
 
 
 ALONE = r"""
-import json, sys, time
+import json, sys
 from app.control.loop import ControlLoop
+from app.control.timing import LoopStats
 from robot_link.sim_link import SimLink
-priority, seconds = int(sys.argv[1]), float(sys.argv[2])
-link = SimLink("facing", seed=0, time_scale=1.0, realtime_priority=priority)
+link = SimLink("facing", seed=0, time_scale=1.0, realtime_priority=int(sys.argv[1]))
 loop = ControlLoop(link)
 loop.start()
-time.sleep(seconds)
+print("ready", flush=True)
+sys.stdin.readline()  # the load starts: count from here ...
+loop.stats = LoopStats(loop.wall_period, window=100_000)
+sys.stdin.readline()  # ... to the load's end
 print(json.dumps(loop.stats.snapshot()), flush=True)
 loop.stop()
 link.close()
@@ -152,14 +155,18 @@ def main() -> int:
         time.sleep(2.0)
         rows = [("before", phase(srv, token, args.seconds, IDLE))]
         alone = None
-        if args.alone:  # the same loop in a process of its own, ticking through the load
-            alone = subprocess.Popen([sys.executable, "-c", ALONE, str(args.realtime), str(args.seconds + 1)],
-                                     cwd=ROOT, stdout=subprocess.PIPE, text=True,
+        if args.alone:  # the same loop in a process of its own, its ticks counted over the load
+            alone = subprocess.Popen([sys.executable, "-c", ALONE, str(args.realtime)], cwd=ROOT,
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
                                      env={**os.environ, "PYTHONPATH": str(ROOT)})
-            time.sleep(1.0)  # its start-up, before the load begins
+            assert alone.stdin is not None and alone.stdout is not None
+            if alone.stdout.readline().strip() != "ready":
+                raise RuntimeError("the loop's own process did not start")
+            alone.stdin.write("go\n")
+            alone.stdin.flush()
         rows.append(("during", phase(srv, token, args.seconds, LOAD, args.rps)))
         if alone is not None:
-            out, _ = alone.communicate(timeout=120)
+            out, _ = alone.communicate("end\n", timeout=120)
             snap = json.loads(out.strip().splitlines()[-1])
             rows.append(("during, loop in its own process", {
                 "requests_per_s": rows[-1][1]["requests_per_s"], "telemetry_hz": [math.nan],

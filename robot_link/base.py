@@ -121,8 +121,8 @@ class RealtimeStatus(Protocol):
 @runtime_checkable
 class RealtimeThreads(Protocol):
     """A link that runs its sensor-to-command path at real-time priority (ZenohLink, robot.toml
-    ``[realtime]``; SimLink, ``pedsafe serve --realtime``): the control loop's threads and the
-    E-STOP listener join it, as they are on that path too."""
+    ``[realtime]``; SimLink, ``pedsafe serve --realtime``): the control loop's threads join it,
+    as they are on that path too (the E-STOP listener runs real-time below it)."""
 
     realtime: RealtimeStatus  # the priority, the threads at it, why any was refused
 

@@ -7,7 +7,8 @@ and event-driven (zenoh's network threads, the odometry callback, the control lo
 link's heartbeat, the stall watch), so at a fixed priority it cannot starve the machine,
 and the kernel's RT throttling (``/proc/sys/kernel/sched_rt_runtime_us``) keeps 5 % for
 the rest even if one spun. The console stays ordinary, except the E-STOP's own listener
-(app/web/estop_listener.py), which is on the path. Perception's process and the
+(app/web/estop_listener.py), at SCHED_FIFO's lowest priority 1 while the path is on: above
+a CPU hog, below everything here, since anyone can send it requests. Perception's process and the
 link's pipe threads to it run just below the path (robot.toml ``[perception] priority``,
 ``LinkConfig.perception_priority``), and only once the path itself was promoted: they are
 CPU-heavier (the lidar fit), so they must never preempt it, and a CPU hog at ordinary

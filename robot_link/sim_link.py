@@ -29,8 +29,8 @@ acceleration limits. SimLink keeps exact odometry (its recordings pair the robot
 with the true pedestrians); nav_core.sim's lockstep trials also drift.
 
 ``realtime_priority`` (``pedsafe serve --realtime PRIO``; 0: off) runs the world's thread at
-SCHED_FIFO, and the control loop's threads and the E-STOP listener join it
-(``promote_thread``), as on the real robot with robot.toml ``[realtime]``: the world and
+SCHED_FIFO, and the control loop's threads join it (``promote_thread``; the E-STOP
+listener runs real-time below it), as on the real robot with robot.toml ``[realtime]``: the world and
 the loop then wait for no ordinary thread to get a core. They still share the GIL with the
 web server in the same process (robot_link/realtime.py; bench/bench_loop_load.py measures
 what that leaves).

@@ -34,7 +34,7 @@ class LoopStats:
         self._i = 0
         self.ticks = 0
         self.overruns = 0
-        self.max_age = max_age  # [s] percentiles this recent are reused (a 10 s window: no loss)
+        self.max_age = max_age  # [s] percentiles this recent are reused (the window: 10 s at 50 Hz)
         self._clock = clock
         self._cached: tuple[float, int, dict[str, Any]] | None = None  # (when, ticks, percentiles)
 

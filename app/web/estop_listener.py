@@ -6,7 +6,7 @@ telemetry and teleop sockets), and a request waits behind whatever that loop is 
 flood of logins or health polls, a burst of teleop messages, one handler that blocks.
 Here nothing else is queued. The listener shares only the GIL with the rest of the
 process, which Python hands over within its switch interval; on a link with a real-time
-path its thread joins that path. The console sends every
+path its thread runs real-time too, below that path (``LISTENER_PRIORITY``). The console sends every
 press here and to the main server at once, with one press id, so the press is recorded
 once (``Lab.submit_estop``). Either route stops the robot, and the first answer counts.
 
@@ -32,11 +32,14 @@ from starlette.responses import JSONResponse
 from starlette.routing import Route
 
 from robot_link.base import RealtimeThreads
+from robot_link.realtime import RealtimeReport, promote_current
 
 if TYPE_CHECKING:
     from app.lab.service import Lab
 
 log = logging.getLogger("pedsafe.estop")
+
+LISTENER_PRIORITY = 1  # SCHED_FIFO's lowest: above every ordinary thread, below the real-time path
 
 
 def bind(host: str, port: int) -> socket.socket:
@@ -76,11 +79,14 @@ class EstopListener:
         self._thread = threading.Thread(target=self._run, name="pedsafe-estop-listener", daemon=True)
 
     def _run(self) -> None:
-        # On the link's real-time path, if it has one (robot.toml [realtime], serve
-        # --realtime): a press then waits for no ordinary thread, only for the GIL.
+        # Real-time when the link's path is (robot.toml [realtime], serve --realtime), at
+        # the lowest priority: a press then waits for no ordinary thread (a CPU hog, the main
+        # server), but this thread parses whatever anyone sends it, so a flood of junk here
+        # must never preempt perception or the command path, which hold higher priorities.
         link = self.lab.link
-        if isinstance(link, RealtimeThreads):
-            link.promote_thread(self._thread.name)
+        if isinstance(link, RealtimeThreads) and link.realtime.as_dict()["priority"] > 0:
+            report = link.realtime if isinstance(link.realtime, RealtimeReport) else None
+            promote_current(LISTENER_PRIORITY, report, f"{self._thread.name} (priority {LISTENER_PRIORITY})")
         self._server.run(sockets=[self._sock])
 
     async def _press(self, request: Request) -> JSONResponse:

@@ -123,8 +123,8 @@ export function storageStatus(s) {
   return { chip: "ok", text: free };
 }
 
-// The link's [realtime] report as {chip, text}: chip null where it does not apply (the
-// simulator); anything but "on" means part of the sensor-to-command path runs at ordinary
+// The link's real-time report (robot.toml [realtime], serve --realtime) as {chip, text}:
+// chip null for a link without a real-time path; anything but "on" means part of the sensor-to-command path runs at ordinary
 // priority, and its latency tail is the machine's scheduler's.
 export function realtimeStatus(rt) {
   if (!rt) return { chip: null, text: "— (this link has no real-time path)" };

@@ -265,8 +265,13 @@ def test_loop_stats_reuse_percentiles_for_max_age_but_count_every_tick():
     assert snap["period_p50_ms"] == pytest.approx(20.0) and snap["ticks"] == 2 and snap["overruns"] == 1
     now[0] = 0.1  # max_age passed: computed anew
     assert s.snapshot()["period_p50_ms"] == pytest.approx(np.median([20.0, 40.0]))
-    now[0] = 5.0  # no tick since: the same figures, however old
+    now[0] = 5.0  # no tick since: the same figures, however old, and not computed again
+    computed = []
+    s._percentiles = lambda: computed.append(1) or {}
     assert s.snapshot()["period_p99_ms"] == pytest.approx(np.percentile([20.0, 40.0], 99))
+    assert computed == []
+    s.add(0.02, 0.001)  # a tick, and max_age passed: computed anew
+    assert s.snapshot().get("period_p99_ms") is None and computed == [1]
 
 
 def test_series_file_round_trip(tmp_path):

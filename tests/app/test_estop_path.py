@@ -142,15 +142,21 @@ async def _wrong_logins(base_url: str, n: int) -> list[httpx.Response]:
                                       for i in range(n)))
 
 
-def _threads_lent(loop: asyncio.AbstractEventLoop) -> int:
+def _on_loop(loop: asyncio.AbstractEventLoop, fn):
+    """``fn()`` run on the server's event loop (where the login guard and the thread limiter
+    live), its result here."""
+    async def call():
+        return fn()
+
+    return asyncio.run_coroutine_threadsafe(call(), loop).result(timeout=30)
+
+
+def _threads_lent() -> int:
     """How many of the server's worker threads (anyio's default limiter, which FastAPI runs
-    sync endpoints on) are taken right now, read on the server's event loop."""
+    sync endpoints on) are taken right now; call it on the server's event loop."""
     import anyio.to_thread
 
-    async def lent() -> int:
-        return int(anyio.to_thread.current_default_thread_limiter().borrowed_tokens)
-
-    return asyncio.run_coroutine_threadsafe(lent(), loop).result(timeout=30)
+    return int(anyio.to_thread.current_default_thread_limiter().borrowed_tokens)
 
 
 def test_concurrent_wrong_logins_hold_no_thread_lock_the_client_out_and_never_the_estop(tmp_path):
@@ -162,16 +168,19 @@ def test_concurrent_wrong_logins_hold_no_thread_lock_the_client_out_and_never_th
         direct = f"http://127.0.0.1:{srv.app.state.estop_listener.port}"
         answers: list[httpx.Response] = []
         flood = threading.Thread(target=lambda: answers.extend(asyncio.run(_wrong_logins(srv.url, 200))))
+        t_flood = time.monotonic()
         flood.start()
         # The guesses are in once the client is locked out: the ten wrong ones sleep their
         # growing delay (the last six 4 s each), the rest are refused at once.
-        guard = srv.app.state.auth.guard
-        wait_for(lambda: guard.locked_for("127.0.0.1", time.monotonic()) > 0, 60, "the lockout")
+        guard, loop = srv.app.state.auth.guard, srv.app.state.event_loop
+        wait_for(lambda: _on_loop(loop, lambda: guard.locked_for("127.0.0.1", time.monotonic())) > 0,
+                 60, "the lockout")
+        to_lockout = time.monotonic() - t_flood
         # The fault this guards against: the delay slept on the worker threads that sync
         # endpoints wait for. Ask the server's own loop how many it lends out while the ten
         # still wait: none. (Timing the main route cannot tell: its answer also waits behind
         # the parsing of the 200 requests, over 1 s on a loaded machine.)
-        held = _threads_lent(srv.app.state.event_loop)
+        held = _on_loop(loop, _threads_lent)
         health = []
         with httpx.Client(base_url=srv.url, timeout=30) as c:
             for _ in range(3):
@@ -197,12 +206,16 @@ def test_concurrent_wrong_logins_hold_no_thread_lock_the_client_out_and_never_th
         assert body["estop"] is True
     print(f"\nduring 200 wrong logins: health {max(health) * 1e3:.0f} ms, E-STOP answer "
           f"{answer * 1e3:.0f} ms (main route {main_answer * 1e3:.0f} ms), zero {zero * 1e3:.0f} ms; "
-          f"locked out: E-STOP {answer2 * 1e3:.0f} ms")
+          f"locked out after {to_lockout:.1f} s: E-STOP {answer2 * 1e3:.0f} ms")
     # (Before, 200 guesses of 0.25 s each on the 40 worker threads held the E-STOP >= 1.25 s;
     # the health poll, a sync endpoint, is printed: on a loaded machine its first answer waits
     # behind the parsing of the 200 requests on the event loop.)
     assert answer < BOUND and zero < BOUND
     assert held == 0, f"{held} worker threads held by wrong logins"
+    # A delay slept on the event loop itself (holding no worker thread) would serialise the
+    # ten: the tenth guess, which locks the client out, would come in after 23.75 s of them.
+    assert to_lockout < 15.0, to_lockout
+    assert main_answer < 4.0  # a loose bound, below one lockout delay
 
 
 def test_wrong_passwords_wait_longer_each_time():

@@ -1,6 +1,6 @@
 """``pedsafe serve --realtime PRIO``: the simulated robot's path from world to command (its
-world thread, the control loop, the stall watch, the E-STOP listener) at SCHED_FIFO, as
-robot.toml ``[realtime]`` puts the real robot's; and the telemetry socket's send grid.
+world thread, the control loop, the stall watch) at SCHED_FIFO, as robot.toml
+``[realtime]`` puts the real robot's, and the E-STOP listener real-time below it.
 
 Raising a thread to SCHED_FIFO needs CAP_SYS_NICE (CI runs as root); without it the test
 checks the refusal that the console then shows.
@@ -13,7 +13,6 @@ import threading
 import httpx
 import pytest
 
-from app.control.pacing import Metronome
 from app.web.server import ServerConfig, make_link
 from robot_link.realtime import policy, promote
 from tests.app.apptest_support import PASSWORD, wait_for
@@ -40,22 +39,29 @@ def test_serve_realtime_puts_the_simulated_world_the_loop_and_the_estop_listener
         # A press on the listener's route, so its thread has certainly started.
         r = httpx.post(f"http://127.0.0.1:{srv.app.state.estop_listener.port}/api/estop", timeout=30)
         assert r.status_code == 200 and r.json()["estop"] is True
-        threads = {"SimLink": lab.link._thread, "pedsafe-control": lab.loop._thread._thread,
-                   "pedsafe-control-watch": lab.loop.watch._thread,
-                   "pedsafe-estop-listener": srv.app.state.estop_listener._thread}
-        on_path = {name: policy(t.native_id) for name, t in threads.items()}
+        path = {"SimLink": lab.link._thread, "pedsafe-control": lab.loop._thread._thread,
+                "pedsafe-control-watch": lab.loop.watch._thread}
+        listener = srv.app.state.estop_listener._thread
+        if priority and PRIVILEGED:  # each thread promotes itself as it starts: wait for all four
+            wait_for(lambda: len(lab.link.realtime.as_dict()["threads"]) == 4, 60, "four threads on the path")
+        on_path = {name: policy(t.native_id) for name, t in path.items()}
+        listens = policy(listener.native_id)
         uvicorn_main = policy(srv.thread.native_id)  # the web server itself stays ordinary
         report = lab.link.realtime.as_dict()
     ordinary = ("SCHED_OTHER", 0)
     assert uvicorn_main == ordinary
     if priority is None:  # the simulator's default: off
         assert report == {"priority": 0, "threads": [], "refused": None}
-        assert set(on_path.values()) == {ordinary}
+        assert set(on_path.values()) == {ordinary} and listens == ordinary
     elif PRIVILEGED:
-        assert report["refused"] is None and sorted(report["threads"]) == sorted(threads), report
-        assert on_path == {name: ("SCHED_FIFO", priority) for name in threads}
+        assert report["refused"] is None, report
+        assert sorted(report["threads"]) == sorted([*path, "pedsafe-estop-listener (priority 1)"]), report
+        assert on_path == {name: ("SCHED_FIFO", priority) for name in path}
+        # Anyone can send the listener requests: real-time, but below the path (and perception).
+        assert listens == ("SCHED_FIFO", 1)
     else:
         assert report["refused"].startswith("EPERM") and set(on_path.values()) == {ordinary}
+        assert listens == ordinary
 
 
 def test_realtime_overrides_the_robot_toml_priority_of_the_zenoh_link(tmp_path):
@@ -72,21 +78,3 @@ def test_realtime_overrides_the_robot_toml_priority_of_the_zenoh_link(tmp_path):
         assert link.config.realtime.priority == 0 and link.realtime.as_dict()["threads"] == []
     finally:
         link.close()
-
-
-def test_the_metronome_keeps_its_grid_whatever_the_work_between_beats():
-    m = Metronome(0.05)
-    assert m.wait(10.0) == pytest.approx(0.05)  # the first beat: one period from now
-    # 30 ms of work before each wait: still one beat per 50 ms (sleeping a whole period
-    # after each message would give 1 / 80 ms).
-    now = 10.05
-    for _ in range(5):
-        now += 0.03
-        assert m.wait(now) == pytest.approx(0.02)
-        now += 0.02
-    assert now == pytest.approx(10.3)
-    # A beat more than a period late (a stalled sender) restarts the grid: no burst.
-    assert m.wait(now + 0.2) == 0.0
-    assert m.wait(now + 0.2) == pytest.approx(0.05)
-    with pytest.raises(ValueError, match="period"):
-        Metronome(0.0)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -24,7 +25,6 @@ from pathlib import Path
 
 import pytest
 
-from tests.app.apptest_support import free_port
 from tests.app.test_sweep_ray import SPEC  # the same two-point sweep as the local Ray test
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -40,9 +40,24 @@ def sweep(spec: Path, out: Path, *flags: str) -> None:
     assert r.returncode == 0, r.stderr[-3000:]
 
 
+def two_free_ports() -> tuple[int, int]:
+    """Two distinct ports free on the loopback now (both held open while asked for)."""
+    with socket.socket() as a, socket.socket() as b:
+        a.bind(("127.0.0.1", 0))
+        b.bind(("127.0.0.1", 0))
+        return a.getsockname()[1], b.getsockname()[1]
+
+
+def accepts(port: int) -> bool:
+    """Whether something listens on ``port`` (the head's Ray Client server, once it is up)."""
+    with socket.socket() as s:
+        s.settimeout(1.0)
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
 @pytest.fixture
 def cluster(tmp_path):
-    port, client_port = free_port(), free_port()
+    port, client_port = two_free_ports()
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     env.pop("RAY_ADDRESS", None)
     log = (tmp_path / "ray-head.log").open("w")
@@ -52,7 +67,7 @@ def cluster(tmp_path):
                             cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     try:
         deadline = time.monotonic() + 240  # a loaded machine: Ray's own start-up takes 15-30 s
-        while "Ray runtime started" not in (tmp_path / "ray-head.log").read_text():
+        while "Ray runtime started" not in (tmp_path / "ray-head.log").read_text() or not accepts(client_port):
             assert head.poll() is None and time.monotonic() < deadline, (tmp_path / "ray-head.log").read_text()
             time.sleep(0.5)
         yield client_port
