@@ -8,13 +8,32 @@ their nominal 20 Hz, each counting the messages it receives. Jitter = |period - 
 over the loop's own last ``window`` ticks (app/control/timing.py). Target: jitter p99
 < 2 ms, telemetry at its nominal 20 Hz during the load.
 
-``--switch-ms``: ``sys.setswitchinterval`` for the run (Python's default 5 ms: a thread
-waking from its sleep may wait that long for the GIL while another thread computes).
-``pedsafe serve`` keeps Python's default: here 1 ms and 5 ms gave the same jitter, idle
-and under the load (2026-12-18, load 0.6-0.8), so the GIL hand-over is not what delays
-the loop.
+``--rps``: the 20 clients' total request rate (the issue's load was 47/s; 0: as fast as
+answered, about 140/s here). ``--realtime PRIO``: as ``pedsafe serve --realtime``, the
+world's and the loop's threads at SCHED_FIFO. ``--alone``: the same loop and simulated world
+also run in a process of their own during the load (no web server in it), to show what
+isolating the loop would give. ``--switch-ms``: ``sys.setswitchinterval`` for the run
+(Python's default 5 ms); 1 ms and 0.5 ms gave no steady gain in repeated runs.
 
-    python bench/bench_loop_load.py [--seconds 10] [--switch-ms 5]
+Measured 2026-12-18 on this project's 2-core machine, nothing else running (load average
+0.4-0.8), ``--seconds 10 --rps 47 --alone``; jitter p99 [ms]:
+
+| | idle (one telemetry socket) | 47 req/s + 5 sockets | the loop in its own process, same load |
+|---|---|---|---|
+| real-time off (default) | 1.35 / 1.05 | 9.72 | 3.26 |
+| ``--realtime 10`` | 0.39 / 0.77 | 3.07 | 0.28 |
+
+Telemetry: 20.0-20.1 Hz idle, 19.3-19.5 Hz received during the load (the load's own
+process is busy). With a console's load the loop keeps its jitter near 1 ms. Under the
+flood, real-time priority cuts it threefold, and what is left is the web server holding the
+GIL: its thread is ordinary, so while it holds the GIL and waits for a core the loop waits
+too. Only the loop in a process of its own, at real-time priority, meets the 2 ms target
+(0.28 ms): that is the next step (the console would talk to it as perception's process is
+talked to, and the tick records come back for the sinks). py-spy under this load found the
+telemetry sockets' percentiles taking a third of the server's event loop; they are now
+computed at most every 0.1 s (app/control/timing.py).
+
+    python bench/bench_loop_load.py [--seconds 10] [--rps 47] [--realtime 10] [--alone] [--switch-ms 5]
 """
 
 from __future__ import annotations
