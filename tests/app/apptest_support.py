@@ -26,6 +26,22 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+@contextmanager
+def zenoh_link_from_toml(data_dir, sections: str, **config):
+    """The server's zenoh link (``make_link``) from a lab's robot.toml: a peer listening on a
+    free loopback port, plus ``sections`` (more TOML); yields ``(link, port)``, closed after."""
+    from app.web.server import make_link
+
+    port = free_port()
+    toml = data_dir / "robot.toml"
+    toml.write_text(f'[zenoh]\nmode = "peer"\nconnect = []\nlisten = ["tcp/127.0.0.1:{port}"]\n{sections}')
+    link = make_link(ServerConfig(data_dir=data_dir, link="zenoh", robot_config=toml, **config), "facing")
+    try:
+        yield link, port
+    finally:
+        link.close()
+
+
 def wait_for(pred, timeout=60.0, what="condition"):
     """Poll ``pred`` until truthy (a bound on waiting, not a speed assertion)."""
     deadline = time.monotonic() + timeout

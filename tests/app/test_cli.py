@@ -107,22 +107,11 @@ def test_serve_refuses_inconsistent_robot_options(args, needle, tmp_path):
 
 def test_robot_config_reaches_the_zenoh_link(tmp_path):
     # A lab's robot.toml (here: a namespace and a peer endpoint) is what the link uses.
-    import socket
+    from tests.app.apptest_support import zenoh_link_from_toml
 
-    from app.web.server import ServerConfig, make_link
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    toml = tmp_path / "robot.toml"
-    toml.write_text(f'[zenoh]\nmode = "peer"\nconnect = []\nlisten = ["tcp/127.0.0.1:{port}"]\n'
-                    '[ros]\nnamespace = "scout7"\n')
-    link = make_link(ServerConfig(data_dir=tmp_path, link="zenoh", robot_config=toml), "facing")
-    try:
+    with zenoh_link_from_toml(tmp_path, '[ros]\nnamespace = "scout7"\n') as (link, port):
         assert link.config.ros.namespace == "scout7"
         assert link.config.zenoh.listen == (f"tcp/127.0.0.1:{port}",)
-    finally:
-        link.close()
 
 
 def test_building_the_cli_imports_none_of_the_heavy_libraries():

@@ -13,9 +13,8 @@ import threading
 import httpx
 import pytest
 
-from app.web.server import ServerConfig, make_link
 from robot_link.realtime import policy, promote
-from tests.app.apptest_support import PASSWORD, wait_for
+from tests.app.apptest_support import PASSWORD, wait_for, zenoh_link_from_toml
 from tests.app.browser_util import live_server
 
 
@@ -65,16 +64,5 @@ def test_serve_realtime_puts_the_simulated_world_the_loop_and_the_estop_listener
 
 
 def test_realtime_overrides_the_robot_toml_priority_of_the_zenoh_link(tmp_path):
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    toml = tmp_path / "robot.toml"
-    toml.write_text(f'[zenoh]\nmode = "peer"\nconnect = []\nlisten = ["tcp/127.0.0.1:{port}"]\n'
-                    '[realtime]\npriority = 30\n')
-    link = make_link(ServerConfig(data_dir=tmp_path, link="zenoh", robot_config=toml, realtime=0), "facing")
-    try:
+    with zenoh_link_from_toml(tmp_path, "[realtime]\npriority = 30\n", realtime=0) as (link, _):
         assert link.config.realtime.priority == 0 and link.realtime.as_dict()["threads"] == []
-    finally:
-        link.close()

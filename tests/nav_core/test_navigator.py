@@ -67,24 +67,32 @@ def test_bad_shapes_name_the_argument(kwargs, field):
                  Params(), Variant.SFM)
 
 
+NAV_FIELDS = ("force", "f_des", "f_soc", "f_bnd", "v_des", "pttc", "s", "f_m", "f_n", "v_cmd", "omega_cmd")
+
+
+def _robots_and_pedestrians(seed: int, b: int, n: int, ahead: tuple[float, float]):
+    """``b`` robots near the corridor's start and ``n`` pedestrians each, ``ahead`` [m] along
+    x and walking towards them; every robot's goal at (30, 0)."""
+    rng = np.random.default_rng(seed)
+    x, y = rng.uniform(0, 10, b), rng.uniform(-1, 1, b)
+    theta, v, omega = rng.uniform(-0.5, 0.5, b), rng.uniform(0, 2, b), rng.uniform(-1, 1, b)
+    ped_pos = np.stack([rng.uniform(*ahead, (b, n)), rng.uniform(-1.5, 1.5, (b, n))], axis=-1)
+    ped_vel = np.stack([rng.uniform(-1.5, 0, (b, n)), rng.uniform(-0.2, 0.2, (b, n))], axis=-1)
+    return x, y, theta, v, omega, ped_pos, ped_vel, np.tile([30.0, 0.0], (b, 1))
+
+
 @pytest.mark.parametrize("variant", list(Variant))
 def test_batch_equals_one_robot_at_a_time(variant):
     from nav_core.navigator import navigate_batch
 
-    rng = np.random.default_rng(7)
-    b, n = 6, 3
-    x, y = rng.uniform(0, 10, b), rng.uniform(-1, 1, b)
-    theta, v, omega = rng.uniform(-0.5, 0.5, b), rng.uniform(0, 2, b), rng.uniform(-1, 1, b)
-    ped_pos = np.stack([rng.uniform(5, 20, (b, n)), rng.uniform(-1.5, 1.5, (b, n))], axis=-1)
-    ped_vel = np.stack([rng.uniform(-1.5, 0, (b, n)), rng.uniform(-0.2, 0.2, (b, n))], axis=-1)
-    goal = np.tile([30.0, 0.0], (b, 1))
+    b = 6
+    x, y, theta, v, omega, ped_pos, ped_vel, goal = _robots_and_pedestrians(7, b, 3, ahead=(5, 20))
     p = params_for(variant)
     batch = navigate_batch(x, y, theta, v, omega, ped_pos, ped_vel, WALLS, goal, p, variant)
     for i in range(b):
         one = navigate(RobotState(x[i], y[i], theta[i], v[i], omega[i]), ped_pos[i], ped_vel[i],
                        WALLS, goal[i], p, variant)
-        for field in ("force", "f_des", "f_soc", "f_bnd", "v_des", "pttc", "s", "f_m", "f_n", "v_cmd",
-                      "omega_cmd"):
+        for field in NAV_FIELDS:
             np.testing.assert_allclose(getattr(batch, field)[i], getattr(one, field),
                                        rtol=1e-12, atol=1e-12, err_msg=field)
 
@@ -94,14 +102,9 @@ def test_lanes_of_their_own_params_and_variant_equal_each_lane_batched_alone_bit
 
     from nav_core.navigator import navigate_batch, navigate_lanes
 
-    rng = np.random.default_rng(11)
-    b, n = 9, 2
-    x, y = rng.uniform(0, 10, b), rng.uniform(-1, 1, b)
-    theta, v, omega = rng.uniform(-0.5, 0.5, b), rng.uniform(0, 2, b), rng.uniform(-1, 1, b)
-    ped_pos = np.stack([rng.uniform(3, 12, (b, n)), rng.uniform(-1.5, 1.5, (b, n))], axis=-1)
-    ped_vel = np.stack([rng.uniform(-1.5, 0, (b, n)), rng.uniform(-0.2, 0.2, (b, n))], axis=-1)
+    b = 9
+    x, y, theta, v, omega, ped_pos, ped_vel, goal = _robots_and_pedestrians(11, b, 2, ahead=(3, 12))
     walls = np.broadcast_to(WALLS, (b, *np.shape(WALLS)))
-    goal = np.tile([30.0, 0.0], (b, 1))
     # Blocks that differ in the law's constants (eq. 4, 6-9) as well as in the social force.
     lanes = [(0, 3, params_for(Variant.SFM), Variant.SFM),
              (3, 4, dataclasses.replace(params_for(Variant.PTSFM), v_max=1.1, mass=25.0,
@@ -114,8 +117,7 @@ def test_lanes_of_their_own_params_and_variant_equal_each_lane_batched_alone_bit
         r = slice(lo, hi)
         want = navigate_batch(x[r], y[r], theta[r], v[r], omega[r], ped_pos[r], ped_vel[r],
                               walls[r], goal[r], params, variant)
-        for field in ("force", "f_des", "f_soc", "f_bnd", "v_des", "pttc", "s", "f_m", "f_n",
-                      "v_cmd", "omega_cmd"):
+        for field in NAV_FIELDS:
             np.testing.assert_array_equal(getattr(got, field)[r], getattr(want, field),
                                           err_msg=f"{variant.value} {field}")
 
