@@ -121,7 +121,7 @@ def navigate_lanes(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, lanes, 
     trials a tick pays per numpy call; this is one pass for all of them."""
     (x, y, theta, v, omega), ped_pos, ped_vel, walls, goal, _ = checked_batch(
         (x, y, theta, v, omega), ped_pos, ped_vel, walls, goal)
-    law, walls_law = lane_constants(lanes) if constants is None else constants
+    law_constants, wall_constants = lane_constants(lanes) if constants is None else constants
     jit = enabled(len(x))
 
     def social(d, v_rel):
@@ -133,8 +133,8 @@ def navigate_lanes(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, lanes, 
             f_soc[lo:hi] = social_forces(variant, d[lo:hi], v_rel[lo:hi], params, compiled=jit)
         return f_soc
 
-    return _navigate_rows(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, social, law,
-                          walls_law, dt, None)
+    return _navigate_rows(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, social,
+                          law_constants, wall_constants, dt, None)
 
 
 def lane_constants(lanes) -> tuple[SimpleNamespace, SimpleNamespace]:
@@ -157,10 +157,10 @@ _LAW_FIELDS = ("mass", "inertia", "torque_arm", "tau_d", "sigma", "v_max", "acce
                "alpha_limit", "v_min", "v_limit", "omega_limit")
 
 
-def _navigate_rows(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, social, law,
-                   walls_law, dt: float, seen) -> NavOutput:
+def _navigate_rows(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, social, law_constants,
+                   wall_constants, dt: float, seen) -> NavOutput:
     """The batch law on checked arrays: ``social(d, v_rel)`` the (B, N, 2) social forces,
-    ``law`` the constants of eq. (4), (6)–(8) and ``walls_law`` those of eq. (9)."""
+    ``law_constants`` the constants of eq. (4), (6)–(8) and ``wall_constants`` those of eq. (9)."""
     cos, sin = np.cos(theta), np.sin(theta)
     # (B, 2) as views of (2, B): np.stack's dispatch costs more than a tick's arithmetic.
     position = np.array((x, y)).T
@@ -172,10 +172,10 @@ def _navigate_rows(x, y, theta, v, omega, ped_pos, ped_vel, walls, goal, social,
     if seen is not None:  # the stand-ins give exactly 0 already; say so regardless
         f_soc = np.where(seen[..., None], f_soc, 0.0)
         tc = np.where(seen, tc, np.inf)
-    f_bnd = boundary_forces(position, walls, walls_law)  # (B, K, 2)
+    f_bnd = boundary_forces(position, walls, wall_constants)  # (B, K, 2)
     s, total = _crowding_and_sum(f_soc, f_bnd)
     law = _robot_law(x, y, cos, sin, v, omega, total[:, 0], total[:, 1], s, goal[:, 0], goal[:, 1],
-                     law, dt, np)
+                     law_constants, dt, np)
     return NavOutput(force=_rows(law.force), f_des=_rows(law.f_des), f_soc=f_soc, f_bnd=f_bnd, s=s,
                      v_des=_rows(law.v_des), pttc=tc, f_m=law.f_m, f_n=law.f_n,
                      v_cmd=law.v_cmd, omega_cmd=law.omega_cmd)
